@@ -1,0 +1,23 @@
+"""rlorca: reciprocal collision avoidance for kinematic bicycles with RL and ORCA.
+
+The algorithm of Li, Weng, Gupta, Pan, Zhang (arXiv 1910.10887) as pure numpy: no network,
+no UI, no torch at import. Start with :func:`rlorca.decision.decide` (one agent) or
+:class:`rlorca.simulator.Simulator` (a whole scenario in one process).
+"""
+
+from rlorca.bicycle import DT, BicycleParams
+from rlorca.decision import Decision, DecisionParams, Method, decide, decide_batch
+from rlorca.metrics import MetricParams, RunMetrics
+from rlorca.orca import Lines, orca_lines
+from rlorca.policy import Policy, load_policy
+from rlorca.safety import Status
+from rlorca.scenarios import SCENARIOS, Scenario, make_scenario
+from rlorca.simulator import Simulator, TickRecord
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DT", "BicycleParams", "Decision", "DecisionParams", "Method", "decide", "decide_batch",
+    "MetricParams", "RunMetrics", "Lines", "orca_lines", "Policy", "load_policy", "Status",
+    "SCENARIOS", "Scenario", "make_scenario", "Simulator", "TickRecord",
+]

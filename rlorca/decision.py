@@ -1,0 +1,279 @@
+"""One agent's decision: the body of the paper's Algorithm 1, for every method.
+
+``rl-orca`` (the paper):
+
+1. each of the K nearest neighbours within sensing range gives one policy action
+   (:mod:`rlorca.observation`, :mod:`rlorca.policy`); with nobody in range, the absent
+   neighbour stands in;
+2. the actions are combined with weights ``exp(-alpha D) / D`` (:mod:`rlorca.combine`);
+3. each neighbour gives an ORCA half-plane on the next velocity (:mod:`rlorca.orca`), with
+   the disc radius enlarged by ``safety_margin`` to absorb the linearisation error (paper
+   Sec. IV-B, last paragraph);
+4. the half-planes are mapped into action space through ``v_{k+1} ~= A_v a + b_v``
+   linearised at the combined action (:func:`rlorca.bicycle.velocity_jacobian`), and the QP
+   of :mod:`rlorca.safety` picks the nearest safe action.
+
+``rl`` stops after step 2 (the ablation without constraints). ``orca`` skips the policy: it
+takes the preferred velocity straight at the goal, solves ORCA's own velocity LP
+(:mod:`rlorca.linear_program`) and tracks the result (:mod:`rlorca.tracking`).
+
+An agent that has arrived brakes with straight wheels and stays where it stops; it still
+counts as a neighbour for the others.
+
+:func:`decide_batch` decides for N agents at once (the in-process simulator); :func:`decide`
+is one agent, as an agent process runs it, and is ``decide_batch`` with N = 1.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from rlorca import bicycle
+from rlorca.bicycle import DT, BicycleParams
+from rlorca.combine import combination_weights, combine_actions, pseudo_distance
+from rlorca.linear_program import solve_velocity
+from rlorca.neighbours import nearest_within
+from rlorca.observation import absent_neighbour, observe
+from rlorca.orca import Lines, orca_lines
+from rlorca.policy import Policy
+from rlorca.safety import FEASIBILITY_TOL, Status, filter_action
+from rlorca.tracking import track_velocity
+
+
+class Method(str, enum.Enum):
+    RL_ORCA = "rl-orca"  #: policy, combination and ORCA-constrained QP (the paper)
+    RL = "rl"  #: policy and combination, no constraints
+    ORCA = "orca"  #: ORCA velocity LP on a goal-directed preferred velocity, then tracking
+
+    @classmethod
+    def parse(cls, value: "str | Method") -> "Method":
+        try:
+            return cls(value)
+        except ValueError:
+            names = ", ".join(m.value for m in cls)
+            raise ValueError(f"unknown method {value!r}; choose one of {names}") from None
+
+
+@dataclass(frozen=True)
+class DecisionParams:
+    """How an agent perceives its neighbours and reacts to them."""
+
+    sensing_range: float = 5.0
+    """[m] neighbours farther than this are not seen. At least (v_i + v_j) * time_horizon
+    plus both radii, so that nobody who could collide within the horizon is missed."""
+    max_neighbours: int = 10
+    """K, how many of the nearest neighbours in range are considered."""
+    time_horizon: float = 2.0
+    """[s] ORCA's tau: collisions within this window are avoided."""
+    safety_margin: float = 0.05
+    """[m] added to every radius in the ORCA half-planes (paper: "slightly enlarging r")."""
+    alpha: float = 1.0
+    """[1/m] decay of the combination weights exp(-alpha D) / D."""
+    beta: float = 0.5
+    """[s/m] velocity scaling of the pseudo-distance, gamma = exp(-beta |v_j|)."""
+    goal_gain: float = 1.0
+    """[1/s] ``orca``'s preferred speed is min(max_speed, goal_gain * distance to goal)."""
+
+    def __post_init__(self) -> None:
+        for name in ("sensing_range", "time_horizon", "goal_gain"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"DecisionParams.{name} must be positive, got {getattr(self, name)!r}")
+        for name in ("safety_margin", "alpha", "beta"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"DecisionParams.{name} must be >= 0, got {getattr(self, name)!r}")
+        if int(self.max_neighbours) != self.max_neighbours or self.max_neighbours < 1:
+            raise ValueError(f"DecisionParams.max_neighbours must be a positive integer, got {self.max_neighbours!r}")
+
+
+class DecisionBatch(NamedTuple):
+    """Decisions of N agents; K is the neighbour slot count."""
+
+    actions: np.ndarray  #: (N, 2) physical action [rad, m/s^2] to apply
+    combined: np.ndarray  #: (N, 2) physical action before the safety layer
+    status: np.ndarray  #: (N,) :class:`rlorca.safety.Status` codes
+    violation: np.ndarray  #: (N,) [m/s] largest violation of the linearised constraints
+    lines: Lines  #: (N, K, 2) ORCA half-planes in velocity space (``orca`` and ``rl-orca``)
+    line_mask: np.ndarray  #: (N, K) which half-planes are real
+
+
+class Decision(NamedTuple):
+    """One agent's decision."""
+
+    action: np.ndarray  #: (2,) physical action [rad, m/s^2]
+    combined: np.ndarray  #: (2,) physical action before the safety layer
+    status: Status
+    violation: float  #: [m/s]
+    lines: Lines  #: (K, 2) the half-planes that were applied
+    neighbours: np.ndarray  #: (K,) indices into the observed neighbours, nearest first
+
+
+def _normalised_box(states, bike: BicycleParams, dt: float):
+    """Bounds ``(lo, hi) (N, 2)`` on the normalised action; the acceleration part keeps the
+    speed inside [0, max_speed] over the next step."""
+    a_lo, a_hi = bicycle.accel_bounds(states, bike, dt)
+    ones = np.ones_like(a_lo)
+    lo = np.stack([-ones, a_lo / bike.max_accel], axis=-1)
+    hi = np.stack([ones, a_hi / bike.max_accel], axis=-1)
+    return lo, hi
+
+
+def _policy_actions(states, velocities, goals, nbr_pos, nbr_vel, nbr_mask, policy, params):
+    """Combined normalised action (N, 2) of the policy over each agent's neighbours."""
+    lonely = ~np.any(nbr_mask, axis=-1)
+    if np.any(lonely):
+        ghost_pos, ghost_vel = absent_neighbour(states, params.sensing_range)
+        nbr_pos = nbr_pos.copy()
+        nbr_vel = nbr_vel.copy()
+        nbr_mask = nbr_mask.copy()
+        nbr_pos[lonely, 0] = ghost_pos[lonely]
+        nbr_vel[lonely, 0] = ghost_vel[lonely]
+        nbr_mask[lonely, 0] = True
+    obs = observe(states, velocities, goals, nbr_pos, nbr_vel)
+    per_nbr = policy(obs)
+    dist = pseudo_distance(states[:, None, :2] - nbr_pos, nbr_vel, params.beta)
+    weights = combination_weights(dist, params.alpha, nbr_mask)
+    return combine_actions(per_nbr, weights)
+
+
+def decide_batch(
+    states: np.ndarray,
+    velocities: np.ndarray,
+    goals: np.ndarray,
+    nbr_positions: np.ndarray,
+    nbr_velocities: np.ndarray,
+    nbr_mask: np.ndarray,
+    arrived: np.ndarray | None = None,
+    *,
+    policy: Policy | None,
+    method: Method | str = Method.RL_ORCA,
+    bike: BicycleParams = BicycleParams(),
+    params: DecisionParams = DecisionParams(),
+    dt: float = DT,
+) -> DecisionBatch:
+    """Decide for N agents from one frozen snapshot.
+
+    ``states (N, 4)``, ``velocities (N, 2)`` (mean over the last step), ``goals (N, 2)``;
+    neighbour slots ``nbr_positions, nbr_velocities (N, K, 2)`` with ``nbr_mask (N, K)``
+    telling which slots hold a neighbour; ``arrived (N,)`` agents brake. ``policy`` may be
+    None for ``orca``.
+    """
+    method = Method.parse(method)
+    states = np.asarray(states, dtype=float)
+    velocities = np.asarray(velocities, dtype=float)
+    goals = np.asarray(goals, dtype=float)
+    nbr_positions = np.asarray(nbr_positions, dtype=float)
+    nbr_velocities = np.asarray(nbr_velocities, dtype=float)
+    nbr_mask = np.asarray(nbr_mask, dtype=bool)
+    n = states.shape[0]
+    arrived = np.zeros(n, dtype=bool) if arrived is None else np.asarray(arrived, dtype=bool)
+    scale = bike.action_scale
+    lo, hi = _normalised_box(states, bike, dt)
+    status = np.full(n, Status.FREE, dtype=np.int8)
+    violation = np.zeros(n)
+
+    radius = bike.radius + params.safety_margin
+    if method is Method.RL:
+        lines = Lines(np.zeros(nbr_positions.shape), np.zeros(nbr_positions.shape))
+        line_mask = np.zeros(nbr_mask.shape, dtype=bool)
+    else:
+        lines = orca_lines(
+            states[:, :2], velocities, radius, nbr_positions, nbr_velocities, radius,
+            params.time_horizon, dt,
+        )
+        line_mask = nbr_mask
+
+    if method is Method.ORCA:
+        to_goal = goals - states[:, :2]
+        dist = np.sqrt(np.einsum("ni,ni->n", to_goal, to_goal))
+        pref_speed = np.minimum(bike.max_speed, params.goal_gain * dist)
+        preferred = to_goal * (pref_speed / np.maximum(dist, 1e-12))[:, None]
+        combined_phys = track_velocity(states, preferred, bike, dt)
+        chosen = preferred.copy()
+        for i in np.flatnonzero(~arrived):
+            sub = Lines(lines.points[i][line_mask[i]], lines.directions[i][line_mask[i]])
+            if len(sub.points) == 0 or np.all(sub.slack(preferred[i]) >= -FEASIBILITY_TOL):
+                continue
+            chosen[i], feasible = solve_velocity(sub, preferred[i], bike.max_speed)
+            status[i] = Status.SOLVED if feasible else Status.RELAXED
+            violation[i] = max(0.0, float(-np.min(sub.slack(chosen[i]))))
+        actions_phys = track_velocity(states, chosen, bike, dt)
+    else:
+        combined = _policy_actions(
+            states, velocities, goals, nbr_positions, nbr_velocities, nbr_mask, policy, params
+        )
+        start = np.clip(combined, lo, hi)
+        combined_phys = combined * scale
+        actions = start.copy()
+        if method is Method.RL:
+            status[:] = Status.UNFILTERED
+        else:
+            jac, offset = bicycle.velocity_jacobian(states, start * scale, bike, dt)
+            jac_u = jac * scale  # columns per unit of normalised action
+            offset_u = offset  # the linear model is exact at `start`, so b_v carries over
+            normals = lines.normals
+            G = np.einsum("nki,nij->nkj", normals, jac_u)
+            h = np.einsum("nki,nki->nk", normals, lines.points) - np.einsum("nki,ni->nk", normals, offset_u)
+            slack = np.einsum("nkj,nj->nk", G, start) - h
+            unsafe = np.any((slack < -FEASIBILITY_TOL) & line_mask, axis=-1) & ~arrived
+            for i in np.flatnonzero(unsafe):
+                rows = line_mask[i]
+                result = filter_action(start[i], G[i][rows], h[i][rows], lo[i], hi[i])
+                actions[i] = result.action
+                status[i] = result.status
+                violation[i] = result.violation
+        actions_phys = actions * scale
+
+    if np.any(arrived):
+        brake = np.stack([np.zeros(n), lo[:, 1] * bike.max_accel], axis=-1)
+        actions_phys = np.where(arrived[:, None], brake, actions_phys)
+        status = np.where(arrived, np.int8(Status.ARRIVED), status)
+        violation = np.where(arrived, 0.0, violation)
+    return DecisionBatch(actions_phys, combined_phys, status, violation, lines, line_mask)
+
+
+def decide(
+    state: np.ndarray,
+    velocity: np.ndarray,
+    goal: np.ndarray,
+    nbr_positions: np.ndarray,
+    nbr_velocities: np.ndarray,
+    arrived: bool = False,
+    *,
+    policy: Policy | None,
+    method: Method | str = Method.RL_ORCA,
+    bike: BicycleParams = BicycleParams(),
+    params: DecisionParams = DecisionParams(),
+    dt: float = DT,
+) -> Decision:
+    """One agent's decision from its own ``state (4,)``, ``velocity (2,)``, ``goal (2,)`` and
+    every neighbour it observed, ``nbr_positions, nbr_velocities (M, 2)`` in any order and
+    range: the K nearest within sensing range are selected here."""
+    state = np.asarray(state, dtype=float)
+    nbr_positions = np.asarray(nbr_positions, dtype=float).reshape(-1, 2)
+    nbr_velocities = np.asarray(nbr_velocities, dtype=float).reshape(-1, 2)
+    chosen = nearest_within(state[:2], nbr_positions, params.max_neighbours, params.sensing_range)
+    k = max(len(chosen), 1)
+    pos = np.zeros((1, k, 2))
+    vel = np.zeros((1, k, 2))
+    mask = np.zeros((1, k), dtype=bool)
+    pos[0, : len(chosen)] = nbr_positions[chosen]
+    vel[0, : len(chosen)] = nbr_velocities[chosen]
+    mask[0, : len(chosen)] = True
+    batch = decide_batch(
+        state[None], np.asarray(velocity, dtype=float)[None], np.asarray(goal, dtype=float)[None],
+        pos, vel, mask, np.array([arrived]),
+        policy=policy, method=method, bike=bike, params=params, dt=dt,
+    )
+    used = mask[0]
+    return Decision(
+        batch.actions[0],
+        batch.combined[0],
+        Status(int(batch.status[0])),
+        float(batch.violation[0]),
+        Lines(batch.lines.points[0][used], batch.lines.directions[0][used]),
+        chosen,
+    )

@@ -1,0 +1,227 @@
+"""What a run measures, tick by tick: contacts, clearance, arrivals, deadlock, smoothness.
+
+One :class:`RunMetrics` watches the states after every step and returns the events the step
+caused. It knows nothing of how the states were produced, so the in-process simulator and
+the networked world share it.
+
+Definitions (all distances between disc centres; ``r`` the disc radius):
+
+* **contact** (``collisions``): a pair whose discs start to overlap, centre distance
+  < r_i + r_j, counts once for as long as the overlap lasts;
+* **clearance**: centre distance minus r_i + r_j; ``min_clearance`` is its smallest value
+  over the run (negative: overlap);
+* **arrival**: the centre comes within ``arrival_radius`` of the goal; it is final, the time
+  is that of the first such tick;
+* **deadlock**: an agent that has not arrived and has not come ``deadlock_progress`` closer
+  to its goal than ever before for ``deadlock_window`` seconds is *stuck*; it stops being
+  stuck when it makes that progress. The run ends early when every agent has arrived or is
+  stuck;
+* **extra time**: arrival time minus the straight-line time at top speed, d_0 / v_max;
+* **path length ratio**: distance driven until arrival over d_0 (arrived agents);
+* **smoothness**: mean absolute change of steering [rad/s] and of acceleration [m/s^3] per
+  second, over the ticks before each agent's arrival.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from rlorca.neighbours import close_pairs
+
+
+@dataclass(frozen=True)
+class MetricParams:
+    arrival_radius: float = 0.25
+    """[m] an agent has arrived when its centre is this close to its goal."""
+    deadlock_window: float = 10.0
+    """[s] no progress for this long makes an agent stuck."""
+    deadlock_progress: float = 0.25
+    """[m] how much closer to the goal than ever before counts as progress."""
+
+    def __post_init__(self) -> None:
+        for name in ("arrival_radius", "deadlock_window", "deadlock_progress"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"MetricParams.{name} must be positive, got {getattr(self, name)!r}")
+
+
+@dataclass
+class Event:
+    tick: int
+    time: float  #: [s] simulated
+    kind: str  #: "contact", "contact_end", "arrival", "stuck", "unstuck"
+    agents: tuple[int, ...]
+    value: float | None = None  #: contact: the clearance [m]; arrival: the arrival time [s]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"tick": self.tick, "time": self.time, "kind": self.kind,
+                "agents": list(self.agents), "value": self.value}
+
+
+class RunMetrics:
+    """Accumulates the metrics of one run of N agents with radius ``radius`` [m]."""
+
+    def __init__(
+        self,
+        starts: np.ndarray,
+        goals: np.ndarray,
+        radius: float,
+        max_speed: float,
+        dt: float,
+        params: MetricParams = MetricParams(),
+        contact_cutoff: float | None = None,
+    ) -> None:
+        self.starts = np.asarray(starts, dtype=float)
+        self.goals = np.asarray(goals, dtype=float)
+        self.radius = float(radius)
+        self.max_speed = float(max_speed)
+        self.dt = float(dt)
+        self.params = params
+        n = len(self.starts)
+        self.n = n
+        # Pairs are looked for within this distance; farther pairs have clearance above it.
+        self.cutoff = max(contact_cutoff or 0.0, 8.0 * self.radius)
+        self.d0 = np.linalg.norm(self.goals - self.starts[:, :2], axis=1)
+        self.arrived = self.d0 < params.arrival_radius
+        self.arrival_times: list[float | None] = [0.0 if a else None for a in self.arrived]
+        self.path_length = np.zeros(n)
+        self.best_dist = self.d0.copy()
+        self.last_progress = np.zeros(n)
+        self.stuck = np.zeros(n, dtype=bool)
+        self.contacts: set[tuple[int, int]] = set()
+        self.collisions = 0
+        self.min_clearance = np.inf
+        self._prev_positions = self.starts[:, :2].copy()
+        self._prev_actions: np.ndarray | None = None
+        self._steer_change = np.zeros(n)
+        self._accel_change = np.zeros(n)
+        self._change_ticks = np.zeros(n)
+        self.tick = 0
+        self.time = 0.0
+        self._measure_contacts(self.starts[:, :2], [])
+
+    # -- per tick ---------------------------------------------------------------------
+    def observe(self, tick: int, states: np.ndarray, actions: np.ndarray) -> list[Event]:
+        """Take the states ``(N, 4)`` reached at ``tick`` under ``actions (N, 2)``; return
+        the events of that step."""
+        self.tick = int(tick)
+        self.time = tick * self.dt
+        positions = np.asarray(states, dtype=float)[:, :2]
+        actions = np.asarray(actions, dtype=float)
+        events: list[Event] = []
+        moving = ~self.arrived
+        step_len = np.linalg.norm(positions - self._prev_positions, axis=1)
+        self.path_length += np.where(moving, step_len, 0.0)
+        if self._prev_actions is not None:
+            change = np.abs(actions - self._prev_actions) / self.dt
+            self._steer_change += np.where(moving, change[:, 0], 0.0)
+            self._accel_change += np.where(moving, change[:, 1], 0.0)
+            self._change_ticks += moving
+        self._prev_actions = actions.copy()
+        self._prev_positions = positions.copy()
+
+        dist = np.linalg.norm(self.goals - positions, axis=1)
+        for i in np.flatnonzero(moving & (dist < self.params.arrival_radius)):
+            self.arrived[i] = True
+            self.arrival_times[i] = self.time
+            self.stuck[i] = False
+            events.append(Event(self.tick, self.time, "arrival", (int(i),), self.time))
+
+        improved = dist < self.best_dist - self.params.deadlock_progress
+        self.best_dist = np.where(improved, dist, self.best_dist)
+        self.last_progress = np.where(improved, self.time, self.last_progress)
+        idle = (self.time - self.last_progress) >= self.params.deadlock_window - 1e-9
+        now_stuck = ~self.arrived & idle
+        for i in np.flatnonzero(now_stuck & ~self.stuck):
+            events.append(Event(self.tick, self.time, "stuck", (int(i),), float(dist[i])))
+        for i in np.flatnonzero(~now_stuck & self.stuck & ~self.arrived):
+            events.append(Event(self.tick, self.time, "unstuck", (int(i),), float(dist[i])))
+        self.stuck = now_stuck
+
+        self._measure_contacts(positions, events)
+        return events
+
+    def _measure_contacts(self, positions: np.ndarray, events: list[Event]) -> None:
+        if self.n < 2:
+            return
+        i, j, d = close_pairs(positions, self.cutoff)
+        if len(d) == 0:
+            # Nobody within the cutoff: the smallest clearance is farther; find it exactly.
+            gaps = np.linalg.norm(positions[:, None] - positions[None], axis=2)
+            gaps[np.diag_indices(self.n)] = np.inf
+            self.min_clearance = min(self.min_clearance, float(gaps.min()) - 2 * self.radius)
+            overlapping: set[tuple[int, int]] = set()
+        else:
+            clearance = d - 2.0 * self.radius
+            self.min_clearance = min(self.min_clearance, float(clearance.min()))
+            hit = clearance < 0.0
+            overlapping = set(zip(i[hit].tolist(), j[hit].tolist()))
+            by_pair = dict(zip(zip(i[hit].tolist(), j[hit].tolist()), clearance[hit].tolist()))
+            for pair in sorted(overlapping - self.contacts):
+                self.collisions += 1
+                events.append(Event(self.tick, self.time, "contact", pair, by_pair[pair]))
+        for pair in sorted(self.contacts - overlapping):
+            events.append(Event(self.tick, self.time, "contact_end", pair, None))
+        self.contacts = overlapping
+
+    # -- status -----------------------------------------------------------------------
+    @property
+    def done(self) -> bool:
+        """Every agent has arrived."""
+        return bool(np.all(self.arrived))
+
+    @property
+    def deadlocked(self) -> bool:
+        """Some agent is still driving and every one that is, is stuck."""
+        active = ~self.arrived
+        return bool(np.any(active) and np.all(self.stuck[active]))
+
+    def snapshot(self) -> dict[str, Any]:
+        """The live figures a dashboard or a metrics line shows."""
+        return {
+            "tick": self.tick,
+            "sim_time": round(self.time, 6),
+            "arrived": int(self.arrived.sum()),
+            "agents": self.n,
+            "collisions": self.collisions,
+            "in_contact": len(self.contacts),
+            "stuck": int(self.stuck.sum()),
+            "min_clearance": _finite_or_none(self.min_clearance),
+        }
+
+    def summary(self) -> dict[str, Any]:
+        """The end-of-run metrics (the run-time fields of summary.json)."""
+        arrived = self.arrived
+        times = np.array([np.nan if t is None else t for t in self.arrival_times])
+        extra = times - self.d0 / self.max_speed
+        moved = arrived & (self.d0 > 0)
+        ratio = self.path_length[moved] / self.d0[moved]
+        ticks = np.maximum(self._change_ticks, 1)
+        counted = self._change_ticks > 0
+        return {
+            "arrived": int(arrived.sum()),
+            "arrival_rate": float(arrived.mean()) if self.n else 0.0,
+            "arrival_times": [None if t is None else round(t, 6) for t in self.arrival_times],
+            "collisions": int(self.collisions),
+            "min_clearance": _finite_or_none(self.min_clearance),
+            "stuck": int(self.stuck.sum()),
+            "mean_extra_time": _mean_or_none(extra[arrived]),
+            "max_extra_time": _max_or_none(extra[arrived]),
+            "path_length_ratio": _mean_or_none(ratio),
+            "steer_rate": _mean_or_none((self._steer_change / ticks)[counted]),
+            "jerk": _mean_or_none((self._accel_change / ticks)[counted]),
+        }
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def _mean_or_none(x: np.ndarray) -> float | None:
+    return float(np.mean(x)) if len(x) else None
+
+
+def _max_or_none(x: np.ndarray) -> float | None:
+    return float(np.max(x)) if len(x) else None

@@ -1,0 +1,107 @@
+"""Which neighbours an agent considers: the K nearest within sensing range.
+
+:func:`nearest_within` is the definition (one agent, brute force, as an agent process does
+it); :func:`neighbour_table` computes the same for N agents at once with a uniform grid of
+cells one sensing range wide, so only the 3 x 3 cells around an agent are searched.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def nearest_within(position: np.ndarray, others: np.ndarray, k: int, sensing_range: float) -> np.ndarray:
+    """Indices into ``others (M, 2)`` of the at most ``k`` points strictly closer than
+    ``sensing_range`` [m] to ``position (2,)``, nearest first."""
+    others = np.asarray(others, dtype=float).reshape(-1, 2)
+    rel = others - np.asarray(position, dtype=float)
+    dist_sq = np.einsum("mi,mi->m", rel, rel)
+    inside = np.flatnonzero(dist_sq < sensing_range**2)
+    order = np.argsort(dist_sq[inside], kind="stable")
+    return inside[order[:k]]
+
+
+def neighbour_table(positions: np.ndarray, k: int, sensing_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each of N agents at ``positions (N, 2)``, the indices ``(N, k)`` of its at most
+    ``k`` nearest other agents strictly within ``sensing_range``, nearest first, and a mask
+    ``(N, k)`` of the slots that hold one (unused slots hold index 0)."""
+    positions = np.asarray(positions, dtype=float)
+    n = len(positions)
+    idx = np.zeros((n, k), dtype=np.int64)
+    mask = np.zeros((n, k), dtype=bool)
+    if n < 2:
+        return idx, mask
+    cells = np.floor(positions / sensing_range).astype(np.int64)
+    cells -= cells.min(axis=0) - 1  # every cell and its neighbours have coordinates >= 0
+    width = int(cells[:, 1].max()) + 2
+    keys = cells[:, 0] * width + cells[:, 1]
+    order = np.argsort(keys, kind="stable")
+    uniq, starts, counts = np.unique(keys[order], return_index=True, return_counts=True)
+    offsets = np.array([dx * width + dy for dx in (-1, 0, 1) for dy in (-1, 0, 1)])
+    look = keys[:, None] + offsets  # (N, 9) keys of the 3 x 3 block
+    slot = np.minimum(np.searchsorted(uniq, look), len(uniq) - 1)
+    found = uniq[slot] == look
+    count = np.where(found, counts[slot], 0)
+    span = np.arange(int(count.max()))
+    member = span < count[..., None]  # (N, 9, M)
+    cand = order[np.minimum(starts[slot][..., None] + span, n - 1)]
+    cand = cand.reshape(n, -1)
+    member = member.reshape(n, -1)
+    rel = positions[cand] - positions[:, None, :]
+    dist_sq = np.einsum("nmi,nmi->nm", rel, rel)
+    valid = member & (cand != np.arange(n)[:, None]) & (dist_sq < sensing_range**2)
+    dist_sq = np.where(valid, dist_sq, np.inf)
+    m = dist_sq.shape[1]
+    if m > k:
+        part = np.argpartition(dist_sq, k - 1, axis=1)[:, :k]
+    else:
+        part = np.broadcast_to(np.arange(m), (n, m))
+    part_d = np.take_along_axis(dist_sq, part, axis=1)
+    ranked = np.take_along_axis(part, np.argsort(part_d, axis=1, kind="stable"), axis=1)
+    chosen = np.take_along_axis(cand, ranked, axis=1)
+    ok = np.isfinite(np.take_along_axis(dist_sq, ranked, axis=1))
+    width_k = chosen.shape[1]
+    idx[:, :width_k] = np.where(ok, chosen, 0)
+    mask[:, :width_k] = ok
+    return idx, mask
+
+
+def close_pairs(positions: np.ndarray, cutoff: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every pair ``i < j`` of ``positions (N, 2)`` strictly closer than ``cutoff`` [m]:
+    ``(i (P,), j (P,), distance (P,))``, found on a grid of cells ``cutoff`` wide."""
+    positions = np.asarray(positions, dtype=float)
+    n = len(positions)
+    empty = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))
+    if n < 2:
+        return empty
+    cells = np.floor(positions / cutoff).astype(np.int64)
+    cells -= cells.min(axis=0) - 1
+    width = int(cells[:, 1].max()) + 2
+    keys = cells[:, 0] * width + cells[:, 1]
+    order = np.argsort(keys, kind="stable")
+    uniq, starts, counts = np.unique(keys[order], return_index=True, return_counts=True)
+    firsts, seconds = [], []
+    # Half of the 3 x 3 block (self cell, and 4 of the 8 neighbours) visits each pair once.
+    for offset in (0, width - 1, width, width + 1, 1):
+        look = keys + offset
+        slot = np.minimum(np.searchsorted(uniq, look), len(uniq) - 1)
+        count = np.where(uniq[slot] == look, counts[slot], 0)
+        if count.max() == 0:
+            continue
+        span = np.arange(int(count.max()))
+        member = span < count[:, None]
+        cand = order[np.minimum(starts[slot][:, None] + span, n - 1)]
+        rows = np.broadcast_to(np.arange(n)[:, None], cand.shape)
+        keep = member & ((cand > rows) if offset == 0 else True)
+        firsts.append(rows[keep])
+        seconds.append(cand[keep])
+    if not firsts:
+        return empty
+    i = np.concatenate(firsts)
+    j = np.concatenate(seconds)
+    dist = np.linalg.norm(positions[i] - positions[j], axis=1)
+    close = dist < cutoff
+    i, j, dist = i[close], j[close], dist[close]
+    swap = i > j
+    i, j = np.where(swap, j, i), np.where(swap, i, j)
+    return i, j, dist

@@ -1,0 +1,154 @@
+"""The two-agent policy network (paper Sec. V-B): an 8-16-16-2 MLP, 450 parameters.
+
+Forward pass, for one observation ``o`` (8 numbers, :mod:`rlorca.observation`)::
+
+    g  = goal part o[0:2], shortened to at most ``goal_clip`` metres (far goals look alike)
+    x  = [g, o[2:8]] / obs_scale                 # elementwise, dimensionless
+    h1 = tanh(x W1 + b1)          (16)
+    h2 = tanh(h1 W2 + b2)         (16)
+    u  = tanh(h2 W3 + b3)         (2)  normalised action in [-1, 1]^2
+
+``u`` times :attr:`rlorca.bicycle.BicycleParams.action_scale` is the physical action
+(steering [rad], acceleration [m/s^2]). Weights live in a small ``.npz``; the torch twin used
+for training (:mod:`rlorca.training.torch_policy`) computes the same function.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from rlorca.observation import OBS_SIZE
+
+HIDDEN = (16, 16)
+ACTION_SIZE = 2
+DEFAULT_POLICY = "default.npz"  # in rlorca/policies/
+
+
+def layer_shapes(hidden: tuple[int, ...] = HIDDEN) -> list[tuple[int, ...]]:
+    """Shapes of W1, b1, W2, b2, ... for an MLP from OBS_SIZE through ``hidden`` to 2."""
+    sizes = (OBS_SIZE, *hidden, ACTION_SIZE)
+    shapes: list[tuple[int, ...]] = []
+    for n_in, n_out in zip(sizes[:-1], sizes[1:]):
+        shapes += [(n_in, n_out), (n_out,)]
+    return shapes
+
+
+def num_params(hidden: tuple[int, ...] = HIDDEN) -> int:
+    """450 for the paper's 8-16-16-2."""
+    return int(sum(np.prod(s) for s in layer_shapes(hidden)))
+
+
+@dataclass(frozen=True)
+class Policy:
+    """An MLP policy; ``layers`` alternate weight ``(n_in, n_out)`` and bias ``(n_out,)``."""
+
+    layers: tuple[np.ndarray, ...]
+    obs_scale: np.ndarray
+    """Dimensionless divisor per observation entry: [m, m, m/s, m/s, m, m, m/s, m/s]."""
+    goal_clip: float
+    """[m] goal vectors longer than this are shortened to it before scaling."""
+    metadata: dict = field(default_factory=dict, compare=False)
+    """Free-form provenance (training command, seed, validation results)."""
+
+    def __post_init__(self) -> None:
+        shapes = [tuple(w.shape) for w in self.layers]
+        hidden = tuple(s[1] for s in shapes[0:-2:2])
+        if shapes != layer_shapes(hidden):
+            raise ValueError(f"policy layers have shapes {shapes}, not those of an MLP {layer_shapes(hidden)}")
+        if np.shape(self.obs_scale) != (OBS_SIZE,) or np.any(np.asarray(self.obs_scale) <= 0):
+            raise ValueError(f"obs_scale must be {OBS_SIZE} positive numbers, got {self.obs_scale!r}")
+        if not self.goal_clip > 0:
+            raise ValueError(f"goal_clip must be positive, got {self.goal_clip!r}")
+        if not all(np.all(np.isfinite(w)) for w in self.layers):
+            raise ValueError("policy weights contain NaN or infinity")
+
+    @property
+    def hidden(self) -> tuple[int, ...]:
+        return tuple(int(w.shape[1]) for w in self.layers[0:-2:2])
+
+    def preprocess(self, obs: np.ndarray) -> np.ndarray:
+        """The network input for observations ``(..., 8)``: goal clipped, then scaled."""
+        obs = np.asarray(obs, dtype=float)
+        goal = obs[..., 0:2]
+        dist = np.sqrt(np.einsum("...i,...i->...", goal, goal))
+        shrink = np.minimum(1.0, self.goal_clip / np.maximum(dist, 1e-12))
+        x = np.concatenate([goal * shrink[..., None], obs[..., 2:]], axis=-1)
+        return x / self.obs_scale
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Normalised actions ``(..., 2)`` in [-1, 1] for observations ``(..., 8)``."""
+        h = self.preprocess(obs)
+        for w, b in zip(self.layers[0::2], self.layers[1::2]):
+            h = np.tanh(h @ w + b)
+        return h
+
+    def flat(self) -> np.ndarray:
+        """All parameters as one vector, layer by layer, row-major."""
+        return np.concatenate([w.ravel() for w in self.layers])
+
+    @classmethod
+    def from_flat(
+        cls,
+        theta: np.ndarray,
+        obs_scale: np.ndarray,
+        goal_clip: float,
+        hidden: tuple[int, ...] = HIDDEN,
+        metadata: dict | None = None,
+    ) -> "Policy":
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape != (num_params(hidden),):
+            raise ValueError(f"expected {num_params(hidden)} parameters, got shape {theta.shape}")
+        layers, at = [], 0
+        for shape in layer_shapes(hidden):
+            size = int(np.prod(shape))
+            layers.append(theta[at : at + size].reshape(shape).copy())
+            at += size
+        return cls(tuple(layers), np.asarray(obs_scale, dtype=float), float(goal_clip), metadata or {})
+
+    def save(self, path: str | Path) -> None:
+        """Write the weights, the input scaling and the metadata to ``path`` (.npz)."""
+        arrays = {f"layer{i}": w for i, w in enumerate(self.layers)}
+        np.savez(
+            path,
+            obs_scale=self.obs_scale,
+            goal_clip=np.float64(self.goal_clip),
+            metadata=np.array(json.dumps(self.metadata, sort_keys=True)),
+            **arrays,
+        )
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Policy":
+        """Read a policy written by :meth:`save`; a damaged or foreign file raises ValueError."""
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                n = sum(1 for k in data.files if k.startswith("layer"))
+                layers = tuple(np.asarray(data[f"layer{i}"], dtype=float) for i in range(n))
+                obs_scale = np.asarray(data["obs_scale"], dtype=float)
+                goal_clip = float(data["goal_clip"])
+                metadata = json.loads(str(data["metadata"])) if "metadata" in data.files else {}
+        except FileNotFoundError:
+            raise
+        except (KeyError, ValueError, OSError) as exc:
+            raise ValueError(f"{path} is not a policy file written by rlorca ({exc})") from exc
+        return cls(layers, obs_scale, goal_clip, metadata)
+
+
+def default_policy_path() -> Path:
+    """The policy shipped in the package (rlorca/policies/default.npz)."""
+    return Path(str(resources.files("rlorca") / "policies" / DEFAULT_POLICY))
+
+
+def load_policy(path: str | Path | None = None) -> Policy:
+    """The policy at ``path``, or the shipped one when ``path`` is None."""
+    if path is None:
+        path = default_policy_path()
+        if not path.exists():
+            raise FileNotFoundError(
+                f"no shipped policy at {path}; train one with `swarm train` and pass it with --policy"
+            )
+    return Policy.load(path)

@@ -1,0 +1,121 @@
+"""The in-process reference simulator: every agent in one process, no network.
+
+Each tick has RVO2's two phases: every agent decides from the same frozen snapshot (states,
+velocities, the K nearest neighbours within sensing range), then every agent moves
+(:func:`rlorca.bicycle.step`). :class:`rlorca.metrics.RunMetrics` watches the result.
+
+    sim = Simulator(make_scenario("swap", 4), policy=None, method="orca")
+    while not sim.finished:
+        record = sim.step()
+    print(sim.summary())
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from rlorca import bicycle
+from rlorca.bicycle import DT, BicycleParams
+from rlorca.decision import DecisionParams, Method, decide_batch
+from rlorca.metrics import Event, MetricParams, RunMetrics
+from rlorca.neighbours import neighbour_table
+from rlorca.policy import Policy
+from rlorca.scenarios import Scenario
+
+
+@dataclass
+class TickRecord:
+    """What happened in one tick: the snapshot decided on, the decisions and the result."""
+
+    tick: int  #: index of the tick that ended (1 for the first step)
+    time: float  #: [s] simulated time at its end
+    states: np.ndarray  #: (N, 4) after the step
+    velocities: np.ndarray  #: (N, 2) mean velocity over the step
+    actions: np.ndarray  #: (N, 2) applied [rad, m/s^2]
+    combined: np.ndarray  #: (N, 2) before the safety layer
+    status: np.ndarray  #: (N,) rlorca.safety.Status codes
+    events: list[Event] = field(default_factory=list)
+
+
+class Simulator:
+    """Runs one scenario with one method; ``step()`` until ``finished``."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        policy: Policy | None,
+        method: Method | str = Method.RL_ORCA,
+        bike: BicycleParams = BicycleParams(),
+        params: DecisionParams = DecisionParams(),
+        metric_params: MetricParams = MetricParams(),
+        dt: float = DT,
+    ) -> None:
+        self.method = Method.parse(method)
+        if self.method is not Method.ORCA and policy is None:
+            raise ValueError(f"method {self.method.value!r} needs a policy")
+        self.scenario = scenario
+        self.policy = policy
+        self.bike = bike
+        self.params = params
+        self.dt = dt
+        self.states = np.array(scenario.starts, dtype=float)
+        self.goals = np.array(scenario.goals, dtype=float)
+        self.velocities = bicycle.heading_velocity(self.states)
+        self.metrics = RunMetrics(
+            self.states, self.goals, bike.radius, bike.max_speed, dt, metric_params,
+            contact_cutoff=params.sensing_range,
+        )
+        self.tick = 0
+        self.max_ticks = int(round(scenario.max_time / dt))
+
+    @property
+    def time(self) -> float:
+        """[s] simulated time."""
+        return self.tick * self.dt
+
+    @property
+    def stop_reason(self) -> str | None:
+        """Why the run is over: "arrived", "deadlock", "max_time"; None while it goes on."""
+        if self.metrics.done:
+            return "arrived"
+        if self.metrics.deadlocked:
+            return "deadlock"
+        if self.tick >= self.max_ticks:
+            return "max_time"
+        return None
+
+    @property
+    def finished(self) -> bool:
+        return self.stop_reason is not None
+
+    def step(self) -> TickRecord:
+        """Decide for every agent from the current snapshot, then move them all."""
+        positions = self.states[:, :2]
+        idx, mask = neighbour_table(positions, self.params.max_neighbours, self.params.sensing_range)
+        decision = decide_batch(
+            self.states, self.velocities, self.goals,
+            positions[idx], self.velocities[idx], mask, self.metrics.arrived,
+            policy=self.policy, method=self.method, bike=self.bike, params=self.params, dt=self.dt,
+        )
+        self.states, self.velocities = bicycle.step(self.states, decision.actions, self.bike, self.dt)
+        self.tick += 1
+        events = self.metrics.observe(self.tick, self.states, decision.actions)
+        return TickRecord(
+            self.tick, self.time, self.states.copy(), self.velocities.copy(),
+            decision.actions, decision.combined, decision.status, events,
+        )
+
+    def summary(self) -> dict[str, Any]:
+        """Run-time metrics so far, with the final states (see :class:`RunMetrics`)."""
+        out = {
+            "ticks": self.tick,
+            "sim_time": round(self.time, 6),
+            "stop_reason": self.stop_reason,
+        }
+        out.update(self.metrics.summary())
+        out["final_states"] = self.states.round(6).tolist()
+        return out
