@@ -20,25 +20,32 @@ takes the preferred velocity straight at the goal, solves ORCA's own velocity LP
 An agent that has arrived brakes with straight wheels and stays where it stops; it still
 counts as a neighbour for the others.
 
-:func:`decide_batch` decides for N agents at once (the in-process simulator); :func:`decide`
-is one agent, as an agent process runs it, and is ``decide_batch`` with N = 1.
+:func:`decide_batch` decides for N agents at once with numpy (the in-process simulator);
+:func:`decide` is one agent, as an agent process runs it, in plain floats per neighbour.
 """
 
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from rlorca import bicycle
-from rlorca.bicycle import DT, BicycleParams
-from rlorca.combine import combination_weights, combine_actions, pseudo_distance
+from rlorca.bicycle import DT, BicycleParams, linearise_one
+from rlorca.combine import (
+    combination_weights,
+    combination_weights_one,
+    combine_actions,
+    pseudo_distance,
+    pseudo_distance_one,
+)
 from rlorca.linear_program import solve_velocity
 from rlorca.neighbours import nearest_within
 from rlorca.observation import absent_neighbour, observe
-from rlorca.orca import Lines, orca_lines
+from rlorca.orca import Lines, orca_line, orca_lines
 from rlorca.policy import Policy
 from rlorca.safety import FEASIBILITY_TOL, Status, filter_action
 from rlorca.tracking import track_velocity
@@ -251,29 +258,94 @@ def decide(
 ) -> Decision:
     """One agent's decision from its own ``state (4,)``, ``velocity (2,)``, ``goal (2,)`` and
     every neighbour it observed, ``nbr_positions, nbr_velocities (M, 2)`` in any order and
-    range: the K nearest within sensing range are selected here."""
-    state = np.asarray(state, dtype=float)
+    range: the K nearest within sensing range are selected here.
+
+    The same decision as :func:`decide_batch` for one agent, computed with plain floats per
+    neighbour (an agent process runs this every tick, and numpy's per-call cost on arrays of
+    ten entries would dominate); a test holds the two to the same answers.
+    """
+    method = Method.parse(method)
+    x, y, psi, speed = (float(c) for c in state)
+    vx, vy = float(velocity[0]), float(velocity[1])
+    gx, gy = float(goal[0]), float(goal[1])
     nbr_positions = np.asarray(nbr_positions, dtype=float).reshape(-1, 2)
     nbr_velocities = np.asarray(nbr_velocities, dtype=float).reshape(-1, 2)
-    chosen = nearest_within(state[:2], nbr_positions, params.max_neighbours, params.sensing_range)
-    k = max(len(chosen), 1)
-    pos = np.zeros((1, k, 2))
-    vel = np.zeros((1, k, 2))
-    mask = np.zeros((1, k), dtype=bool)
-    pos[0, : len(chosen)] = nbr_positions[chosen]
-    vel[0, : len(chosen)] = nbr_velocities[chosen]
-    mask[0, : len(chosen)] = True
-    batch = decide_batch(
-        state[None], np.asarray(velocity, dtype=float)[None], np.asarray(goal, dtype=float)[None],
-        pos, vel, mask, np.array([arrived]),
-        policy=policy, method=method, bike=bike, params=params, dt=dt,
-    )
-    used = mask[0]
-    return Decision(
-        batch.actions[0],
-        batch.combined[0],
-        Status(int(batch.status[0])),
-        float(batch.violation[0]),
-        Lines(batch.lines.points[0][used], batch.lines.directions[0][used]),
-        chosen,
-    )
+    chosen = nearest_within((x, y), nbr_positions, params.max_neighbours, params.sensing_range)
+    nbr_p = nbr_positions[chosen].tolist()
+    nbr_v = nbr_velocities[chosen].tolist()
+    scale_d, scale_a = bike.max_steer, bike.max_accel
+    speed_c = min(max(speed, 0.0), bike.max_speed)
+    a_lo = max(-bike.max_accel, -speed_c / dt)
+    a_hi = min(bike.max_accel, (bike.max_speed - speed_c) / dt)
+    lo = (-1.0, a_lo / scale_a)
+    hi = (1.0, a_hi / scale_a)
+    if arrived:
+        action = np.array([0.0, a_lo])
+        empty = np.zeros((0, 2))
+        return Decision(action, action.copy(), Status.ARRIVED, 0.0, Lines(empty, empty), chosen)
+
+    radius = bike.radius + params.safety_margin
+    lines = [] if method is Method.RL else [
+        orca_line(x, y, vx, vy, radius, qx, qy, qvx, qvy, radius, params.time_horizon, dt)
+        for (qx, qy), (qvx, qvy) in zip(nbr_p, nbr_v)
+    ]
+    table = np.array(lines).reshape(-1, 4)
+    line_arrays = Lines(table[:, :2], table[:, 2:])
+
+    if method is Method.ORCA:
+        dx, dy = gx - x, gy - y
+        dist = math.hypot(dx, dy)
+        pref_speed = min(bike.max_speed, params.goal_gain * dist)
+        k = pref_speed / max(dist, 1e-12)
+        preferred = np.array([dx * k, dy * k])
+        status, violation, chosen_v = Status.FREE, 0.0, preferred
+        if lines and np.any(line_arrays.slack(preferred) < -FEASIBILITY_TOL):
+            chosen_v, feasible = solve_velocity(line_arrays, preferred, bike.max_speed)
+            status = Status.SOLVED if feasible else Status.RELAXED
+            violation = max(0.0, float(-np.min(line_arrays.slack(chosen_v))))
+        st = np.asarray(state, dtype=float)
+        combined = track_velocity(st, preferred, bike, dt)
+        action = track_velocity(st, chosen_v, bike, dt)
+        return Decision(action, combined, status, violation, line_arrays, chosen)
+
+    # Policy action per neighbour, in the agent's frame (rlorca.observation's table).
+    c, s = math.cos(psi), math.sin(psi)
+    if not nbr_p:  # the absent neighbour of rlorca.observation: at rest, straight behind
+        reach = params.sensing_range
+        nbr_p, nbr_v = [[x - reach * c, y - reach * s]], [[0.0, 0.0]]
+    gdx, gdy = gx - x, gy - y
+    own = [c * gdx + s * gdy, -s * gdx + c * gdy, c * vx + s * vy, -s * vx + c * vy]
+    rows, dists = [], []
+    for (qx, qy), (qvx, qvy) in zip(nbr_p, nbr_v):
+        rx, ry = qx - x, qy - y
+        rows.append(own + [c * rx + s * ry, -s * rx + c * ry, c * qvx + s * qvy, -s * qvx + c * qvy])
+        dists.append(pseudo_distance_one(-rx, -ry, qvx, qvy, params.beta))
+    per_nbr = policy(np.array(rows)).tolist()
+    weights = combination_weights_one(dists, params.alpha)
+    u_d = sum(w * a[0] for w, a in zip(weights, per_nbr))
+    u_a = sum(w * a[1] for w, a in zip(weights, per_nbr))
+    combined = np.array([u_d * scale_d, u_a * scale_a])
+    u_d = min(max(u_d, lo[0]), hi[0])
+    u_a = min(max(u_a, lo[1]), hi[1])
+    if method is Method.RL:
+        action = np.array([u_d * scale_d, u_a * scale_a])
+        return Decision(action, combined, Status.UNFILTERED, 0.0, line_arrays, chosen)
+
+    # Half-planes n.(A u + b) >= n.p in the normalised action u (paper eq. (cons)).
+    (a11, a12, a21, a22), (b1, b2) = linearise_one(psi, speed, u_d * scale_d, u_a * scale_a, bike, dt)
+    a11, a21, a12, a22 = a11 * scale_d, a21 * scale_d, a12 * scale_a, a22 * scale_a
+    G, h, unsafe = [], [], False
+    for px_, py_, dx_, dy_ in lines:
+        nx, ny = -dy_, dx_
+        g1, g2 = nx * a11 + ny * a21, nx * a12 + ny * a22
+        hh = nx * (px_ - b1) + ny * (py_ - b2)
+        G.append((g1, g2))
+        h.append(hh)
+        if g1 * u_d + g2 * u_a - hh < -FEASIBILITY_TOL:
+            unsafe = True
+    if not unsafe:
+        action = np.array([u_d * scale_d, u_a * scale_a])
+        return Decision(action, combined, Status.FREE, 0.0, line_arrays, chosen)
+    result = filter_action(np.array([u_d, u_a]), np.array(G), np.array(h), np.array(lo), np.array(hi))
+    action = result.action * bike.action_scale
+    return Decision(action, combined, result.status, result.violation, line_arrays, chosen)

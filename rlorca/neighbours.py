@@ -12,13 +12,17 @@ import numpy as np
 
 def nearest_within(position: np.ndarray, others: np.ndarray, k: int, sensing_range: float) -> np.ndarray:
     """Indices into ``others (M, 2)`` of the at most ``k`` points strictly closer than
-    ``sensing_range`` [m] to ``position (2,)``, nearest first."""
-    others = np.asarray(others, dtype=float).reshape(-1, 2)
-    rel = others - np.asarray(position, dtype=float)
-    dist_sq = np.einsum("mi,mi->m", rel, rel)
-    inside = np.flatnonzero(dist_sq < sensing_range**2)
-    order = np.argsort(dist_sq[inside], kind="stable")
-    return inside[order[:k]]
+    ``sensing_range`` [m] to ``position (2,)``, nearest first (ties: lower index first)."""
+    x, y = float(position[0]), float(position[1])
+    limit = sensing_range * sensing_range
+    found = []
+    # Plain floats: an agent observes tens of neighbours, where numpy calls cost more.
+    for i, (ox, oy) in enumerate(np.asarray(others, dtype=float).reshape(-1, 2).tolist()):
+        d = (ox - x) ** 2 + (oy - y) ** 2
+        if d < limit:
+            found.append((d, i))
+    found.sort()
+    return np.array([i for _, i in found[:k]], dtype=np.int64)
 
 
 def neighbour_table(positions: np.ndarray, k: int, sensing_range: float) -> tuple[np.ndarray, np.ndarray]:

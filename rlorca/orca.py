@@ -12,6 +12,7 @@ mirror-image half-planes.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -63,54 +64,91 @@ def orca_lines(
     out of the truncated velocity obstacle through the cut-off circle or through the nearer
     leg, or, for overlapping discs, out of the circle of radius ``(r_i + r_j) / dt``.
     """
+    # Written component-wise (x and y arrays) rather than with stacked 2-vectors: for the
+    # tens of neighbours an agent has, numpy's per-call cost dominates, and this halves it.
     position = np.asarray(position, dtype=float)
     velocity = np.asarray(velocity, dtype=float)
-    rel_pos = np.asarray(nbr_positions, dtype=float) - position[..., None, :]
-    rel_vel = velocity[..., None, :] - np.asarray(nbr_velocities, dtype=float)
-    combined = np.broadcast_to(
-        np.asarray(radius, dtype=float)[..., None] + np.asarray(nbr_radii, dtype=float),
-        rel_pos.shape[:-1],
-    )
-    combined_sq = combined**2
-    dist_sq = np.einsum("...i,...i->...", rel_pos, rel_pos)
-    colliding = dist_sq <= combined_sq
-
-    # Cut-off centre at rel_pos / tau; tau is the horizon, or dt when already overlapping.
-    inv_tau = np.where(colliding, 1.0 / dt, 1.0 / time_horizon)
-    w = rel_vel - inv_tau[..., None] * rel_pos  # from cut-off centre to relative velocity
-    w_len_sq = np.einsum("...i,...i->...", w, w)
-    dot1 = np.einsum("...i,...i->...", w, rel_pos)
-    on_circle = colliding | ((dot1 < 0.0) & (dot1**2 > combined_sq * w_len_sq))
-
-    # Projection on the cut-off circle.
-    w_len = np.sqrt(w_len_sq)
-    # w = 0 only when the relative velocity sits on the cut-off centre; any unit vector
-    # then gives a valid half-plane, and RVO2's division by zero would give NaN.
-    safe_len = np.where(w_len > 0.0, w_len, 1.0)
-    unit_w = np.where((w_len > 0.0)[..., None], w / safe_len[..., None], _fallback_unit(rel_pos))
-    circle_dir = np.stack([unit_w[..., 1], -unit_w[..., 0]], axis=-1)
-    circle_u = ((combined * inv_tau - w_len))[..., None] * unit_w
-
-    # Projection on the nearer leg of the cone.
-    leg = np.sqrt(np.maximum(dist_sq - combined_sq, 0.0))
-    safe_dist_sq = np.where(colliding, 1.0, dist_sq)
-    px, py = rel_pos[..., 0], rel_pos[..., 1]
-    left_leg = np.stack([px * leg - py * combined, px * combined + py * leg], axis=-1)
-    right_leg = -np.stack([px * leg + py * combined, -px * combined + py * leg], axis=-1)
-    on_left = _det(rel_pos, w) > 0.0
-    leg_dir = np.where(on_left[..., None], left_leg, right_leg) / safe_dist_sq[..., None]
-    dot2 = np.einsum("...i,...i->...", rel_vel, leg_dir)
-    leg_u = dot2[..., None] * leg_dir - rel_vel
-
-    directions = np.where(on_circle[..., None], circle_dir, leg_dir)
-    u = np.where(on_circle[..., None], circle_u, leg_u)
-    points = velocity[..., None, :] + 0.5 * u
+    nbr_positions = np.asarray(nbr_positions, dtype=float)
+    nbr_velocities = np.asarray(nbr_velocities, dtype=float)
+    px = nbr_positions[..., 0] - position[..., 0, None]
+    py = nbr_positions[..., 1] - position[..., 1, None]
+    vx = velocity[..., 0, None]
+    vy = velocity[..., 1, None]
+    rvx = vx - nbr_velocities[..., 0]
+    rvy = vy - nbr_velocities[..., 1]
+    comb = np.asarray(radius, dtype=float)[..., None] + nbr_radii
+    comb_sq = comb * comb
+    dist_sq = px * px + py * py
+    colliding = dist_sq <= comb_sq
+    inv_h = 1.0 / time_horizon
+    inv_tau = inv_h + colliding * (1.0 / dt - inv_h)
+    wx = rvx - inv_tau * px
+    wy = rvy - inv_tau * py
+    w_sq = wx * wx + wy * wy
+    dot1 = wx * px + wy * py
+    on_circle = colliding | ((dot1 < 0.0) & (dot1 * dot1 > comb_sq * w_sq))
+    w_len = np.sqrt(w_sq)
+    degenerate = w_len == 0.0
+    ux = wx / (w_len + degenerate)
+    uy = wy / (w_len + degenerate)
+    if degenerate.any():
+        norm = np.sqrt(dist_sq)
+        far = norm > 0
+        ux = np.where(degenerate, np.where(far, -px / (norm + ~far), 1.0), ux)
+        uy = np.where(degenerate, np.where(far, -py / (norm + ~far), 0.0), uy)
+    grow = comb * inv_tau - w_len
+    leg = np.sqrt(np.maximum(dist_sq - comb_sq, 0.0))
+    inv_d = 1.0 / (dist_sq + colliding)
+    side = (px * wy - py * wx > 0.0) * 2.0 - 1.0  # +1 left leg, -1 right leg
+    lx = (side * leg * px - comb * py) * inv_d
+    ly = (comb * px + side * leg * py) * inv_d
+    dot2 = rvx * lx + rvy * ly
+    dir_x = np.where(on_circle, uy, lx)
+    dir_y = np.where(on_circle, -ux, ly)
+    u_x = np.where(on_circle, grow * ux, dot2 * lx - rvx)
+    u_y = np.where(on_circle, grow * uy, dot2 * ly - rvy)
+    shape = dir_x.shape + (2,)
+    points = np.empty(shape)
+    directions = np.empty(shape)
+    points[..., 0] = vx + 0.5 * u_x
+    points[..., 1] = vy + 0.5 * u_y
+    directions[..., 0] = dir_x
+    directions[..., 1] = dir_y
     return Lines(points, directions)
 
 
-def _fallback_unit(rel_pos: np.ndarray) -> np.ndarray:
-    """A unit vector pointing away from the neighbour (or +x when the centres coincide)."""
-    norm = np.sqrt(np.einsum("...i,...i->...", rel_pos, rel_pos))
-    safe = np.where(norm > 0.0, norm, 1.0)
-    away = -rel_pos / safe[..., None]
-    return np.where((norm > 0.0)[..., None], away, np.array([1.0, 0.0]))
+def orca_line(
+    px: float, py: float, vx: float, vy: float, radius: float,
+    qx: float, qy: float, qvx: float, qvy: float, q_radius: float,
+    time_horizon: float, dt: float,
+) -> tuple[float, float, float, float]:
+    """One half-plane, in plain floats: agent at ``(px, py)`` moving ``(vx, vy)`` against a
+    neighbour at ``(qx, qy)`` moving ``(qvx, qvy)``. Returns ``(point_x, point_y, dir_x,
+    dir_y)``; the same function as :func:`orca_lines`, for one agent's decision, where a few
+    float operations per neighbour cost far less than numpy calls on tiny arrays."""
+    rx, ry = qx - px, qy - py
+    rvx, rvy = vx - qvx, vy - qvy
+    comb = radius + q_radius
+    comb_sq = comb * comb
+    dist_sq = rx * rx + ry * ry
+    colliding = dist_sq <= comb_sq
+    inv_tau = 1.0 / dt if colliding else 1.0 / time_horizon
+    wx, wy = rvx - inv_tau * rx, rvy - inv_tau * ry
+    w_sq = wx * wx + wy * wy
+    dot1 = wx * rx + wy * ry
+    if colliding or (dot1 < 0.0 and dot1 * dot1 > comb_sq * w_sq):
+        w_len = math.sqrt(w_sq)
+        if w_len > 0.0:
+            ux, uy = wx / w_len, wy / w_len
+        else:
+            norm = math.sqrt(dist_sq)
+            ux, uy = (-rx / norm, -ry / norm) if norm > 0.0 else (1.0, 0.0)
+        grow = comb * inv_tau - w_len
+        return vx + 0.5 * grow * ux, vy + 0.5 * grow * uy, uy, -ux
+    leg = math.sqrt(dist_sq - comb_sq)
+    if rx * wy - ry * wx > 0.0:  # left leg
+        dx, dy = (rx * leg - ry * comb) / dist_sq, (rx * comb + ry * leg) / dist_sq
+    else:  # right leg
+        dx, dy = -(rx * leg + ry * comb) / dist_sq, -(-rx * comb + ry * leg) / dist_sq
+    dot2 = rvx * dx + rvy * dy
+    return vx + 0.5 * (dot2 * dx - rvx), vy + 0.5 * (dot2 * dy - rvy), dx, dy

@@ -66,6 +66,9 @@ class Policy:
             raise ValueError(f"goal_clip must be positive, got {self.goal_clip!r}")
         if not all(np.all(np.isfinite(w)) for w in self.layers):
             raise ValueError("policy weights contain NaN or infinity")
+        # Derived, cached for the hot path (the dataclass is frozen, hence object.__setattr__).
+        object.__setattr__(self, "_inv_scale", 1.0 / np.asarray(self.obs_scale, dtype=float))
+        object.__setattr__(self, "_pairs", tuple(zip(self.layers[0::2], self.layers[1::2])))
 
     @property
     def hidden(self) -> tuple[int, ...]:
@@ -74,16 +77,17 @@ class Policy:
     def preprocess(self, obs: np.ndarray) -> np.ndarray:
         """The network input for observations ``(..., 8)``: goal clipped, then scaled."""
         obs = np.asarray(obs, dtype=float)
-        goal = obs[..., 0:2]
-        dist = np.sqrt(np.einsum("...i,...i->...", goal, goal))
-        shrink = np.minimum(1.0, self.goal_clip / np.maximum(dist, 1e-12))
-        x = np.concatenate([goal * shrink[..., None], obs[..., 2:]], axis=-1)
-        return x / self.obs_scale
+        gx, gy = obs[..., 0], obs[..., 1]
+        dist = np.sqrt(gx * gx + gy * gy)
+        shrink = self.goal_clip / np.maximum(dist, self.goal_clip)  # 1 inside the clip radius
+        x = obs * self._inv_scale
+        x[..., 0:2] *= shrink[..., None]
+        return x
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Normalised actions ``(..., 2)`` in [-1, 1] for observations ``(..., 8)``."""
         h = self.preprocess(obs)
-        for w, b in zip(self.layers[0::2], self.layers[1::2]):
+        for w, b in self._pairs:
             h = np.tanh(h @ w + b)
         return h
 

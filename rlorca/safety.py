@@ -25,6 +25,7 @@ never returns NaN.
 from __future__ import annotations
 
 import enum
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -51,62 +52,85 @@ class SafetyResult(NamedTuple):
     violation: float  #: [m/s] largest violation max(h - G u, 0) of the chosen action
 
 
-def max_violation(G: np.ndarray, h: np.ndarray, u: np.ndarray) -> float:
-    """[m/s] largest amount by which ``u`` misses a row of ``G u >= h`` (0 when it meets all)."""
-    if len(h) == 0:
-        return 0.0
-    return float(max(0.0, np.max(h - G @ u)))
+def max_violation(G, h, u) -> float:
+    """[m/s] largest amount by which ``u (2,)`` misses a row of ``G (K, 2) u >= h (K,)``
+    (0 when it meets all)."""
+    u0, u1 = float(u[0]), float(u[1])
+    worst = 0.0
+    for (g0, g1), hh in zip(np.asarray(G, dtype=float).tolist(), np.asarray(h, dtype=float).tolist()):
+        worst = max(worst, hh - g0 * u0 - g1 * u1)
+    return worst
+
+
+_HARD_P = np.asfortranarray(2.0 * np.eye(2))
+_SOFT_P = np.asfortranarray(np.diag([2.0 * SOFT_TIE_WEIGHT, 2.0 * SOFT_TIE_WEIGHT, 0.0]))
 
 
 def _solve(P, c, G, h_l, x_l, x_u):
-    """One piqp solve; returns x or None. ``setup`` must succeed before ``solve`` (piqp
-    crashes the process otherwise), so a failing setup returns None here."""
+    """One piqp solve (``h_u`` = +inf); returns x as a list, or None. ``setup`` must succeed
+    before ``solve`` (piqp crashes the process otherwise), so a failing setup returns None."""
     solver = piqp.DenseSolver()
-    solver.settings.verbose = False
-    h_u = np.full(len(h_l), np.inf)
     try:
-        solver.setup(np.asfortranarray(P), c, None, None, np.asfortranarray(G), h_l, h_u, x_l, x_u)
+        solver.setup(P, c, None, None, G, h_l, None, x_l, x_u)
     except Exception:  # noqa: BLE001 - any setup failure means: do not call solve()
         return None
-    status = solver.solve()
-    if status != piqp.PIQP_SOLVED:
+    if solver.solve() != piqp.PIQP_SOLVED:
         return None
-    x = np.array(solver.result.x, dtype=float)
-    return x if np.all(np.isfinite(x)) else None
+    x = solver.result.x.tolist()
+    return x if all(math.isfinite(v) for v in x) else None
 
 
-def filter_action(
-    target: np.ndarray, G: np.ndarray, h: np.ndarray, lo: np.ndarray, hi: np.ndarray
-) -> SafetyResult:
+def _clamp(v: float, low: float, high: float) -> float:
+    return min(max(v, low), high)
+
+
+def filter_action(target, G, h, lo, hi) -> SafetyResult:
     """The action nearest ``target (2,)`` satisfying ``G (K, 2) u >= h (K,)`` and the box
-    ``lo <= u <= hi``; see the module docstring for what happens when none does."""
-    target = np.asarray(target, dtype=float)
-    lo = np.asarray(lo, dtype=float)
-    hi = np.asarray(hi, dtype=float)
-    G = np.asarray(G, dtype=float).reshape(-1, 2)
-    h = np.asarray(h, dtype=float).reshape(-1)
-    start = np.clip(np.nan_to_num(target), lo, hi)
-    rows = np.all(np.isfinite(G), axis=1) & np.isfinite(h)
-    G, h = G[rows], h[rows]
-    if len(h) == 0 or np.all(G @ start >= h - FEASIBILITY_TOL):
+    ``lo <= u <= hi``; see the module docstring for what happens when none does.
+
+    Written in plain floats around the solver calls: with two unknowns and tens of rows,
+    numpy's per-call cost would exceed the solve itself.
+    """
+    lo0, lo1 = float(lo[0]), float(lo[1])
+    hi0, hi1 = float(hi[0]), float(hi[1])
+    t0, t1 = (float(v) for v in target)
+    s0 = _clamp(t0 if t0 == t0 else 0.0, lo0, hi0)  # NaN -> 0, then into the box
+    s1 = _clamp(t1 if t1 == t1 else 0.0, lo1, hi1)
+    rows, rhs = [], []
+    for (g0, g1), hh in zip(np.asarray(G, dtype=float).reshape(-1, 2).tolist(),
+                            np.asarray(h, dtype=float).reshape(-1).tolist()):
+        if math.isfinite(g0) and math.isfinite(g1) and math.isfinite(hh):
+            rows.append((g0, g1))
+            rhs.append(hh)
+    miss = max((hh - g0 * s0 - g1 * s1 for (g0, g1), hh in zip(rows, rhs)), default=0.0)
+    start = np.array([s0, s1])
+    if miss <= FEASIBILITY_TOL:
         return SafetyResult(start, Status.FREE, 0.0)
 
-    # Hard QP: min |u|^2 - 2 u.target  <=>  1/2 u^T (2I) u + (-2 target)^T u.
-    x = _solve(2.0 * np.eye(2), -2.0 * start, G, h, lo, hi)
-    if x is not None and max_violation(G, h, x) <= 1e-6:
-        return SafetyResult(np.clip(x, lo, hi), Status.SOLVED, max_violation(G, h, x))
+    G_arr = np.array(rows, order="F")
+    h_arr = np.array(rhs)
+    box_lo = np.array([lo0, lo1])
+    box_hi = np.array([hi0, hi1])
+
+    # Hard QP: min |u - start|^2  <=>  1/2 u^T (2I) u + (-2 start)^T u.
+    x = _solve(_HARD_P, -2.0 * start, G_arr, h_arr, box_lo, box_hi)
+    if x is not None:
+        u = np.array([_clamp(x[0], lo0, hi0), _clamp(x[1], lo1, hi1)])
+        violation = max_violation(rows, rhs, u)
+        if violation <= 1e-6:
+            return SafetyResult(u, Status.SOLVED, violation)
 
     # Soft QP over (u, t): min eps |u - start|^2 + t,  G u + t >= h,  t >= 0.
-    P = np.diag([2.0 * SOFT_TIE_WEIGHT, 2.0 * SOFT_TIE_WEIGHT, 0.0])
-    c = np.array([-2.0 * SOFT_TIE_WEIGHT * start[0], -2.0 * SOFT_TIE_WEIGHT * start[1], 1.0])
-    G_soft = np.hstack([G, np.ones((len(h), 1))])
-    t_max = float(np.max(h - G @ start)) + 1.0
-    x = _solve(P, c, G_soft, h, np.r_[lo, 0.0], np.r_[hi, max(t_max, 1.0)])
+    eps2 = 2.0 * SOFT_TIE_WEIGHT
+    G_soft = np.array([(g0, g1, 1.0) for g0, g1 in rows], order="F")
+    x = _solve(
+        _SOFT_P, np.array([-eps2 * s0, -eps2 * s1, 1.0]), G_soft, h_arr,
+        np.array([lo0, lo1, 0.0]), np.array([hi0, hi1, miss + 1.0]),
+    )
     if x is not None:
-        u = np.clip(x[:2], lo, hi)
-        return SafetyResult(u, Status.RELAXED, max_violation(G, h, u))
+        u = np.array([_clamp(x[0], lo0, hi0), _clamp(x[1], lo1, hi1)])
+        return SafetyResult(u, Status.RELAXED, max_violation(rows, rhs, u))
 
-    brake = np.clip(np.array([0.0, -1.0]), lo, hi)
-    candidates = [start, brake]
-    u = min(candidates, key=lambda cand: max_violation(G, h, cand))
-    return SafetyResult(u, Status.FALLBACK, max_violation(G, h, u))
+    brake = np.array([_clamp(0.0, lo0, hi0), _clamp(-1.0, lo1, hi1)])
+    u = min((start, brake), key=lambda cand: max_violation(rows, rhs, cand))
+    return SafetyResult(u, Status.FALLBACK, max_violation(rows, rhs, u))
