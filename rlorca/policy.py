@@ -133,7 +133,7 @@ class Policy:
                 metadata = json.loads(str(data["metadata"])) if "metadata" in data.files else {}
         except FileNotFoundError:
             raise
-        except (KeyError, ValueError, OSError) as exc:
+        except (KeyError, ValueError, TypeError, OSError) as exc:  # TypeError: a bare .npy
             raise ValueError(f"{path} is not a policy file written by rlorca ({exc})") from exc
         return cls(layers, obs_scale, goal_clip, metadata)
 
