@@ -1,0 +1,107 @@
+"""``swarm eval``: a scenario in one process, no network; the reference implementation.
+
+Writes the run directory (summary.json, trajectory.mcap). On a terminal it shows a small
+live view; with ``--headless`` it prints one JSON object per line on stdout instead: a
+``"type": "metrics"`` line per simulated second and a final ``"type": "summary"`` line
+holding summary.json. Ctrl-C (or SIGTERM) ends the run at the next tick; what exists is
+written, ``stop_reason`` is ``"interrupted"`` and the exit status 130 (143).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from datetime import datetime, timezone
+from typing import Any
+
+from swarm.errors import RunError, UsageError
+from swarm.options import add_run_options
+
+CLOCK_HELP = ("accepted for symmetry with `swarm launch` and ignored: eval always steps "
+              "in lockstep, and summary.json records clock: lockstep")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "eval", help="run a scenario in one process, no network (the reference)",
+        description="Run a scenario in one process, no network, to its end, and write "
+                    "the run directory (summary.json, trajectory.mcap).",
+    )
+    add_run_options(parser, clock_help=CLOCK_HELP)
+
+
+class HeadlessLines:
+    """Prints a JSON metrics line on ``stream`` each time a whole simulated second passes."""
+
+    def __init__(self, stream: Any, every: float = 1.0) -> None:
+        self.stream = stream
+        self.every = every  # [s] simulated
+        self._next = every
+
+    def __call__(self, snapshot: dict[str, Any]) -> None:
+        if snapshot["stop_reason"] is not None or snapshot["sim_time"] < self._next - 1e-9:
+            return
+        while self._next <= snapshot["sim_time"] + 1e-9:
+            self._next += self.every
+        print(json.dumps({"type": "metrics", **snapshot}), file=self.stream, flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from swarm.evaluation import EvalSetup
+    from swarm.options import build_scenario, resolve_policy
+    from swarm.rundir import RunDirectoryTaken, create_run_dir, make_run_id
+    from swarm.signals import StopRequest
+    from swarm.status_view import result_line
+
+    scenario = build_scenario(args)
+    policy = resolve_policy(args.method, args.policy)
+    if args.clock == "realtime":
+        print("swarm eval: note: --clock is ignored; eval always steps in lockstep",
+              file=sys.stderr)
+    if args.method == "orca" and args.policy is not None:
+        print("swarm eval: note: --policy is ignored by --method orca", file=sys.stderr)
+    now = datetime.now(timezone.utc)
+    try:
+        run_id, run_dir = create_run_dir(make_run_id(scenario.name, args.method, scenario.seed, now),
+                                         args.out)
+    except RunDirectoryTaken as exc:
+        raise UsageError(f"{exc}: it may hold another run; pass a new or empty --out DIR") from None
+    except OSError as exc:
+        raise RunError(f"cannot create the run directory: {exc}") from None
+    setup = EvalSetup(run_id, run_dir, scenario, args.method, policy,
+                      now.isoformat(timespec="seconds"))
+
+    console = Console()
+    try:
+        with StopRequest() as stop:
+            summary = _run(args, setup, console, stop)
+    except OSError as exc:
+        if isinstance(exc, BrokenPipeError):
+            raise
+        raise RunError(f"the run failed writing {run_dir}: {exc}") from None
+    if not args.headless:
+        console.print(result_line(summary), highlight=False, soft_wrap=True)
+        console.print(f"run directory: {run_dir}", highlight=False, soft_wrap=True)
+    if stop.requested:
+        print(f"swarm eval: interrupted; wrote what exists to {run_dir}", file=sys.stderr)
+    return stop.exit_status
+
+
+def _run(args: argparse.Namespace, setup: Any, console: Any, stop: Any) -> dict[str, Any]:
+    """Run with the output ``args`` ask for: JSON lines, the live view, or nothing."""
+    from swarm.evaluation import run_eval
+    from swarm.status_view import LiveStatus
+
+    if args.headless:
+        summary = run_eval(setup, on_tick=HeadlessLines(sys.stdout), stop=stop)
+        print(json.dumps({"type": "summary", **summary}), flush=True)
+    elif console.is_terminal:
+        with LiveStatus(console) as view:
+            summary = run_eval(setup, stop=stop, on_tick=lambda snap: view.update(
+                snap, force=snap["stop_reason"] is not None))
+    else:
+        summary = run_eval(setup, stop=stop)
+    return summary

@@ -1,0 +1,138 @@
+"""One scenario in one process (``swarm eval``): simulate to the end, log, summarise.
+
+:func:`run_eval` drives :class:`rlorca.simulator.Simulator` tick by tick, writes each tick
+to ``trajectory.mcap``, hands a snapshot of the live metrics to ``on_tick`` and, when the
+run ends (arrived, deadlock, max_time, or a stop request from Ctrl-C / SIGTERM, recorded as
+``"interrupted"``), writes ``summary.json``. Eval has no network, so every agent answers
+every tick: its clock is ``lockstep`` and it has no invalid messages or deadline misses.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from swarm import __version__
+from swarm.options import PolicyChoice
+from swarm.rundir import build_summary, write_summary
+from swarm.runlog import LOG_FILE, FlushPolicy, RunLogWriter
+from swarm.signals import StopRequest
+
+EVAL_CLOCK = "lockstep"
+
+
+@dataclass(frozen=True)
+class EvalSetup:
+    """What one eval run is: the scenario, the method and where it is recorded."""
+
+    run_id: str
+    run_dir: Path
+    scenario: Any  #: rlorca.scenarios.Scenario
+    method: str  #: "rl-orca", "rl" or "orca"
+    policy: PolicyChoice
+    started_at: str  #: ISO 8601, UTC, to the second
+
+
+def describe_setup(setup: EvalSetup, sim: Any) -> dict[str, Any]:
+    """The run's parameters as summary.json records them (everything but the results)."""
+    import numpy as np
+    import rlorca
+
+    return {
+        "run_id": setup.run_id,
+        "scenario": setup.scenario.name,
+        "method": setup.method,
+        "agents": setup.scenario.agents,
+        "seed": setup.scenario.seed,
+        "clock": EVAL_CLOCK,
+        "started_at": setup.started_at,
+        "spacing": setup.scenario.spacing,
+        "max_time": setup.scenario.max_time,
+        "dt": sim.dt,
+        "radius": sim.bike.radius,
+        **setup.policy.describe(),
+        "params": {
+            "bicycle": asdict(sim.bike),
+            "decision": asdict(sim.params),
+            "metrics": asdict(sim.metrics.params),
+        },
+        "versions": {
+            "swarm": __version__, "rlorca": rlorca.__version__, "numpy": np.__version__,
+            "python": platform.python_version(),
+        },
+    }
+
+
+def scenario_message(described: dict[str, Any], sim: Any) -> dict[str, Any]:
+    """The ``/scenario`` message of the log."""
+    keys = ("run_id", "scenario", "method", "agents", "seed", "dt", "radius", "max_time")
+    message = {key: described[key] for key in keys}
+    message["starts"] = sim.scenario.starts.tolist()
+    message["goals"] = sim.scenario.goals.tolist()
+    message["params"] = {key: value for key, value in described.items() if key not in keys}
+    return message
+
+
+def live_snapshot(described: dict[str, Any], sim: Any, wall_time: float,
+                  stop_reason: str | None) -> dict[str, Any]:
+    """The plain dict the live view and the headless lines show."""
+    snap = {"run_id": described["run_id"], "scenario": described["scenario"],
+            "method": described["method"], "max_time": described["max_time"]}
+    snap.update(sim.metrics.snapshot())
+    snap["sim_time"] = round(sim.time, 6)
+    snap["wall_time"] = round(wall_time, 3)
+    snap["stop_reason"] = stop_reason
+    return snap
+
+
+def run_eval(
+    setup: EvalSetup,
+    *,
+    on_tick: Callable[[dict[str, Any]], None] = lambda snapshot: None,
+    stop: StopRequest | None = None,
+    clock: Callable[[], float] = time.monotonic,
+    flush: FlushPolicy = FlushPolicy(),
+) -> dict[str, Any]:
+    """Run ``setup`` to its end and return the summary written to summary.json.
+
+    ``on_tick`` gets :func:`live_snapshot` after every tick and once more at the end;
+    ``stop`` (checked between ticks) ends the run early as ``"interrupted"``; ``clock`` [s]
+    measures wall time.
+    """
+    from rlorca.simulator import Simulator
+
+    start = clock()
+    sim = Simulator(setup.scenario, policy=setup.policy.policy, method=setup.method)
+    described = describe_setup(setup, sim)
+    stop_reason: str | None = None
+    log = RunLogWriter(setup.run_dir / LOG_FILE, scenario_message(described, sim), flush)
+    try:
+        while not sim.finished:
+            if stop is not None and stop.requested:
+                stop_reason = "interrupted"
+                break
+            record = sim.step()
+            log.write_tick(record.tick, record.time, record.states, record.velocities,
+                           record.actions, record.combined, record.status, record.events)
+            on_tick(live_snapshot(described, sim, clock() - start, None))
+    except KeyboardInterrupt:
+        stop_reason = "interrupted"
+        raise
+    except BaseException:
+        stop_reason = "error"
+        raise
+    finally:
+        # Whatever happened, the log is finished first and the summary follows it, so a
+        # summary.json always sits beside a complete trajectory.mcap.
+        log.close()
+        metrics = sim.summary()
+        if stop_reason is not None:
+            metrics["stop_reason"] = stop_reason
+        summary = build_summary(described, metrics, wall_time=clock() - start)
+        write_summary(setup.run_dir, summary)
+    on_tick(live_snapshot(described, sim, summary["wall_time"], summary["stop_reason"]))
+    return summary
+
