@@ -81,8 +81,9 @@ def filter_action(
     """The action nearest ``target (2,)`` satisfying ``G (K, 2) u >= h (K,)`` and the box
     ``lo <= u <= hi``; see the module docstring for what happens when none does."""
     target = np.asarray(target, dtype=float)
-    lo = np.asarray(lo, dtype=float)
-    hi = np.asarray(hi, dtype=float)
+    # A NaN bound is no bound (np.clip would turn the action into NaN).
+    lo = np.where(np.isnan(lo), -np.inf, np.asarray(lo, dtype=float))
+    hi = np.where(np.isnan(hi), np.inf, np.asarray(hi, dtype=float))
     G = np.asarray(G, dtype=float).reshape(-1, 2)
     h = np.asarray(h, dtype=float).reshape(-1)
     start = np.clip(np.nan_to_num(target), lo, hi)
