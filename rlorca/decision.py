@@ -221,7 +221,7 @@ def decide_batch(
             unsafe = np.any((slack < -FEASIBILITY_TOL) & line_mask, axis=-1) & ~arrived
             for i in np.flatnonzero(unsafe):
                 rows = line_mask[i]
-                result = filter_action(start[i], G[i][rows], h[i][rows], lo[i], hi[i])
+                result = filter_action(combined[i], G[i][rows], h[i][rows], lo[i], hi[i])
                 actions[i] = result.action
                 status[i] = result.status
                 violation[i] = result.violation

@@ -92,14 +92,17 @@ def filter_action(
     if len(h) == 0 or np.all(G @ start >= h - FEASIBILITY_TOL):
         return SafetyResult(start, Status.FREE, 0.0)
 
+    # The distance is measured from the target itself, not from its clipped copy: outside the
+    # box the two give different nearest points (paper eq. (mca) uses a_comb as it is).
+    aim = np.where(np.isfinite(target), target, start)
     # Hard QP: min |u|^2 - 2 u.target  <=>  1/2 u^T (2I) u + (-2 target)^T u.
-    x = _solve(2.0 * np.eye(2), -2.0 * start, G, h, lo, hi)
+    x = _solve(2.0 * np.eye(2), -2.0 * aim, G, h, lo, hi)
     if x is not None and max_violation(G, h, x) <= 1e-6:
         return SafetyResult(np.clip(x, lo, hi), Status.SOLVED, max_violation(G, h, x))
 
-    # Soft QP over (u, t): min eps |u - start|^2 + t,  G u + t >= h,  t >= 0.
+    # Soft QP over (u, t): min eps |u - target|^2 + t,  G u + t >= h,  t >= 0.
     P = np.diag([2.0 * SOFT_TIE_WEIGHT, 2.0 * SOFT_TIE_WEIGHT, 0.0])
-    c = np.array([-2.0 * SOFT_TIE_WEIGHT * start[0], -2.0 * SOFT_TIE_WEIGHT * start[1], 1.0])
+    c = np.array([-2.0 * SOFT_TIE_WEIGHT * aim[0], -2.0 * SOFT_TIE_WEIGHT * aim[1], 1.0])
     G_soft = np.hstack([G, np.ones((len(h), 1))])
     t_max = float(np.max(h - G @ start)) + 1.0
     x = _solve(P, c, G_soft, h, np.r_[lo, 0.0], np.r_[hi, max(t_max, 1.0)])
