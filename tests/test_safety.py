@@ -1,0 +1,152 @@
+"""The safety QP: hand cases, a brute-force reference, infeasible and broken inputs."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from rlorca.safety import Status, filter_action, max_violation
+
+BOX_LO, BOX_HI = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+
+
+def test_already_safe_action_is_returned_unchanged():
+    target = np.array([0.3, -0.2])
+    result = filter_action(target, np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([0.0, -0.5]), BOX_LO, BOX_HI)
+    assert result.status is Status.FREE
+    np.testing.assert_array_equal(result.action, target)
+    assert result.violation == 0.0
+
+
+def test_no_constraints_only_clips_to_the_box():
+    result = filter_action(np.array([3.0, -0.5]), np.zeros((0, 2)), np.zeros(0), BOX_LO, BOX_HI)
+    assert result.status is Status.FREE
+    np.testing.assert_array_equal(result.action, [1.0, -0.5])
+
+
+def test_one_active_constraint_gives_the_projection():
+    # u1 + u2 >= 1 from the origin: the foot of the perpendicular, (0.5, 0.5).
+    result = filter_action(np.zeros(2), np.array([[1.0, 1.0]]), np.array([1.0]), BOX_LO, BOX_HI)
+    assert result.status is Status.SOLVED
+    np.testing.assert_allclose(result.action, [0.5, 0.5], atol=1e-7)
+    assert result.violation <= 1e-6
+
+
+def test_the_box_is_respected():
+    # From (-1, 0), the projection on u1 + u2 >= 1.5 would be (-0.25, 1.25), outside u2 <= 1;
+    # along the line's part inside the box the distance grows away from the corner (0.5, 1).
+    result = filter_action(np.array([-1.0, 0.0]), np.array([[1.0, 1.0]]), np.array([1.5]), BOX_LO, BOX_HI)
+    assert result.status is Status.SOLVED
+    np.testing.assert_allclose(result.action, [0.5, 1.0], atol=1e-7)
+
+
+def test_distance_is_measured_from_the_target_not_its_clipped_copy():
+    # Paper eq. (mca) minimises |a - a_comb|^2 over the box. From (0.2, 1.4) the foot on
+    # u1 + u2 <= 0.5 is (-0.35, 0.85), inside the box; from the clipped (0.2, 1) it would be
+    # (-0.15, 0.65).
+    result = filter_action(np.array([0.2, 1.4]), np.array([[-1.0, -1.0]]), np.array([-0.5]), BOX_LO, BOX_HI)
+    assert result.status is Status.SOLVED
+    np.testing.assert_allclose(result.action, [-0.35, 0.85], atol=1e-7)
+
+
+def test_contradictory_constraints_minimise_the_largest_violation():
+    # u1 >= 0.5 and u1 <= -0.5: the least worst violation is 0.5, at u1 = 0; u2 stays as
+    # close to the target as it can.
+    G, h = np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([0.5, 0.5])
+    result = filter_action(np.array([0.3, 0.2]), G, h, BOX_LO, BOX_HI)
+    assert result.status is Status.RELAXED
+    assert result.violation == pytest.approx(0.5, abs=1e-7)
+    np.testing.assert_allclose(result.action, [0.0, 0.2], atol=1e-4)
+    assert result.violation == pytest.approx(max_violation(G, h, result.action), abs=1e-12)
+
+
+def test_constraint_beyond_the_box_is_met_as_far_as_the_box_allows():
+    # u1 >= 2 with u1 <= 1: violation 1 at u1 = 1.
+    result = filter_action(np.array([0.3, 0.2]), np.array([[1.0, 0.0]]), np.array([2.0]), BOX_LO, BOX_HI)
+    assert result.status is Status.RELAXED
+    assert result.violation == pytest.approx(1.0, abs=1e-7)
+    np.testing.assert_allclose(result.action, [1.0, 0.2], atol=1e-4)
+
+
+def reference_projection(target, G, h, lo, hi):
+    """The nearest point of the polygon {G u >= h, lo <= u <= hi} to ``target``, by brute
+    force: the optimum is the target itself, the foot on one edge line, or a vertex."""
+    rows = np.vstack([G, np.eye(2), -np.eye(2)])
+    rhs = np.concatenate([h, lo, -hi])
+    candidates = [target]
+    for a, b in zip(rows, rhs):
+        candidates.append(target + (b - a @ target) / (a @ a) * a)
+    for (a1, b1), (a2, b2) in itertools.combinations(zip(rows, rhs), 2):
+        m = np.array([a1, a2])
+        if abs(np.linalg.det(m)) > 1e-12:
+            candidates.append(np.linalg.solve(m, [b1, b2]))
+    feasible = [c for c in candidates if np.all(rows @ c >= rhs - 1e-12)]
+    if not feasible:
+        return None
+    return min(feasible, key=lambda c: np.linalg.norm(c - target))
+
+
+def test_solved_actions_match_a_brute_force_projection():
+    rng = np.random.default_rng(5)
+    solved = 0
+    for case in range(150):
+        k = int(rng.integers(1, 5))
+        angles = rng.uniform(-np.pi, np.pi, k)
+        G = np.column_stack([np.cos(angles), np.sin(angles)]) * rng.uniform(0.2, 2.0, (k, 1))
+        h = rng.uniform(-1.0, 0.8, k)
+        lo = np.array([-1.0, rng.uniform(-1.0, 0.0)])
+        hi = np.array([1.0, rng.uniform(0.0, 1.0)])
+        target = rng.uniform(-1.5, 1.5, 2)
+        result = filter_action(target, G, h, lo, hi)
+        expected = reference_projection(target, G, h, lo, hi)
+        assert np.all(result.action >= lo) and np.all(result.action <= hi)
+        if expected is None:
+            assert result.status is Status.RELAXED, f"case {case}"
+            continue
+        assert result.status in (Status.FREE, Status.SOLVED), f"case {case}: {result}"
+        solved += result.status is Status.SOLVED
+        np.testing.assert_allclose(result.action, expected, atol=1e-6, err_msg=f"case {case}")
+    assert solved >= 30
+
+
+def test_relaxed_violation_matches_a_grid_search():
+    rng = np.random.default_rng(6)
+    grid = np.stack(np.meshgrid(np.linspace(-1, 1, 401), np.linspace(-1, 1, 401)), axis=-1).reshape(-1, 2)
+    relaxed = 0
+    while relaxed < 20:
+        k = int(rng.integers(2, 6))
+        angles = rng.uniform(-np.pi, np.pi, k)
+        G = np.column_stack([np.cos(angles), np.sin(angles)])
+        h = rng.uniform(0.0, 1.5, k)
+        result = filter_action(rng.uniform(-1, 1, 2), G, h, BOX_LO, BOX_HI)
+        if result.status is not Status.RELAXED:
+            continue
+        relaxed += 1
+        best = np.max(h[None] - grid @ G.T, axis=1).min()
+        assert result.violation <= best + 1e-6
+        assert result.violation >= best - 0.01  # grid step 0.005, unit rows
+
+
+@pytest.mark.parametrize(
+    "target, G, h, lo, hi",
+    [
+        ([np.nan, 0.2], [[1.0, 0.0]], [0.5], BOX_LO, BOX_HI),
+        ([np.inf, -np.inf], [[1.0, 0.0]], [0.5], BOX_LO, BOX_HI),
+        ([0.0, 0.0], [[np.nan, 0.0], [1.0, 0.0]], [0.5, 0.2], BOX_LO, BOX_HI),
+        ([0.0, 0.0], [[1.0, 0.0], [0.0, 1.0]], [np.inf, np.nan], BOX_LO, BOX_HI),
+        ([0.0, 0.0], [[1e300, 1e300]], [1e300], BOX_LO, BOX_HI),
+        ([0.0, 0.0], [[0.0, 0.0]], [0.5], BOX_LO, BOX_HI),
+        ([0.0, 0.0], [[1.0, 0.0]], [0.5], [np.nan, np.nan], BOX_HI),
+        ([0.0, 0.0], [[1.0, 0.0]], [0.5], BOX_LO, [np.nan, np.inf]),
+        ([0.5, 0.5], [[1.0, 0.0]], [0.5], BOX_HI, BOX_LO),  # an empty box
+    ],
+    ids=["nan-target", "inf-target", "nan-row", "inf-nan-h", "huge-row", "zero-row", "nan-lo",
+         "nan-hi", "empty-box"],
+)
+def test_broken_inputs_give_a_finite_action(target, G, h, lo, hi):
+    result = filter_action(np.array(target), np.array(G), np.array(h), np.array(lo), np.array(hi))
+    assert np.all(np.isfinite(result.action)), result
+    assert np.isfinite(result.violation)
+    assert isinstance(result.status, Status)
