@@ -16,6 +16,7 @@ for training (:mod:`rlorca.training.torch_policy`) computes the same function.
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -133,7 +134,7 @@ class Policy:
                 metadata = json.loads(str(data["metadata"])) if "metadata" in data.files else {}
         except FileNotFoundError:
             raise
-        except (KeyError, ValueError, OSError) as exc:
+        except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
             raise ValueError(f"{path} is not a policy file written by rlorca ({exc})") from exc
         return cls(layers, obs_scale, goal_clip, metadata)
 
