@@ -51,13 +51,8 @@ def neighbour_table(positions: np.ndarray, k: int, sensing_range: float) -> tupl
     dist_sq = np.einsum("nmi,nmi->nm", rel, rel)
     valid = member & (cand != np.arange(n)[:, None]) & (dist_sq < sensing_range**2)
     dist_sq = np.where(valid, dist_sq, np.inf)
-    m = dist_sq.shape[1]
-    if m > k:
-        part = np.argpartition(dist_sq, k - 1, axis=1)[:, :k]
-    else:
-        part = np.broadcast_to(np.arange(m), (n, m))
-    part_d = np.take_along_axis(dist_sq, part, axis=1)
-    ranked = np.take_along_axis(part, np.argsort(part_d, axis=1, kind="stable"), axis=1)
+    # Nearest first, equal distances by index, as nearest_within orders them.
+    ranked = np.lexsort((cand, dist_sq), axis=1)[:, :k]
     chosen = np.take_along_axis(cand, ranked, axis=1)
     ok = np.isfinite(np.take_along_axis(dist_sq, ranked, axis=1))
     width_k = chosen.shape[1]
