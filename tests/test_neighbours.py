@@ -1,0 +1,78 @@
+"""The grid neighbour search against the brute-force definition."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rlorca.neighbours import close_pairs, nearest_within, neighbour_table
+
+
+def brute_force_table(positions, k, sensing_range):
+    """:func:`nearest_within` per agent, over everybody else."""
+    n = len(positions)
+    idx = np.zeros((n, k), dtype=np.int64)
+    mask = np.zeros((n, k), dtype=bool)
+    for i in range(n):
+        others = np.delete(np.arange(n), i)
+        chosen = others[nearest_within(positions[i], positions[others], k, sensing_range)]
+        idx[i, : len(chosen)] = chosen
+        mask[i, : len(chosen)] = True
+    return idx, mask
+
+
+def point_sets():
+    rng = np.random.default_rng(9)
+    yield "empty", np.zeros((0, 2)), 3, 1.0
+    yield "single", np.array([[0.3, 0.4]]), 3, 1.0
+    yield "pair-in-range", np.array([[0.0, 0.0], [0.5, 0.5]]), 3, 1.0
+    yield "pair-at-range", np.array([[0.0, 0.0], [3.0, 4.0]]), 3, 5.0  # exactly 5 m: not in range
+    yield "uniform-50", rng.uniform(-5, 5, (50, 2)), 4, 2.0
+    yield "uniform-300", rng.uniform(-20, 20, (300, 2)), 10, 3.0
+    yield "far-from-origin", rng.uniform(-1, 1, (40, 2)) + [1e4, -3e4], 5, 0.5
+    clusters = np.vstack([c + rng.normal(scale=0.2, size=(30, 2)) for c in ([0, 0], [1.5, 0], [40, 40])])
+    yield "clusters", clusters, 6, 1.0  # far more agents in range than slots
+    yield "coincident", np.zeros((5, 2)), 3, 1.0
+    # A lattice with spacing equal to the range: every neighbour exactly at range, none in.
+    lattice = np.stack(np.meshgrid(np.arange(6.0), np.arange(6.0)), axis=-1).reshape(-1, 2)
+    yield "lattice-at-range", lattice, 4, 1.0
+    # Diagonal neighbours at sqrt(2) on the same lattice: many exact ties for the slots.
+    yield "lattice-ties", lattice, 3, 1.5
+
+
+@pytest.mark.parametrize("name, positions, k, sensing_range", list(point_sets()), ids=lambda v: v if isinstance(v, str) else "")
+def test_grid_table_equals_brute_force(name, positions, k, sensing_range):
+    idx, mask = neighbour_table(positions, k, sensing_range)
+    expected_idx, expected_mask = brute_force_table(positions, k, sensing_range)
+    np.testing.assert_array_equal(mask, expected_mask)
+    np.testing.assert_array_equal(np.where(mask, idx, 0), expected_idx)
+
+
+def test_nearest_within_by_hand():
+    others = np.array([[3.0, 0.0], [1.0, 0.0], [0.0, 2.0], [5.0, 0.0], [0.0, -1.0]])
+    np.testing.assert_array_equal(nearest_within(np.zeros(2), others, 3, 5.0), [1, 4, 2])
+    np.testing.assert_array_equal(nearest_within(np.zeros(2), others, 10, 5.0), [1, 4, 2, 0])  # 5 m is out
+    assert len(nearest_within(np.zeros(2), np.zeros((0, 2)), 3, 5.0)) == 0
+
+
+def brute_force_pairs(positions, cutoff):
+    n = len(positions)
+    pairs = {}
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = np.linalg.norm(positions[i] - positions[j])
+            if d < cutoff:
+                pairs[(i, j)] = d
+    return pairs
+
+
+@pytest.mark.parametrize("name, positions, k, sensing_range", list(point_sets()), ids=lambda v: v if isinstance(v, str) else "")
+def test_close_pairs_equal_brute_force(name, positions, k, sensing_range):
+    i, j, d = close_pairs(positions, sensing_range)
+    got = dict(zip(zip(i.tolist(), j.tolist()), d.tolist()))
+    assert len(got) == len(i), "a pair was reported twice"
+    assert np.all(i < j)
+    expected = brute_force_pairs(positions, sensing_range)
+    assert got.keys() == expected.keys()
+    for pair, dist in expected.items():
+        assert got[pair] == pytest.approx(dist, rel=1e-12)
