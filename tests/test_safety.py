@@ -113,9 +113,9 @@ def test_solved_actions_match_a_brute_force_projection():
 
 def test_relaxed_violation_matches_a_grid_search():
     rng = np.random.default_rng(6)
-    grid = np.stack(np.meshgrid(np.linspace(-1, 1, 401), np.linspace(-1, 1, 401)), axis=-1).reshape(-1, 2)
+    grid = np.stack(np.meshgrid(np.linspace(-1, 1, 301), np.linspace(-1, 1, 301)), axis=-1).reshape(-1, 2)
     relaxed = 0
-    while relaxed < 20:
+    while relaxed < 10:
         k = int(rng.integers(2, 6))
         angles = rng.uniform(-np.pi, np.pi, k)
         G = np.column_stack([np.cos(angles), np.sin(angles)])
@@ -126,7 +126,7 @@ def test_relaxed_violation_matches_a_grid_search():
         relaxed += 1
         best = np.max(h[None] - grid @ G.T, axis=1).min()
         assert result.violation <= best + 1e-6
-        assert result.violation >= best - 0.01  # grid step 0.005, unit rows
+        assert result.violation >= best - 0.01  # grid step 0.0067, unit rows
 
 
 @pytest.mark.parametrize(

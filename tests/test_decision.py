@@ -1,0 +1,140 @@
+"""One agent's decision: batch against single, the methods' promises, degenerate input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rlorca import bicycle
+from rlorca.bicycle import DT, BicycleParams
+from rlorca.decision import DecisionParams, Method, decide, decide_batch
+from rlorca.neighbours import neighbour_table
+from rlorca.safety import Status
+
+BIKE = BicycleParams()
+PARAMS = DecisionParams(sensing_range=3.0, max_neighbours=4)  # small, so slots run out
+METHODS = [m.value for m in Method]
+
+
+def crowd(seed, n=14):
+    """A random crowd, partly packed tight, some agents arrived."""
+    rng = np.random.default_rng(seed)
+    positions = np.vstack([rng.uniform(-3, 3, (n - 4, 2)), rng.normal(scale=0.3, size=(4, 2))])
+    states = np.column_stack([positions, rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 1, n)])
+    velocities = bicycle.heading_velocity(states) + rng.normal(scale=0.1, size=(n, 2))
+    goals = rng.uniform(-6, 6, (n, 2))
+    arrived = rng.uniform(size=n) < 0.15
+    return states, velocities, goals, arrived
+
+
+def batch_from_table(states, velocities, goals, arrived, params=PARAMS, **kwargs):
+    positions = states[:, :2]
+    idx, mask = neighbour_table(positions, params.max_neighbours, params.sensing_range)
+    return decide_batch(states, velocities, goals, positions[idx], velocities[idx], mask, arrived,
+                        params=params, **kwargs), idx, mask
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_batch_equals_one_agent_at_a_time(method, seed, make_policy):
+    policy = make_policy(seed)
+    states, velocities, goals, arrived = crowd(seed)
+    batch, idx, mask = batch_from_table(states, velocities, goals, arrived, policy=policy, method=method)
+    n = len(states)
+    statuses = set()
+    for i in range(n):
+        others = np.delete(np.arange(n), i)
+        one = decide(states[i], velocities[i], goals[i], states[others, :2], velocities[others], bool(arrived[i]),
+                     policy=policy, method=method, params=PARAMS)
+        np.testing.assert_array_equal(others[one.neighbours], idx[i][mask[i]], err_msg=f"agent {i}")
+        np.testing.assert_allclose(one.action, batch.actions[i], rtol=0, atol=1e-9, err_msg=f"agent {i}")
+        np.testing.assert_allclose(one.combined, batch.combined[i], rtol=0, atol=1e-12, err_msg=f"agent {i}")
+        assert one.status == batch.status[i], f"agent {i}"
+        assert one.violation == pytest.approx(batch.violation[i], abs=1e-9)
+        if method != "rl":
+            np.testing.assert_allclose(one.lines.points, batch.lines.points[i][mask[i]], atol=1e-12)
+        statuses.add(Status(int(one.status)))
+    assert Status.ARRIVED in statuses
+    if method != "rl":
+        assert statuses & {Status.SOLVED, Status.RELAXED}, f"no constraint was ever active: {statuses}"
+
+
+def test_arrived_agents_brake_with_straight_wheels(make_policy):
+    states = np.array([[0.0, 0.0, 0.3, 1.0], [5.0, 0.0, 0.0, 0.02], [-5.0, 0.0, 0.0, 0.0]])
+    for method in METHODS:
+        batch, _, _ = batch_from_table(states, bicycle.heading_velocity(states), states[:, :2],
+                                       np.ones(3, dtype=bool), policy=make_policy(0), method=method)
+        np.testing.assert_allclose(batch.actions, [[0.0, -2.0], [0.0, -0.4], [0.0, 0.0]], atol=1e-12)
+        np.testing.assert_array_equal(batch.status, Status.ARRIVED)
+
+
+def test_rl_has_no_constraints(make_policy):
+    states, velocities, goals, _ = crowd(3)
+    batch, _, _ = batch_from_table(states, velocities, goals, None, policy=make_policy(3), method="rl")
+    assert not batch.line_mask.any()
+    np.testing.assert_array_equal(batch.status, Status.UNFILTERED)
+    lo, hi = bicycle.accel_bounds(states, BIKE)
+    expected = np.column_stack([batch.combined[:, 0], np.clip(batch.combined[:, 1], lo, hi)])
+    np.testing.assert_allclose(batch.actions, expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_rl_orca_meets_the_linearised_constraints_when_feasible(seed, make_policy):
+    states, velocities, goals, _ = crowd(10 + seed, n=20)
+    batch, _, mask = batch_from_table(states, velocities, goals, None, policy=make_policy(seed), method="rl-orca")
+    lo, hi = bicycle.accel_bounds(states, BIKE)
+    solved = 0
+    for i in range(len(states)):
+        if batch.status[i] not in (Status.FREE, Status.SOLVED):
+            assert batch.status[i] == Status.RELAXED and batch.violation[i] > 0
+            continue
+        solved += batch.status[i] == Status.SOLVED
+        # The linearisation point is the combined action clipped to the box (eq. (linear)).
+        point = np.array([batch.combined[i, 0], np.clip(batch.combined[i, 1], lo[i], hi[i])])
+        jac, offset = bicycle.velocity_jacobian(states[i], point, BIKE)
+        predicted = jac @ batch.actions[i] + offset
+        slack = np.einsum("ki,ki->k", batch.lines.normals[i], predicted - batch.lines.points[i])
+        assert np.all(slack[mask[i]] >= -1e-6), f"agent {i}: {slack[mask[i]]}"
+        assert lo[i] - 1e-9 <= batch.actions[i, 1] <= hi[i] + 1e-9
+        assert abs(batch.actions[i, 0]) <= BIKE.max_steer + 1e-9
+    assert solved >= 1
+
+
+def test_orca_without_neighbours_drives_at_the_goal():
+    # Heading +x at 0.5 m/s, goal 10 m ahead: preferred velocity (1, 0), straight wheels,
+    # full acceleration (the 10 m/s^2 needed to reach 1 m/s in one step is clipped to 2).
+    one = decide(np.array([0.0, 0.0, 0.0, 0.5]), np.array([0.5, 0.0]), np.array([10.0, 0.0]),
+                 np.zeros((0, 2)), np.zeros((0, 2)), policy=None, method="orca")
+    np.testing.assert_allclose(one.action, [0.0, 2.0], atol=1e-12)
+    assert one.status is Status.FREE and len(one.lines.points) == 0
+
+
+DEGENERATE = {
+    "coincident": (np.array([[0.0, 0.0, 0.0, 0.5], [0.0, 0.0, 0.0, 0.5]]), np.array([[1.0, 1.0], [1.0, 1.0]])),
+    "standing-overlap": (np.array([[0.0, 0.0, 0.0, 0.0], [0.1, 0.0, np.pi, 0.0], [0.0, 0.1, 1.0, 0.0]]),
+                         np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, -1.0]])),
+    "at-goal": (np.array([[1.0, 1.0, 0.0, 0.0], [3.0, 1.0, 0.0, 0.0]]), np.array([[1.0, 1.0], [3.0, 1.0]])),
+    "alone": (np.array([[0.0, 0.0, 0.0, 0.0]]), np.array([[0.0, 0.0]])),
+}
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("case", DEGENERATE)
+def test_degenerate_input_never_gives_nan(method, case, make_policy):
+    states, goals = DEGENERATE[case]
+    velocities = np.zeros((len(states), 2))
+    batch, _, _ = batch_from_table(states, velocities, goals, None, policy=make_policy(0), method=method)
+    assert np.all(np.isfinite(batch.actions)) and np.all(np.isfinite(batch.combined))
+    assert np.all(np.isfinite(batch.violation))
+    one = decide(states[0], velocities[0], goals[0], states[1:, :2], velocities[1:],
+                 policy=make_policy(0), method=method)
+    assert np.all(np.isfinite(one.action))
+
+
+def test_bad_method_and_parameters_are_rejected():
+    with pytest.raises(ValueError, match="rl-orca, rl, orca"):
+        Method.parse("orca2")
+    with pytest.raises(ValueError, match="max_neighbours"):
+        DecisionParams(max_neighbours=0)
+    with pytest.raises(ValueError, match="time_horizon"):
+        DecisionParams(time_horizon=0.0)

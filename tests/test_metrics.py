@@ -1,0 +1,129 @@
+"""RunMetrics on hand-made trajectories: contacts, clearance, arrivals, deadlock, smoothness."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rlorca.metrics import MetricParams, RunMetrics
+
+DT = 0.05  # [s]
+R = 0.25  # [m] disc radius: contact below 0.5 m between centres
+
+
+def states_at(*positions):
+    """(N, 4) states standing at ``positions``."""
+    p = np.asarray(positions, dtype=float)
+    return np.column_stack([p, np.zeros((len(p), 2))])
+
+
+def feed(metrics, trajectory, actions=None):
+    """Observe one (N, 2) position array per tick; return every tick's events."""
+    out = []
+    for tick, positions in enumerate(trajectory, start=1):
+        act = np.zeros((len(positions), 2)) if actions is None else actions[tick - 1]
+        out.append(metrics.observe(tick, states_at(*positions), act))
+    return out
+
+
+def kinds(events):
+    return [(e.kind, e.agents) for e in events]
+
+
+def test_contact_counts_once_per_overlap_episode():
+    # Agent 1 comes at a standing agent 0, overlaps for three ticks, backs off, touches the
+    # boundary exactly (0.5 m is no contact), then overlaps again.
+    gaps = [0.8, 0.45, 0.4, 0.45, 0.6, 0.5, 0.3, 1.0]
+    metrics = RunMetrics(states_at([0, 0], [1.0, 0]), np.array([[9, 9], [-9, -9]]), R, 1.0, DT)
+    events = feed(metrics, [[[0, 0], [g, 0]] for g in gaps])
+    assert metrics.collisions == 2
+    assert kinds(events[1]) == [("contact", (0, 1))]
+    assert events[1][0].value == pytest.approx(-0.05)
+    assert kinds(events[2]) == [] and kinds(events[3]) == []
+    assert kinds(events[4]) == [("contact_end", (0, 1))]
+    assert kinds(events[5]) == []  # exactly touching
+    assert kinds(events[6]) == [("contact", (0, 1))]
+    assert kinds(events[7]) == [("contact_end", (0, 1))]
+    assert metrics.min_clearance == pytest.approx(0.3 - 0.5)
+    assert metrics.summary()["collisions"] == 2
+
+
+def test_simultaneous_contacts_are_separate_pairs():
+    metrics = RunMetrics(states_at([0, 0], [2, 0], [4, 0]), np.zeros((3, 2)) + 50, R, 1.0, DT)
+    events = feed(metrics, [[[0, 0], [0.4, 0], [0.8, 0]], [[0, 0], [0.4, 0], [0.8, 0]]])
+    assert kinds(events[0]) == [("contact", (0, 1)), ("contact", (1, 2))]
+    assert events[1] == []
+    assert metrics.collisions == 2
+    assert metrics.snapshot()["in_contact"] == 2
+
+
+def test_pairs_starting_in_contact_count_once():
+    metrics = RunMetrics(states_at([0, 0], [0.3, 0]), np.zeros((2, 2)) + 50, R, 1.0, DT)
+    assert metrics.collisions == 1
+    feed(metrics, [[[0, 0], [0.3, 0]]] * 3)
+    assert metrics.collisions == 1
+
+
+def test_clearance_of_a_sparse_crowd():
+    # Nobody within the pair search cut-off: the clearance is still exact.
+    metrics = RunMetrics(states_at([0, 0], [30, 0], [0, 40]), np.zeros((3, 2)) + 99, R, 1.0, DT)
+    assert metrics.min_clearance == pytest.approx(30 - 0.5)
+
+
+def test_arrival_time_and_path_length():
+    # 0.1 m per tick towards a goal 1 m away: inside the 0.25 m arrival radius at tick 8.
+    metrics = RunMetrics(states_at([0, 0]), np.array([[1.0, 0.0]]), R, 1.0, DT)
+    events = feed(metrics, [[[0.1 * k, 0.0]] for k in range(1, 13)])
+    arrivals = [(e.tick, e.agents) for tick in events for e in tick if e.kind == "arrival"]
+    assert arrivals == [(8, (0,))]  # once: it stays arrived while it drives on
+    summary = metrics.summary()
+    assert summary["arrival_times"] == [pytest.approx(0.4)]
+    assert summary["arrived"] == 1 and metrics.done
+    assert summary["path_length_ratio"] == pytest.approx(0.8)  # driven until arrival / d0
+    assert summary["mean_extra_time"] == pytest.approx(0.4 - 1.0)  # minus d0 / v_max
+
+
+def test_agent_starting_at_its_goal_has_arrived_at_time_zero():
+    metrics = RunMetrics(states_at([1, 1]), np.array([[1.1, 1.0]]), R, 1.0, DT)
+    assert metrics.done and metrics.summary()["arrival_times"] == [0.0]
+
+
+def test_deadlock_is_declared_after_the_window():
+    params = MetricParams(deadlock_window=10.0, deadlock_progress=0.25)
+    metrics = RunMetrics(states_at([0, 0], [10, 10]), np.array([[5.0, 0.0], [10.0, 10.1]]), R, 1.0, DT, params)
+    ticks_to_window = round(10.0 / DT)  # 200
+    stuck_at = []
+    for tick in range(1, ticks_to_window + 1):
+        events = metrics.observe(tick, states_at([0.0, 0.0], [10.0, 10.0]), np.zeros((2, 2)))
+        stuck_at += [(e.tick, e.agents) for e in events if e.kind == "stuck"]
+        if tick == ticks_to_window - 1:
+            assert not metrics.deadlocked
+    assert stuck_at == [(ticks_to_window, (0,))]  # agent 1 has arrived: never stuck
+    assert metrics.deadlocked
+    # 0.3 m of progress unsticks it.
+    events = metrics.observe(ticks_to_window + 1, states_at([0.3, 0.0], [10.0, 10.0]), np.zeros((2, 2)))
+    assert kinds(events) == [("unstuck", (0,))]
+    assert not metrics.deadlocked
+
+
+def test_small_progress_does_not_reset_the_window():
+    params = MetricParams(deadlock_window=1.0, deadlock_progress=0.25)
+    metrics = RunMetrics(states_at([0, 0]), np.array([[5.0, 0.0]]), R, 1.0, DT, params)
+    for tick in range(1, 21):  # 0.01 m per tick: 0.2 m in the 1 s window
+        metrics.observe(tick, states_at([0.01 * tick, 0.0]), np.zeros((1, 2)))
+    assert metrics.deadlocked
+
+
+def test_smoothness_by_hand():
+    # Steering alternates 0, 0.1 rad: |change| / dt = 2 rad/s every tick after the first.
+    metrics = RunMetrics(states_at([0, 0]), np.array([[50.0, 0.0]]), R, 1.0, DT)
+    actions = [np.array([[0.1 * (k % 2), 0.5]]) for k in range(6)]
+    feed(metrics, [[[0.01 * k, 0.0]] for k in range(1, 7)], actions)
+    summary = metrics.summary()
+    assert summary["steer_rate"] == pytest.approx(2.0)
+    assert summary["jerk"] == pytest.approx(0.0)
+
+
+def test_bad_metric_parameters_are_rejected():
+    with pytest.raises(ValueError, match="deadlock_window"):
+        MetricParams(deadlock_window=0.0)
