@@ -40,7 +40,10 @@ def point_sets():
     yield "lattice-ties", lattice, 3, 1.5
 
 
-@pytest.mark.parametrize("name, positions, k, sensing_range", list(point_sets()), ids=lambda v: v if isinstance(v, str) else "")
+CASES = list(point_sets())
+
+
+@pytest.mark.parametrize("name, positions, k, sensing_range", CASES, ids=[c[0] for c in CASES])
 def test_grid_table_equals_brute_force(name, positions, k, sensing_range):
     idx, mask = neighbour_table(positions, k, sensing_range)
     expected_idx, expected_mask = brute_force_table(positions, k, sensing_range)
@@ -66,7 +69,7 @@ def brute_force_pairs(positions, cutoff):
     return pairs
 
 
-@pytest.mark.parametrize("name, positions, k, sensing_range", list(point_sets()), ids=lambda v: v if isinstance(v, str) else "")
+@pytest.mark.parametrize("name, positions, k, sensing_range", CASES, ids=[c[0] for c in CASES])
 def test_close_pairs_equal_brute_force(name, positions, k, sensing_range):
     i, j, d = close_pairs(positions, sensing_range)
     got = dict(zip(zip(i.tolist(), j.tolist()), d.tolist()))
