@@ -228,7 +228,7 @@ def decide_batch(
             unsafe = np.any((slack < -FEASIBILITY_TOL) & line_mask, axis=-1) & ~arrived
             for i in np.flatnonzero(unsafe):
                 rows = line_mask[i]
-                result = filter_action(start[i], G[i][rows], h[i][rows], lo[i], hi[i])
+                result = filter_action(combined[i], G[i][rows], h[i][rows], lo[i], hi[i])
                 actions[i] = result.action
                 status[i] = result.status
                 violation[i] = result.violation
@@ -237,6 +237,7 @@ def decide_batch(
     if np.any(arrived):
         brake = np.stack([np.zeros(n), lo[:, 1] * bike.max_accel], axis=-1)
         actions_phys = np.where(arrived[:, None], brake, actions_phys)
+        combined_phys = np.where(arrived[:, None], brake, combined_phys)
         status = np.where(arrived, np.int8(Status.ARRIVED), status)
         violation = np.where(arrived, 0.0, violation)
     return DecisionBatch(actions_phys, combined_phys, status, violation, lines, line_mask)
@@ -279,11 +280,6 @@ def decide(
     a_hi = min(bike.max_accel, (bike.max_speed - speed_c) / dt)
     lo = (-1.0, a_lo / scale_a)
     hi = (1.0, a_hi / scale_a)
-    if arrived:
-        action = np.array([0.0, a_lo])
-        empty = np.zeros((0, 2))
-        return Decision(action, action.copy(), Status.ARRIVED, 0.0, Lines(empty, empty), chosen)
-
     radius = bike.radius + params.safety_margin
     lines = [] if method is Method.RL else [
         orca_line(x, y, vx, vy, radius, qx, qy, qvx, qvy, radius, params.time_horizon, dt)
@@ -291,6 +287,10 @@ def decide(
     ]
     table = np.array(lines).reshape(-1, 4)
     line_arrays = Lines(table[:, :2], table[:, 2:])
+
+    if arrived:
+        action = np.array([0.0, a_lo])
+        return Decision(action, action.copy(), Status.ARRIVED, 0.0, line_arrays, chosen)
 
     if method is Method.ORCA:
         dx, dy = gx - x, gy - y
@@ -325,6 +325,7 @@ def decide(
     u_d = sum(w * a[0] for w, a in zip(weights, per_nbr))
     u_a = sum(w * a[1] for w, a in zip(weights, per_nbr))
     combined = np.array([u_d * scale_d, u_a * scale_a])
+    aim = (u_d, u_a)  # the QP's target: the combined action itself, not clipped
     u_d = min(max(u_d, lo[0]), hi[0])
     u_a = min(max(u_a, lo[1]), hi[1])
     if method is Method.RL:
@@ -346,6 +347,6 @@ def decide(
     if not unsafe:
         action = np.array([u_d * scale_d, u_a * scale_a])
         return Decision(action, combined, Status.FREE, 0.0, line_arrays, chosen)
-    result = filter_action(np.array([u_d, u_a]), np.array(G), np.array(h), np.array(lo), np.array(hi))
+    result = filter_action(aim, G, h, lo, hi)
     action = result.action * bike.action_scale
     return Decision(action, combined, result.status, result.violation, line_arrays, chosen)

@@ -91,11 +91,16 @@ def filter_action(target, G, h, lo, hi) -> SafetyResult:
     Written in plain floats around the solver calls: with two unknowns and tens of rows,
     numpy's per-call cost would exceed the solve itself.
     """
-    lo0, lo1 = float(lo[0]), float(lo[1])
-    hi0, hi1 = float(hi[0]), float(hi[1])
+    # A NaN bound is no bound; a non-finite target component counts as 0 for the start.
+    lo0, lo1 = (v if v == v else -math.inf for v in (float(lo[0]), float(lo[1])))
+    hi0, hi1 = (v if v == v else math.inf for v in (float(hi[0]), float(hi[1])))
     t0, t1 = (float(v) for v in target)
-    s0 = _clamp(t0 if t0 == t0 else 0.0, lo0, hi0)  # NaN -> 0, then into the box
-    s1 = _clamp(t1 if t1 == t1 else 0.0, lo1, hi1)
+    s0 = _clamp(t0 if math.isfinite(t0) else 0.0, lo0, hi0)
+    s1 = _clamp(t1 if math.isfinite(t1) else 0.0, lo1, hi1)
+    # The QP measures the distance from the target itself, not from its clipped copy: outside
+    # the box the two give different nearest points (paper eq. (mca) uses a_comb as it is).
+    aim0 = t0 if math.isfinite(t0) else s0
+    aim1 = t1 if math.isfinite(t1) else s1
     rows, rhs = [], []
     for (g0, g1), hh in zip(np.asarray(G, dtype=float).reshape(-1, 2).tolist(),
                             np.asarray(h, dtype=float).reshape(-1).tolist()):
@@ -112,19 +117,19 @@ def filter_action(target, G, h, lo, hi) -> SafetyResult:
     box_lo = np.array([lo0, lo1])
     box_hi = np.array([hi0, hi1])
 
-    # Hard QP: min |u - start|^2  <=>  1/2 u^T (2I) u + (-2 start)^T u.
-    x = _solve(_HARD_P, -2.0 * start, G_arr, h_arr, box_lo, box_hi)
+    # Hard QP: min |u - aim|^2  <=>  1/2 u^T (2I) u + (-2 aim)^T u.
+    x = _solve(_HARD_P, np.array([-2.0 * aim0, -2.0 * aim1]), G_arr, h_arr, box_lo, box_hi)
     if x is not None:
         u = np.array([_clamp(x[0], lo0, hi0), _clamp(x[1], lo1, hi1)])
         violation = max_violation(rows, rhs, u)
         if violation <= 1e-6:
             return SafetyResult(u, Status.SOLVED, violation)
 
-    # Soft QP over (u, t): min eps |u - start|^2 + t,  G u + t >= h,  t >= 0.
+    # Soft QP over (u, t): min eps |u - aim|^2 + t,  G u + t >= h,  t >= 0.
     eps2 = 2.0 * SOFT_TIE_WEIGHT
     G_soft = np.array([(g0, g1, 1.0) for g0, g1 in rows], order="F")
     x = _solve(
-        _SOFT_P, np.array([-eps2 * s0, -eps2 * s1, 1.0]), G_soft, h_arr,
+        _SOFT_P, np.array([-eps2 * aim0, -eps2 * aim1, 1.0]), G_soft, h_arr,
         np.array([lo0, lo1, 0.0]), np.array([hi0, hi1, miss + 1.0]),
     )
     if x is not None:
