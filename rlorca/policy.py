@@ -30,6 +30,16 @@ ACTION_SIZE = 2
 DEFAULT_POLICY = "default.npz"  # in rlorca/policies/
 
 
+def _tanh_inplace(h: np.ndarray) -> None:
+    """tanh(h) = 1 - 2 / (exp(2h) + 1), in place: numpy's own tanh costs four times an exp
+    here, and the policy evaluates it for every neighbour of every agent each tick."""
+    h *= 2.0
+    np.exp(h, out=h)
+    h += 1.0
+    np.divide(2.0, h, out=h)
+    np.subtract(1.0, h, out=h)
+
+
 def layer_shapes(hidden: tuple[int, ...] = HIDDEN) -> list[tuple[int, ...]]:
     """Shapes of W1, b1, W2, b2, ... for an MLP from OBS_SIZE through ``hidden`` to 2."""
     sizes = (OBS_SIZE, *hidden, ACTION_SIZE)
@@ -87,10 +97,14 @@ class Policy:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Normalised actions ``(..., 2)`` in [-1, 1] for observations ``(..., 8)``."""
-        h = self.preprocess(obs)
-        for w, b in self._pairs:
-            h = np.tanh(h @ w + b)
-        return h
+        x = self.preprocess(obs)
+        h = x.reshape(-1, x.shape[-1])  # one matrix product per layer, not one per batch entry
+        with np.errstate(over="ignore"):  # exp(2x) -> inf gives tanh = 1, as it should
+            for w, b in self._pairs:
+                h = h @ w
+                h += b
+                _tanh_inplace(h)
+        return h.reshape(x.shape[:-1] + (h.shape[-1],))
 
     def flat(self) -> np.ndarray:
         """All parameters as one vector, layer by layer, row-major."""
