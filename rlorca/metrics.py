@@ -148,10 +148,13 @@ class RunMetrics:
             return
         i, j, d = close_pairs(positions, self.cutoff)
         if len(d) == 0:
-            # Nobody within the cutoff: the smallest clearance is farther; find it exactly.
-            gaps = np.linalg.norm(positions[:, None] - positions[None], axis=2)
-            gaps[np.diag_indices(self.n)] = np.inf
-            self.min_clearance = min(self.min_clearance, float(gaps.min()) - 2 * self.radius)
+            # Nobody within the cutoff: the nearest pair is farther. Widen the search until
+            # it finds one; the smallest distance among those found is the smallest of all.
+            reach = self.cutoff
+            while len(d) == 0:
+                reach *= 4.0
+                d = close_pairs(positions, reach)[2]
+            self.min_clearance = min(self.min_clearance, float(d.min()) - 2 * self.radius)
             overlapping: set[tuple[int, int]] = set()
         else:
             clearance = d - 2.0 * self.radius

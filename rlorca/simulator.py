@@ -67,7 +67,6 @@ class Simulator:
         self.velocities = bicycle.heading_velocity(self.states)
         self.metrics = RunMetrics(
             self.states, self.goals, bike.radius, bike.max_speed, dt, metric_params,
-            contact_cutoff=params.sensing_range,
         )
         self.tick = 0
         self.max_ticks = int(round(scenario.max_time / dt))
