@@ -18,7 +18,8 @@ a bicycle on a constant-radius turn stays on its circle to rounding, and a strai
 constant speed covers exactly ``v * t``. (Euler would spiral outwards on a turn; RK4 costs four
 evaluations for what one closed form gives exactly.)
 
-Speed stays in ``[0, max_speed]``: these robots do not reverse.
+Speed stays in ``[min_speed, max_speed]``; a negative ``min_speed`` lets the robot reverse
+(the kinematics are the same with ``v < 0``: it backs along the same arc).
 
 The velocity an agent shows to others is its mean velocity over the last step,
 ``(p_{k+1} - p_k) / dt`` (:func:`step` returns it). That is the quantity ORCA's half-planes
@@ -53,7 +54,9 @@ class BicycleParams:
     radius: float = 0.25
     """[m] radius of the disc that bounds the robot; collisions are disc overlaps."""
     max_speed: float = 1.0
-    """[m/s] top speed; the speed stays in [0, max_speed]."""
+    """[m/s] top speed; the speed stays in [min_speed, max_speed]."""
+    min_speed: float = 0.0
+    """[m/s] lowest speed, <= 0; below 0 the robot reverses, at most this fast."""
     max_steer: float = 0.5
     """[rad] steering lock, |delta| <= max_steer (about 28.6 degrees)."""
     max_accel: float = 2.0
@@ -64,6 +67,8 @@ class BicycleParams:
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"BicycleParams.{name} must be a positive number, got {value!r}")
+        if not (np.isfinite(self.min_speed) and self.min_speed <= 0.0):
+            raise ValueError(f"BicycleParams.min_speed must be a number <= 0, got {self.min_speed!r}")
         if self.max_steer >= np.pi / 2:
             raise ValueError(f"BicycleParams.max_steer must be below pi/2 rad, got {self.max_steer}")
 
@@ -108,24 +113,23 @@ def _sinc_derivative(h: np.ndarray) -> np.ndarray:
 
 
 def _distance_travelled(speed, accel, params: BicycleParams, dt: float):
-    """Arc length [m] over one step of a speed ramp clipped to [0, max_speed], its derivative
-    with respect to the acceleration [s^2], and the end speed [m/s]."""
-    v_max = params.max_speed
+    """Signed arc length [m] over one step of a speed ramp clipped to [min_speed,
+    max_speed], its derivative with respect to the acceleration [s^2], and the end speed."""
+    v_min, v_max = params.min_speed, params.max_speed
     ramp_end = speed + accel * dt
-    end_speed = np.clip(ramp_end, 0.0, v_max)
+    end_speed = np.clip(ramp_end, v_min, v_max)
     over = ramp_end > v_max  # reaches top speed within the step
-    under = ramp_end < 0.0  # stops within the step
-    safe_accel = np.where(over | under, accel, 1.0)
+    under = ramp_end < v_min  # reaches the lowest speed (0: stops) within the step
+    clipped = over | under
+    safe_accel = np.where(clipped, accel, 1.0)
     # Unclipped ramp: s = v dt + a dt^2 / 2.
     dist = speed * dt + 0.5 * accel * dt * dt
     ddist = np.full(np.shape(dist), 0.5 * dt * dt)
-    # Reaches v_max at t* = (v_max - v) / a, then cruises.
-    t_star = (v_max - speed) / safe_accel
-    dist = np.where(over, 0.5 * (speed + v_max) * t_star + v_max * (dt - t_star), dist)
-    ddist = np.where(over, (v_max - speed) ** 2 / (2.0 * safe_accel**2), ddist)
-    # Stops at t* = v / (-a), then stands.
-    dist = np.where(under, speed**2 / (2.0 * -safe_accel), dist)
-    ddist = np.where(under, speed**2 / (2.0 * safe_accel**2), ddist)
+    # Reaches the bound b at t* = (b - v) / a, then holds it.
+    bound = np.where(over, v_max, v_min)
+    t_star = (bound - speed) / safe_accel
+    dist = np.where(clipped, 0.5 * (speed + bound) * t_star + bound * (dt - t_star), dist)
+    ddist = np.where(clipped, (bound - speed) ** 2 / (2.0 * safe_accel**2), ddist)
     return dist, ddist, end_speed
 
 
@@ -140,7 +144,7 @@ def step(
     states = np.asarray(states, dtype=float)
     steer = np.clip(actions[..., STEER], -params.max_steer, params.max_steer)
     accel = np.clip(actions[..., ACCEL], -params.max_accel, params.max_accel)
-    speed = np.clip(states[..., V], 0.0, params.max_speed)
+    speed = np.clip(states[..., V], params.min_speed, params.max_speed)
     beta = slip_angle(steer, params)
     dist, _, end_speed = _distance_travelled(speed, accel, params, dt)
     half_turn = 0.5 * dist * np.sin(beta) / params.l_r  # half the heading change [rad]
@@ -165,11 +169,11 @@ def heading_velocity(states: np.ndarray) -> np.ndarray:
 
 
 def accel_bounds(states: np.ndarray, params: BicycleParams, dt: float = DT):
-    """[m/s^2] the accelerations ``(lo, hi)`` that keep the speed inside [0, max_speed]
-    through the next step, intersected with ``[-max_accel, max_accel]``. Inside them the
-    velocity is smooth in the action, so the linearisation holds."""
-    speed = np.clip(np.asarray(states, dtype=float)[..., V], 0.0, params.max_speed)
-    lo = np.maximum(-params.max_accel, -speed / dt)
+    """[m/s^2] the accelerations ``(lo, hi)`` that keep the speed inside [min_speed,
+    max_speed] through the next step, intersected with ``[-max_accel, max_accel]``. Inside
+    them the velocity is smooth in the action, so the linearisation holds."""
+    speed = np.clip(np.asarray(states, dtype=float)[..., V], params.min_speed, params.max_speed)
+    lo = np.maximum(-params.max_accel, (params.min_speed - speed) / dt)
     hi = np.minimum(params.max_accel, (params.max_speed - speed) / dt)
     return lo, hi
 
@@ -187,7 +191,7 @@ def velocity_jacobian(
     states = np.asarray(states, dtype=float)
     steer = np.clip(actions[..., STEER], -params.max_steer, params.max_steer)
     accel = np.clip(actions[..., ACCEL], -params.max_accel, params.max_accel)
-    speed = np.clip(states[..., V], 0.0, params.max_speed)
+    speed = np.clip(states[..., V], params.min_speed, params.max_speed)
     ratio = params.l_r / params.wheelbase
     beta = slip_angle(steer, params)
     dbeta = ratio / (np.cos(steer) ** 2 + ratio**2 * np.sin(steer) ** 2)  # d beta / d delta
@@ -220,21 +224,19 @@ def linearise_one(
     handful of float operations costs far less than numpy calls on 0-d arrays."""
     steer = min(max(steer, -params.max_steer), params.max_steer)
     accel = min(max(accel, -params.max_accel), params.max_accel)
-    speed = min(max(speed, 0.0), params.max_speed)
-    v_max, l_r = params.max_speed, params.l_r
+    speed = min(max(speed, params.min_speed), params.max_speed)
+    v_min, v_max, l_r = params.min_speed, params.max_speed, params.l_r
     ratio = l_r / params.wheelbase
     tan_d = math.tan(steer)
     beta = math.atan(ratio * tan_d)
     sin_d, cos_d = math.sin(steer), math.cos(steer)
     dbeta = ratio / (cos_d * cos_d + ratio * ratio * sin_d * sin_d)
     ramp_end = speed + accel * dt
-    if ramp_end > v_max:
-        t_star = (v_max - speed) / accel
-        dist = 0.5 * (speed + v_max) * t_star + v_max * (dt - t_star)
-        ddist = (v_max - speed) ** 2 / (2.0 * accel * accel)
-    elif ramp_end < 0.0:
-        dist = speed * speed / (-2.0 * accel)
-        ddist = speed * speed / (2.0 * accel * accel)
+    if ramp_end > v_max or ramp_end < v_min:
+        bound = v_max if ramp_end > v_max else v_min
+        t_star = (bound - speed) / accel
+        dist = 0.5 * (speed + bound) * t_star + bound * (dt - t_star)
+        ddist = (bound - speed) ** 2 / (2.0 * accel * accel)
     else:
         dist = speed * dt + 0.5 * accel * dt * dt
         ddist = 0.5 * dt * dt

@@ -17,8 +17,8 @@
 takes the preferred velocity straight at the goal, solves ORCA's own velocity LP
 (:mod:`rlorca.linear_program`) and tracks the result (:mod:`rlorca.tracking`).
 
-An agent that has arrived brakes with straight wheels and stays where it stops; it still
-counts as a neighbour for the others.
+An agent that has arrived brakes to a standstill with straight wheels and stays where it
+stops; it still counts as a neighbour for the others.
 
 :func:`decide_batch` decides for N agents at once with numpy (the in-process simulator);
 :func:`decide` is one agent, as an agent process runs it, in plain floats per neighbour.
@@ -76,7 +76,7 @@ class DecisionParams:
     """K, how many of the nearest neighbours in range are considered."""
     time_horizon: float = 2.0
     """[s] ORCA's tau: collisions within this window are avoided."""
-    safety_margin: float = 0.05
+    safety_margin: float = 0.02
     """[m] added to every radius in the ORCA half-planes (paper: "slightly enlarging r")."""
     alpha: float = 1.0
     """[1/m] decay of the combination weights exp(-alpha D) / D."""
@@ -120,7 +120,7 @@ class Decision(NamedTuple):
 
 def _normalised_box(states, bike: BicycleParams, dt: float):
     """Bounds ``(lo, hi) (N, 2)`` on the normalised action; the acceleration part keeps the
-    speed inside [0, max_speed] over the next step."""
+    speed inside [min_speed, max_speed] over the next step."""
     a_lo, a_hi = bicycle.accel_bounds(states, bike, dt)
     ones = np.ones_like(a_lo)
     lo = np.stack([-ones, a_lo / bike.max_accel], axis=-1)
@@ -235,7 +235,9 @@ def decide_batch(
         actions_phys = actions * scale
 
     if np.any(arrived):
-        brake = np.stack([np.zeros(n), lo[:, 1] * bike.max_accel], axis=-1)
+        # Brake towards speed 0 (from either side when the robot can reverse).
+        stop = np.clip(-states[:, 3] / dt, lo[:, 1] * bike.max_accel, hi[:, 1] * bike.max_accel)
+        brake = np.stack([np.zeros(n), stop], axis=-1)
         actions_phys = np.where(arrived[:, None], brake, actions_phys)
         combined_phys = np.where(arrived[:, None], brake, combined_phys)
         status = np.where(arrived, np.int8(Status.ARRIVED), status)
@@ -275,8 +277,8 @@ def decide(
     nbr_p = nbr_positions[chosen].tolist()
     nbr_v = nbr_velocities[chosen].tolist()
     scale_d, scale_a = bike.max_steer, bike.max_accel
-    speed_c = min(max(speed, 0.0), bike.max_speed)
-    a_lo = max(-bike.max_accel, -speed_c / dt)
+    speed_c = min(max(speed, bike.min_speed), bike.max_speed)
+    a_lo = max(-bike.max_accel, (bike.min_speed - speed_c) / dt)
     a_hi = min(bike.max_accel, (bike.max_speed - speed_c) / dt)
     lo = (-1.0, a_lo / scale_a)
     hi = (1.0, a_hi / scale_a)
@@ -289,7 +291,7 @@ def decide(
     line_arrays = Lines(table[:, :2], table[:, 2:])
 
     if arrived:
-        action = np.array([0.0, a_lo])
+        action = np.array([0.0, min(max(-speed_c / dt, a_lo), a_hi)])  # brake towards 0
         return Decision(action, action.copy(), Status.ARRIVED, 0.0, line_arrays, chosen)
 
     if method is Method.ORCA:

@@ -8,10 +8,13 @@ neighbouring start positions; the ring radius follows as ``spacing / (2 sin(pi /
   centre; each goal is the antipodal point. Exactly symmetric: the classic ORCA deadlock.
 * ``circle`` (paper Fig. 4: 42 agents): the same ring, but every agent starts moving at half
   its top speed, heading at its clockwise neighbour; goals antipodal.
-* ``flower`` (paper Fig. 5: 20 agents): two concentric rings of N/2 agents, the inner at half
-  the outer radius and rotated by half a step; ``spacing`` is that of the outer ring. Each
+* ``flower`` (paper Fig. 5: 20 agents): two concentric rings of N/2 agents, the inner at 0.6
+  of the outer radius and rotated by half a step; ``spacing`` is that of the outer ring. Each
   agent's goal is on the other ring, on the far side of the centre: the ray from its start
-  through the centre meets the other ring there. Agents stand, facing the centre.
+  through the centre meets the other ring there. Agents stand, facing the centre. The paper
+  gives no radius ratio. At 0.5, the outer agents parked on the inner ring would stand one
+  diameter apart edge to edge (spacing 4, N = 20): a closed cage around whoever is still
+  inside. At 0.6 the gaps are 0.7 m, passable with 0.1 m to spare on each side.
 * ``random``: seeded starts and goals in a square sized for ``spacing`` diameters per agent
   (side ``spacing * 2 r * sqrt(N)``), starts and goals each at least 2 diameters apart,
   goals at least a quarter side away from their starts; headings at random, standing.
@@ -33,7 +36,7 @@ SCENARIOS = ("swap", "circle", "flower", "random")
 DEFAULT_AGENTS = {"swap": 8, "circle": 42, "flower": 20, "random": 20}
 DEFAULT_SPACING = {"swap": 4.0, "circle": 3.0, "flower": 4.0, "random": 4.0}  # [diameters]
 MIN_AGENTS = {"swap": 2, "circle": 2, "flower": 4, "random": 1}
-FLOWER_INNER_RATIO = 0.5  # inner ring radius / outer ring radius
+FLOWER_INNER_RATIO = 0.6  # inner ring radius / outer ring radius (why: module docstring)
 CIRCLE_START_SPEED = 0.5  # fraction of max_speed at which ``circle`` agents start
 
 

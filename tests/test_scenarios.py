@@ -62,7 +62,7 @@ def test_flower_goals_lie_on_the_other_ring_through_the_centre(n):
     s = make_scenario("flower", agents=n, spacing=4.0)
     n_out = (n + 1) // 2
     r_out = 4.0 * 0.5 / (2 * math.sin(math.pi / n_out))
-    r_in = 0.5 * r_out
+    r_in = 0.6 * r_out  # FLOWER_INNER_RATIO, by hand
     start, goal = s.starts[:, :2], s.goals
     radii = np.linalg.norm(start, axis=1)
     np.testing.assert_allclose(radii[:n_out], r_out, rtol=1e-12)
