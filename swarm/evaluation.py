@@ -34,6 +34,7 @@ class EvalSetup:
     method: str  #: "rl-orca", "rl" or "orca"
     policy: PolicyChoice
     started_at: str  #: ISO 8601, UTC, to the second
+    params: Any = None  #: rlorca.decision.DecisionParams; None for the defaults
 
 
 def describe_setup(setup: EvalSetup, sim: Any) -> dict[str, Any]:
@@ -102,10 +103,13 @@ def run_eval(
     ``stop`` (checked between ticks) ends the run early as ``"interrupted"``; ``clock`` [s]
     measures wall time.
     """
+    from rlorca.decision import DecisionParams
     from rlorca.simulator import Simulator
 
     start = clock()
-    sim = Simulator(setup.scenario, policy=setup.policy.policy, method=setup.method)
+    params = DecisionParams() if setup.params is None else setup.params
+    sim = Simulator(setup.scenario, policy=setup.policy.policy, method=setup.method,
+                    params=params)
     described = describe_setup(setup, sim)
     stop_reason: str | None = None
     log = RunLogWriter(setup.run_dir / LOG_FILE, scenario_message(described, sim), flush)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 from swarm.errors import RunError, UsageError
 
 if TYPE_CHECKING:
+    from rlorca.decision import DecisionParams
     from rlorca.policy import Policy
     from rlorca.scenarios import Scenario
 
@@ -48,6 +50,9 @@ def add_run_options(parser: argparse.ArgumentParser, *, clock_help: str) -> None
                         help="simulated seconds before the run stops (default per scenario)")
     parser.add_argument("--policy", type=Path, metavar="PATH",
                         help="policy .npz written by `swarm train` (default: the shipped one)")
+    parser.add_argument("--params", type=Path, metavar="FILE.json",
+                        help="JSON object overriding rlorca.decision.DecisionParams fields, "
+                             'e.g. {"safety_margin": 0.05} (default: none)')
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="run directory (default runs/<run-id>/)")
     parser.add_argument("--headless", action="store_true",
@@ -77,6 +82,32 @@ def build_scenario(args: argparse.Namespace) -> "Scenario":
         return make_scenario(name, args.agents, args.spacing, args.seed, args.max_time)
     except ValueError as exc:
         raise UsageError(f"cannot build scenario {name!r}: {exc}") from None
+
+
+def load_decision_params(path: Path | None) -> "DecisionParams":
+    """The :class:`rlorca.decision.DecisionParams` of ``--params FILE.json``: the defaults
+    with the file's fields replaced. An unreadable file, a misspelled field or a bad value
+    is a :class:`UsageError` naming the field and the valid ones."""
+    from rlorca._config import from_mapping
+    from rlorca.decision import DecisionParams
+
+    if path is None:
+        return DecisionParams()
+    try:
+        values = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise UsageError(f"--params {path}: cannot read it ({exc.strerror or exc}); pass a "
+                         'JSON file such as {"safety_margin": 0.05}') from None
+    except ValueError as exc:
+        raise UsageError(f"--params {path} is not valid JSON ({exc}); write an object such "
+                         'as {"safety_margin": 0.05}') from None
+    if not isinstance(values, dict):
+        raise UsageError(f"--params {path} holds a JSON {type(values).__name__}, not an "
+                         'object; write one such as {"safety_margin": 0.05}')
+    try:
+        return from_mapping(DecisionParams, values)
+    except (TypeError, ValueError) as exc:
+        raise UsageError(f"--params {path}: {exc}") from None
 
 
 @dataclass(frozen=True)

@@ -240,3 +240,36 @@ def test_missing_command_modules_are_left_out_and_broken_ones_say_why(tmp_path, 
     err = capsys.readouterr().err.strip()
     assert err.startswith("swarm broken: error: this command is unavailable")
     assert "no_such_package_for_swarm_tests" in err
+
+
+def test_params_file_overrides_decision_params_and_is_recorded(tmp_path):
+    params = tmp_path / "params.json"
+    params.write_text(json.dumps({"safety_margin": 0.05, "time_horizon": 3.0}))
+    out = tmp_path / "run"
+    result = run_swarm(*SWAP4, "--params", params, "--out", out, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    decision = summary_of(out)["params"]["decision"]
+    assert decision["safety_margin"] == 0.05 and decision["time_horizon"] == 3.0
+    assert decision["max_neighbours"] == 10  # the fields not in the file keep their defaults
+
+
+@pytest.mark.parametrize("text, hint", [
+    ('{"safety_marign": 0.05}', "unknown DecisionParams key(s) ['safety_marign']"),
+    ('{"time_horizon": -1}', "time_horizon must be positive"),
+    ('{"time_horizon": ', "not valid JSON"),
+    ('[0.05]', "not an object"),
+])
+def test_bad_params_files_exit_2_naming_the_problem(tmp_path, text, hint):
+    params = tmp_path / "params.json"
+    params.write_text(text)
+    result = run_swarm(*SWAP4, "--params", params, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert hint in result.stderr and "--params" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+def test_a_missing_params_file_exits_2(tmp_path):
+    result = run_swarm(*SWAP4, "--params", tmp_path / "nope.json", cwd=tmp_path)
+    assert result.returncode == 2
+    assert "cannot read" in result.stderr and "Traceback" not in result.stderr

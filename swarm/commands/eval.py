@@ -51,13 +51,14 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from swarm.evaluation import EvalSetup
-    from swarm.options import build_scenario, resolve_policy
+    from swarm.options import build_scenario, load_decision_params, resolve_policy
     from swarm.rundir import RunDirectoryTaken, create_run_dir, make_run_id
     from swarm.signals import StopRequest
     from swarm.status_view import result_line
 
     scenario = build_scenario(args)
     policy = resolve_policy(args.method, args.policy)
+    params = load_decision_params(args.params)
     if args.clock == "realtime":
         print("swarm eval: note: --clock is ignored; eval always steps in lockstep",
               file=sys.stderr)
@@ -72,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise RunError(f"cannot create the run directory: {exc}") from None
     setup = EvalSetup(run_id, run_dir, scenario, args.method, policy,
-                      now.isoformat(timespec="seconds"))
+                      now.isoformat(timespec="seconds"), params)
 
     console = Console()
     try:
