@@ -269,7 +269,7 @@ def findings(cases, results, methods) -> list[str]:
             deepest = -t["min_clearance"] * 1000.0  # [mm]
             out.append(f"{m} had {_plural(t['contacts'], 'contact')} in "
                        f"{len(t['with_contacts'])} of {t['runs']} runs, the deepest overlapping "
-                       f"by {deepest:.2g} mm: {', '.join(where)}.")
+                       f"by {deepest:.3g} mm: {', '.join(where)}.")
     home = [m for m in methods if t_all(totals[m])]
     if home:
         out.append(f"Everyone arrived in every run: {_names(home)}.")
