@@ -113,7 +113,7 @@ def _mean(values: Sequence[float | None]) -> float | None:
 
 
 AGGREGATE_RULES = (
-    "arrived, contacts: sums over the seeds; min clearance: the smallest; mean extra time "
+    "arrived, contacts: sums over the seeds (the percentage is the mean arrival rate); min clearance: the smallest; mean extra time "
     "and path length ratio: over every agent that arrived, in any seed (the per-seed means "
     "weighted by arrivals); worst extra time: the largest; steer rate, jerk: mean of the "
     "per-seed values; stop: how many seeds ended each way."
@@ -163,7 +163,8 @@ def aggregate_outcome(agg: Mapping[str, Any]) -> str:
 def aggregate_cells(agg: Mapping[str, Any]) -> list[str]:
     stops = ", ".join(f"{reason} ×{count}" for reason, count in sorted(agg["stops"].items()))
     return [
-        agg["method"], aggregate_outcome(agg), f"{agg['arrived']}/{agg['agents']}",
+        agg["method"], aggregate_outcome(agg),
+        f"{agg['arrived']}/{agg['agents']} ({agg['arrived'] / agg['agents']:.1%})",
         str(agg["collisions"]), number(agg["min_clearance"], "min_clearance"),
         f"{number(agg['mean_extra_time'], 'mean_extra_time')} / "
         f"{number(agg['max_extra_time'], 'max_extra_time')}",
@@ -270,7 +271,7 @@ def findings(cases, results, methods) -> list[str]:
             out.append(f"{m} had {_plural(t['contacts'], 'contact')} in "
                        f"{len(t['with_contacts'])} of {t['runs']} runs, the deepest overlapping "
                        f"by {deepest:.3g} mm: {', '.join(where)}.")
-    home = [m for m in methods if t_all(totals[m])]
+    home = [m for m in methods if _everyone_home(totals[m])]
     if home:
         out.append(f"Everyone arrived in every run: {_names(home)}.")
     for m in methods:
@@ -298,7 +299,7 @@ def findings(cases, results, methods) -> list[str]:
     return [line for line in out if line]
 
 
-def t_all(t: Mapping[str, Any]) -> bool:
+def _everyone_home(t: Mapping[str, Any]) -> bool:
     return bool(t["runs"]) and t["all_arrived"] == t["runs"]
 
 

@@ -156,6 +156,9 @@ def test_aggregate_over_seeds_by_hand():
     assert agg["path_length_ratio"] == pytest.approx((20 * 1.1 + 10 * 1.4) / 30)  # 1.2
     assert agg["steer_rate"] == pytest.approx(0.3)
     assert dict(agg["stops"]) == {"arrived": 1, "deadlock": 2}
+    cells = dict(zip(results_table.COLUMNS, results_table.aggregate_cells(agg)))
+    assert cells["arrived"] == "30/60 (50.0%)" and cells["contacts"] == "3"
+    assert cells["min clearance [m]"] == "-0.0200" and cells["stop"] == "arrived ×1, deadlock ×2"
     words = results_table.aggregate_outcome(agg)
     assert words == ("**2/3 seeds failed** (s1: deadlock 10/20, 3 contacts; "
                      "s2: deadlock 0/20)")
