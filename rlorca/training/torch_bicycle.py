@@ -1,0 +1,73 @@
+"""Torch twin of :mod:`rlorca.bicycle`: the same exact zero-order-hold step, batched.
+
+Line for line the numpy functions :func:`rlorca.bicycle.step`,
+:func:`rlorca.bicycle.heading_velocity` and :func:`rlorca.bicycle.accel_bounds`, on tensors
+of any dtype; ``tests/test_training_twins.py`` proves that they agree. The model and its
+derivation are documented in :mod:`rlorca.bicycle`, not here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from rlorca.bicycle import ACCEL, DT, PSI, STEER, V, X, Y, BicycleParams
+
+
+def slip_angle(steer: torch.Tensor, params: BicycleParams) -> torch.Tensor:
+    """[rad] beta = atan(l_r / (l_f + l_r) tan(delta))."""
+    return torch.atan(params.l_r / params.wheelbase * torch.tan(steer))
+
+
+def _distance_travelled(speed, accel, params: BicycleParams, dt: float):
+    """Arc length [m] over one step of a speed ramp clipped to [0, max_speed], and the end
+    speed [m/s] (:func:`rlorca.bicycle._distance_travelled` without the derivative)."""
+    v_max = params.max_speed
+    ramp_end = speed + accel * dt
+    end_speed = ramp_end.clamp(0.0, v_max)
+    over = ramp_end > v_max
+    under = ramp_end < 0.0
+    safe_accel = torch.where(over | under, accel, torch.ones_like(accel))
+    dist = speed * dt + 0.5 * accel * dt * dt
+    t_star = (v_max - speed) / safe_accel
+    dist = torch.where(over, 0.5 * (speed + v_max) * t_star + v_max * (dt - t_star), dist)
+    dist = torch.where(under, speed**2 / (2.0 * -safe_accel), dist)
+    return dist, end_speed
+
+
+def step(
+    states: torch.Tensor, actions: torch.Tensor, params: BicycleParams, dt: float = DT
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Advance ``states (..., 4)`` under ``actions (..., 2)`` [rad, m/s^2] by one step; return
+    ``(next_states (..., 4), mean velocities (..., 2))``."""
+    steer = actions[..., STEER].clamp(-params.max_steer, params.max_steer)
+    accel = actions[..., ACCEL].clamp(-params.max_accel, params.max_accel)
+    speed = states[..., V].clamp(0.0, params.max_speed)
+    beta = slip_angle(steer, params)
+    dist, end_speed = _distance_travelled(speed, accel, params, dt)
+    half_turn = 0.5 * dist * torch.sin(beta) / params.l_r  # half the heading change [rad]
+    chord = dist * torch.sinc(half_turn / math.pi)  # torch.sinc(x) = sin(pi x) / (pi x)
+    theta = states[..., PSI] + beta + half_turn
+    dx = chord * torch.cos(theta)
+    dy = chord * torch.sin(theta)
+    next_states = torch.stack(
+        [states[..., X] + dx, states[..., Y] + dy, states[..., PSI] + 2.0 * half_turn, end_speed],
+        dim=-1,
+    )
+    return next_states, torch.stack([dx, dy], dim=-1) / dt
+
+
+def heading_velocity(states: torch.Tensor) -> torch.Tensor:
+    """[m/s] ``v (cos psi, sin psi)``, the velocity shown before the first step."""
+    psi, v = states[..., PSI], states[..., V]
+    return torch.stack([v * torch.cos(psi), v * torch.sin(psi)], dim=-1)
+
+
+def accel_bounds(states: torch.Tensor, params: BicycleParams, dt: float = DT):
+    """[m/s^2] ``(lo, hi)``: the accelerations that keep the speed in [0, max_speed] over the
+    next step, within [-max_accel, max_accel]."""
+    speed = states[..., V].clamp(0.0, params.max_speed)
+    lo = torch.clamp(-speed / dt, min=-params.max_accel)
+    hi = torch.clamp((params.max_speed - speed) / dt, max=params.max_accel)
+    return lo, hi
