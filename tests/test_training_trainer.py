@@ -109,8 +109,16 @@ def test_validation_and_export(tmp_path):
     assert TrainConfig.from_dict(meta["config"]) == SMALL
 
 
+def test_schedule_by_hand():
+    config = TrainConfig(iterations=5, sigma=0.1, lr=0.04, sigma_final=0.5, lr_final=0.25)
+    assert config.schedule(0) == pytest.approx((0.1, 0.04))
+    assert config.schedule(2) == pytest.approx((0.075, 0.025))
+    assert config.schedule(4) == pytest.approx((0.05, 0.01))
+    assert TrainConfig(iterations=3).schedule(2) == (TrainConfig().sigma, TrainConfig().lr)
+
+
 def test_bad_config_is_rejected():
-    for bad in ({"pairs": 0}, {"sigma": 0.0}, {"lr": -1.0}, {"dtype": "float16"}):
+    for bad in ({"pairs": 0}, {"sigma": 0.0}, {"lr": -1.0}, {"dtype": "float16"}, {"lr_final": 1.5}):
         with pytest.raises(ValueError):
             TrainConfig(**bad)
 

@@ -116,3 +116,12 @@ def test_pair_observations_match_numpy_in_and_out_of_range():
     np.testing.assert_allclose(got, want, atol=1e-12)
     far = gaps > 5
     np.testing.assert_allclose(want[far][:, :, 4:6], np.tile([-5.0, 0.0], (far.sum(), 2, 1)), atol=1e-12)
+
+
+def test_preprocess_on_parts_is_preprocess():
+    rng = np.random.default_rng(7)
+    problem = ProblemParams()
+    batch = PolicyBatch(torch.zeros(1, num_params(), dtype=torch.float64), problem.obs_scale, problem.goal_clip)
+    obs = torch.as_tensor(random_obs(rng, (1, 100)))
+    parts = batch.preprocess_parts(list(obs.unbind(-1)))
+    np.testing.assert_allclose(torch.stack(parts, -1).numpy(), batch.preprocess(obs).numpy(), atol=1e-15)

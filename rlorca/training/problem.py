@@ -51,10 +51,12 @@ SETTLED_SPEED = 1e-9  # [m/s] a parked agent slower than this no longer moves
 class RewardParams:
     """The constants of the paper's reward (eq. (rewards)); the paper gives no values."""
 
-    arrival: float = 10.0
-    """r_arrival, paid once on arrival; worth 10 steps of standing at the start."""
-    collision: float = -100.0
-    """r_collision, paid once by both agents when their discs start to overlap."""
+    arrival: float = 30.0
+    """r_arrival, paid once on arrival; worth 30 steps of standing at the start."""
+    collision: float = -200.0
+    """r_collision, paid once by both agents when their discs start to overlap; worth 200
+    steps of standing at the start (tried: -100 left more collisions, -500 slowed the
+    learning of everything else)."""
 
     def __post_init__(self) -> None:
         if not self.arrival >= 0:

@@ -7,7 +7,6 @@ agree. An episode leaves the batch as soon as it cannot change any more for any 
 agent frozen, or parked at rest); its frozen agents are then charged the progress term they
 would still have paid, so the returns are those of the full episodes.
 
-Tensors carry shape suffixes in the comments: P members, E episodes, 2 agents.
 """
 
 from __future__ import annotations
@@ -46,17 +45,34 @@ class Outcome(NamedTuple):
         return self.arrived.all(axis=2) & ~self.collided
 
 
+def pair_observation_parts(x, y, psi, vx, vy, gx, gy, sensing_range: float, dim: int) -> list[torch.Tensor]:
+    """The 8 observation entries of both agents of each pair on each other, from components
+    whose axis ``dim`` (size 2) is the agent; the other agent beyond ``sensing_range`` is
+    replaced by the absent neighbour."""
+    ox, oy, ovx, ovy = (torch.roll(t, 1, dim) for t in (x, y, vx, vy))
+    seen = (ox - x) ** 2 + (oy - y) ** 2 < sensing_range**2
+    ax, ay = torch_observation.absent_neighbour_parts(x, y, psi, sensing_range)
+    zero = torch.zeros((), dtype=x.dtype)
+    return torch_observation.observe_parts(
+        x, y, psi, vx, vy, gx, gy,
+        torch.where(seen, ox, ax), torch.where(seen, oy, ay),
+        torch.where(seen, ovx, zero), torch.where(seen, ovy, zero),
+    )
+
+
 def pair_observations(states, velocities, goals, sensing_range: float) -> torch.Tensor:
-    """Twin of :func:`rlorca.training.problem.pair_observations`: ``(..., 2, 8)``."""
-    other_pos = states[..., :2].flip(-2)
-    other_vel = velocities.flip(-2)
-    rel = other_pos - states[..., :2]
-    seen = ((rel * rel).sum(-1) < sensing_range**2)[..., None]
-    ghost_pos, ghost_vel = torch_observation.absent_neighbour(states, sensing_range)
-    nbr_pos = torch.where(seen, other_pos, ghost_pos)
-    nbr_vel = torch.where(seen, other_vel, ghost_vel)
-    obs = torch_observation.observe(states, velocities, goals, nbr_pos[..., None, :], nbr_vel[..., None, :])
-    return obs[..., 0, :]
+    """Twin of :func:`rlorca.training.problem.pair_observations`: ``(..., 2, 8)`` from
+    ``states (..., 2, 4)``, ``velocities (..., 2, 2)``, ``goals (..., 2, 2)``."""
+    parts = pair_observation_parts(
+        *states[..., :3].unbind(-1), *velocities.unbind(-1), *goals.unbind(-1), sensing_range, dim=-1
+    )
+    return torch.stack(parts, dim=-1)
+
+
+def _parts(array: np.ndarray, members: int, dtype) -> list[torch.Tensor]:
+    """Components ``(P, 2, E)`` of an ``(E, 2, C)`` array, one contiguous tensor each."""
+    t = torch.as_tensor(np.ascontiguousarray(np.transpose(array, (2, 1, 0))), dtype=dtype)  # (C, 2, E)
+    return [c.expand(members, *c.shape).contiguous() for c in t]
 
 
 @torch.inference_mode()
@@ -71,95 +87,102 @@ def rollout(
     """Play ``episodes`` with each of the policies ``thetas (P, 450)`` driving both agents.
 
     ``record`` keeps every step's states (and plays every episode to its end, where without
-    it an episode that has settled for every member leaves the batch early)."""
+    it an episode that has settled for every member leaves the batch early).
+
+    Inside, the state is kept as components of shape ``(P, 2, E)`` (member, agent, episode):
+    elementwise torch work is several times cheaper on whole contiguous tensors.
+    """
     thetas_pn = torch.as_tensor(thetas, dtype=dtype)
     if thetas_pn.ndim == 1:
         thetas_pn = thetas_pn[None]
     policy = PolicyBatch(thetas_pn, problem.obs_scale, problem.goal_clip)
-    bike, dt, reward = problem.bike, problem.dt, problem.reward
+    bike, dt, reward, reach = problem.bike, problem.dt, problem.reward, problem.sensing_range
     n_p, n_e = thetas_pn.shape[0], len(episodes)
 
-    s_pe24 = torch.as_tensor(episodes.starts, dtype=dtype).expand(n_p, n_e, 2, 4).clone()
-    g_pe22 = torch.as_tensor(episodes.goals, dtype=dtype).expand(n_p, n_e, 2, 2)
-    v_pe22 = torch_bicycle.heading_velocity(s_pe24)
-    d0_pe2 = torch.linalg.vector_norm(g_pe22 - s_pe24[..., :2], dim=-1)
-    assert bool((d0_pe2 > 0).all()), "an agent starts on its goal"
-    arrived_pe2 = torch.zeros(n_p, n_e, 2, dtype=torch.bool)
-    frozen_pe2 = torch.zeros_like(arrived_pe2)
-    arrival_step_pe2 = torch.full((n_p, n_e, 2), -1, dtype=torch.int64)
-    returns_pe2 = torch.zeros(n_p, n_e, 2, dtype=dtype)
-    min_gap_pe = torch.linalg.vector_norm(s_pe24[..., 0, :2] - s_pe24[..., 1, :2], dim=-1)
+    x, y, psi, v = _parts(episodes.starts, n_p, dtype)  # (P, 2, E) each
+    gx, gy = _parts(episodes.goals, n_p, dtype)
+    vx, vy = v * torch.cos(psi), v * torch.sin(psi)  # torch_bicycle.heading_velocity
+    d0 = torch.sqrt((gx - x) ** 2 + (gy - y) ** 2)
+    assert bool((d0 > 0).all()), "an agent starts on its goal"
+    arrived = torch.zeros(n_p, 2, n_e, dtype=torch.bool)
+    frozen = torch.zeros_like(arrived)
+    arrival_step = torch.full((n_p, 2, n_e), -1, dtype=torch.int64)
+    returns = torch.zeros(n_p, 2, n_e, dtype=dtype)
+    min_gap = torch.sqrt((x[:, 0] - x[:, 1]) ** 2 + (y[:, 0] - y[:, 1]) ** 2)  # (P, E)
     zero = torch.zeros((), dtype=dtype)
-    frames = [s_pe24.clone()] if record else []
-    # Episodes leave the batch when settled; ``alive_e`` maps columns to episode numbers and
+    frames = [torch.stack([x, y, psi, v], dim=-1)] if record else []
+    # Episodes leave the batch when settled; ``alive`` maps columns to episode numbers and
     # the results of departed episodes wait in ``final``.
-    alive_e = torch.arange(n_e)
+    alive = torch.arange(n_e)
     final = {
-        "returns": torch.zeros(n_p, n_e, 2, dtype=dtype),
-        "arrived": torch.zeros(n_p, n_e, 2, dtype=torch.bool),
-        "arrival_step": torch.zeros(n_p, n_e, 2, dtype=torch.int64),
-        "frozen": torch.zeros(n_p, n_e, 2, dtype=torch.bool),
+        "returns": torch.zeros(n_p, 2, n_e, dtype=dtype),
+        "arrived": torch.zeros(n_p, 2, n_e, dtype=torch.bool),
+        "arrival_step": torch.zeros(n_p, 2, n_e, dtype=torch.int64),
+        "frozen": torch.zeros(n_p, 2, n_e, dtype=torch.bool),
         "min_gap": torch.zeros(n_p, n_e, dtype=dtype),
     }
 
     def retire(columns: torch.Tensor) -> None:
-        index = alive_e[columns]
-        final["returns"][:, index] = returns_pe2[:, columns]
-        final["arrived"][:, index] = arrived_pe2[:, columns]
-        final["arrival_step"][:, index] = arrival_step_pe2[:, columns]
-        final["frozen"][:, index] = frozen_pe2[:, columns]
-        final["min_gap"][:, index] = min_gap_pe[:, columns]
+        index = alive[columns]
+        for name, value in (("returns", returns), ("arrived", arrived), ("arrival_step", arrival_step),
+                            ("frozen", frozen)):
+            final[name][:, :, index] = value[:, :, columns]
+        final["min_gap"][:, index] = min_gap[:, columns]
 
     steps = problem.steps
     for k in range(steps):
-        obs_pe28 = pair_observations(s_pe24, v_pe22, g_pe22, problem.sensing_range)
-        u_pe22 = policy(obs_pe28.reshape(n_p, -1, 8)).reshape(obs_pe28.shape[:-1] + (2,))
-        lo_pe2, hi_pe2 = torch_bicycle.accel_bounds(s_pe24, bike, dt)
-        accel = torch.minimum(torch.maximum(u_pe22[..., 1], lo_pe2 / bike.max_accel), hi_pe2 / bike.max_accel)
-        steer = torch.where(arrived_pe2, zero, u_pe22[..., 0] * bike.max_steer)
-        accel = torch.where(arrived_pe2, lo_pe2, accel * bike.max_accel)
-        moved_pe24, vel_pe22 = torch_bicycle.step(s_pe24, torch.stack([steer, accel], dim=-1), bike, dt)
-        s_pe24 = torch.where(frozen_pe2[..., None], s_pe24, moved_pe24)
-        v_pe22 = torch.where(frozen_pe2[..., None], zero, vel_pe22)
+        obs = pair_observation_parts(x, y, psi, vx, vy, gx, gy, reach, dim=1)
+        net_in = torch.stack(policy.preprocess_parts(obs), dim=-1)  # (P, 2, E, 8)
+        u = policy.network(net_in.reshape(n_p, -1, 8)).reshape(net_in.shape[:-1] + (2,))  # (P, 2, E, 2)
+        lo, hi = torch_bicycle.accel_bounds_parts(v, bike, dt)
+        accel = torch.minimum(torch.maximum(u[..., 1], lo / bike.max_accel), hi / bike.max_accel)
+        steer = torch.where(arrived, zero, u[..., 0] * bike.max_steer)
+        accel = torch.where(arrived, lo, accel * bike.max_accel)
+        nx, ny, npsi, nv, nvx, nvy = torch_bicycle.step_parts(x, y, psi, v, steer, accel, bike, dt)
+        x, y = torch.where(frozen, x, nx), torch.where(frozen, y, ny)
+        psi, v = torch.where(frozen, psi, npsi), torch.where(frozen, v, nv)
+        vx, vy = torch.where(frozen, zero, nvx), torch.where(frozen, zero, nvy)
 
-        dist_pe2 = torch.linalg.vector_norm(g_pe22 - s_pe24[..., :2], dim=-1)
-        arriving_pe2 = ~arrived_pe2 & ~frozen_pe2 & (dist_pe2 < problem.arrival_radius)
-        returns_pe2 += torch.where(arrived_pe2, zero, -dist_pe2 / d0_pe2) + reward.arrival * arriving_pe2
-        arrival_step_pe2 = torch.where(arriving_pe2, k + 1, arrival_step_pe2)
-        arrived_pe2 = arrived_pe2 | arriving_pe2
+        dist = torch.sqrt((gx - x) ** 2 + (gy - y) ** 2)
+        arriving = ~arrived & ~frozen & (dist < problem.arrival_radius)
+        returns += torch.where(arrived, zero, -dist / d0) + reward.arrival * arriving
+        arrival_step = torch.where(arriving, k + 1, arrival_step)
+        arrived = arrived | arriving
 
-        gap_pe = torch.linalg.vector_norm(s_pe24[..., 0, :2] - s_pe24[..., 1, :2], dim=-1)
-        min_gap_pe = torch.minimum(min_gap_pe, gap_pe)
-        hit_pe1 = ((gap_pe < problem.contact_distance) & ~frozen_pe2[..., 0])[..., None]
-        returns_pe2 += reward.collision * hit_pe1
-        frozen_pe2 = frozen_pe2 | hit_pe1
-        s_pe24[..., 3] = torch.where(frozen_pe2, zero, s_pe24[..., 3])
-        v_pe22 = torch.where(frozen_pe2[..., None], zero, v_pe22)
+        gap = torch.sqrt((x[:, 0] - x[:, 1]) ** 2 + (y[:, 0] - y[:, 1]) ** 2)  # (P, E)
+        min_gap = torch.minimum(min_gap, gap)
+        hit = ((gap < problem.contact_distance) & ~frozen[:, 0])[:, None, :]  # (P, 1, E)
+        returns += reward.collision * hit
+        frozen = frozen | hit
+        v = torch.where(frozen, zero, v)
+        vx, vy = torch.where(frozen, zero, vx), torch.where(frozen, zero, vy)
         if record:
-            frames.append(s_pe24.clone())
+            frames.append(torch.stack([x, y, psi, v], dim=-1))
         elif (k + 1) % SETTLE_CHECK_EVERY == 0 and k + 1 < steps:
-            parked_pe2 = arrived_pe2 & (s_pe24[..., 3] < SETTLED_SPEED)
-            settled_e = (frozen_pe2 | parked_pe2).all(dim=2).all(dim=0)
-            if bool(settled_e.any()):
+            settled = (frozen | (arrived & (v < SETTLED_SPEED))).all(dim=1).all(dim=0)  # (E,)
+            if bool(settled.any()):
                 # Nothing moves any more: charge the progress term still to pay, and retire.
                 left = steps - (k + 1)
-                returns_pe2 += torch.where(arrived_pe2 | ~settled_e[None, :, None], zero, -dist_pe2 / d0_pe2 * left)
-                retire(settled_e)
-                keep = ~settled_e
+                returns += torch.where(arrived | ~settled, zero, -dist / d0 * left)
+                retire(settled)
+                keep = ~settled
                 if not bool(keep.any()):
                     break
-                alive_e = alive_e[keep]
-                s_pe24, g_pe22, v_pe22, d0_pe2 = s_pe24[:, keep], g_pe22[:, keep], v_pe22[:, keep], d0_pe2[:, keep]
-                arrived_pe2, frozen_pe2, arrival_step_pe2 = arrived_pe2[:, keep], frozen_pe2[:, keep], arrival_step_pe2[:, keep]
-                returns_pe2, min_gap_pe = returns_pe2[:, keep], min_gap_pe[:, keep]
+                alive = alive[keep]
+                x, y, psi, v, vx, vy, gx, gy, d0 = (t[:, :, keep] for t in (x, y, psi, v, vx, vy, gx, gy, d0))
+                arrived, frozen, arrival_step, returns = (t[:, :, keep] for t in (arrived, frozen, arrival_step, returns))
+                min_gap = min_gap[:, keep]
     else:
-        retire(torch.ones(len(alive_e), dtype=torch.bool))
+        retire(torch.ones(len(alive), dtype=torch.bool))
+
+    def per_episode(t: torch.Tensor) -> np.ndarray:  # (P, 2, E) -> (P, E, 2)
+        return t.transpose(1, 2).numpy()
 
     return Outcome(
-        returns=final["returns"].double().numpy(),
-        arrived=final["arrived"].numpy(),
-        arrival_step=final["arrival_step"].numpy(),
-        collided=final["frozen"][..., 0].numpy(),
+        returns=per_episode(final["returns"].double()),
+        arrived=per_episode(final["arrived"]),
+        arrival_step=per_episode(final["arrival_step"]),
+        collided=final["frozen"][:, 0].numpy(),
         min_gap=final["min_gap"].double().numpy(),
-        trajectory=torch.stack(frames).double().numpy() if record else None,
+        trajectory=torch.stack(frames).transpose(2, 3).double().numpy() if record else None,
     )

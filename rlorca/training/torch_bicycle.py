@@ -12,7 +12,7 @@ import math
 
 import torch
 
-from rlorca.bicycle import ACCEL, DT, PSI, STEER, V, X, Y, BicycleParams
+from rlorca.bicycle import ACCEL, DT, PSI, STEER, V, BicycleParams
 
 
 def slip_angle(steer: torch.Tensor, params: BicycleParams) -> torch.Tensor:
@@ -36,26 +36,31 @@ def _distance_travelled(speed, accel, params: BicycleParams, dt: float):
     return dist, end_speed
 
 
+def step_parts(x, y, psi, v, steer, accel, params: BicycleParams, dt: float = DT):
+    """:func:`step` on the state and action components, each a tensor of the same shape:
+    returns ``(x, y, psi, v)`` after the step and the mean velocity ``(vx, vy)``. (The
+    rollout keeps its state this way: elementwise work on whole contiguous tensors is several
+    times cheaper in torch than on slices of a stacked ``(..., 4)``.)"""
+    steer = steer.clamp(-params.max_steer, params.max_steer)
+    accel = accel.clamp(-params.max_accel, params.max_accel)
+    speed = v.clamp(0.0, params.max_speed)
+    beta = slip_angle(steer, params)
+    dist, end_speed = _distance_travelled(speed, accel, params, dt)
+    half_turn = 0.5 * dist * torch.sin(beta) / params.l_r  # half the heading change [rad]
+    chord = dist * torch.sinc(half_turn / math.pi)  # torch.sinc(x) = sin(pi x) / (pi x)
+    theta = psi + beta + half_turn
+    dx = chord * torch.cos(theta)
+    dy = chord * torch.sin(theta)
+    return x + dx, y + dy, psi + 2.0 * half_turn, end_speed, dx / dt, dy / dt
+
+
 def step(
     states: torch.Tensor, actions: torch.Tensor, params: BicycleParams, dt: float = DT
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Advance ``states (..., 4)`` under ``actions (..., 2)`` [rad, m/s^2] by one step; return
     ``(next_states (..., 4), mean velocities (..., 2))``."""
-    steer = actions[..., STEER].clamp(-params.max_steer, params.max_steer)
-    accel = actions[..., ACCEL].clamp(-params.max_accel, params.max_accel)
-    speed = states[..., V].clamp(0.0, params.max_speed)
-    beta = slip_angle(steer, params)
-    dist, end_speed = _distance_travelled(speed, accel, params, dt)
-    half_turn = 0.5 * dist * torch.sin(beta) / params.l_r  # half the heading change [rad]
-    chord = dist * torch.sinc(half_turn / math.pi)  # torch.sinc(x) = sin(pi x) / (pi x)
-    theta = states[..., PSI] + beta + half_turn
-    dx = chord * torch.cos(theta)
-    dy = chord * torch.sin(theta)
-    next_states = torch.stack(
-        [states[..., X] + dx, states[..., Y] + dy, states[..., PSI] + 2.0 * half_turn, end_speed],
-        dim=-1,
-    )
-    return next_states, torch.stack([dx, dy], dim=-1) / dt
+    x, y, psi, v, vx, vy = step_parts(*states.unbind(-1), actions[..., STEER], actions[..., ACCEL], params, dt)
+    return torch.stack([x, y, psi, v], dim=-1), torch.stack([vx, vy], dim=-1)
 
 
 def heading_velocity(states: torch.Tensor) -> torch.Tensor:
@@ -67,7 +72,12 @@ def heading_velocity(states: torch.Tensor) -> torch.Tensor:
 def accel_bounds(states: torch.Tensor, params: BicycleParams, dt: float = DT):
     """[m/s^2] ``(lo, hi)``: the accelerations that keep the speed in [0, max_speed] over the
     next step, within [-max_accel, max_accel]."""
-    speed = states[..., V].clamp(0.0, params.max_speed)
+    return accel_bounds_parts(states[..., V], params, dt)
+
+
+def accel_bounds_parts(v: torch.Tensor, params: BicycleParams, dt: float = DT):
+    """:func:`accel_bounds` from the speed ``v`` alone."""
+    speed = v.clamp(0.0, params.max_speed)
     lo = torch.clamp(-speed / dt, min=-params.max_accel)
     hi = torch.clamp((params.max_speed - speed) / dt, max=params.max_accel)
     return lo, hi

@@ -53,10 +53,23 @@ class PolicyBatch:
         shrink = torch.clamp(self.goal_clip / torch.clamp(dist, min=1e-12), max=1.0)
         return torch.cat([goal * shrink, obs[..., 2:]], dim=-1) * self.inv_scale
 
-    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
-        """Normalised actions ``(P, B, 2)`` in [-1, 1] for observations ``(P, B, 8)``."""
-        assert obs.ndim == 3 and obs.shape[0] == self.members and obs.shape[2] == 8, obs.shape
-        h = self.preprocess(obs)
+    def preprocess_parts(self, parts: list[torch.Tensor]) -> list[torch.Tensor]:
+        """:meth:`preprocess` on the 8 observation entries as separate tensors (the rollout's
+        layout), returning the 8 network inputs."""
+        gx, gy = parts[0], parts[1]
+        dist = torch.sqrt(gx * gx + gy * gy)
+        shrink = torch.clamp(self.goal_clip / torch.clamp(dist, min=1e-12), max=1.0)
+        scale = self.inv_scale.tolist()
+        return [gx * (shrink * scale[0]), gy * (shrink * scale[1])] + [p * c for p, c in zip(parts[2:], scale[2:])]
+
+    def network(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalised actions ``(P, B, 2)`` for network inputs ``(P, B, 8)`` (preprocessed)."""
+        assert x.ndim == 3 and x.shape[0] == self.members and x.shape[2] == 8, x.shape
+        h = x
         for w, b in zip(self.weights, self.biases):
             h = torch.tanh(torch.baddbmm(b, h, w))
         return h
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        """Normalised actions ``(P, B, 2)`` in [-1, 1] for observations ``(P, B, 8)``."""
+        return self.network(self.preprocess(obs))

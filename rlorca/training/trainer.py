@@ -53,7 +53,12 @@ class TrainConfig:
     sigma: float = 0.05
     """Standard deviation of the parameter noise (parameters are dimensionless)."""
     lr: float = 0.03
-    """Adam's step size."""
+    """Adam's step size at the first iteration."""
+    lr_final: float = 1.0
+    """Adam's step size at the last iteration, as a fraction of ``lr``; in between it goes
+    linearly (1: constant)."""
+    sigma_final: float = 1.0
+    """``sigma`` at the last iteration, as a fraction of ``sigma``; linear in between."""
     weight_decay: float = 0.0
     """L2 coefficient added to the gradient; 0 turns it off."""
     seed: int = 0
@@ -77,6 +82,9 @@ class TrainConfig:
             raise ValueError(f"sigma must be positive, got {self.sigma!r}")
         if not self.lr > 0:
             raise ValueError(f"lr must be positive, got {self.lr!r}")
+        for name in ("lr_final", "sigma_final"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)!r}")
         if not self.weight_decay >= 0:
             raise ValueError(f"weight_decay must be >= 0, got {self.weight_decay!r}")
         if self.dtype not in ("float32", "float64"):
@@ -84,6 +92,13 @@ class TrainConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+    def schedule(self, iteration: int) -> tuple[float, float]:
+        """``(sigma, lr)`` for the iteration that starts after ``iteration`` done."""
+        progress = iteration / max(self.iterations - 1, 1)
+        sigma = self.sigma * (1.0 - (1.0 - self.sigma_final) * progress)
+        lr = self.lr * (1.0 - (1.0 - self.lr_final) * progress)
+        return sigma, lr
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> "TrainConfig":
@@ -255,9 +270,8 @@ class Trainer:
         began = self.clock()
         episodes = self.sampler(self.rng, cfg.episodes, cfg.episode_params)
         noise_nd = self.rng.standard_normal((cfg.pairs, self.theta.size))
-        thetas = np.concatenate(
-            [self.theta + cfg.sigma * noise_nd, self.theta - cfg.sigma * noise_nd, self.theta[None]]
-        )
+        sigma, self.adam.lr = cfg.schedule(self.iteration)
+        thetas = np.concatenate([self.theta + sigma * noise_nd, self.theta - sigma * noise_nd, self.theta[None]])
         outcome = self._rollout(thetas, episodes)
         fitness_p = outcome.fitness
         returns_n2 = np.stack([fitness_p[: cfg.pairs], fitness_p[cfg.pairs : 2 * cfg.pairs]], axis=1)

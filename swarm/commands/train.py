@@ -29,6 +29,8 @@ CONFIG_OPTIONS = {
     "seed": "seed",
     "sigma": "sigma",
     "lr": "lr",
+    "lr_final": "lr_final",
+    "sigma_final": "sigma_final",
     "weight_decay": "weight_decay",
     "validation_episodes": "validation_episodes",
     "validate_every": "validate_every",
@@ -92,6 +94,10 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--sigma", type=_number(0.0, True), default=None,
                    help=f"parameter noise standard deviation (default {d.sigma})")
     p.add_argument("--lr", type=_number(0.0, True), default=None, help=f"Adam step size (default {d.lr})")
+    p.add_argument("--lr-final", type=_number(0.0, True), default=None, metavar="FRACTION",
+                   help=f"step size at the last iteration as a fraction of --lr, linear in between (default {d.lr_final})")
+    p.add_argument("--sigma-final", type=_number(0.0, True), default=None, metavar="FRACTION",
+                   help=f"sigma at the last iteration as a fraction of --sigma (default {d.sigma_final})")
     p.add_argument("--weight-decay", type=_number(0.0, False), default=None,
                    help=f"L2 coefficient (default {d.weight_decay})")
     p.add_argument("--episode-time", type=_number(0.0, True), default=None, metavar="SECONDS",
