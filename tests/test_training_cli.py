@@ -92,6 +92,8 @@ def test_bad_values_found_at_run_time_exit_2(tmp_path, capsys):
     assert "no checkpoint" in capsys.readouterr().err
     assert train.run(parse(["train", "--episode-time", "0.01", "--out", str(tmp_path / "p.npz")])) == 2
     assert "episode_time" in capsys.readouterr().err
+    assert train.run(parse(["train", "--lr-final", "2", "--out", str(tmp_path / "p.npz")])) == 2
+    assert "lr_final must be in (0, 1]" in capsys.readouterr().err
 
 
 def test_torch_is_imported_only_to_train():

@@ -74,7 +74,11 @@ def random_policies(rng, n, scale=0.5):
 def test_rollout_matches_reference_episodes():
     rng = np.random.default_rng(0)
     problem = ProblemParams(episode_time=6.0)
-    episodes = sample_episodes(rng, 16)
+    drawn = sample_episodes(rng, 16)
+    # plus one episode where agent 0 arrives whatever it does: 0.3 m short, driving at it
+    close = Episodes(np.array([[[0.0, 0.0, 0.0, 1.0], [0.0, 3.0, 0.0, 0.0]]]), np.array([[[0.3, 0.0], [3.0, 3.0]]]),
+                     np.zeros(1, dtype=np.int8))
+    episodes = Episodes(*(np.concatenate([a, b]) for a, b in zip(drawn, close)))
     thetas = random_policies(rng, 2)
     out = rollout(thetas, episodes, problem, dtype=torch.float64)
     assert out.collided.any() and out.arrived.any() and (~out.arrived).any()  # all branches met
@@ -133,3 +137,16 @@ def test_far_agents_see_the_absent_neighbour():
     ep = PairEpisode(episodes.starts[0], episodes.goals[0])
     obs = ep.observations()
     np.testing.assert_allclose(obs[:, 4:], [[-5.0, 0.0, 0.0, 0.0]] * 2)
+
+
+def test_evaluate_uses_the_policys_own_input_scaling():
+    from rlorca.training.rollout import evaluate
+
+    rng = np.random.default_rng(4)
+    episodes = sample_episodes(rng, 3)
+    problem = ProblemParams(episode_time=2.0)
+    policy = Policy.from_flat(rng.normal(size=num_params()) * 0.5, np.full(8, 2.0), 1.5)
+    out = evaluate(policy, episodes, problem)
+    for e in range(3):
+        ep = play(PairEpisode(episodes.starts[e], episodes.goals[e], problem), policy)
+        np.testing.assert_allclose(out.returns[0, e], ep.returns, atol=1e-9)

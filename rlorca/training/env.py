@@ -9,7 +9,7 @@ predict function for self-play, as in the paper, where both agents share the pol
 
 Observation, 8 numbers (float32): with ``scaled=True`` (default) the shipped policy's
 network input, :meth:`rlorca.policy.Policy.preprocess` (goal clipped to ``goal_clip``, all
-divided by :attr:`ProblemParams.obs_scale`, inside [-1, 1]); with ``scaled=False`` the
+divided by :attr:`ProblemParams.obs_scale`, about [-1, 1]); with ``scaled=False`` the
 physical observation of :mod:`rlorca.observation` in [m] and [m/s] (the goal unbounded).
 
 Reward: agent 0's reward of :mod:`rlorca.training.problem`. The episode *terminates* when
@@ -58,11 +58,14 @@ class TwoAgentEnv(gym.Env):
         self.scaled = scaled
         # Policy.preprocess is the one definition of the network input; borrow it.
         self._input = Policy.from_flat(np.zeros(num_params()), problem.obs_scale, problem.goal_clip)
-        if scaled:  # goal clipped, speeds at most max_speed, neighbour within sensing range
-            high = np.ones(8, dtype=np.float32)
+        v, s = problem.bike.max_speed, problem.sensing_range
+        # the goal is clipped, speeds are at most max_speed, the neighbour is within range
+        high = np.array([problem.goal_clip, problem.goal_clip, v, v, s, s, v, v])
+        if scaled:
+            high = high / problem.obs_scale
         else:
-            v, s = problem.bike.max_speed, problem.sensing_range
-            high = np.array([np.inf, np.inf, v, v, s, s, v, v], dtype=np.float32)
+            high[:2] = np.inf
+        high = high.astype(np.float32)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.episode: PairEpisode | None = None

@@ -51,12 +51,12 @@ SETTLED_SPEED = 1e-9  # [m/s] a parked agent slower than this no longer moves
 class RewardParams:
     """The constants of the paper's reward (eq. (rewards)); the paper gives no values."""
 
-    arrival: float = 30.0
-    """r_arrival, paid once on arrival; worth 30 steps of standing at the start."""
-    collision: float = -200.0
-    """r_collision, paid once by both agents when their discs start to overlap; worth 200
-    steps of standing at the start (tried: -100 left more collisions, -500 slowed the
-    learning of everything else)."""
+    arrival: float = 60.0
+    """r_arrival, paid once on arrival; worth 60 steps of standing at the start."""
+    collision: float = -300.0
+    """r_collision, paid once by both agents when their discs start to overlap; worth 300
+    steps of standing at the start (tried: -100 and -200 left more collisions, -500 slowed
+    the learning of everything else)."""
 
     def __post_init__(self) -> None:
         if not self.arrival >= 0:
@@ -71,8 +71,13 @@ class ProblemParams:
 
     episode_time: float = 15.0
     """[s] length of an episode; long enough for a 10 m goal with an avoidance manoeuvre."""
-    goal_clip: float = 5.0
-    """[m] the policy sees goals farther than this at this distance (``Policy.goal_clip``)."""
+    goal_clip: float = 1.5
+    """[m] the policy sees goals farther than this at this distance (``Policy.goal_clip``),
+    and the goal vector is divided by it. Small, so that the last metres to the goal are
+    resolved finely: with 5 m, agents learned to orbit goals they passed 0.3 m off."""
+    neighbour_scale: float = 1.5
+    """[m] the divisor of the neighbour's relative position in the network input (a
+    neighbour at the 5 m sensing range reads 3.3): fine resolution where contacts happen."""
     bike: BicycleParams = field(default_factory=BicycleParams)
     sensing_range: float = DecisionParams().sensing_range
     """[m] beyond this the other agent is replaced by the absent neighbour, as at deployment."""
@@ -83,7 +88,7 @@ class ProblemParams:
     """[s] time step."""
 
     def __post_init__(self) -> None:
-        for name in ("episode_time", "goal_clip", "sensing_range", "arrival_radius", "dt"):
+        for name in ("episode_time", "goal_clip", "neighbour_scale", "sensing_range", "arrival_radius", "dt"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ProblemParams.{name} must be positive, got {getattr(self, name)!r}")
         if self.episode_time < self.dt:
@@ -102,9 +107,9 @@ class ProblemParams:
     @property
     def obs_scale(self) -> np.ndarray:
         """The policy's input divisors (``Policy.obs_scale``): goal by ``goal_clip`` [m],
-        velocities by ``max_speed`` [m/s], the neighbour's position by ``sensing_range`` [m],
-        so that every input lies in about [-1, 1]."""
-        v, g, s = self.bike.max_speed, self.goal_clip, self.sensing_range
+        velocities by ``max_speed`` [m/s], the neighbour's position by ``neighbour_scale``
+        [m]."""
+        v, g, s = self.bike.max_speed, self.goal_clip, self.neighbour_scale
         return np.array([g, g, v, v, s, s, v, v])
 
 

@@ -16,6 +16,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from rlorca.policy import Policy
 from rlorca.training import torch_bicycle, torch_observation
 from rlorca.training.episodes import Episodes
 from rlorca.training.problem import SETTLED_SPEED, ProblemParams
@@ -83,8 +84,12 @@ def rollout(
     *,
     dtype: torch.dtype = torch.float64,
     record: bool = False,
+    policy_input: tuple[np.ndarray, float] | None = None,
 ) -> Outcome:
     """Play ``episodes`` with each of the policies ``thetas (P, 450)`` driving both agents.
+
+    The network input is scaled by ``problem.obs_scale`` and ``problem.goal_clip``, or by
+    ``policy_input = (obs_scale, goal_clip)`` (a stored policy's own: see :func:`evaluate`).
 
     ``record`` keeps every step's states (and plays every episode to its end, where without
     it an episode that has settled for every member leaves the batch early).
@@ -95,7 +100,8 @@ def rollout(
     thetas_pn = torch.as_tensor(thetas, dtype=dtype)
     if thetas_pn.ndim == 1:
         thetas_pn = thetas_pn[None]
-    policy = PolicyBatch(thetas_pn, problem.obs_scale, problem.goal_clip)
+    obs_scale, goal_clip = policy_input or (problem.obs_scale, problem.goal_clip)
+    policy = PolicyBatch(thetas_pn, obs_scale, goal_clip)
     bike, dt, reward, reach = problem.bike, problem.dt, problem.reward, problem.sensing_range
     n_p, n_e = thetas_pn.shape[0], len(episodes)
 
@@ -186,3 +192,11 @@ def rollout(
         min_gap=final["min_gap"].double().numpy(),
         trajectory=torch.stack(frames).transpose(2, 3).double().numpy() if record else None,
     )
+
+
+def evaluate(policy: Policy, episodes: Episodes, problem: ProblemParams = ProblemParams(), *,
+             record: bool = False) -> Outcome:
+    """Play ``episodes`` with a stored :class:`rlorca.policy.Policy` (its own input scaling)
+    driving both agents, in float64: what numpy agents do, to rounding."""
+    return rollout(policy.flat()[None], episodes, problem, record=record,
+                   policy_input=(policy.obs_scale, policy.goal_clip))

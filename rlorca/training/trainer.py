@@ -48,9 +48,9 @@ class TrainConfig:
     """ES iterations to run."""
     pairs: int = 24
     """Antithetic noise pairs per iteration; the population is twice this (plus the centre)."""
-    episodes: int = 24
+    episodes: int = 48
     """Two-agent episodes per iteration, shared by the whole population."""
-    sigma: float = 0.05
+    sigma: float = 0.03
     """Standard deviation of the parameter noise (parameters are dimensionless)."""
     lr: float = 0.03
     """Adam's step size at the first iteration."""
@@ -65,7 +65,7 @@ class TrainConfig:
     """Seeds the initial parameters, the episodes and the noise."""
     validation_episodes: int = 200
     """Size of the fixed held-out validation set."""
-    validate_every: int = 10
+    validate_every: int = 5
     """Iterations between validations (and the last iteration is always validated)."""
     dtype: str = "float32"
     """Torch dtype of the population's rollouts: ``float32`` (faster) or ``float64``.
