@@ -107,3 +107,39 @@ def test_torch_is_imported_only_to_train():
         "assert 'torch' not in sys.modules, 'torch imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=str(__import__("pathlib").Path(__file__).parents[1]))
+
+
+def test_sigint_in_a_real_process_saves_and_exits_130(tmp_path):
+    """The same as ctrl-C on a terminal: a separate process, a real SIGINT."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (
+        "import argparse, sys\n"
+        "from swarm.commands import train\n"
+        "p = argparse.ArgumentParser(prog='swarm')\n"
+        "train.register(p.add_subparsers(dest='command', required=True))\n"
+        "sys.exit(train.run(p.parse_args(sys.argv[1:])))\n"
+    )
+    out = tmp_path / "p.npz"
+    root = Path(__file__).parents[1]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, "train", "--iterations", "1000", "--out", str(out), "--headless", *TINY],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=str(tmp_path),
+    )
+    try:
+        first = proc.stdout.readline()  # training is under way once the first iteration is reported
+        assert json.loads(first)["event"] == "iteration"
+        proc.send_signal(signal.SIGINT)
+        rest, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert json_lines(rest)[-1]["event"] == "interrupted"
+    assert "continue with --resume" in err
+    assert Policy.load(out).metadata["iterations"] >= 1
+    assert (tmp_path / "p.ckpt" / "checkpoint.npz").exists()
