@@ -39,8 +39,10 @@ def test_help_lists_the_commands_that_exist(tmp_path):
 
 
 def test_building_the_parser_imports_nothing_heavy(tmp_path):
+    # rlorca itself (numpy, piqp) may load: `train` takes its option defaults from
+    # rlorca.training's config. torch, plotting, logging and networking must not.
     code = ("import sys; from swarm.cli import build_parser; build_parser(); "
-            "print(' '.join(m for m in ('torch', 'matplotlib', 'mcap', 'rich', 'zenoh', 'piqp') "
+            "print(' '.join(m for m in ('torch', 'matplotlib', 'mcap', 'rich', 'zenoh') "
             "if m in sys.modules))")
     result = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=swarm_env(),
                             capture_output=True, text=True, timeout=60)
