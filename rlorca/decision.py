@@ -315,14 +315,20 @@ def decide(
     if not nbr_p:  # the absent neighbour of rlorca.observation: at rest, straight behind
         reach = params.sensing_range
         nbr_p, nbr_v = [[x - reach * c, y - reach * s]], [[0.0, 0.0]]
+    # Network inputs: the observation table of rlorca.observation, through Policy.preprocess
+    # (goal shortened to goal_clip, every entry divided by obs_scale) in plain floats.
     gdx, gdy = gx - x, gy - y
-    own = [c * gdx + s * gdy, -s * gdx + c * gdy, c * vx + s * vy, -s * vx + c * vy]
+    k0, k1, k2, k3, k4, k5, k6, k7 = policy.inv_scale.tolist()
+    shrink = policy.goal_shrink(math.hypot(gdx, gdy))
+    own = [(c * gdx + s * gdy) * shrink * k0, (-s * gdx + c * gdy) * shrink * k1,
+           (c * vx + s * vy) * k2, (-s * vx + c * vy) * k3]
     rows, dists = [], []
     for (qx, qy), (qvx, qvy) in zip(nbr_p, nbr_v):
         rx, ry = qx - x, qy - y
-        rows.append(own + [c * rx + s * ry, -s * rx + c * ry, c * qvx + s * qvy, -s * qvx + c * qvy])
+        rows.append(own + [(c * rx + s * ry) * k4, (-s * rx + c * ry) * k5,
+                           (c * qvx + s * qvy) * k6, (-s * qvx + c * qvy) * k7])
         dists.append(pseudo_distance_one(-rx, -ry, qvx, qvy, params.beta))
-    per_nbr = policy(np.array(rows)).tolist()
+    per_nbr = policy.network(np.array(rows)).tolist()
     weights = combination_weights_one(dists, params.alpha)
     u_d = sum(w * a[0] for w, a in zip(weights, per_nbr))
     u_a = sum(w * a[1] for w, a in zip(weights, per_nbr))

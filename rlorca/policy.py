@@ -30,6 +30,9 @@ ACTION_SIZE = 2
 DEFAULT_POLICY = "default.npz"  # in rlorca/policies/
 
 
+_SMALL_BATCH = 64  # rows below which np.tanh's single call beats the exp form's five
+
+
 def _tanh_inplace(h: np.ndarray) -> None:
     """tanh(h) = 1 - 2 / (exp(2h) + 1), in place: numpy's own tanh costs four times an exp
     here, and the policy evaluates it for every neighbour of every agent each tick."""
@@ -95,15 +98,34 @@ class Policy:
         x[..., 0:2] *= shrink[..., None]
         return x
 
+    def goal_shrink(self, distance: float) -> float:
+        """The factor :meth:`preprocess` multiplies a goal vector of length ``distance`` [m]
+        by: 1 inside ``goal_clip``, ``goal_clip / distance`` beyond (plain float, for one
+        agent, whose neighbours all share its goal)."""
+        return self.goal_clip / max(distance, self.goal_clip)
+
+    @property
+    def inv_scale(self) -> np.ndarray:
+        """1 / ``obs_scale``."""
+        return self._inv_scale
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Normalised actions ``(..., 2)`` in [-1, 1] for observations ``(..., 8)``."""
-        x = self.preprocess(obs)
+        return self.network(self.preprocess(obs))
+
+    def network(self, x: np.ndarray) -> np.ndarray:
+        """The MLP alone, on network inputs ``(..., 8)`` (observations already through
+        :meth:`preprocess`); normalised actions ``(..., 2)``."""
         h = x.reshape(-1, x.shape[-1])  # one matrix product per layer, not one per batch entry
-        with np.errstate(over="ignore"):  # exp(2x) -> inf gives tanh = 1, as it should
+        if h.shape[0] <= _SMALL_BATCH:  # one agent's neighbours: fewest numpy calls wins
             for w, b in self._pairs:
-                h = h @ w
-                h += b
-                _tanh_inplace(h)
+                h = np.tanh(h @ w + b)
+        else:
+            with np.errstate(over="ignore"):  # exp(2x) -> inf gives tanh = 1, as it should
+                for w, b in self._pairs:
+                    h = h @ w
+                    h += b
+                    _tanh_inplace(h)
         return h.reshape(x.shape[:-1] + (h.shape[-1],))
 
     def flat(self) -> np.ndarray:

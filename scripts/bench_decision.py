@@ -48,7 +48,9 @@ def collect(policy, samples: int, seed: int) -> list[tuple]:
         np.fill_diagonal(dist, np.inf)
         crowded = np.flatnonzero((dist < params.sensing_range).sum(axis=1) >= K)
         for i in crowded:
-            others = np.delete(np.arange(len(pos)), i)
+            # What an agent process hears: the agents in sensing range (its cell filter),
+            # at least K of them; decide() picks the K nearest.
+            others = np.flatnonzero(dist[i] < params.sensing_range)
             cases.append((sim.states[i].copy(), sim.velocities[i].copy(), sim.goals[i].copy(),
                           pos[others].copy(), sim.velocities[others].copy(), bool(sim.metrics.arrived[i])))
         sim.step()
@@ -82,8 +84,8 @@ def main() -> int:
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}, numpy {np.__version__}; one thread.",
         "",
-        f"Samples: {len(every)} decisions of agents with K = {K} neighbours in range, taken from a "
-        "60-agent `random` crowd at 2.5 diameters spacing run with the shipped policy (rl-orca).",
+        f"Samples: {len(every)} decisions of agents with K = {K} or more neighbours in range (all of "
+        "them passed in, as an agent process hears them), taken from a 60-agent `random` crowd at 2.5 diameters spacing run with the shipped policy (rl-orca).",
         "",
         "| safety status | samples | median [us] | p99 [us] |",
         "| --- | ---: | ---: | ---: |",
