@@ -55,8 +55,9 @@ class BicycleParams:
     """[m] radius of the disc that bounds the robot; collisions are disc overlaps."""
     max_speed: float = 1.0
     """[m/s] top speed; the speed stays in [min_speed, max_speed]."""
-    min_speed: float = 0.0
-    """[m/s] lowest speed, <= 0; below 0 the robot reverses, at most this fast."""
+    min_speed: float = -0.3
+    """[m/s] lowest speed, <= 0: the robot can reverse this fast. Only the recovery manoeuvre
+    (:mod:`rlorca.recovery`) uses it; everything else drives forward (see ``accel_bounds``)."""
     max_steer: float = 0.5
     """[rad] steering lock, |delta| <= max_steer (about 28.6 degrees)."""
     max_accel: float = 2.0
@@ -168,13 +169,17 @@ def heading_velocity(states: np.ndarray) -> np.ndarray:
     return np.stack([v * np.cos(psi), v * np.sin(psi)], axis=-1)
 
 
-def accel_bounds(states: np.ndarray, params: BicycleParams, dt: float = DT):
-    """[m/s^2] the accelerations ``(lo, hi)`` that keep the speed inside [min_speed,
+def accel_bounds(states: np.ndarray, params: BicycleParams, dt: float = DT, floor: float = 0.0):
+    """[m/s^2] the accelerations ``(lo, hi)`` that keep the speed inside [``floor``,
     max_speed] through the next step, intersected with ``[-max_accel, max_accel]``. Inside
-    them the velocity is smooth in the action, so the linearisation holds."""
+    them the velocity is smooth in the action, so the linearisation holds.
+
+    ``floor`` [m/s] is the lowest speed wanted: 0 (the default) drives forward only, a value
+    down to ``min_speed`` allows reversing. From a speed below ``floor``, ``lo`` is the
+    acceleration back towards it."""
     speed = np.clip(np.asarray(states, dtype=float)[..., V], params.min_speed, params.max_speed)
-    lo = np.maximum(-params.max_accel, (params.min_speed - speed) / dt)
-    hi = np.minimum(params.max_accel, (params.max_speed - speed) / dt)
+    lo = np.clip((floor - speed) / dt, -params.max_accel, params.max_accel)
+    hi = np.maximum(np.minimum(params.max_accel, (params.max_speed - speed) / dt), lo)
     return lo, hi
 
 

@@ -47,6 +47,7 @@ from rlorca.neighbours import nearest_within
 from rlorca.observation import absent_neighbour, observe
 from rlorca.orca import Lines, orca_line, orca_lines
 from rlorca.policy import Policy
+from rlorca.recovery import back_off_target
 from rlorca.safety import FEASIBILITY_TOL, Status, filter_action
 from rlorca.tracking import track_velocity
 
@@ -76,6 +77,11 @@ class DecisionParams:
     """K, how many of the nearest neighbours in range are considered."""
     time_horizon: float = 2.0
     """[s] ORCA's tau: collisions within this window are avoided."""
+    standing_time_horizon: float = 0.5
+    """[s] tau against neighbours slower than ``standing_speed`` (parked, waiting): like
+    RVO2's separate horizon for static obstacles, shorter lets an agent pass close by."""
+    standing_speed: float = 0.05
+    """[m/s] below this a neighbour counts as standing."""
     safety_margin: float = 0.02
     """[m] added to every radius in the ORCA half-planes (paper: "slightly enlarging r")."""
     alpha: float = 1.0
@@ -84,12 +90,15 @@ class DecisionParams:
     """[s/m] velocity scaling of the pseudo-distance, gamma = exp(-beta |v_j|)."""
     goal_gain: float = 1.0
     """[1/s] ``orca``'s preferred speed is min(max_speed, goal_gain * distance to goal)."""
+    reverse_speed: float = 0.3
+    """[m/s] how fast an agent backing off (:mod:`rlorca.recovery`) may reverse; the robot's
+    ``BicycleParams.min_speed`` caps it. Otherwise agents drive forward only."""
 
     def __post_init__(self) -> None:
-        for name in ("sensing_range", "time_horizon", "goal_gain"):
+        for name in ("sensing_range", "time_horizon", "standing_time_horizon", "goal_gain", "reverse_speed"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"DecisionParams.{name} must be positive, got {getattr(self, name)!r}")
-        for name in ("safety_margin", "alpha", "beta"):
+        for name in ("safety_margin", "alpha", "beta", "standing_speed"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"DecisionParams.{name} must be >= 0, got {getattr(self, name)!r}")
         if int(self.max_neighbours) != self.max_neighbours or self.max_neighbours < 1:
@@ -105,6 +114,7 @@ class DecisionBatch(NamedTuple):
     violation: np.ndarray  #: (N,) [m/s] largest violation of the linearised constraints
     lines: Lines  #: (N, K, 2) ORCA half-planes in velocity space (``orca`` and ``rl-orca``)
     line_mask: np.ndarray  #: (N, K) which half-planes are real
+    backing: np.ndarray  #: (N,) bool, the agent was backing off (its target was reverse)
 
 
 class Decision(NamedTuple):
@@ -116,12 +126,13 @@ class Decision(NamedTuple):
     violation: float  #: [m/s]
     lines: Lines  #: (K, 2) the half-planes that were applied
     neighbours: np.ndarray  #: (K,) indices into the observed neighbours, nearest first
+    backing: bool = False  #: the agent was backing off (its target was reverse)
 
 
-def _normalised_box(states, bike: BicycleParams, dt: float):
+def _normalised_box(states, bike: BicycleParams, dt: float, floor=0.0):
     """Bounds ``(lo, hi) (N, 2)`` on the normalised action; the acceleration part keeps the
-    speed inside [min_speed, max_speed] over the next step."""
-    a_lo, a_hi = bicycle.accel_bounds(states, bike, dt)
+    speed inside [floor, max_speed] over the next step (floor 0: forward only)."""
+    a_lo, a_hi = bicycle.accel_bounds(states, bike, dt, floor)
     ones = np.ones_like(a_lo)
     lo = np.stack([-ones, a_lo / bike.max_accel], axis=-1)
     hi = np.stack([ones, a_hi / bike.max_accel], axis=-1)
@@ -154,6 +165,7 @@ def decide_batch(
     nbr_velocities: np.ndarray,
     nbr_mask: np.ndarray,
     arrived: np.ndarray | None = None,
+    backing: np.ndarray | None = None,
     *,
     policy: Policy | None,
     method: Method | str = Method.RL_ORCA,
@@ -165,8 +177,9 @@ def decide_batch(
 
     ``states (N, 4)``, ``velocities (N, 2)`` (mean over the last step), ``goals (N, 2)``;
     neighbour slots ``nbr_positions, nbr_velocities (N, K, 2)`` with ``nbr_mask (N, K)``
-    telling which slots hold a neighbour; ``arrived (N,)`` agents brake. ``policy`` may be
-    None for ``orca``.
+    telling which slots hold a neighbour; ``arrived (N,)`` agents brake; ``backing (N,)``
+    agents back off (:mod:`rlorca.recovery`; ``rl-orca`` only). ``policy`` may be None for
+    ``orca``.
     """
     method = Method.parse(method)
     states = np.asarray(states, dtype=float)
@@ -177,8 +190,11 @@ def decide_batch(
     nbr_mask = np.asarray(nbr_mask, dtype=bool)
     n = states.shape[0]
     arrived = np.zeros(n, dtype=bool) if arrived is None else np.asarray(arrived, dtype=bool)
+    backing = np.zeros(n, dtype=bool) if backing is None else np.asarray(backing, dtype=bool)
+    backing = backing & ~arrived if method is Method.RL_ORCA else np.zeros(n, dtype=bool)
     scale = bike.action_scale
-    lo, hi = _normalised_box(states, bike, dt)
+    reverse = min(params.reverse_speed, -bike.min_speed)
+    lo, hi = _normalised_box(states, bike, dt, np.where(backing, -reverse, 0.0))
     status = np.full(n, Status.FREE, dtype=np.int8)
     violation = np.zeros(n)
 
@@ -187,9 +203,11 @@ def decide_batch(
         lines = Lines(np.zeros(nbr_positions.shape), np.zeros(nbr_positions.shape))
         line_mask = np.zeros(nbr_mask.shape, dtype=bool)
     else:
+        nbr_speed_sq = np.einsum("nki,nki->nk", nbr_velocities, nbr_velocities)
+        horizon = np.where(nbr_speed_sq < params.standing_speed**2,
+                           params.standing_time_horizon, params.time_horizon)
         lines = orca_lines(
-            states[:, :2], velocities, radius, nbr_positions, nbr_velocities, radius,
-            params.time_horizon, dt,
+            states[:, :2], velocities, radius, nbr_positions, nbr_velocities, radius, horizon, dt,
         )
         line_mask = nbr_mask
 
@@ -212,8 +230,10 @@ def decide_batch(
         combined = _policy_actions(
             states, velocities, goals, nbr_positions, nbr_velocities, nbr_mask, policy, params
         )
-        start = np.clip(combined, lo, hi)
         combined_phys = combined * scale
+        if np.any(backing):  # the QP starts from full reverse instead of the policy's action
+            combined = np.where(backing[:, None], back_off_target(states[:, 2], goals - states[:, :2]), combined)
+        start = np.clip(combined, lo, hi)
         actions = start.copy()
         if method is Method.RL:
             status[:] = Status.UNFILTERED
@@ -242,7 +262,7 @@ def decide_batch(
         combined_phys = np.where(arrived[:, None], brake, combined_phys)
         status = np.where(arrived, np.int8(Status.ARRIVED), status)
         violation = np.where(arrived, 0.0, violation)
-    return DecisionBatch(actions_phys, combined_phys, status, violation, lines, line_mask)
+    return DecisionBatch(actions_phys, combined_phys, status, violation, lines, line_mask, backing)
 
 
 def decide(
@@ -252,6 +272,7 @@ def decide(
     nbr_positions: np.ndarray,
     nbr_velocities: np.ndarray,
     arrived: bool = False,
+    backing: bool = False,
     *,
     policy: Policy | None,
     method: Method | str = Method.RL_ORCA,
@@ -277,14 +298,19 @@ def decide(
     nbr_p = nbr_positions[chosen].tolist()
     nbr_v = nbr_velocities[chosen].tolist()
     scale_d, scale_a = bike.max_steer, bike.max_accel
+    backing = bool(backing) and not arrived and method is Method.RL_ORCA
+    floor = -min(params.reverse_speed, -bike.min_speed) if backing else 0.0
+    # bicycle.accel_bounds, in floats: keep the speed in [floor, max_speed] over the step.
     speed_c = min(max(speed, bike.min_speed), bike.max_speed)
-    a_lo = max(-bike.max_accel, (bike.min_speed - speed_c) / dt)
-    a_hi = min(bike.max_accel, (bike.max_speed - speed_c) / dt)
+    a_lo = min(max((floor - speed_c) / dt, -bike.max_accel), bike.max_accel)
+    a_hi = max(min(bike.max_accel, (bike.max_speed - speed_c) / dt), a_lo)
     lo = (-1.0, a_lo / scale_a)
     hi = (1.0, a_hi / scale_a)
     radius = bike.radius + params.safety_margin
+    standing_tau, standing_sq = params.standing_time_horizon, params.standing_speed**2
     lines = [] if method is Method.RL else [
-        orca_line(x, y, vx, vy, radius, qx, qy, qvx, qvy, radius, params.time_horizon, dt)
+        orca_line(x, y, vx, vy, radius, qx, qy, qvx, qvy, radius,
+                  standing_tau if qvx * qvx + qvy * qvy < standing_sq else params.time_horizon, dt)
         for (qx, qy), (qvx, qvy) in zip(nbr_p, nbr_v)
     ]
     table = np.array(lines).reshape(-1, 4)
@@ -333,6 +359,9 @@ def decide(
     u_d = sum(w * a[0] for w, a in zip(weights, per_nbr))
     u_a = sum(w * a[1] for w, a in zip(weights, per_nbr))
     combined = np.array([u_d * scale_d, u_a * scale_a])
+    if backing:  # rlorca.recovery.back_off_target: full reverse, steering against the goal side
+        side = -s * gdx + c * gdy
+        u_d, u_a = (-1.0 if side > 0.0 else 1.0), -1.0
     aim = (u_d, u_a)  # the QP's target: the combined action itself, not clipped
     u_d = min(max(u_d, lo[0]), hi[0])
     u_a = min(max(u_a, lo[1]), hi[1])
@@ -354,7 +383,7 @@ def decide(
             unsafe = True
     if not unsafe:
         action = np.array([u_d * scale_d, u_a * scale_a])
-        return Decision(action, combined, Status.FREE, 0.0, line_arrays, chosen)
+        return Decision(action, combined, Status.FREE, 0.0, line_arrays, chosen, backing)
     result = filter_action(aim, G, h, lo, hi)
     action = result.action * bike.action_scale
-    return Decision(action, combined, result.status, result.violation, line_arrays, chosen)
+    return Decision(action, combined, result.status, result.violation, line_arrays, chosen, backing)

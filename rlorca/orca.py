@@ -56,7 +56,7 @@ def orca_lines(
 
     ``position``, ``velocity``: ``(..., 2)`` [m], [m/s]; ``nbr_positions``,
     ``nbr_velocities``: ``(..., K, 2)``; ``radius`` scalar or ``(...)``, ``nbr_radii`` scalar
-    or ``(..., K)`` [m]; ``time_horizon`` [s] the window within which collisions are
+    or ``(..., K)`` [m]; ``time_horizon`` [s] (scalar or ``(..., K)``) the window within which collisions are
     avoided; ``dt`` [s] the time step, used instead of the horizon when the discs already
     overlap (RVO2's collision case). Returns :class:`Lines` of shape ``(..., K, 2)``.
 

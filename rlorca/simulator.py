@@ -23,6 +23,7 @@ from rlorca.decision import DecisionParams, Method, decide_batch
 from rlorca.metrics import Event, MetricParams, RunMetrics
 from rlorca.neighbours import neighbour_table
 from rlorca.policy import Policy
+from rlorca.recovery import Recovery, RecoveryParams
 from rlorca.scenarios import Scenario
 
 
@@ -38,6 +39,7 @@ class TickRecord:
     combined: np.ndarray  #: (N, 2) before the safety layer
     status: np.ndarray  #: (N,) rlorca.safety.Status codes
     events: list[Event] = field(default_factory=list)
+    backing: np.ndarray | None = None  #: (N,) bool, agents backing off (rlorca.recovery)
 
 
 class Simulator:
@@ -52,6 +54,7 @@ class Simulator:
         bike: BicycleParams = BicycleParams(),
         params: DecisionParams = DecisionParams(),
         metric_params: MetricParams = MetricParams(),
+        recovery: RecoveryParams = RecoveryParams(),
         dt: float = DT,
     ) -> None:
         self.method = Method.parse(method)
@@ -68,6 +71,7 @@ class Simulator:
         self.metrics = RunMetrics(
             self.states, self.goals, bike.radius, bike.max_speed, dt, metric_params,
         )
+        self.recovery = Recovery(self.states[:, :2], recovery)
         self.tick = 0
         self.max_ticks = int(round(scenario.max_time / dt))
 
@@ -95,9 +99,10 @@ class Simulator:
         """Decide for every agent from the current snapshot, then move them all."""
         positions = self.states[:, :2]
         idx, mask = neighbour_table(positions, self.params.max_neighbours, self.params.sensing_range)
+        backing = self.recovery.update(self.time, positions, self.metrics.arrived)
         decision = decide_batch(
             self.states, self.velocities, self.goals,
-            positions[idx], self.velocities[idx], mask, self.metrics.arrived,
+            positions[idx], self.velocities[idx], mask, self.metrics.arrived, backing,
             policy=self.policy, method=self.method, bike=self.bike, params=self.params, dt=self.dt,
         )
         self.states, self.velocities = bicycle.step(self.states, decision.actions, self.bike, self.dt)
@@ -105,7 +110,7 @@ class Simulator:
         events = self.metrics.observe(self.tick, self.states, decision.actions)
         return TickRecord(
             self.tick, self.time, self.states.copy(), self.velocities.copy(),
-            decision.actions, decision.combined, decision.status, events,
+            decision.actions, decision.combined, decision.status, events, decision.backing,
         )
 
     def summary(self) -> dict[str, Any]:

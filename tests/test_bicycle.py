@@ -11,6 +11,7 @@ from rlorca import bicycle
 from rlorca.bicycle import DT, BicycleParams
 
 BIKE = BicycleParams()  # l_f = l_r = 0.15 m, max_speed 1 m/s, max_accel 2 m/s^2, max_steer 0.5 rad
+FORWARD = BicycleParams(min_speed=0.0)  # a robot that cannot reverse
 
 
 def drive(state, action, steps, params=BIKE, dt=DT):
@@ -82,8 +83,24 @@ def test_speed_stays_within_zero_and_max_speed():
     at_top = drive([0.0, 0.0, 0.0, 1.0], [0.0, 2.0], steps=5)
     np.testing.assert_array_equal(at_top[:, 3], 1.0)
     np.testing.assert_allclose(at_top[-1, 0], 5 * DT, atol=1e-15)
-    standing = drive([0.0, 0.0, 0.0, 0.0], [0.3, -2.0], steps=5)
+    standing = drive([0.0, 0.0, 0.0, 0.0], [0.3, -2.0], steps=5, params=FORWARD)
     np.testing.assert_array_equal(standing, np.zeros((6, 4)))  # no reversing, no turning
+
+
+def test_reversing_down_to_min_speed_backs_along_the_arc():
+    # From rest at -2 m/s^2: -0.1 m/s after a step, -0.3 m/s (min_speed) from the third on.
+    path = drive([0.0, 0.0, 0.0, 0.0], [0.0, -2.0], steps=20)
+    np.testing.assert_allclose(path[1:4, 3], [-0.1, -0.2, -0.3], atol=1e-15)
+    np.testing.assert_array_equal(path[4:, 3], -0.3)
+    # 0.15 s ramping to -0.3 m/s (0.0225 m), then 0.85 s at -0.3 m/s: 0.2775 m backwards.
+    assert path[-1, 0] == pytest.approx(-(0.5 * 0.3 * 0.15 + 0.3 * 0.85), abs=1e-12)
+    # Steering left while reversing turns the heading right, on the same circle.
+    turn = drive([0.0, 0.0, 0.0, -0.3], [0.3, 0.0], steps=20)
+    beta = math.atan(0.5 * math.tan(0.3))
+    assert turn[-1, 2] == pytest.approx(-0.3 * 1.0 * math.sin(beta) / 0.15, abs=1e-12)
+    radius = 0.15 / math.sin(beta)
+    centre = np.array([-radius * math.sin(beta), radius * math.cos(beta)])  # left of the velocity
+    np.testing.assert_allclose(np.linalg.norm(turn[:, :2] - centre, axis=1), radius, atol=1e-12)
 
 
 def test_reaching_top_speed_within_a_step():
@@ -95,7 +112,7 @@ def test_reaching_top_speed_within_a_step():
 
 @pytest.mark.parametrize("v, a", [(0.73, 2.0), (1.0, 2.0), (0.5, 0.7)])
 def test_braking_stops_after_v_squared_over_two_a(v, a):
-    path = drive([0.0, 0.0, 0.0, v], [0.0, -a], steps=40)
+    path = drive([0.0, 0.0, 0.0, v], [0.0, -a], steps=40, params=FORWARD)
     assert path[-1, 0] == pytest.approx(v**2 / (2 * a), abs=1e-12)
     assert path[-1, 3] == 0.0
     stop_tick = math.ceil(v / a / DT - 1e-9)

@@ -12,7 +12,7 @@ from rlorca.neighbours import neighbour_table
 from rlorca.safety import Status
 
 BIKE = BicycleParams()
-PARAMS = DecisionParams(sensing_range=3.0, max_neighbours=4, safety_margin=0.05)  # small, so slots run out; margin pinned so the crowds keep active constraints
+PARAMS = DecisionParams(sensing_range=3.0, max_neighbours=4, safety_margin=0.05, standing_time_horizon=2.0)  # small, so slots run out; margin pinned so the crowds keep active constraints
 METHODS = [m.value for m in Method]
 
 

@@ -21,18 +21,20 @@ def slip_angle(steer: torch.Tensor, params: BicycleParams) -> torch.Tensor:
 
 
 def _distance_travelled(speed, accel, params: BicycleParams, dt: float):
-    """Arc length [m] over one step of a speed ramp clipped to [0, max_speed], and the end
-    speed [m/s] (:func:`rlorca.bicycle._distance_travelled` without the derivative)."""
-    v_max = params.max_speed
+    """Signed arc length [m] over one step of a speed ramp clipped to [min_speed, max_speed],
+    and the end speed [m/s] (:func:`rlorca.bicycle._distance_travelled` without the
+    derivative)."""
+    v_min, v_max = params.min_speed, params.max_speed
     ramp_end = speed + accel * dt
-    end_speed = ramp_end.clamp(0.0, v_max)
+    end_speed = ramp_end.clamp(v_min, v_max)
     over = ramp_end > v_max
-    under = ramp_end < 0.0
-    safe_accel = torch.where(over | under, accel, torch.ones_like(accel))
+    under = ramp_end < v_min
+    clipped = over | under
+    safe_accel = torch.where(clipped, accel, torch.ones_like(accel))
     dist = speed * dt + 0.5 * accel * dt * dt
-    t_star = (v_max - speed) / safe_accel
-    dist = torch.where(over, 0.5 * (speed + v_max) * t_star + v_max * (dt - t_star), dist)
-    dist = torch.where(under, speed**2 / (2.0 * -safe_accel), dist)
+    bound = torch.where(over, torch.full_like(speed, v_max), torch.full_like(speed, v_min))
+    t_star = (bound - speed) / safe_accel
+    dist = torch.where(clipped, 0.5 * (speed + bound) * t_star + bound * (dt - t_star), dist)
     return dist, end_speed
 
 
@@ -43,7 +45,7 @@ def step_parts(x, y, psi, v, steer, accel, params: BicycleParams, dt: float = DT
     times cheaper in torch than on slices of a stacked ``(..., 4)``.)"""
     steer = steer.clamp(-params.max_steer, params.max_steer)
     accel = accel.clamp(-params.max_accel, params.max_accel)
-    speed = v.clamp(0.0, params.max_speed)
+    speed = v.clamp(params.min_speed, params.max_speed)
     beta = slip_angle(steer, params)
     dist, end_speed = _distance_travelled(speed, accel, params, dt)
     half_turn = 0.5 * dist * torch.sin(beta) / params.l_r  # half the heading change [rad]
@@ -69,15 +71,15 @@ def heading_velocity(states: torch.Tensor) -> torch.Tensor:
     return torch.stack([v * torch.cos(psi), v * torch.sin(psi)], dim=-1)
 
 
-def accel_bounds(states: torch.Tensor, params: BicycleParams, dt: float = DT):
-    """[m/s^2] ``(lo, hi)``: the accelerations that keep the speed in [0, max_speed] over the
-    next step, within [-max_accel, max_accel]."""
-    return accel_bounds_parts(states[..., V], params, dt)
+def accel_bounds(states: torch.Tensor, params: BicycleParams, dt: float = DT, floor: float = 0.0):
+    """[m/s^2] ``(lo, hi)``: :func:`rlorca.bicycle.accel_bounds` (the accelerations that keep
+    the speed in [floor, max_speed] over the next step, within [-max_accel, max_accel])."""
+    return accel_bounds_parts(states[..., V], params, dt, floor)
 
 
-def accel_bounds_parts(v: torch.Tensor, params: BicycleParams, dt: float = DT):
+def accel_bounds_parts(v: torch.Tensor, params: BicycleParams, dt: float = DT, floor: float = 0.0):
     """:func:`accel_bounds` from the speed ``v`` alone."""
-    speed = v.clamp(0.0, params.max_speed)
-    lo = torch.clamp(-speed / dt, min=-params.max_accel)
-    hi = torch.clamp((params.max_speed - speed) / dt, max=params.max_accel)
+    speed = v.clamp(params.min_speed, params.max_speed)
+    lo = ((floor - speed) / dt).clamp(-params.max_accel, params.max_accel)
+    hi = torch.maximum(((params.max_speed - speed) / dt).clamp(max=params.max_accel), lo)
     return lo, hi
