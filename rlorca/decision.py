@@ -81,7 +81,9 @@ class DecisionParams:
     """[s] tau against neighbours slower than ``standing_speed`` (parked, waiting): like
     RVO2's separate horizon for static obstacles, shorter lets an agent pass close by."""
     standing_speed: float = 0.05
-    """[m/s] below this a neighbour counts as standing."""
+    """[m/s] below this a neighbour counts as standing. An agent takes the whole of the
+    avoidance towards a standing neighbour, not ORCA's half: one parked at its goal never
+    moves out of the way."""
     safety_margin: float = 0.02
     """[m] added to every radius in the ORCA half-planes (paper: "slightly enlarging r")."""
     alpha: float = 1.0
@@ -90,12 +92,20 @@ class DecisionParams:
     """[s/m] velocity scaling of the pseudo-distance, gamma = exp(-beta |v_j|)."""
     goal_gain: float = 1.0
     """[1/s] ``orca``'s preferred speed is min(max_speed, goal_gain * distance to goal)."""
+    park_decel: float = 2.0
+    """[m/s^2] how hard an agent that has arrived brakes to a stop (capped by max_accel).
+    ORCA assumes a neighbour keeps its velocity; one that stops dead in front of a close
+    follower breaks that promise faster than the follower can answer, while one that coasts
+    on runs into those already parked. Measured on 20 held-out random crowds (seeds 10-29):
+    2.0 gave 4 contacts of at most 7 mm, 1.5 none, but 1.5 cost an arrival in the 20-agent
+    flower (docs/algorithm.md)."""
     reverse_speed: float = 0.3
     """[m/s] how fast an agent backing off (:mod:`rlorca.recovery`) may reverse; the robot's
     ``BicycleParams.min_speed`` caps it. Otherwise agents drive forward only."""
 
     def __post_init__(self) -> None:
-        for name in ("sensing_range", "time_horizon", "standing_time_horizon", "goal_gain", "reverse_speed"):
+        for name in ("sensing_range", "time_horizon", "standing_time_horizon", "goal_gain", "reverse_speed",
+                     "park_decel"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"DecisionParams.{name} must be positive, got {getattr(self, name)!r}")
         for name in ("safety_margin", "alpha", "beta", "standing_speed"):
@@ -203,11 +213,11 @@ def decide_batch(
         lines = Lines(np.zeros(nbr_positions.shape), np.zeros(nbr_positions.shape))
         line_mask = np.zeros(nbr_mask.shape, dtype=bool)
     else:
-        nbr_speed_sq = np.einsum("nki,nki->nk", nbr_velocities, nbr_velocities)
-        horizon = np.where(nbr_speed_sq < params.standing_speed**2,
-                           params.standing_time_horizon, params.time_horizon)
+        standing = np.einsum("nki,nki->nk", nbr_velocities, nbr_velocities) < params.standing_speed**2
+        horizon = np.where(standing, params.standing_time_horizon, params.time_horizon)
         lines = orca_lines(
             states[:, :2], velocities, radius, nbr_positions, nbr_velocities, radius, horizon, dt,
+            np.where(standing, 1.0, 0.5),
         )
         line_mask = nbr_mask
 
@@ -256,7 +266,8 @@ def decide_batch(
 
     if np.any(arrived):
         # Brake towards speed 0 (from either side when the robot can reverse).
-        stop = np.clip(-states[:, 3] / dt, lo[:, 1] * bike.max_accel, hi[:, 1] * bike.max_accel)
+        stop = np.clip(np.clip(-states[:, 3] / dt, -params.park_decel, params.park_decel),
+                       lo[:, 1] * bike.max_accel, hi[:, 1] * bike.max_accel)
         brake = np.stack([np.zeros(n), stop], axis=-1)
         actions_phys = np.where(arrived[:, None], brake, actions_phys)
         combined_phys = np.where(arrived[:, None], brake, combined_phys)
@@ -309,15 +320,17 @@ def decide(
     radius = bike.radius + params.safety_margin
     standing_tau, standing_sq = params.standing_time_horizon, params.standing_speed**2
     lines = [] if method is Method.RL else [
-        orca_line(x, y, vx, vy, radius, qx, qy, qvx, qvy, radius,
-                  standing_tau if qvx * qvx + qvy * qvy < standing_sq else params.time_horizon, dt)
+        orca_line(x, y, vx, vy, radius, qx, qy, qvx, qvy, radius, standing_tau, dt, 1.0)
+        if qvx * qvx + qvy * qvy < standing_sq else
+        orca_line(x, y, vx, vy, radius, qx, qy, qvx, qvy, radius, params.time_horizon, dt, 0.5)
         for (qx, qy), (qvx, qvy) in zip(nbr_p, nbr_v)
     ]
     table = np.array(lines).reshape(-1, 4)
     line_arrays = Lines(table[:, :2], table[:, 2:])
 
     if arrived:
-        action = np.array([0.0, min(max(-speed_c / dt, a_lo), a_hi)])  # brake towards 0
+        stop = min(max(-speed_c / dt, -params.park_decel), params.park_decel)  # brake towards 0
+        action = np.array([0.0, min(max(stop, a_lo), a_hi)])
         return Decision(action, action.copy(), Status.ARRIVED, 0.0, line_arrays, chosen)
 
     if method is Method.ORCA:

@@ -51,6 +51,7 @@ def orca_lines(
     nbr_radii: float | np.ndarray,
     time_horizon: float,
     dt: float,
+    responsibility: float | np.ndarray = 0.5,
 ) -> Lines:
     """The ORCA half-plane of an agent for each of its K neighbours.
 
@@ -58,7 +59,10 @@ def orca_lines(
     ``nbr_velocities``: ``(..., K, 2)``; ``radius`` scalar or ``(...)``, ``nbr_radii`` scalar
     or ``(..., K)`` [m]; ``time_horizon`` [s] (scalar or ``(..., K)``) the window within which collisions are
     avoided; ``dt`` [s] the time step, used instead of the horizon when the discs already
-    overlap (RVO2's collision case). Returns :class:`Lines` of shape ``(..., K, 2)``.
+    overlap (RVO2's collision case); ``responsibility`` (scalar or ``(..., K)``) the share of
+    the avoidance this agent takes: RVO2's 0.5 (reciprocal), or 1 towards a neighbour that
+    will not take its half (RVO2 does so for static obstacles). Returns :class:`Lines` of
+    shape ``(..., K, 2)``.
 
     The three cases of RVO2's ``Agent::computeNewVelocity``: the relative velocity is pushed
     out of the truncated velocity obstacle through the cut-off circle or through the nearer
@@ -110,8 +114,8 @@ def orca_lines(
     shape = dir_x.shape + (2,)
     points = np.empty(shape)
     directions = np.empty(shape)
-    points[..., 0] = vx + 0.5 * u_x
-    points[..., 1] = vy + 0.5 * u_y
+    points[..., 0] = vx + responsibility * u_x
+    points[..., 1] = vy + responsibility * u_y
     directions[..., 0] = dir_x
     directions[..., 1] = dir_y
     return Lines(points, directions)
@@ -120,7 +124,7 @@ def orca_lines(
 def orca_line(
     px: float, py: float, vx: float, vy: float, radius: float,
     qx: float, qy: float, qvx: float, qvy: float, q_radius: float,
-    time_horizon: float, dt: float,
+    time_horizon: float, dt: float, responsibility: float = 0.5,
 ) -> tuple[float, float, float, float]:
     """One half-plane, in plain floats: agent at ``(px, py)`` moving ``(vx, vy)`` against a
     neighbour at ``(qx, qy)`` moving ``(qvx, qvy)``. Returns ``(point_x, point_y, dir_x,
@@ -144,11 +148,11 @@ def orca_line(
             norm = math.sqrt(dist_sq)
             ux, uy = (-rx / norm, -ry / norm) if norm > 0.0 else (1.0, 0.0)
         grow = comb * inv_tau - w_len
-        return vx + 0.5 * grow * ux, vy + 0.5 * grow * uy, uy, -ux
+        return vx + responsibility * grow * ux, vy + responsibility * grow * uy, uy, -ux
     leg = math.sqrt(dist_sq - comb_sq)
     if rx * wy - ry * wx > 0.0:  # left leg
         dx, dy = (rx * leg - ry * comb) / dist_sq, (rx * comb + ry * leg) / dist_sq
     else:  # right leg
         dx, dy = -(rx * leg + ry * comb) / dist_sq, -(-rx * comb + ry * leg) / dist_sq
     dot2 = rvx * dx + rvy * dy
-    return vx + 0.5 * (dot2 * dx - rvx), vy + 0.5 * (dot2 * dy - rvy), dx, dy
+    return vx + responsibility * (dot2 * dx - rvx), vy + responsibility * (dot2 * dy - rvy), dx, dy
