@@ -75,9 +75,12 @@ class ProblemParams:
     """[m] the policy sees goals farther than this at this distance (``Policy.goal_clip``),
     and the goal vector is divided by it. Small, so that the last metres to the goal are
     resolved finely: with 5 m, agents learned to orbit goals they passed 0.3 m off."""
-    neighbour_scale: float = 1.5
-    """[m] the divisor of the neighbour's relative position in the network input (a
-    neighbour at the 5 m sensing range reads 3.3): fine resolution where contacts happen."""
+    neighbour_scale: float = 5.0
+    """[m] the divisor of the neighbour's relative position in the network input: the
+    sensing range, so a neighbour anywhere in range stays in tanh's responsive region. At
+    1.5 m (a neighbour at 5 m reads 3.3) two-agent success was as good, but the policies
+    reacted to neighbours beyond 2 m too late for crowds: the 20-agent flower and the dense
+    42-agent circle jammed (docs/training.md)."""
     bike: BicycleParams = field(default_factory=BicycleParams)
     sensing_range: float = DecisionParams().sensing_range
     """[m] beyond this the other agent is replaced by the absent neighbour, as at deployment."""

@@ -1,0 +1,159 @@
+"""Backing off (rlorca.recovery) and the ORCA choices for standing neighbours."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rlorca import bicycle
+from rlorca.bicycle import DT, BicycleParams
+from rlorca.decision import DecisionParams, decide, decide_batch
+from rlorca.neighbours import neighbour_table
+from rlorca.orca import orca_line, orca_lines
+from rlorca.recovery import Recovery, RecoveryParams, back_off_target
+from rlorca.safety import Status
+from rlorca.scenarios import Scenario
+from rlorca.simulator import Simulator
+
+BIKE = BicycleParams()
+
+
+# -- the stall watch -------------------------------------------------------------------------
+
+
+def test_an_agent_that_does_not_move_for_stall_time_backs_off_for_back_off_time():
+    params = RecoveryParams(stall_time=2.0, stall_distance=0.2, back_off_time=1.5)
+    rec = Recovery(np.zeros((1, 2)), params)
+    ticks = np.arange(0, 81) * DT  # 4 s
+    flags = np.array([rec.update(t, np.zeros((1, 2)))[0] for t in ticks])
+    start = int(round(2.0 / DT))
+    assert not flags[:start].any()
+    assert flags[start : start + int(round(1.5 / DT))].all()  # backs off from t = 2 s to 3.5 s
+    assert not flags[start + int(round(1.5 / DT))]  # then drives on, and the watch restarts
+    assert not flags[start + 30 : start + 30 + int(round(2.0 / DT))].any()
+
+
+def test_moving_agents_and_arrived_agents_never_back_off():
+    rec = Recovery(np.zeros((2, 2)), RecoveryParams(stall_time=0.5, stall_distance=0.2))
+    for k in range(100):
+        t = k * DT
+        # agent 0 creeps 0.05 m a tick (a metre a second); agent 1 stands, but has arrived
+        flags = rec.update(t, np.array([[0.05 * k, 0.0], [0.0, 0.0]]), np.array([False, True]))
+        assert not flags.any()
+
+
+def test_a_disabled_recovery_never_backs_off():
+    rec = Recovery(np.zeros((1, 2)), RecoveryParams(enabled=False))
+    assert not any(rec.update(k * DT, np.zeros((1, 2)))[0] for k in range(200))
+
+
+@pytest.mark.parametrize("goal, steer", [((1.0, 1.0), -1.0), ((1.0, -1.0), 1.0), ((-1.0, 0.5), -1.0)])
+def test_back_off_steers_against_the_goal_side(goal, steer):
+    # Heading +x: a goal on the left needs the heading to turn left, which reversing does
+    # with the wheels turned right.
+    target = back_off_target(np.array(0.0), np.array(goal))
+    np.testing.assert_array_equal(target, [steer, -1.0])
+
+
+# -- backing off in the decision -------------------------------------------------------------
+
+
+def boxed_in():
+    """An agent at rest nose to nose with a parked one, its goal beyond it."""
+    state = np.array([0.0, 0.0, 0.0, 0.0])
+    velocity = np.zeros(2)
+    goal = np.array([3.0, 0.5])
+    nbr_pos = np.array([[0.55, 0.0]])
+    nbr_vel = np.zeros((1, 2))
+    return state, velocity, goal, nbr_pos, nbr_vel
+
+
+def test_a_backing_agent_reverses_and_a_normal_one_does_not(make_policy):
+    policy = make_policy(3)
+    state, velocity, goal, nbr_pos, nbr_vel = boxed_in()
+    normal = decide(state, velocity, goal, nbr_pos, nbr_vel, policy=policy)
+    backing = decide(state, velocity, goal, nbr_pos, nbr_vel, backing=True, policy=policy)
+    assert normal.action[1] >= -1e-9  # at rest, forward-only: never a negative acceleration
+    assert backing.backing and not normal.backing
+    assert backing.action[1] == pytest.approx(-BIKE.max_accel)  # full reverse is safe here
+    assert backing.action[0] == pytest.approx(-BIKE.max_steer)  # goal on the left: wheels right
+    after, _ = bicycle.step(state, backing.action, BIKE)
+    assert after[3] == pytest.approx(-BIKE.max_accel * DT)  # it moves backwards
+
+
+def test_backing_only_applies_to_rl_orca(make_policy):
+    state, velocity, goal, nbr_pos, nbr_vel = boxed_in()
+    for method in ("rl", "orca"):
+        d = decide(state, velocity, goal, nbr_pos, nbr_vel, backing=True, policy=make_policy(0), method=method)
+        assert not d.backing
+        assert d.action[1] >= -1e-9
+
+
+def test_backing_batch_equals_one_agent_at_a_time(make_policy):
+    policy = make_policy(5)
+    rng = np.random.default_rng(11)
+    n = 12
+    states = np.column_stack([rng.uniform(-2, 2, (n, 2)), rng.uniform(-np.pi, np.pi, n), rng.uniform(-0.3, 1, n)])
+    velocities = bicycle.heading_velocity(states)
+    goals = rng.uniform(-5, 5, (n, 2))
+    backing = rng.uniform(size=n) < 0.5
+    params = DecisionParams()
+    idx, mask = neighbour_table(states[:, :2], params.max_neighbours, params.sensing_range)
+    batch = decide_batch(states, velocities, goals, states[idx, :2], velocities[idx], mask, None, backing,
+                         policy=policy, params=params)
+    for i in range(n):
+        others = np.delete(np.arange(n), i)
+        one = decide(states[i], velocities[i], goals[i], states[others, :2], velocities[others], False,
+                     bool(backing[i]), policy=policy, params=params)
+        np.testing.assert_allclose(one.action, batch.actions[i], atol=1e-9, err_msg=f"agent {i}")
+        assert one.status == batch.status[i] and one.backing == bool(batch.backing[i])
+
+
+# -- standing neighbours ---------------------------------------------------------------------
+
+
+def test_full_responsibility_moves_the_line_twice_as_far():
+    args = (0.0, 0.0, 1.0, 0.0, 0.27, 1.0, 0.1, 0.0, 0.0, 0.27, 2.0, DT)
+    half = orca_line(*args)
+    full = orca_line(*args, responsibility=1.0)
+    assert full[2:] == half[2:]  # same direction
+    u_half = np.subtract(half[:2], (1.0, 0.0))
+    np.testing.assert_allclose(np.subtract(full[:2], (1.0, 0.0)), 2 * u_half, atol=1e-15)
+    lines = orca_lines(np.zeros(2), np.array([1.0, 0.0]), 0.27, np.array([[1.0, 0.1]]), np.zeros((1, 2)), 0.27,
+                       2.0, DT, responsibility=np.array([1.0]))
+    np.testing.assert_allclose(lines.points[0], full[:2], atol=1e-15)
+
+
+def test_a_standing_neighbour_gets_the_standing_horizon_and_full_responsibility(make_policy):
+    params = DecisionParams(standing_time_horizon=0.5, time_horizon=2.0)
+    r = BIKE.radius + params.safety_margin
+    state, velocity = np.array([0.0, 0.0, 0.0, 1.0]), np.array([1.0, 0.0])
+    nbr = np.array([[1.2, 0.2]])
+    for nbr_vel, tau, share in ((np.zeros((1, 2)), 0.5, 1.0), (np.array([[0.3, 0.0]]), 2.0, 0.5)):
+        d = decide(state, velocity, np.array([5.0, 0.0]), nbr, nbr_vel, policy=make_policy(0), params=params)
+        expect = orca_line(0.0, 0.0, 1.0, 0.0, r, 1.2, 0.2, *nbr_vel[0], r, tau, DT, share)
+        np.testing.assert_allclose(np.r_[d.lines.points[0], d.lines.directions[0]], expect, atol=1e-12)
+
+
+# -- in the simulator ------------------------------------------------------------------------
+
+
+def test_a_boxed_in_agent_backs_off_in_the_simulator(goal_seeker):
+    # Agent 0 faces agent 1, parked 0.55 m ahead on its own goal, and wants to go past it.
+    # Without recovery it never moves backwards; with it, it stalls, reverses, and touches
+    # nobody either way.
+    starts = np.array([[0.0, 0.0, 0.0, 0.0], [0.55, 0.0, 0.0, 0.0]])
+    goals = np.array([[2.5, 0.3], [0.55, 0.0]])
+    scenario = Scenario("boxed", starts, goals, 10.0, 1.0, 0)
+    for enabled in (False, True):
+        sim = Simulator(scenario, policy=goal_seeker, recovery=RecoveryParams(enabled=enabled))
+        backed, slowest = False, 0.0
+        while not sim.finished:
+            record = sim.step()
+            backed |= bool(record.backing[0])
+            slowest = min(slowest, float(record.states[0, 3]))
+        assert sim.summary()["collisions"] == 0
+        assert backed == enabled
+        assert (slowest < -0.1) == enabled  # reversed at more than 0.1 m/s only when backing off
