@@ -81,9 +81,10 @@ class DecisionParams:
     """[s] tau against neighbours slower than ``standing_speed`` (parked, waiting): like
     RVO2's separate horizon for static obstacles, shorter lets an agent pass close by."""
     standing_speed: float = 0.05
-    """[m/s] below this a neighbour counts as standing. An agent takes the whole of the
-    avoidance towards a standing neighbour, not ORCA's half: one parked at its goal never
-    moves out of the way."""
+    """[m/s] below this a neighbour counts as standing."""
+    standing_responsibility: float = 1.0
+    """Share of the avoidance an agent takes towards a standing neighbour: all of it, not
+    ORCA's reciprocal half (0.5), since one parked at its goal never moves out of the way."""
     safety_margin: float = 0.02
     """[m] added to every radius in the ORCA half-planes (paper: "slightly enlarging r")."""
     alpha: float = 1.0
@@ -111,6 +112,8 @@ class DecisionParams:
         for name in ("safety_margin", "alpha", "beta", "standing_speed"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"DecisionParams.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not 0.0 < self.standing_responsibility <= 1.0:
+            raise ValueError(f"DecisionParams.standing_responsibility must be in (0, 1], got {self.standing_responsibility!r}")
         if int(self.max_neighbours) != self.max_neighbours or self.max_neighbours < 1:
             raise ValueError(f"DecisionParams.max_neighbours must be a positive integer, got {self.max_neighbours!r}")
 
@@ -217,7 +220,7 @@ def decide_batch(
         horizon = np.where(standing, params.standing_time_horizon, params.time_horizon)
         lines = orca_lines(
             states[:, :2], velocities, radius, nbr_positions, nbr_velocities, radius, horizon, dt,
-            np.where(standing, 1.0, 0.5),
+            np.where(standing, params.standing_responsibility, 0.5),
         )
         line_mask = nbr_mask
 
@@ -319,8 +322,9 @@ def decide(
     hi = (1.0, a_hi / scale_a)
     radius = bike.radius + params.safety_margin
     standing_tau, standing_sq = params.standing_time_horizon, params.standing_speed**2
+    standing_share = params.standing_responsibility
     lines = [] if method is Method.RL else [
-        orca_line(x, y, vx, vy, radius, qx, qy, qvx, qvy, radius, standing_tau, dt, 1.0)
+        orca_line(x, y, vx, vy, radius, qx, qy, qvx, qvy, radius, standing_tau, dt, standing_share)
         if qvx * qvx + qvy * qvy < standing_sq else
         orca_line(x, y, vx, vy, radius, qx, qy, qvx, qvy, radius, params.time_horizon, dt, 0.5)
         for (qx, qy), (qvx, qvy) in zip(nbr_p, nbr_v)

@@ -30,6 +30,10 @@ class RecoveryParams:
     """[m] the displacement that counts as moving."""
     back_off_time: float = 1.5
     """[s] how long a stalled agent reverses before it drives on."""
+    patience_spread: float = 0.5
+    """Agents differ in patience: agent i waits ``stall_time (1 + spread f_i)`` with ``f_i``
+    in [0, 1) the fractional part of ``i`` times the golden ratio. Without it, agents in
+    a symmetric jam (a ring) all back off at once, and close in again at once."""
     enabled: bool = True
     """False: never back off (the paper's algorithm as it stands)."""
 
@@ -49,6 +53,8 @@ class Recovery:
         self.anchor = positions.copy()  #: (N, 2) [m] where each agent was when last seen moving
         self.anchor_time = np.full(n, float(time))  #: (N,) [s] when that was
         self.until = np.full(n, -np.inf)  #: (N,) [s] end of the current back-off
+        spread = (np.arange(n) * 0.6180339887498949) % 1.0
+        self.patience = params.stall_time * (1.0 + params.patience_spread * spread)  #: (N,) [s]
 
     def update(self, time: float, positions: np.ndarray, arrived: np.ndarray | None = None) -> np.ndarray:
         """Take the agents' ``positions (N, 2)`` at ``time`` [s]; return which of them back
@@ -62,7 +68,7 @@ class Recovery:
         self.anchor = np.where(reset[:, None], positions, self.anchor)
         self.anchor_time = np.where(reset, time, self.anchor_time)
         if p.enabled:
-            stalled = ~reset & (time - self.anchor_time >= p.stall_time - 1e-9)
+            stalled = ~reset & (time - self.anchor_time >= self.patience - 1e-9)
             self.until = np.where(stalled, time + p.back_off_time, self.until)
             # The stall watch restarts when the back-off ends.
             self.anchor_time = np.where(stalled, time + p.back_off_time, self.anchor_time)

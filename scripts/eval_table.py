@@ -3,7 +3,8 @@
 
 Scenarios (``--scenarios`` picks some): swap with 3, 4 and 8 agents (paper Fig. 3), circle
 42 (Fig. 4), flower 20 (Fig. 5), flower 24 (Fig. 6's 24 agents), random 20 on seeds 0-9, and
-a dense circle, 42 agents at 2.5 diameters of start spacing. Methods (``--methods``):
+a dense circle, 42 agents at 2.5 diameters of start spacing, and a small circle of 12
+(beyond the paper, where rl-orca is known to jam). Methods (``--methods``):
 ``rl-orca``, ``rl``, ``orca`` (run by :func:`swarm.evaluation.run_eval`, as ``swarm eval``
 runs them) and ``rvo2``, RVO2 itself on holonomic discs (``scripts/rvo2_reference.py``).
 
@@ -59,6 +60,8 @@ CASES = (
          note="The contract's random crowd"),
     Case("dense-circle42", "dense circle 42", "dense circle, 42 agents at 2.5 diameters", "circle", 42, spacing=2.5,
          note="The circle packed closer than the paper's"),
+    Case("circle12", "circle 12", "small circle, 12 agents", "circle", 12,
+         note="Beyond the paper: the circle at the default spacing with few agents, a known weak spot"),
 )
 CASE_KEYS = tuple(c.key for c in CASES)
 

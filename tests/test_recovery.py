@@ -157,3 +157,15 @@ def test_a_boxed_in_agent_backs_off_in_the_simulator(goal_seeker):
         assert sim.summary()["collisions"] == 0
         assert backed == enabled
         assert (slowest < -0.1) == enabled  # reversed at more than 0.1 m/s only when backing off
+
+
+def test_agents_differ_in_patience_so_a_symmetric_jam_does_not_back_off_at_once():
+    params = RecoveryParams(stall_time=2.0, patience_spread=0.5)
+    rec = Recovery(np.zeros((3, 2)), params)
+    first = {}
+    for k in range(200):
+        flags = rec.update(k * DT, np.zeros((3, 2)))
+        for i in np.flatnonzero(flags):
+            first.setdefault(int(i), round(k * DT, 2))
+    # agent i waits 2 s * (1 + 0.5 * frac(i * golden ratio)): 2.0 s, 2.62 s, 2.24 s
+    assert first == {0: 2.0, 1: 2.65, 2: 2.25}
