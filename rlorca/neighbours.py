@@ -13,16 +13,13 @@ import numpy as np
 def nearest_within(position: np.ndarray, others: np.ndarray, k: int, sensing_range: float) -> np.ndarray:
     """Indices into ``others (M, 2)`` of the at most ``k`` points strictly closer than
     ``sensing_range`` [m] to ``position (2,)``, nearest first (ties: lower index first)."""
-    x, y = float(position[0]), float(position[1])
-    limit = sensing_range * sensing_range
-    found = []
-    # Plain floats: an agent observes tens of neighbours, where numpy calls cost more.
-    for i, (ox, oy) in enumerate(np.asarray(others, dtype=float).reshape(-1, 2).tolist()):
-        d = (ox - x) ** 2 + (oy - y) ** 2
-        if d < limit:
-            found.append((d, i))
-    found.sort()
-    return np.array([i for _, i in found[:k]], dtype=np.int64)
+    others = np.asarray(others, dtype=float).reshape(-1, 2)
+    dx = others[:, 0] - float(position[0])
+    dy = others[:, 1] - float(position[1])
+    dist_sq = dx * dx + dy * dy
+    inside = np.flatnonzero(dist_sq < sensing_range * sensing_range)
+    order = np.lexsort((inside, dist_sq[inside]))  # by distance, then by index
+    return inside[order[:k]]
 
 
 def neighbour_table(positions: np.ndarray, k: int, sensing_range: float) -> tuple[np.ndarray, np.ndarray]:

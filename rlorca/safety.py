@@ -9,7 +9,9 @@ In normalised action units ``u`` (``u * action_scale`` is the physical action)::
 Each row of ``G u >= h`` is one half-plane ``n . (A_v u + b_v) >= n . point`` with the unit
 normal ``n``, so a row's violation ``h - G u`` is in velocity units [m/s].
 
-When ``u_comb`` already satisfies everything, no solver runs (:attr:`Status.FREE`). When the
+When ``u_comb`` already satisfies everything, no solver runs (:attr:`Status.FREE`); nor when
+a single half-plane is active, where the solution is the projection onto its boundary in
+closed form (a test holds it to piqp's answer). When the
 half-planes leave no room inside the box, the filter solves a **soft** version instead: it
 minimises the largest violation ``t >= 0`` (the choice RVO2's ``linearProgram3`` makes in
 velocity space), breaking ties by closeness to ``u_comb``::
@@ -52,12 +54,21 @@ class SafetyResult(NamedTuple):
     violation: float  #: [m/s] largest violation max(h - G u, 0) of the chosen action
 
 
+def _as_rows(G, h) -> tuple[list, list]:
+    """``G (K, 2)`` and ``h (K,)`` as lists of float pairs and floats (lists pass through)."""
+    if not isinstance(G, list):
+        G = np.asarray(G, dtype=float).reshape(-1, 2).tolist()
+    if not isinstance(h, list):
+        h = np.asarray(h, dtype=float).reshape(-1).tolist()
+    return G, h
+
+
 def max_violation(G, h, u) -> float:
     """[m/s] largest amount by which ``u (2,)`` misses a row of ``G (K, 2) u >= h (K,)``
     (0 when it meets all)."""
     u0, u1 = float(u[0]), float(u[1])
     worst = 0.0
-    for (g0, g1), hh in zip(np.asarray(G, dtype=float).tolist(), np.asarray(h, dtype=float).tolist()):
+    for (g0, g1), hh in zip(*_as_rows(G, h)):
         worst = max(worst, hh - g0 * u0 - g1 * u1)
     return worst
 
@@ -102,8 +113,7 @@ def filter_action(target, G, h, lo, hi) -> SafetyResult:
     aim0 = t0 if math.isfinite(t0) else s0
     aim1 = t1 if math.isfinite(t1) else s1
     rows, rhs = [], []
-    for (g0, g1), hh in zip(np.asarray(G, dtype=float).reshape(-1, 2).tolist(),
-                            np.asarray(h, dtype=float).reshape(-1).tolist()):
+    for (g0, g1), hh in zip(*_as_rows(G, h)):
         if math.isfinite(g0) and math.isfinite(g1) and math.isfinite(hh):
             rows.append((g0, g1))
             rhs.append(hh)
@@ -111,6 +121,18 @@ def filter_action(target, G, h, lo, hi) -> SafetyResult:
     start = np.array([s0, s1])
     if miss <= FEASIBILITY_TOL:
         return SafetyResult(start, Status.FREE, 0.0)
+
+    # One active constraint: the projection of the aim onto a violated half-plane's boundary,
+    # if it lies in the box and meets every other row, is the QP's solution (the feasible set
+    # lies inside that half-plane), exactly; no solver needed.
+    for (g0, g1), hh in zip(rows, rhs):
+        gap = hh - g0 * aim0 - g1 * aim1
+        norm = g0 * g0 + g1 * g1
+        if gap <= 0.0 or norm < 1e-12:
+            continue
+        c0, c1 = aim0 + gap / norm * g0, aim1 + gap / norm * g1
+        if lo0 <= c0 <= hi0 and lo1 <= c1 <= hi1 and max_violation(rows, rhs, (c0, c1)) <= FEASIBILITY_TOL:
+            return SafetyResult(np.array([c0, c1]), Status.SOLVED, 0.0)
 
     G_arr = np.array(rows, order="F")
     h_arr = np.array(rhs)
