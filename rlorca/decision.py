@@ -48,7 +48,7 @@ from rlorca.observation import absent_neighbour, observe
 from rlorca.orca import Lines, orca_line, orca_lines
 from rlorca.policy import Policy
 from rlorca.recovery import back_off_target
-from rlorca.safety import FEASIBILITY_TOL, Status, filter_action
+from rlorca.safety import FEASIBILITY_TOL, Status, filter_action, filter_batch
 from rlorca.tracking import track_velocity
 
 
@@ -258,13 +258,11 @@ def decide_batch(
             G = np.einsum("nki,nij->nkj", normals, jac_u)
             h = np.einsum("nki,nki->nk", normals, lines.points) - np.einsum("nki,ni->nk", normals, offset_u)
             slack = np.einsum("nkj,nj->nk", G, start) - h
-            unsafe = np.any((slack < -FEASIBILITY_TOL) & line_mask, axis=-1) & ~arrived
-            for i in np.flatnonzero(unsafe):
-                rows = line_mask[i]
-                result = filter_action(combined[i], G[i][rows], h[i][rows], lo[i], hi[i])
-                actions[i] = result.action
-                status[i] = result.status
-                violation[i] = result.violation
+            unsafe = np.flatnonzero(np.any((slack < -FEASIBILITY_TOL) & line_mask, axis=-1) & ~arrived)
+            if len(unsafe):
+                actions[unsafe], status[unsafe], violation[unsafe] = filter_batch(
+                    combined[unsafe], G[unsafe], h[unsafe], line_mask[unsafe], lo[unsafe], hi[unsafe]
+                )
         actions_phys = actions * scale
 
     if np.any(arrived):

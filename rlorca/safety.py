@@ -161,3 +161,65 @@ def filter_action(target, G, h, lo, hi) -> SafetyResult:
     brake = np.array([_clamp(0.0, lo0, hi0), _clamp(-1.0, lo1, hi1)])
     u = min((start, brake), key=lambda cand: max_violation(rows, rhs, cand))
     return SafetyResult(u, Status.FALLBACK, max_violation(rows, rhs, u))
+
+
+def filter_batch(targets, G, h, mask, lo, hi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`filter_action` for B agents at once: ``targets (B, 2)``, rows ``G (B, K, 2)``,
+    ``h (B, K)`` of which ``mask (B, K)`` are real, box ``lo, hi (B, 2)``. Returns ``(actions
+    (B, 2), status (B,), violation (B,))``.
+
+    The QP has two unknowns, so its solution is the aim itself, its projection onto one
+    constraint's boundary, or a vertex where two boundaries (rows or box edges) cross: all
+    are enumerated at once, in numpy, and the nearest feasible one is the exact answer. An
+    agent with no feasible candidate has infeasible constraints: :func:`filter_action` (piqp,
+    soft QP) decides for it, one by one. A test holds this to ``filter_action`` everywhere.
+    """
+    targets = np.asarray(targets, dtype=float)
+    lo = np.where(np.isnan(lo), -np.inf, np.asarray(lo, dtype=float))
+    hi = np.where(np.isnan(hi), np.inf, np.asarray(hi, dtype=float))
+    b = len(targets)
+    ok_rows = np.asarray(mask, dtype=bool) & np.isfinite(G).all(axis=-1) & np.isfinite(h)
+    g = np.where(ok_rows[..., None], G, 0.0)
+    hh = np.where(ok_rows, h, -1.0)  # a row 0 u >= -1: always met
+    finite_aim = np.isfinite(targets)
+    start = np.clip(np.where(finite_aim, targets, 0.0), lo, hi)
+    aim = np.where(finite_aim, targets, start)
+    # Every boundary as a row (g, h): the K constraints, then the 4 box edges.
+    eye = np.broadcast_to(np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]), (b, 4, 2))
+    box_h = np.stack([lo[:, 0], -hi[:, 0], lo[:, 1], -hi[:, 1]], axis=1)
+    finite_box = np.isfinite(box_h)
+    rows_g = np.concatenate([g, np.where(finite_box[..., None], eye, 0.0)], axis=1)  # (B, L, 2)
+    rows_h = np.concatenate([hh, np.where(finite_box, box_h, -1.0)], axis=1)  # (B, L)
+    norm = np.einsum("blj,blj->bl", rows_g, rows_g)
+    real = norm > 1e-12
+    gap = rows_h - np.einsum("blj,bj->bl", rows_g, aim)
+    step = np.where(real, gap / np.where(real, norm, 1.0), 0.0)
+    proj = aim[:, None, :] + step[..., None] * rows_g  # (B, L, 2)
+    ia, ib = np.triu_indices(rows_g.shape[1], 1)
+    ga, gb = rows_g[:, ia], rows_g[:, ib]
+    det = ga[..., 0] * gb[..., 1] - ga[..., 1] * gb[..., 0]
+    crossing = np.abs(det) > 1e-12
+    safe_det = np.where(crossing, det, 1.0)
+    ha, hb = rows_h[:, ia], rows_h[:, ib]
+    vx = (ha * gb[..., 1] - ga[..., 1] * hb) / safe_det
+    vy = (ga[..., 0] * hb - ha * gb[..., 0]) / safe_det
+    vert = np.stack([vx, vy], axis=-1)  # (B, P, 2)
+    cand = np.concatenate([aim[:, None, :], proj, vert], axis=1)  # (B, C, 2)
+    valid = np.concatenate([np.ones((b, 1), bool), real, crossing], axis=1)
+    slack = (cand[..., 0, None] * rows_g[:, None, :, 0] + cand[..., 1, None] * rows_g[:, None, :, 1]
+             - rows_h[:, None, :])  # (B, C, L)
+    feasible = valid & (slack.min(axis=2) >= -FEASIBILITY_TOL)
+    off = cand - aim[:, None]
+    dist = np.where(feasible, off[..., 0] ** 2 + off[..., 1] ** 2, np.inf)
+    best = np.argmin(dist, axis=1)
+    solved = np.isfinite(dist[np.arange(b), best])
+    actions = np.clip(cand[np.arange(b), best], lo, hi)
+    free = np.all(np.einsum("blj,bj->bl", g, start) - hh >= -FEASIBILITY_TOL, axis=1)
+    actions = np.where(free[:, None], start, actions)
+    status = np.where(free, np.int8(Status.FREE), np.int8(Status.SOLVED))
+    violation = np.zeros(b)
+    for i in np.flatnonzero(~solved & ~free):
+        rows = ok_rows[i]
+        result = filter_action(targets[i], G[i][rows], h[i][rows], lo[i], hi[i])
+        actions[i], status[i], violation[i] = result.action, result.status, result.violation
+    return actions, status, violation

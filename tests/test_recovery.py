@@ -14,6 +14,8 @@ from rlorca.neighbours import neighbour_table
 from rlorca.orca import orca_line, orca_lines
 from rlorca.recovery import Recovery, RecoveryParams, back_off_target
 from rlorca.safety import Status
+
+SOLVER_TOL = 1e-5  # [rad, m/s^2] piqp (one agent) against the exact enumeration (a batch)
 from rlorca.scenarios import Scenario
 from rlorca.simulator import Simulator
 
@@ -107,7 +109,7 @@ def test_backing_batch_equals_one_agent_at_a_time(make_policy):
         others = np.delete(np.arange(n), i)
         one = decide(states[i], velocities[i], goals[i], states[others, :2], velocities[others], False,
                      bool(backing[i]), policy=policy, params=params)
-        np.testing.assert_allclose(one.action, batch.actions[i], atol=1e-9, err_msg=f"agent {i}")
+        np.testing.assert_allclose(one.action, batch.actions[i], atol=SOLVER_TOL, err_msg=f"agent {i}")  # piqp vs enumeration
         assert one.status == batch.status[i] and one.backing == bool(batch.backing[i])
 
 

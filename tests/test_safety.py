@@ -150,3 +150,40 @@ def test_broken_inputs_give_a_finite_action(target, G, h, lo, hi):
     assert np.all(np.isfinite(result.action)), result
     assert np.isfinite(result.violation)
     assert isinstance(result.status, Status)
+
+
+def test_the_batch_filter_equals_the_one_agent_filter_everywhere():
+    # filter_batch enumerates the QP exactly; filter_action uses a closed form for one active
+    # row and piqp otherwise. Random problems: free, one active row, vertices, infeasible.
+    from rlorca.safety import filter_batch
+
+    rng = np.random.default_rng(0)
+    b, k = 600, 8
+    targets = rng.uniform(-1.5, 1.5, (b, 2))
+    G = rng.normal(size=(b, k, 2)) * rng.uniform(0.01, 1.0, (b, k, 1))
+    h = rng.normal(size=(b, k)) * 0.3 - 0.4
+    mask = rng.uniform(size=(b, k)) < 0.7
+    lo = np.column_stack([-np.ones(b), rng.uniform(-1, 0, b)])
+    hi = np.column_stack([np.ones(b), rng.uniform(0, 1, b)])
+    actions, status, violation = filter_batch(targets, G, h, mask, lo, hi)
+    seen = set()
+    for i in range(b):
+        one = filter_action(targets[i], G[i][mask[i]], h[i][mask[i]], lo[i], hi[i])
+        assert int(one.status) == int(status[i]), i
+        np.testing.assert_allclose(actions[i], one.action, atol=1e-5, err_msg=str(i))
+        assert violation[i] == pytest.approx(one.violation, abs=1e-9)
+        seen.add(Status(int(status[i])))
+    assert {Status.FREE, Status.SOLVED, Status.RELAXED} <= seen
+
+
+def test_one_active_row_is_solved_in_closed_form_as_piqp_would():
+    from rlorca import safety
+
+    G, h = np.array([[1.0, 0.5]]), np.array([0.9])
+    target = np.array([0.1, 0.2])
+    result = safety.filter_action(target, G, h, BOX_LO, BOX_HI)
+    # projection onto 1.0 u0 + 0.5 u1 = 0.9: t + (0.9 - 0.2) / 1.25 * (1, 0.5)
+    np.testing.assert_allclose(result.action, [0.1 + 0.56, 0.2 + 0.28], atol=1e-15)
+    assert result.status is Status.SOLVED
+    x = safety._solve(safety._HARD_P, -2.0 * target, np.asfortranarray(G), h, BOX_LO, BOX_HI)
+    np.testing.assert_allclose(result.action, x, atol=1e-6)
