@@ -77,7 +77,10 @@ def pseudo_distance_one(px: float, py: float, vx: float, vy: float, beta: float)
 
 def combination_weights_one(distances: list[float], alpha: float) -> list[float]:
     """:func:`combination_weights` for one agent's neighbours, as a list of floats."""
-    log_w = [-alpha * d - math.log(d) for d in (max(d, MIN_DISTANCE) for d in distances)]
+    log_w = []
+    for d in distances:
+        d = d if d > MIN_DISTANCE else MIN_DISTANCE
+        log_w.append(-alpha * d - math.log(d))
     top = max(log_w)
     w = [math.exp(x - top) for x in log_w]
     total = sum(w)

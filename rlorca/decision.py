@@ -370,9 +370,10 @@ def decide(
                            (c * qvx + s * qvy) * k6, (-s * qvx + c * qvy) * k7])
         dists.append(pseudo_distance_one(-rx, -ry, qvx, qvy, params.beta))
     per_nbr = policy.network(np.array(rows)).tolist()
-    weights = combination_weights_one(dists, params.alpha)
-    u_d = sum(w * a[0] for w, a in zip(weights, per_nbr))
-    u_a = sum(w * a[1] for w, a in zip(weights, per_nbr))
+    u_d = u_a = 0.0
+    for w, (a_d, a_a) in zip(combination_weights_one(dists, params.alpha), per_nbr):
+        u_d += w * a_d
+        u_a += w * a_a
     combined = np.array([u_d * scale_d, u_a * scale_a])
     if backing:  # rlorca.recovery.back_off_target: full reverse, steering against the goal side
         side = -s * gdx + c * gdy
