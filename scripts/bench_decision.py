@@ -92,7 +92,10 @@ def main() -> int:
     ]
     for name, arr in rows:
         lines.append(f"| {name} | {len(arr)} | {np.median(arr):.0f} | {np.percentile(arr, 99):.0f} |")
-    lines += ["", "Target: median under 150 us, p99 under 500 us (all decisions)."]
+    median, p99 = float(np.median(every)), float(np.percentile(every, 99))
+    verdict = lambda value, limit: "met" if value < limit else f"missed by {value / limit:.1f}x"  # noqa: E731
+    lines += ["", "Target: median under 150 us, p99 under 500 us (all decisions). "
+              f"Median {median:.0f} us: {verdict(median, 150.0)}; p99 {p99:.0f} us: {verdict(p99, 500.0)}."]
     text = "\n".join(lines)
     print(text)
     if not args.no_write:

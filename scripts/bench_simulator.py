@@ -81,6 +81,11 @@ def main() -> int:
         lines.append(f"| {r['n']} | {r['median']:.2f} | {r['p99']:.2f} | {100 * r['qp_share']:.1f} % | "
                      f"{50.0 / r['median']:.1f}x |")
     lines += ["", "Target: 1000 agents under 50 ms per tick on one core."]
+    big = [r for r in rows if r["n"] == 1000]
+    if big:
+        r = big[0]
+        lines[-1] += (f" At 1000: median {r['median']:.1f} ms ({'met' if r['median'] < 50 else 'missed'}), "
+                      f"p99 {r['p99']:.1f} ms ({'under' if r['p99'] < 50 else 'over'} 50 ms).")
     text = "\n".join(lines)
     print(text)
     if not args.no_write:
