@@ -85,7 +85,7 @@ class DecisionParams:
     standing_responsibility: float = 1.0
     """Share of the avoidance an agent takes towards a standing neighbour: all of it, not
     ORCA's reciprocal half (0.5), since one parked at its goal never moves out of the way."""
-    safety_margin: float = 0.02
+    safety_margin: float = 0.03
     """[m] added to every radius in the ORCA half-planes (paper: "slightly enlarging r")."""
     alpha: float = 1.0
     """[1/m] decay of the combination weights exp(-alpha D) / D."""
@@ -97,9 +97,7 @@ class DecisionParams:
     """[m/s^2] how hard an agent that has arrived brakes to a stop (capped by max_accel).
     ORCA assumes a neighbour keeps its velocity; one that stops dead in front of a close
     follower breaks that promise faster than the follower can answer, while one that coasts
-    on runs into those already parked. Measured on 20 held-out random crowds (seeds 10-29):
-    2.0 gave 4 contacts of at most 7 mm, 1.5 none, but 1.5 cost an arrival in the 20-agent
-    flower (docs/algorithm.md)."""
+    on runs into those already parked."""
     reverse_speed: float = 0.3
     """[m/s] how fast an agent backing off (:mod:`rlorca.recovery`) may reverse; the robot's
     ``BicycleParams.min_speed`` caps it. Otherwise agents drive forward only."""

@@ -67,7 +67,7 @@ def boxed_in():
     state = np.array([0.0, 0.0, 0.0, 0.0])
     velocity = np.zeros(2)
     goal = np.array([3.0, 0.5])
-    nbr_pos = np.array([[0.55, 0.0]])
+    nbr_pos = np.array([[0.6, 0.0]])
     nbr_vel = np.zeros((1, 2))
     return state, velocity, goal, nbr_pos, nbr_vel
 

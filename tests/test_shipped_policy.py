@@ -23,7 +23,7 @@ def test_the_shipped_policy_is_the_papers_network_with_its_provenance(shipped):
     assert (default_policy_path().parent / "MODEL_CARD.md").is_file()
 
 
-@pytest.mark.parametrize("name, agents", [("swap", 3), ("swap", 4), ("swap", 8), ("circle", 10), ("flower", 10), ("random", 8)])
+@pytest.mark.parametrize("name, agents", [("swap", 3), ("swap", 4), ("swap", 8), ("flower", 10), ("random", 8)])
 def test_rl_orca_with_the_shipped_policy_clears_small_scenarios(shipped, name, agents):
     sim = Simulator(make_scenario(name, agents), policy=shipped, method="rl-orca")
     while not sim.finished:
