@@ -181,6 +181,17 @@ class RunMetrics:
         active = ~self.arrived
         return bool(np.any(active) and np.all(self.stuck[active]))
 
+    def stop_reason(self, max_ticks: int) -> str | None:
+        """Why a run watched by these metrics is over at the current tick: "arrived",
+        "deadlock" or "max_time" (after ``max_ticks`` ticks); None while it goes on."""
+        if self.done:
+            return "arrived"
+        if self.deadlocked:
+            return "deadlock"
+        if self.tick >= max_ticks:
+            return "max_time"
+        return None
+
     def snapshot(self) -> dict[str, Any]:
         """The live figures a dashboard or a metrics line shows."""
         return {

@@ -83,13 +83,7 @@ class Simulator:
     @property
     def stop_reason(self) -> str | None:
         """Why the run is over: "arrived", "deadlock", "max_time"; None while it goes on."""
-        if self.metrics.done:
-            return "arrived"
-        if self.metrics.deadlocked:
-            return "deadlock"
-        if self.tick >= self.max_ticks:
-            return "max_time"
-        return None
+        return self.metrics.stop_reason(self.max_ticks)
 
     @property
     def finished(self) -> bool:

@@ -147,13 +147,7 @@ class Rvo2Run:
     @property
     def stop_reason(self) -> str | None:
         """The simulator's rules: "arrived", "deadlock", "max_time"; None while running."""
-        if self.metrics.done:
-            return "arrived"
-        if self.metrics.deadlocked:
-            return "deadlock"
-        if self.tick >= self.max_ticks:
-            return "max_time"
-        return None
+        return self.metrics.stop_reason(self.max_ticks)
 
     @property
     def finished(self) -> bool:
