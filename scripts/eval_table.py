@@ -23,7 +23,6 @@ Exit status 0 when the table was written, 2 for bad options, 1 when a run failed
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import shlex

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rlorca import bicycle
-from rlorca.bicycle import DT, BicycleParams
+from rlorca.bicycle import BicycleParams
 from rlorca.decision import DecisionParams, Method, decide, decide_batch
 from rlorca.neighbours import neighbour_table
 from rlorca.safety import Status

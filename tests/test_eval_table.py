@@ -52,7 +52,7 @@ def test_the_page_shows_the_numbers_of_the_run_summaries(tmp_path):
         assert cells["arrived"] == f"{summary['arrived']}/3"
         assert cells["contacts"] == str(summary["collisions"])
         assert float(cells["min clearance [m]"]) == pytest.approx(summary["min_clearance"], abs=5e-5)
-        assert cells["stop"] == f"max_time at 3.00 s"
+        assert cells["stop"] == "max_time at 3.00 s"
         if summary["arrived"] < 3:
             assert f"max_time: {summary['arrived']}/3 arrived" in cells["outcome"]
     if HAVE_PYRVO:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
@@ -13,7 +12,6 @@ from rlorca.decision import DecisionParams, decide, decide_batch
 from rlorca.neighbours import neighbour_table
 from rlorca.orca import orca_line, orca_lines
 from rlorca.recovery import Recovery, RecoveryParams, back_off_target
-from rlorca.safety import Status
 
 SOLVER_TOL = 1e-5  # [rad, m/s^2] piqp (one agent) against the exact enumeration (a batch)
 from rlorca.scenarios import Scenario
