@@ -8,7 +8,8 @@
 2. the actions are combined with weights ``exp(-alpha D) / D`` (:mod:`rlorca.combine`);
 3. each neighbour gives an ORCA half-plane on the next velocity (:mod:`rlorca.orca`), with
    the disc radius enlarged by ``safety_margin`` to absorb the linearisation error (paper
-   Sec. IV-B, last paragraph);
+   Sec. IV-B, last paragraph); towards a standing neighbour the agent takes the whole of the
+   avoidance, over a shorter horizon (docs/algorithm.md says why);
 4. the half-planes are mapped into action space through ``v_{k+1} ~= A_v a + b_v``
    linearised at the combined action (:func:`rlorca.bicycle.velocity_jacobian`), and the QP
    of :mod:`rlorca.safety` picks the nearest safe action.
@@ -18,7 +19,9 @@ takes the preferred velocity straight at the goal, solves ORCA's own velocity LP
 (:mod:`rlorca.linear_program`) and tracks the result (:mod:`rlorca.tracking`).
 
 An agent that has arrived brakes to a standstill with straight wheels and stays where it
-stops; it still counts as a neighbour for the others.
+stops; it still counts as a neighbour for the others. An ``rl-orca`` agent that is backing
+off (:mod:`rlorca.recovery`) hands the QP full reverse as its target instead of step 2's
+action; agents otherwise drive forward only.
 
 :func:`decide_batch` decides for N agents at once with numpy (the in-process simulator);
 :func:`decide` is one agent, as an agent process runs it, in plain floats per neighbour.
