@@ -10,6 +10,7 @@ from rlorca.decision import Decision, DecisionParams, Method, decide, decide_bat
 from rlorca.metrics import MetricParams, RunMetrics
 from rlorca.orca import Lines, orca_lines
 from rlorca.policy import Policy, load_policy
+from rlorca.recovery import Recovery, RecoveryParams
 from rlorca.safety import Status
 from rlorca.scenarios import SCENARIOS, Scenario, make_scenario
 from rlorca.simulator import Simulator, TickRecord
@@ -18,6 +19,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "DT", "BicycleParams", "Decision", "DecisionParams", "Method", "decide", "decide_batch",
-    "MetricParams", "RunMetrics", "Lines", "orca_lines", "Policy", "load_policy", "Status",
+    "MetricParams", "RunMetrics", "Lines", "orca_lines", "Policy", "load_policy", "Recovery",
+    "RecoveryParams", "Status",
     "SCENARIOS", "Scenario", "make_scenario", "Simulator", "TickRecord",
 ]
