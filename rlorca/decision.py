@@ -54,6 +54,11 @@ from rlorca.recovery import back_off_target
 from rlorca.safety import FEASIBILITY_TOL, Status, filter_action, filter_batch
 from rlorca.tracking import track_velocity
 
+try:  # the compiled twin of decide()'s float path (rlorca/_kernel.c), built on install
+    from rlorca import _kernel
+except ImportError:  # a source tree run without building it: the float path does it all
+    _kernel = None
+
 
 class Method(str, enum.Enum):
     RL_ORCA = "rl-orca"  #: policy, combination and ORCA-constrained QP (the paper)
@@ -302,6 +307,9 @@ def decide(
     ten entries would dominate); a test holds the two to the same answers.
     """
     method = Method.parse(method)
+    if _kernel is not None and method is not Method.ORCA and not arrived and policy is not None:
+        return _decide_compiled(state, velocity, goal, nbr_positions, nbr_velocities, backing,
+                                policy=policy, method=method, bike=bike, params=params, dt=dt)
     x, y, psi, speed = (float(c) for c in state)
     vx, vy = float(velocity[0]), float(velocity[1])
     gx, gy = float(goal[0]), float(goal[1])
@@ -404,3 +412,52 @@ def decide(
     result = filter_action(aim, G, h, lo, hi)
     action = result.action * bike.action_scale
     return Decision(action, combined, result.status, result.violation, line_arrays, chosen, backing)
+
+
+_HEADER = 16  # rlorca/_kernel.c's out[] layout: 16 scalars, then lines (4K), G (2K), h (K)
+
+
+def _decide_compiled(state, velocity, goal, nbr_positions, nbr_velocities, backing, *,
+                     policy: Policy, method: Method, bike: BicycleParams, params: DecisionParams,
+                     dt: float) -> Decision:
+    """:func:`decide` for ``rl-orca`` and ``rl`` in C up to and including a feasible QP
+    (rlorca/_kernel.c mirrors the float path; a test holds them together); infeasible
+    constraints go to :func:`rlorca.safety.filter_action`'s soft QP (piqp)."""
+    backing = bool(backing) and method is Method.RL_ORCA
+    floor = -min(params.reverse_speed, -bike.min_speed) if backing else 0.0
+    k_max = int(params.max_neighbours)
+    prm = np.array([
+        k_max, params.sensing_range, bike.radius + params.safety_margin, params.time_horizon,
+        params.standing_time_horizon, params.standing_speed, params.standing_responsibility,
+        params.alpha, params.beta, policy.goal_clip, bike.l_f, bike.l_r, bike.max_speed,
+        bike.min_speed, bike.max_steer, bike.max_accel, dt, floor,
+        1.0 if method is Method.RL else 0.0, 1.0 if backing else 0.0,
+    ])
+    out = np.empty(_HEADER + 7 * k_max)
+    chosen = np.empty(k_max, dtype=np.int64)
+    k = _kernel.decide_core(
+        np.ascontiguousarray(state, dtype=float), np.ascontiguousarray(velocity, dtype=float),
+        np.ascontiguousarray(goal, dtype=float),
+        np.ascontiguousarray(nbr_positions, dtype=float).reshape(-1), 
+        np.ascontiguousarray(nbr_velocities, dtype=float).reshape(-1),
+        prm, policy._widths, policy._theta, policy.inv_scale, out, chosen,
+    )
+    chosen = chosen[:k]
+    scale_d, scale_a = bike.max_steer, bike.max_accel
+    table = out[_HEADER : _HEADER + 4 * k].reshape(k, 4) if method is Method.RL_ORCA else np.zeros((0, 4))
+    lines = Lines(table[:, :2].copy(), table[:, 2:].copy())
+    combined = np.array([out[0] * scale_d, out[1] * scale_a])
+    u_d, u_a = out[4], out[5]
+    if method is Method.RL:
+        return Decision(np.array([u_d * scale_d, u_a * scale_a]), combined, Status.UNFILTERED, 0.0, lines, chosen)
+    if out[8] == 0.0:
+        return Decision(np.array([u_d * scale_d, u_a * scale_a]), combined, Status.FREE, 0.0, lines, chosen, backing)
+    if out[9] == 1.0:  # the kernel's exact QP: feasible, nearest safe action
+        return Decision(np.array([out[10] * scale_d, out[11] * scale_a]), combined, Status.SOLVED, 0.0, lines,
+                        chosen, backing)
+    g_at = _HEADER + 4 * k_max
+    h_at = g_at + 2 * k_max
+    result = filter_action((out[2], out[3]), out[g_at : g_at + 2 * k].reshape(k, 2), out[h_at : h_at + k],
+                           (-1.0, out[6]), (1.0, out[7]))
+    return Decision(result.action * bike.action_scale, combined, result.status, result.violation, lines, chosen,
+                    backing)

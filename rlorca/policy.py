@@ -83,6 +83,9 @@ class Policy:
         # Derived, cached for the hot path (the dataclass is frozen, hence object.__setattr__).
         object.__setattr__(self, "_inv_scale", 1.0 / np.asarray(self.obs_scale, dtype=float))
         object.__setattr__(self, "_pairs", tuple(zip(self.layers[0::2], self.layers[1::2])))
+        widths = [self.layers[0].shape[0]] + [w.shape[1] for w in self.layers[0::2]]
+        object.__setattr__(self, "_widths", np.array(widths, dtype=np.int64))  # for rlorca._kernel
+        object.__setattr__(self, "_theta", np.ascontiguousarray(self.flat()))
 
     @property
     def hidden(self) -> tuple[int, ...]:
