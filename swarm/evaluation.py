@@ -120,7 +120,8 @@ def run_eval(
                 break
             record = sim.step()
             log.write_tick(record.tick, record.time, record.states, record.velocities,
-                           record.actions, record.combined, record.status, record.events)
+                           record.actions, record.combined, record.status, record.events,
+                           record.backing)
             on_tick(live_snapshot(described, sim, clock() - start, None))
     except KeyboardInterrupt:
         stop_reason = "interrupted"

@@ -87,6 +87,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "combined_accel": _per_agent("[m/s^2] acceleration before the safety layer"),
         "status": _per_agent("safety status code: " + ", ".join(
             f"{i} {name}" for i, name in enumerate(STATUS_NAMES)), "integer"),
+        "backing": _per_agent("1 while the agent backs off (rlorca.recovery), else 0", "integer"),
     }),
     TOPIC_EVENTS: _schema("swarm.Event", "Something that happened at a tick.", {
         "tick": _TICK, "time": _SIM_TIME,
@@ -184,10 +185,12 @@ class RunLogWriter:
         combined: np.ndarray,
         status: np.ndarray,
         events: Iterable[Any] = (),
+        backing: np.ndarray | None = None,
     ) -> None:
         """Log tick ``tick`` ending at ``time`` [s]: ``states (N, 4)`` after it,
         ``velocities (N, 2)`` [m/s], ``actions, combined (N, 2)`` [rad, m/s^2],
-        ``status (N,)`` codes and its events (dicts, or objects with ``to_dict()``)."""
+        ``status (N,)`` codes, its events (dicts, or objects with ``to_dict()``) and which
+        agents were backing off, ``backing (N,)`` (none when omitted)."""
         states = np.asarray(states, dtype=float)
         velocities = np.asarray(velocities, dtype=float)
         actions = np.asarray(actions, dtype=float)
@@ -204,6 +207,8 @@ class RunLogWriter:
             "combined_steer": _numbers(combined[:, 0]),
             "combined_accel": _numbers(combined[:, 1]),
             "status": [int(s) for s in np.asarray(status).tolist()],
+            "backing": ([0] * len(actions) if backing is None
+                        else [int(bool(b)) for b in np.asarray(backing).tolist()]),
         }, tick)
         for event in events:
             record = event.to_dict() if hasattr(event, "to_dict") else dict(event)
@@ -246,6 +251,7 @@ class RunLog:
     combined: np.ndarray  #: (T, N, 2) before the safety layer [rad, m/s^2]
     status: np.ndarray  #: (T, N) safety status codes
     events: list[dict[str, Any]] = field(default_factory=list)
+    backing: np.ndarray | None = None  #: (T, N) bool, agents backing off (None in older logs)
     complete: bool = True
 
     @property
@@ -357,4 +363,6 @@ def read_run_log(path: str | Path) -> RunLog:
                 else np.zeros((0, n), dtype=int)),
         events=events,
         complete=complete,
+        backing=(np.array([actions[t].get("backing", [0] * n) for t in ticks], dtype=bool) if ticks
+                 else np.zeros((0, n), dtype=bool)),
     )

@@ -65,6 +65,17 @@ def test_round_trip_of_hand_made_ticks(tmp_path):
     assert log.agents == N and log.radius == 0.25 and log.goals.shape == (N, 2)
 
 
+def test_backing_flags_round_trip_and_default_to_none_backing(tmp_path):
+    path = tmp_path / LOG_FILE
+    ticks = [(*t, np.arange(N) == t[0] % N) for t in fake_ticks(t=6)]
+    write_log(path, ticks)
+    log = read_run_log(path)
+    assert np.array_equal(log.backing, np.array([np.arange(N) == k % N for k in range(1, 7)]))
+    plain = tmp_path / "plain.mcap"
+    write_log(plain, fake_ticks(t=3))  # no backing given: nobody backed off
+    assert not read_run_log(plain).backing.any()
+
+
 def test_non_finite_numbers_are_logged_as_null(tmp_path):
     path = tmp_path / LOG_FILE
     k, t, states, velocities, actions, combined, status, _ = next(fake_ticks())
