@@ -44,16 +44,22 @@ class RecoveryParams:
 
 
 class Recovery:
-    """Stall watch and back-off timers for N agents that start at ``positions (N, 2)``."""
+    """Stall watch and back-off timers for N agents that start at ``positions (N, 2)``.
 
-    def __init__(self, positions: np.ndarray, params: RecoveryParams = RecoveryParams(), time: float = 0.0):
+    ``ids (N,)`` are the agents' ids, which set their patience (default ``0 .. N-1``); an
+    agent process watches itself alone, ``Recovery(position[None], ids=[agent_id])``, and
+    behaves exactly as row ``agent_id`` of the simulator's watch of everyone."""
+
+    def __init__(self, positions: np.ndarray, params: RecoveryParams = RecoveryParams(), time: float = 0.0,
+                 ids: np.ndarray | None = None):
         positions = np.asarray(positions, dtype=float).reshape(-1, 2)
         self.params = params
         n = len(positions)
+        ids = np.arange(n) if ids is None else np.asarray(ids, dtype=np.int64).reshape(n)
         self.anchor = positions.copy()  #: (N, 2) [m] where each agent was when last seen moving
         self.anchor_time = np.full(n, float(time))  #: (N,) [s] when that was
         self.until = np.full(n, -np.inf)  #: (N,) [s] end of the current back-off
-        spread = (np.arange(n) * 0.6180339887498949) % 1.0
+        spread = (ids * 0.6180339887498949) % 1.0
         self.patience = params.stall_time * (1.0 + params.patience_spread * spread)  #: (N,) [s]
 
     def update(self, time: float, positions: np.ndarray, arrived: np.ndarray | None = None) -> np.ndarray:

@@ -4,6 +4,14 @@ Each tick has RVO2's two phases: every agent decides from the same frozen snapsh
 velocities, the K nearest neighbours within sensing range), then every agent moves
 (:func:`rlorca.bicycle.step`). :class:`rlorca.metrics.RunMetrics` watches the result.
 
+Two ways to decide, held to each other by tests: ``per_agent=True`` calls
+:func:`rlorca.decision.decide` once per agent, exactly as an agent process of the networked
+runtime does (so ``swarm eval`` and ``swarm launch --clock lockstep`` agree to the last
+bit); ``per_agent=False`` decides for everyone at once with
+:func:`rlorca.decision.decide_batch` (numpy; the fast path for large crowds). The phases are
+also separate: :meth:`Simulator.decide` then :meth:`Simulator.advance`, so the networked
+world, whose decisions come from the agent processes, moves the vehicles with the same code.
+
     sim = Simulator(make_scenario("swap", 4), policy=None, method="orca")
     while not sim.finished:
         record = sim.step()
@@ -19,9 +27,10 @@ import numpy as np
 
 from rlorca import bicycle
 from rlorca.bicycle import DT, BicycleParams
-from rlorca.decision import DecisionParams, Method, decide_batch
+from rlorca.decision import DecisionBatch, DecisionParams, Method, decide, decide_batch
 from rlorca.metrics import Event, MetricParams, RunMetrics
 from rlorca.neighbours import neighbour_table
+from rlorca.orca import Lines
 from rlorca.policy import Policy
 from rlorca.recovery import Recovery, RecoveryParams
 from rlorca.scenarios import Scenario
@@ -56,6 +65,7 @@ class Simulator:
         metric_params: MetricParams = MetricParams(),
         recovery: RecoveryParams = RecoveryParams(),
         dt: float = DT,
+        per_agent: bool = False,
     ) -> None:
         self.method = Method.parse(method)
         if self.method is not Method.ORCA and policy is None:
@@ -65,6 +75,7 @@ class Simulator:
         self.bike = bike
         self.params = params
         self.dt = dt
+        self.per_agent = per_agent
         self.states = np.array(scenario.starts, dtype=float)
         self.goals = np.array(scenario.goals, dtype=float)
         self.velocities = bicycle.heading_velocity(self.states)
@@ -91,20 +102,63 @@ class Simulator:
 
     def step(self) -> TickRecord:
         """Decide for every agent from the current snapshot, then move them all."""
+        decision = self.decide()
+        return self.advance(decision.actions, decision.combined, decision.status, decision.backing)
+
+    def decide(self) -> DecisionBatch:
+        """Every agent's decision from the current snapshot (the first phase of a tick)."""
         positions = self.states[:, :2]
         idx, mask = neighbour_table(positions, self.params.max_neighbours, self.params.sensing_range)
         backing = self.recovery.update(self.time, positions, self.metrics.arrived)
-        decision = decide_batch(
-            self.states, self.velocities, self.goals,
-            positions[idx], self.velocities[idx], mask, self.metrics.arrived, backing,
-            policy=self.policy, method=self.method, bike=self.bike, params=self.params, dt=self.dt,
-        )
-        self.states, self.velocities = bicycle.step(self.states, decision.actions, self.bike, self.dt)
+        if not self.per_agent:
+            return decide_batch(
+                self.states, self.velocities, self.goals,
+                positions[idx], self.velocities[idx], mask, self.metrics.arrived, backing,
+                policy=self.policy, method=self.method, bike=self.bike, params=self.params, dt=self.dt,
+            )
+        return self._decide_each(idx, mask, backing)
+
+    def _decide_each(self, idx: np.ndarray, mask: np.ndarray, backing: np.ndarray) -> DecisionBatch:
+        n = len(self.states)
+        actions, combined = np.zeros((n, 2)), np.zeros((n, 2))
+        status, violation = np.zeros(n, dtype=np.int64), np.zeros(n)
+        backed = np.zeros(n, dtype=bool)
+        positions = self.states[:, :2]
+        for i in range(n):
+            # The neighbours in the order an agent process receives them: by agent id.
+            ids = np.sort(idx[i][mask[i]])
+            d = decide(
+                self.states[i], self.velocities[i], self.goals[i], positions[ids],
+                self.velocities[ids], bool(self.metrics.arrived[i]), bool(backing[i]),
+                policy=self.policy, method=self.method, bike=self.bike, params=self.params, dt=self.dt,
+            )
+            actions[i], combined[i] = d.action, d.combined
+            status[i], violation[i], backed[i] = int(d.status), d.violation, d.backing
+        k = self.params.max_neighbours
+        no_lines = Lines(np.zeros((n, k, 2)), np.zeros((n, k, 2)))
+        return DecisionBatch(actions, combined, status, violation, no_lines,
+                             np.zeros((n, k), dtype=bool), backed)
+
+    def advance(
+        self,
+        actions: np.ndarray,
+        combined: np.ndarray | None = None,
+        status: np.ndarray | None = None,
+        backing: np.ndarray | None = None,
+    ) -> TickRecord:
+        """Move every vehicle one step under ``actions (N, 2)`` [rad, m/s^2] (the second
+        phase of a tick) and return the tick's record; ``combined``, ``status`` and
+        ``backing`` are only recorded (the networked world gets them from the agents)."""
+        n = len(self.states)
+        actions = np.asarray(actions, dtype=float).reshape(n, 2)
+        self.states, self.velocities = bicycle.step(self.states, actions, self.bike, self.dt)
         self.tick += 1
-        events = self.metrics.observe(self.tick, self.states, decision.actions)
+        events = self.metrics.observe(self.tick, self.states, actions)
         return TickRecord(
-            self.tick, self.time, self.states.copy(), self.velocities.copy(),
-            decision.actions, decision.combined, decision.status, events, decision.backing,
+            self.tick, self.time, self.states.copy(), self.velocities.copy(), actions.copy(),
+            actions.copy() if combined is None else np.asarray(combined, dtype=float),
+            np.zeros(n, dtype=np.int64) if status is None else np.asarray(status),
+            events, None if backing is None else np.asarray(backing, dtype=bool),
         )
 
     def summary(self) -> dict[str, Any]:

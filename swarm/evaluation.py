@@ -37,8 +37,36 @@ class EvalSetup:
     params: Any = None  #: rlorca.decision.DecisionParams; None for the defaults
 
 
-def describe_setup(setup: EvalSetup, sim: Any) -> dict[str, Any]:
-    """The run's parameters as summary.json records them (everything but the results)."""
+def prepare_setup(args: Any, run_id: str | None = None) -> EvalSetup:
+    """The run that the parsed options of ``eval``, ``world`` or ``launch`` ask for, with
+    its run directory created: :class:`swarm.errors.UsageError` for bad options,
+    :class:`swarm.errors.RunError` when the directory cannot be made. ``run_id`` (default:
+    made from the scenario, method, seed and the time) names the run."""
+    from datetime import datetime, timezone
+
+    from swarm.errors import RunError, UsageError
+    from swarm.options import build_scenario, load_decision_params, resolve_policy
+    from swarm.rundir import RunDirectoryTaken, create_run_dir, make_run_id
+
+    scenario = build_scenario(args)
+    policy = resolve_policy(args.method, args.policy)
+    params = load_decision_params(args.params)
+    now = datetime.now(timezone.utc)
+    if run_id is None:
+        run_id = make_run_id(scenario.name, args.method, scenario.seed, now)
+    try:
+        run_id, run_dir = create_run_dir(run_id, args.out)
+    except RunDirectoryTaken as exc:
+        raise UsageError(f"{exc}: it may hold another run; pass a new or empty --out DIR") from None
+    except OSError as exc:
+        raise RunError(f"cannot create the run directory: {exc}") from None
+    return EvalSetup(run_id, run_dir, scenario, args.method, policy,
+                     now.isoformat(timespec="seconds"), params)
+
+
+def describe_setup(setup: EvalSetup, sim: Any, clock: str = EVAL_CLOCK) -> dict[str, Any]:
+    """The run's parameters as summary.json records them (everything but the results);
+    ``clock`` is how the run stepped (eval: lockstep)."""
     import numpy as np
     import rlorca
 
@@ -48,7 +76,7 @@ def describe_setup(setup: EvalSetup, sim: Any) -> dict[str, Any]:
         "method": setup.method,
         "agents": setup.scenario.agents,
         "seed": setup.scenario.seed,
-        "clock": EVAL_CLOCK,
+        "clock": clock,
         "started_at": setup.started_at,
         "spacing": setup.scenario.spacing,
         "max_time": setup.scenario.max_time,
@@ -109,7 +137,7 @@ def run_eval(
     start = clock()
     params = DecisionParams() if setup.params is None else setup.params
     sim = Simulator(setup.scenario, policy=setup.policy.policy, method=setup.method,
-                    params=params)
+                    params=params, per_agent=True)
     described = describe_setup(setup, sim)
     stop_reason: str | None = None
     log = RunLogWriter(setup.run_dir / LOG_FILE, scenario_message(described, sim), flush)

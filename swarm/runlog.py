@@ -32,7 +32,11 @@ SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"
 TOPIC_SCENARIO, TOPIC_STATES, TOPIC_ACTIONS, TOPIC_EVENTS = (
     "/scenario", "/states", "/actions", "/events")
-EVENT_KINDS = ("contact", "contact_end", "arrival", "stuck", "unstuck")
+EVENT_KINDS = ("contact", "contact_end", "arrival", "stuck", "unstuck",
+               "agent_joined", "agent_died", "agent_braking", "fault")
+"""The first five come from :class:`rlorca.metrics.RunMetrics`; the rest from the networked
+world (:mod:`swarm.runtime.world`): an agent process appeared or vanished, a vehicle brakes
+because its agent's actions stopped arriving, a fault was injected."""
 STATUS_NAMES = ("free", "solved", "relaxed", "fallback", "arrived", "unfiltered")
 """Names of the safety status codes 0..5 (:class:`rlorca.safety.Status`)."""
 
@@ -97,8 +101,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "value": {"type": ["number", "null"],
                   "description": "contact: clearance [m]; arrival: time [s]; stuck/unstuck: "
                                  "distance to goal [m]"},
+        "detail": {"type": ["string", "null"], "description": "runtime events: what happened"},
     }),
 }
+SCHEMAS[TOPIC_EVENTS]["required"].remove("detail")
 SCENARIO_REQUIRED = tuple(SCHEMAS[TOPIC_SCENARIO]["required"])
 
 

@@ -12,10 +12,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from datetime import datetime, timezone
 from typing import Any
 
-from swarm.errors import RunError, UsageError
+from swarm.errors import RunError
 from swarm.options import add_run_options
 
 CLOCK_HELP = ("accepted for symmetry with `swarm launch` and ignored: eval always steps "
@@ -50,30 +49,17 @@ class HeadlessLines:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from swarm.evaluation import EvalSetup
-    from swarm.options import build_scenario, load_decision_params, resolve_policy
-    from swarm.rundir import RunDirectoryTaken, create_run_dir, make_run_id
+    from swarm.evaluation import prepare_setup
     from swarm.signals import StopRequest
     from swarm.status_view import result_line
 
-    scenario = build_scenario(args)
-    policy = resolve_policy(args.method, args.policy)
-    params = load_decision_params(args.params)
+    setup = prepare_setup(args)
+    run_dir = setup.run_dir
     if args.clock == "realtime":
         print("swarm eval: note: --clock is ignored; eval always steps in lockstep",
               file=sys.stderr)
     if args.method == "orca" and args.policy is not None:
         print("swarm eval: note: --policy is ignored by --method orca", file=sys.stderr)
-    now = datetime.now(timezone.utc)
-    try:
-        run_id, run_dir = create_run_dir(make_run_id(scenario.name, args.method, scenario.seed, now),
-                                         args.out)
-    except RunDirectoryTaken as exc:
-        raise UsageError(f"{exc}: it may hold another run; pass a new or empty --out DIR") from None
-    except OSError as exc:
-        raise RunError(f"cannot create the run directory: {exc}") from None
-    setup = EvalSetup(run_id, run_dir, scenario, args.method, policy,
-                      now.isoformat(timespec="seconds"), params)
 
     console = Console()
     try:

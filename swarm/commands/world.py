@@ -1,0 +1,118 @@
+"""``swarm world``: the world process of a run (docs/protocol.md).
+
+    swarm world --scenario flower --agents 20 --clock lockstep
+    swarm world --scenario flower --run demo --connect tcp/10.0.0.5:7447 --headless
+
+It creates the run directory, waits until every agent process is alive (start them with
+``swarm agent --run RUN_ID --id I``), runs the scenario to its end, writes summary.json and
+trajectory.mcap and exits 0; Ctrl-C or SIGTERM end the run early (recorded as
+"interrupted"). With ``--headless`` it prints one JSON metrics object per line on stdout
+(the world's metrics messages) and the summary as the last line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from swarm.net.config import add_zenoh_options
+from swarm.options import add_run_options
+
+CLOCK_HELP = ("lockstep (step when every live agent has answered, or the deadline passed) "
+              "or realtime (20 Hz wall clock; the default)")
+
+
+def add_timing_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("timing")
+    group.add_argument("--lockstep-deadline", type=float, default=2.0, metavar="S",
+                       help="lockstep: seconds to wait for the slowest live agent (default 2)")
+    group.add_argument("--hold-ticks", type=int, default=2, metavar="K",
+                       help="ticks a late agent's last action is held before its vehicle "
+                            "brakes (default 2)")
+    group.add_argument("--join-timeout", type=float, default=60.0, metavar="S",
+                       help="seconds to wait for every agent to be alive (default 60)")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "world", help="run the world process of a run (agents join over Zenoh)",
+        description="Run the world of a scenario: wait for the agent processes, integrate "
+                    "the bicycles, apply their actions, write the run directory.",
+    )
+    add_run_options(parser, clock_help=CLOCK_HELP)
+    parser.add_argument("--run", metavar="ID", help="run id (default: made from the scenario, "
+                                                    "method, seed and time)")
+    add_timing_options(parser)
+    add_zenoh_options(parser, role="client")
+
+
+def timing_from_args(args: argparse.Namespace):
+    from swarm.errors import UsageError
+    from swarm.runtime.world import WorldTiming
+
+    try:
+        return WorldTiming(clock=args.clock or "realtime", lockstep_deadline=args.lockstep_deadline,
+                           hold_ticks=args.hold_ticks, join_timeout=args.join_timeout)
+    except ValueError as exc:
+        raise UsageError(str(exc).replace("WorldTiming.", "--").replace("_", "-")) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from swarm.errors import UsageError
+    from swarm.evaluation import prepare_setup
+    from swarm.net.config import ZenohOptions, build_config, open_session
+    from swarm.net.keys import check_run_id
+    from swarm.options import build_scenario, load_decision_params, resolve_policy
+    from swarm.runtime.lifeline import parent_gone
+    from swarm.runtime.world import World
+    from swarm.signals import StopRequest
+    from swarm.status_view import result_line
+
+    if args.run is not None:
+        try:
+            check_run_id(args.run)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    timing = timing_from_args(args)
+    conf = build_config(ZenohOptions.from_args(args), role="client")
+    build_scenario(args), resolve_policy(args.method, args.policy), load_decision_params(args.params)
+    out = sys.stdout
+    on_metrics = (lambda snap: print(json.dumps(_without_tables(snap)), file=out, flush=True)) \
+        if args.headless else (lambda snap: None)
+    with StopRequest() as stop, open_session(conf, "swarm world") as session:
+        # The run directory is made once the session is up: a world that cannot reach its
+        # router leaves nothing behind.
+        setup = prepare_setup(args, run_id=args.run)
+        _announce(args, setup)
+        world = World(session, setup, timing, stop=_StopOrOrphan(stop, parent_gone), on_metrics=on_metrics)
+        summary = world.run()
+    if args.headless:
+        print(json.dumps({"type": "summary", **summary}), file=out, flush=True)
+    else:
+        print(result_line(summary), flush=True)
+        print(f"run directory: {setup.run_dir}", flush=True)
+    return stop.exit_status
+
+
+def _announce(args: argparse.Namespace, setup) -> None:
+    if not args.headless:
+        print(f"swarm world: run {setup.run_id}, {setup.scenario.agents} agents, writing "
+              f"{setup.run_dir}; start the agents with `swarm agent --run {setup.run_id} --id I`",
+              file=sys.stderr, flush=True)
+
+
+class _StopOrOrphan:
+    """Stop when a signal asked for it or when the launcher that started us is gone."""
+
+    def __init__(self, stop, parent_gone) -> None:
+        self._stop, self._parent_gone = stop, parent_gone
+
+    @property
+    def requested(self) -> bool:
+        return self._stop.requested or self._parent_gone()
+
+
+def _without_tables(snapshot: dict) -> dict:
+    """A metrics line without the per-agent arrays (they are in the log)."""
+    return {k: v for k, v in snapshot.items() if k not in ("agent_table", "v")}

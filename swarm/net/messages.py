@@ -1,0 +1,269 @@
+"""The messages of a run: msgpack maps with a schema version, validated field by field.
+
+Every message is a msgpack map with string keys and ``"v": SCHEMA_VERSION``. Arrays that
+scale with the number of agents travel as little-endian raw bytes (msgpack ``bin``), so a
+float64 crosses the network bit for bit and any client decodes it with one
+``numpy.frombuffer``. docs/protocol.md lists every field; the decoders here are the
+definition. A decoder raises :class:`InvalidMessage` saying what is wrong; the receiver
+counts it, logs it (:class:`InvalidLog`) and drops the message. Nothing in a message is
+trusted before it is checked: types, shapes, finite numbers, known ids, sane ticks.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, TextIO
+
+import msgpack
+import numpy as np
+
+SCHEMA_VERSION = 1
+MAX_ACTION_BYTES = 1024  # [bytes] an action message is ~150
+MAX_VIEW_BYTES = 1 << 20  # [bytes] a view with thousands of neighbours still fits
+MAX_CONFIG_BYTES = 1 << 20
+STATUS_CODES = range(6)  # rlorca.safety.Status
+
+
+class InvalidMessage(ValueError):
+    """A message that fails validation; the text says which field and why."""
+
+
+def pack(message: dict[str, Any]) -> bytes:
+    return msgpack.packb(message, use_bin_type=True)
+
+
+def _unpack(payload: bytes, limit: int) -> dict[str, Any]:
+    if len(payload) > limit:
+        raise InvalidMessage(f"{len(payload)} bytes, more than the {limit} allowed")
+    try:
+        message = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True,
+                                  max_str_len=limit, max_bin_len=limit, max_array_len=limit,
+                                  max_map_len=1024, max_ext_len=0)
+    except Exception as exc:  # msgpack raises several types for bad bytes
+        raise InvalidMessage(f"not msgpack ({type(exc).__name__}: {exc})") from None
+    if not isinstance(message, dict):
+        raise InvalidMessage(f"a msgpack {type(message).__name__}, not a map")
+    version = message.get("v")
+    if version != SCHEMA_VERSION:
+        raise InvalidMessage(f"schema version {version!r}, expected {SCHEMA_VERSION}")
+    return message
+
+
+def _fields(message: dict[str, Any], required: tuple[str, ...], optional: tuple[str, ...] = ()) -> None:
+    missing = [k for k in required if k not in message]
+    if missing:
+        raise InvalidMessage(f"missing field(s) {', '.join(missing)}")
+    unknown = sorted(set(message) - set(required) - set(optional) - {"v"})
+    if unknown:
+        raise InvalidMessage(f"unknown field(s) {', '.join(map(str, unknown))}")
+
+
+def _int(message: dict[str, Any], key: str, lo: int, hi: int) -> int:
+    value = message[key]
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InvalidMessage(f"{key} is {type(value).__name__}, not an integer")
+    if not lo <= value <= hi:
+        raise InvalidMessage(f"{key} = {value} outside [{lo}, {hi}]")
+    return value
+
+
+def _bool(message: dict[str, Any], key: str) -> bool:
+    value = message[key]
+    if not isinstance(value, bool):
+        raise InvalidMessage(f"{key} is {type(value).__name__}, not a boolean")
+    return value
+
+
+def _number(value: Any, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InvalidMessage(f"{key} holds a {type(value).__name__}, not a number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise InvalidMessage(f"{key} holds {value}, not a finite number")
+    return value
+
+
+def _floats(message: dict[str, Any], key: str, n: int) -> list[float]:
+    value = message[key]
+    if not isinstance(value, list) or len(value) != n:
+        raise InvalidMessage(f"{key} must be a list of {n} numbers")
+    return [_number(x, key) for x in value]
+
+
+def _array(message: dict[str, Any], key: str, dtype: str, shape: tuple[int, ...]) -> np.ndarray:
+    value = message[key]
+    if not isinstance(value, bytes):
+        raise InvalidMessage(f"{key} is {type(value).__name__}, not raw bytes")
+    dt = np.dtype(dtype)
+    count = int(np.prod(shape)) if shape else 1
+    if len(value) != count * dt.itemsize:
+        raise InvalidMessage(f"{key} holds {len(value)} bytes, expected {count * dt.itemsize} "
+                             f"for shape {shape} of {dt}")
+    array = np.frombuffer(value, dtype=dt).reshape(shape)
+    if dt.kind == "f" and not np.all(np.isfinite(array)):
+        raise InvalidMessage(f"{key} holds a NaN or an infinity")
+    return array
+
+
+# -- view: world -> agent i -------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class View:
+    """What agent ``id`` is told at ``tick``: its own full state and goal, and the public
+    output (position, velocity) of every agent in the 3 x 3 block of sensing-range cells
+    around it, by id."""
+
+    tick: int
+    id: int
+    state: np.ndarray  #: (4,) [m, m, rad, m/s]
+    velocity: np.ndarray  #: (2,) [m/s] mean over the last step
+    goal: np.ndarray  #: (2,) [m]
+    arrived: bool
+    nbr_ids: np.ndarray  #: (M,) int32, ascending, without ``id``
+    nbr: np.ndarray  #: (M, 4) [x m, y m, vx m/s, vy m/s]
+    sent: float  #: [s] the world's wall clock (time.time()) when it published the view
+
+
+def pack_view(tick: int, agent: int, state: np.ndarray, velocity: np.ndarray, goal: np.ndarray,
+              arrived: bool, nbr_ids: bytes, nbr: bytes, sent: float) -> bytes:
+    """``nbr_ids`` (int32 LE) and ``nbr`` (float64 LE, 4 per neighbour) already packed,
+    since a whole cell shares them."""
+    return pack({
+        "v": SCHEMA_VERSION, "tick": int(tick), "id": int(agent),
+        "state": [float(x) for x in state], "vel": [float(x) for x in velocity],
+        "goal": [float(x) for x in goal], "arrived": bool(arrived),
+        "nbr_ids": nbr_ids, "nbr": nbr, "sent": float(sent),
+    })
+
+
+_VIEW_FIELDS = ("tick", "id", "state", "vel", "goal", "arrived", "nbr_ids", "nbr", "sent")
+
+
+def unpack_view(payload: bytes, agent: int, agents: int) -> View:
+    """Decode and check a view meant for ``agent`` of a run of ``agents``."""
+    m = _unpack(payload, MAX_VIEW_BYTES)
+    _fields(m, _VIEW_FIELDS)
+    tick = _int(m, "tick", 0, 2**31 - 1)
+    if _int(m, "id", 0, agents - 1) != agent:
+        raise InvalidMessage(f"id {m['id']} on agent {agent}'s key")
+    state = np.array(_floats(m, "state", 4))
+    velocity = np.array(_floats(m, "vel", 2))
+    goal = np.array(_floats(m, "goal", 2))
+    arrived = _bool(m, "arrived")
+    if not isinstance(m["nbr_ids"], bytes) or len(m["nbr_ids"]) % 4:
+        raise InvalidMessage("nbr_ids must be raw int32 bytes")
+    count = len(m["nbr_ids"]) // 4
+    ids = _array(m, "nbr_ids", "<i4", (count,))
+    if count and (ids.min() < 0 or ids.max() >= agents):
+        raise InvalidMessage(f"nbr_ids hold an id outside [0, {agents - 1}]")
+    if count > 1 and not np.all(np.diff(ids) > 0):
+        raise InvalidMessage("nbr_ids are not strictly ascending")
+    nbr = _array(m, "nbr", "<f8", (count, 4))
+    keep = ids != agent
+    sent = _number(m["sent"], "sent")
+    return View(tick, agent, state, velocity, goal, arrived, ids[keep], nbr[keep], sent)
+
+
+# -- action: agent i -> world -----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Action:
+    """Agent ``id``'s answer to the view of ``tick``."""
+
+    id: int
+    tick: int
+    action: tuple[float, float]  #: [rad, m/s^2] to apply
+    combined: tuple[float, float]  #: [rad, m/s^2] before the safety layer
+    status: int  #: rlorca.safety.Status code
+    backing: bool  #: backing off (rlorca.recovery)
+    compute_us: float  #: [us] the agent's decision time
+    rejected: int  #: views the agent has rejected as invalid so far
+
+
+def pack_action(agent: int, tick: int, action, combined, status: int, backing: bool,
+                compute_us: float, rejected: int) -> bytes:
+    return pack({
+        "v": SCHEMA_VERSION, "id": int(agent), "tick": int(tick),
+        "action": [float(action[0]), float(action[1])],
+        "combined": [float(combined[0]), float(combined[1])],
+        "status": int(status), "backing": bool(backing), "compute_us": float(compute_us),
+        "rejected": int(rejected),
+    })
+
+
+_ACTION_FIELDS = ("id", "tick", "action", "combined", "status", "backing", "compute_us", "rejected")
+
+
+def unpack_action(payload: bytes, key_agent: int | None, agents: int, max_tick: int,
+                  bounds: tuple[float, float]) -> Action:
+    """Decode and check an action that arrived on agent ``key_agent``'s key in a run of
+    ``agents`` that has published views up to ``max_tick``. ``bounds`` = (max steer [rad],
+    max acceleration [m/s^2]): an action outside them is invalid, never clipped."""
+    if key_agent is None or not 0 <= key_agent < agents:
+        raise InvalidMessage(f"no agent {key_agent} in a run of {agents}")
+    m = _unpack(payload, MAX_ACTION_BYTES)
+    _fields(m, _ACTION_FIELDS)
+    if _int(m, "id", 0, agents - 1) != key_agent:
+        raise InvalidMessage(f"id {m['id']} on agent {key_agent}'s key")
+    tick = _int(m, "tick", 0, max_tick)
+    steer, accel = _floats(m, "action", 2)
+    max_steer, max_accel = bounds
+    tol = 1e-9
+    if abs(steer) > max_steer * (1 + tol) or abs(accel) > max_accel * (1 + tol):
+        raise InvalidMessage(f"action ({steer}, {accel}) outside the vehicle's limits "
+                             f"(|steer| <= {max_steer}, |accel| <= {max_accel})")
+    combined = _floats(m, "combined", 2)
+    status = _int(m, "status", STATUS_CODES.start, STATUS_CODES.stop - 1)
+    backing = _bool(m, "backing")
+    compute_us = _number(m["compute_us"], "compute_us")
+    rejected = _int(m, "rejected", 0, 2**62)
+    return Action(key_agent, tick, (steer, accel), (combined[0], combined[1]), status, backing,
+                  compute_us, rejected)
+
+
+# -- everything else: plain maps ----------------------------------------------------------
+
+
+def unpack_map(payload: bytes, limit: int = MAX_CONFIG_BYTES) -> dict[str, Any]:
+    """A versioned msgpack map (config, metrics, states, events, summary): the receiver
+    checks the fields it uses."""
+    return _unpack(payload, limit)
+
+
+def pack_array(array: np.ndarray, dtype: str = "<f8") -> bytes:
+    return np.ascontiguousarray(array, dtype=dtype).tobytes()
+
+
+class InvalidLog:
+    """Counts rejected messages and prints at most one line per sender per ``period``
+    seconds of the injected ``clock``, with how many more there were meanwhile."""
+
+    def __init__(self, who: str, stream: TextIO | None = None, period: float = 10.0,
+                 clock: Callable[[], float] = time.monotonic, max_senders: int = 4096) -> None:
+        self.who = who
+        self.stream = stream
+        self.period = period  # [s]
+        self.clock = clock
+        self.count = 0
+        self._last: dict[str, tuple[float, int]] = {}  # sender -> (last logged, suppressed)
+        self._max_senders = max_senders  # a flood of fresh keys keeps memory bounded
+
+    def reject(self, sender: str, reason: str) -> None:
+        self.count += 1
+        now = self.clock()
+        last = self._last.get(sender)
+        if last is not None and now - last[0] < self.period:
+            self._last[sender] = (last[0], last[1] + 1)
+            return
+        if last is None and len(self._last) >= self._max_senders:
+            self._last.clear()
+        more = f" ({last[1]} more since the last report)" if last and last[1] else ""
+        self._last[sender] = (now, 0)
+        stream = self.stream if self.stream is not None else sys.stderr
+        print(f"{self.who}: dropped an invalid message on {sender[:200]}: {reason[:300]}{more}",
+              file=stream, flush=True)

@@ -1,0 +1,222 @@
+"""An agent process: one vehicle's decision maker, alone in its OS process.
+
+It asks the world for the run's configuration (``swarm/<run>/config``: method, parameters,
+the policy's bytes), declares its liveliness token, listens to its own view key alone and
+answers every view with an action: :func:`rlorca.decision.decide` on what the view holds,
+with its own :class:`rlorca.recovery.Recovery` (the one stateful part of a decision). It
+knows nothing of the agents the world did not tell it about.
+
+The Zenoh callback only keeps the newest view and wakes the main loop; decoding,
+validation, the decision and the reply happen in the main loop. A view that fails
+validation is counted (and reported to the world in the next action's ``rejected``),
+logged once per period and dropped. The agent stops when the world publishes the run's
+summary, when asked to (SIGINT/SIGTERM), when its launcher is gone, or when no world has
+been seen for ``world_timeout`` seconds.
+
+This module imports neither torch nor rich: an agent process stays small and starts fast.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, TextIO
+
+import numpy as np
+
+from swarm.errors import RunError
+from swarm.net import keys
+from swarm.net.messages import InvalidLog, InvalidMessage, pack_action, unpack_map, unpack_view
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What an agent needs to know of the run, from the world's config message."""
+
+    run_id: str
+    agents: int
+    method: str
+    dt: float
+    clock: str
+    bike: Any  #: rlorca.bicycle.BicycleParams
+    decision: Any  #: rlorca.decision.DecisionParams
+    recovery: Any  #: rlorca.recovery.RecoveryParams
+    policy: Any  #: rlorca.policy.Policy or None (orca)
+
+
+def parse_config(payload: bytes) -> RunConfig:
+    """Decode and check the config message; :class:`InvalidMessage` says what is wrong."""
+    from rlorca._config import from_mapping
+    from rlorca.bicycle import BicycleParams
+    from rlorca.decision import DecisionParams, Method
+    from rlorca.policy import Policy
+    from rlorca.recovery import RecoveryParams
+
+    m = unpack_map(payload)
+    try:
+        run_id = keys.check_run_id(m["run_id"])
+        agents, method, dt, clock = int(m["agents"]), Method.parse(m["method"]).value, float(m["dt"]), str(m["clock"])
+        if not (agents >= 1 and dt > 0):
+            raise ValueError(f"agents {agents}, dt {dt}")
+        bike = from_mapping(BicycleParams, m["bike"])
+        decision = from_mapping(DecisionParams, m["decision"])
+        recovery = from_mapping(RecoveryParams, m["recovery"])
+        policy = None
+        if m["policy"] is not None:
+            data = bytes(m["policy"])
+            if hashlib.sha256(data).hexdigest() != m["policy_sha256"]:
+                raise ValueError("the policy's bytes do not match its sha256")
+            policy = Policy.load(io.BytesIO(data))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InvalidMessage(f"bad run configuration: {exc}") from None
+    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy)
+
+
+def find_run(session: Any, timeout: float, clock: Callable[[], float] = time.monotonic) -> str:
+    """The id of the one run whose world is alive; :class:`RunError` when there is none
+    or more than one (then ``--run`` must say which)."""
+    deadline = clock() + timeout
+    while True:
+        runs = sorted({keys.run_of(str(reply.ok.key_expr)) for reply in
+                       session.liveliness().get(keys.ALL_ALIVE_WORLDS, timeout=1.0) if reply.ok} - {None})
+        if len(runs) == 1:
+            return runs[0]
+        if len(runs) > 1:
+            raise RunError(f"{len(runs)} runs are live ({', '.join(runs)}); pick one with --run ID")
+        if clock() >= deadline:
+            raise RunError(f"no live run found within {timeout:g} s; start `swarm world` first "
+                           "or pass --run ID and a longer --wait")
+        time.sleep(0.2)
+
+
+def fetch_config(session: Any, run_id: str, timeout: float,
+                 clock: Callable[[], float] = time.monotonic) -> RunConfig:
+    """Ask the world of ``run_id`` for the configuration, retrying until ``timeout`` [s]."""
+    deadline = clock() + timeout
+    problem = "no world answered"
+    while True:
+        for reply in session.get(keys.config(run_id), timeout=1.0):
+            if reply.ok is None:
+                problem = f"the query failed: {reply.err.payload.to_string()}"
+                continue
+            try:
+                return parse_config(reply.ok.payload.to_bytes())
+            except InvalidMessage as exc:
+                raise RunError(f"the world of run {run_id} sent a configuration this agent "
+                               f"cannot use: {exc}") from None
+        if clock() >= deadline:
+            raise RunError(f"run {run_id}: {problem} on {keys.config(run_id)} within {timeout:g} s; "
+                           "is `swarm world` running and connected to the same router?")
+        time.sleep(0.1)
+
+
+class Agent:
+    """Agent ``agent_id`` of the run ``config`` on an open ``session``; :meth:`run`."""
+
+    def __init__(self, session: Any, config: RunConfig, agent_id: int, *, stop: Any = None,
+                 clock: Callable[[], float] = time.monotonic, world_timeout: float = 60.0,
+                 parent_gone: Callable[[], bool] = lambda: False, log_stream: TextIO | None = None) -> None:
+        if not 0 <= agent_id < config.agents:
+            raise RunError(f"agent id {agent_id} is not in this run of {config.agents} agents "
+                           f"(ids 0 to {config.agents - 1})")
+        self.session = session
+        self.config = config
+        self.id = agent_id
+        self.stop = stop
+        self.clock = clock
+        self.world_timeout = world_timeout
+        self.parent_gone = parent_gone
+        self.log_stream = log_stream if log_stream is not None else sys.stderr
+        self.invalid = InvalidLog(f"swarm agent {agent_id}", self.log_stream, clock=clock)
+        self._latest: bytes | None = None
+        self._wake = threading.Event()
+        self._ended = False
+        self._world_alive = True
+        self._world_seen = clock()
+        self.last_tick = -1
+        self.answered = 0
+        self.recovery = None
+        from rlorca.decision import decide
+        from rlorca.recovery import Recovery
+
+        self._decide, self._Recovery = decide, Recovery
+
+    # Zenoh callbacks: store and wake, nothing else.
+    def _on_view(self, sample: Any) -> None:
+        self._latest = sample.payload.to_bytes()
+        self._wake.set()
+
+    def _on_summary(self, sample: Any) -> None:
+        self._ended = True
+        self._wake.set()
+
+    def _on_world(self, sample: Any) -> None:
+        self._world_alive = str(sample.kind).endswith("PUT")
+        self._wake.set()
+
+    def run(self) -> str:
+        """Answer views until the run ends; returns why it stopped: "ended", "stopped",
+        "parent gone" or "world gone"."""
+        s, run = self.session, self.config.run_id
+        publisher = s.declare_publisher(keys.action(run, self.id))
+        declared = [
+            s.declare_subscriber(keys.view(run, self.id), self._on_view),
+            s.declare_subscriber(keys.world(run, "summary"), self._on_summary),
+            s.liveliness().declare_subscriber(keys.alive_world(run), self._on_world, history=True),
+        ]
+        token = s.liveliness().declare_token(keys.alive_agent(run, self.id))
+        try:
+            return self._loop(publisher)
+        finally:
+            token.undeclare()
+            for entity in declared + [publisher]:
+                entity.undeclare()
+
+    def _loop(self, publisher: Any) -> str:
+        while True:
+            self._wake.wait(0.25)
+            self._wake.clear()
+            if self._ended:
+                return "ended"
+            if self.stop is not None and self.stop.requested:
+                return "stopped"
+            if self.parent_gone():
+                return "parent gone"
+            now = self.clock()
+            if self._world_alive:
+                self._world_seen = now
+            elif now - self._world_seen > self.world_timeout:
+                return "world gone"
+            payload, self._latest = self._latest, None
+            if payload is not None:
+                self.answer(payload, publisher.put)
+
+    def answer(self, payload: bytes, put: Callable[[bytes], None]) -> bool:
+        """Decide on one view and ``put`` the action; False when the view was dropped."""
+        cfg = self.config
+        try:
+            view = unpack_view(payload, self.id, cfg.agents)
+        except InvalidMessage as exc:
+            self.invalid.reject(keys.view(cfg.run_id, self.id), str(exc))
+            return False
+        if view.tick <= self.last_tick:  # a repeat or an old view: the newer one was answered
+            return False
+        started = time.perf_counter()
+        now = view.tick * cfg.dt  # [s] simulated
+        position = view.state[None, :2]
+        if self.recovery is None:
+            self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
+        backing = bool(self.recovery.update(now, position, np.array([view.arrived]))[0])
+        decision = self._decide(view.state, view.velocity, view.goal, view.nbr[:, :2], view.nbr[:, 2:],
+                          view.arrived, backing, policy=cfg.policy, method=cfg.method,
+                          bike=cfg.bike, params=cfg.decision, dt=cfg.dt)
+        compute_us = (time.perf_counter() - started) * 1e6
+        put(pack_action(self.id, view.tick, decision.action, decision.combined, int(decision.status),
+                        decision.backing, compute_us, self.invalid.count))
+        self.last_tick = view.tick
+        self.answered += 1
+        return True

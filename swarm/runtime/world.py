@@ -1,0 +1,558 @@
+"""The world process: integrates every bicycle, tells each agent what it sees, applies the
+actions that come back, measures, logs and publishes the run.
+
+One tick of the world (``k`` is :attr:`rlorca.simulator.Simulator.tick`):
+
+1. publish, to each agent ``i`` on ``swarm/<run>/agents/<i>/view``, its own state, velocity,
+   goal and arrival flag, and the public output (position and velocity, the paper's
+   ``y = [p, v]``) of every agent in the 3 x 3 block of grid cells one sensing range wide
+   around it: one message per agent per tick, holding nothing of agents far outside its
+   range (:mod:`swarm.runtime.neighbourhood`);
+2. collect the actions for tick ``k`` (:class:`ActionInbox`): in ``lockstep`` until every
+   live agent has answered or ``lockstep_deadline`` passed, in ``realtime`` until the
+   ``period`` of the tick is over;
+3. an agent whose action did not arrive counts a deadline miss; its last action is held for
+   ``hold_ticks`` ticks, after which its vehicle brakes (as a dead agent's does);
+4. step every vehicle (:meth:`rlorca.simulator.Simulator.advance`, the same code as
+   ``swarm eval``), observe contacts and arrivals, append the tick to the log and publish
+   the states, the events and (a few times a second) the metrics.
+
+With every agent alive and in lockstep, the decisions are those of
+``Simulator(per_agent=True)``, so ``swarm launch --clock lockstep`` and ``swarm eval`` end
+in the same states to the last bit. The clock is injected (``clock``, ``wait``), so tests
+drive time by hand.
+"""
+
+from __future__ import annotations
+
+import collections
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass
+from typing import Any, Callable, TextIO
+
+import numpy as np
+
+from swarm.errors import RunError
+from swarm.net import keys
+from swarm.net.messages import (
+    SCHEMA_VERSION,
+    InvalidLog,
+    InvalidMessage,
+    pack,
+    pack_view,
+    unpack_action,
+)
+from swarm.runtime.neighbourhood import Neighbourhoods
+from swarm.runtime.stats import LatencyWindow, percentiles
+
+CLOCKS = ("lockstep", "realtime")
+
+
+@dataclass(frozen=True)
+class WorldTiming:
+    """When the world steps and how long it waits for whom."""
+
+    clock: str = "realtime"
+    """"lockstep": step when every live agent has answered (or ``lockstep_deadline``
+    passed); "realtime": step every ``period`` of wall time."""
+    period: float = 0.05
+    """[s] wall time per tick in realtime (20 Hz, the simulation's dt)."""
+    lockstep_deadline: float = 2.0
+    """[s] how long lockstep waits for the slowest live agent before it steps without it."""
+    hold_ticks: int = 2
+    """Ticks an agent's last action is applied again after it missed its deadline; after
+    that its vehicle brakes to a stop (straight wheels, full deceleration) until actions
+    arrive again."""
+    join_timeout: float = 60.0
+    """[s] how long the world waits for every agent to be alive before the first tick."""
+    metrics_interval: float = 0.25
+    """[s] wall time between metrics messages (4 Hz)."""
+
+    def __post_init__(self) -> None:
+        if self.clock not in CLOCKS:
+            raise ValueError(f"clock must be one of {CLOCKS}, got {self.clock!r}")
+        for name in ("period", "lockstep_deadline", "join_timeout", "metrics_interval"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"WorldTiming.{name} must be positive, got {getattr(self, name)!r}")
+        if self.hold_ticks < 0:
+            raise ValueError(f"WorldTiming.hold_ticks must be 0 or more, got {self.hold_ticks}")
+
+
+class ActionInbox:
+    """Where the Zenoh callback thread leaves the raw action samples for the main loop.
+
+    The callback only appends ``(key, payload, arrival time)`` and sets an event; the main
+    loop decodes and validates. At most ``capacity`` samples wait; a flood beyond that
+    pushes out the oldest, which are counted in :attr:`overflow`, so memory stays bounded.
+    """
+
+    def __init__(self, capacity: int, clock: Callable[[], float]) -> None:
+        self._queue: collections.deque = collections.deque(maxlen=capacity)
+        self._event = threading.Event()
+        self._clock = clock
+        self.capacity = capacity
+        self.overflow = 0
+
+    def __call__(self, sample: Any) -> None:  # the Zenoh callback: no Zenoh calls, no blocking
+        if len(self._queue) >= self.capacity:
+            self.overflow += 1
+        self._queue.append((str(sample.key_expr), sample.payload.to_bytes(), self._clock()))
+        self._event.set()
+
+    def put(self, key: str, payload: bytes, at: float) -> None:
+        """As the callback, for tests and for in-process senders."""
+        self._queue.append((key, payload, at))
+        self._event.set()
+
+    def drain(self) -> list[tuple[str, bytes, float]]:
+        self._event.clear()
+        out = []
+        while self._queue:
+            out.append(self._queue.popleft())
+        return out
+
+    def wait(self, timeout: float) -> None:
+        if timeout > 0:
+            self._event.wait(timeout)
+
+
+class Presence:
+    """Which agent processes are alive, from their liveliness tokens (callback thread ->
+    main loop, as :class:`ActionInbox`)."""
+
+    def __init__(self) -> None:
+        self._changes: collections.deque = collections.deque(maxlen=65536)
+
+    def __call__(self, sample: Any) -> None:
+        alive = str(sample.kind).endswith("PUT")
+        self._changes.append((keys.agent_of(str(sample.key_expr)), alive))
+
+    def drain(self) -> list[tuple[int | None, bool]]:
+        out = []
+        while self._changes:
+            out.append(self._changes.popleft())
+        return out
+
+
+def brake_actions(states: np.ndarray, max_accel: float, dt: float) -> np.ndarray:
+    """Straight wheels and the deceleration that stops each vehicle of ``states (M, 4)``
+    soonest without reversing: ``(M, 2)`` [rad, m/s^2]."""
+    accel = np.clip(-states[:, 3] / dt, -max_accel, max_accel)
+    return np.stack([np.zeros(len(states)), accel], axis=1)
+
+
+class World:
+    """One run of the world on an open Zenoh ``session``; :meth:`run` to its end.
+
+    ``setup`` is the run (:class:`swarm.evaluation.EvalSetup`: scenario, method, policy,
+    parameters, run directory). ``stop`` (anything with ``requested``) ends it early as
+    "interrupted". ``on_metrics`` gets every metrics snapshot the world publishes.
+    """
+
+    def __init__(
+        self,
+        session: Any,
+        setup: Any,
+        timing: WorldTiming = WorldTiming(),
+        *,
+        stop: Any = None,
+        on_metrics: Callable[[dict[str, Any]], None] = lambda snapshot: None,
+        clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
+        log_stream: TextIO | None = None,
+    ) -> None:
+        from rlorca.decision import DecisionParams
+        from rlorca.simulator import Simulator
+
+        self.session = session
+        self.setup = setup
+        self.timing = timing
+        self.stop = stop
+        self.on_metrics = on_metrics
+        self.clock = clock
+        self.wall_clock = wall_clock
+        self.log_stream = log_stream if log_stream is not None else sys.stderr
+        params = DecisionParams() if setup.params is None else setup.params
+        self.sim = Simulator(setup.scenario, policy=setup.policy.policy, method=setup.method,
+                             params=params, per_agent=True)
+        self.n = setup.scenario.agents
+        self.run_id = setup.run_id
+        self.hood = Neighbourhoods(params.sensing_range)
+        self.inbox = ActionInbox(capacity=64 * self.n + 1024, clock=clock)
+        self.presence = Presence()
+        self.invalid = InvalidLog("swarm world", self.log_stream, clock=clock)
+        self.alive = np.zeros(self.n, dtype=bool)
+        self.joined = np.zeros(self.n, dtype=bool)  # has been alive at least once
+        self.last_action = np.zeros((self.n, 2))
+        self.missed = np.zeros(self.n, dtype=np.int64)  # consecutive ticks without an action
+        self.braking = np.zeros(self.n, dtype=bool)
+        self.deadline_misses = 0
+        self.late_actions = 0  # actions that arrived after their tick was stepped
+        self.agent_rejected = np.zeros(self.n, dtype=np.int64)  # views agents rejected
+        self.tick_latency = LatencyWindow(200)  # [s] publication -> last action, recent ticks
+        self.all_latencies: list[float] = []
+        self.compute_us: list[float] = []
+        self.view_bytes = 0
+        self.events: collections.deque = collections.deque(maxlen=10)
+        self.world_overruns = 0
+        self.started: float | None = None
+        self._last_metrics = -float("inf")
+        self._publishers: dict[str, Any] = {}
+
+    # -- the run ------------------------------------------------------------------------
+    def run(self) -> dict[str, Any]:
+        """Declare everything, wait for the agents, run to the end, write the run
+        directory and return the summary."""
+        from swarm.evaluation import describe_setup, scenario_message
+        from swarm.rundir import build_summary, write_summary
+        from swarm.runlog import LOG_FILE, RunLogWriter
+
+        described = describe_setup(self.setup, self.sim, clock=self.timing.clock)
+        described["timing"] = asdict(self.timing)
+        self.described = described
+        s = self.session
+        run = self.run_id
+        declared = [
+            s.declare_queryable(keys.config(run), self._answer_config),
+            s.liveliness().declare_subscriber(keys.alive_agent(run, "*"), self.presence, history=True),
+            s.declare_subscriber(keys.action(run, "*"), self.inbox),
+        ]
+        self._views = [s.declare_publisher(keys.view(run, i)) for i in range(self.n)]
+        for topic in ("states", "metrics", "events", "summary"):
+            self._publishers[topic] = s.declare_publisher(keys.world(run, topic))
+        token = s.liveliness().declare_token(keys.alive_world(run))
+        stop_reason: str | None = None
+        log = None
+        start = self.clock()
+        try:
+            log = RunLogWriter(self.setup.run_dir / LOG_FILE, scenario_message(described, self.sim))
+            if self._wait_for_agents():
+                start = self.started = self.clock()
+                stop_reason = self._loop(log)
+            else:
+                stop_reason = "interrupted"
+        except KeyboardInterrupt:
+            stop_reason = "interrupted"
+            raise
+        except BaseException:
+            stop_reason = "error"
+            raise
+        finally:
+            if log is not None:
+                log.close()
+            metrics = self.sim.summary()
+            if stop_reason is not None:
+                metrics["stop_reason"] = stop_reason
+            metrics["runtime"] = self._runtime_figures()
+            summary = build_summary(described, metrics, wall_time=self.clock() - start,
+                                    invalid_messages=self.invalid_messages,
+                                    deadline_misses=self.deadline_misses)
+            write_summary(self.setup.run_dir, summary)
+            try:
+                self._publish_metrics(force=True, stop_reason=summary["stop_reason"])
+                self._publishers["summary"].put(pack({"v": SCHEMA_VERSION, **_plain(summary)}))
+            except Exception:  # the session may be gone already; the files are written
+                pass
+            token.undeclare()
+            for entity in declared + self._views + list(self._publishers.values()):
+                try:
+                    entity.undeclare()
+                except Exception:
+                    pass
+        return summary
+
+    @property
+    def invalid_messages(self) -> int:
+        return self.invalid.count + int(self.agent_rejected.sum())
+
+    def _stopping(self) -> bool:
+        return self.stop is not None and self.stop.requested
+
+    def _wait_for_agents(self) -> bool:
+        """Wait until every agent is alive: True; False when asked to stop meanwhile."""
+        deadline = self.clock() + self.timing.join_timeout
+        while not self.alive.all():
+            if self._stopping():
+                return False
+            self._update_presence(tick=0)
+            self._publish_metrics(stop_reason=None)
+            if self.clock() > deadline:
+                missing = np.flatnonzero(~self.alive).tolist()
+                raise RunError(f"only {int(self.alive.sum())} of {self.n} agents were alive "
+                               f"after {self.timing.join_timeout:g} s; missing ids {missing[:20]}"
+                               f"{' ...' if len(missing) > 20 else ''}: start them with "
+                               "`swarm agent --run RUN --id I`")
+            self.inbox.wait(0.02)
+            self.inbox.drain()  # actions before the first view are nobody's answer
+        return True
+
+    def _loop(self, log: Any) -> str:
+        sim, timing = self.sim, self.timing
+        next_tick = self.clock()
+        while sim.stop_reason is None:
+            if self._stopping():
+                return "interrupted"
+            tick = sim.tick
+            published = self.clock()
+            self._publish_views(tick)
+            if timing.clock == "realtime":
+                deadline = next_tick + timing.period
+            else:
+                deadline = published + timing.lockstep_deadline
+            answered, last_arrival = self._collect(tick, deadline)
+            actions, combined, status, backing = self._actions_for(tick, answered)
+            if answered.any():
+                latency = last_arrival - published
+                self.tick_latency.add(latency)
+                self.all_latencies.append(latency)
+            record = sim.advance(actions, combined, status, backing)
+            runtime_events = self._update_presence(record.tick)
+            log.write_tick(record.tick, record.time, record.states, record.velocities,
+                           record.actions, record.combined, record.status,
+                           list(record.events) + runtime_events, record.backing)
+            self._publish_tick(record, runtime_events)
+            self._publish_metrics(stop_reason=None)
+            if timing.clock == "realtime":
+                next_tick += timing.period
+                now = self.clock()
+                if now > next_tick + timing.period:  # the world itself fell a tick behind
+                    self.world_overruns += 1
+                    next_tick = now
+        return sim.stop_reason
+
+    # -- step 1: views ------------------------------------------------------------------
+    def _publish_views(self, tick: int) -> None:
+        sim = self.sim
+        positions = sim.states[:, :2]
+        public = np.concatenate([positions, sim.velocities], axis=1)
+        blocks = self.hood.blocks(positions, public)
+        sent = self.wall_clock()
+        arrived = sim.metrics.arrived
+        for i in range(self.n):
+            ids_bytes, nbr_bytes = blocks[i]
+            payload = pack_view(tick, i, sim.states[i], sim.velocities[i], sim.goals[i],
+                                bool(arrived[i]), ids_bytes, nbr_bytes, sent)
+            self.view_bytes += len(payload)
+            self._views[i].put(payload)
+
+    # -- step 2: actions ----------------------------------------------------------------
+    def _collect(self, tick: int, deadline: float) -> tuple[np.ndarray, float]:
+        """Take actions for ``tick`` until the deadline (realtime) or until every live
+        agent answered (lockstep); returns who answered and when the last answer came."""
+        lockstep = self.timing.clock == "lockstep"
+        answered = np.zeros(self.n, dtype=bool)
+        self._pending: dict[int, Any] = {}
+        last = self.clock()
+        while True:
+            for key, payload, at in self.inbox.drain():
+                agent = self._accept(key, payload, tick)
+                if agent is not None:
+                    answered[agent] = True
+                    last = at
+            self._update_presence(tick, record=False)
+            now = self.clock()
+            if lockstep and (answered | ~self.alive).all():
+                return answered, last
+            if now >= deadline or self._stopping():
+                return answered, last
+            self.inbox.wait(min(deadline - now, 0.05))
+
+    def _accept(self, key: str, payload: bytes, tick: int) -> int | None:
+        bike = self.sim.bike
+        try:
+            action = unpack_action(payload, keys.agent_of(key), self.n, tick,
+                                   (bike.max_steer, bike.max_accel))
+        except InvalidMessage as exc:
+            self.invalid.reject(key, str(exc))
+            return None
+        self.agent_rejected[action.id] = max(self.agent_rejected[action.id], action.rejected)
+        if action.tick < tick:
+            self.late_actions += 1
+            return None
+        self._pending[action.id] = action
+        self.compute_us.append(action.compute_us)
+        if len(self.compute_us) > 100_000:
+            del self.compute_us[: len(self.compute_us) // 2]
+        return action.id
+
+    def _actions_for(self, tick: int, answered: np.ndarray):
+        n = self.n
+        actions, combined = np.zeros((n, 2)), np.zeros((n, 2))
+        status, backing = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool)
+        for i, a in self._pending.items():
+            actions[i], combined[i], status[i], backing[i] = a.action, a.combined, a.status, a.backing
+        live_missing = ~answered & self.alive
+        self.deadline_misses += int(live_missing.sum())
+        self.missed = np.where(answered, 0, self.missed + 1)
+        hold = ~answered & (self.missed <= self.timing.hold_ticks) & self.alive
+        actions[hold] = self.last_action[hold]
+        combined[hold] = self.last_action[hold]
+        brake = ~answered & ~hold
+        if brake.any():
+            actions[brake] = brake_actions(self.sim.states[brake], self.sim.bike.max_accel, self.sim.dt)
+            combined[brake] = actions[brake]
+        self._newly_braking = np.flatnonzero(brake & ~self.braking & self.alive)
+        self.braking = brake
+        self.last_action = np.where(answered[:, None], actions, self.last_action)
+        return actions, combined, status, backing
+
+    # -- presence -----------------------------------------------------------------------
+    def _update_presence(self, tick: int, record: bool = True) -> list[dict[str, Any]]:
+        if not hasattr(self, "_presence_events"):
+            self._presence_events: list[dict[str, Any]] = []
+        time_now = tick * self.sim.dt
+        for agent, alive in self.presence.drain():
+            if agent is None or not 0 <= agent < self.n or bool(self.alive[agent]) == alive:
+                continue
+            self.alive[agent] = alive
+            kind = "agent_joined" if alive else "agent_died"
+            if alive and self.joined[agent]:
+                detail = "rejoined"
+            elif alive:
+                detail = "joined"
+            else:
+                detail = "its process is gone; the vehicle brakes and stays as an obstacle"
+            self.joined[agent] |= alive
+            if self.started is not None or not alive:
+                self._presence_events.append({"kind": kind, "agents": [agent], "value": None,
+                                              "detail": detail})
+        if not record:
+            return []
+        events = self._presence_events
+        for agent in getattr(self, "_newly_braking", ()):
+            events.append({"kind": "agent_braking", "agents": [int(agent)], "value": None,
+                           "detail": f"no action for {int(self.missed[agent])} ticks"})
+        self._newly_braking = ()
+        self._presence_events = []
+        for e in events:
+            e["tick"], e["time"] = tick, round(time_now, 6)
+        return events
+
+    # -- step 4: publish ----------------------------------------------------------------
+    def _publish_tick(self, record: Any, runtime_events: list[dict[str, Any]]) -> None:
+        self._publishers["states"].put(pack({
+            "v": SCHEMA_VERSION, "tick": record.tick, "time": record.time,
+            "states": record.states.astype("<f8").tobytes(),
+            "vel": record.velocities.astype("<f8").tobytes(),
+        }))
+        for event in list(record.events) + runtime_events:
+            e = event.to_dict() if hasattr(event, "to_dict") else dict(event)
+            e.setdefault("detail", None)
+            self.events.append(e)
+            self._publishers["events"].put(pack({"v": SCHEMA_VERSION, **_plain(e)}))
+
+    def snapshot(self, stop_reason: str | None) -> dict[str, Any]:
+        """The metrics message (docs/protocol.md, docs/dashboard.md)."""
+        sim = self.sim
+        m = sim.metrics
+        wall = 0.0 if self.started is None else self.clock() - self.started
+        positions = sim.states[:, :2]
+        dist = np.linalg.norm(sim.goals - positions, axis=1)
+        d0 = np.maximum(m.d0, 1e-9)
+        progress = np.clip(1.0 - dist / d0, 0.0, 1.0)
+        progress[m.arrived] = 1.0
+        status = np.where(m.arrived, "arrived", np.where(m.stuck, "stuck", "driving")).astype(object)
+        status[self.braking & self.alive] = "braking"
+        status[~self.alive & self.joined] = "dead"
+        status[~self.joined] = "waiting"
+        p50, p99 = percentiles(self.tick_latency.values(), (50, 99))
+        snap = {
+            "v": SCHEMA_VERSION, "type": "metrics",
+            "run_id": self.run_id, "scenario": self.described["scenario"],
+            "method": self.described["method"], "clock": self.timing.clock,
+            "agents": self.n, "max_time": self.described["max_time"],
+            **m.snapshot(),
+            "wall_time": round(wall, 3),
+            "real_time_factor": round(sim.time / wall, 3) if wall > 0 else None,
+            "live": int(self.alive.sum()), "braking": int((self.braking & self.alive).sum()),
+            "dead": int((~self.alive & self.joined).sum()),
+            "deadline_misses": self.deadline_misses, "invalid_messages": self.invalid_messages,
+            "drops_injected": 0,
+            "latency_ms": {"p50": _ms(p50), "p99": _ms(p99)},
+            "radius": sim.bike.radius,
+            "arena": self._arena(),
+            "agent_table": {
+                "x": positions[:, 0].round(4).tolist(), "y": positions[:, 1].round(4).tolist(),
+                "heading": sim.states[:, 2].round(4).tolist(), "speed": sim.states[:, 3].round(4).tolist(),
+                "goal_x": sim.goals[:, 0].round(4).tolist(), "goal_y": sim.goals[:, 1].round(4).tolist(),
+                "progress": progress.round(4).tolist(), "status": status.tolist(),
+            },
+            "events": [_plain(e) for e in self.events],
+            "stop_reason": stop_reason,
+        }
+        return snap
+
+    def _arena(self) -> list[float]:
+        if not hasattr(self, "_arena_box"):
+            pts = np.concatenate([self.sim.scenario.starts[:, :2], self.sim.goals])
+            margin = 1.0
+            lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
+            self._arena_box = [round(float(v), 3) for v in (*lo, *hi)]
+        return self._arena_box
+
+    def _publish_metrics(self, *, stop_reason: str | None, force: bool = False) -> None:
+        now = self.clock()
+        if not force and now - self._last_metrics < self.timing.metrics_interval:
+            return
+        self._last_metrics = now
+        snap = self.snapshot(stop_reason)
+        self._publishers["metrics"].put(pack(snap))
+        self.on_metrics(snap)
+
+    def _answer_config(self, query: Any) -> None:
+        # A queryable callback: replying is the one Zenoh call allowed here, and it is quick.
+        try:
+            query.reply(query.key_expr, self.config_payload())
+        except Exception as exc:
+            print(f"swarm world: could not answer a config query: {exc}", file=self.log_stream)
+
+    def config_payload(self) -> bytes:
+        if not hasattr(self, "_config_payload"):
+            from rlorca.recovery import RecoveryParams
+
+            policy = self.setup.policy
+            self._config_payload = pack({
+                "v": SCHEMA_VERSION, "run_id": self.run_id, "agents": self.n,
+                "method": self.setup.method, "dt": self.sim.dt, "clock": self.timing.clock,
+                "scenario": self.setup.scenario.name, "seed": self.setup.scenario.seed,
+                "bike": asdict(self.sim.bike), "decision": asdict(self.sim.params),
+                "recovery": asdict(RecoveryParams()),
+                "policy": None if policy.path is None else policy.path.read_bytes(),
+                "policy_sha256": policy.sha256,
+            })
+        return self._config_payload
+
+    def _runtime_figures(self) -> dict[str, Any]:
+        lat = np.array(self.all_latencies)
+        p50, p99 = percentiles(lat, (50, 99))
+        c50, c99 = percentiles(np.array(self.compute_us), (50, 99))
+        return {
+            "tick_latency_ms": {"p50": _ms(p50), "p99": _ms(p99),
+                                "max": _ms(float(lat.max())) if len(lat) else None},
+            "decision_us": {"p50": None if c50 is None else round(c50, 1),
+                            "p99": None if c99 is None else round(c99, 1)},
+            "late_actions": self.late_actions,
+            "inbox_overflow": self.inbox.overflow,
+            "world_overruns": self.world_overruns,
+            # per simulated second: the same as per wall second in realtime
+            "view_bytes_per_agent_per_s": (round(self.view_bytes / self.n / self.sim.time, 1)
+                                           if self.sim.time > 0 else None),
+            "agents_died": int((~self.alive & self.joined).sum()),
+        }
+
+
+def _ms(seconds: float | None) -> float | None:
+    return None if seconds is None else round(seconds * 1e3, 3)
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with numpy scalars and tuples turned into msgpack-friendly types."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
