@@ -37,11 +37,12 @@ class EvalSetup:
     params: Any = None  #: rlorca.decision.DecisionParams; None for the defaults
 
 
-def prepare_setup(args: Any, run_id: str | None = None) -> EvalSetup:
+def prepare_setup(args: Any, run_id: str | None = None, adopt: bool = False) -> EvalSetup:
     """The run that the parsed options of ``eval``, ``world`` or ``launch`` ask for, with
     its run directory created: :class:`swarm.errors.UsageError` for bad options,
     :class:`swarm.errors.RunError` when the directory cannot be made. ``run_id`` (default:
-    made from the scenario, method, seed and the time) names the run."""
+    made from the scenario, method, seed and the time) names the run. ``adopt``: ``--out``
+    was made for this run by ``swarm launch`` (it holds the parts' logs), use it as it is."""
     from datetime import datetime, timezone
 
     from swarm.errors import RunError, UsageError
@@ -55,7 +56,11 @@ def prepare_setup(args: Any, run_id: str | None = None) -> EvalSetup:
     if run_id is None:
         run_id = make_run_id(scenario.name, args.method, scenario.seed, now)
     try:
-        run_id, run_dir = create_run_dir(run_id, args.out)
+        if adopt and args.out is not None:
+            run_dir = Path(args.out)
+            run_dir.mkdir(parents=True, exist_ok=True)
+        else:
+            run_id, run_dir = create_run_dir(run_id, args.out)
     except RunDirectoryTaken as exc:
         raise UsageError(f"{exc}: it may hold another run; pass a new or empty --out DIR") from None
     except OSError as exc:

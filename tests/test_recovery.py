@@ -169,3 +169,22 @@ def test_agents_differ_in_patience_so_a_symmetric_jam_does_not_back_off_at_once(
             first.setdefault(int(i), round(k * DT, 2))
     # agent i waits 2 s * (1 + 0.5 * frac(i * golden ratio)): 2.0 s, 2.62 s, 2.24 s
     assert first == {0: 2.0, 1: 2.65, 2: 2.25}
+
+
+def test_an_agent_watching_itself_behaves_as_its_row_of_everyone():
+    """An agent process keeps Recovery for itself alone, with its id; it must back off at
+    exactly the ticks the simulator's watch of all agents backs it off."""
+    rng = np.random.default_rng(3)
+    n, params = 5, RecoveryParams(stall_time=0.3, back_off_time=0.2)
+    everyone = Recovery(np.zeros((n, 2)), params)
+    alone = [Recovery(np.zeros((1, 2)), params, ids=np.array([i])) for i in range(n)]
+    positions = np.zeros((n, 2))
+    backed = 0
+    for k in range(200):
+        positions += rng.normal(0, 0.02, (n, 2)) * (k % 40 < 20)
+        arrived = np.zeros(n, dtype=bool)
+        together = everyone.update(k * 0.05, positions, arrived)
+        for i in range(n):
+            assert alone[i].update(k * 0.05, positions[i : i + 1], arrived[i : i + 1])[0] == together[i]
+        backed += int(together.sum())
+    assert backed > 0  # the walk stalls often enough for agents to back off

@@ -121,3 +121,33 @@ def test_summary_fields():
     assert summary["sim_time"] == pytest.approx(0.5)
     assert np.shape(summary["final_states"]) == (3, 4)
     assert len(summary["arrival_times"]) == 3
+
+
+@pytest.mark.parametrize("method", ["rl-orca", "rl", "orca"])
+def test_per_agent_decisions_agree_with_the_batch(method):
+    """The two decision paths of the simulator (decide per agent, as agent processes do, and
+    decide_batch) give the same run on a small scenario."""
+    from rlorca.policy import load_policy
+
+    scenario = make_scenario("swap", 4)
+    policy = None if method == "orca" else load_policy()
+    a = Simulator(scenario, policy=policy, method=method, per_agent=True)
+    b = Simulator(scenario, policy=policy, method=method, per_agent=False)
+    for _ in range(60):
+        ra, rb = a.step(), b.step()
+        np.testing.assert_allclose(ra.actions, rb.actions, atol=1e-6)
+        np.testing.assert_allclose(ra.states, rb.states, atol=1e-6)
+        assert np.array_equal(ra.status, rb.status)
+
+
+def test_advance_moves_with_the_given_actions_like_step():
+    from rlorca.policy import load_policy
+
+    scenario = make_scenario("swap", 3)
+    a = Simulator(scenario, policy=load_policy(), per_agent=True)
+    b = Simulator(scenario, policy=load_policy(), per_agent=True)
+    for _ in range(20):
+        ra = a.step()
+        d = b.decide()
+        rb = b.advance(d.actions, d.combined, d.status, d.backing)
+        assert np.array_equal(ra.states, rb.states) and ra.tick == rb.tick

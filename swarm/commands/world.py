@@ -44,6 +44,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--run", metavar="ID", help="run id (default: made from the scenario, "
                                                     "method, seed and time)")
     add_timing_options(parser)
+    parser.add_argument("--adopt-run-dir", action="store_true", help=argparse.SUPPRESS)
     add_zenoh_options(parser, role="client")
 
 
@@ -83,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     with StopRequest() as stop, open_session(conf, "swarm world") as session:
         # The run directory is made once the session is up: a world that cannot reach its
         # router leaves nothing behind.
-        setup = prepare_setup(args, run_id=args.run)
+        setup = prepare_setup(args, run_id=args.run, adopt=args.adopt_run_dir)
         _announce(args, setup)
         world = World(session, setup, timing, stop=_StopOrOrphan(stop, parent_gone), on_metrics=on_metrics)
         summary = world.run()

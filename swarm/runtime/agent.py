@@ -6,8 +6,10 @@ answers every view with an action: :func:`rlorca.decision.decide` on what the vi
 with its own :class:`rlorca.recovery.Recovery` (the one stateful part of a decision). It
 knows nothing of the agents the world did not tell it about.
 
-The Zenoh callback only keeps the newest view and wakes the main loop; decoding,
-validation, the decision and the reply happen in the main loop. A view that fails
+The Zenoh callback only queues what arrives on the view key (at most
+:data:`VIEW_QUEUE` samples, the oldest pushed out) and wakes the main loop; decoding,
+validation, the decision and the reply happen there, for the newest valid view of the
+batch, so a burst of garbage on the key does not hide the world's view. A view that fails
 validation is counted (and reported to the world in the next action's ``rejected``),
 logged once per period and dropped. The agent stops when the world publishes the run's
 summary, when asked to (SIGINT/SIGTERM), when its launcher is gone, or when no world has
@@ -18,6 +20,7 @@ This module imports neither torch nor rich: an agent process stays small and sta
 
 from __future__ import annotations
 
+import collections
 import hashlib
 import io
 import sys
@@ -30,7 +33,9 @@ import numpy as np
 
 from swarm.errors import RunError
 from swarm.net import keys
-from swarm.net.messages import InvalidLog, InvalidMessage, pack_action, unpack_map, unpack_view
+from swarm.net.messages import InvalidLog, InvalidMessage, View, pack_action, unpack_map, unpack_view
+
+VIEW_QUEUE = 64  # samples of the view key waiting for the main loop, at most
 
 
 @dataclass(frozen=True)
@@ -132,7 +137,7 @@ class Agent:
         self.parent_gone = parent_gone
         self.log_stream = log_stream if log_stream is not None else sys.stderr
         self.invalid = InvalidLog(f"swarm agent {agent_id}", self.log_stream, clock=clock)
-        self._latest: bytes | None = None
+        self._inbox: collections.deque = collections.deque(maxlen=VIEW_QUEUE)
         self._wake = threading.Event()
         self._ended = False
         self._world_alive = True
@@ -147,7 +152,7 @@ class Agent:
 
     # Zenoh callbacks: store and wake, nothing else.
     def _on_view(self, sample: Any) -> None:
-        self._latest = sample.payload.to_bytes()
+        self._inbox.append(sample.payload.to_bytes())
         self._wake.set()
 
     def _on_summary(self, sample: Any) -> None:
@@ -191,19 +196,26 @@ class Agent:
                 self._world_seen = now
             elif now - self._world_seen > self.world_timeout:
                 return "world gone"
-            payload, self._latest = self._latest, None
-            if payload is not None:
-                self.answer(payload, publisher.put)
+            payloads = []
+            while self._inbox:
+                payloads.append(self._inbox.popleft())
+            if payloads:
+                self.answer(payloads, publisher.put)
 
-    def answer(self, payload: bytes, put: Callable[[bytes], None]) -> bool:
-        """Decide on one view and ``put`` the action; False when the view was dropped."""
+    def answer(self, payloads: list[bytes], put: Callable[[bytes], None]) -> bool:
+        """Decide on the newest valid view among ``payloads`` and ``put`` the action;
+        False when none was valid and new."""
         cfg = self.config
-        try:
-            view = unpack_view(payload, self.id, cfg.agents)
-        except InvalidMessage as exc:
-            self.invalid.reject(keys.view(cfg.run_id, self.id), str(exc))
-            return False
-        if view.tick <= self.last_tick:  # a repeat or an old view: the newer one was answered
+        view: View | None = None
+        for payload in payloads:
+            try:
+                candidate = unpack_view(payload, self.id, cfg.agents)
+            except InvalidMessage as exc:
+                self.invalid.reject(keys.view(cfg.run_id, self.id), str(exc))
+                continue
+            if view is None or candidate.tick > view.tick:
+                view = candidate
+        if view is None or view.tick <= self.last_tick:  # nothing new: answered already
             return False
         started = time.perf_counter()
         now = view.tick * cfg.dt  # [s] simulated

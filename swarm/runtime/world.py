@@ -285,7 +285,8 @@ class World:
                                f"{' ...' if len(missing) > 20 else ''}: start them with "
                                "`swarm agent --run RUN --id I`")
             self.inbox.wait(0.02)
-            self.inbox.drain()  # actions before the first view are nobody's answer
+            for key, payload, _ in self.inbox.drain():
+                self._accept(key, payload, -1)  # before the first view: counted if invalid
         return True
 
     def _loop(self, log: Any) -> str:
@@ -362,8 +363,10 @@ class World:
     def _accept(self, key: str, payload: bytes, tick: int) -> int | None:
         bike = self.sim.bike
         try:
-            action = unpack_action(payload, keys.agent_of(key), self.n, tick,
+            action = unpack_action(payload, keys.agent_of(key), self.n, max(tick, 0),
                                    (bike.max_steer, bike.max_accel))
+            if tick < 0:
+                raise InvalidMessage("an action before the world published any view")
         except InvalidMessage as exc:
             self.invalid.reject(key, str(exc))
             return None

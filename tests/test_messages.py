@@ -1,0 +1,156 @@
+"""The wire format: every field of a view and an action is checked on receipt."""
+
+from __future__ import annotations
+
+import math
+
+import msgpack
+import numpy as np
+import pytest
+
+from swarm.net import keys
+from swarm.net.messages import (
+    SCHEMA_VERSION,
+    InvalidLog,
+    InvalidMessage,
+    pack,
+    pack_action,
+    pack_view,
+    unpack_action,
+    unpack_view,
+)
+
+BOUNDS = (0.5, 2.0)  # [rad], [m/s^2]
+
+
+def _view(**changes):
+    message = msgpack.unpackb(pack_view(
+        7, 1, np.array([1.0, 2.0, 0.5, 0.3]), np.array([0.2, 0.1]), np.array([5.0, 5.0]), False,
+        np.array([0, 1, 3], dtype="<i4").tobytes(),
+        np.arange(12, dtype="<f8").tobytes(), 1234.5), raw=False)
+    message.update(changes)
+    return msgpack.packb(message, use_bin_type=True)
+
+
+def _action(**changes):
+    message = msgpack.unpackb(pack_action(2, 7, (0.1, -1.0), (0.2, -1.5), 1, False, 55.0, 0), raw=False)
+    message.update(changes)
+    return msgpack.packb(message, use_bin_type=True)
+
+
+def test_a_view_round_trips_bit_for_bit_and_drops_the_recipient_itself():
+    state = np.array([1.0 / 3.0, -2.0 / 7.0, math.pi, 0.1 + 0.2])
+    nbr = np.array([[1.0, 2.0, 3.0, 4.0], [np.nextafter(1.0, 2.0), -0.0, 1e-300, 5.0]])
+    payload = pack_view(3, 1, state, np.array([0.1, 0.2]), np.array([9.0, 8.0]), True,
+                        np.array([1, 4], dtype="<i4").tobytes(), nbr.tobytes(), 10.0)
+    view = unpack_view(payload, agent=1, agents=5)
+    assert view.tick == 3 and view.arrived is True
+    assert np.array_equal(view.state, state)
+    assert view.nbr_ids.tolist() == [4]
+    assert np.array_equal(view.nbr, nbr[1:])
+
+
+@pytest.mark.parametrize("changes, reason", [
+    ({"v": 2}, "schema version"),
+    ({"tick": -1}, "tick"),
+    ({"tick": 1.5}, "tick"),
+    ({"tick": True}, "tick"),
+    ({"id": 2}, "id"),
+    ({"state": [1.0, 2.0, float("nan"), 0.0]}, "finite"),
+    ({"state": [1.0, 2.0]}, "4 numbers"),
+    ({"state": "abcd"}, "4 numbers"),
+    ({"goal": [float("inf"), 0.0]}, "finite"),
+    ({"arrived": 1}, "boolean"),
+    ({"nbr_ids": np.array([0, 9], dtype="<i4").tobytes(), "nbr": np.zeros(8).tobytes()}, "outside"),
+    ({"nbr_ids": np.array([3, 1], dtype="<i4").tobytes(), "nbr": np.zeros(8).tobytes()}, "ascending"),
+    ({"nbr": np.zeros(11).tobytes()}, "bytes"),
+    ({"nbr": np.full(12, np.nan).tobytes()}, "NaN"),
+    ({"nbr": [1.0] * 12}, "raw bytes"),
+    ({"extra": 1}, "unknown"),
+])
+def test_a_bad_view_is_rejected_with_the_reason(changes, reason):
+    with pytest.raises(InvalidMessage, match=reason):
+        unpack_view(_view(**changes), agent=1, agents=5)
+
+
+def test_a_view_missing_a_field_is_rejected():
+    message = msgpack.unpackb(_view(), raw=False)
+    del message["goal"]
+    with pytest.raises(InvalidMessage, match="missing"):
+        unpack_view(msgpack.packb(message), agent=1, agents=5)
+
+
+@pytest.mark.parametrize("payload", [
+    b"", b"\xc1", b"garbage that is not msgpack \xff\xfe", msgpack.packb([1, 2, 3]),
+    msgpack.packb({1: 2}), msgpack.packb("a string"), b"\x00" * 5000,
+    msgpack.packb({"v": SCHEMA_VERSION, "x": "y" * 4000}),
+])
+def test_garbage_is_an_invalid_message_not_a_crash(payload):
+    with pytest.raises(InvalidMessage):
+        unpack_action(payload, 2, 5, 10, BOUNDS)
+    with pytest.raises(InvalidMessage):
+        unpack_view(payload, 1, 5)
+
+
+def test_an_action_round_trips():
+    action = unpack_action(_action(), key_agent=2, agents=5, max_tick=7, bounds=BOUNDS)
+    assert action.action == (0.1, -1.0) and action.combined == (0.2, -1.5)
+    assert action.tick == 7 and action.status == 1 and action.compute_us == 55.0
+
+
+@pytest.mark.parametrize("changes, key_agent, reason", [
+    ({}, 3, "id 2 on agent 3's key"),  # agent 3 speaking for agent 2
+    ({}, None, "no agent"),
+    ({}, 9, "no agent"),
+    ({"tick": 8}, 2, "tick"),  # a tick the world has not published yet
+    ({"action": [0.6, 0.0]}, 2, "limits"),
+    ({"action": [0.0, -2.5]}, 2, "limits"),
+    ({"action": [float("nan"), 0.0]}, 2, "finite"),
+    ({"action": [0.0]}, 2, "2 numbers"),
+    ({"status": 6}, 2, "status"),
+    ({"backing": "no"}, 2, "boolean"),
+    ({"compute_us": float("inf")}, 2, "finite"),
+    ({"rejected": -1}, 2, "rejected"),
+])
+def test_a_bad_action_is_rejected_and_never_clipped(changes, key_agent, reason):
+    with pytest.raises(InvalidMessage, match=reason):
+        unpack_action(_action(**changes), key_agent, agents=5, max_tick=7, bounds=BOUNDS)
+
+
+def test_the_agent_id_comes_from_a_well_formed_key_only():
+    assert keys.agent_of("swarm/r/agents/12/action") == 12
+    assert keys.agent_of("swarm/r/alive/agents/0") == 0
+    for bad in ("swarm/r/agents/012/action", "swarm/r/agents/-1/action", "swarm/r/agents/x/action",
+                "swarm/r/agents/99999999999/action"):
+        assert keys.agent_of(bad) is None
+    assert keys.run_of("swarm/abc-1/alive/world") == "abc-1"
+    with pytest.raises(ValueError):
+        keys.check_run_id("a/b")
+
+
+def test_invalid_messages_are_logged_once_per_sender_and_period():
+    class Stream:
+        lines: list[str] = []
+
+        def write(self, text):
+            if text.strip():
+                self.lines.append(text)
+
+        def flush(self):
+            pass
+
+    now = [0.0]
+    log = InvalidLog("w", Stream(), period=10.0, clock=lambda: now[0])
+    for _ in range(5):
+        log.reject("k1", "bad")
+    log.reject("k2", "bad")
+    now[0] = 11.0
+    log.reject("k1", "bad")
+    assert log.count == 7
+    assert len(Stream.lines) == 3
+    assert "4 more" in Stream.lines[-1]
+
+
+def test_pack_refuses_nothing_it_is_given_but_unpack_checks_the_version():
+    with pytest.raises(InvalidMessage, match="version"):
+        unpack_action(pack({"v": 0}), 2, 5, 7, BOUNDS)

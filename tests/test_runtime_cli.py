@@ -1,0 +1,220 @@
+"""The networked runtime as a user runs it: ``swarm launch`` and the parts as subprocesses,
+real Zenoh sessions on loopback, real signals. Every test checks that no process is left."""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import msgpack
+import numpy as np
+import pytest
+
+from cli_support import run_swarm
+from runtime_support import (
+    descendants,
+    free_port,
+    launched,
+    processes_with,
+    wait_gone,
+    zenoh_client,
+)
+from swarm.runlog import read_run_log
+
+
+def _summary(run_dir):
+    return json.loads((run_dir / "summary.json").read_text())
+
+
+@pytest.mark.parametrize("scenario", [
+    ("--scenario", "swap", "--agents", "4"),
+    ("--scenario", "random", "--agents", "6", "--seed", "2"),
+])
+def test_lockstep_launch_is_exact_against_eval(tmp_path, scenario):
+    eval_dir, launch_dir = tmp_path / "eval", tmp_path / "launch"
+    ran = run_swarm("eval", *scenario, "--headless", "--out", eval_dir, cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    ran = run_swarm("launch", *scenario, "--clock", "lockstep", "--headless", "--out", launch_dir,
+                    cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    ref, net = _summary(eval_dir), _summary(launch_dir)
+    assert net["clock"] == "lockstep" and net["ticks"] == ref["ticks"]
+    np.testing.assert_allclose(net["final_states"], ref["final_states"], rtol=0, atol=1e-9)
+    assert [t is None for t in net["arrival_times"]] == [t is None for t in ref["arrival_times"]]
+    np.testing.assert_allclose([t or 0 for t in net["arrival_times"]],
+                               [t or 0 for t in ref["arrival_times"]], rtol=0, atol=1e-9)
+    assert net["collisions"] == ref["collisions"]
+    assert net["deadline_misses"] == 0 and net["invalid_messages"] == 0
+    # The last stdout line is the summary; the log is complete and the parts logged.
+    assert json.loads(ran.stdout.strip().splitlines()[-1])["type"] == "summary"
+    log = read_run_log(launch_dir / "trajectory.mcap")
+    assert len(log.ticks) == net["ticks"]
+    assert {p.name for p in (launch_dir / "logs").iterdir()} >= {"router.log", "world.log", "agent-0.log"}
+    assert not processes_with(str(launch_dir))
+
+
+def test_a_realtime_run_goes_to_its_end(tmp_path):
+    out = tmp_path / "rt"
+    ran = run_swarm("launch", "--scenario", "swap", "--agents", "3", "--headless", "--out", out,
+                    cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    s = _summary(out)
+    assert s["clock"] == "realtime" and s["stop_reason"] == "arrived"
+    assert s["arrived"] == 3 and s["collisions"] == 0
+    # 20 Hz: the run took about as long in wall time as in simulated time.
+    assert s["wall_time"] >= 0.9 * s["sim_time"]
+    assert s["runtime"]["tick_latency_ms"]["p50"] is not None
+
+
+def test_ctrl_c_stops_every_process_within_five_seconds(tmp_path):
+    out = tmp_path / "int"
+    with launched("launch", "--scenario", "flower", "--agents", "8", "--headless", "--out", out,
+                  cwd=tmp_path) as (proc, lines):
+        assert lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 20) is not None
+        children = descendants(proc.pid)
+        assert len(children) >= 10  # router, world, 8 agents
+        proc.send_signal(signal.SIGINT)
+        start = time.monotonic()
+        assert proc.wait(timeout=5) == 130
+        assert wait_gone(children, 5 - (time.monotonic() - start)) == set()
+    s = _summary(out)
+    assert s["stop_reason"] == "interrupted" and 20 <= s["ticks"] < 400
+
+
+def test_an_agent_killed_with_sigkill_is_noticed_and_the_run_goes_on(tmp_path):
+    out = tmp_path / "kill"
+    with launched("launch", "--scenario", "flower", "--agents", "8", "--max-time", "12", "--headless",
+                  "--out", out, cwd=tmp_path) as (proc, lines):
+        first = lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 20)
+        victims = processes_with(f"--run {first['run_id']} --id 2 ")
+        assert len(victims) == 1
+        victim = victims.pop()
+        killed_at = lines.wait_for(lambda m: m.get("type") == "metrics")["tick"]
+        import os
+
+        os.kill(victim, signal.SIGKILL)
+        noticed = lines.wait_for(lambda m: m.get("type") == "metrics" and m["dead"] == 1, timeout=5)
+        assert noticed is not None
+        end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=60)
+        assert proc.wait(timeout=10) == 0
+    assert end["runtime"]["agents_died"] == 1
+    log = read_run_log(out / "trajectory.mcap")
+    died = [e for e in log.events if e["kind"] == "agent_died"]
+    assert [e["agents"] for e in died] == [[2]]
+    assert died[0]["tick"] - killed_at <= 25  # within about a second (plus a metrics period)
+    assert end["ticks"] > died[0]["tick"] + 20  # the run went on
+    assert end["collisions"] == 0
+    # The dead agent's vehicle brakes and stays: it ends at rest, short of its goal.
+    assert abs(end["final_states"][2][3]) < 1e-9 and end["arrival_times"][2] is None
+
+
+def test_malformed_messages_are_counted_and_change_nothing(tmp_path):
+    """Garbage on the action keys (the world's input) and on an agent's view key (that
+    agent's input) in the middle of a lockstep run: all counted, the run exact as eval."""
+    scenario = ("--scenario", "flower", "--agents", "8")
+    ran = run_swarm("eval", *scenario, "--headless", "--out", tmp_path / "eval", cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    port = free_port()
+    out = tmp_path / "fuzz"
+    bad_actions = [b"", b"\xc1\xc1", msgpack.packb([1, 2]), msgpack.packb({"v": 1}),
+                   msgpack.packb({"v": 1, "id": 4, "tick": 0, "action": [0.0, 0.0], "combined": [0, 0],
+                                  "status": 0, "backing": False, "compute_us": 1.0, "rejected": 0}),
+                   msgpack.packb({"v": 1, "id": 1, "tick": 0, "action": [float("nan"), 0.0],
+                                  "combined": [0, 0], "status": 0, "backing": False,
+                                  "compute_us": 1.0, "rejected": 0})]
+    with launched("launch", *scenario, "--clock", "lockstep", "--port", str(port), "--headless",
+                  "--out", out, cwd=tmp_path) as (proc, lines), zenoh_client(port) as session:
+        run_id = lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 1)["run_id"]
+        sent = 0
+        for round_ in range(10):
+            for payload in bad_actions:
+                # agent 3's key carrying id 4, NaN on agent 1's key, garbage everywhere
+                session.put(f"swarm/{run_id}/agents/{1 if round_ % 2 else 3}/action", payload)
+                sent += 1
+            session.put(f"swarm/{run_id}/agents/99/action", b"\x00")
+            session.put(f"swarm/{run_id}/agents/5/view", b"not a view")
+            sent += 2
+        end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=60)
+        assert proc.wait(timeout=10) == 0
+    ref = _summary(tmp_path / "eval")
+    assert end["invalid_messages"] == sent
+    np.testing.assert_allclose(end["final_states"], ref["final_states"], rtol=0, atol=1e-9)
+    assert end["collisions"] == ref["collisions"] == 0
+
+
+def test_an_agent_hears_only_of_its_neighbourhood(tmp_path):
+    """Eavesdrop on every view of a wide circle: nobody is told about an agent farther
+    than the 3 x 3 block of sensing-range cells around it, though such agents exist."""
+    port = free_port()
+    views = []
+    with launched("launch", "--scenario", "circle", "--agents", "16", "--spacing", "8", "--max-time", "2",
+                  "--clock", "lockstep", "--port", str(port), "--headless", "--out", tmp_path / "c",
+                  cwd=tmp_path) as (proc, lines), zenoh_client(port) as session:
+        run_id = lines.wait_for(lambda m: m.get("type") == "metrics")["run_id"]
+        sub = session.declare_subscriber(f"swarm/{run_id}/agents/*/view",
+                                         lambda s: views.append(s.payload.to_bytes()))
+        lines.wait_for(lambda m: m.get("type") == "summary", timeout=60)
+        sub.undeclare()
+        assert proc.wait(timeout=10) == 0
+    assert len(views) > 16
+    sensing_range = 5.0
+    far = 0
+    for payload in views:
+        m = msgpack.unpackb(payload, raw=False)
+        me = np.array(m["state"][:2])
+        nbr = np.frombuffer(m["nbr"], dtype="<f8").reshape(-1, 4)
+        assert np.all(np.linalg.norm(nbr[:, :2] - me, axis=1) < 2 * np.sqrt(2) * sensing_range)
+        far = max(far, 16 - len(nbr))
+    assert far >= 8  # most of the circle is out of every agent's view
+
+
+def test_bad_arguments_start_nothing(tmp_path):
+    ran = run_swarm("launch", "--scenario", "swap", "--agents", "1", "--out", tmp_path / "x", cwd=tmp_path)
+    assert ran.returncode == 2 and "at least" in ran.stderr
+    assert not (tmp_path / "x").exists()
+    ran = run_swarm("launch", "--scenario", "swap", "--lockstep-deadline", "0", cwd=tmp_path)
+    assert ran.returncode == 2 and "lockstep-deadline" in ran.stderr
+
+
+def test_the_parts_run_on_their_own(tmp_path):
+    """``swarm router``, ``swarm world`` and ``swarm agent`` started by hand, as on several
+    hosts: the agents find the only live run and fetch its configuration."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    out = tmp_path / "parts"
+    with launched("router", "--listen", endpoint, cwd=tmp_path) as (router, _):
+        time.sleep(0.5)
+        with launched("world", "--scenario", "swap", "--agents", "3", "--clock", "lockstep", "--run", "byhand",
+                      "--out", out, "--connect", endpoint, "--headless", cwd=tmp_path) as (world, lines):
+            agents = [launched("agent", "--id", str(i), "--connect", endpoint, cwd=tmp_path) for i in range(3)]
+            started = [a.__enter__() for a in agents]
+            try:
+                end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=60)
+                assert world.wait(timeout=10) == 0
+                assert [p.wait(timeout=10) for p, _ in started] == [0, 0, 0]
+            finally:
+                for a in agents:
+                    a.__exit__(None, None, None)
+        router.send_signal(signal.SIGINT)
+        assert router.wait(timeout=10) == 0
+    assert end["run_id"] == "byhand" and end["arrived"] == 3
+
+
+def test_an_agent_with_an_id_outside_the_run_says_so(tmp_path):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    with launched("router", "--listen", endpoint, cwd=tmp_path), \
+            launched("world", "--scenario", "swap", "--agents", "3", "--run", "ids", "--out", tmp_path / "w",
+                     "--connect", endpoint, "--join-timeout", "20", cwd=tmp_path):
+        time.sleep(0.5)
+        ran = run_swarm("agent", "--id", "7", "--run", "ids", "--connect", endpoint, "--wait", "10",
+                        cwd=tmp_path, timeout=30)
+    assert ran.returncode == 1
+    assert "agent id 7 is not in this run of 3 agents" in ran.stderr
+
+
+def test_an_agent_without_a_router_fails_fast_with_a_hint(tmp_path):
+    ran = run_swarm("agent", "--id", "0", "--connect", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path,
+                    timeout=30)
+    assert ran.returncode == 1 and "is `swarm router` running there" in ran.stderr
