@@ -14,9 +14,7 @@ status is 130 (143). The parts' own output is in ``<run dir>/logs/``.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import threading
 from typing import Any
 
 from swarm.commands.world import CLOCK_HELP, add_timing_options
@@ -48,23 +46,6 @@ def run_argv(args: argparse.Namespace) -> list[str]:
     return argv
 
 
-class _Feed:
-    """The newest metrics snapshot and the summary, left by Zenoh callbacks."""
-
-    def __init__(self) -> None:
-        self.latest: bytes | None = None
-        self.summary: bytes | None = None
-        self.wake = threading.Event()
-
-    def on_metrics(self, sample: Any) -> None:
-        self.latest = sample.payload.to_bytes()
-        self.wake.set()
-
-    def on_summary(self, sample: Any) -> None:
-        self.summary = sample.payload.to_bytes()
-        self.wake.set()
-
-
 def run(args: argparse.Namespace) -> int:
     from datetime import datetime, timezone
     from pathlib import Path
@@ -74,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from swarm.options import build_scenario, load_decision_params, resolve_policy
     from swarm.rundir import RunDirectoryTaken, create_run_dir, make_run_id, read_summary
     from swarm.runtime.launcher import Launcher, free_port
+    from swarm.runtime.observer import Display
     from swarm.signals import StopRequest
 
     scenario = build_scenario(args)
@@ -100,112 +82,52 @@ def run(args: argparse.Namespace) -> int:
                                  "--out", str(run_dir), "--adopt-run-dir", "--connect", endpoint])
         for i in range(scenario.agents):
             launcher.start(f"agent-{i}", ["agent", "--run", run_id, "--id", str(i), "--connect", endpoint])
-        outcome = _watch(args, launcher, endpoint, run_id, stop)
-        if outcome != "world exited":
-            launcher.stop_all()
-        world_status = launcher.children["world"].returncode
-        if outcome == "router failed" or (world_status not in (0, 130, 143, None) and not stop.requested):
-            world = launcher.children["world"]
-            raise RunError(f"the {'router' if outcome == 'router failed' else 'world'} failed "
-                           f"(see {run_dir / 'logs'}):\n"
-                           f"{(launcher.children['router'] if outcome == 'router failed' else world).tail()}")
+        display = Display(args.headless)
+        with display:
+            outcome = _watch(args, launcher, endpoint, run_id, stop, display)
+            if outcome != "world exited":
+                launcher.stop_all()
+        world = launcher.children["world"]
+        if outcome == "router failed":
+            raise RunError(f"the router failed (see {run_dir / 'logs'}):\n"
+                           f"{launcher.children['router'].tail()}")
+        if world.returncode not in (0, 130, 143, None) and not stop.requested:
+            raise RunError(f"the world failed (see {run_dir / 'logs'}):\n{world.tail()}")
         if outcome.startswith("agent failed"):
             raise RunError(f"{outcome}; see {run_dir / 'logs'}")
     summary = read_summary(run_dir)
     if summary is None:
         raise RunError(f"the run ended without a summary; see {run_dir / 'logs'}")
-    _print_end(args, summary, run_dir)
+    display.end(summary, run_dir)
     if stop.requested:
         print(f"swarm launch: interrupted; wrote what exists to {run_dir}", file=sys.stderr)
     return stop.exit_status
 
 
-def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, stop: Any) -> str:
+def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, stop: Any,
+           display: Any) -> str:
     """Show the run until it ends; returns "world exited", "stopped", "router failed" or
     "agent failed: ..."."""
-    from swarm.net import keys
     from swarm.net.config import ZenohOptions, build_config, open_session
-    from swarm.net.messages import InvalidMessage, unpack_map
+    from swarm.runtime.observer import RunFeed
 
     conf = build_config(ZenohOptions(connect=(endpoint,)), role="client")
-    feed = _Feed()
-    view = _Display(args)
     started_stepping = False
-    with open_session(conf, "swarm launch") as session, view:
-        subs = [session.declare_subscriber(keys.world(run_id, "metrics"), feed.on_metrics),
-                session.declare_subscriber(keys.world(run_id, "summary"), feed.on_summary)]
-        try:
-            while True:
-                feed.wake.wait(0.1)
-                feed.wake.clear()
-                payload, feed.latest = feed.latest, None
-                if payload is not None:
-                    try:
-                        snap = unpack_map(payload)
-                        started_stepping = started_stepping or snap.get("tick", 0) > 0
-                        view.update(snap)
-                    except InvalidMessage:
-                        pass
-                if stop.requested:
-                    return "stopped"
-                if launcher.children["world"].returncode is not None:
-                    return "world exited"
-                if launcher.children["router"].returncode is not None:
-                    return "router failed"
-                if not started_stepping:
-                    failed = [c for c in launcher.exited("agent-") if c.returncode != 0]
-                    if failed:
-                        c = failed[0]
-                        return f"agent failed: {c.name} exited with status {c.returncode} " \
-                               f"before the run started:\n{c.tail()}"
-        finally:
-            for sub in subs:
-                sub.undeclare()
-
-
-class _Display:
-    """The live view on a terminal, JSON lines with ``--headless``, nothing otherwise."""
-
-    def __init__(self, args: argparse.Namespace) -> None:
-        from rich.console import Console
-
-        self.console = Console()
-        self.headless = args.headless
-        self.live = None
-        if not self.headless and self.console.is_terminal:
-            from swarm.status_view import LiveStatus
-
-            self.live = LiveStatus(self.console)
-
-    def __enter__(self) -> _Display:
-        if self.live is not None:
-            self.live.__enter__()
-        return self
-
-    def update(self, snap: dict[str, Any]) -> None:
-        snap = {k: v for k, v in snap.items() if k != "v"}
-        if self.headless:
-            line = {k: v for k, v in snap.items() if k != "agent_table"}
-            print(json.dumps(line), flush=True)
-        elif self.live is not None:
-            snap.setdefault("wall_time", 0.0)
-            self.live.update(snap, force=snap.get("stop_reason") is not None)
-
-    def __exit__(self, *exc_info: object) -> None:
-        if self.live is not None:
-            self.live.__exit__(*exc_info)
-
-
-def _print_end(args: argparse.Namespace, summary: dict[str, Any], run_dir: Any) -> None:
-    if args.headless:
-        print(json.dumps({"type": "summary", **summary}), flush=True)
-        return
-    from rich.console import Console
-
-    from swarm.status_view import result_line
-
-    console = Console()
-    console.print(result_line(summary), highlight=False, soft_wrap=True)
-    console.print(f"run directory: {run_dir}", highlight=False, soft_wrap=True)
-
-
+    with open_session(conf, "swarm launch") as session, RunFeed(session, run_id) as feed:
+        while True:
+            update = feed.poll(0.1)
+            if update.snapshot is not None:
+                started_stepping = started_stepping or update.snapshot.get("tick", 0) > 0
+            display.show(update.snapshot)
+            if stop.requested:
+                return "stopped"
+            if launcher.children["world"].returncode is not None:
+                return "world exited"
+            if launcher.children["router"].returncode is not None:
+                return "router failed"
+            if not started_stepping:
+                failed = [c for c in launcher.exited("agent-") if c.returncode != 0]
+                if failed:
+                    c = failed[0]
+                    return (f"agent failed: {c.name} exited with status {c.returncode} "
+                            f"before the run started:\n{c.tail()}")

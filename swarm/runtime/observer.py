@@ -1,0 +1,149 @@
+"""Following a run read-only: the world's metrics, its summary and its liveliness.
+
+What ``swarm launch`` and ``swarm watch`` show comes from here, so both show the same
+thing. :class:`RunFeed` declares three subscribers on an open session; their callbacks only
+store and wake. The main loop calls :meth:`RunFeed.poll`, which decodes what arrived and
+returns it. A feed never publishes anything.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from swarm.net import keys
+from swarm.net.messages import InvalidMessage, unpack_map
+
+
+@dataclass
+class Update:
+    snapshot: dict[str, Any] | None = None  #: the newest metrics, stamped ``received_at``
+    summary: dict[str, Any] | None = None  #: the run's summary, once it ended
+    world_alive: bool | None = None  #: a change of the world's presence, if any
+
+
+class RunFeed:
+    """The metrics, summary and world presence of run ``run_id`` on ``session``."""
+
+    def __init__(self, session: Any, run_id: str, clock: Callable[[], float] = time.monotonic) -> None:
+        self.run_id = run_id
+        self.clock = clock
+        self._metrics: bytes | None = None
+        self._summary: bytes | None = None
+        self._presence: list[bool] = []
+        self._wake = threading.Event()
+        self._declared = [
+            session.declare_subscriber(keys.world(run_id, "metrics"), self._on_metrics),
+            session.declare_subscriber(keys.world(run_id, "summary"), self._on_summary),
+            session.liveliness().declare_subscriber(keys.alive_world(run_id), self._on_world,
+                                                    history=True),
+        ]
+
+    def _on_metrics(self, sample: Any) -> None:
+        self._metrics = sample.payload.to_bytes()
+        self._wake.set()
+
+    def _on_summary(self, sample: Any) -> None:
+        self._summary = sample.payload.to_bytes()
+        self._wake.set()
+
+    def _on_world(self, sample: Any) -> None:
+        self._presence.append(str(sample.kind).endswith("PUT"))
+        self._wake.set()
+
+    def poll(self, timeout: float) -> Update:
+        """Wait up to ``timeout`` [s] for news; what arrived (fields None when nothing)."""
+        self._wake.wait(timeout)
+        self._wake.clear()
+        update = Update()
+        payload, self._metrics = self._metrics, None
+        if payload is not None:
+            try:
+                snapshot = unpack_map(payload)
+                snapshot.pop("v", None)
+                snapshot["received_at"] = self.clock()
+                update.snapshot = snapshot
+            except InvalidMessage:
+                pass
+        payload, self._summary = self._summary, None
+        if payload is not None:
+            try:
+                summary = unpack_map(payload)
+                summary.pop("v", None)
+                update.summary = summary
+            except InvalidMessage:
+                pass
+        while self._presence:
+            update.world_alive = self._presence.pop(0)
+        return update
+
+    def close(self) -> None:
+        for entity in self._declared:
+            entity.undeclare()
+
+    def __enter__(self) -> RunFeed:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+def live_runs(session: Any, timeout: float = 1.0) -> list[str]:
+    """The ids of the runs whose world is alive now."""
+    replies = session.liveliness().get(keys.ALL_ALIVE_WORLDS, timeout=timeout)
+    return sorted({keys.run_of(str(r.ok.key_expr)) for r in replies if r.ok} - {None})
+
+
+class Display:
+    """Where a feed is shown: the dashboard on a terminal, JSON lines when ``headless``
+    or when stdout is not a terminal."""
+
+    def __init__(self, headless: bool, clock: Callable[[], float] = time.monotonic) -> None:
+        import sys
+
+        from rich.console import Console
+
+        self.console = Console()
+        self.headless = headless or not self.console.is_terminal
+        self.clock = clock
+        self.dashboard = None
+        self.lines = None
+        if self.headless:
+            from swarm.dashboard.headless import JsonLines
+
+            self.lines = JsonLines(sys.stdout, clock=clock, interval=0.2)
+        else:
+            from swarm.dashboard.live import Dashboard
+
+            self.dashboard = Dashboard(self.console, clock=clock)
+
+    def __enter__(self) -> Display:
+        if self.dashboard is not None:
+            self.dashboard.__enter__()
+        return self
+
+    def show(self, snapshot: dict[str, Any] | None) -> None:
+        """Show a new snapshot (None: nothing new, just keep the age counting)."""
+        if self.dashboard is not None:
+            if snapshot is not None:
+                self.dashboard.update(snapshot)
+            else:
+                self.dashboard.refresh()
+        elif snapshot is not None:
+            self.lines.update({k: v for k, v in snapshot.items() if k != "received_at"})
+
+    def end(self, summary: dict[str, Any], run_dir: Any = None) -> None:
+        """The end-of-run summary: a table, or a ``summary`` JSON line."""
+        if self.lines is not None:
+            self.lines.summary(summary)
+            return
+        from swarm.dashboard.summary import summary_table
+
+        self.console.print(summary_table(summary, run_dir))
+
+    def __exit__(self, *exc_info: object) -> None:
+        if self.dashboard is not None:
+            self.dashboard.__exit__(*exc_info)
