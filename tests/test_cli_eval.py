@@ -13,7 +13,7 @@ import sys
 import pytest
 
 from cli_support import (
-    REPO, finish, random_policy, read_line, run_swarm, started_swarm, swarm_env,
+    finish, random_policy, read_line, run_swarm, started_swarm, swarm_env,
 )
 from swarm.rundir import CONTRACT_FIELDS, SUMMARY_FILE, VOLATILE_FIELDS
 from swarm.runlog import LOG_FILE, read_run_log
@@ -30,12 +30,7 @@ def test_help_lists_the_commands_that_exist(tmp_path):
     result = run_swarm("--help", cwd=tmp_path)
     assert result.returncode == 0
     commands = re.findall(r"^    (\w+)\s", result.stdout, flags=re.M)
-    expected = ["eval", "plot"]
-    if (REPO / "swarm" / "commands" / "train.py").exists():
-        expected.insert(1, "train")
-    assert commands == expected
-    for absent in ("launch", "watch", "router", "world", "agent"):
-        assert absent not in commands
+    assert commands == ["launch", "eval", "watch", "router", "world", "agent", "train", "plot"]
 
 
 def test_building_the_parser_imports_nothing_heavy(tmp_path):

@@ -1,0 +1,836 @@
+#!/usr/bin/env python3
+"""Benchmark: the networked realtime runtime (``swarm launch``) with N agent processes.
+
+For each N, ``swarm launch --scenario random --agents N --clock realtime --headless`` runs
+for ``--seconds`` simulated seconds (20 Hz wall clock). The ``random`` scenario's square has
+side ``spacing * 2 r * sqrt(N)`` (4 diameters per agent by default), so density is the same
+at every N. While it runs, every part's CPU time, RSS and bytes read are sampled from
+``/proc`` (``stat`` utime+stime, ``status`` VmRSS; ``smaps_rollup`` Pss once mid-run), and
+each agent's TCP bytes to and from the router twice with ``ss``; a Zenoh client on the run's router timestamps each agent's liveliness token to
+measure start-up (exec of the process to its token seen). The world's ``summary.json``
+gives the per-tick latency (the world starting to publish the views -> the last action of
+that tick received), deadline misses, late actions, world overruns and view bytes per agent
+per second. Writes ``docs/runtime.md``.
+
+    python scripts/bench_runtime.py [--agents 20 50 100 200] [--seconds 15]
+
+Before each run it waits (up to ``--load-wait`` s) for the 1-minute load average to drop
+below ``--max-load`` and records the load and the CPU other processes used during the run.
+Every process it started is stopped on exit or Ctrl-C; leftovers are looked for with ``ps``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import itertools
+import json
+import os
+import platform
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+DOC = ROOT / "docs" / "runtime.md"
+PERIOD = 0.05  # [s] one tick at 20 Hz
+
+
+def now() -> float:
+    """[s] since boot: the clock of /proc/PID/stat's starttime."""
+    return time.clock_gettime(time.CLOCK_BOOTTIME)
+
+
+def log(msg: str) -> None:
+    print(f"[bench_runtime] {msg}", file=sys.stderr, flush=True)
+
+
+# -- /proc --------------------------------------------------------------------------------
+def read_stat(pid: int) -> tuple[int, float, float] | None:
+    """(ppid, cpu seconds utime+stime, start time [s since boot]) or None if gone."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            raw = f.read().decode(errors="replace")
+    except OSError:
+        return None
+    rest = raw[raw.rfind(")") + 2:].split()
+    return int(rest[1]), (int(rest[11]) + int(rest[12])) / CLK_TCK, int(rest[19]) / CLK_TCK
+
+
+def read_cmdline(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def read_rss_kb(pid: int) -> int | None:
+    """VmRSS of /proc/PID/status [kB]."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1])
+    except (OSError, IndexError, ValueError):
+        return None
+    return None
+
+
+def read_pss_kb(pid: int) -> int | None:
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            for line in f:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def tcp_bytes(port: int) -> dict[int, tuple[int, int]]:
+    """{pid: (bytes received, bytes sent)} of the TCP connections to the router's ``port``
+    (``ss -tinp``: the kernel's per-socket counters, TCP payload)."""
+    import re
+
+    try:
+        text = subprocess.run(["ss", "-tinpH", "state", "established"], capture_output=True,
+                              text=True, timeout=10).stdout
+    except (OSError, subprocess.TimeoutExpired):
+        return {}
+    out: dict[int, tuple[int, int]] = {}
+    lines = text.splitlines()
+    for head, info in itertools.pairwise(lines):
+        words = head.split()
+        if len(words) < 5 or head.startswith(("\t", " ")) or not words[3].endswith(f":{port}"):
+            continue
+        pid = re.search(r"pid=(\d+)", head)
+        rx, tx = re.search(r"bytes_received:(\d+)", info), re.search(r"bytes_sent:(\d+)", info)
+        if pid:
+            r0, t0 = out.get(int(pid.group(1)), (0, 0))
+            out[int(pid.group(1))] = (r0 + (int(rx.group(1)) if rx else 0), t0 + (int(tx.group(1)) if tx else 0))
+    return out
+
+
+def machine_cpu() -> tuple[float, float]:
+    """(busy, total) CPU seconds of the whole machine since boot, all cores."""
+    with open("/proc/stat") as f:
+        v = [int(x) for x in f.readline().split()[1:9]]
+    total = sum(v)
+    idle = v[3] + v[4]
+    return (total - idle) / CLK_TCK, total / CLK_TCK
+
+
+def children_map() -> dict[int, list[int]]:
+    kids: dict[int, list[int]] = {}
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            st = read_stat(int(name))
+            if st is not None:
+                kids.setdefault(st[0], []).append(int(name))
+    return kids
+
+
+def descendants(root: int) -> list[int]:
+    kids, out, todo = children_map(), [], [root]
+    while todo:
+        for c in kids.get(todo.pop(), ()):
+            out.append(c)
+            todo.append(c)
+    return out
+
+
+def role_of(cmdline: str) -> tuple[str, int | None] | None:
+    """("agent", id) / ("world", None) / ("router", None) from a part's command line."""
+    padded = f" {cmdline} "
+    if " -m swarm " not in padded:
+        return None
+    if " agent " in padded:
+        words = cmdline.split()
+        try:
+            return "agent", int(words[words.index("--id") + 1])
+        except (ValueError, IndexError):
+            return "agent", None
+    if " world " in padded:
+        return "world", None
+    if " router " in padded:
+        return "router", None
+    return None
+
+
+# -- one run ------------------------------------------------------------------------------
+@dataclass
+class Part:
+    pid: int
+    role: str
+    agent: int | None
+    start: float  # [s since boot] exec
+    samples: list = field(default_factory=list)  # (t, cpu_s, rss_kb)
+    pss_kb: int | None = None
+
+
+class LaunchOutput(threading.Thread):
+    """Reads ``swarm launch --headless``'s JSON lines: metrics snapshots, then the summary."""
+
+    def __init__(self, stream) -> None:
+        super().__init__(daemon=True)
+        self.stream = stream
+        self.stepping_start: float | None = None  # [s since boot] world's first tick
+        self.latest: dict[str, Any] = {}
+        self.summary: dict[str, Any] | None = None
+        self.other: list[str] = []
+
+    def run(self) -> None:
+        for raw in self.stream:
+            t = now()
+            try:
+                obj = json.loads(raw)
+            except ValueError:
+                self.other.append(raw.decode(errors="replace").rstrip())
+                continue
+            if obj.get("type") == "summary":
+                self.summary = obj
+                continue
+            self.latest = obj
+            if self.stepping_start is None and obj.get("tick", 0) > 0 and obj.get("wall_time") is not None:
+                self.stepping_start = t - float(obj["wall_time"])
+
+
+class Liveliness:
+    """When each agent's liveliness token was first seen (Zenoh client on the router)."""
+
+    def __init__(self, endpoint: str) -> None:
+        from swarm.net.config import ZenohOptions, build_config, open_session
+        from swarm.net.keys import agent_of
+
+        self._agent_of = agent_of
+        self.first_seen: dict[int, float] = {}
+        self.at_subscription: set[int] = set()
+        self._subscribed_at: float | None = None
+        conf = build_config(ZenohOptions(connect=(endpoint,)), role="client")
+        self._ctx = open_session(conf, "bench_runtime")
+        self.session = self._ctx.__enter__() if hasattr(self._ctx, "__enter__") else self._ctx
+        self.sub = self.session.liveliness().declare_subscriber("swarm/*/alive/agents/*", self._on, history=True)
+        self._subscribed_at = now()
+
+    def _on(self, sample: Any) -> None:
+        t = now()
+        if not str(sample.kind).endswith("PUT"):
+            return
+        agent = self._agent_of(str(sample.key_expr))
+        if agent is not None and agent not in self.first_seen:
+            self.first_seen[agent] = t
+            if self._subscribed_at is None or t - self._subscribed_at < 0.05:
+                self.at_subscription.add(agent)  # may have been alive before we listened
+
+    def close(self) -> None:
+        try:
+            self.sub.undeclare()
+        finally:
+            if hasattr(self._ctx, "__exit__"):
+                self._ctx.__exit__(None, None, None)
+            else:
+                self.session.close()
+
+
+def wait_for_quiet(max_load: float, max_wait: float) -> dict[str, Any]:
+    t0 = time.monotonic()
+    last_note = -1e9
+    while True:
+        load1 = os.getloadavg()[0]
+        waited = time.monotonic() - t0
+        if load1 <= max_load or waited >= max_wait:
+            break
+        if waited - last_note >= 10:
+            log(f"load average {load1:.2f} > {max_load}: waiting ({waited:.0f}/{max_wait:.0f} s)")
+            last_note = waited
+        time.sleep(2.0)
+    b0, _ = machine_cpu()
+    time.sleep(2.0)
+    b1, _ = machine_cpu()
+    busy = 100.0 * (b1 - b0) / 2.0  # % of one core over 2 s
+    return {"load1": round(os.getloadavg()[0], 2), "waited_s": round(time.monotonic() - t0 - 2.0, 1),
+            "busy_before_pct": round(busy, 1)}
+
+
+def leftovers(port: int, known: set[int]) -> list[tuple[int, str]]:
+    """Processes of this run still there, from ``ps``: any known pid, or any command line
+    naming the run's router port."""
+    out = subprocess.run(["ps", "-eo", "pid=,args="], capture_output=True, text=True).stdout
+    mine = os.getpid()
+    found = []
+    for line in out.splitlines():
+        pid_s, _, args = line.strip().partition(" ")
+        if not pid_s.isdigit() or int(pid_s) == mine:
+            continue
+        pid = int(pid_s)
+        if pid in known or f"127.0.0.1:{port}" in args or f"--port {port}" in args:
+            if "ps -eo" not in args:
+                found.append((pid, args))
+    return found
+
+
+def stop_everything(launch: subprocess.Popen, port: int, known: set[int]) -> list[tuple[int, str]]:
+    """Stop the launch (SIGINT, then SIGKILL) and every part; return what had to be killed."""
+    if launch.poll() is None:
+        try:
+            launch.send_signal(signal.SIGINT)
+            launch.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            launch.kill()
+            launch.wait()
+    killed = []
+    deadline = time.monotonic() + 10.0  # parts whose launcher died stop by themselves
+    while True:
+        left = leftovers(port, known)
+        if not left:
+            break
+        if time.monotonic() > deadline:
+            for pid, args in left:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append((pid, args))
+                except ProcessLookupError:
+                    pass
+            time.sleep(0.5)
+            deadline = time.monotonic() + 5.0
+            if not leftovers(port, known):
+                break
+        time.sleep(0.3)
+    return killed
+
+
+def run_one(n: int, args: argparse.Namespace, base: Path) -> dict[str, Any]:
+    from swarm.runtime.launcher import free_port, port_open
+
+    quiet = wait_for_quiet(args.max_load, args.load_wait)
+    log(f"N={n}: load average {quiet['load1']:.2f}, machine {quiet['busy_before_pct']:.0f} % "
+        f"of a core busy before the run; starting")
+    out = base / f"n{n}"
+    port = free_port()
+    cmd = [sys.executable, "-m", "swarm", "launch", "--scenario", args.scenario, "--agents", str(n),
+           "--seed", str(args.seed), "--method", args.method, "--clock", "realtime", "--headless",
+           "--max-time", f"{args.seconds:g}", "--join-timeout", f"{args.join_timeout:g}",
+           "--out", str(out), "--port", str(port)]
+    shown = ("swarm launch " + " ".join(cmd[4:])).replace(str(out), "DIR").replace(f"--port {port}", "--port P")
+    stderr_path = base / f"n{n}.launch.stderr"
+    parts: dict[int, Part] = {}
+    result: dict[str, Any] = {"n": n, "command": shown, **quiet}
+    t_launch = now()
+    launch = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                              stderr=open(stderr_path, "wb"), start_new_session=True)
+    reader = LaunchOutput(launch.stdout)
+    reader.start()
+    live: Liveliness | None = None
+    machine: list[tuple[float, float]] = []  # (t, busy cpu s)
+    bench_cpu: list[tuple[float, float]] = []
+    launch_part = Part(launch.pid, "launch", None, t_launch)
+    pss_done = False
+    timed_out = False
+    tcp: list[tuple[float, dict[int, tuple[int, int]]]] = []  # two ss samples while stepping
+    try:
+        deadline = time.monotonic() + args.join_timeout + 4 * args.seconds + 120
+        while time.monotonic() < deadline and not port_open("127.0.0.1", port):
+            if launch.poll() is not None:
+                break
+            time.sleep(0.02)
+        try:
+            live = Liveliness(f"tcp/127.0.0.1:{port}")
+        except Exception as exc:  # start-up times are then missing, the rest stands
+            log(f"N={n}: no liveliness subscriber ({exc}); start-up times will be missing")
+        last_note = 0.0
+        while launch.poll() is None and time.monotonic() < deadline:
+            t = now()
+            if sum(p.role == "agent" for p in parts.values()) < n or not any(p.role == "world" for p in parts.values()):
+                for pid in descendants(launch.pid):
+                    if pid in parts:
+                        continue
+                    role = role_of(read_cmdline(pid))
+                    st = read_stat(pid)
+                    if role is not None and st is not None:
+                        parts[pid] = Part(pid, role[0], role[1], st[2])
+            for p in [launch_part, *parts.values()]:
+                st, rss = read_stat(p.pid), read_rss_kb(p.pid)
+                if st is not None and rss is not None:
+                    p.samples.append((t, st[1], rss))
+            machine.append((t, machine_cpu()[0]))
+            ot = os.times()
+            bench_cpu.append((t, ot.user + ot.system))
+            start = reader.stepping_start
+            if start is not None and len(tcp) < 2 and t >= start + (1.0 if not tcp else args.seconds - 1.5):
+                tcp.append((now(), tcp_bytes(port)))
+            if (not pss_done and start is not None and t > start + min(args.seconds / 2, 5.0)):
+                for p in parts.values():
+                    p.pss_kb = read_pss_kb(p.pid)
+                pss_done = True
+            if t - last_note >= 5.0:
+                last_note = t
+                snap = reader.latest
+                if start is None:
+                    alive = len(live.first_seen) if live is not None else snap.get("live", 0)
+                    log(f"N={n}: joining, {alive}/{n} agents alive, {t - t_launch:.0f} s since launch")
+                else:
+                    log(f"N={n}: stepping, tick {snap.get('tick', 0)}/{round(args.seconds / PERIOD)}, "
+                        f"{t - start:.0f} s stepping ({t - t_launch:.0f} s since launch)")
+            time.sleep(args.sample_interval)
+        timed_out = launch.poll() is None
+        if timed_out:
+            log(f"N={n}: launch still running after the time allowed; stopping it")
+    finally:
+        known = {p.pid for p in parts.values()} | {launch.pid}
+        killed = stop_everything(launch, port, known)
+        if live is not None:
+            try:
+                live.close()
+            except Exception:
+                pass
+        reader.join(timeout=5)
+    result["launch_status"] = launch.returncode
+    result["timed_out"] = timed_out
+    result["killed_leftovers"] = [f"{pid} {a[:80]}" for pid, a in killed]
+    result["leftovers_after"] = [f"{pid} {a[:80]}" for pid, a in leftovers(port, known)]
+    result["launch_stderr"] = stderr_path.read_text(errors="replace")[-2000:]
+    summary_path = out / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else reader.summary
+    if summary is None or reader.stepping_start is None:
+        world_log = out / "logs" / "world.log"
+        result["failed"] = True
+        result["world_log_tail"] = world_log.read_text(errors="replace")[-2000:] if world_log.exists() else ""
+        result["summary"] = summary
+        result["agents_found"] = sum(p.role == "agent" for p in parts.values())
+        if live is not None:
+            result["agents_alive"] = len(live.first_seen)
+        result["since_launch_s"] = round(now() - t_launch, 1)
+        return result
+    result["failed"] = False
+    start = reader.stepping_start
+    end = start + float(summary["wall_time"])
+    result.update(analyse(n, summary, parts, launch_part, machine, bench_cpu, start, end, t_launch, live, tcp))
+    return result
+
+
+def _window(samples: list, start: float, end: float) -> tuple[Any, Any] | None:
+    """First sample at or after ``start`` and last at or before ``end``."""
+    inside = [s for s in samples if start <= s[0] <= end]
+    if len(inside) < 2:
+        return None
+    return inside[0], inside[-1]
+
+
+def _rate(samples: list, start: float, end: float, col: int) -> float | None:
+    w = _window(samples, start, end)
+    if w is None:
+        return None
+    a, b = w
+    return (b[col] - a[col]) / (b[0] - a[0]) if b[0] > a[0] else None
+
+
+def _pct(values: list[float], q: float) -> float:
+    s = sorted(values)
+    k = (len(s) - 1) * q / 100.0
+    lo, hi = int(k), min(int(k) + 1, len(s) - 1)
+    return s[lo] + (s[hi] - s[lo]) * (k - lo)
+
+
+def analyse(n, summary, parts, launch_part, machine, bench_cpu, start, end, t_launch, live, tcp) -> dict[str, Any]:
+    rt = summary["runtime"]
+    agents = [p for p in parts.values() if p.role == "agent"]
+    world = next((p for p in parts.values() if p.role == "world"), None)
+    router = next((p for p in parts.values() if p.role == "router"), None)
+    # a margin of one sample at each end keeps start-up and shutdown out of the window
+    cpu = [r for r in (_rate(p.samples, start, end, 1) for p in agents) if r is not None]
+    rx, tx = [], []  # TCP payload bytes per second of each agent's connection to the router
+    if len(tcp) == 2 and tcp[1][0] > tcp[0][0]:
+        (ta, a), (tb, b) = tcp
+        for p in agents:
+            if p.pid in a and p.pid in b:
+                rx.append((b[p.pid][0] - a[p.pid][0]) / (tb - ta))
+                tx.append((b[p.pid][1] - a[p.pid][1]) / (tb - ta))
+    rss_med = [statistics.median(s[2] for s in p.samples if start <= s[0] <= end) for p in agents
+               if any(start <= s[0] <= end for s in p.samples)]
+    rss_max = [max(s[2] for s in p.samples if start <= s[0] <= end) for p in agents
+               if any(start <= s[0] <= end for s in p.samples)]
+    pss = [p.pss_kb for p in agents if p.pss_kb is not None]
+
+    def part_cpu(p):
+        r = None if p is None else _rate(p.samples, start, end, 1)
+        return None if r is None else round(100 * r, 1)
+
+    def part_rss(p):
+        if p is None:
+            return None
+        v = [s[2] for s in p.samples if start <= s[0] <= end]
+        return round(max(v) / 1024, 1) if v else None
+
+    mach = _rate(machine, start, end, 1)
+    bench = _rate(bench_cpu, start, end, 1)
+    ours = sum(cpu) + sum(r for r in (_rate(p.samples, start, end, 1) for p in (world, router, launch_part)
+                                      if p is not None) if r is not None) + (bench or 0.0)
+    # start-up: exec of each agent process -> its liveliness token seen
+    startup = []
+    if live is not None:
+        by_id = {p.agent: p for p in agents}
+        for agent, seen in live.first_seen.items():
+            if agent in by_id and agent not in live.at_subscription:
+                startup.append(seen - by_id[agent].start)
+    # CPU seconds an agent had used when stepping started (its start-up cost): the first
+    # sample after the start, less the stepping rate times the lag
+    boot_cpu = []
+    for p in agents:
+        after = [s for s in p.samples if s[0] >= start]
+        r = _rate(p.samples, start, end, 1)
+        if after and r is not None:
+            boot_cpu.append(max(after[0][1] - r * (after[0][0] - start), 0.0))
+    ticks = int(summary["ticks"])
+    lat = rt["tick_latency_ms"]
+    return {
+        "ticks": ticks, "wall_time": summary["wall_time"], "stop_reason": summary.get("stop_reason"),
+        "p50": lat["p50"], "p99": lat["p99"], "max": lat["max"],
+        "decision_us": rt.get("decision_us"),
+        "deadline_misses": summary["deadline_misses"],
+        "miss_rate": summary["deadline_misses"] / (n * ticks) if ticks else None,
+        "late_actions": rt["late_actions"], "world_overruns": rt["world_overruns"],
+        "inbox_overflow": rt.get("inbox_overflow"), "agents_died": rt["agents_died"],
+        "invalid_messages": summary["invalid_messages"],
+        "arrived": summary["arrived"], "collisions": summary["collisions"],
+        "view_bytes": rt["view_bytes_per_agent_per_s"],
+        "tcp_rx": statistics.median(rx) if rx else None,
+        "tcp_tx": statistics.median(tx) if tx else None,
+        "tcp_window_s": round(tcp[1][0] - tcp[0][0], 1) if len(tcp) == 2 else None,
+        "agents_sampled": len(cpu),
+        "cpu_mean": 100 * statistics.fmean(cpu) if cpu else None,
+        "cpu_max": 100 * max(cpu) if cpu else None,
+        "rss_median_mb": statistics.median(rss_med) / 1024 if rss_med else None,
+        "rss_max_mb": max(rss_max) / 1024 if rss_max else None,
+        "pss_median_mb": statistics.median(pss) / 1024 if pss else None,
+        "world_cpu": part_cpu(world), "world_rss_mb": part_rss(world),
+        "router_cpu": part_cpu(router), "router_rss_mb": part_rss(router),
+        "launch_cpu": part_cpu(launch_part),
+        "bench_cpu": None if bench is None else round(100 * bench, 1),
+        "machine_cpu": None if mach is None else round(100 * mach, 1),
+        "ours_cpu": round(100 * ours, 1),
+        "others_cpu": None if mach is None else round(100 * (mach - ours), 1),
+        "join_s": round(start - t_launch, 2),
+        "startup_median_s": statistics.median(startup) if startup else None,
+        "startup_max_s": max(startup) if startup else None,
+        "startup_count": len(startup),
+        "boot_cpu_median_s": statistics.median(boot_cpu) if boot_cpu else None,
+    }
+
+
+# -- view sizes from geometry alone ---------------------------------------------------------
+def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
+    """Mean view bytes and neighbours per view at the start positions of ``random`` at the
+    default spacing: what the world would send, without running anything."""
+    import numpy as np
+
+    from rlorca import make_scenario
+    from rlorca.decision import DecisionParams
+    from swarm.net.messages import pack_view
+    from swarm.runtime.neighbourhood import Neighbourhoods
+
+    rows = []
+    hood = Neighbourhoods(DecisionParams().sensing_range)
+    for n in sizes:
+        sc = make_scenario("random", agents=n, seed=seed)
+        pos = sc.starts[:, :2]
+        public = np.concatenate([pos, np.zeros((n, 2))], axis=1)
+        blocks = hood.blocks(pos, public)
+        sizes_b = [len(pack_view(0, i, sc.starts[i], np.zeros(2), sc.goals[i], False, *blocks[i], 0.0))
+                   for i in range(n)]
+        rows.append({"n": n, "side": float(np.ptp(np.concatenate([sc.starts[:, :2], sc.goals]), axis=0).max()),
+                     "neighbours": float(np.mean([len(b[0]) // 4 - 1 for b in blocks])),
+                     "bytes_per_s": float(np.mean(sizes_b)) / PERIOD})
+    return rows
+
+
+def view_overhead() -> int:
+    """Bytes of a view with no neighbour (each neighbour adds 4 + 32 bytes)."""
+    import numpy as np
+
+    from swarm.net.messages import pack_view
+
+    return len(pack_view(0, 0, np.zeros(4), np.zeros(2), np.zeros(2), False, b"", b"", 0.0))
+
+
+# -- the document ---------------------------------------------------------------------------
+def machine_facts() -> dict[str, str]:
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem = ""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal"):
+                mem = f"{int(line.split()[1]) / 1024 ** 2:.1f} GiB"
+    except OSError:
+        pass
+    from importlib.metadata import PackageNotFoundError, version
+
+    def ver(name: str) -> str:
+        try:
+            return version(name)
+        except PackageNotFoundError:
+            return "?"
+
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                            text=True).stdout.strip() or "?"
+    return {"cpu": model, "cores": str(os.cpu_count()), "memory": mem,
+            "kernel": platform.release(), "python": platform.python_version(),
+            "zenoh": ver("eclipse-zenoh"), "numpy": ver("numpy"), "msgpack": ver("msgpack"),
+            "commit": commit}
+
+
+def fmt(v: Any, spec: str = ".1f", none: str = "-") -> str:
+    return none if v is None else format(v, spec)
+
+
+def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: argparse.Namespace,
+           facts: dict[str, str], started: str) -> str:
+    ok = [r for r in results if not r["failed"]]
+    overhead = view_overhead()
+    agents = " ".join(str(r["n"]) for r in results)
+    L = [
+        "# Runtime benchmark: N agent processes at 20 Hz",
+        "",
+        f"Measured {started} by `scripts/bench_runtime.py` (rerun it to refresh this file).",
+        "",
+        f"Command: `python scripts/bench_runtime.py --agents {agents} --seconds {args.seconds:g} "
+        f"--seed {args.seed}`, which runs, for each N,",
+        "",
+        f"    {results[0]['command']}" if results else "",
+        "",
+        f"Machine: {facts['cpu']}, {facts['cores']} cores, {facts['memory']} RAM, Linux {facts['kernel']}; "
+        f"Python {facts['python']}, eclipse-zenoh {facts['zenoh']}, numpy {facts['numpy']}, "
+        f"msgpack {facts['msgpack']}; commit {facts['commit']}. Every part (router, world, N "
+        "agents, the launcher) is its own OS process on this one machine, over TCP loopback.",
+        "",
+        f"Scenario: `{args.scenario}`, default spacing (4 diameters per agent: the square's side "
+        "grows as sqrt(N), so density is fixed), method "
+        f"`{args.method}` with the shipped policy, seed {args.seed}, {args.seconds:g} simulated seconds "
+        f"= {round(args.seconds / PERIOD)} ticks at 20 Hz wall clock.",
+        "",
+        "## Latency and deadlines",
+        "",
+        "Per tick, from the world starting to publish the views to the last action of that tick "
+        "received (the world's `summary.json`, `runtime.tick_latency_ms`, all ticks of the run). "
+        "A deadline miss is a live agent whose action for tick k had not arrived when the 50 ms of "
+        "tick k were over; a late action is one that arrived after that.",
+        "",
+        "| agents | ticks | p50 [ms] | p99 [ms] | max [ms] | deadline misses | per agent-tick | late actions | world overruns | decision p50 / p99 [us] | arrived | collisions |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in results:
+        if r["failed"]:
+            L.append(f"| {r['n']} | failed: see below | | | | | | | | | | |")
+            continue
+        d = r["decision_us"] or {}
+        L.append(f"| {r['n']} | {r['ticks']} | {fmt(r['p50'], '.2f')} | {fmt(r['p99'], '.2f')} | "
+                 f"{fmt(r['max'], '.2f')} | {r['deadline_misses']} | {fmt(r['miss_rate'], '.2%')} | "
+                 f"{r['late_actions']} | {r['world_overruns']} | {fmt(d.get('p50'), '.0f')} / "
+                 f"{fmt(d.get('p99'), '.0f')} | {r['arrived']}/{r['n']} | {r['collisions']} |")
+    L += [
+        "",
+        "## CPU, memory and bytes per agent",
+        "",
+        "Sampled from `/proc` every "
+        f"{args.sample_interval:g} s; CPU is utime+stime over the stepping period (first to last "
+        "sample inside it) in % of one core; RSS (`VmRSS`) is each agent's median over the "
+        "stepping period, median over agents, and the largest single sample of any agent; PSS "
+        "(`smaps_rollup`, shared library pages split between the processes that map them) once, "
+        "mid-run. View bytes are the world's count of view payload bytes per agent per (simulated "
+        "= wall) second; received and sent bytes are the kernel's counters (`ss -tinp`: "
+        "`bytes_received`, `bytes_sent`) of each agent's TCP connection to the router, i.e. the "
+        "views (sent: actions) with Zenoh's framing and whatever else Zenoh exchanges, per wall "
+        "second between two readings taken 1 s after stepping started and 1.5 s before its end, "
+        "median over agents. Neighbours per view is derived from the view bytes "
+        f"({overhead} bytes of a view without neighbours, then 36 per neighbour).",
+        "",
+        "| agents | CPU/agent mean (max) [% core] | RSS/agent median (max) [MB] | PSS/agent [MB] | view bytes/agent/s | neighbours/view | TCP received bytes/agent/s | TCP sent bytes/agent/s |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in ok:
+        nbrs = None if r["view_bytes"] is None else (r["view_bytes"] * PERIOD - overhead) / 36
+        L.append(f"| {r['n']} | {fmt(r['cpu_mean'], '.2f')} ({fmt(r['cpu_max'], '.2f')}) | "
+                 f"{fmt(r['rss_median_mb'])} ({fmt(r['rss_max_mb'])}) | {fmt(r['pss_median_mb'])} | "
+                 f"{fmt(r['view_bytes'], ',.0f')} | {fmt(nbrs, '.1f')} | {fmt(r['tcp_rx'], ',.0f')} | "
+                 f"{fmt(r['tcp_tx'], ',.0f')} |")
+    L += [
+        "",
+        "The rest of the machine during the stepping period (% of one core; the machine has "
+        f"{facts['cores']} cores, so {100 * int(facts['cores'])} % in all). \"All parts\" adds the "
+        "agents, world, router, launcher and this script's sampler; \"others\" is the machine's "
+        "busy time less that (other users' processes, the kernel's own work).",
+        "",
+        "| agents | agents, all [%] | world [%] | router [%] | launcher [%] | sampler [%] | all parts [%] | machine [%] | others [%] | world RSS [MB] | router RSS [MB] |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in ok:
+        all_agents = None if r["cpu_mean"] is None else r["cpu_mean"] * r["agents_sampled"]
+        L.append(f"| {r['n']} | {fmt(all_agents)} | {fmt(r['world_cpu'])} | {fmt(r['router_cpu'])} | "
+                 f"{fmt(r['launch_cpu'])} | {fmt(r['bench_cpu'])} | {fmt(r['ours_cpu'])} | "
+                 f"{fmt(r['machine_cpu'])} | {fmt(r['others_cpu'])} | {fmt(r['world_rss_mb'])} | "
+                 f"{fmt(r['router_rss_mb'])} |")
+    L += [
+        "",
+        "## Start-up and the machine's load",
+        "",
+        "Join: wall time from starting `swarm launch` to the world's first tick (every agent "
+        "alive). Agent start-up: from the agent process's exec (`/proc/PID/stat` starttime, 10 ms "
+        "resolution) to its liveliness token seen by a Zenoh client of this script on the run's "
+        "router; all N agents start at once, so this is start-up under contention for the "
+        f"{facts['cores']} cores. Start-up CPU: CPU seconds an agent process had used when the "
+        "first tick ran (interpreter, imports, session, configuration, policy), median over agents. "
+        "Load: the 1-minute load average when the run started (after waiting up to "
+        f"{args.load_wait:g} s for it to fall below {args.max_load:g}) and the machine's busy CPU "
+        "over the 2 s before the run.",
+        "",
+        "| agents | join [s] | agent start-up median (max) [s] | start-up CPU/agent [s] | load at start | busy before [% core] | waited [s] |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in results:
+        if r["failed"]:
+            L.append(f"| {r['n']} | failed | | | {r['load1']:.2f} | {r['busy_before_pct']:.0f} | {r['waited_s']:.0f} |")
+            continue
+        L.append(f"| {r['n']} | {r['join_s']:.1f} | {fmt(r['startup_median_s'], '.2f')} "
+                 f"({fmt(r['startup_max_s'], '.2f')}) | {fmt(r['boot_cpu_median_s'], '.2f')} | "
+                 f"{r['load1']:.2f} | {r['busy_before_pct']:.0f} | {r['waited_s']:.0f} |")
+    L += ["", "## Targets", ""]
+    L += verdicts(results)
+    if sweep:
+        L += [
+            "",
+            "## View bytes against N at fixed density, from geometry alone",
+            "",
+            "What the world would send each agent per second at the start positions of the same "
+            "scenario (no processes run): an agent is told about the agents of the 3 x 3 block of "
+            "cells one sensing range (5 m) wide around it, i.e. a 15 m square. While the arena's "
+            "side is not much larger than that, the block holds a large share of the whole "
+            "swarm, so the bytes grow with N; once it is, they stay flat.",
+            "",
+            "| agents | arena side [m] | neighbours/view (mean) | view bytes/agent/s |",
+            "| ---: | ---: | ---: | ---: |",
+        ]
+        for s in sweep:
+            L.append(f"| {s['n']} | {s['side']:.1f} | {s['neighbours']:.1f} | {s['bytes_per_s']:,.0f} |")
+    failed = [r for r in results if r["failed"]]
+    if failed:
+        L += ["", "## Failed runs", ""]
+        for r in failed:
+            L += [f"N = {r['n']}: launch exited with status {r['launch_status']}"
+                  f"{' after the time allowed' if r['timed_out'] else ''}, {r.get('since_launch_s')} s after "
+                  f"it started; {r.get('agents_found')} agent processes found, "
+                  f"{r.get('agents_alive', '?')} seen alive. The end of its stderr and of the world's log:",
+                  "", "```", (r["launch_stderr"].strip()[-1200:] or "(empty)"), "---",
+                  (r.get("world_log_tail", "").strip()[-1200:] or "(empty)"), "```", ""]
+    notes = []
+    for r in results:
+        if r.get("killed_leftovers") or r.get("leftovers_after"):
+            notes.append(f"N = {r['n']}: processes left after the launch stopped, killed by pid: "
+                         f"{r['killed_leftovers']}; still there: {r['leftovers_after']}.")
+    if notes:
+        L += ["", "## Clean-up", ""] + notes
+    return "\n".join(L).rstrip() + "\n"
+
+
+def verdicts(results: list[dict[str, Any]]) -> list[str]:
+    by_n = {r["n"]: r for r in results}
+    out = []
+    for n, label in ((100, "Target"), (200, "Stretch")):
+        r = by_n.get(n)
+        if r is None:
+            out.append(f"- {label} ({n} agent processes, p99 under 25 ms, no deadline misses): not measured.")
+        elif r["failed"]:
+            out.append(f"- {label} ({n} agent processes, p99 under 25 ms, no deadline misses): **not met**, the run failed.")
+        else:
+            met = r["p99"] is not None and r["p99"] < 25 and r["deadline_misses"] == 0
+            out.append(f"- {label} ({n} agent processes, p99 under 25 ms, no deadline misses): "
+                       f"{'**met**' if met else '**not met**'}: p99 {fmt(r['p99'], '.2f')} ms, "
+                       f"{r['deadline_misses']} deadline misses in {r['ticks']} ticks"
+                       f"{', ' + str(r['late_actions']) + ' late actions' if r['late_actions'] else ''}"
+                       f"{', ' + str(r['world_overruns']) + ' world overruns' if r['world_overruns'] else ''}.")
+    ok = [r for r in results if not r["failed"] and r["view_bytes"]]
+    if len(ok) >= 2:
+        lo, hi = ok[0], ok[-1]
+        out.append(f"- View bytes per agent per second from N = {lo['n']} to {hi['n']}: "
+                   f"{lo['view_bytes']:,.0f} to {hi['view_bytes']:,.0f} "
+                   f"(x{hi['view_bytes'] / lo['view_bytes']:.2f} for x{hi['n'] / lo['n']:g} agents); "
+                   "see the geometry table below for why small swarms send less.")
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agents", type=int, nargs="+", default=[20, 50, 100, 200])
+    parser.add_argument("--seconds", type=float, default=15.0, help="simulated seconds per run (--max-time)")
+    parser.add_argument("--scenario", default="random")
+    parser.add_argument("--method", default="rl-orca")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--join-timeout", type=float, default=600.0,
+                        help="the world's --join-timeout [s] (default 600: 200 processes start slowly on 2 cores)")
+    parser.add_argument("--sample-interval", type=float, default=1.0, help="[s] between /proc samples")
+    parser.add_argument("--max-load", type=float, default=0.5)
+    parser.add_argument("--load-wait", type=float, default=60.0, help="[s] at most, for the load to drop")
+    parser.add_argument("--sweep", type=int, nargs="*", default=[20, 50, 100, 200, 500, 1000, 2000],
+                        help="N of the view-size table from geometry alone (none: skip it)")
+    parser.add_argument("--keep", type=Path, help="keep the run directories here")
+    parser.add_argument("--no-write", action="store_true", help="print, do not write docs/runtime.md")
+    args = parser.parse_args()
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
+    started = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    base = Path(tempfile.mkdtemp(prefix="bench_runtime.")) if args.keep is None else args.keep
+    base.mkdir(parents=True, exist_ok=True)
+    results = []
+    try:
+        sweep = view_sweep(args.sweep, args.seed) if args.sweep else []
+        for n in args.agents:
+            t0 = time.monotonic()
+            r = run_one(n, args, base)
+            results.append(r)
+            if r["failed"]:
+                log(f"N={n}: FAILED (launch status {r['launch_status']}) after {time.monotonic() - t0:.0f} s")
+            else:
+                log(f"N={n}: p50 {r['p50']} ms, p99 {r['p99']} ms, max {r['max']} ms, "
+                    f"{r['deadline_misses']} misses, {r['late_actions']} late, {r['world_overruns']} overruns, "
+                    f"CPU/agent {fmt(r['cpu_mean'], '.2f')} %, world {r['world_cpu']} %, "
+                    f"RSS/agent {fmt(r['rss_median_mb'])} MB, {r['view_bytes']} B/agent/s "
+                    f"({time.monotonic() - t0:.0f} s)")
+    except KeyboardInterrupt:
+        log("interrupted; every process of the run has been stopped")
+        return 130
+    finally:
+        (base / "results.json").write_text(json.dumps(results, indent=1, default=str))
+        if args.keep is None:
+            shutil.rmtree(base, ignore_errors=True)
+        else:
+            log(f"run directories and results.json kept in {base}")
+    text = render(results, sweep, args, machine_facts(), started)
+    print(text)
+    if not args.no_write:
+        DOC.write_text(text)
+        log(f"wrote {DOC}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
