@@ -549,9 +549,17 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
         blocks = hood.blocks(pos, public)
         sizes_b = [len(pack_view(0, i, sc.starts[i], np.zeros(2), sc.goals[i], False, *blocks[i], 0.0))
                    for i in range(n)]
+        costs = []  # [ms] the world's packing of one tick's views (World._publish_views less the puts)
+        for _ in range(max(5, 2000 // n)):
+            t0 = time.perf_counter()
+            bl = hood.blocks(pos, public)
+            for i in range(n):
+                pack_view(0, i, sc.starts[i], public[i, 2:], sc.goals[i], False, *bl[i], 0.0)
+            costs.append((time.perf_counter() - t0) * 1e3)
         rows.append({"n": n, "side": float(np.ptp(np.concatenate([sc.starts[:, :2], sc.goals]), axis=0).max()),
                      "neighbours": float(np.mean([len(b[0]) // 4 - 1 for b in blocks])),
-                     "bytes_per_s": float(np.mean(sizes_b)) / PERIOD})
+                     "bytes_per_s": float(np.mean(sizes_b)) / PERIOD,
+                     "pack_ms": float(np.median(costs))})
     return rows
 
 
@@ -722,13 +730,17 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
             "scenario (no processes run): an agent is told about the agents of the 3 x 3 block of "
             "cells one sensing range (5 m) wide around it, i.e. a 15 m square. While the arena's "
             "side is not much larger than that, the block holds a large share of the whole "
-            "swarm, so the bytes grow with N; once it is, they stay flat.",
+            "swarm, so the bytes grow with N; once it is, they stay flat. The last column is the "
+            "world's CPU time to cut the blocks and pack every view of one tick (median, this "
+            "script's process, before the benchmark runs): work done inside the measured latency, "
+            "before the last view is even sent.",
             "",
-            "| agents | arena side [m] | neighbours/view (mean) | view bytes/agent/s |",
-            "| ---: | ---: | ---: | ---: |",
+            "| agents | arena side [m] | neighbours/view (mean) | view bytes/agent/s | world: packing one tick's views [ms] |",
+            "| ---: | ---: | ---: | ---: | ---: |",
         ]
         for s in sweep:
-            L.append(f"| {s['n']} | {s['side']:.1f} | {s['neighbours']:.1f} | {s['bytes_per_s']:,.0f} |")
+            L.append(f"| {s['n']} | {s['side']:.1f} | {s['neighbours']:.1f} | {s['bytes_per_s']:,.0f} | "
+                     f"{s['pack_ms']:.2f} |")
     failed = [r for r in results if r["failed"]]
     if failed:
         L += ["", "## Failed runs", ""]
@@ -797,6 +809,7 @@ def main() -> int:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_term)
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # even if started with SIGINT ignored
     started = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     base = Path(tempfile.mkdtemp(prefix="bench_runtime.")) if args.keep is None else args.keep
     base.mkdir(parents=True, exist_ok=True)

@@ -183,7 +183,12 @@ def test_the_parts_run_on_their_own(tmp_path):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     out = tmp_path / "parts"
-    with launched("router", "--listen", endpoint, cwd=tmp_path) as (router, _):
+    # The router from a json5 Zenoh config file (comments and all), as on a real host.
+    config = tmp_path / "router.json5"
+    config.write_text('{\n  // one router on loopback\n  mode: "router",\n'
+                      f'  listen: {{ endpoints: ["{endpoint}"] }},\n'
+                      '  scouting: { multicast: { enabled: false } },\n}\n')
+    with launched("router", "--zenoh-config", config, cwd=tmp_path) as (router, _):
         time.sleep(0.5)
         with launched("world", "--scenario", "swap", "--agents", "3", "--clock", "lockstep", "--run", "byhand",
                       "--out", out, "--connect", endpoint, "--headless", cwd=tmp_path) as (world, lines):
@@ -212,6 +217,18 @@ def test_an_agent_with_an_id_outside_the_run_says_so(tmp_path):
                         cwd=tmp_path, timeout=30)
     assert ran.returncode == 1
     assert "agent id 7 is not in this run of 3 agents" in ran.stderr
+
+
+def test_a_bad_zenoh_config_file_is_a_usage_error(tmp_path):
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    ran = run_swarm("router", "--zenoh-config", bad, cwd=tmp_path, timeout=30)
+    assert ran.returncode == 2 and "is not a valid Zenoh config" in ran.stderr
+    ran = run_swarm("agent", "--id", "0", "--zenoh-config", tmp_path / "missing.json5", cwd=tmp_path,
+                    timeout=30)
+    assert ran.returncode == 2 and "no such file" in ran.stderr
+    ran = run_swarm("agent", "--id", "0", "--connect", "127.0.0.1:7447", cwd=tmp_path, timeout=30)
+    assert ran.returncode == 2 and "PROTOCOL/ADDRESS" in ran.stderr
 
 
 def test_an_agent_without_a_router_fails_fast_with_a_hint(tmp_path):
