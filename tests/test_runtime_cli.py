@@ -119,10 +119,10 @@ def test_malformed_messages_are_counted_and_change_nothing(tmp_path):
     out = tmp_path / "fuzz"
     bad_actions = [b"", b"\xc1\xc1", msgpack.packb([1, 2]), msgpack.packb({"v": 1}),
                    msgpack.packb({"v": 1, "id": 4, "tick": 0, "action": [0.0, 0.0], "combined": [0, 0],
-                                  "status": 0, "backing": False, "compute_us": 1.0, "rejected": 0}),
+                                  "status": 0, "backing": False, "compute_us": 1.0, "rejected": 0, "dropped": 0}),
                    msgpack.packb({"v": 1, "id": 1, "tick": 0, "action": [float("nan"), 0.0],
                                   "combined": [0, 0], "status": 0, "backing": False,
-                                  "compute_us": 1.0, "rejected": 0})]
+                                  "compute_us": 1.0, "rejected": 0, "dropped": 0})]
     with launched("launch", *scenario, "--clock", "lockstep", "--port", str(port), "--headless",
                   "--out", out, cwd=tmp_path) as (proc, lines), zenoh_client(port) as session:
         run_id = lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 1)["run_id"]
@@ -235,3 +235,23 @@ def test_an_agent_without_a_router_fails_fast_with_a_hint(tmp_path):
     ran = run_swarm("agent", "--id", "0", "--connect", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path,
                     timeout=30)
     assert ran.returncode == 1 and "is `swarm router` running there" in ran.stderr
+
+
+def test_with_latency_jitter_and_drops_the_swarm_still_arrives_without_contact(tmp_path):
+    out = tmp_path / "faults"
+    ran = run_swarm("launch", "--scenario", "swap", "--agents", "4", "--latency", "50", "--jitter", "10",
+                    "--drop", "0.1", "--seed", "3", "--headless", "--out", out, cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    s = _summary(out)
+    faults = s["runtime"]["faults"]
+    assert (faults["latency_ms"], faults["jitter_ms"], faults["drop"]) == (50.0, 10.0, 0.1)
+    # About a tenth of the messages are lost each way (views and actions, ~2 per agent-tick).
+    assert 0.05 < faults["drops_injected"] / (2 * 4 * s["ticks"]) < 0.15
+    assert s["collisions"] == 0 and s["arrived"] == 4
+    assert s["deadline_misses"] > 0 and s["runtime"]["late_actions"] > 0  # the faults were real
+
+
+def test_fault_options_are_checked(tmp_path):
+    for flags, text in ((("--drop", "1.5"), "--drop"), (("--latency", "-1"), "--latency")):
+        ran = run_swarm("launch", "--scenario", "swap", *flags, cwd=tmp_path, timeout=30)
+        assert ran.returncode == 2 and text in ran.stderr

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 
+from swarm.commands.world import add_fault_options
 from swarm.net.config import add_zenoh_options
 
 
@@ -27,6 +28,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="seconds to wait for the world to answer (default 30)")
     parser.add_argument("--world-timeout", type=float, default=60.0, metavar="S",
                         help="exit after the world has been gone this long (default 60)")
+    parser.add_argument("--seed", type=int, default=0, metavar="S",
+                        help="seeds this agent's fault injection with the run's seed (default 0)")
+    add_fault_options(parser)
     add_zenoh_options(parser, role="client")
 
 
@@ -51,13 +55,16 @@ def run(args: argparse.Namespace) -> int:
             check_run_id(args.run)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
+    from swarm.commands.world import faults_from_args
+
+    faults = faults_from_args(args)
     conf = build_config(ZenohOptions.from_args(args), role="client")
     with StopRequest() as stop:
         with open_session(conf, f"swarm agent {args.id}") as session:
             run_id = args.run or find_run(session, args.wait)
             config = fetch_config(session, run_id, args.wait)
             agent = Agent(session, config, args.id, stop=stop, world_timeout=args.world_timeout,
-                          parent_gone=parent_gone)
+                          parent_gone=parent_gone, faults=faults, seed=args.seed)
             why = agent.run()
     if why == "world gone":
         print(f"swarm agent {args.id}: the world of run {run_id} has been gone for "

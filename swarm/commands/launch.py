@@ -17,7 +17,7 @@ import argparse
 import sys
 from typing import Any
 
-from swarm.commands.world import CLOCK_HELP, add_timing_options
+from swarm.commands.world import CLOCK_HELP, add_fault_options, add_timing_options, fault_argv
 from swarm.options import add_run_options
 
 
@@ -29,6 +29,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_run_options(parser, clock_help=CLOCK_HELP)
     add_timing_options(parser)
+    add_fault_options(parser)
     parser.add_argument("--port", type=int, metavar="P",
                         help="the router's TCP port on 127.0.0.1 (default: a free one)")
 
@@ -50,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     from datetime import datetime, timezone
     from pathlib import Path
 
-    from swarm.commands.world import timing_from_args
+    from swarm.commands.world import faults_from_args, timing_from_args
     from swarm.errors import RunError, UsageError
     from swarm.options import build_scenario, load_decision_params, resolve_policy
     from swarm.rundir import RunDirectoryTaken, create_run_dir, make_run_id, read_summary
@@ -62,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
     resolve_policy(args.method, args.policy)
     load_decision_params(args.params)
     timing = timing_from_args(args)
+    faults_from_args(args)
     if args.port is not None and not 1 <= args.port <= 65535:
         raise UsageError(f"--port must be a TCP port 1 to 65535, got {args.port}")
     for name in ("policy", "params"):
@@ -79,9 +81,11 @@ def run(args: argparse.Namespace) -> int:
     with StopRequest() as stop, Launcher(run_dir / "logs") as launcher:
         endpoint = launcher.start_router(args.port or free_port())
         launcher.start("world", ["world", *run_argv(args), "--clock", timing.clock, "--run", run_id,
-                                 "--out", str(run_dir), "--adopt-run-dir", "--connect", endpoint])
+                                 "--out", str(run_dir), "--adopt-run-dir", "--connect", endpoint,
+                                 *fault_argv(args)])
         for i in range(scenario.agents):
-            launcher.start(f"agent-{i}", ["agent", "--run", run_id, "--id", str(i), "--connect", endpoint])
+            launcher.start(f"agent-{i}", ["agent", "--run", run_id, "--id", str(i), "--connect", endpoint,
+                                          "--seed", str(args.seed), *fault_argv(args)])
         display = Display(args.headless)
         with display:
             outcome = _watch(args, launcher, endpoint, run_id, stop, display)

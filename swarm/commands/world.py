@@ -23,13 +23,37 @@ CLOCK_HELP = ("lockstep (step when every live agent has answered, or the deadlin
               "or realtime (20 Hz wall clock; the default)")
 
 
+def add_fault_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("fault injection (every message between world and agents)")
+    group.add_argument("--latency", type=float, default=0.0, metavar="MS",
+                       help="one-way delay added to every message [ms] (default 0)")
+    group.add_argument("--jitter", type=float, default=0.0, metavar="MS",
+                       help="uniform spread of the delay, +/- [ms] (default 0)")
+    group.add_argument("--drop", type=float, default=0.0, metavar="P",
+                       help="probability that a message is dropped, 0 to 1 (default 0)")
+
+
+def faults_from_args(args: argparse.Namespace):
+    from swarm.errors import UsageError
+    from swarm.net.faults import LinkFaults
+
+    try:
+        return LinkFaults(args.latency / 1e3, args.jitter / 1e3, args.drop)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def fault_argv(args: argparse.Namespace) -> list[str]:
+    return ["--latency", str(args.latency), "--jitter", str(args.jitter), "--drop", str(args.drop)]
+
+
 def add_timing_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("timing")
     group.add_argument("--lockstep-deadline", type=float, default=2.0, metavar="S",
                        help="lockstep: seconds to wait for the slowest live agent (default 2)")
-    group.add_argument("--hold-ticks", type=int, default=2, metavar="K",
-                       help="ticks a late agent's last action is held before its vehicle "
-                            "brakes (default 2)")
+    group.add_argument("--hold-ticks", type=int, default=4, metavar="K",
+                       help="a late agent's newest action is applied while it is at most K "
+                            "ticks old; then its vehicle brakes (default 4)")
     group.add_argument("--join-timeout", type=float, default=60.0, metavar="S",
                        help="seconds to wait for every agent to be alive (default 60)")
 
@@ -44,6 +68,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--run", metavar="ID", help="run id (default: made from the scenario, "
                                                     "method, seed and time)")
     add_timing_options(parser)
+    add_fault_options(parser)
     parser.add_argument("--adopt-run-dir", action="store_true", help=argparse.SUPPRESS)
     add_zenoh_options(parser, role="client")
 
@@ -76,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UsageError(str(exc)) from None
     timing = timing_from_args(args)
+    faults = faults_from_args(args)
     conf = build_config(ZenohOptions.from_args(args), role="client")
     build_scenario(args), resolve_policy(args.method, args.policy), load_decision_params(args.params)
     out = sys.stdout
@@ -86,7 +112,8 @@ def run(args: argparse.Namespace) -> int:
         # router leaves nothing behind.
         setup = prepare_setup(args, run_id=args.run, adopt=args.adopt_run_dir)
         _announce(args, setup)
-        world = World(session, setup, timing, stop=_StopOrOrphan(stop, parent_gone), on_metrics=on_metrics)
+        world = World(session, setup, timing, stop=_StopOrOrphan(stop, parent_gone), on_metrics=on_metrics,
+                      faults=faults)
         summary = world.run()
     if args.headless:
         print(json.dumps({"type": "summary", **summary}), file=out, flush=True)

@@ -183,20 +183,22 @@ class Action:
     backing: bool  #: backing off (rlorca.recovery)
     compute_us: float  #: [us] the agent's decision time
     rejected: int  #: views the agent has rejected as invalid so far
+    dropped: int = 0  #: its actions dropped by fault injection so far (--drop)
 
 
 def pack_action(agent: int, tick: int, action, combined, status: int, backing: bool,
-                compute_us: float, rejected: int) -> bytes:
+                compute_us: float, rejected: int, dropped: int = 0) -> bytes:
     return pack({
         "v": SCHEMA_VERSION, "id": int(agent), "tick": int(tick),
         "action": [float(action[0]), float(action[1])],
         "combined": [float(combined[0]), float(combined[1])],
         "status": int(status), "backing": bool(backing), "compute_us": float(compute_us),
-        "rejected": int(rejected),
+        "rejected": int(rejected), "dropped": int(dropped),
     })
 
 
-_ACTION_FIELDS = ("id", "tick", "action", "combined", "status", "backing", "compute_us", "rejected")
+_ACTION_FIELDS = ("id", "tick", "action", "combined", "status", "backing", "compute_us", "rejected",
+                  "dropped")
 
 
 def unpack_action(payload: bytes, key_agent: int | None, agents: int, max_tick: int,
@@ -222,8 +224,9 @@ def unpack_action(payload: bytes, key_agent: int | None, agents: int, max_tick: 
     backing = _bool(m, "backing")
     compute_us = _number(m["compute_us"], "compute_us")
     rejected = _int(m, "rejected", 0, 2**62)
+    dropped = _int(m, "dropped", 0, 2**62)
     return Action(key_agent, tick, (steer, accel), (combined[0], combined[1]), status, backing,
-                  compute_us, rejected)
+                  compute_us, rejected, dropped)
 
 
 # -- everything else: plain maps ----------------------------------------------------------

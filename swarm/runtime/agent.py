@@ -33,9 +33,11 @@ import numpy as np
 
 from swarm.errors import RunError
 from swarm.net import keys
+from swarm.net.faults import FaultyLink, LinkFaults
 from swarm.net.messages import InvalidLog, InvalidMessage, View, pack_action, unpack_map, unpack_view
 
 VIEW_QUEUE = 64  # samples of the view key waiting for the main loop, at most
+MAX_LEAD = 10  # [ticks] the farthest an agent predicts ahead (0.5 s); staler data is used as it is
 
 
 @dataclass(frozen=True)
@@ -124,7 +126,9 @@ class Agent:
 
     def __init__(self, session: Any, config: RunConfig, agent_id: int, *, stop: Any = None,
                  clock: Callable[[], float] = time.monotonic, world_timeout: float = 60.0,
-                 parent_gone: Callable[[], bool] = lambda: False, log_stream: TextIO | None = None) -> None:
+                 parent_gone: Callable[[], bool] = lambda: False, log_stream: TextIO | None = None,
+                 faults: LinkFaults = LinkFaults(), seed: int = 0, predict: bool = True,
+                 wall_clock: Callable[[], float] = time.time) -> None:
         if not 0 <= agent_id < config.agents:
             raise RunError(f"agent id {agent_id} is not in this run of {config.agents} agents "
                            f"(ids 0 to {config.agents - 1})")
@@ -137,6 +141,7 @@ class Agent:
         self.parent_gone = parent_gone
         self.log_stream = log_stream if log_stream is not None else sys.stderr
         self.invalid = InvalidLog(f"swarm agent {agent_id}", self.log_stream, clock=clock)
+        self.link = FaultyLink(faults, [int(seed), 1, int(agent_id)], clock=clock)  # actions out
         self._inbox: collections.deque = collections.deque(maxlen=VIEW_QUEUE)
         self._wake = threading.Event()
         self._ended = False
@@ -145,6 +150,9 @@ class Agent:
         self.last_tick = -1
         self.answered = 0
         self.recovery = None
+        self.predict = predict
+        self._wall_clock = wall_clock
+        self._sent: dict[int, np.ndarray] = {}  # view tick -> the action sent for it
         from rlorca.decision import decide
         from rlorca.recovery import Recovery
 
@@ -177,6 +185,7 @@ class Agent:
         try:
             return self._loop(publisher)
         finally:
+            self.link.close()
             token.undeclare()
             for entity in declared + [publisher]:
                 entity.undeclare()
@@ -200,7 +209,7 @@ class Agent:
             while self._inbox:
                 payloads.append(self._inbox.popleft())
             if payloads:
-                self.answer(payloads, publisher.put)
+                self.answer(payloads, lambda payload: self.link.send(publisher.put, payload))
 
     def answer(self, payloads: list[bytes], put: Callable[[bytes], None]) -> bool:
         """Decide on the newest valid view among ``payloads`` and ``put`` the action;
@@ -223,12 +232,50 @@ class Agent:
         if self.recovery is None:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
         backing = bool(self.recovery.update(now, position, np.array([view.arrived]))[0])
-        decision = self._decide(view.state, view.velocity, view.goal, view.nbr[:, :2], view.nbr[:, 2:],
-                          view.arrived, backing, policy=cfg.policy, method=cfg.method,
-                          bike=cfg.bike, params=cfg.decision, dt=cfg.dt)
+        state, velocity, nbr, params = self._predict(view)
+        decision = self._decide(state, velocity, view.goal, nbr[:, :2], nbr[:, 2:],
+                                view.arrived, backing, policy=cfg.policy, method=cfg.method,
+                                bike=cfg.bike, params=params, dt=cfg.dt)
         compute_us = (time.perf_counter() - started) * 1e6
+        self._sent[view.tick] = np.asarray(decision.action, dtype=float)
+        for old in [t for t in self._sent if t < view.tick - 16]:
+            del self._sent[old]
         put(pack_action(self.id, view.tick, decision.action, decision.combined, int(decision.status),
-                        decision.backing, compute_us, self.invalid.count))
+                        decision.backing, compute_us, self.invalid.count, self.link.dropped))
         self.last_tick = view.tick
         self.answered += 1
         return True
+
+    def _predict(self, view: View):
+        """What the view's snapshot will have become when this answer is applied.
+
+        In lockstep the world waits for the answer, so the snapshot is used as it is (and
+        the run stays exact against ``swarm eval``). In realtime, an answer to the view of
+        tick ``t`` that took ``lead`` ticks to go and come back (estimated as twice the
+        view's age, by the world's wall clock in ``sent``) is applied at tick ``t + lead``:
+        the agent then decides for its own state rolled forward under the actions it has
+        already sent for those ticks (the bicycle model), for its neighbours moved on at
+        their velocity (``p + v * age``), and with the safety margin grown by the distance
+        a neighbour could deviate from that in the meantime, ``max_accel * age^2 / 2``.
+        """
+        cfg = self.config
+        if cfg.clock != "realtime" or not self.predict:
+            return view.state, view.velocity, view.nbr, cfg.decision
+        age = max(0.0, self._wall_clock() - view.sent)  # [s] one way
+        lead = min(int((2.0 * age + 0.25 * cfg.dt) // cfg.dt), MAX_LEAD)
+        if lead == 0:
+            return view.state, view.velocity, view.nbr, cfg.decision
+        from dataclasses import replace
+
+        from rlorca import bicycle
+
+        state, velocity = view.state[None], view.velocity[None]
+        newest = np.zeros(2)
+        for tick in range(view.tick - lead, view.tick):
+            newest = self._sent.get(tick, newest)
+            state, velocity = bicycle.step(state, newest[None], cfg.bike, cfg.dt)
+        horizon = lead * cfg.dt  # [s]
+        nbr = view.nbr.copy()
+        nbr[:, :2] += nbr[:, 2:] * horizon
+        margin = cfg.decision.safety_margin + 0.5 * cfg.bike.max_accel * horizon**2
+        return state[0], velocity[0], nbr, replace(cfg.decision, safety_margin=margin)

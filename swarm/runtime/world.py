@@ -36,6 +36,7 @@ import numpy as np
 
 from swarm.errors import RunError
 from swarm.net import keys
+from swarm.net.faults import FaultyLink, LinkFaults
 from swarm.net.messages import (
     SCHEMA_VERSION,
     InvalidLog,
@@ -61,10 +62,12 @@ class WorldTiming:
     """[s] wall time per tick in realtime (20 Hz, the simulation's dt)."""
     lockstep_deadline: float = 2.0
     """[s] how long lockstep waits for the slowest live agent before it steps without it."""
-    hold_ticks: int = 2
-    """Ticks an agent's last action is applied again after it missed its deadline; after
-    that its vehicle brakes to a stop (straight wheels, full deceleration) until actions
-    arrive again."""
+    hold_ticks: int = 4
+    """How old [ticks] the newest action of an agent may be and still be applied: when an
+    agent's action for the tick has not arrived (a deadline miss), the newest one it sent
+    (late answers included) is applied again if it answered a view at most this many ticks
+    ago; otherwise its vehicle brakes to a stop (straight wheels, full deceleration) until
+    actions arrive again. 4 ticks (0.2 s) cover a 50 ms one-way latency with jitter."""
     join_timeout: float = 60.0
     """[s] how long the world waits for every agent to be alive before the first tick."""
     metrics_interval: float = 0.25
@@ -162,6 +165,7 @@ class World:
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
         log_stream: TextIO | None = None,
+        faults: LinkFaults = LinkFaults(),
     ) -> None:
         from rlorca.decision import DecisionParams
         from rlorca.simulator import Simulator
@@ -180,13 +184,16 @@ class World:
         self.n = setup.scenario.agents
         self.run_id = setup.run_id
         self.hood = Neighbourhoods(params.sensing_range)
+        self.faults = faults
+        self.link = FaultyLink(faults, [int(setup.scenario.seed), 0], clock=clock)  # views out
+        self.agent_dropped = np.zeros(self.n, dtype=np.int64)  # actions the agents dropped
         self.inbox = ActionInbox(capacity=64 * self.n + 1024, clock=clock)
         self.presence = Presence()
         self.invalid = InvalidLog("swarm world", self.log_stream, clock=clock)
         self.alive = np.zeros(self.n, dtype=bool)
         self.joined = np.zeros(self.n, dtype=bool)  # has been alive at least once
-        self.last_action = np.zeros((self.n, 2))
-        self.missed = np.zeros(self.n, dtype=np.int64)  # consecutive ticks without an action
+        self.last_action = np.zeros((self.n, 2))  # the newest action of each agent
+        self.last_tick = np.full(self.n, -(10**9), dtype=np.int64)  # the view it answered
         self.braking = np.zeros(self.n, dtype=bool)
         self.deadline_misses = 0
         self.late_actions = 0  # actions that arrived after their tick was stepped
@@ -255,6 +262,7 @@ class World:
                 self._publishers["summary"].put(pack({"v": SCHEMA_VERSION, **_plain(summary)}))
             except Exception:  # the session may be gone already; the files are written
                 pass
+            self.link.close()
             token.undeclare()
             for entity in declared + self._views + list(self._publishers.values()):
                 try:
@@ -262,6 +270,11 @@ class World:
                 except Exception:
                     pass
         return summary
+
+    @property
+    def drops_injected(self) -> int:
+        """Messages dropped by fault injection: the world's views and the agents' actions."""
+        return self.link.dropped + int(self.agent_dropped.sum())
 
     @property
     def invalid_messages(self) -> int:
@@ -336,7 +349,7 @@ class World:
             payload = pack_view(tick, i, sim.states[i], sim.velocities[i], sim.goals[i],
                                 bool(arrived[i]), ids_bytes, nbr_bytes, sent)
             self.view_bytes += len(payload)
-            self._views[i].put(payload)
+            self.link.send(self._views[i].put, payload)
 
     # -- step 2: actions ----------------------------------------------------------------
     def _collect(self, tick: int, deadline: float) -> tuple[np.ndarray, float]:
@@ -371,13 +384,17 @@ class World:
             self.invalid.reject(key, str(exc))
             return None
         self.agent_rejected[action.id] = max(self.agent_rejected[action.id], action.rejected)
-        if action.tick < tick:
-            self.late_actions += 1
-            return None
-        self._pending[action.id] = action
+        self.agent_dropped[action.id] = max(self.agent_dropped[action.id], action.dropped)
         self.compute_us.append(action.compute_us)
         if len(self.compute_us) > 100_000:
             del self.compute_us[: len(self.compute_us) // 2]
+        if action.tick < tick:
+            self.late_actions += 1
+            if action.tick > self.last_tick[action.id]:  # late, but the newest it has sent
+                self.last_action[action.id] = action.action
+                self.last_tick[action.id] = action.tick
+            return None
+        self._pending[action.id] = action
         return action.id
 
     def _actions_for(self, tick: int, answered: np.ndarray):
@@ -388,8 +405,7 @@ class World:
             actions[i], combined[i], status[i], backing[i] = a.action, a.combined, a.status, a.backing
         live_missing = ~answered & self.alive
         self.deadline_misses += int(live_missing.sum())
-        self.missed = np.where(answered, 0, self.missed + 1)
-        hold = ~answered & (self.missed <= self.timing.hold_ticks) & self.alive
+        hold = ~answered & self.alive & (tick - self.last_tick <= self.timing.hold_ticks)
         actions[hold] = self.last_action[hold]
         combined[hold] = self.last_action[hold]
         brake = ~answered & ~hold
@@ -399,6 +415,7 @@ class World:
         self._newly_braking = np.flatnonzero(brake & ~self.braking & self.alive)
         self.braking = brake
         self.last_action = np.where(answered[:, None], actions, self.last_action)
+        self.last_tick = np.where(answered, tick, self.last_tick)
         return actions, combined, status, backing
 
     # -- presence -----------------------------------------------------------------------
@@ -426,7 +443,7 @@ class World:
         events = self._presence_events
         for agent in getattr(self, "_newly_braking", ()):
             events.append({"kind": "agent_braking", "agents": [int(agent)], "value": None,
-                           "detail": f"no action for {int(self.missed[agent])} ticks"})
+                           "detail": f"no action for more than {self.timing.hold_ticks} ticks"})
         self._newly_braking = ()
         self._presence_events = []
         for e in events:
@@ -472,7 +489,7 @@ class World:
             "live": int(self.alive.sum()), "braking": int((self.braking & self.alive).sum()),
             "dead": int((~self.alive & self.joined).sum()),
             "deadline_misses": self.deadline_misses, "invalid_messages": self.invalid_messages,
-            "drops_injected": 0,
+            "drops_injected": self.drops_injected,
             "latency_ms": {"p50": _ms(p50), "p99": _ms(p99)},
             "radius": sim.bike.radius,
             "arena": self._arena(),
@@ -543,6 +560,7 @@ class World:
             "view_bytes_per_agent_per_s": (round(self.view_bytes / self.n / self.sim.time, 1)
                                            if self.sim.time > 0 else None),
             "agents_died": int((~self.alive & self.joined).sum()),
+            "faults": {**self.faults.describe(), "drops_injected": self.drops_injected},
         }
 
 
