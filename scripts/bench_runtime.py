@@ -45,6 +45,7 @@ sys.path.insert(0, str(ROOT))
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 DOC = ROOT / "docs" / "runtime.md"
 PERIOD = 0.05  # [s] one tick at 20 Hz
+OLD_VIEW = 0.1  # [s] the age of an "old" view in the agent's cost per view
 
 
 def now() -> float:
@@ -123,13 +124,14 @@ def tcp_bytes(port: int) -> dict[int, tuple[int, int]]:
     return out
 
 
-def machine_cpu() -> tuple[float, float]:
-    """(busy, total) CPU seconds of the whole machine since boot, all cores."""
+def machine_cpu() -> tuple[float, float, float, float]:
+    """CPU seconds of the whole machine since boot, all cores: (busy, user+nice+system,
+    irq+softirq, steal)."""
     with open("/proc/stat") as f:
         v = [int(x) for x in f.readline().split()[1:9]]
-    total = sum(v)
-    idle = v[3] + v[4]
-    return (total - idle) / CLK_TCK, total / CLK_TCK
+    user, nice, system, idle, iowait, irq, softirq, steal = v
+    tasks = user + nice + system
+    return (tasks + irq + softirq + steal) / CLK_TCK, tasks / CLK_TCK, (irq + softirq) / CLK_TCK, steal / CLK_TCK
 
 
 def children_map() -> dict[int, list[int]]:
@@ -244,23 +246,37 @@ class Liveliness:
                 self.session.close()
 
 
-def wait_for_quiet(max_load: float, max_wait: float) -> dict[str, Any]:
+def busy_now(window: float = 2.0) -> float:
+    """% of one core the whole machine was busy over the next ``window`` seconds."""
+    b0 = machine_cpu()[0]
+    time.sleep(window)
+    return 100.0 * (machine_cpu()[0] - b0) / window
+
+
+def wait_for_quiet(max_load: float, load_wait: float, max_busy: float, busy_wait: float) -> dict[str, Any]:
+    """Wait up to ``load_wait`` s for the 1-minute load average to fall to ``max_load``, then
+    up to ``busy_wait`` s more for a 2 s window with the machine under ``max_busy`` % of a
+    core busy (the load average lags: after a big run it reflects that run for minutes)."""
     t0 = time.monotonic()
     last_note = -1e9
     while True:
         load1 = os.getloadavg()[0]
         waited = time.monotonic() - t0
-        if load1 <= max_load or waited >= max_wait:
+        if load1 <= max_load or waited >= load_wait:
             break
         if waited - last_note >= 10:
-            log(f"load average {load1:.2f} > {max_load}: waiting ({waited:.0f}/{max_wait:.0f} s)")
+            log(f"load average {load1:.2f} > {max_load:g}: waiting ({waited:.0f}/{load_wait:.0f} s)")
             last_note = waited
         time.sleep(2.0)
-    b0, _ = machine_cpu()
-    time.sleep(2.0)
-    b1, _ = machine_cpu()
-    busy = 100.0 * (b1 - b0) / 2.0  # % of one core over 2 s
-    return {"load1": round(os.getloadavg()[0], 2), "waited_s": round(time.monotonic() - t0 - 2.0, 1),
+    load_at = os.getloadavg()[0]
+    t1 = time.monotonic()
+    while True:
+        busy = busy_now()
+        waited = time.monotonic() - t1
+        if busy <= max_busy or waited >= busy_wait:
+            break
+        log(f"machine {busy:.0f} % of a core busy (> {max_busy:g} %): waiting ({waited:.0f}/{busy_wait:.0f} s)")
+    return {"load1": round(load_at, 2), "waited_s": round(time.monotonic() - t0 - 2.0, 1),
             "busy_before_pct": round(busy, 1)}
 
 
@@ -311,29 +327,29 @@ def stop_everything(launch: subprocess.Popen, port: int, known: set[int]) -> lis
     return killed
 
 
-def run_one(n: int, args: argparse.Namespace, base: Path) -> dict[str, Any]:
+def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1) -> dict[str, Any]:
     from swarm.runtime.launcher import free_port, port_open
 
-    quiet = wait_for_quiet(args.max_load, args.load_wait)
+    quiet = wait_for_quiet(args.max_load, args.load_wait, args.max_busy, args.busy_wait)
     log(f"N={n}: load average {quiet['load1']:.2f}, machine {quiet['busy_before_pct']:.0f} % "
         f"of a core busy before the run; starting")
-    out = base / f"n{n}"
+    out = base / f"n{n}-{attempt}"
     port = free_port()
     cmd = [sys.executable, "-m", "swarm", "launch", "--scenario", args.scenario, "--agents", str(n),
            "--seed", str(args.seed), "--method", args.method, "--clock", "realtime", "--headless",
            "--max-time", f"{args.seconds:g}", "--join-timeout", f"{args.join_timeout:g}",
            "--out", str(out), "--port", str(port)]
     shown = ("swarm launch " + " ".join(cmd[4:])).replace(str(out), "DIR").replace(f"--port {port}", "--port P")
-    stderr_path = base / f"n{n}.launch.stderr"
+    stderr_path = base / f"n{n}-{attempt}.launch.stderr"
     parts: dict[int, Part] = {}
-    result: dict[str, Any] = {"n": n, "command": shown, **quiet}
+    result: dict[str, Any] = {"n": n, "command": shown, "attempt": attempt, **quiet}
     t_launch = now()
     launch = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                               stderr=open(stderr_path, "wb"), start_new_session=True)
     reader = LaunchOutput(launch.stdout)
     reader.start()
     live: Liveliness | None = None
-    machine: list[tuple[float, float]] = []  # (t, busy cpu s)
+    machine: list[tuple] = []  # (t, busy, tasks, irq, steal) cpu s
     bench_cpu: list[tuple[float, float]] = []
     launch_part = Part(launch.pid, "launch", None, t_launch)
     pss_done = False
@@ -364,7 +380,7 @@ def run_one(n: int, args: argparse.Namespace, base: Path) -> dict[str, Any]:
                 st, rss = read_stat(p.pid), read_rss_kb(p.pid)
                 if st is not None and rss is not None:
                     p.samples.append((t, st[1], rss))
-            machine.append((t, machine_cpu()[0]))
+            machine.append((t, *machine_cpu()))
             ot = os.times()
             bench_cpu.append((t, ot.user + ot.system))
             start = reader.stepping_start
@@ -474,6 +490,7 @@ def analyse(n, summary, parts, launch_part, machine, bench_cpu, start, end, t_la
         return round(max(v) / 1024, 1) if v else None
 
     mach = _rate(machine, start, end, 1)
+    mach_tasks, mach_irq, mach_steal = (_rate(machine, start, end, c) for c in (2, 3, 4))
     bench = _rate(bench_cpu, start, end, 1)
     ours = sum(cpu) + sum(r for r in (_rate(p.samples, start, end, 1) for p in (world, router, launch_part)
                                       if p is not None) if r is not None) + (bench or 0.0)
@@ -484,6 +501,16 @@ def analyse(n, summary, parts, launch_part, machine, bench_cpu, start, end, t_la
         for agent, seen in live.first_seen.items():
             if agent in by_id and agent not in live.at_subscription:
                 startup.append(seen - by_id[agent].start)
+    # idle agents: CPU rate between 0.5 s after the token was seen and stepping's start, for
+    # agents alive at least 3 s before it (the session and the loop's wake-ups, no views)
+    idle = []
+    if live is not None:
+        for p in agents:
+            seen = live.first_seen.get(p.agent)
+            if seen is not None and start - seen >= 3.0:
+                r = _rate(p.samples, seen + 0.5, start, 1)
+                if r is not None:
+                    idle.append(r)
     # CPU seconds an agent had used when stepping started (its start-up cost): the first
     # sample after the start, less the stepping rate times the lag
     boot_cpu = []
@@ -520,7 +547,12 @@ def analyse(n, summary, parts, launch_part, machine, bench_cpu, start, end, t_la
         "bench_cpu": None if bench is None else round(100 * bench, 1),
         "machine_cpu": None if mach is None else round(100 * mach, 1),
         "ours_cpu": round(100 * ours, 1),
-        "others_cpu": None if mach is None else round(100 * (mach - ours), 1),
+        "others_cpu": None if mach_tasks is None else round(100 * (mach_tasks - ours), 1),
+        "irq_cpu": None if mach_irq is None else round(100 * mach_irq, 1),
+        "steal_cpu": None if mach_steal is None else round(100 * mach_steal, 1),
+        "idle_cpu_pct": 100 * statistics.median(idle) if idle else None,
+        "idle_count": len(idle),
+        "cpu_ms_per_tick": (statistics.fmean(cpu) * (end - start) / ticks * 1e3) if cpu and ticks else None,
         "join_s": round(start - t_launch, 2),
         "startup_median_s": statistics.median(startup) if startup else None,
         "startup_max_s": max(startup) if startup else None,
@@ -540,6 +572,12 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
     from swarm.net.messages import pack_view
     from swarm.runtime.neighbourhood import Neighbourhoods
 
+    from rlorca.bicycle import BicycleParams
+    from rlorca.policy import Policy, default_policy_path
+    from rlorca.recovery import RecoveryParams
+    from swarm.net.messages import unpack_view
+    from swarm.runtime.agent import Agent, RunConfig
+
     rows = []
     hood = Neighbourhoods(DecisionParams().sensing_range)
     for n in sizes:
@@ -556,10 +594,35 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
             for i in range(n):
                 pack_view(0, i, sc.starts[i], public[i, 2:], sc.goals[i], False, *bl[i], 0.0)
             costs.append((time.perf_counter() - t0) * 1e3)
+        # one agent process's Python work per view (Agent.answer: decode and check the view,
+        # recovery, the decision, pack the action), for the agent with the median neighbours
+        counts = np.array([len(b[0]) // 4 for b in blocks])
+        a = int(np.argsort(counts)[n // 2])
+        cfg = RunConfig("bench", n, "rl-orca", PERIOD, "realtime", BicycleParams(), DecisionParams(),
+                        RecoveryParams(), Policy.load(default_policy_path()))
+        answer: dict[float, list[float]] = {}
+        unpack: list[float] = []
+        for age in (0.0, OLD_VIEW):  # [s] how old the view is when it arrives (its "sent")
+            agent, sent = Agent(None, cfg, a), []
+            answer[age] = []
+            for k in range(400):
+                v = pack_view(k, a, sc.starts[a], np.zeros(2), sc.goals[a], False, *blocks[a],
+                              time.time() - age)
+                t0 = time.perf_counter()
+                unpack_view(v, a, n)
+                t1 = time.perf_counter()
+                agent.answer([v], sent.append)
+                t2 = time.perf_counter()
+                if k >= 100:
+                    unpack.append((t1 - t0) * 1e6)
+                    answer[age].append((t2 - t1) * 1e6)
         rows.append({"n": n, "side": float(np.ptp(np.concatenate([sc.starts[:, :2], sc.goals]), axis=0).max()),
                      "neighbours": float(np.mean([len(b[0]) // 4 - 1 for b in blocks])),
                      "bytes_per_s": float(np.mean(sizes_b)) / PERIOD,
-                     "pack_ms": float(np.median(costs))})
+                     "pack_ms": float(np.median(costs)),
+                     "answer_us": float(np.median(answer[0.0])),
+                     "answer_old_us": float(np.median(answer[OLD_VIEW])),
+                     "unpack_us": float(np.median(unpack))})
     return rows
 
 
@@ -573,6 +636,25 @@ def view_overhead() -> int:
 
 
 # -- the document ---------------------------------------------------------------------------
+def code_state() -> dict[str, Any]:
+    """The commit, the files of swarm/ and rlorca/ that differ from it, and a fingerprint of
+    their contents (others may edit the working tree while the benchmark runs)."""
+    import hashlib
+
+    def git(*argv: str) -> str:
+        return subprocess.run(["git", *argv], cwd=ROOT, capture_output=True, text=True,
+                              check=False).stdout
+
+    h = hashlib.sha1()
+    for path in sorted([*ROOT.glob("swarm/**/*.py"), *ROOT.glob("rlorca/**/*.py")]):
+        try:
+            h.update(str(path.relative_to(ROOT)).encode() + b"\0" + path.read_bytes())
+        except OSError:
+            pass
+    dirty = [line[3:] for line in git("status", "--porcelain", "--", "swarm", "rlorca").splitlines()]
+    return {"commit": git("rev-parse", "--short", "HEAD").strip() or "?", "dirty": dirty, "fingerprint": h.hexdigest()[:12]}
+
+
 def machine_facts() -> dict[str, str]:
     model = platform.processor() or platform.machine()
     try:
@@ -597,12 +679,10 @@ def machine_facts() -> dict[str, str]:
         except PackageNotFoundError:
             return "?"
 
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                            text=True).stdout.strip() or "?"
     return {"cpu": model, "cores": str(os.cpu_count()), "memory": mem,
             "kernel": platform.release(), "python": platform.python_version(),
             "zenoh": ver("eclipse-zenoh"), "numpy": ver("numpy"), "msgpack": ver("msgpack"),
-            "commit": commit}
+            }
 
 
 def fmt(v: Any, spec: str = ".1f", none: str = "-") -> str:
@@ -610,7 +690,7 @@ def fmt(v: Any, spec: str = ".1f", none: str = "-") -> str:
 
 
 def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: argparse.Namespace,
-           facts: dict[str, str], started: str) -> str:
+           facts: dict[str, str], started: str, code: tuple[dict[str, Any], dict[str, Any]]) -> str:
     ok = [r for r in results if not r["failed"]]
     overhead = view_overhead()
     agents = " ".join(str(r["n"]) for r in results)
@@ -626,8 +706,10 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         "",
         f"Machine: {facts['cpu']}, {facts['cores']} cores, {facts['memory']} RAM, Linux {facts['kernel']}; "
         f"Python {facts['python']}, eclipse-zenoh {facts['zenoh']}, numpy {facts['numpy']}, "
-        f"msgpack {facts['msgpack']}; commit {facts['commit']}. Every part (router, world, N "
+        f"msgpack {facts['msgpack']}. Every part (router, world, N "
         "agents, the launcher) is its own OS process on this one machine, over TCP loopback.",
+        "",
+        code_line(*code),
         "",
         f"Scenario: `{args.scenario}`, default spacing (4 diameters per agent: the square's side "
         "grows as sqrt(N), so density is fixed), method "
@@ -639,17 +721,23 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         "Per tick, from the world starting to publish the views to the last action of that tick "
         "received (the world's `summary.json`, `runtime.tick_latency_ms`, all ticks of the run). "
         "A deadline miss is a live agent whose action for tick k had not arrived when the 50 ms of "
-        "tick k were over; a late action is one that arrived after that.",
+        "tick k were over; a late action is one that arrived after that. The latency counts the "
+        "agents that answered in time only (a tick's latency is that of its last action "
+        "received before the deadline). Decision times are the agents' own `compute_us` "
+        "(wall time of the decision in the agent, so time spent descheduled counts). The "
+        "real-time factor is simulated over wall time while stepping (1.00: the world kept "
+        "20 Hz).",
         "",
-        "| agents | ticks | p50 [ms] | p99 [ms] | max [ms] | deadline misses | per agent-tick | late actions | world overruns | decision p50 / p99 [us] | arrived | collisions |",
-        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| agents | ticks | stepping wall time [s] (real-time factor) | p50 [ms] | p99 [ms] | max [ms] | deadline misses | per agent-tick | late actions | world overruns | decision p50 / p99 [us] | arrived | collisions |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in results:
         if r["failed"]:
-            L.append(f"| {r['n']} | failed: see below | | | | | | | | | | |")
+            L.append(f"| {r['n']} | failed: see below | | | | | | | | | | | |")
             continue
         d = r["decision_us"] or {}
-        L.append(f"| {r['n']} | {r['ticks']} | {fmt(r['p50'], '.2f')} | {fmt(r['p99'], '.2f')} | "
+        L.append(f"| {r['n']} | {r['ticks']} | {r['wall_time']:.1f} ({r['ticks'] * PERIOD / r['wall_time']:.2f}) | "
+                 f"{fmt(r['p50'], '.2f')} | {fmt(r['p99'], '.2f')} | "
                  f"{fmt(r['max'], '.2f')} | {r['deadline_misses']} | {fmt(r['miss_rate'], '.2%')} | "
                  f"{r['late_actions']} | {r['world_overruns']} | {fmt(d.get('p50'), '.0f')} / "
                  f"{fmt(d.get('p99'), '.0f')} | {r['arrived']}/{r['n']} | {r['collisions']} |")
@@ -659,7 +747,10 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         "",
         "Sampled from `/proc` every "
         f"{args.sample_interval:g} s; CPU is utime+stime over the stepping period (first to last "
-        "sample inside it) in % of one core; RSS (`VmRSS`) is each agent's median over the "
+        "sample inside it) in % of one core, and per agent per tick (CPU over the stepping period / ticks); idle agent "
+        "CPU is the median rate of agents alive at least 3 s before the first tick, from 0.5 s "
+        "after their token was seen to the first tick (a session and a loop with no views; in "
+        "brackets how many agents qualified); RSS (`VmRSS`) is each agent's median over the "
         "stepping period, median over agents, and the largest single sample of any agent; PSS "
         "(`smaps_rollup`, shared library pages split between the processes that map them) once, "
         "mid-run. View bytes are the world's count of view payload bytes per agent per (simulated "
@@ -667,15 +758,19 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         "`bytes_received`, `bytes_sent`) of each agent's TCP connection to the router, i.e. the "
         "views (sent: actions) with Zenoh's framing and whatever else Zenoh exchanges, per wall "
         "second between two readings taken 1 s after stepping started and 1.5 s before its end, "
-        "median over agents. Neighbours per view is derived from the view bytes "
-        f"({overhead} bytes of a view without neighbours, then 36 per neighbour).",
+        "median over agents. These are per wall second: when the world runs slower than real "
+        "time (real-time factor under 1) it also sends fewer views per wall second. Neighbours "
+        "per view is derived from the view bytes "
+        f"({overhead} bytes of a view without neighbours, then 36 per neighbour), averaged over the "
+        "run (agents crowd towards the middle on their way, so more than at the start).",
         "",
-        "| agents | CPU/agent mean (max) [% core] | RSS/agent median (max) [MB] | PSS/agent [MB] | view bytes/agent/s | neighbours/view | TCP received bytes/agent/s | TCP sent bytes/agent/s |",
-        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| agents | CPU/agent mean (max) [% core] | CPU/agent/tick [ms] | idle agent CPU [% core] | RSS/agent median (max) [MB] | PSS/agent [MB] | view bytes/agent/s | neighbours/view | TCP received bytes/agent/s | TCP sent bytes/agent/s |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in ok:
         nbrs = None if r["view_bytes"] is None else (r["view_bytes"] * PERIOD - overhead) / 36
         L.append(f"| {r['n']} | {fmt(r['cpu_mean'], '.2f')} ({fmt(r['cpu_max'], '.2f')}) | "
+                 f"{fmt(r['cpu_ms_per_tick'], '.2f')} | {fmt(r['idle_cpu_pct'], '.2f')} ({r['idle_count']}) | "
                  f"{fmt(r['rss_median_mb'])} ({fmt(r['rss_max_mb'])}) | {fmt(r['pss_median_mb'])} | "
                  f"{fmt(r['view_bytes'], ',.0f')} | {fmt(nbrs, '.1f')} | {fmt(r['tcp_rx'], ',.0f')} | "
                  f"{fmt(r['tcp_tx'], ',.0f')} |")
@@ -683,17 +778,20 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         "",
         "The rest of the machine during the stepping period (% of one core; the machine has "
         f"{facts['cores']} cores, so {100 * int(facts['cores'])} % in all). \"All parts\" adds the "
-        "agents, world, router, launcher and this script's sampler; \"others\" is the machine's "
-        "busy time less that (other users' processes, the kernel's own work).",
+        "agents, world, router, launcher and this script's sampler; \"machine busy\" is all the "
+        "machine's non-idle time: user, nice and system time of every process, interrupts and "
+        "soft interrupts (loopback TCP is processed there) and time stolen by the hypervisor; "
+        "\"others\" is user+nice+system time of processes that are not this run's (someone "
+        "else's work on the machine).",
         "",
-        "| agents | agents, all [%] | world [%] | router [%] | launcher [%] | sampler [%] | all parts [%] | machine [%] | others [%] | world RSS [MB] | router RSS [MB] |",
-        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| agents | agents, all [%] | world [%] | router [%] | launcher [%] | sampler [%] | all parts [%] | machine busy [%] | irq+softirq [%] | steal [%] | others [%] | world RSS [MB] | router RSS [MB] |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in ok:
         all_agents = None if r["cpu_mean"] is None else r["cpu_mean"] * r["agents_sampled"]
         L.append(f"| {r['n']} | {fmt(all_agents)} | {fmt(r['world_cpu'])} | {fmt(r['router_cpu'])} | "
                  f"{fmt(r['launch_cpu'])} | {fmt(r['bench_cpu'])} | {fmt(r['ours_cpu'])} | "
-                 f"{fmt(r['machine_cpu'])} | {fmt(r['others_cpu'])} | {fmt(r['world_rss_mb'])} | "
+                 f"{fmt(r['machine_cpu'])} | {fmt(r['irq_cpu'])} | {fmt(r['steal_cpu'])} | {fmt(r['others_cpu'])} | {fmt(r['world_rss_mb'])} | "
                  f"{fmt(r['router_rss_mb'])} |")
     L += [
         "",
@@ -706,19 +804,25 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         f"{facts['cores']} cores. Start-up CPU: CPU seconds an agent process had used when the "
         "first tick ran (interpreter, imports, session, configuration, policy), median over agents. "
         "Load: the 1-minute load average when the run started (after waiting up to "
-        f"{args.load_wait:g} s for it to fall below {args.max_load:g}) and the machine's busy CPU "
-        "over the 2 s before the run.",
+        f"{args.load_wait:g} s for it to fall below {args.max_load:g}: after a big run it still "
+        "reflects that run for minutes, as it averages the run queue over a minute) and the "
+        "machine's busy CPU over the last 2 s before the run (after waiting up to "
+        f"{args.busy_wait:g} s for it to be under {args.max_busy:g} % of a core). A run during "
+        f"which other processes used more than {args.max_others:g} % of a core is run once more "
+        "and the attempt with less of that is kept (attempt column).",
         "",
-        "| agents | join [s] | agent start-up median (max) [s] | start-up CPU/agent [s] | load at start | busy before [% core] | waited [s] |",
-        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| agents | join [s] | agent start-up median (max) [s] | start-up CPU/agent [s] | load at start | busy before [% core] | waited [s] | attempt |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in results:
         if r["failed"]:
-            L.append(f"| {r['n']} | failed | | | {r['load1']:.2f} | {r['busy_before_pct']:.0f} | {r['waited_s']:.0f} |")
+            L.append(f"| {r['n']} | failed | | | {r['load1']:.2f} | {r['busy_before_pct']:.0f} | {r['waited_s']:.0f} | {r['attempt']} |")
             continue
         L.append(f"| {r['n']} | {r['join_s']:.1f} | {fmt(r['startup_median_s'], '.2f')} "
                  f"({fmt(r['startup_max_s'], '.2f')}) | {fmt(r['boot_cpu_median_s'], '.2f')} | "
-                 f"{r['load1']:.2f} | {r['busy_before_pct']:.0f} | {r['waited_s']:.0f} |")
+                 f"{r['load1']:.2f} | {r['busy_before_pct']:.0f} | {r['waited_s']:.0f} | {r['attempt']}"
+                 f"{' (others ' + format(r['first_others_cpu'], '.0f') + ' % in attempt 1)' if r.get('first_others_cpu') is not None else ''}"
+                 f"{' (attempt 2: others ' + format(r['rerun_others_cpu'], '.0f') + ' %)' if r.get('rerun_others_cpu') is not None else ''} |")
     L += ["", "## Targets", ""]
     L += verdicts(results)
     if sweep:
@@ -730,17 +834,24 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
             "scenario (no processes run): an agent is told about the agents of the 3 x 3 block of "
             "cells one sensing range (5 m) wide around it, i.e. a 15 m square. While the arena's "
             "side is not much larger than that, the block holds a large share of the whole "
-            "swarm, so the bytes grow with N; once it is, they stay flat. The last column is the "
+            "swarm, so the bytes grow with N; once it is, they stay flat. The packing column is the "
             "world's CPU time to cut the blocks and pack every view of one tick (median, this "
             "script's process, before the benchmark runs): work done inside the measured latency, "
-            "before the last view is even sent.",
+            "before the last view is even sent. `answer()` is one agent's Python work per view "
+            "(`swarm.runtime.agent.Agent.answer`: decode and check the view, recovery, the "
+            "decision, pack the action; median over 300 views, the agent with the median "
+            "neighbour count, standing at its start), for a view sent just now and for one sent "
+            f"{OLD_VIEW * 1e3:.0f} ms ago (a realtime agent then rolls its own bicycle forward over "
+            "the ticks its answer will take to land, before deciding). Compare it with the CPU "
+            "an agent process really uses per tick above; the rest is Zenoh (receive and send, "
+            "its threads), the wake-up of the agent's main thread and the kernel.",
             "",
-            "| agents | arena side [m] | neighbours/view (mean) | view bytes/agent/s | world: packing one tick's views [ms] |",
-            "| ---: | ---: | ---: | ---: | ---: |",
+            f"| agents | arena side [m] | neighbours/view (mean) | view bytes/agent/s | world: packing one tick's views [ms] | agent: answer() per fresh view [us] | per view {OLD_VIEW * 1e3:.0f} ms old [us] | of which decoding the view [us] |",
+            "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
         ]
         for s in sweep:
             L.append(f"| {s['n']} | {s['side']:.1f} | {s['neighbours']:.1f} | {s['bytes_per_s']:,.0f} | "
-                     f"{s['pack_ms']:.2f} |")
+                     f"{s['pack_ms']:.2f} | {s['answer_us']:.0f} | {s['answer_old_us']:.0f} | {s['unpack_us']:.0f} |")
     failed = [r for r in results if r["failed"]]
     if failed:
         L += ["", "## Failed runs", ""]
@@ -759,6 +870,17 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
     if notes:
         L += ["", "## Clean-up", ""] + notes
     return "\n".join(L).rstrip() + "\n"
+
+
+def code_line(before: dict[str, Any], after: dict[str, Any]) -> str:
+    line = f"Code: commit {before['commit']}"
+    if before["dirty"]:
+        line += f" with uncommitted changes to {', '.join(f'`{p}`' for p in before['dirty'])}"
+    line += f" (swarm/ and rlorca/ fingerprint {before['fingerprint']})"
+    if after["fingerprint"] != before["fingerprint"] or after["commit"] != before["commit"]:
+        line += (f"; **the code changed while the benchmark ran** (commit {after['commit']}, "
+                 f"fingerprint {after['fingerprint']} at the end): runs measured different code")
+    return line + "."
 
 
 def verdicts(results: list[dict[str, Any]]) -> list[str]:
@@ -799,6 +921,11 @@ def main() -> int:
     parser.add_argument("--sample-interval", type=float, default=1.0, help="[s] between /proc samples")
     parser.add_argument("--max-load", type=float, default=0.5)
     parser.add_argument("--load-wait", type=float, default=60.0, help="[s] at most, for the load to drop")
+    parser.add_argument("--max-busy", type=float, default=25.0,
+                        help="[%% of a core] then wait for the machine to be less busy than this over 2 s")
+    parser.add_argument("--busy-wait", type=float, default=120.0, help="[s] at most, for that")
+    parser.add_argument("--max-others", type=float, default=25.0,
+                        help="[%% of a core] rerun an N once if other processes used more than this during it")
     parser.add_argument("--sweep", type=int, nargs="*", default=[20, 50, 100, 200, 500, 1000, 2000],
                         help="N of the view-size table from geometry alone (none: skip it)")
     parser.add_argument("--keep", type=Path, help="keep the run directories here")
@@ -814,11 +941,21 @@ def main() -> int:
     base = Path(tempfile.mkdtemp(prefix="bench_runtime.")) if args.keep is None else args.keep
     base.mkdir(parents=True, exist_ok=True)
     results = []
+    code_before = code_state()
     try:
         sweep = view_sweep(args.sweep, args.seed) if args.sweep else []
         for n in args.agents:
             t0 = time.monotonic()
             r = run_one(n, args, base)
+            if not r["failed"] and (r.get("others_cpu") or 0) > args.max_others:
+                log(f"N={n}: other processes used {r['others_cpu']:.0f} % of a core during the run; "
+                    "running it again")
+                again = run_one(n, args, base, attempt=2)
+                if again["failed"] or (again.get("others_cpu") or 0) >= r["others_cpu"]:
+                    r["rerun_others_cpu"] = None if again["failed"] else again.get("others_cpu")
+                else:
+                    again["first_others_cpu"] = r["others_cpu"]
+                    r = again
             results.append(r)
             if r["failed"]:
                 log(f"N={n}: FAILED (launch status {r['launch_status']}) after {time.monotonic() - t0:.0f} s")
@@ -837,7 +974,7 @@ def main() -> int:
             shutil.rmtree(base, ignore_errors=True)
         else:
             log(f"run directories and results.json kept in {base}")
-    text = render(results, sweep, args, machine_facts(), started)
+    text = render(results, sweep, args, machine_facts(), started, (code_before, code_state()))
     print(text)
     if not args.no_write:
         DOC.write_text(text)

@@ -30,9 +30,10 @@ METHOD_NAMES = ("rl-orca", "rl", "orca")  # the contract's methods; rlorca.decis
 CLOCK_NAMES = ("lockstep", "realtime")
 
 
-def add_run_options(parser: argparse.ArgumentParser, *, clock_help: str) -> None:
+def add_run_options(parser: argparse.ArgumentParser, *, clock_help: str,
+                    scenario_required: bool = True) -> None:
     """Add the scenario, method and output options of the contract to ``parser``."""
-    parser.add_argument("--scenario", required=True, choices=SCENARIO_NAMES, metavar="NAME",
+    parser.add_argument("--scenario", required=scenario_required, choices=SCENARIO_NAMES, metavar="NAME",
                         help=f"one of {', '.join(SCENARIO_NAMES)}")
     parser.add_argument("--agents", type=int, metavar="N",
                         help="number of agents (default per scenario: swap 8, circle 42, "

@@ -119,10 +119,10 @@ def test_malformed_messages_are_counted_and_change_nothing(tmp_path):
     out = tmp_path / "fuzz"
     bad_actions = [b"", b"\xc1\xc1", msgpack.packb([1, 2]), msgpack.packb({"v": 1}),
                    msgpack.packb({"v": 1, "id": 4, "tick": 0, "action": [0.0, 0.0], "combined": [0, 0],
-                                  "status": 0, "backing": False, "compute_us": 1.0, "rejected": 0, "dropped": 0}),
+                                  "status": 0, "backing": False, "compute_us": 1.0, "rejected": 0, "dropped": 0, "lead": 0}),
                    msgpack.packb({"v": 1, "id": 1, "tick": 0, "action": [float("nan"), 0.0],
                                   "combined": [0, 0], "status": 0, "backing": False,
-                                  "compute_us": 1.0, "rejected": 0, "dropped": 0})]
+                                  "compute_us": 1.0, "rejected": 0, "dropped": 0, "lead": 0})]
     with launched("launch", *scenario, "--clock", "lockstep", "--port", str(port), "--headless",
                   "--out", out, cwd=tmp_path) as (proc, lines), zenoh_client(port) as session:
         run_id = lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 1)["run_id"]
@@ -255,3 +255,77 @@ def test_fault_options_are_checked(tmp_path):
     for flags, text in ((("--drop", "1.5"), "--drop"), (("--latency", "-1"), "--latency")):
         ran = run_swarm("launch", "--scenario", "swap", *flags, cwd=tmp_path, timeout=30)
         assert ran.returncode == 2 and text in ran.stderr
+
+
+def test_a_world_killed_with_sigkill_resumes_from_its_log_and_the_run_is_still_exact(tmp_path):
+    """Lockstep run by hand: SIGKILL the world mid-run, `swarm world --resume` it; the agents
+    carry on and the run ends exactly as `swarm eval` ends it."""
+    scenario = ("--scenario", "flower", "--agents", "6")
+    ran = run_swarm("eval", *scenario, "--headless", "--out", tmp_path / "eval", cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    out = tmp_path / "resumed"
+    with launched("router", "--listen", endpoint, cwd=tmp_path):
+        agents = [launched("agent", "--id", str(i), "--run", "res", "--connect", endpoint, cwd=tmp_path)
+                  for i in range(6)]
+        started = [a.__enter__() for a in agents]
+        try:
+            # A slow lockstep (the deadline is never hit: agents answer in milliseconds) so
+            # that the kill lands mid-run: 1 s of log flushed, then SIGKILL.
+            with launched("world", *scenario, "--clock", "lockstep", "--max-rate", "40", "--run", "res",
+                          "--out", out, "--connect", endpoint, "--headless", cwd=tmp_path) as (world, lines):
+                lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 50)
+                world.send_signal(signal.SIGKILL)
+                world.wait(timeout=10)
+            assert not (out / "summary.json").exists()
+            ran = run_swarm("world", "--resume", out, "--connect", endpoint, "--headless", cwd=tmp_path,
+                            timeout=120)
+            assert ran.returncode == 0, ran.stderr
+            assert [p.wait(timeout=10) for p, _ in started] == [0] * 6
+        finally:
+            for a in agents:
+                a.__exit__(None, None, None)
+    ref, net = _summary(tmp_path / "eval"), _summary(out)
+    assert net["runtime"]["resumed_at_tick"] >= 20
+    assert net["ticks"] == ref["ticks"]
+    np.testing.assert_allclose(net["final_states"], ref["final_states"], rtol=0, atol=1e-9)
+    assert net["arrival_times"] == ref["arrival_times"]
+    assert list(out.glob("trajectory.before-resume-*.mcap"))
+    assert len(read_run_log(out / "trajectory.mcap").ticks) == net["ticks"]
+
+
+def test_with_restart_killed_agents_and_world_come_back_and_the_run_ends_well(tmp_path):
+    import os
+
+    out = tmp_path / "restart"
+    with launched("launch", "--scenario", "flower", "--agents", "8", "--restart", "--headless", "--out", out,
+                  cwd=tmp_path) as (proc, lines):
+        first = lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 20)
+        run_id = first["run_id"]
+        for i in (2, 5):
+            (pid,) = processes_with(f"--run {run_id} --id {i} ")
+            os.kill(pid, signal.SIGKILL)
+        lines.wait_for(lambda m: m.get("type") == "metrics" and m["dead"] == 2, timeout=10)
+        back = lines.wait_for(lambda m: m.get("type") == "metrics" and m["dead"] == 0 and m["live"] == 8,
+                              timeout=20)
+        # The log is flushed every simulated second: let the rejoins reach the disk.
+        lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= back["tick"] + 30)
+        (world,) = processes_with(f"world --scenario flower --seed 0 --method rl-orca --agents 8")
+        os.kill(world, signal.SIGKILL)
+        end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=90)
+        assert proc.wait(timeout=10) == 0
+    # Safety holds through the deaths and the restarts; whether all eight then untangle is
+    # the policy's business (a small flower disturbed this way can leave one stuck).
+    assert end["collisions"] == 0
+    assert end["runtime"]["resumed_at_tick"] is not None
+    log = read_run_log(out)
+    events = [e for e in log.events if e["kind"] in ("agent_died", "agent_joined")]
+    for i in (2, 5):
+        mine = [e for e in events if e["agents"] == [i]]
+        assert [e["kind"] for e in mine[:2]] == ["agent_died", "agent_joined"]
+        rejoined = mine[1]["tick"]
+        # Once back, the restarted agent drives its vehicle on.
+        moved = np.linalg.norm(log.states[-1, i, :2] - log.states[rejoined - 1, i, :2])
+        assert moved > 0.5 or end["arrival_times"][i] is not None
+    assert "resuming it from its log" in (out / "logs" / "world.log").read_text()

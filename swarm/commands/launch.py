@@ -20,6 +20,8 @@ from typing import Any
 from swarm.commands.world import CLOCK_HELP, add_fault_options, add_timing_options, fault_argv
 from swarm.options import add_run_options
 
+MAX_RESTARTS = 5  # per agent: a process that keeps crashing is left dead after that
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -32,6 +34,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_fault_options(parser)
     parser.add_argument("--port", type=int, metavar="P",
                         help="the router's TCP port on 127.0.0.1 (default: a free one)")
+    parser.add_argument("--restart", action="store_true",
+                        help=f"start an agent process again when it dies during the run (at most "
+                             f"{MAX_RESTARTS} times each); it rejoins and drives its vehicle on. A "
+                             "world that dies is resumed from its log (swarm world --resume)")
 
 
 def run_argv(args: argparse.Namespace) -> list[str]:
@@ -44,6 +50,8 @@ def run_argv(args: argparse.Namespace) -> list[str]:
             argv += [flag, str(value)]
     argv += ["--lockstep-deadline", str(args.lockstep_deadline), "--hold-ticks", str(args.hold_ticks),
              "--join-timeout", str(args.join_timeout)]
+    if args.max_rate is not None:
+        argv += ["--max-rate", str(args.max_rate)]
     return argv
 
 
@@ -83,12 +91,16 @@ def run(args: argparse.Namespace) -> int:
         launcher.start("world", ["world", *run_argv(args), "--clock", timing.clock, "--run", run_id,
                                  "--out", str(run_dir), "--adopt-run-dir", "--connect", endpoint,
                                  *fault_argv(args)])
-        for i in range(scenario.agents):
-            launcher.start(f"agent-{i}", ["agent", "--run", run_id, "--id", str(i), "--connect", endpoint,
-                                          "--seed", str(args.seed), *fault_argv(args)])
+        agent_argv = {f"agent-{i}": ["agent", "--run", run_id, "--id", str(i), "--connect", endpoint,
+                                     "--seed", str(args.seed), *fault_argv(args)]
+                      for i in range(scenario.agents)}
+        for name, argv in agent_argv.items():
+            launcher.start(name, argv)
+        resume_argv = {"world": ["world", "--resume", str(run_dir), "--connect", endpoint, *fault_argv(args)]}
+        restarter = _Restarter(launcher, {**agent_argv, **resume_argv}) if args.restart else None
         display = Display(args.headless)
         with display:
-            outcome = _watch(args, launcher, endpoint, run_id, stop, display)
+            outcome = _watch(args, launcher, endpoint, run_id, stop, display, restarter)
             if outcome != "world exited":
                 launcher.stop_all()
         world = launcher.children["world"]
@@ -108,8 +120,39 @@ def run(args: argparse.Namespace) -> int:
     return stop.exit_status
 
 
+class _Restarter:
+    """``--restart``: agents that die while the run goes on are started again; a world that
+    dies is started again with ``--resume`` (it continues from its log)."""
+
+    def __init__(self, launcher: Any, argv: dict[str, list[str]]) -> None:
+        self.launcher, self.argv = launcher, argv
+        self.restarts: dict[str, int] = {}
+
+    def world_resumed(self) -> bool:
+        """Resume the world if it died (not if it ended or was stopped); whether it did."""
+        world = self.launcher.children["world"]
+        if world.returncode in (None, 0, 130, 143) or self.restarts.get("world", 0) >= MAX_RESTARTS:
+            return False
+        self.restarts["world"] = self.restarts.get("world", 0) + 1
+        world.log.write(f"--- swarm launch: the world exited with status {world.returncode}; "
+                        "resuming it from its log ---\n".encode())
+        world.log.close()
+        self.launcher.start("world", self.argv["world"])
+        return True
+
+    def check(self) -> None:
+        for child in self.launcher.exited("agent-"):
+            if child.returncode == 0 or self.restarts.get(child.name, 0) >= MAX_RESTARTS:
+                continue  # it ended with the run, or it keeps crashing
+            self.restarts[child.name] = self.restarts.get(child.name, 0) + 1
+            child.log.write(f"--- swarm launch: exited with status {child.returncode}; restart "
+                            f"{self.restarts[child.name]} of {MAX_RESTARTS} ---\n".encode())
+            child.log.close()
+            self.launcher.start(child.name, self.argv[child.name])
+
+
 def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, stop: Any,
-           display: Any) -> str:
+           display: Any, restarter: _Restarter | None = None) -> str:
     """Show the run until it ends; returns "world exited", "stopped", "router failed" or
     "agent failed: ..."."""
     from swarm.net.config import ZenohOptions, build_config, open_session
@@ -126,9 +169,12 @@ def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, 
             if stop.requested:
                 return "stopped"
             if launcher.children["world"].returncode is not None:
-                return "world exited"
+                if restarter is None or not restarter.world_resumed():
+                    return "world exited"
             if launcher.children["router"].returncode is not None:
                 return "router failed"
+            if restarter is not None and started_stepping:
+                restarter.check()
             if not started_stepping:
                 failed = [c for c in launcher.exited("agent-") if c.returncode != 0]
                 if failed:

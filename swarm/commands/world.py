@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from swarm.net.config import add_zenoh_options
 from swarm.options import add_run_options
@@ -51,11 +52,14 @@ def add_timing_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("timing")
     group.add_argument("--lockstep-deadline", type=float, default=2.0, metavar="S",
                        help="lockstep: seconds to wait for the slowest live agent (default 2)")
-    group.add_argument("--hold-ticks", type=int, default=4, metavar="K",
-                       help="a late agent's newest action is applied while it is at most K "
-                            "ticks old; then its vehicle brakes (default 4)")
+    group.add_argument("--hold-ticks", type=int, default=2, metavar="K",
+                       help="a late agent's newest action is applied again for at most K ticks "
+                            "past the tick it was meant for; then its vehicle brakes (default 2)")
     group.add_argument("--join-timeout", type=float, default=60.0, metavar="S",
                        help="seconds to wait for every agent to be alive (default 60)")
+    group.add_argument("--max-rate", type=float, metavar="HZ",
+                       help="lockstep: step at most this often (default: as fast as the agents "
+                            "answer); the run stays exact")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -64,7 +68,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Run the world of a scenario: wait for the agent processes, integrate "
                     "the bicycles, apply their actions, write the run directory.",
     )
-    add_run_options(parser, clock_help=CLOCK_HELP)
+    add_run_options(parser, clock_help=CLOCK_HELP, scenario_required=False)
+    parser.add_argument("--resume", type=Path, metavar="RUN_DIR",
+                        help="continue the run in RUN_DIR whose world died, from the last tick "
+                             "its log holds (instead of --scenario); its agents carry on")
     parser.add_argument("--run", metavar="ID", help="run id (default: made from the scenario, "
                                                     "method, seed and time)")
     add_timing_options(parser)
@@ -79,7 +86,8 @@ def timing_from_args(args: argparse.Namespace):
 
     try:
         return WorldTiming(clock=args.clock or "realtime", lockstep_deadline=args.lockstep_deadline,
-                           hold_ticks=args.hold_ticks, join_timeout=args.join_timeout)
+                           hold_ticks=args.hold_ticks, join_timeout=args.join_timeout,
+                           max_rate=args.max_rate)
     except ValueError as exc:
         raise UsageError(str(exc).replace("WorldTiming.", "--").replace("_", "-")) from None
 
@@ -100,20 +108,36 @@ def run(args: argparse.Namespace) -> int:
             check_run_id(args.run)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
+    resume = None
+    if args.resume is not None:
+        from swarm.runtime.resume import load_resume
+
+        given = [flag for flag, value in (("--scenario", args.scenario), ("--agents", args.agents),
+                                          ("--spacing", args.spacing), ("--max-time", args.max_time),
+                                          ("--policy", args.policy), ("--params", args.params),
+                                          ("--run", args.run), ("--out", args.out)) if value is not None]
+        if given:
+            raise UsageError(f"--resume takes the run from its log; drop {', '.join(given)}")
+        resume = load_resume(args.resume)
+        if args.clock is None:
+            args.clock = resume.clock
+    elif args.scenario is None:
+        raise UsageError("pass --scenario NAME (or --resume RUN_DIR to continue a run)")
     timing = timing_from_args(args)
     faults = faults_from_args(args)
     conf = build_config(ZenohOptions.from_args(args), role="client")
-    build_scenario(args), resolve_policy(args.method, args.policy), load_decision_params(args.params)
+    if resume is None:
+        build_scenario(args), resolve_policy(args.method, args.policy), load_decision_params(args.params)
     out = sys.stdout
     on_metrics = (lambda snap: print(json.dumps(_without_tables(snap)), file=out, flush=True)) \
         if args.headless else (lambda snap: None)
     with StopRequest() as stop, open_session(conf, "swarm world") as session:
         # The run directory is made once the session is up: a world that cannot reach its
         # router leaves nothing behind.
-        setup = prepare_setup(args, run_id=args.run, adopt=args.adopt_run_dir)
+        setup = resume.setup if resume else prepare_setup(args, run_id=args.run, adopt=args.adopt_run_dir)
         _announce(args, setup)
         world = World(session, setup, timing, stop=_StopOrOrphan(stop, parent_gone), on_metrics=on_metrics,
-                      faults=faults)
+                      faults=faults, resume=resume)
         summary = world.run()
     if args.headless:
         print(json.dumps({"type": "summary", **summary}), file=out, flush=True)

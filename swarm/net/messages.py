@@ -47,7 +47,7 @@ def _unpack(payload: bytes, limit: int) -> dict[str, Any]:
     if not isinstance(message, dict):
         raise InvalidMessage(f"a msgpack {type(message).__name__}, not a map")
     version = message.get("v")
-    if version != SCHEMA_VERSION:
+    if isinstance(version, bool) or not isinstance(version, int) or version != SCHEMA_VERSION:
         raise InvalidMessage(f"schema version {version!r}, expected {SCHEMA_VERSION}")
     return message
 
@@ -184,21 +184,25 @@ class Action:
     compute_us: float  #: [us] the agent's decision time
     rejected: int  #: views the agent has rejected as invalid so far
     dropped: int = 0  #: its actions dropped by fault injection so far (--drop)
+    lead: int = 0  #: ticks ahead the agent predicted: the action is meant for tick + lead
+
+
+MAX_LEAD = 64  # [ticks] the largest lead an action may claim
 
 
 def pack_action(agent: int, tick: int, action, combined, status: int, backing: bool,
-                compute_us: float, rejected: int, dropped: int = 0) -> bytes:
+                compute_us: float, rejected: int, dropped: int = 0, lead: int = 0) -> bytes:
     return pack({
         "v": SCHEMA_VERSION, "id": int(agent), "tick": int(tick),
         "action": [float(action[0]), float(action[1])],
         "combined": [float(combined[0]), float(combined[1])],
         "status": int(status), "backing": bool(backing), "compute_us": float(compute_us),
-        "rejected": int(rejected), "dropped": int(dropped),
+        "rejected": int(rejected), "dropped": int(dropped), "lead": int(lead),
     })
 
 
 _ACTION_FIELDS = ("id", "tick", "action", "combined", "status", "backing", "compute_us", "rejected",
-                  "dropped")
+                  "dropped", "lead")
 
 
 def unpack_action(payload: bytes, key_agent: int | None, agents: int, max_tick: int,
@@ -225,8 +229,9 @@ def unpack_action(payload: bytes, key_agent: int | None, agents: int, max_tick: 
     compute_us = _number(m["compute_us"], "compute_us")
     rejected = _int(m, "rejected", 0, 2**62)
     dropped = _int(m, "dropped", 0, 2**62)
+    lead = _int(m, "lead", 0, MAX_LEAD)
     return Action(key_agent, tick, (steer, accel), (combined[0], combined[1]), status, backing,
-                  compute_us, rejected, dropped)
+                  compute_us, rejected, dropped, lead)
 
 
 # -- everything else: plain maps ----------------------------------------------------------

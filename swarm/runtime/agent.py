@@ -37,6 +37,7 @@ from swarm.net.faults import FaultyLink, LinkFaults
 from swarm.net.messages import InvalidLog, InvalidMessage, View, pack_action, unpack_map, unpack_view
 
 VIEW_QUEUE = 64  # samples of the view key waiting for the main loop, at most
+ANSWER_MEMORY = 64  # [ticks] answers kept to resend to a resumed world (its log may lag 20)
 MAX_LEAD = 10  # [ticks] the farthest an agent predicts ahead (0.5 s); staler data is used as it is
 
 
@@ -66,6 +67,8 @@ def parse_config(payload: bytes) -> RunConfig:
     m = unpack_map(payload)
     try:
         run_id = keys.check_run_id(m["run_id"])
+        if not isinstance(m["agents"], int) or isinstance(m["agents"], bool):
+            raise ValueError(f"agents {m['agents']!r} is not an integer")
         agents, method, dt, clock = int(m["agents"]), Method.parse(m["method"]).value, float(m["dt"]), str(m["clock"])
         if not (agents >= 1 and dt > 0):
             raise ValueError(f"agents {agents}, dt {dt}")
@@ -111,7 +114,10 @@ def fetch_config(session: Any, run_id: str, timeout: float,
                 problem = f"the query failed: {reply.err.payload.to_string()}"
                 continue
             try:
-                return parse_config(reply.ok.payload.to_bytes())
+                config = parse_config(reply.ok.payload.to_bytes())
+                if config.run_id != run_id:
+                    raise InvalidMessage(f"it is the configuration of run {config.run_id!r}")
+                return config
             except InvalidMessage as exc:
                 raise RunError(f"the world of run {run_id} sent a configuration this agent "
                                f"cannot use: {exc}") from None
@@ -144,7 +150,7 @@ class Agent:
         self.link = FaultyLink(faults, [int(seed), 1, int(agent_id)], clock=clock)  # actions out
         self._inbox: collections.deque = collections.deque(maxlen=VIEW_QUEUE)
         self._wake = threading.Event()
-        self._ended = False
+        self._summary: bytes | None = None  # a summary message, checked in the main loop
         self._world_alive = True
         self._world_seen = clock()
         self.last_tick = -1
@@ -153,6 +159,7 @@ class Agent:
         self.predict = predict
         self._wall_clock = wall_clock
         self._sent: dict[int, np.ndarray] = {}  # view tick -> the action sent for it
+        self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
         from rlorca.decision import decide
         from rlorca.recovery import Recovery
 
@@ -164,7 +171,7 @@ class Agent:
         self._wake.set()
 
     def _on_summary(self, sample: Any) -> None:
-        self._ended = True
+        self._summary = sample.payload.to_bytes()
         self._wake.set()
 
     def _on_world(self, sample: Any) -> None:
@@ -194,7 +201,7 @@ class Agent:
         while True:
             self._wake.wait(0.25)
             self._wake.clear()
-            if self._ended:
+            if self._summary is not None and self._run_ended(self._summary):
                 return "ended"
             if self.stop is not None and self.stop.requested:
                 return "stopped"
@@ -211,6 +218,18 @@ class Agent:
             if payloads:
                 self.answer(payloads, lambda payload: self.link.send(publisher.put, payload))
 
+    def _run_ended(self, payload: bytes) -> bool:
+        """Whether ``payload`` is this run's summary (anything else is counted and dropped)."""
+        self._summary = None
+        try:
+            summary = unpack_map(payload)
+            if summary.get("run_id") != self.config.run_id:
+                raise InvalidMessage(f"a summary of run {summary.get('run_id')!r}")
+        except InvalidMessage as exc:
+            self.invalid.reject(keys.world(self.config.run_id, "summary"), str(exc))
+            return False
+        return True
+
     def answer(self, payloads: list[bytes], put: Callable[[bytes], None]) -> bool:
         """Decide on the newest valid view among ``payloads`` and ``put`` the action;
         False when none was valid and new."""
@@ -224,7 +243,17 @@ class Agent:
                 continue
             if view is None or candidate.tick > view.tick:
                 view = candidate
-        if view is None or view.tick <= self.last_tick:  # nothing new: answered already
+        if view is None:
+            return False
+        digest = _digest(view)
+        if view.tick <= self.last_tick:
+            # A view answered before: a resumed world replays the ticks its dead
+            # predecessor published but did not log. The same view gets the same answer
+            # (the decision's state, the back-off watch, has moved on since).
+            cached = self._answers.get(view.tick)
+            if cached is not None and cached[0] == digest:
+                put(cached[1])
+                return True
             return False
         started = time.perf_counter()
         now = view.tick * cfg.dt  # [s] simulated
@@ -232,7 +261,7 @@ class Agent:
         if self.recovery is None:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
         backing = bool(self.recovery.update(now, position, np.array([view.arrived]))[0])
-        state, velocity, nbr, params = self._predict(view)
+        state, velocity, nbr, params, lead = self._predict(view)
         decision = self._decide(state, velocity, view.goal, nbr[:, :2], nbr[:, 2:],
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=cfg.bike, params=params, dt=cfg.dt)
@@ -240,8 +269,12 @@ class Agent:
         self._sent[view.tick] = np.asarray(decision.action, dtype=float)
         for old in [t for t in self._sent if t < view.tick - 16]:
             del self._sent[old]
-        put(pack_action(self.id, view.tick, decision.action, decision.combined, int(decision.status),
-                        decision.backing, compute_us, self.invalid.count, self.link.dropped))
+        payload = pack_action(self.id, view.tick, decision.action, decision.combined, int(decision.status),
+                              decision.backing, compute_us, self.invalid.count, self.link.dropped, lead)
+        self._answers[view.tick] = (digest, payload)
+        for old in [t for t in self._answers if t < view.tick - ANSWER_MEMORY]:
+            del self._answers[old]
+        put(payload)
         self.last_tick = view.tick
         self.answered += 1
         return True
@@ -260,11 +293,11 @@ class Agent:
         """
         cfg = self.config
         if cfg.clock != "realtime" or not self.predict:
-            return view.state, view.velocity, view.nbr, cfg.decision
+            return view.state, view.velocity, view.nbr, cfg.decision, 0
         age = max(0.0, self._wall_clock() - view.sent)  # [s] one way
         lead = min(int((2.0 * age + 0.25 * cfg.dt) // cfg.dt), MAX_LEAD)
         if lead == 0:
-            return view.state, view.velocity, view.nbr, cfg.decision
+            return view.state, view.velocity, view.nbr, cfg.decision, 0
         from dataclasses import replace
 
         from rlorca import bicycle
@@ -278,4 +311,14 @@ class Agent:
         nbr = view.nbr.copy()
         nbr[:, :2] += nbr[:, 2:] * horizon
         margin = cfg.decision.safety_margin + 0.5 * cfg.bike.max_accel * horizon**2
-        return state[0], velocity[0], nbr, replace(cfg.decision, safety_margin=margin)
+        return state[0], velocity[0], nbr, replace(cfg.decision, safety_margin=margin), lead
+
+
+def _digest(view: View) -> bytes:
+    """What identifies a view's content (not when it was sent)."""
+    h = hashlib.blake2b(digest_size=16)
+    for part in (view.state, view.velocity, view.goal, view.nbr_ids, view.nbr):
+        h.update(np.ascontiguousarray(part).tobytes())
+    h.update(b"\x01" if view.arrived else b"\x00")
+    h.update(int(view.tick).to_bytes(8, "little"))
+    return h.digest()

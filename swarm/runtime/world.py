@@ -62,16 +62,19 @@ class WorldTiming:
     """[s] wall time per tick in realtime (20 Hz, the simulation's dt)."""
     lockstep_deadline: float = 2.0
     """[s] how long lockstep waits for the slowest live agent before it steps without it."""
-    hold_ticks: int = 4
-    """How old [ticks] the newest action of an agent may be and still be applied: when an
-    agent's action for the tick has not arrived (a deadline miss), the newest one it sent
-    (late answers included) is applied again if it answered a view at most this many ticks
-    ago; otherwise its vehicle brakes to a stop (straight wheels, full deceleration) until
-    actions arrive again. 4 ticks (0.2 s) cover a 50 ms one-way latency with jitter."""
+    hold_ticks: int = 2
+    """An action is meant for tick ``view tick + lead`` (``lead``: the ticks the agent
+    predicted ahead for the round trip, 0 in lockstep). When no action of an agent is meant
+    for the current tick (a deadline miss), its newest one is applied again if it was meant
+    for at most this many ticks ago; otherwise its vehicle brakes to a stop (straight
+    wheels, full deceleration) until actions arrive again."""
     join_timeout: float = 60.0
     """[s] how long the world waits for every agent to be alive before the first tick."""
     metrics_interval: float = 0.25
     """[s] wall time between metrics messages (4 Hz)."""
+    max_rate: float | None = None
+    """[Hz] lockstep only: step at most this often (None: as fast as the agents answer);
+    lockstep stays exact, only slower, e.g. to watch it."""
 
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:
@@ -79,6 +82,8 @@ class WorldTiming:
         for name in ("period", "lockstep_deadline", "join_timeout", "metrics_interval"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"WorldTiming.{name} must be positive, got {getattr(self, name)!r}")
+        if self.max_rate is not None and not self.max_rate > 0:
+            raise ValueError(f"WorldTiming.max_rate must be positive, got {self.max_rate!r}")
         if self.hold_ticks < 0:
             raise ValueError(f"WorldTiming.hold_ticks must be 0 or more, got {self.hold_ticks}")
 
@@ -166,6 +171,7 @@ class World:
         wall_clock: Callable[[], float] = time.time,
         log_stream: TextIO | None = None,
         faults: LinkFaults = LinkFaults(),
+        resume: Any = None,
     ) -> None:
         from rlorca.decision import DecisionParams
         from rlorca.simulator import Simulator
@@ -185,6 +191,8 @@ class World:
         self.run_id = setup.run_id
         self.hood = Neighbourhoods(params.sensing_range)
         self.faults = faults
+        self.resume = resume  #: swarm.runtime.resume.Resume, or None for a fresh run
+        self.resumed_at: int | None = None
         self.link = FaultyLink(faults, [int(setup.scenario.seed), 0], clock=clock)  # views out
         self.agent_dropped = np.zeros(self.n, dtype=np.int64)  # actions the agents dropped
         self.inbox = ActionInbox(capacity=64 * self.n + 1024, clock=clock)
@@ -192,8 +200,7 @@ class World:
         self.invalid = InvalidLog("swarm world", self.log_stream, clock=clock)
         self.alive = np.zeros(self.n, dtype=bool)
         self.joined = np.zeros(self.n, dtype=bool)  # has been alive at least once
-        self.last_action = np.zeros((self.n, 2))  # the newest action of each agent
-        self.last_tick = np.full(self.n, -(10**9), dtype=np.int64)  # the view it answered
+        self.newest: list[Any] = [None] * self.n  # each agent's newest valid Action
         self.braking = np.zeros(self.n, dtype=bool)
         self.deadline_misses = 0
         self.late_actions = 0  # actions that arrived after their tick was stepped
@@ -234,7 +241,13 @@ class World:
         log = None
         start = self.clock()
         try:
+            if self.resume is not None:
+                (self.setup.run_dir / LOG_FILE).rename(self.resume.old_log)
             log = RunLogWriter(self.setup.run_dir / LOG_FILE, scenario_message(described, self.sim))
+            if self.resume is not None:
+                from swarm.runtime.resume import replay
+
+                replay(self, self.resume, log)
             if self._wait_for_agents():
                 start = self.started = self.clock()
                 stop_reason = self._loop(log)
@@ -328,6 +341,10 @@ class World:
                            list(record.events) + runtime_events, record.backing)
             self._publish_tick(record, runtime_events)
             self._publish_metrics(stop_reason=None)
+            if timing.clock == "lockstep" and timing.max_rate is not None:
+                pause = published + 1.0 / timing.max_rate - self.clock()
+                if pause > 0:
+                    self.inbox.wait(pause)  # early actions stay queued for the next tick
             if timing.clock == "realtime":
                 next_tick += timing.period
                 now = self.clock()
@@ -353,11 +370,10 @@ class World:
 
     # -- step 2: actions ----------------------------------------------------------------
     def _collect(self, tick: int, deadline: float) -> tuple[np.ndarray, float]:
-        """Take actions for ``tick`` until the deadline (realtime) or until every live
-        agent answered (lockstep); returns who answered and when the last answer came."""
+        """Take actions until the deadline (realtime) or until every live agent has one
+        for ``tick`` (lockstep); returns who has and when the last of them came."""
         lockstep = self.timing.clock == "lockstep"
-        answered = np.zeros(self.n, dtype=bool)
-        self._pending: dict[int, Any] = {}
+        answered = np.array([a is not None and a.tick + a.lead >= tick for a in self.newest])
         last = self.clock()
         while True:
             for key, payload, at in self.inbox.drain():
@@ -374,6 +390,8 @@ class World:
             self.inbox.wait(min(deadline - now, 0.05))
 
     def _accept(self, key: str, payload: bytes, tick: int) -> int | None:
+        """Check one action; keep it if it is the agent's newest. Returns the agent's id
+        when it now has an action meant for ``tick``."""
         bike = self.sim.bike
         try:
             action = unpack_action(payload, keys.agent_of(key), self.n, max(tick, 0),
@@ -383,39 +401,41 @@ class World:
         except InvalidMessage as exc:
             self.invalid.reject(key, str(exc))
             return None
-        self.agent_rejected[action.id] = max(self.agent_rejected[action.id], action.rejected)
-        self.agent_dropped[action.id] = max(self.agent_dropped[action.id], action.dropped)
+        i = action.id
+        self.agent_rejected[i] = max(self.agent_rejected[i], action.rejected)
+        self.agent_dropped[i] = max(self.agent_dropped[i], action.dropped)
         self.compute_us.append(action.compute_us)
         if len(self.compute_us) > 100_000:
             del self.compute_us[: len(self.compute_us) // 2]
         if action.tick < tick:
             self.late_actions += 1
-            if action.tick > self.last_tick[action.id]:  # late, but the newest it has sent
-                self.last_action[action.id] = action.action
-                self.last_tick[action.id] = action.tick
-            return None
-        self._pending[action.id] = action
-        return action.id
+        newest = self.newest[i]
+        if newest is None or (action.tick + action.lead, action.tick) > (newest.tick + newest.lead, newest.tick):
+            self.newest[i] = newest = action
+        return i if newest.tick + newest.lead >= tick else None
 
     def _actions_for(self, tick: int, answered: np.ndarray):
+        """The actions to apply at ``tick``: each live agent's newest action if it was meant
+        for this tick (the view's tick plus the agent's prediction lead) or is at most
+        ``hold_ticks`` older than that (a deadline miss); brakes for everyone else."""
         n = self.n
         actions, combined = np.zeros((n, 2)), np.zeros((n, 2))
         status, backing = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool)
-        for i, a in self._pending.items():
-            actions[i], combined[i], status[i], backing[i] = a.action, a.combined, a.status, a.backing
+        target = np.full(n, -(10**9), dtype=np.int64)
+        for i, a in enumerate(self.newest):
+            if a is not None:
+                actions[i], combined[i], status[i], backing[i] = a.action, a.combined, a.status, a.backing
+                target[i] = a.tick + a.lead
         live_missing = ~answered & self.alive
         self.deadline_misses += int(live_missing.sum())
-        hold = ~answered & self.alive & (tick - self.last_tick <= self.timing.hold_ticks)
-        actions[hold] = self.last_action[hold]
-        combined[hold] = self.last_action[hold]
-        brake = ~answered & ~hold
+        apply = self.alive & (answered | (tick - target <= self.timing.hold_ticks))
+        brake = ~apply
         if brake.any():
             actions[brake] = brake_actions(self.sim.states[brake], self.sim.bike.max_accel, self.sim.dt)
             combined[brake] = actions[brake]
+            status[brake], backing[brake] = 0, False
         self._newly_braking = np.flatnonzero(brake & ~self.braking & self.alive)
         self.braking = brake
-        self.last_action = np.where(answered[:, None], actions, self.last_action)
-        self.last_tick = np.where(answered, tick, self.last_tick)
         return actions, combined, status, backing
 
     # -- presence -----------------------------------------------------------------------
@@ -560,6 +580,7 @@ class World:
             "view_bytes_per_agent_per_s": (round(self.view_bytes / self.n / self.sim.time, 1)
                                            if self.sim.time > 0 else None),
             "agents_died": int((~self.alive & self.joined).sum()),
+            "resumed_at_tick": self.resumed_at,
             "faults": {**self.faults.describe(), "drops_injected": self.drops_injected},
         }
 
