@@ -329,3 +329,64 @@ def test_with_restart_killed_agents_and_world_come_back_and_the_run_ends_well(tm
         moved = np.linalg.norm(log.states[-1, i, :2] - log.states[rejoined - 1, i, :2])
         assert moved > 0.5 or end["arrival_times"][i] is not None
     assert "resuming it from its log" in (out / "logs" / "world.log").read_text()
+
+
+def _rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return 0.0
+
+
+def test_a_flood_of_hostile_messages_is_counted_and_changes_nothing(tmp_path):
+    """Thousands of malformed messages on every key the world and the agents listen to,
+    in the middle of a lockstep run: nothing crashes, every one is counted, memory stays
+    bounded, and the run ends exactly as `swarm eval` ends it."""
+    scenario = ("--scenario", "flower", "--agents", "6")
+    ran = run_swarm("eval", *scenario, "--headless", "--out", tmp_path / "eval", cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    rng = np.random.default_rng(0)
+
+    def action(**changes):
+        m = {"v": 1, "id": 1, "tick": 0, "action": [0.0, 0.0], "combined": [0.0, 0.0], "status": 0,
+             "backing": False, "compute_us": 1.0, "rejected": 0, "dropped": 0, "lead": 0}
+        m.update(changes)
+        return msgpack.packb(m)
+
+    hostile = [
+        lambda: rng.bytes(int(rng.integers(0, 300))),  # garbage
+        lambda: action(action=[float("nan"), 0.0]), lambda: action(action=[0.0, float("inf")]),
+        lambda: action(action=[9.0, 0.0]), lambda: action(tick=10**9), lambda: action(tick=-5),
+        lambda: action(tick="7"), lambda: action(id=7), lambda: action(status=99),
+        lambda: action(action=list(range(100000))),  # a huge array: too big to be kept
+        lambda: msgpack.packb({"v": 1, "x": b"\0" * 5000}), lambda: action(v=1.0), lambda: action(v=True),
+    ]
+    port = free_port()
+    out = tmp_path / "flood"
+    with launched("launch", *scenario, "--clock", "lockstep", "--max-rate", "10", "--port", str(port),
+                  "--headless", "--out", out, cwd=tmp_path) as (proc, lines), zenoh_client(port) as session:
+        run_id = lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 1)["run_id"]
+        (world,) = processes_with(f"world --scenario flower --seed 0 --method rl-orca --agents 6")
+        before = _rss_mb(world)
+        at_world = at_agents = 0
+        for n in range(3000):
+            make = hostile[n % len(hostile)]
+            key = f"swarm/{run_id}/agents/{n % 6}/action" if n % 3 else f"swarm/{run_id}/agents/99/action"
+            session.put(key, make())
+            at_world += 1
+            if n % 10 == 0:  # garbage on the agents' own keys and on the summary key
+                session.put(f"swarm/{run_id}/agents/{n % 6}/view", make())
+                at_agents += 1
+            if n % 100 == 0:
+                session.put(f"swarm/{run_id}/world/summary", b"\xc1 not a summary")
+                at_agents += 6  # every agent listens to it
+        after = _rss_mb(world)
+        end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=120)
+        assert proc.wait(timeout=10) == 0
+    ref = _summary(tmp_path / "eval")
+    assert end["invalid_messages"] == at_world + at_agents
+    assert end["runtime"]["inbox_overflow"] == 0
+    assert after - before < 50  # [MB]
+    np.testing.assert_allclose(end["final_states"], ref["final_states"], rtol=0, atol=1e-9)
+    assert end["arrival_times"] == ref["arrival_times"] and end["collisions"] == 0

@@ -7,7 +7,8 @@ with its own :class:`rlorca.recovery.Recovery` (the one stateful part of a decis
 knows nothing of the agents the world did not tell it about.
 
 The Zenoh callback only queues what arrives on the view key (at most
-:data:`VIEW_QUEUE` samples, the oldest pushed out) and wakes the main loop; decoding,
+:data:`VIEW_QUEUE` samples and :data:`VIEW_QUEUE_BYTES`, the oldest pushed out; anything
+larger than a view may be is counted, not kept) and wakes the main loop; decoding,
 validation, the decision and the reply happen there, for the newest valid view of the
 batch, so a burst of garbage on the key does not hide the world's view. A view that fails
 validation is counted (and reported to the world in the next action's ``rejected``),
@@ -34,9 +35,18 @@ import numpy as np
 from swarm.errors import RunError
 from swarm.net import keys
 from swarm.net.faults import FaultyLink, LinkFaults
-from swarm.net.messages import InvalidLog, InvalidMessage, View, pack_action, unpack_map, unpack_view
+from swarm.net.messages import (
+    MAX_VIEW_BYTES,
+    InvalidLog,
+    InvalidMessage,
+    View,
+    pack_action,
+    unpack_map,
+    unpack_view,
+)
 
-VIEW_QUEUE = 64  # samples of the view key waiting for the main loop, at most
+VIEW_QUEUE = 1024  # samples of the view key waiting for the main loop, at most
+VIEW_QUEUE_BYTES = 8 << 20  # [bytes] and in all at most
 ANSWER_MEMORY = 64  # [ticks] answers kept to resend to a resumed world (its log may lag 20)
 MAX_LEAD = 10  # [ticks] the farthest an agent predicts ahead (0.5 s); staler data is used as it is
 
@@ -148,7 +158,10 @@ class Agent:
         self.log_stream = log_stream if log_stream is not None else sys.stderr
         self.invalid = InvalidLog(f"swarm agent {agent_id}", self.log_stream, clock=clock)
         self.link = FaultyLink(faults, [int(seed), 1, int(agent_id)], clock=clock)  # actions out
-        self._inbox: collections.deque = collections.deque(maxlen=VIEW_QUEUE)
+        self._inbox: collections.deque = collections.deque()
+        self._lock = threading.Lock()
+        self._queued_bytes = 0
+        self._oversize = 0
         self._wake = threading.Event()
         self._summary: bytes | None = None  # a summary message, checked in the main loop
         self._world_alive = True
@@ -167,7 +180,15 @@ class Agent:
 
     # Zenoh callbacks: store and wake, nothing else.
     def _on_view(self, sample: Any) -> None:
-        self._inbox.append(sample.payload.to_bytes())
+        payload = sample.payload.to_bytes()
+        with self._lock:
+            if len(payload) > MAX_VIEW_BYTES:
+                self._oversize += 1  # not kept: counted as invalid by the main loop
+            else:
+                self._inbox.append(payload)
+                self._queued_bytes += len(payload)
+                while len(self._inbox) > VIEW_QUEUE or self._queued_bytes > VIEW_QUEUE_BYTES:
+                    self._queued_bytes -= len(self._inbox.popleft())
         self._wake.set()
 
     def _on_summary(self, sample: Any) -> None:
@@ -212,9 +233,13 @@ class Agent:
                 self._world_seen = now
             elif now - self._world_seen > self.world_timeout:
                 return "world gone"
-            payloads = []
-            while self._inbox:
-                payloads.append(self._inbox.popleft())
+            with self._lock:
+                payloads = list(self._inbox)
+                self._inbox.clear()
+                self._queued_bytes = 0
+                oversize, self._oversize = self._oversize, 0
+            for _ in range(oversize):
+                self.invalid.reject(keys.view(self.config.run_id, self.id), "larger than a view may be")
             if payloads:
                 self.answer(payloads, lambda payload: self.link.send(publisher.put, payload))
 

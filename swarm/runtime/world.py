@@ -92,33 +92,47 @@ class ActionInbox:
     """Where the Zenoh callback thread leaves the raw action samples for the main loop.
 
     The callback only appends ``(key, payload, arrival time)`` and sets an event; the main
-    loop decodes and validates. At most ``capacity`` samples wait; a flood beyond that
-    pushes out the oldest, which are counted in :attr:`overflow`, so memory stays bounded.
+    loop decodes and validates. Memory stays bounded under a flood: a payload larger than
+    ``MAX_ACTION_BYTES`` is not even kept (it is counted in :attr:`oversize` and reported as
+    invalid), and at most ``capacity`` samples of at most ``max_bytes`` in all wait; beyond
+    that the oldest are pushed out, counted in :attr:`overflow`.
     """
 
-    def __init__(self, capacity: int, clock: Callable[[], float]) -> None:
-        self._queue: collections.deque = collections.deque(maxlen=capacity)
+    def __init__(self, capacity: int, clock: Callable[[], float], max_bytes: int = 16 << 20) -> None:
+        self._queue: collections.deque = collections.deque()
+        self._lock = threading.Lock()
         self._event = threading.Event()
         self._clock = clock
         self.capacity = capacity
+        self.max_bytes = max_bytes
+        self._bytes = 0
         self.overflow = 0
+        self.oversize = 0
 
     def __call__(self, sample: Any) -> None:  # the Zenoh callback: no Zenoh calls, no blocking
-        if len(self._queue) >= self.capacity:
-            self.overflow += 1
-        self._queue.append((str(sample.key_expr), sample.payload.to_bytes(), self._clock()))
-        self._event.set()
+        self.put(str(sample.key_expr), sample.payload.to_bytes(), self._clock())
 
     def put(self, key: str, payload: bytes, at: float) -> None:
         """As the callback, for tests and for in-process senders."""
-        self._queue.append((key, payload, at))
+        from swarm.net.messages import MAX_ACTION_BYTES
+
+        with self._lock:
+            if len(payload) > MAX_ACTION_BYTES:
+                self.oversize += 1
+            else:
+                self._queue.append((key, payload, at))
+                self._bytes += len(payload)
+                while len(self._queue) > self.capacity or self._bytes > self.max_bytes:
+                    self._bytes -= len(self._queue.popleft()[1])
+                    self.overflow += 1
         self._event.set()
 
     def drain(self) -> list[tuple[str, bytes, float]]:
         self._event.clear()
-        out = []
-        while self._queue:
-            out.append(self._queue.popleft())
+        with self._lock:
+            out = list(self._queue)
+            self._queue.clear()
+            self._bytes = 0
         return out
 
     def wait(self, timeout: float) -> None:
@@ -195,7 +209,7 @@ class World:
         self.resumed_at: int | None = None
         self.link = FaultyLink(faults, [int(setup.scenario.seed), 0], clock=clock)  # views out
         self.agent_dropped = np.zeros(self.n, dtype=np.int64)  # actions the agents dropped
-        self.inbox = ActionInbox(capacity=64 * self.n + 1024, clock=clock)
+        self.inbox = ActionInbox(capacity=64 * self.n + 8192, clock=clock)
         self.presence = Presence()
         self.invalid = InvalidLog("swarm world", self.log_stream, clock=clock)
         self.alive = np.zeros(self.n, dtype=bool)
@@ -291,7 +305,8 @@ class World:
 
     @property
     def invalid_messages(self) -> int:
-        return self.invalid.count + int(self.agent_rejected.sum())
+        """Rejected by the world (oversized ones included) and by the agents."""
+        return self.invalid.count + self.inbox.oversize + int(self.agent_rejected.sum())
 
     def _stopping(self) -> bool:
         return self.stop is not None and self.stop.requested
@@ -344,7 +359,7 @@ class World:
             if timing.clock == "lockstep" and timing.max_rate is not None:
                 pause = published + 1.0 / timing.max_rate - self.clock()
                 if pause > 0:
-                    self.inbox.wait(pause)  # early actions stay queued for the next tick
+                    time.sleep(pause)  # early actions stay queued for the next tick
             if timing.clock == "realtime":
                 next_tick += timing.period
                 now = self.clock()
