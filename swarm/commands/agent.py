@@ -30,7 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="exit after the world has been gone this long (default 60)")
     parser.add_argument("--seed", type=int, default=0, metavar="S",
                         help="seeds this agent's fault injection with the run's seed (default 0)")
-    add_fault_options(parser)
+    add_fault_options(parser, with_schedule=False)
     add_zenoh_options(parser, role="client")
 
 

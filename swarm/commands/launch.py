@@ -72,6 +72,11 @@ def run(args: argparse.Namespace) -> int:
     load_decision_params(args.params)
     timing = timing_from_args(args)
     faults_from_args(args)
+    schedule = None
+    if args.faults is not None:
+        from swarm.runtime.schedule import load_schedule
+
+        schedule = load_schedule(args.faults, scenario.agents)
     if args.port is not None and not 1 <= args.port <= 65535:
         raise UsageError(f"--port must be a TCP port 1 to 65535, got {args.port}")
     for name in ("policy", "params"):
@@ -91,8 +96,8 @@ def run(args: argparse.Namespace) -> int:
         launcher.start("world", ["world", *run_argv(args), "--clock", timing.clock, "--run", run_id,
                                  "--out", str(run_dir), "--adopt-run-dir", "--connect", endpoint,
                                  *fault_argv(args)])
-        agent_argv = {f"agent-{i}": ["agent", "--run", run_id, "--id", str(i), "--connect", endpoint,
-                                     "--seed", str(args.seed), *fault_argv(args)]
+        # The world injects the faults on both directions; the agents need no fault options.
+        agent_argv = {f"agent-{i}": ["agent", "--run", run_id, "--id", str(i), "--connect", endpoint]
                       for i in range(scenario.agents)}
         for name, argv in agent_argv.items():
             launcher.start(name, argv)
@@ -100,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
         restarter = _Restarter(launcher, {**agent_argv, **resume_argv}) if args.restart else None
         display = Display(args.headless)
         with display:
-            outcome = _watch(args, launcher, endpoint, run_id, stop, display, restarter)
+            outcome = _watch(args, launcher, endpoint, run_id, stop, display, restarter,
+                             _ProcessFaults(launcher, schedule) if schedule is not None else None)
             if outcome != "world exited":
                 launcher.stop_all()
         world = launcher.children["world"]
@@ -151,8 +157,41 @@ class _Restarter:
             self.launcher.start(child.name, self.argv[child.name])
 
 
+class _ProcessFaults:
+    """The process faults of a ``--faults`` schedule (kill, pause, kill_world), carried out
+    when the world's metrics say their simulated time has come."""
+
+    def __init__(self, launcher: Any, schedule: Any) -> None:
+        import signal as _signal
+
+        self.launcher, self.schedule, self.signal = launcher, schedule, _signal
+        self.resume_at: list[tuple[float, list[str]]] = []  # (wall time, paused agents)
+
+    def step(self, sim_time: float | None) -> None:
+        import time
+
+        now = time.monotonic()
+        for at, names in [r for r in self.resume_at if r[0] <= now]:
+            for name in names:
+                self.launcher.signal(name, self.signal.SIGCONT)
+            self.resume_at.remove((at, names))
+        if sim_time is None:
+            return
+        for fault in self.schedule.due(sim_time):
+            names = [f"agent-{i}" for i in fault.agents]
+            if fault.kind == "kill":
+                for name in names:
+                    self.launcher.signal(name, self.signal.SIGKILL)
+            elif fault.kind == "pause":
+                for name in names:
+                    self.launcher.signal(name, self.signal.SIGSTOP)
+                self.resume_at.append((now + fault.duration, names))
+            elif fault.kind == "kill_world":
+                self.launcher.signal("world", self.signal.SIGKILL)
+
+
 def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, stop: Any,
-           display: Any, restarter: _Restarter | None = None) -> str:
+           display: Any, restarter: _Restarter | None = None, faults: _ProcessFaults | None = None) -> str:
     """Show the run until it ends; returns "world exited", "stopped", "router failed" or
     "agent failed: ..."."""
     from swarm.net.config import ZenohOptions, build_config, open_session
@@ -166,6 +205,8 @@ def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, 
             if update.snapshot is not None:
                 started_stepping = started_stepping or update.snapshot.get("tick", 0) > 0
             display.show(update.snapshot)
+            if faults is not None:
+                faults.step(None if update.snapshot is None else update.snapshot.get("sim_time"))
             if stop.requested:
                 return "stopped"
             if launcher.children["world"].returncode is not None:

@@ -24,7 +24,7 @@ CLOCK_HELP = ("lockstep (step when every live agent has answered, or the deadlin
               "or realtime (20 Hz wall clock; the default)")
 
 
-def add_fault_options(parser: argparse.ArgumentParser) -> None:
+def add_fault_options(parser: argparse.ArgumentParser, with_schedule: bool = True) -> None:
     group = parser.add_argument_group("fault injection (every message between world and agents)")
     group.add_argument("--latency", type=float, default=0.0, metavar="MS",
                        help="one-way delay added to every message [ms] (default 0)")
@@ -32,6 +32,11 @@ def add_fault_options(parser: argparse.ArgumentParser) -> None:
                        help="uniform spread of the delay, +/- [ms] (default 0)")
     group.add_argument("--drop", type=float, default=0.0, metavar="P",
                        help="probability that a message is dropped, 0 to 1 (default 0)")
+    if not with_schedule:
+        return
+    group.add_argument("--faults", type=Path, metavar="FILE.toml",
+                       help="a fault schedule: kill, pause or cut off agents, kill the world, change "
+                            "latency and drop at given simulated times (see swarm/runtime/schedule.py)")
 
 
 def faults_from_args(args: argparse.Namespace):
@@ -45,7 +50,10 @@ def faults_from_args(args: argparse.Namespace):
 
 
 def fault_argv(args: argparse.Namespace) -> list[str]:
-    return ["--latency", str(args.latency), "--jitter", str(args.jitter), "--drop", str(args.drop)]
+    argv = ["--latency", str(args.latency), "--jitter", str(args.jitter), "--drop", str(args.drop)]
+    if getattr(args, "faults", None) is not None:
+        argv += ["--faults", str(Path(args.faults).resolve())]
+    return argv
 
 
 def add_timing_options(parser: argparse.ArgumentParser) -> None:
@@ -126,6 +134,12 @@ def run(args: argparse.Namespace) -> int:
     timing = timing_from_args(args)
     faults = faults_from_args(args)
     conf = build_config(ZenohOptions.from_args(args), role="client")
+    schedule = None
+    if args.faults is not None:
+        from swarm.runtime.schedule import load_schedule
+
+        agents = resume.setup.scenario.agents if resume else build_scenario(args).agents
+        schedule = load_schedule(args.faults, agents)
     if resume is None:
         build_scenario(args), resolve_policy(args.method, args.policy), load_decision_params(args.params)
     out = sys.stdout
@@ -137,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
         setup = resume.setup if resume else prepare_setup(args, run_id=args.run, adopt=args.adopt_run_dir)
         _announce(args, setup)
         world = World(session, setup, timing, stop=_StopOrOrphan(stop, parent_gone), on_metrics=on_metrics,
-                      faults=faults, resume=resume)
+                      faults=faults, resume=resume, schedule=schedule)
         summary = world.run()
     if args.headless:
         print(json.dumps({"type": "summary", **summary}), file=out, flush=True)

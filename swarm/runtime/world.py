@@ -186,6 +186,7 @@ class World:
         log_stream: TextIO | None = None,
         faults: LinkFaults = LinkFaults(),
         resume: Any = None,
+        schedule: Any = None,
     ) -> None:
         from rlorca.decision import DecisionParams
         from rlorca.simulator import Simulator
@@ -207,7 +208,13 @@ class World:
         self.faults = faults
         self.resume = resume  #: swarm.runtime.resume.Resume, or None for a fresh run
         self.resumed_at: int | None = None
+        # Injected faults act here, on both directions: the views going out, the actions
+        # coming in (swarm.net.faults); a schedule (swarm.runtime.schedule) changes them.
         self.link = FaultyLink(faults, [int(setup.scenario.seed), 0], clock=clock)  # views out
+        self.link_in = FaultyLink(faults, [int(setup.scenario.seed), 2], clock=clock)  # actions in
+        self.schedule = schedule
+        self.cut_until = np.full(self.n, -np.inf)  # [s] simulated: cut off until then
+        self.cut_dropped = 0
         self.agent_dropped = np.zeros(self.n, dtype=np.int64)  # actions the agents dropped
         self.inbox = ActionInbox(capacity=64 * self.n + 8192, clock=clock)
         self.presence = Presence()
@@ -245,7 +252,7 @@ class World:
         declared = [
             s.declare_queryable(keys.config(run), self._answer_config),
             s.liveliness().declare_subscriber(keys.alive_agent(run, "*"), self.presence, history=True),
-            s.declare_subscriber(keys.action(run, "*"), self.inbox),
+            s.declare_subscriber(keys.action(run, "*"), self._on_action),
         ]
         self._views = [s.declare_publisher(keys.view(run, i)) for i in range(self.n)]
         for topic in ("states", "metrics", "events", "summary"):
@@ -262,6 +269,7 @@ class World:
                 from swarm.runtime.resume import replay
 
                 replay(self, self.resume, log)
+                self._skip_schedule()
             if self._wait_for_agents():
                 start = self.started = self.clock()
                 stop_reason = self._loop(log)
@@ -290,6 +298,7 @@ class World:
             except Exception:  # the session may be gone already; the files are written
                 pass
             self.link.close()
+            self.link_in.close()
             token.undeclare()
             for entity in declared + self._views + list(self._publishers.values()):
                 try:
@@ -298,10 +307,55 @@ class World:
                     pass
         return summary
 
+    def _on_action(self, sample: Any) -> None:
+        """The Zenoh callback of the action key: through the injected faults into the inbox
+        (no Zenoh call, no blocking)."""
+        key, payload = str(sample.key_expr), sample.payload.to_bytes()
+        agent = keys.agent_of(key)
+        if agent is not None and 0 <= agent < self.n and self.sim.time < self.cut_until[agent]:
+            self.cut_dropped += 1
+            return
+        self.link_in.send(lambda p: self.inbox.put(key, p, self.clock()), payload)
+
+    def _apply_schedule(self) -> None:
+        """Carry out the network faults whose time has come; log every fault as an event."""
+        if self.schedule is None:
+            return
+        for fault in self.schedule.due(self.sim.time):
+            if fault.kind == "link":
+                old = self.link.faults
+                new = LinkFaults(old.latency if fault.latency is None else fault.latency,
+                                 old.jitter if fault.jitter is None else fault.jitter,
+                                 old.drop if fault.drop is None else fault.drop)
+                self.link.faults = self.link_in.faults = self.faults = new
+            elif fault.kind == "cut":
+                for i in fault.agents:
+                    self.cut_until[i] = self.sim.time + fault.duration
+            self._runtime_event("fault", list(fault.agents), fault.describe())
+
+    def _skip_schedule(self) -> None:
+        """After a resume: the faults before the resumed tick happened already; only the link
+        they left behind is restored (silently)."""
+        if self.schedule is None:
+            return
+        for fault in self.schedule.due(self.sim.time - 1e-6):
+            if fault.kind == "link":
+                old = self.link.faults
+                self.link.faults = self.link_in.faults = self.faults = LinkFaults(
+                    old.latency if fault.latency is None else fault.latency,
+                    old.jitter if fault.jitter is None else fault.jitter,
+                    old.drop if fault.drop is None else fault.drop)
+
+    def _runtime_event(self, kind: str, agents: list[int], detail: str) -> None:
+        if not hasattr(self, "_presence_events"):
+            self._presence_events = []
+        self._presence_events.append({"kind": kind, "agents": agents, "value": None, "detail": detail})
+
     @property
     def drops_injected(self) -> int:
-        """Messages dropped by fault injection: the world's views and the agents' actions."""
-        return self.link.dropped + int(self.agent_dropped.sum())
+        """Messages dropped by fault injection: views, actions (at the world and at the
+        agents that inject their own) and everything a cut-off agent missed."""
+        return self.link.dropped + self.link_in.dropped + self.cut_dropped + int(self.agent_dropped.sum())
 
     @property
     def invalid_messages(self) -> int:
@@ -337,6 +391,7 @@ class World:
             if self._stopping():
                 return "interrupted"
             tick = sim.tick
+            self._apply_schedule()
             published = self.clock()
             self._publish_views(tick)
             if timing.clock == "realtime":
@@ -376,7 +431,11 @@ class World:
         blocks = self.hood.blocks(positions, public)
         sent = self.wall_clock()
         arrived = sim.metrics.arrived
+        cut = sim.time < self.cut_until
         for i in range(self.n):
+            if cut[i]:
+                self.cut_dropped += 1
+                continue
             ids_bytes, nbr_bytes = blocks[i]
             payload = pack_view(tick, i, sim.states[i], sim.velocities[i], sim.goals[i],
                                 bool(arrived[i]), ids_bytes, nbr_bytes, sent)
