@@ -148,3 +148,24 @@ def test_watch_shows_the_summary_when_the_run_ends(tmp_path):
         finally:
             term.close()
         assert launch.wait(timeout=20) == 0
+
+
+def test_watch_survives_the_world_restarting_and_ends_with_the_summary(tmp_path):
+    import json
+
+    port = free_port()
+    faults = tmp_path / "faults.toml"
+    faults.write_text("[[fault]]\nat = 1.5\nkill_world = true\n")
+    with launched("launch", "--scenario", "flower", "--agents", "6", "--restart", "--faults", faults,
+                  "--port", str(port), "--headless", "--out", tmp_path / "run", cwd=tmp_path) as (launch, lines):
+        lines.wait_for(lambda m: m.get("type") == "metrics")
+        with launched("watch", "--connect", f"tcp/127.0.0.1:{port}", "--headless", cwd=tmp_path) as (watch, seen):
+            end = seen.wait_for(lambda m: m.get("type") == "summary", timeout=90)
+            assert watch.wait(timeout=10) == 0
+        assert launch.wait(timeout=20) == 0
+    records = [json.loads(line) for line in seen.all if line.startswith("{")]
+    ticks = [r["tick"] for r in records if r["type"] == "metrics"]
+    assert end["runtime"]["resumed_at_tick"] is not None
+    # Watched across the restart: the resumed world went back to its last logged tick and on.
+    assert any(b < a for a, b in zip(ticks, ticks[1:]))
+    assert max(ticks) > end["runtime"]["resumed_at_tick"]
