@@ -720,15 +720,21 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         "",
         "Per tick, from the world starting to publish the views to the last action of that tick "
         "received (the world's `summary.json`, `runtime.tick_latency_ms`, all ticks of the run). "
-        "A deadline miss is a live agent whose action for tick k had not arrived when the 50 ms of "
-        "tick k were over; a late action is one that arrived after that. The latency counts the "
-        "agents that answered in time only (a tick's latency is that of its last action "
-        "received before the deadline). Decision times are the agents' own `compute_us` "
+        "Deadline misses and late actions are the world's counts: a deadline miss is a live "
+        "agent with no action meant for tick k when the 50 ms of tick k are over (a realtime "
+        "agent that expects its answer to land late predicts ahead, and its answer to the view "
+        "of tick t is meant for tick t + its lead, so an earlier answer can cover tick k); a late "
+        "action is an answer that arrived after the tick of the view it answers had been "
+        "stepped (late actions per agent-tick: the share of the N x ticks views whose answer "
+        "came late). The latency of a tick is measured to the last action received before its "
+        "deadline that gave an agent an action for that tick; agents already covered by an "
+        "earlier predicted answer add nothing to it, so with prediction it is not the round "
+        "trip of that tick's views alone. Decision times are the agents' own `compute_us` "
         "(wall time of the decision in the agent, so time spent descheduled counts). The "
         "real-time factor is simulated over wall time while stepping (1.00: the world kept "
         "20 Hz).",
         "",
-        "| agents | ticks | stepping wall time [s] (real-time factor) | p50 [ms] | p99 [ms] | max [ms] | deadline misses | per agent-tick | late actions | world overruns | decision p50 / p99 [us] | arrived | collisions |",
+        "| agents | ticks | stepping wall time [s] (real-time factor) | p50 [ms] | p99 [ms] | max [ms] | deadline misses | per agent-tick | late actions (per agent-tick) | world overruns | decision p50 / p99 [us] | arrived | collisions |",
         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in results:
@@ -739,7 +745,7 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         L.append(f"| {r['n']} | {r['ticks']} | {r['wall_time']:.1f} ({r['ticks'] * PERIOD / r['wall_time']:.2f}) | "
                  f"{fmt(r['p50'], '.2f')} | {fmt(r['p99'], '.2f')} | "
                  f"{fmt(r['max'], '.2f')} | {r['deadline_misses']} | {fmt(r['miss_rate'], '.2%')} | "
-                 f"{r['late_actions']} | {r['world_overruns']} | {fmt(d.get('p50'), '.0f')} / "
+                 f"{r['late_actions']} ({fmt(r['late_actions'] / (r['n'] * r['ticks']) if r['ticks'] else None, '.2%')}) | {r['world_overruns']} | {fmt(d.get('p50'), '.0f')} / "
                  f"{fmt(d.get('p99'), '.0f')} | {r['arrived']}/{r['n']} | {r['collisions']} |")
     L += [
         "",
@@ -825,6 +831,24 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
                  f"{' (attempt 2: others ' + format(r['rerun_others_cpu'], '.0f') + ' %)' if r.get('rerun_others_cpu') is not None else ''} |")
     L += ["", "## Targets", ""]
     L += verdicts(results)
+    cores = int(facts["cores"])
+    burst = [r for r in ok if r["cpu_ms_per_tick"] is not None]
+    if burst:
+        L += ["", "## Where the time goes", "",
+              "Every agent is woken by its view at about the same moment, and the "
+              f"{cores} cores serve them one after another: while the machine keeps up "
+              "(real-time factor 1), the CPU all N agents need for one tick divided by "
+              f"{cores} estimates the time until the last answer is in (the world's own publishing "
+              "comes on top). When the CPU of all parts nears the machine's "
+              f"{100 * cores} %, the world (one process among N + 2, with no priority over the "
+              "agents) falls behind too: ticks stretch (real-time factor under 1), and the "
+              "latency no longer follows the estimate, since agents then answer old views with "
+              "predicted actions that cover later ticks (see the definitions above).", ""]
+        for r in burst:
+            L.append(f"- N = {r['n']}: {r['n']} x {r['cpu_ms_per_tick']:.2f} ms of agent CPU per tick / "
+                     f"{cores} cores = {r['n'] * r['cpu_ms_per_tick'] / cores:.1f} ms; measured p50 "
+                     f"{fmt(r['p50'], '.1f')} ms, p99 {fmt(r['p99'], '.1f')} ms; all parts used "
+                     f"{fmt(r['ours_cpu'], '.0f')} % of {100 * cores} %.")
     if sweep:
         L += [
             "",
@@ -889,12 +913,12 @@ def verdicts(results: list[dict[str, Any]]) -> list[str]:
     for n, label in ((100, "Target"), (200, "Stretch")):
         r = by_n.get(n)
         if r is None:
-            out.append(f"- {label} ({n} agent processes, p99 under 25 ms, no deadline misses): not measured.")
+            out.append(f"- {label} ({n} agent processes, p99 under 25 ms, no deadline misses or late actions): not measured.")
         elif r["failed"]:
-            out.append(f"- {label} ({n} agent processes, p99 under 25 ms, no deadline misses): **not met**, the run failed.")
+            out.append(f"- {label} ({n} agent processes, p99 under 25 ms, no deadline misses or late actions): **not met**, the run failed.")
         else:
-            met = r["p99"] is not None and r["p99"] < 25 and r["deadline_misses"] == 0
-            out.append(f"- {label} ({n} agent processes, p99 under 25 ms, no deadline misses): "
+            met = r["p99"] is not None and r["p99"] < 25 and r["deadline_misses"] == 0 and r["late_actions"] == 0
+            out.append(f"- {label} ({n} agent processes, p99 under 25 ms, no deadline misses or late actions): "
                        f"{'**met**' if met else '**not met**'}: p99 {fmt(r['p99'], '.2f')} ms, "
                        f"{r['deadline_misses']} deadline misses in {r['ticks']} ticks"
                        f"{', ' + str(r['late_actions']) + ' late actions' if r['late_actions'] else ''}"

@@ -163,7 +163,7 @@ class Agent:
         self._queued_bytes = 0
         self._oversize = 0
         self._wake = threading.Event()
-        self._summary: bytes | None = None  # a summary message, checked in the main loop
+        self._summaries: collections.deque = collections.deque(maxlen=256)  # checked in the main loop
         self._world_alive = True
         self._world_seen = clock()
         self.last_tick = -1
@@ -192,7 +192,7 @@ class Agent:
         self._wake.set()
 
     def _on_summary(self, sample: Any) -> None:
-        self._summary = sample.payload.to_bytes()
+        self._summaries.append(sample.payload.to_bytes())  # garbage cannot hide the real one
         self._wake.set()
 
     def _on_world(self, sample: Any) -> None:
@@ -222,7 +222,7 @@ class Agent:
         while True:
             self._wake.wait(0.25)
             self._wake.clear()
-            if self._summary is not None and self._run_ended(self._summary):
+            if any(self._run_ended(self._summaries.popleft()) for _ in range(len(self._summaries))):
                 return "ended"
             if self.stop is not None and self.stop.requested:
                 return "stopped"
@@ -245,7 +245,6 @@ class Agent:
 
     def _run_ended(self, payload: bytes) -> bool:
         """Whether ``payload`` is this run's summary (anything else is counted and dropped)."""
-        self._summary = None
         try:
             summary = unpack_map(payload)
             if summary.get("run_id") != self.config.run_id:

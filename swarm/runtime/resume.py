@@ -8,8 +8,9 @@ that it reproduces the logged states), so states and metrics (contacts, arrivals
 deadlock watch) are exactly what they were at the last tick the log holds; the log is
 flushed every simulated second, so at most that much is lost and run again. The old file is
 kept as ``trajectory.before-resume-<k>.mcap`` and a complete ``trajectory.mcap`` is written
-anew. The message counters (``invalid_messages``, ``deadline_misses``, ``runtime``) count
-from the resume on.
+anew. The world's own counters (deadline misses, the invalid messages it rejected, the
+``runtime`` figures) count from the resume on; what the agents report of themselves (the
+views they rejected, the actions they dropped) keeps counting from their start.
 """
 
 from __future__ import annotations

@@ -481,7 +481,7 @@ class World:
         self.compute_us.append(action.compute_us)
         if len(self.compute_us) > 100_000:
             del self.compute_us[: len(self.compute_us) // 2]
-        if action.tick < tick:
+        if action.tick + action.lead < tick:
             self.late_actions += 1
         newest = self.newest[i]
         if newest is None or (action.tick + action.lead, action.tick) > (newest.tick + newest.lead, newest.tick):
