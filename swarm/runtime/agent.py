@@ -24,6 +24,7 @@ from __future__ import annotations
 import collections
 import hashlib
 import io
+import math
 import sys
 import threading
 import time
@@ -48,6 +49,7 @@ from swarm.net.messages import (
 VIEW_QUEUE = 1024  # samples of the view key waiting for the main loop, at most
 VIEW_QUEUE_BYTES = 8 << 20  # [bytes] and in all at most
 ANSWER_MEMORY = 64  # [ticks] answers kept to resend to a resumed world (its log may lag 20)
+LEAD_SLACK = 0.005  # [s]
 MAX_LEAD = 10  # [ticks] the farthest an agent predicts ahead (0.5 s); staler data is used as it is
 
 
@@ -172,6 +174,7 @@ class Agent:
         self.predict = predict
         self._wall_clock = wall_clock
         self._sent: dict[int, np.ndarray] = {}  # view tick -> the action sent for it
+        self._compute_s = 0.0  # [s] running mean of the decision time
         self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
         from rlorca.decision import decide
         from rlorca.recovery import Recovery
@@ -290,6 +293,7 @@ class Agent:
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=cfg.bike, params=params, dt=cfg.dt)
         compute_us = (time.perf_counter() - started) * 1e6
+        self._compute_s = 0.9 * self._compute_s + 0.1 * compute_us * 1e-6  # running mean
         self._sent[view.tick] = np.asarray(decision.action, dtype=float)
         for old in [t for t in self._sent if t < view.tick - 16]:
             del self._sent[old]
@@ -307,9 +311,10 @@ class Agent:
         """What the view's snapshot will have become when this answer is applied.
 
         In lockstep the world waits for the answer, so the snapshot is used as it is (and
-        the run stays exact against ``swarm eval``). In realtime, an answer to the view of
-        tick ``t`` that took ``lead`` ticks to go and come back (estimated as twice the
-        view's age, by the world's wall clock in ``sent``) is applied at tick ``t + lead``:
+        the run stays exact against ``swarm eval``). In realtime the world steps one period
+        after it published the view of tick ``t``; an answer whose round trip (estimated as
+        twice the view's age by the world's wall clock in ``sent``, plus the decision time)
+        ends ``lead`` periods after that is applied at tick ``t + lead``:
         the agent then decides for its own state rolled forward under the actions it has
         already sent for those ticks (the bicycle model), for its neighbours moved on at
         their velocity (``p + v * age``), and with the safety margin grown by the distance
@@ -318,8 +323,12 @@ class Agent:
         cfg = self.config
         if cfg.clock != "realtime" or not self.predict:
             return view.state, view.velocity, view.nbr, cfg.decision, 0
-        age = max(0.0, self._wall_clock() - view.sent)  # [s] one way
-        lead = min(int((2.0 * age + 0.25 * cfg.dt) // cfg.dt), MAX_LEAD)
+        age = max(0.0, self._wall_clock() - view.sent)  # [s] one way, and so back again
+        # The world steps one period after it published the view; an answer that reaches it
+        # later is applied that many steps later. A few ms of slack keep a loaded machine's
+        # jitter from predicting for answers that make it in time after all.
+        late = 2.0 * age + self._compute_s - cfg.dt - LEAD_SLACK
+        lead = 0 if late <= 0 else min(math.ceil(late / cfg.dt), MAX_LEAD)
         if lead == 0:
             return view.state, view.velocity, view.nbr, cfg.decision, 0
         from dataclasses import replace
