@@ -17,6 +17,7 @@ process one for itself. The clock is the simulated time passed in.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,6 +81,25 @@ class Recovery:
             self.anchor_time = np.where(stalled, time + p.back_off_time, self.anchor_time)
             backing = backing | stalled
         return backing & ~arrived
+
+    def update_one(self, time: float, x: float, y: float, arrived: bool = False) -> bool:
+        """:meth:`update` for a watch of one agent (an agent process watching itself), in
+        plain floats: numpy's per-call cost would be most of it. The same arithmetic, so
+        the same answers to the last bit (a test holds the two together)."""
+        if len(self.anchor) != 1:
+            raise ValueError("update_one is for a Recovery of one agent")
+        p = self.params
+        dx, dy = x - float(self.anchor[0, 0]), y - float(self.anchor[0, 1])
+        backing = time < float(self.until[0])
+        reset = math.sqrt(dx * dx + dy * dy) >= p.stall_distance or backing or bool(arrived)
+        if reset:
+            self.anchor[0, 0], self.anchor[0, 1] = x, y
+            self.anchor_time[0] = time
+        if p.enabled and not reset and time - float(self.anchor_time[0]) >= float(self.patience[0]) - 1e-9:
+            self.until[0] = time + p.back_off_time
+            self.anchor_time[0] = time + p.back_off_time  # the watch restarts when it ends
+            backing = True
+        return backing and not arrived
 
 
 def back_off_target(heading: np.ndarray, to_goal: np.ndarray) -> np.ndarray:

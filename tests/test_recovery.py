@@ -178,6 +178,7 @@ def test_an_agent_watching_itself_behaves_as_its_row_of_everyone():
     n, params = 5, RecoveryParams(stall_time=0.3, back_off_time=0.2)
     everyone = Recovery(np.zeros((n, 2)), params)
     alone = [Recovery(np.zeros((1, 2)), params, ids=np.array([i])) for i in range(n)]
+    scalar = [Recovery(np.zeros((1, 2)), params, ids=np.array([i])) for i in range(n)]
     positions = np.zeros((n, 2))
     backed = 0
     for k in range(200):
@@ -186,5 +187,6 @@ def test_an_agent_watching_itself_behaves_as_its_row_of_everyone():
         together = everyone.update(k * 0.05, positions, arrived)
         for i in range(n):
             assert alone[i].update(k * 0.05, positions[i : i + 1], arrived[i : i + 1])[0] == together[i]
+            assert scalar[i].update_one(k * 0.05, *positions[i], bool(arrived[i])) == together[i]
         backed += int(together.sum())
     assert backed > 0  # the walk stalls often enough for agents to back off

@@ -370,6 +370,11 @@ def test_a_flood_of_hostile_messages_is_counted_and_changes_nothing(tmp_path):
         (world,) = processes_with(f"world --scenario flower --seed 0 --method rl-orca --agents 6")
         before = _rss_mb(world)
         at_world = at_agents = 0
+        import zenoh
+
+        block = zenoh.CongestionControl.BLOCK  # every one delivered (the default drops on a full queue)
+        put = session.put
+        session = type("Blocking", (), {"put": staticmethod(lambda k, v: put(k, v, congestion_control=block))})
         for n in range(3000):
             make = hostile[n % len(hostile)]
             key = f"swarm/{run_id}/agents/{n % 6}/action" if n % 3 else f"swarm/{run_id}/agents/99/action"

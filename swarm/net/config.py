@@ -3,8 +3,8 @@
 Layered as the zenoh-python examples do:
 
 1. without ``--zenoh-config``: swarm's defaults, a ``client`` (``router`` for
-   ``swarm router``) with multicast scouting off, connected to (listening on)
-   ``tcp/127.0.0.1:7447``;
+   ``swarm router``) with multicast scouting and shared memory off, connected to
+   (listening on) ``tcp/127.0.0.1:7447``;
 2. with ``--zenoh-config FILE`` (json5): the file is the configuration, nothing of step 1
    is added;
 3. then ``--mode``, ``--connect`` and ``--listen`` (each may repeat) replace what the steps
@@ -87,6 +87,9 @@ def build_config(options: ZenohOptions, *, role: str) -> Any:
         conf = zenoh.Config()
         conf.insert_json5("mode", json.dumps("router" if role == "router" else "client"))
         conf.insert_json5("scouting/multicast/enabled", "false")
+        # Messages here are small; Zenoh's shared-memory pool (16 MiB mapped into every
+        # process) would cost each agent more resident memory than everything else it holds.
+        conf.insert_json5("transport/shared_memory/enabled", "false")
         key = "listen/endpoints" if role == "router" else "connect/endpoints"
         conf.insert_json5(key, json.dumps([DEFAULT_ENDPOINT]))
     if options.mode is not None:

@@ -93,6 +93,26 @@ def _floats(message: dict[str, Any], key: str, n: int) -> list[float]:
     return [_number(x, key) for x in value]
 
 
+def _numbers(message: dict[str, Any], *fields: tuple[str, int]) -> np.ndarray:
+    """The numbers of several fixed-length list fields, checked and joined in one array
+    (the fast path of :func:`_floats` for a view's own state)."""
+    values: list = []
+    for key, n in fields:
+        value = message[key]
+        if type(value) is not list or len(value) != n:
+            raise InvalidMessage(f"{key} must be a list of {n} numbers")
+        values += value
+    for x in values:
+        if type(x) is not float and type(x) is not int:  # bool is not a number here
+            for key, n in fields:
+                _floats(message, key, n)  # says which field and why
+    out = np.array(values, dtype=float)
+    if not np.isfinite(out).all():
+        for key, n in fields:
+            _floats(message, key, n)
+    return out
+
+
 def _array(message: dict[str, Any], key: str, dtype: str, shape: tuple[int, ...]) -> np.ndarray:
     value = message[key]
     if not isinstance(value, bytes):
@@ -150,22 +170,35 @@ def unpack_view(payload: bytes, agent: int, agents: int) -> View:
     tick = _int(m, "tick", 0, 2**31 - 1)
     if _int(m, "id", 0, agents - 1) != agent:
         raise InvalidMessage(f"id {m['id']} on agent {agent}'s key")
-    state = np.array(_floats(m, "state", 4))
-    velocity = np.array(_floats(m, "vel", 2))
-    goal = np.array(_floats(m, "goal", 2))
+    own = _numbers(m, ("state", 4), ("vel", 2), ("goal", 2))
+    state, velocity, goal = own[:4], own[4:6], own[6:]
     arrived = _bool(m, "arrived")
-    if not isinstance(m["nbr_ids"], bytes) or len(m["nbr_ids"]) % 4:
+    raw_ids, raw_nbr = m["nbr_ids"], m["nbr"]
+    if not isinstance(raw_ids, bytes) or len(raw_ids) % 4:
         raise InvalidMessage("nbr_ids must be raw int32 bytes")
-    count = len(m["nbr_ids"]) // 4
-    ids = _array(m, "nbr_ids", "<i4", (count,))
-    if count and (ids.min() < 0 or ids.max() >= agents):
-        raise InvalidMessage(f"nbr_ids hold an id outside [0, {agents - 1}]")
-    if count > 1 and not np.all(np.diff(ids) > 0):
-        raise InvalidMessage("nbr_ids are not strictly ascending")
-    nbr = _array(m, "nbr", "<f8", (count, 4))
-    keep = ids != agent
+    if not isinstance(raw_nbr, bytes):
+        raise InvalidMessage(f"nbr is {type(raw_nbr).__name__}, not raw bytes")
+    count = len(raw_ids) // 4
+    if len(raw_nbr) != 32 * count:
+        raise InvalidMessage(f"nbr holds {len(raw_nbr)} bytes, expected {32 * count} for shape "
+                             f"({count}, 4) of float64")
+    ids = np.frombuffer(raw_ids, dtype=_I4)
+    nbr = np.frombuffer(raw_nbr, dtype=_F8).reshape(count, 4)
+    if count:
+        if count > 1 and not (ids[1:] > ids[:-1]).all():
+            raise InvalidMessage("nbr_ids are not strictly ascending")
+        if ids[0] < 0 or ids[-1] >= agents:  # ascending: the ends bound them all
+            raise InvalidMessage(f"nbr_ids hold an id outside [0, {agents - 1}]")
+        if not np.isfinite(nbr).all():
+            raise InvalidMessage("nbr holds a NaN or an infinity")
     sent = _number(m["sent"], "sent")
-    return View(tick, agent, state, velocity, goal, arrived, ids[keep], nbr[keep], sent)
+    at = int(np.searchsorted(ids, agent))
+    if at < count and ids[at] == agent:  # the recipient itself is in its block
+        ids, nbr = np.concatenate((ids[:at], ids[at + 1:])), np.concatenate((nbr[:at], nbr[at + 1:]))
+    return View(tick, agent, state, velocity, goal, arrived, ids, nbr, sent)
+
+
+_I4, _F8 = np.dtype("<i4"), np.dtype("<f8")
 
 
 # -- action: agent i -> world -----------------------------------------------------------

@@ -287,7 +287,7 @@ class Agent:
         position = view.state[None, :2]
         if self.recovery is None:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
-        backing = bool(self.recovery.update(now, position, np.array([view.arrived]))[0])
+        backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived)
         state, velocity, nbr, params, lead = self._predict(view)
         decision = self._decide(state, velocity, view.goal, nbr[:, :2], nbr[:, 2:],
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
