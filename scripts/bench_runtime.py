@@ -788,7 +788,8 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         "machine's non-idle time: user, nice and system time of every process, interrupts and "
         "soft interrupts (loopback TCP is processed there) and time stolen by the hypervisor; "
         "\"others\" is user+nice+system time of processes that are not this run's (someone "
-        "else's work on the machine).",
+        "else's work on the machine; a few % either way, negative included, is the noise of "
+        "subtracting jiffy counters read at slightly different moments).",
         "",
         "| agents | agents, all [%] | world [%] | router [%] | launcher [%] | sampler [%] | all parts [%] | machine busy [%] | irq+softirq [%] | steal [%] | others [%] | world RSS [MB] | router RSS [MB] |",
         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
