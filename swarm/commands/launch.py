@@ -32,6 +32,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_fault_options(parser)
     parser.add_argument("--port", type=int, metavar="P",
                         help="the router's TCP port on 127.0.0.1 (default: a free one)")
+    parser.add_argument("--secure", action="store_true",
+                        help="fresh credentials for every part in <run dir>/secure/; the router "
+                             "admits only them and lets each do only its own job (deploy/README.md)")
 
 
 def run_argv(args: argparse.Namespace) -> list[str]:
@@ -53,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
     from swarm.commands.world import faults_from_args, timing_from_args
     from swarm.errors import RunError, UsageError
+    from swarm.net.security import INSECURE, secure_setup
     from swarm.options import build_scenario, load_decision_params, resolve_policy
     from swarm.rundir import RunDirectoryTaken, create_run_dir, make_run_id, read_summary
     from swarm.runtime.launcher import Launcher, free_port
@@ -79,16 +83,19 @@ def run(args: argparse.Namespace) -> int:
     run_dir = run_dir.resolve()
 
     with StopRequest() as stop, Launcher(run_dir / "logs") as launcher:
-        endpoint = launcher.start_router(args.port or free_port())
+        port = args.port or free_port()
+        secure = secure_setup(run_dir, scenario.agents, f"tcp/127.0.0.1:{port}") if args.secure else INSECURE
+        endpoint = launcher.start_router(port, argv=secure.argv("router"))
         launcher.start("world", ["world", *run_argv(args), "--clock", timing.clock, "--run", run_id,
                                  "--out", str(run_dir), "--adopt-run-dir", "--connect", endpoint,
-                                 *fault_argv(args)])
+                                 *fault_argv(args), *secure.argv("world")])
         for i in range(scenario.agents):
             launcher.start(f"agent-{i}", ["agent", "--run", run_id, "--id", str(i), "--connect", endpoint,
-                                          "--seed", str(args.seed), *fault_argv(args)])
+                                          "--seed", str(args.seed), *fault_argv(args),
+                                          *secure.argv(f"agent-{i}")])
         display = Display(args.headless)
         with display:
-            outcome = _watch(args, launcher, endpoint, run_id, stop, display)
+            outcome = _watch(args, launcher, endpoint, run_id, stop, display, secure.config("observer"))
             if outcome != "world exited":
                 launcher.stop_all()
         world = launcher.children["world"]
@@ -109,13 +116,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, stop: Any,
-           display: Any) -> str:
-    """Show the run until it ends; returns "world exited", "stopped", "router failed" or
-    "agent failed: ..."."""
+           display: Any, config_file: Any = None) -> str:
+    """Show the run until it ends (``config_file``: the observer's json5 of a secure run);
+    returns "world exited", "stopped", "router failed" or "agent failed: ..."."""
     from swarm.net.config import ZenohOptions, build_config, open_session
     from swarm.runtime.observer import RunFeed
 
-    conf = build_config(ZenohOptions(connect=(endpoint,)), role="client")
+    conf = build_config(ZenohOptions(connect=(endpoint,), config_file=config_file), role="client")
     started_stepping = False
     with open_session(conf, "swarm launch") as session, RunFeed(session, run_id) as feed:
         while True:

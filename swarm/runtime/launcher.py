@@ -99,11 +99,11 @@ class Launcher:
         self.children[name] = child
         return child
 
-    def start_router(self, port: int, host: str = "127.0.0.1") -> str:
-        """Start the router on ``tcp/<host>:<port>`` and wait until it accepts connections;
-        returns the endpoint."""
+    def start_router(self, port: int, host: str = "127.0.0.1", argv: Sequence[str] = ()) -> str:
+        """Start the router on ``tcp/<host>:<port>`` (``argv``: more flags, such as its
+        ``--zenoh-config``) and wait until it accepts connections; returns the endpoint."""
         endpoint = f"tcp/{host}:{port}"
-        router = self.start("router", ["router", "--listen", endpoint])
+        router = self.start("router", ["router", *argv, "--listen", endpoint])
         deadline = self.clock() + ROUTER_START_TIMEOUT
         while not port_open(host, port):
             if router.returncode is not None:
