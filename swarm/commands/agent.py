@@ -2,10 +2,13 @@
 
     swarm agent --id 3                                  # the one live run, router on loopback
     swarm agent --run RUN_ID --id 3 --connect tcp/10.0.0.5:7447
+    swarm agent --ids 0-9 --zenoh-config secure/agent-{id}.json5   # ten processes, one per id
 
 It finds the run (``--run``, or the only live one), fetches the configuration from the
 world, answers the world's views until the run ends, and exits 0. It imports neither torch
-nor rich (docs/protocol.md).
+nor rich (docs/protocol.md). With ``--ids A-B`` this process opens no session: it starts
+one ``swarm agent --id I`` process per id (``{id}`` in ``--zenoh-config`` becomes the id),
+passes Ctrl-C and SIGTERM on to them, and exits when all have, 0 if all did.
 """
 
 from __future__ import annotations
@@ -22,7 +25,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Run agent I of a run: fetch the configuration from the world, answer "
                     "its views with actions until the run ends.",
     )
-    parser.add_argument("--id", type=int, required=True, metavar="I", help="agent id, 0 to N-1")
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument("--id", type=int, metavar="I", help="agent id, 0 to N-1")
+    which.add_argument("--ids", metavar="A-B", help="agents A to B, one process each (a host's share "
+                                                    "of the run); {id} in --zenoh-config is each id")
     parser.add_argument("--run", metavar="ID", help="run id (default: the only live run)")
     parser.add_argument("--wait", type=float, default=30.0, metavar="S",
                         help="seconds to wait for the world to answer (default 30)")
@@ -43,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from swarm.runtime.lifeline import parent_gone
     from swarm.signals import StopRequest
 
-    if args.id < 0:
+    if args.id is not None and args.id < 0:
         raise UsageError(f"--id must be 0 or more, got {args.id}")
     for name in ("wait", "world_timeout"):
         if not getattr(args, name) > 0:
@@ -58,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
     from swarm.commands.world import faults_from_args
 
     faults = faults_from_args(args)
+    if args.ids is not None:
+        return _run_many(args)
     conf = build_config(ZenohOptions.from_args(args), role="client")
     with StopRequest() as stop:
         with open_session(conf, f"swarm agent {args.id}") as session:
@@ -71,3 +79,75 @@ def run(args: argparse.Namespace) -> int:
               f"{args.world_timeout:g} s; exiting", file=sys.stderr)
         return 1
     return 0 if why in ("ended", "parent gone") else stop.exit_status
+
+
+def _id_range(text: str) -> range:
+    from swarm.errors import UsageError
+
+    first, dash, last = text.partition("-")
+    last = last if dash else first  # "7" is the range 7-7
+    if not (first.isdigit() and last.isdigit() and int(first) <= int(last)):
+        raise UsageError(f"--ids {text!r}: write A-B with 0 <= A <= B, e.g. --ids 0-9")
+    return range(int(first), int(last) + 1)
+
+
+def _run_many(args: argparse.Namespace) -> int:
+    """One ``swarm agent --id I`` child per id of ``--ids``, supervised: signals passed on
+    once, every child reaped. Children get their own session (Ctrl-C reaches this process
+    alone) and stop by themselves should this one die (swarm.runtime.lifeline)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from swarm.commands.world import fault_argv
+    from swarm.net.config import ZenohOptions, option_argv
+    from swarm.runtime.lifeline import child_environment
+    from swarm.signals import StopRequest
+
+    from pathlib import Path
+
+    from swarm.errors import UsageError
+
+    ids = _id_range(args.ids)
+    if args.zenoh_config is not None:
+        files = [Path(str(args.zenoh_config).replace("{id}", str(i))) for i in ids]
+        missing = [f for f in files if not f.is_file()]
+        if missing:
+            raise UsageError(f"--zenoh-config: {len(missing)} of the {len(ids)} agents' files are missing "
+                             f"(first: {missing[0]}); write {{id}} where the id goes, e.g. agent-{{id}}.json5")
+    common = ["--wait", str(args.wait), "--world-timeout", str(args.world_timeout), "--seed", str(args.seed),
+              *fault_argv(args), *(["--run", args.run] if args.run else [])]
+    zenoh_argv = option_argv(ZenohOptions.from_args(args))
+    children: dict[int, subprocess.Popen] = {}
+    with StopRequest() as stop:
+        try:
+            for i in ids:
+                argv = [sys.executable, "-m", "swarm", "agent", "--id", str(i), *common,
+                        *(a.replace("{id}", str(i)) for a in zenoh_argv)]
+                children[i] = subprocess.Popen(argv, stdin=subprocess.DEVNULL, env=child_environment(),
+                                               start_new_session=True)
+            while not stop.requested and any(c.poll() is None for c in children.values()):
+                time.sleep(0.2)
+        finally:
+            # The signal once (an agent stops at its next tick), again after 2 s (one still
+            # looking for its run takes the second as Ctrl-C pressed twice), SIGKILL after 5 s.
+            for grace in (2.0, 3.0, None):
+                for c in children.values():
+                    if c.poll() is not None:
+                        continue
+                    if grace:
+                        c.send_signal(stop.signal or signal.SIGTERM)
+                    else:
+                        c.kill()
+                deadline = time.monotonic() + (grace or 0.0)
+                while any(c.poll() is None for c in children.values()) and time.monotonic() < deadline:
+                    time.sleep(0.05)
+            for c in children.values():
+                c.wait()
+    failed = {i: c.returncode for i, c in children.items() if c.returncode != 0}
+    if failed and not stop.requested:
+        print(f"swarm agent --ids {args.ids}: {len(failed)} of {len(ids)} agents failed (id: status "
+              f"{', '.join(f'{i}: {s}' for i, s in failed.items())})", file=sys.stderr)
+        return 1
+    return stop.exit_status
