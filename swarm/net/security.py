@@ -155,16 +155,25 @@ def router_rules() -> list[dict[str, Any]]:
     return [_rule(f"router {flow}", flow, ALL_MESSAGES, ["swarm/**"]) for flow in ("ingress", "egress")]
 
 
-def access_control(agents: int) -> dict[str, Any]:
+def access_control(agents: int, *, tls: bool = False) -> dict[str, Any]:
     """The router's ``access_control`` section for a run of ``agents`` agents: default
-    deny, one subject per user, each allowed only its rules."""
+    deny, one subject per user, each allowed only its rules.
+
+    Parts are known by their usrpwd user name. So are other routers on the links they
+    open to this one; but on a link this router opens, the other end has shown no password
+    (usrpwd proves the opener alone), so with ``tls`` routers are known by their
+    certificate's common name instead, ``router``, which only the CA can issue: a meshed
+    deployment with access control needs TLS (deploy/README.md)."""
     by_user = {ROUTER: router_rules(), WORLD: world_rules(), OBSERVER: observer_rules(),
                **{agent_user(i): agent_rules(i) for i in range(agents)}}
+    subjects = [{"id": user, "usernames": [user]} for user in by_user]
+    if tls:
+        subjects[0] = {"id": ROUTER, "cert_common_names": [ROUTER]}
     return {
         "enabled": True,
         "default_permission": "deny",
         "rules": [rule for rules in by_user.values() for rule in rules],
-        "subjects": [{"id": user, "usernames": [user]} for user in by_user],
+        "subjects": subjects,
         "policies": [{"id": user, "rules": [r["id"] for r in rules], "subjects": [user]}
                      for user, rules in by_user.items()],
     }
@@ -212,7 +221,7 @@ def router_config(credential: Credential, dictionary_file: Path, agents: int,
         "scouting": {"multicast": {"enabled": False}},
         "transport": {"auth": {"usrpwd": {"user": credential.user, "password": credential.password,
                                           "dictionary_file": str(dictionary_file)}}},
-        "access_control": access_control(agents),
+        "access_control": access_control(agents, tls=tls is not None),
     }
     if tls is not None:
         config["transport"]["link"] = {"tls": _tls_section(tls, listen=True)}
