@@ -3,7 +3,9 @@ the router, not the world, keeps an agent to its own keys (deploy/README.md)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import shutil
 import signal
 import stat
@@ -12,8 +14,8 @@ import time
 
 import pytest
 
-from cli_support import REPO, run_swarm
-from runtime_support import free_port, launched, processes_with, zenoh_client
+from cli_support import REPO, run_swarm, swarm_command, swarm_env
+from runtime_support import Lines, free_port, launched, processes_with, zenoh_client
 from swarm.net import keys
 from swarm.net.security import (
     Credential,
@@ -252,3 +254,107 @@ def test_a_run_over_mutual_tls_and_who_it_turns_away(tmp_path):
         assert router.wait(timeout=10) == 0
     assert end["run_id"] == "tls" and end["arrived"] == 3 and end["collisions"] == 0
     assert end["invalid_messages"] == 0
+
+
+# --- three hosts: network namespaces --------------------------------------------------
+
+@contextlib.contextmanager
+def _hosts(count: int):
+    """``count`` network namespaces as hosts, host 0 linked to each other host by a veth
+    pair (host 0 at 10.231.<k>.1, host k at 10.231.<k>.2); deleted on leaving, with
+    whatever runs in them. Skips the test where namespaces cannot be made."""
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("network namespaces need root and iproute2 (`ip netns`)")
+    tag = f"sw{os.getpid() % 100000}"
+    names = [f"{tag}h{k}" for k in range(count)]
+    made: list[str] = []
+
+    def ip(*args: str) -> None:
+        done = subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10)
+        if done.returncode != 0:
+            raise RuntimeError(f"ip {' '.join(args)}: {done.stderr.strip()}")
+
+    try:
+        for name in names:
+            try:
+                ip("netns", "add", name)
+            except RuntimeError as exc:
+                pytest.skip(f"cannot make a network namespace: {exc}")
+            made.append(name)
+            ip("-n", name, "link", "set", "lo", "up")
+        for k in range(1, count):
+            hub_side, host_side = f"{tag}a{k}", f"{tag}b{k}"
+            ip("link", "add", hub_side, "netns", names[0], "type", "veth", "peer", "name", host_side,
+               "netns", names[k])
+            for name, dev, address in ((names[0], hub_side, f"10.231.{k}.1/24"),
+                                       (names[k], host_side, f"10.231.{k}.2/24")):
+                ip("-n", name, "addr", "add", address, "dev", dev)
+                ip("-n", name, "link", "set", dev, "up")
+        yield names
+    finally:
+        for name in made:
+            for pid in subprocess.run(["ip", "netns", "pids", name], capture_output=True, text=True,
+                                      timeout=10).stdout.split():
+                with contextlib.suppress(ProcessLookupError, ValueError):
+                    os.kill(int(pid), signal.SIGKILL)
+            subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=10)
+
+
+@contextlib.contextmanager
+def _on_host(host: str, *args, cwd):
+    """``swarm ARGS`` inside network namespace ``host``, with its stdout lines; killed and
+    reaped on leaving."""
+    proc = subprocess.Popen(["ip", "netns", "exec", host, *swarm_command(*args)], cwd=cwd, env=swarm_env(),
+                            text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        yield proc, Lines(proc.stdout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(timeout=30)
+        proc.stdout.close()
+        proc.stderr.close()
+
+
+@contextlib.contextmanager
+def _up(lines: Lines, timeout: float = 30.0):
+    """Wait for a router's "swarm router: up" line (it listens from then on)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        line = lines.queue.get(timeout=max(deadline - time.monotonic(), 0.01))
+        assert line is not None, "the router exited before it was up"
+        if line.startswith("swarm router: up"):
+            break
+    yield
+
+
+@needs_openssl
+def test_three_hosts_over_mutual_tls_with_a_router_on_each_side(tmp_path):
+    """Host 0 runs the main router, host 1 the world, host 2 the agents behind a router of
+    its own meshed with host 0's (the scale-out path of deploy/README.md): every link is
+    mutual TLS, every router enforces the access rules on its own clients."""
+    agents = 4
+    certs, creds = tmp_path / "certs", tmp_path / "creds"
+    _make_certs(certs, agents, "IP:10.231.1.1,IP:10.231.2.1,IP:127.0.0.1,DNS:localhost")
+    ran = run_swarm("deploy", "credentials", "--agents", str(agents), "--out", creds, "--tls", certs,
+                    "--listen", "tls/0.0.0.0:7447", "--connect", "tls/10.231.1.1:7447", cwd=tmp_path, timeout=30)
+    assert ran.returncode == 0, ran.stderr
+    router = creds / "router.json5"
+    with _hosts(3) as (hub, world_host, agents_host):
+        with _on_host(hub, "router", "--zenoh-config", router, cwd=tmp_path) as (main_router, up), \
+                _up(up), \
+                _on_host(agents_host, "router", "--zenoh-config", router, "--listen", "tls/127.0.0.1:7447",
+                         "--connect", "tls/10.231.2.1:7447", cwd=tmp_path) as (local_router, up_too), \
+                _up(up_too):
+            with _on_host(world_host, "world", "--scenario", "swap", "--agents", str(agents), "--clock", "lockstep",
+                          "--run", "hosts", "--out", tmp_path / "run", "--zenoh-config", creds / "world.json5",
+                          "--headless", "--join-timeout", "30", cwd=tmp_path) as (world, lines), \
+                    _on_host(agents_host, "agent", "--ids", f"0-{agents - 1}", "--wait", "30", "--zenoh-config",
+                             creds / "agent-{id}.json5", "--connect", "tls/127.0.0.1:7447",
+                             cwd=tmp_path) as (host_agents, _):
+                end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=60)
+                assert world.wait(timeout=10) == 0, world.stderr.read()
+                assert host_agents.wait(timeout=10) == 0, host_agents.stderr.read()
+            assert main_router.poll() is None and local_router.poll() is None
+    assert end["run_id"] == "hosts" and end["arrived"] == agents and end["collisions"] == 0
+    assert end["invalid_messages"] == 0 and end["deadline_misses"] == 0
