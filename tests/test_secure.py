@@ -22,6 +22,7 @@ from swarm.net.security import (
     access_control,
     agent_rules,
     dictionary_text,
+    every_agent_rules,
     make_credentials,
 )
 
@@ -54,7 +55,7 @@ def _refused(config_file, **overrides) -> bool:
 
 def test_agent_rules_name_only_its_own_keys_and_the_shared_ones():
     by_kind = {}
-    for rule in agent_rules(3):
+    for rule in agent_rules(3) + every_agent_rules():
         for message in rule["messages"]:
             by_kind.setdefault((rule["flows"][0], message), set()).update(rule["key_exprs"])
     assert by_kind[("ingress", "put")] == {"swarm/*/agents/3/action"}
@@ -66,7 +67,9 @@ def test_agent_rules_name_only_its_own_keys_and_the_shared_ones():
     assert acl["default_permission"] == "deny"
     ids = [r["id"] for r in acl["rules"]]
     assert len(ids) == len(set(ids))
-    assert {s["id"] for s in acl["subjects"]} == {"router", "world", "observer", *(f"agent-{i}" for i in range(5))}
+    assert {s["id"] for s in acl["subjects"]} == {"router", "world", "observer", "agents",
+                                                  *(f"agent-{i}" for i in range(5))}
+    assert acl["subjects"][3]["usernames"] == [f"agent-{i}" for i in range(5)]
     assert all(set(p["rules"]) <= set(ids) for p in acl["policies"])
     observer = next(p for p in acl["policies"] if p["id"] == "observer")
     observer_writes = [r for r in acl["rules"] if r["id"] in observer["rules"] and r["flows"] == ["ingress"]

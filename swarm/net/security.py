@@ -13,16 +13,14 @@ client. This module writes those files:
   part, each with its credentials.
 
 The rules name keys with ``swarm/*/...``, so one set of files serves any run id. What each
-user may do (``key_expr``s after ``swarm/<run>/``; "read" is subscribe, get and the
-liveliness subscriber and get, with the deliveries that answer them):
+user may do (keys after ``swarm/<run>/``; "read" is subscribe, get and the liveliness
+subscriber and get, with the deliveries that answer them):
 
-========== ================================================ ==============================
-user        may write                                         may read
-========== ================================================ ==============================
-agent-<i>   put ``agents/<i>/action``, token ``alive/agents/<i>`` ``agents/<i>/view``, ``world/summary``, ``config``, ``alive/world``
-world       put ``agents/*/view`` and ``world/*``, answer ``config``, token ``alive/world`` ``agents/*/action``, ``alive/agents/*``
-observer    nothing                                           ``world/*``, ``config``, ``alive/**``
-========== ================================================ ==============================
+* ``agent-<i>`` writes ``agents/<i>/action`` and the token ``alive/agents/<i>``; reads
+  ``agents/<i>/view``, ``world/summary``, ``config`` and ``alive/world``;
+* ``world`` writes ``agents/*/view`` and ``world/*``, the token ``alive/world`` and the
+  answers to ``config``; reads ``agents/*/action`` and ``alive/agents/*``;
+* ``observer`` writes nothing; reads ``world/*``, ``config`` and ``alive/**``.
 
 Everything else is denied: agent 3 putting on ``agents/4/action`` is dropped by the router
 before any subscriber sees it. All functions but :func:`write_credentials` are pure.
@@ -39,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 ROUTER, WORLD, OBSERVER = "router", "world", "observer"
+AGENTS = "agents"  # the subject of every agent together (user names are agent-<i>)
 DICTIONARY = "users.txt"
 PASSWORD_BYTES = 24  # of randomness per password (32 url-safe characters)
 
@@ -95,14 +94,12 @@ def _rule(rule_id: str, flow: str, messages: Sequence[str], key_exprs: Sequence[
             "key_exprs": list(key_exprs)}
 
 
-def _writes(rule_id: str, key_exprs: Sequence[str], listeners: Sequence[str] = ()
-            ) -> list[dict[str, Any]]:
+def _writes(rule_id: str, key_exprs: Sequence[str]) -> list[dict[str, Any]]:
     """The rules that let a client publish on ``key_exprs``: its puts going in, and the
     subscriber declarations that tell its publishers someone listens coming out (without
-    them a publisher sends nothing). A subscriber is announced under its own key
-    expression, so ``listeners`` adds the wider ones the client must learn of."""
+    them a publisher sends nothing)."""
     return [_rule(f"{rule_id} publish", "ingress", [_PUT], key_exprs),
-            _rule(f"{rule_id} listeners", "egress", [_SUBSCRIBE], [*key_exprs, *listeners])]
+            _rule(f"{rule_id} listeners", "egress", [_SUBSCRIBE], key_exprs)]
 
 
 def _reads(rule_id: str, subscribe: Sequence[str] = (), query: Sequence[str] = (),
@@ -123,13 +120,23 @@ def _reads(rule_id: str, subscribe: Sequence[str] = (), query: Sequence[str] = (
 
 
 def agent_rules(agent: int) -> list[dict[str, Any]]:
+    """What agent ``agent`` alone may do (with :func:`every_agent_rules`)."""
     me = agent_user(agent)
     return [
-        # the world subscribes to every agent's action at once
-        *_writes(me, [f"swarm/*/agents/{agent}/action"], listeners=["swarm/*/agents/*/action"]),
+        _rule(f"{me} publish", "ingress", [_PUT], [f"swarm/*/agents/{agent}/action"]),
         _rule(f"{me} alive", "ingress", [_TOKEN], [f"swarm/*/alive/agents/{agent}"]),
-        *_reads(me, subscribe=[f"swarm/*/agents/{agent}/view", "swarm/*/world/summary"],
-                query=["swarm/*/config"], liveliness=["swarm/*/alive/world"]),
+        *_reads(me, subscribe=[f"swarm/*/agents/{agent}/view"]),
+    ]
+
+
+def every_agent_rules() -> list[dict[str, Any]]:
+    """What every agent may do: learn that the world listens to the actions (it subscribes
+    to all agents' at once; an agent still puts on its own key alone), and read the
+    summary, the configuration and the world's presence."""
+    return [
+        _rule(f"{AGENTS} listeners", "egress", [_SUBSCRIBE], ["swarm/*/agents/*/action"]),
+        *_reads(AGENTS, subscribe=["swarm/*/world/summary"], query=["swarm/*/config"],
+                liveliness=["swarm/*/alive/world"]),
     ]
 
 
@@ -157,25 +164,30 @@ def router_rules() -> list[dict[str, Any]]:
 
 def access_control(agents: int, *, tls: bool = False) -> dict[str, Any]:
     """The router's ``access_control`` section for a run of ``agents`` agents: default
-    deny, one subject per user, each allowed only its rules.
+    deny; a subject per user and one for all agents, each allowed only its rules (a session
+    gets the rules of every subject it matches).
 
     Parts are known by their usrpwd user name. So are other routers on the links they
     open to this one; but on a link this router opens, the other end has shown no password
     (usrpwd proves the opener alone), so with ``tls`` routers are known by their
     certificate's common name instead, ``router``, which only the CA can issue: a meshed
     deployment with access control needs TLS (deploy/README.md)."""
-    by_user = {ROUTER: router_rules(), WORLD: world_rules(), OBSERVER: observer_rules(),
-               **{agent_user(i): agent_rules(i) for i in range(agents)}}
-    subjects = [{"id": user, "usernames": [user]} for user in by_user]
-    if tls:
-        subjects[0] = {"id": ROUTER, "cert_common_names": [ROUTER]}
+    users = [agent_user(i) for i in range(agents)]
+    policies = [  # (subject, its rules)
+        ({"id": ROUTER, "cert_common_names": [ROUTER]} if tls else {"id": ROUTER, "usernames": [ROUTER]},
+         router_rules()),
+        ({"id": WORLD, "usernames": [WORLD]}, world_rules()),
+        ({"id": OBSERVER, "usernames": [OBSERVER]}, observer_rules()),
+        ({"id": AGENTS, "usernames": users}, every_agent_rules()),
+        *(({"id": user, "usernames": [user]}, agent_rules(i)) for i, user in enumerate(users)),
+    ]
     return {
         "enabled": True,
         "default_permission": "deny",
-        "rules": [rule for rules in by_user.values() for rule in rules],
-        "subjects": subjects,
-        "policies": [{"id": user, "rules": [r["id"] for r in rules], "subjects": [user]}
-                     for user, rules in by_user.items()],
+        "rules": [rule for _, rules in policies for rule in rules],
+        "subjects": [subject for subject, _ in policies],
+        "policies": [{"id": subject["id"], "rules": [r["id"] for r in rules], "subjects": [subject["id"]]}
+                     for subject, rules in policies],
     }
 
 
@@ -243,9 +255,20 @@ def client_config(credential: Credential, connect: Sequence[str], tls: TlsFiles 
 
 
 def json5_text(config: dict[str, Any], comment: str) -> str:
-    """``config`` as a json5 file (JSON is json5) headed by ``comment``."""
+    """``config`` as a json5 file (JSON is json5) headed by ``comment``: sections indented,
+    lists on one line, each rule, subject and policy on a line of its own."""
     head = "".join(f"// {line}\n".replace("// \n", "//\n") for line in comment.splitlines())
-    return head + json.dumps(config, indent=2) + "\n"
+    return head + _layout(config, "") + "\n"
+
+
+def _layout(value: Any, indent: str) -> str:
+    inner = indent + "  "
+    if isinstance(value, dict) and value:
+        items = [f"{inner}{json.dumps(k)}: {_layout(v, inner)}" for k, v in value.items()]
+        return "{\n" + ",\n".join(items) + f"\n{indent}}}"
+    if isinstance(value, list) and value and isinstance(value[0], dict):
+        return "[\n" + ",\n".join(inner + json.dumps(v) for v in value) + f"\n{indent}]"
+    return json.dumps(value)
 
 
 # --- files ----------------------------------------------------------------------------
