@@ -147,9 +147,10 @@ def _wait_port(port: int, timeout: float = 20.0) -> None:
 def test_the_router_keeps_each_part_to_its_own_keys(tmp_path):
     """A secure run, attacked in the middle with the run's own credentials: agent 3 puts on
     agent 4's action key and on the world's summary, and poses as a world; the observer
-    puts an action. The router drops all of it: a subscriber with the world's credentials
-    hears agent 3 on its own key alone, the world counts only that, and nobody finds the
-    forged world or configuration."""
+    puts an action and poses as a world too; agent 3 listens to agent 4's view and the
+    observers' keys. The router drops all of it: a subscriber with the world's credentials
+    hears agent 3 on its own key alone, the world counts only that, nobody finds the forged
+    world or configuration, and agent 3 hears nothing it may not."""
     port = free_port()
     out = tmp_path / "attacked"
     with launched("launch", "--secure", "--scenario", "swap", "--agents", "4", "--spacing", "6", "--port", str(port),
@@ -163,9 +164,13 @@ def test_the_router_keeps_each_part_to_its_own_keys(tmp_path):
                                    lambda s: heard.append((str(s.key_expr), s.payload.to_bytes())))
             watcher.declare_subscriber(keys.world(run_id, "summary"),
                                        lambda s: summaries.append(s.payload.to_bytes()))
-            forged_world = three.liveliness().declare_token(keys.alive_world("forged"))
-            forged_config = three.declare_queryable(keys.config("forged"), lambda q: q.reply(q.key_expr, FORGED))
-            observer_world = observer.liveliness().declare_token(keys.alive_world("forged-too"))
+            snooped = []
+            for key in (keys.view(run_id, 4), keys.world(run_id, "metrics"), keys.world(run_id, "states")):
+                three.declare_subscriber(key, lambda s: snooped.append(str(s.key_expr)))
+            forged = [three.liveliness().declare_token(keys.alive_world("forged")),
+                      three.declare_queryable(keys.config("forged"), lambda q: q.reply(q.key_expr, FORGED)),
+                      observer.liveliness().declare_token(keys.alive_world("forged-too")),
+                      observer.declare_queryable(keys.config("forged"), lambda q: q.reply(q.key_expr, FORGED))]
             time.sleep(0.5)  # the declarations reach the router
             for _ in range(5):
                 three.put(keys.action(run_id, 4), FORGED)
@@ -176,7 +181,7 @@ def test_the_router_keeps_each_part_to_its_own_keys(tmp_path):
                                                                                       timeout=1.0) if r.ok}
             configs = [r for r in watcher.get(keys.config("forged"), timeout=1.0)]
             time.sleep(0.3)
-            for entity in (forged_world, forged_config, observer_world):
+            for entity in forged:
                 entity.undeclare()
         end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=60)
         assert proc.wait(timeout=10) == 0
@@ -185,6 +190,7 @@ def test_the_router_keeps_each_part_to_its_own_keys(tmp_path):
     assert len({k for k, _ in heard}) == 4  # the spy heard every real agent meanwhile
     assert FORGED not in summaries
     assert live == {run_id} and configs == []
+    assert snooped == []  # agent 3 reads neither agent 4's view nor the observers' keys
     assert end["invalid_messages"] == 5  # agent 3's own-key garbage, nothing else
     assert end["collisions"] == 0 and end["arrived"] == 4
     assert not processes_with(str(out))
@@ -206,6 +212,20 @@ def test_a_secure_launch_runs_to_its_end_and_keeps_its_secrets(tmp_path):
     text = ran.stdout + ran.stderr + "".join(p.read_text() for p in (out / "logs").iterdir())
     assert not [p for p in passwords if p in text]
     assert not processes_with(str(out))
+
+
+def test_the_shipped_router_configs_are_valid_zenoh_configs(tmp_path):
+    import zenoh
+
+    files = sorted((REPO / "deploy").glob("*.json5"))
+    assert len(files) == 3
+    for path in files:
+        zenoh.Config.from_file(str(path))  # raises on a misspelt key or message kind
+    port = free_port()
+    conf = zenoh.Config.from_file(str(REPO / "deploy" / "router-one-host.json5"))
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    with zenoh.open(conf), zenoh_client(port):
+        pass
 
 
 # --- TLS ------------------------------------------------------------------------------
