@@ -214,6 +214,20 @@ def test_a_secure_launch_runs_to_its_end_and_keeps_its_secrets(tmp_path):
     assert not processes_with(str(out))
 
 
+def test_a_restarted_agent_of_a_secure_run_comes_back_with_its_credentials(tmp_path):
+    out = tmp_path / "restarted"
+    with launched("launch", "--secure", "--restart", "--scenario", "flower", "--agents", "6", "--headless",
+                  "--out", out, cwd=tmp_path) as (proc, lines):
+        lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 20)
+        (victim,) = processes_with(str(out / "secure" / "agent-2.json5"))
+        os.kill(victim, signal.SIGKILL)
+        end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=60)
+        assert proc.wait(timeout=10) == 0
+    assert "restart 1 of" in (out / "logs" / "agent-2.log").read_text()
+    assert end["arrived"] == 6 and end["collisions"] == 0
+    assert not processes_with(str(out))
+
+
 def test_the_shipped_router_configs_are_valid_zenoh_configs(tmp_path):
     import zenoh
 

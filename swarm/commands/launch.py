@@ -20,6 +20,8 @@ from typing import Any
 from swarm.commands.world import CLOCK_HELP, add_fault_options, add_timing_options, fault_argv
 from swarm.options import add_run_options
 
+MAX_RESTARTS = 5  # per agent: a process that keeps crashing is left dead after that
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -32,6 +34,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_fault_options(parser)
     parser.add_argument("--port", type=int, metavar="P",
                         help="the router's TCP port on 127.0.0.1 (default: a free one)")
+    parser.add_argument("--restart", action="store_true",
+                        help=f"start an agent process again when it dies during the run (at most "
+                             f"{MAX_RESTARTS} times each); it rejoins and drives its vehicle on. A "
+                             "world that dies is resumed from its log (swarm world --resume)")
     parser.add_argument("--secure", action="store_true",
                         help="fresh credentials for every part in <run dir>/secure/; the router "
                              "admits only them and lets each do only its own job (deploy/README.md)")
@@ -47,6 +53,8 @@ def run_argv(args: argparse.Namespace) -> list[str]:
             argv += [flag, str(value)]
     argv += ["--lockstep-deadline", str(args.lockstep_deadline), "--hold-ticks", str(args.hold_ticks),
              "--join-timeout", str(args.join_timeout)]
+    if args.max_rate is not None:
+        argv += ["--max-rate", str(args.max_rate)]
     return argv
 
 
@@ -68,6 +76,11 @@ def run(args: argparse.Namespace) -> int:
     load_decision_params(args.params)
     timing = timing_from_args(args)
     faults_from_args(args)
+    schedule = None
+    if args.faults is not None:
+        from swarm.runtime.schedule import load_schedule
+
+        schedule = load_schedule(args.faults, scenario.agents)
     if args.port is not None and not 1 <= args.port <= 65535:
         raise UsageError(f"--port must be a TCP port 1 to 65535, got {args.port}")
     for name in ("policy", "params"):
@@ -89,13 +102,21 @@ def run(args: argparse.Namespace) -> int:
         launcher.start("world", ["world", *run_argv(args), "--clock", timing.clock, "--run", run_id,
                                  "--out", str(run_dir), "--adopt-run-dir", "--connect", endpoint,
                                  *fault_argv(args), *secure.argv("world")])
-        for i in range(scenario.agents):
-            launcher.start(f"agent-{i}", ["agent", "--run", run_id, "--id", str(i), "--connect", endpoint,
-                                          "--seed", str(args.seed), *fault_argv(args),
-                                          *secure.argv(f"agent-{i}")])
+        # The world injects the faults on both directions; the agents need no fault options.
+        agent_argv = {f"agent-{i}": ["agent", "--run", run_id, "--id", str(i), "--connect", endpoint,
+                                     *secure.argv(f"agent-{i}")]
+                      for i in range(scenario.agents)}
+        for name, argv in agent_argv.items():
+            launcher.start(name, argv)
+        timing_argv = run_argv(args)[run_argv(args).index("--lockstep-deadline"):]
+        resume_argv = {"world": ["world", "--resume", str(run_dir), "--connect", endpoint, *timing_argv,
+                                 *fault_argv(args), *secure.argv("world")]}
+        restarter = _Restarter(launcher, {**agent_argv, **resume_argv}) if args.restart else None
         display = Display(args.headless)
         with display:
-            outcome = _watch(args, launcher, endpoint, run_id, stop, display, secure.config("observer"))
+            outcome = _watch(args, launcher, endpoint, run_id, stop, display, restarter,
+                             _ProcessFaults(launcher, schedule) if schedule is not None else None,
+                             secure.config("observer"))
             if outcome != "world exited":
                 launcher.stop_all()
         world = launcher.children["world"]
@@ -115,8 +136,73 @@ def run(args: argparse.Namespace) -> int:
     return stop.exit_status
 
 
+class _Restarter:
+    """``--restart``: agents that die while the run goes on are started again; a world that
+    dies is started again with ``--resume`` (it continues from its log)."""
+
+    def __init__(self, launcher: Any, argv: dict[str, list[str]]) -> None:
+        self.launcher, self.argv = launcher, argv
+        self.restarts: dict[str, int] = {}
+
+    def world_resumed(self) -> bool:
+        """Resume the world if it died (not if it ended or was stopped); whether it did."""
+        world = self.launcher.children["world"]
+        if world.returncode in (None, 0, 130, 143) or self.restarts.get("world", 0) >= MAX_RESTARTS:
+            return False
+        self.restarts["world"] = self.restarts.get("world", 0) + 1
+        world.log.write(f"--- swarm launch: the world exited with status {world.returncode}; "
+                        "resuming it from its log ---\n".encode())
+        world.log.close()
+        self.launcher.start("world", self.argv["world"])
+        return True
+
+    def check(self) -> None:
+        for child in self.launcher.exited("agent-"):
+            if child.returncode == 0 or self.restarts.get(child.name, 0) >= MAX_RESTARTS:
+                continue  # it ended with the run, or it keeps crashing
+            self.restarts[child.name] = self.restarts.get(child.name, 0) + 1
+            child.log.write(f"--- swarm launch: exited with status {child.returncode}; restart "
+                            f"{self.restarts[child.name]} of {MAX_RESTARTS} ---\n".encode())
+            child.log.close()
+            self.launcher.start(child.name, self.argv[child.name])
+
+
+class _ProcessFaults:
+    """The process faults of a ``--faults`` schedule (kill, pause, kill_world), carried out
+    when the world's metrics say their simulated time has come."""
+
+    def __init__(self, launcher: Any, schedule: Any) -> None:
+        import signal as _signal
+
+        self.launcher, self.schedule, self.signal = launcher, schedule, _signal
+        self.resume_at: list[tuple[float, list[str]]] = []  # (wall time, paused agents)
+
+    def step(self, sim_time: float | None) -> None:
+        import time
+
+        now = time.monotonic()
+        for at, names in [r for r in self.resume_at if r[0] <= now]:
+            for name in names:
+                self.launcher.signal(name, self.signal.SIGCONT)
+            self.resume_at.remove((at, names))
+        if sim_time is None:
+            return
+        for fault in self.schedule.due(sim_time):
+            names = [f"agent-{i}" for i in fault.agents]
+            if fault.kind == "kill":
+                for name in names:
+                    self.launcher.signal(name, self.signal.SIGKILL)
+            elif fault.kind == "pause":
+                for name in names:
+                    self.launcher.signal(name, self.signal.SIGSTOP)
+                self.resume_at.append((now + fault.duration, names))
+            elif fault.kind == "kill_world":
+                self.launcher.signal("world", self.signal.SIGKILL)
+
+
 def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, stop: Any,
-           display: Any, config_file: Any = None) -> str:
+           display: Any, restarter: _Restarter | None = None, faults: _ProcessFaults | None = None,
+           config_file: Any = None) -> str:
     """Show the run until it ends (``config_file``: the observer's json5 of a secure run);
     returns "world exited", "stopped", "router failed" or "agent failed: ..."."""
     from swarm.net.config import ZenohOptions, build_config, open_session
@@ -130,12 +216,17 @@ def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, 
             if update.snapshot is not None:
                 started_stepping = started_stepping or update.snapshot.get("tick", 0) > 0
             display.show(update.snapshot)
+            if faults is not None:
+                faults.step(None if update.snapshot is None else update.snapshot.get("sim_time"))
             if stop.requested:
                 return "stopped"
             if launcher.children["world"].returncode is not None:
-                return "world exited"
+                if restarter is None or not restarter.world_resumed():
+                    return "world exited"
             if launcher.children["router"].returncode is not None:
                 return "router failed"
+            if restarter is not None and started_stepping:
+                restarter.check()
             if not started_stepping:
                 failed = [c for c in launcher.exited("agent-") if c.returncode != 0]
                 if failed:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from swarm.net.config import add_zenoh_options
 from swarm.options import add_run_options
@@ -23,7 +24,7 @@ CLOCK_HELP = ("lockstep (step when every live agent has answered, or the deadlin
               "or realtime (20 Hz wall clock; the default)")
 
 
-def add_fault_options(parser: argparse.ArgumentParser) -> None:
+def add_fault_options(parser: argparse.ArgumentParser, with_schedule: bool = True) -> None:
     group = parser.add_argument_group("fault injection (every message between world and agents)")
     group.add_argument("--latency", type=float, default=0.0, metavar="MS",
                        help="one-way delay added to every message [ms] (default 0)")
@@ -31,6 +32,11 @@ def add_fault_options(parser: argparse.ArgumentParser) -> None:
                        help="uniform spread of the delay, +/- [ms] (default 0)")
     group.add_argument("--drop", type=float, default=0.0, metavar="P",
                        help="probability that a message is dropped, 0 to 1 (default 0)")
+    if not with_schedule:
+        return
+    group.add_argument("--faults", type=Path, metavar="FILE.toml",
+                       help="a fault schedule: kill, pause or cut off agents, kill the world, change "
+                            "latency and drop at given simulated times (see swarm/runtime/schedule.py)")
 
 
 def faults_from_args(args: argparse.Namespace):
@@ -44,18 +50,24 @@ def faults_from_args(args: argparse.Namespace):
 
 
 def fault_argv(args: argparse.Namespace) -> list[str]:
-    return ["--latency", str(args.latency), "--jitter", str(args.jitter), "--drop", str(args.drop)]
+    argv = ["--latency", str(args.latency), "--jitter", str(args.jitter), "--drop", str(args.drop)]
+    if getattr(args, "faults", None) is not None:
+        argv += ["--faults", str(Path(args.faults).resolve())]
+    return argv
 
 
 def add_timing_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("timing")
     group.add_argument("--lockstep-deadline", type=float, default=2.0, metavar="S",
                        help="lockstep: seconds to wait for the slowest live agent (default 2)")
-    group.add_argument("--hold-ticks", type=int, default=4, metavar="K",
-                       help="a late agent's newest action is applied while it is at most K "
-                            "ticks old; then its vehicle brakes (default 4)")
+    group.add_argument("--hold-ticks", type=int, default=2, metavar="K",
+                       help="a late agent's newest action is applied again for at most K ticks "
+                            "past the tick it was meant for; then its vehicle brakes (default 2)")
     group.add_argument("--join-timeout", type=float, default=60.0, metavar="S",
                        help="seconds to wait for every agent to be alive (default 60)")
+    group.add_argument("--max-rate", type=float, metavar="HZ",
+                       help="lockstep: step at most this often (default: as fast as the agents "
+                            "answer); the run stays exact")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -64,7 +76,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Run the world of a scenario: wait for the agent processes, integrate "
                     "the bicycles, apply their actions, write the run directory.",
     )
-    add_run_options(parser, clock_help=CLOCK_HELP)
+    add_run_options(parser, clock_help=CLOCK_HELP, scenario_required=False)
+    parser.add_argument("--resume", type=Path, metavar="RUN_DIR",
+                        help="continue the run in RUN_DIR whose world died, from the last tick "
+                             "its log holds (instead of --scenario); its agents carry on")
     parser.add_argument("--run", metavar="ID", help="run id (default: made from the scenario, "
                                                     "method, seed and time)")
     add_timing_options(parser)
@@ -79,7 +94,8 @@ def timing_from_args(args: argparse.Namespace):
 
     try:
         return WorldTiming(clock=args.clock or "realtime", lockstep_deadline=args.lockstep_deadline,
-                           hold_ticks=args.hold_ticks, join_timeout=args.join_timeout)
+                           hold_ticks=args.hold_ticks, join_timeout=args.join_timeout,
+                           max_rate=args.max_rate)
     except ValueError as exc:
         raise UsageError(str(exc).replace("WorldTiming.", "--").replace("_", "-")) from None
 
@@ -100,20 +116,42 @@ def run(args: argparse.Namespace) -> int:
             check_run_id(args.run)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
+    resume = None
+    if args.resume is not None:
+        from swarm.runtime.resume import load_resume
+
+        given = [flag for flag, value in (("--scenario", args.scenario), ("--agents", args.agents),
+                                          ("--spacing", args.spacing), ("--max-time", args.max_time),
+                                          ("--policy", args.policy), ("--params", args.params),
+                                          ("--run", args.run), ("--out", args.out)) if value is not None]
+        if given:
+            raise UsageError(f"--resume takes the run from its log; drop {', '.join(given)}")
+        resume = load_resume(args.resume)
+        if args.clock is None:
+            args.clock = resume.clock
+    elif args.scenario is None:
+        raise UsageError("pass --scenario NAME (or --resume RUN_DIR to continue a run)")
     timing = timing_from_args(args)
     faults = faults_from_args(args)
     conf = build_config(ZenohOptions.from_args(args), role="client")
-    build_scenario(args), resolve_policy(args.method, args.policy), load_decision_params(args.params)
+    schedule = None
+    if args.faults is not None:
+        from swarm.runtime.schedule import load_schedule
+
+        agents = resume.setup.scenario.agents if resume else build_scenario(args).agents
+        schedule = load_schedule(args.faults, agents)
+    if resume is None:
+        build_scenario(args), resolve_policy(args.method, args.policy), load_decision_params(args.params)
     out = sys.stdout
     on_metrics = (lambda snap: print(json.dumps(_without_tables(snap)), file=out, flush=True)) \
         if args.headless else (lambda snap: None)
     with StopRequest() as stop, open_session(conf, "swarm world") as session:
         # The run directory is made once the session is up: a world that cannot reach its
         # router leaves nothing behind.
-        setup = prepare_setup(args, run_id=args.run, adopt=args.adopt_run_dir)
+        setup = resume.setup if resume else prepare_setup(args, run_id=args.run, adopt=args.adopt_run_dir)
         _announce(args, setup)
         world = World(session, setup, timing, stop=_StopOrOrphan(stop, parent_gone), on_metrics=on_metrics,
-                      faults=faults)
+                      faults=faults, resume=resume, schedule=schedule)
         summary = world.run()
     if args.headless:
         print(json.dumps({"type": "summary", **summary}), file=out, flush=True)

@@ -7,7 +7,8 @@ with its own :class:`rlorca.recovery.Recovery` (the one stateful part of a decis
 knows nothing of the agents the world did not tell it about.
 
 The Zenoh callback only queues what arrives on the view key (at most
-:data:`VIEW_QUEUE` samples, the oldest pushed out) and wakes the main loop; decoding,
+:data:`VIEW_QUEUE` samples and :data:`VIEW_QUEUE_BYTES`, the oldest pushed out; anything
+larger than a view may be is counted, not kept) and wakes the main loop; decoding,
 validation, the decision and the reply happen there, for the newest valid view of the
 batch, so a burst of garbage on the key does not hide the world's view. A view that fails
 validation is counted (and reported to the world in the next action's ``rejected``),
@@ -23,6 +24,7 @@ from __future__ import annotations
 import collections
 import hashlib
 import io
+import math
 import sys
 import threading
 import time
@@ -34,9 +36,20 @@ import numpy as np
 from swarm.errors import RunError
 from swarm.net import keys
 from swarm.net.faults import FaultyLink, LinkFaults
-from swarm.net.messages import InvalidLog, InvalidMessage, View, pack_action, unpack_map, unpack_view
+from swarm.net.messages import (
+    MAX_VIEW_BYTES,
+    InvalidLog,
+    InvalidMessage,
+    View,
+    pack_action,
+    unpack_map,
+    unpack_view,
+)
 
-VIEW_QUEUE = 64  # samples of the view key waiting for the main loop, at most
+VIEW_QUEUE = 1024  # samples of the view key waiting for the main loop, at most
+VIEW_QUEUE_BYTES = 8 << 20  # [bytes] and in all at most
+ANSWER_MEMORY = 64  # [ticks] answers kept to resend to a resumed world (its log may lag 20)
+LEAD_SLACK = 0.005  # [s]
 MAX_LEAD = 10  # [ticks] the farthest an agent predicts ahead (0.5 s); staler data is used as it is
 
 
@@ -66,6 +79,8 @@ def parse_config(payload: bytes) -> RunConfig:
     m = unpack_map(payload)
     try:
         run_id = keys.check_run_id(m["run_id"])
+        if not isinstance(m["agents"], int) or isinstance(m["agents"], bool):
+            raise ValueError(f"agents {m['agents']!r} is not an integer")
         agents, method, dt, clock = int(m["agents"]), Method.parse(m["method"]).value, float(m["dt"]), str(m["clock"])
         if not (agents >= 1 and dt > 0):
             raise ValueError(f"agents {agents}, dt {dt}")
@@ -111,7 +126,10 @@ def fetch_config(session: Any, run_id: str, timeout: float,
                 problem = f"the query failed: {reply.err.payload.to_string()}"
                 continue
             try:
-                return parse_config(reply.ok.payload.to_bytes())
+                config = parse_config(reply.ok.payload.to_bytes())
+                if config.run_id != run_id:
+                    raise InvalidMessage(f"it is the configuration of run {config.run_id!r}")
+                return config
             except InvalidMessage as exc:
                 raise RunError(f"the world of run {run_id} sent a configuration this agent "
                                f"cannot use: {exc}") from None
@@ -142,9 +160,12 @@ class Agent:
         self.log_stream = log_stream if log_stream is not None else sys.stderr
         self.invalid = InvalidLog(f"swarm agent {agent_id}", self.log_stream, clock=clock)
         self.link = FaultyLink(faults, [int(seed), 1, int(agent_id)], clock=clock)  # actions out
-        self._inbox: collections.deque = collections.deque(maxlen=VIEW_QUEUE)
+        self._inbox: collections.deque = collections.deque()
+        self._lock = threading.Lock()
+        self._queued_bytes = 0
+        self._oversize = 0
         self._wake = threading.Event()
-        self._ended = False
+        self._summaries: collections.deque = collections.deque(maxlen=256)  # checked in the main loop
         self._world_alive = True
         self._world_seen = clock()
         self.last_tick = -1
@@ -153,6 +174,8 @@ class Agent:
         self.predict = predict
         self._wall_clock = wall_clock
         self._sent: dict[int, np.ndarray] = {}  # view tick -> the action sent for it
+        self._compute_s = 0.0  # [s] running mean of the decision time
+        self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
         from rlorca.decision import decide
         from rlorca.recovery import Recovery
 
@@ -160,11 +183,19 @@ class Agent:
 
     # Zenoh callbacks: store and wake, nothing else.
     def _on_view(self, sample: Any) -> None:
-        self._inbox.append(sample.payload.to_bytes())
+        payload = sample.payload.to_bytes()
+        with self._lock:
+            if len(payload) > MAX_VIEW_BYTES:
+                self._oversize += 1  # not kept: counted as invalid by the main loop
+            else:
+                self._inbox.append(payload)
+                self._queued_bytes += len(payload)
+                while len(self._inbox) > VIEW_QUEUE or self._queued_bytes > VIEW_QUEUE_BYTES:
+                    self._queued_bytes -= len(self._inbox.popleft())
         self._wake.set()
 
     def _on_summary(self, sample: Any) -> None:
-        self._ended = True
+        self._summaries.append(sample.payload.to_bytes())  # garbage cannot hide the real one
         self._wake.set()
 
     def _on_world(self, sample: Any) -> None:
@@ -194,7 +225,7 @@ class Agent:
         while True:
             self._wake.wait(0.25)
             self._wake.clear()
-            if self._ended:
+            if any(self._run_ended(self._summaries.popleft()) for _ in range(len(self._summaries))):
                 return "ended"
             if self.stop is not None and self.stop.requested:
                 return "stopped"
@@ -205,11 +236,26 @@ class Agent:
                 self._world_seen = now
             elif now - self._world_seen > self.world_timeout:
                 return "world gone"
-            payloads = []
-            while self._inbox:
-                payloads.append(self._inbox.popleft())
+            with self._lock:
+                payloads = list(self._inbox)
+                self._inbox.clear()
+                self._queued_bytes = 0
+                oversize, self._oversize = self._oversize, 0
+            for _ in range(oversize):
+                self.invalid.reject(keys.view(self.config.run_id, self.id), "larger than a view may be")
             if payloads:
                 self.answer(payloads, lambda payload: self.link.send(publisher.put, payload))
+
+    def _run_ended(self, payload: bytes) -> bool:
+        """Whether ``payload`` is this run's summary (anything else is counted and dropped)."""
+        try:
+            summary = unpack_map(payload)
+            if summary.get("run_id") != self.config.run_id:
+                raise InvalidMessage(f"a summary of run {summary.get('run_id')!r}")
+        except InvalidMessage as exc:
+            self.invalid.reject(keys.world(self.config.run_id, "summary"), str(exc))
+            return False
+        return True
 
     def answer(self, payloads: list[bytes], put: Callable[[bytes], None]) -> bool:
         """Decide on the newest valid view among ``payloads`` and ``put`` the action;
@@ -224,7 +270,17 @@ class Agent:
                 continue
             if view is None or candidate.tick > view.tick:
                 view = candidate
-        if view is None or view.tick <= self.last_tick:  # nothing new: answered already
+        if view is None:
+            return False
+        digest = _digest(view)
+        if view.tick <= self.last_tick:
+            # A view answered before: a resumed world replays the ticks its dead
+            # predecessor published but did not log. The same view gets the same answer
+            # (the decision's state, the back-off watch, has moved on since).
+            cached = self._answers.get(view.tick)
+            if cached is not None and cached[0] == digest:
+                put(cached[1])
+                return True
             return False
         started = time.perf_counter()
         now = view.tick * cfg.dt  # [s] simulated
@@ -232,16 +288,21 @@ class Agent:
         if self.recovery is None:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
         backing = bool(self.recovery.update(now, position, np.array([view.arrived]))[0])
-        state, velocity, nbr, params = self._predict(view)
+        state, velocity, nbr, params, lead = self._predict(view)
         decision = self._decide(state, velocity, view.goal, nbr[:, :2], nbr[:, 2:],
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=cfg.bike, params=params, dt=cfg.dt)
         compute_us = (time.perf_counter() - started) * 1e6
+        self._compute_s = 0.9 * self._compute_s + 0.1 * compute_us * 1e-6  # running mean
         self._sent[view.tick] = np.asarray(decision.action, dtype=float)
         for old in [t for t in self._sent if t < view.tick - 16]:
             del self._sent[old]
-        put(pack_action(self.id, view.tick, decision.action, decision.combined, int(decision.status),
-                        decision.backing, compute_us, self.invalid.count, self.link.dropped))
+        payload = pack_action(self.id, view.tick, decision.action, decision.combined, int(decision.status),
+                              decision.backing, compute_us, self.invalid.count, self.link.dropped, lead)
+        self._answers[view.tick] = (digest, payload)
+        for old in [t for t in self._answers if t < view.tick - ANSWER_MEMORY]:
+            del self._answers[old]
+        put(payload)
         self.last_tick = view.tick
         self.answered += 1
         return True
@@ -250,9 +311,10 @@ class Agent:
         """What the view's snapshot will have become when this answer is applied.
 
         In lockstep the world waits for the answer, so the snapshot is used as it is (and
-        the run stays exact against ``swarm eval``). In realtime, an answer to the view of
-        tick ``t`` that took ``lead`` ticks to go and come back (estimated as twice the
-        view's age, by the world's wall clock in ``sent``) is applied at tick ``t + lead``:
+        the run stays exact against ``swarm eval``). In realtime the world steps one period
+        after it published the view of tick ``t``; an answer whose round trip (estimated as
+        twice the view's age by the world's wall clock in ``sent``, plus the decision time)
+        ends ``lead`` periods after that is applied at tick ``t + lead``:
         the agent then decides for its own state rolled forward under the actions it has
         already sent for those ticks (the bicycle model), for its neighbours moved on at
         their velocity (``p + v * age``), and with the safety margin grown by the distance
@@ -260,11 +322,15 @@ class Agent:
         """
         cfg = self.config
         if cfg.clock != "realtime" or not self.predict:
-            return view.state, view.velocity, view.nbr, cfg.decision
-        age = max(0.0, self._wall_clock() - view.sent)  # [s] one way
-        lead = min(int((2.0 * age + 0.25 * cfg.dt) // cfg.dt), MAX_LEAD)
+            return view.state, view.velocity, view.nbr, cfg.decision, 0
+        age = max(0.0, self._wall_clock() - view.sent)  # [s] one way, and so back again
+        # The world steps one period after it published the view; an answer that reaches it
+        # later is applied that many steps later. A few ms of slack keep a loaded machine's
+        # jitter from predicting for answers that make it in time after all.
+        late = 2.0 * age + self._compute_s - cfg.dt - LEAD_SLACK
+        lead = 0 if late <= 0 else min(math.ceil(late / cfg.dt), MAX_LEAD)
         if lead == 0:
-            return view.state, view.velocity, view.nbr, cfg.decision
+            return view.state, view.velocity, view.nbr, cfg.decision, 0
         from dataclasses import replace
 
         from rlorca import bicycle
@@ -278,4 +344,14 @@ class Agent:
         nbr = view.nbr.copy()
         nbr[:, :2] += nbr[:, 2:] * horizon
         margin = cfg.decision.safety_margin + 0.5 * cfg.bike.max_accel * horizon**2
-        return state[0], velocity[0], nbr, replace(cfg.decision, safety_margin=margin)
+        return state[0], velocity[0], nbr, replace(cfg.decision, safety_margin=margin), lead
+
+
+def _digest(view: View) -> bytes:
+    """What identifies a view's content (not when it was sent)."""
+    h = hashlib.blake2b(digest_size=16)
+    for part in (view.state, view.velocity, view.goal, view.nbr_ids, view.nbr):
+        h.update(np.ascontiguousarray(part).tobytes())
+    h.update(b"\x01" if view.arrived else b"\x00")
+    h.update(int(view.tick).to_bytes(8, "little"))
+    return h.digest()

@@ -62,16 +62,19 @@ class WorldTiming:
     """[s] wall time per tick in realtime (20 Hz, the simulation's dt)."""
     lockstep_deadline: float = 2.0
     """[s] how long lockstep waits for the slowest live agent before it steps without it."""
-    hold_ticks: int = 4
-    """How old [ticks] the newest action of an agent may be and still be applied: when an
-    agent's action for the tick has not arrived (a deadline miss), the newest one it sent
-    (late answers included) is applied again if it answered a view at most this many ticks
-    ago; otherwise its vehicle brakes to a stop (straight wheels, full deceleration) until
-    actions arrive again. 4 ticks (0.2 s) cover a 50 ms one-way latency with jitter."""
+    hold_ticks: int = 2
+    """An action is meant for tick ``view tick + lead`` (``lead``: the ticks the agent
+    predicted ahead for the round trip, 0 in lockstep). When no action of an agent is meant
+    for the current tick (a deadline miss), its newest one is applied again if it was meant
+    for at most this many ticks ago; otherwise its vehicle brakes to a stop (straight
+    wheels, full deceleration) until actions arrive again."""
     join_timeout: float = 60.0
     """[s] how long the world waits for every agent to be alive before the first tick."""
     metrics_interval: float = 0.25
     """[s] wall time between metrics messages (4 Hz)."""
+    max_rate: float | None = None
+    """[Hz] lockstep only: step at most this often (None: as fast as the agents answer);
+    lockstep stays exact, only slower, e.g. to watch it."""
 
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:
@@ -79,6 +82,8 @@ class WorldTiming:
         for name in ("period", "lockstep_deadline", "join_timeout", "metrics_interval"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"WorldTiming.{name} must be positive, got {getattr(self, name)!r}")
+        if self.max_rate is not None and not self.max_rate > 0:
+            raise ValueError(f"WorldTiming.max_rate must be positive, got {self.max_rate!r}")
         if self.hold_ticks < 0:
             raise ValueError(f"WorldTiming.hold_ticks must be 0 or more, got {self.hold_ticks}")
 
@@ -87,33 +92,47 @@ class ActionInbox:
     """Where the Zenoh callback thread leaves the raw action samples for the main loop.
 
     The callback only appends ``(key, payload, arrival time)`` and sets an event; the main
-    loop decodes and validates. At most ``capacity`` samples wait; a flood beyond that
-    pushes out the oldest, which are counted in :attr:`overflow`, so memory stays bounded.
+    loop decodes and validates. Memory stays bounded under a flood: a payload larger than
+    ``MAX_ACTION_BYTES`` is not even kept (it is counted in :attr:`oversize` and reported as
+    invalid), and at most ``capacity`` samples of at most ``max_bytes`` in all wait; beyond
+    that the oldest are pushed out, counted in :attr:`overflow`.
     """
 
-    def __init__(self, capacity: int, clock: Callable[[], float]) -> None:
-        self._queue: collections.deque = collections.deque(maxlen=capacity)
+    def __init__(self, capacity: int, clock: Callable[[], float], max_bytes: int = 16 << 20) -> None:
+        self._queue: collections.deque = collections.deque()
+        self._lock = threading.Lock()
         self._event = threading.Event()
         self._clock = clock
         self.capacity = capacity
+        self.max_bytes = max_bytes
+        self._bytes = 0
         self.overflow = 0
+        self.oversize = 0
 
     def __call__(self, sample: Any) -> None:  # the Zenoh callback: no Zenoh calls, no blocking
-        if len(self._queue) >= self.capacity:
-            self.overflow += 1
-        self._queue.append((str(sample.key_expr), sample.payload.to_bytes(), self._clock()))
-        self._event.set()
+        self.put(str(sample.key_expr), sample.payload.to_bytes(), self._clock())
 
     def put(self, key: str, payload: bytes, at: float) -> None:
         """As the callback, for tests and for in-process senders."""
-        self._queue.append((key, payload, at))
+        from swarm.net.messages import MAX_ACTION_BYTES
+
+        with self._lock:
+            if len(payload) > MAX_ACTION_BYTES:
+                self.oversize += 1
+            else:
+                self._queue.append((key, payload, at))
+                self._bytes += len(payload)
+                while len(self._queue) > self.capacity or self._bytes > self.max_bytes:
+                    self._bytes -= len(self._queue.popleft()[1])
+                    self.overflow += 1
         self._event.set()
 
     def drain(self) -> list[tuple[str, bytes, float]]:
         self._event.clear()
-        out = []
-        while self._queue:
-            out.append(self._queue.popleft())
+        with self._lock:
+            out = list(self._queue)
+            self._queue.clear()
+            self._bytes = 0
         return out
 
     def wait(self, timeout: float) -> None:
@@ -166,6 +185,8 @@ class World:
         wall_clock: Callable[[], float] = time.time,
         log_stream: TextIO | None = None,
         faults: LinkFaults = LinkFaults(),
+        resume: Any = None,
+        schedule: Any = None,
     ) -> None:
         from rlorca.decision import DecisionParams
         from rlorca.simulator import Simulator
@@ -185,15 +206,22 @@ class World:
         self.run_id = setup.run_id
         self.hood = Neighbourhoods(params.sensing_range)
         self.faults = faults
+        self.resume = resume  #: swarm.runtime.resume.Resume, or None for a fresh run
+        self.resumed_at: int | None = None
+        # Injected faults act here, on both directions: the views going out, the actions
+        # coming in (swarm.net.faults); a schedule (swarm.runtime.schedule) changes them.
         self.link = FaultyLink(faults, [int(setup.scenario.seed), 0], clock=clock)  # views out
+        self.link_in = FaultyLink(faults, [int(setup.scenario.seed), 2], clock=clock)  # actions in
+        self.schedule = schedule
+        self.cut_until = np.full(self.n, -np.inf)  # [s] simulated: cut off until then
+        self.cut_dropped = 0
         self.agent_dropped = np.zeros(self.n, dtype=np.int64)  # actions the agents dropped
-        self.inbox = ActionInbox(capacity=64 * self.n + 1024, clock=clock)
+        self.inbox = ActionInbox(capacity=64 * self.n + 8192, clock=clock)
         self.presence = Presence()
         self.invalid = InvalidLog("swarm world", self.log_stream, clock=clock)
         self.alive = np.zeros(self.n, dtype=bool)
         self.joined = np.zeros(self.n, dtype=bool)  # has been alive at least once
-        self.last_action = np.zeros((self.n, 2))  # the newest action of each agent
-        self.last_tick = np.full(self.n, -(10**9), dtype=np.int64)  # the view it answered
+        self.newest: list[Any] = [None] * self.n  # each agent's newest valid Action
         self.braking = np.zeros(self.n, dtype=bool)
         self.deadline_misses = 0
         self.late_actions = 0  # actions that arrived after their tick was stepped
@@ -224,7 +252,7 @@ class World:
         declared = [
             s.declare_queryable(keys.config(run), self._answer_config),
             s.liveliness().declare_subscriber(keys.alive_agent(run, "*"), self.presence, history=True),
-            s.declare_subscriber(keys.action(run, "*"), self.inbox),
+            s.declare_subscriber(keys.action(run, "*"), self._on_action),
         ]
         self._views = [s.declare_publisher(keys.view(run, i)) for i in range(self.n)]
         for topic in ("states", "metrics", "events", "summary"):
@@ -234,7 +262,14 @@ class World:
         log = None
         start = self.clock()
         try:
+            if self.resume is not None:
+                (self.setup.run_dir / LOG_FILE).rename(self.resume.old_log)
             log = RunLogWriter(self.setup.run_dir / LOG_FILE, scenario_message(described, self.sim))
+            if self.resume is not None:
+                from swarm.runtime.resume import replay
+
+                replay(self, self.resume, log)
+                self._skip_schedule()
             if self._wait_for_agents():
                 start = self.started = self.clock()
                 stop_reason = self._loop(log)
@@ -263,6 +298,7 @@ class World:
             except Exception:  # the session may be gone already; the files are written
                 pass
             self.link.close()
+            self.link_in.close()
             token.undeclare()
             for entity in declared + self._views + list(self._publishers.values()):
                 try:
@@ -271,14 +307,60 @@ class World:
                     pass
         return summary
 
+    def _on_action(self, sample: Any) -> None:
+        """The Zenoh callback of the action key: through the injected faults into the inbox
+        (no Zenoh call, no blocking)."""
+        key, payload = str(sample.key_expr), sample.payload.to_bytes()
+        agent = keys.agent_of(key)
+        if agent is not None and 0 <= agent < self.n and self.sim.time < self.cut_until[agent]:
+            self.cut_dropped += 1
+            return
+        self.link_in.send(lambda p: self.inbox.put(key, p, self.clock()), payload)
+
+    def _apply_schedule(self) -> None:
+        """Carry out the network faults whose time has come; log every fault as an event."""
+        if self.schedule is None:
+            return
+        for fault in self.schedule.due(self.sim.time):
+            if fault.kind == "link":
+                old = self.link.faults
+                new = LinkFaults(old.latency if fault.latency is None else fault.latency,
+                                 old.jitter if fault.jitter is None else fault.jitter,
+                                 old.drop if fault.drop is None else fault.drop)
+                self.link.faults = self.link_in.faults = self.faults = new
+            elif fault.kind == "cut":
+                for i in fault.agents:
+                    self.cut_until[i] = self.sim.time + fault.duration
+            self._runtime_event("fault", list(fault.agents), fault.describe())
+
+    def _skip_schedule(self) -> None:
+        """After a resume: the faults before the resumed tick happened already; only the link
+        they left behind is restored (silently)."""
+        if self.schedule is None:
+            return
+        for fault in self.schedule.due(self.sim.time - 1e-6):
+            if fault.kind == "link":
+                old = self.link.faults
+                self.link.faults = self.link_in.faults = self.faults = LinkFaults(
+                    old.latency if fault.latency is None else fault.latency,
+                    old.jitter if fault.jitter is None else fault.jitter,
+                    old.drop if fault.drop is None else fault.drop)
+
+    def _runtime_event(self, kind: str, agents: list[int], detail: str) -> None:
+        if not hasattr(self, "_presence_events"):
+            self._presence_events = []
+        self._presence_events.append({"kind": kind, "agents": agents, "value": None, "detail": detail})
+
     @property
     def drops_injected(self) -> int:
-        """Messages dropped by fault injection: the world's views and the agents' actions."""
-        return self.link.dropped + int(self.agent_dropped.sum())
+        """Messages dropped by fault injection: views, actions (at the world and at the
+        agents that inject their own) and everything a cut-off agent missed."""
+        return self.link.dropped + self.link_in.dropped + self.cut_dropped + int(self.agent_dropped.sum())
 
     @property
     def invalid_messages(self) -> int:
-        return self.invalid.count + int(self.agent_rejected.sum())
+        """Rejected by the world (oversized ones included) and by the agents."""
+        return self.invalid.count + self.inbox.oversize + int(self.agent_rejected.sum())
 
     def _stopping(self) -> bool:
         return self.stop is not None and self.stop.requested
@@ -309,6 +391,7 @@ class World:
             if self._stopping():
                 return "interrupted"
             tick = sim.tick
+            self._apply_schedule()
             published = self.clock()
             self._publish_views(tick)
             if timing.clock == "realtime":
@@ -328,6 +411,10 @@ class World:
                            list(record.events) + runtime_events, record.backing)
             self._publish_tick(record, runtime_events)
             self._publish_metrics(stop_reason=None)
+            if timing.clock == "lockstep" and timing.max_rate is not None:
+                pause = published + 1.0 / timing.max_rate - self.clock()
+                if pause > 0:
+                    time.sleep(pause)  # early actions stay queued for the next tick
             if timing.clock == "realtime":
                 next_tick += timing.period
                 now = self.clock()
@@ -344,7 +431,11 @@ class World:
         blocks = self.hood.blocks(positions, public)
         sent = self.wall_clock()
         arrived = sim.metrics.arrived
+        cut = sim.time < self.cut_until
         for i in range(self.n):
+            if cut[i]:
+                self.cut_dropped += 1
+                continue
             ids_bytes, nbr_bytes = blocks[i]
             payload = pack_view(tick, i, sim.states[i], sim.velocities[i], sim.goals[i],
                                 bool(arrived[i]), ids_bytes, nbr_bytes, sent)
@@ -353,11 +444,10 @@ class World:
 
     # -- step 2: actions ----------------------------------------------------------------
     def _collect(self, tick: int, deadline: float) -> tuple[np.ndarray, float]:
-        """Take actions for ``tick`` until the deadline (realtime) or until every live
-        agent answered (lockstep); returns who answered and when the last answer came."""
+        """Take actions until the deadline (realtime) or until every live agent has one
+        for ``tick`` (lockstep); returns who has and when the last of them came."""
         lockstep = self.timing.clock == "lockstep"
-        answered = np.zeros(self.n, dtype=bool)
-        self._pending: dict[int, Any] = {}
+        answered = np.array([a is not None and a.tick + a.lead >= tick for a in self.newest])
         last = self.clock()
         while True:
             for key, payload, at in self.inbox.drain():
@@ -374,6 +464,8 @@ class World:
             self.inbox.wait(min(deadline - now, 0.05))
 
     def _accept(self, key: str, payload: bytes, tick: int) -> int | None:
+        """Check one action; keep it if it is the agent's newest. Returns the agent's id
+        when it now has an action meant for ``tick``."""
         bike = self.sim.bike
         try:
             action = unpack_action(payload, keys.agent_of(key), self.n, max(tick, 0),
@@ -383,39 +475,41 @@ class World:
         except InvalidMessage as exc:
             self.invalid.reject(key, str(exc))
             return None
-        self.agent_rejected[action.id] = max(self.agent_rejected[action.id], action.rejected)
-        self.agent_dropped[action.id] = max(self.agent_dropped[action.id], action.dropped)
+        i = action.id
+        self.agent_rejected[i] = max(self.agent_rejected[i], action.rejected)
+        self.agent_dropped[i] = max(self.agent_dropped[i], action.dropped)
         self.compute_us.append(action.compute_us)
         if len(self.compute_us) > 100_000:
             del self.compute_us[: len(self.compute_us) // 2]
-        if action.tick < tick:
+        if action.tick + action.lead < tick:
             self.late_actions += 1
-            if action.tick > self.last_tick[action.id]:  # late, but the newest it has sent
-                self.last_action[action.id] = action.action
-                self.last_tick[action.id] = action.tick
-            return None
-        self._pending[action.id] = action
-        return action.id
+        newest = self.newest[i]
+        if newest is None or (action.tick + action.lead, action.tick) > (newest.tick + newest.lead, newest.tick):
+            self.newest[i] = newest = action
+        return i if newest.tick + newest.lead >= tick else None
 
     def _actions_for(self, tick: int, answered: np.ndarray):
+        """The actions to apply at ``tick``: each live agent's newest action if it was meant
+        for this tick (the view's tick plus the agent's prediction lead) or is at most
+        ``hold_ticks`` older than that (a deadline miss); brakes for everyone else."""
         n = self.n
         actions, combined = np.zeros((n, 2)), np.zeros((n, 2))
         status, backing = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool)
-        for i, a in self._pending.items():
-            actions[i], combined[i], status[i], backing[i] = a.action, a.combined, a.status, a.backing
+        target = np.full(n, -(10**9), dtype=np.int64)
+        for i, a in enumerate(self.newest):
+            if a is not None:
+                actions[i], combined[i], status[i], backing[i] = a.action, a.combined, a.status, a.backing
+                target[i] = a.tick + a.lead
         live_missing = ~answered & self.alive
         self.deadline_misses += int(live_missing.sum())
-        hold = ~answered & self.alive & (tick - self.last_tick <= self.timing.hold_ticks)
-        actions[hold] = self.last_action[hold]
-        combined[hold] = self.last_action[hold]
-        brake = ~answered & ~hold
+        apply = self.alive & (answered | (tick - target <= self.timing.hold_ticks))
+        brake = ~apply
         if brake.any():
             actions[brake] = brake_actions(self.sim.states[brake], self.sim.bike.max_accel, self.sim.dt)
             combined[brake] = actions[brake]
+            status[brake], backing[brake] = 0, False
         self._newly_braking = np.flatnonzero(brake & ~self.braking & self.alive)
         self.braking = brake
-        self.last_action = np.where(answered[:, None], actions, self.last_action)
-        self.last_tick = np.where(answered, tick, self.last_tick)
         return actions, combined, status, backing
 
     # -- presence -----------------------------------------------------------------------
@@ -560,6 +654,7 @@ class World:
             "view_bytes_per_agent_per_s": (round(self.view_bytes / self.n / self.sim.time, 1)
                                            if self.sim.time > 0 else None),
             "agents_died": int((~self.alive & self.joined).sum()),
+            "resumed_at_tick": self.resumed_at,
             "faults": {**self.faults.describe(), "drops_injected": self.drops_injected},
         }
 
