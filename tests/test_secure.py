@@ -96,6 +96,9 @@ def test_deploy_credentials_writes_owner_only_files(tmp_path):
                      "agent-1.json5"}
     assert stat.S_IMODE(out.stat().st_mode) == 0o700
     assert {stat.S_IMODE(p.stat().st_mode) for p in out.iterdir()} == {0o600}
+    agent = json.loads("".join(l for l in (out / "agent-1.json5").read_text().splitlines() if not l.startswith("//")))
+    assert agent["transport"]["auth"]["usrpwd"]["user"] == "agent-1"
+    assert agent["transport"]["shared_memory"] == {"enabled": False}  # as swarm's defaults
     again = run_swarm("deploy", "credentials", "--agents", "2", "--out", out, cwd=tmp_path, timeout=30)
     assert again.returncode == 2 and "--force" in again.stderr
     ran = run_swarm("deploy", "credentials", "--agents", "2", "--out", tmp_path / "t", "--tls", tmp_path / "none",

@@ -232,7 +232,8 @@ def router_config(credential: Credential, dictionary_file: Path, agents: int,
         "connect": {"endpoints": list(connect)},
         "scouting": {"multicast": {"enabled": False}},
         "transport": {"auth": {"usrpwd": {"user": credential.user, "password": credential.password,
-                                          "dictionary_file": str(dictionary_file)}}},
+                                          "dictionary_file": str(dictionary_file)}},
+                      "shared_memory": {"enabled": False}},  # as swarm's defaults (swarm.net.config)
         "access_control": access_control(agents, tls=tls is not None),
     }
     if tls is not None:
@@ -247,7 +248,8 @@ def client_config(credential: Credential, connect: Sequence[str], tls: TlsFiles 
         "mode": "client",
         "connect": {"endpoints": list(connect)},
         "scouting": {"multicast": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": {"user": credential.user, "password": credential.password}}},
+        "transport": {"auth": {"usrpwd": {"user": credential.user, "password": credential.password}},
+                      "shared_memory": {"enabled": False}},
     }
     if tls is not None:
         config["transport"]["link"] = {"tls": _tls_section(tls, listen=False)}
