@@ -50,7 +50,9 @@ VIEW_QUEUE = 1024  # samples of the view key waiting for the main loop, at most
 VIEW_QUEUE_BYTES = 8 << 20  # [bytes] and in all at most
 ANSWER_MEMORY = 64  # [ticks] answers kept to resend to a resumed world (its log may lag 20)
 LEAD_SLACK = 0.005  # [s]
-MAX_LEAD = 10  # [ticks] the farthest an agent predicts ahead (0.5 s); staler data is used as it is
+MAX_LEAD = 10  # [ticks] the farthest an agent predicts: a view whose answer would land later
+# than this (STALE_LIMIT = MAX_LEAD x dt = 0.5 s after it was taken) is too old: brake.
+STALE_STATUS = 3  # rlorca.safety.Status.FALLBACK: the safety layer had no answer to give  # [ticks] the farthest an agent predicts ahead (0.5 s); staler data is used as it is
 
 
 @dataclass(frozen=True)
@@ -175,6 +177,7 @@ class Agent:
         self._wall_clock = wall_clock
         self._sent: dict[int, np.ndarray] = {}  # view tick -> the action sent for it
         self._compute_s = 0.0  # [s] running mean of the decision time
+        self.stale_views = 0  # views too old to decide on: answered by braking
         self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
         from rlorca.decision import decide
         from rlorca.recovery import Recovery
@@ -289,6 +292,17 @@ class Agent:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
         backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived)
         state, velocity, nbr, params, lead = self._predict(view)
+        if lead > MAX_LEAD:
+            # Its own state is older than STALE_LIMIT: no prediction that far is worth
+            # trusting. Brake (straight wheels, the deceleration that stops soonest).
+            speed = float(view.state[3])
+            accel = min(max(-speed / cfg.dt, -cfg.bike.max_accel), cfg.bike.max_accel)
+            payload = pack_action(self.id, view.tick, (0.0, accel), (0.0, accel), STALE_STATUS, False,
+                                  0.0, self.invalid.count, self.link.dropped, 0)
+            self.stale_views += 1
+            self.last_tick = view.tick
+            put(payload)
+            return True
         decision = self._decide(state, velocity, view.goal, nbr[:, :2], nbr[:, 2:],
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=cfg.bike, params=params, dt=cfg.dt)
@@ -328,7 +342,9 @@ class Agent:
         # later is applied that many steps later. A few ms of slack keep a loaded machine's
         # jitter from predicting for answers that make it in time after all.
         late = 2.0 * age + self._compute_s - cfg.dt - LEAD_SLACK
-        lead = 0 if late <= 0 else min(math.ceil(late / cfg.dt), MAX_LEAD)
+        lead = 0 if late <= 0 else math.ceil(late / cfg.dt)
+        if lead > MAX_LEAD:  # too stale to predict: answer() brakes instead
+            return view.state, view.velocity, view.nbr, cfg.decision, lead
         if lead == 0:
             return view.state, view.velocity, view.nbr, cfg.decision, 0
         from dataclasses import replace

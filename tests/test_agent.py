@@ -1,0 +1,85 @@
+"""An agent's answer to a view, in process: lockstep answers the snapshot as it is,
+realtime predicts for the round trip, a stale view gets a brake, a replayed view the same
+answer as before."""
+
+from __future__ import annotations
+
+import msgpack
+import numpy as np
+import pytest
+
+from rlorca import bicycle, make_scenario
+from rlorca.bicycle import BicycleParams
+from rlorca.decision import DecisionParams, decide
+from rlorca.policy import load_policy
+from rlorca.recovery import RecoveryParams
+from swarm.net.messages import pack_view
+from swarm.runtime.agent import MAX_LEAD, Agent, RunConfig
+from swarm.runtime.neighbourhood import Neighbourhoods
+
+NOW = 1000.0  # [s] the injected wall clock
+
+
+def _agent(clock: str) -> tuple[Agent, list]:
+    config = RunConfig("r", 8, "rl-orca", 0.05, clock, BicycleParams(), DecisionParams(), RecoveryParams(),
+                       load_policy())
+    return Agent(None, config, 2, wall_clock=lambda: NOW), []
+
+
+def _view(tick: int, age: float) -> tuple[bytes, dict]:
+    sc = make_scenario("flower", 8)
+    states = sc.starts.copy()
+    states[:, 3] = 0.8  # moving
+    vel = bicycle.heading_velocity(states)
+    pos = states[:, :2]
+    block = Neighbourhoods(5.0).blocks(pos, np.concatenate([pos, vel], 1))[2]
+    payload = pack_view(tick, 2, states[2], vel[2], sc.goals[2], False, *block, NOW - age)
+    return payload, {"state": states[2], "vel": vel[2], "goal": sc.goals[2], "pos": np.delete(pos, 2, 0),
+                     "nvel": np.delete(vel, 2, 0)}
+
+
+def _sent(out):
+    return msgpack.unpackb(out[-1], raw=False)
+
+
+def test_in_lockstep_the_answer_is_the_decision_on_the_snapshot_itself():
+    agent, out = _agent("lockstep")
+    payload, v = _view(5, age=0.3)  # however old: lockstep waits for the answer
+    assert agent.answer([payload], out.append)
+    ref = decide(v["state"], v["vel"], v["goal"], v["pos"], v["nvel"], policy=agent.config.policy)
+    assert _sent(out)["action"] == pytest.approx(list(ref.action), abs=0)
+    assert _sent(out)["lead"] == 0
+
+
+@pytest.mark.parametrize("age, lead", [(0.0, 0), (0.02, 0), (0.05, 1), (0.1, 3), (0.26, MAX_LEAD)])
+def test_in_realtime_the_lead_covers_the_round_trip(age, lead):
+    """The world steps every 50 ms from the view's publication on; an answer whose round
+    trip is 2 x age (5 ms of slack) lands after ceil((2 age - 5 ms) / 50 ms) steps, the
+    first of which is the view's own tick: 50 ms each way lands one tick late."""
+    agent, out = _agent("realtime")
+    payload, _ = _view(5, age)
+    assert agent.answer([payload], out.append)
+    assert _sent(out)["lead"] == lead
+
+
+def test_a_view_too_old_to_predict_gets_a_brake():
+    agent, out = _agent("realtime")
+    payload, v = _view(5, age=0.6)
+    assert agent.answer([payload], out.append)
+    m = _sent(out)
+    assert m["action"][0] == 0.0 and m["action"][1] == pytest.approx(-min(0.8 / 0.05, 2.0))
+    assert m["status"] == 3 and agent.stale_views == 1
+
+
+def test_a_replayed_view_gets_the_same_answer_and_an_older_one_none():
+    agent, out = _agent("lockstep")
+    first, _ = _view(5, 0.0)
+    second, _ = _view(6, 0.0)
+    assert agent.answer([first], out.append) and agent.answer([second], out.append)
+    answer_to_5 = out[0]
+    assert agent.answer([first], out.append)  # a resumed world shows tick 5 again
+    assert out[-1] == answer_to_5
+    changed, _ = _view(5, 0.0)
+    tampered = msgpack.unpackb(changed, raw=False)
+    tampered["state"][0] += 1e-9
+    assert not agent.answer([msgpack.packb(tampered)], out.append)  # not the view it answered
