@@ -32,8 +32,9 @@ DOC = ROOT / "docs" / "robustness.md"
 TARGET = "no collision up to 50 ms and 10 % drop, with every agent arriving"
 
 
-def wait_for_quiet(limit: float = 1.0, patience: float = 60.0) -> float:
-    """Wait up to ``patience`` seconds for the 1-minute load to fall below ``limit``."""
+def wait_for_quiet(limit: float = 3.0, patience: float = 15.0) -> float:
+    """Wait up to ``patience`` seconds for the 1-minute load to fall below ``limit`` (the
+    average lags: right after a run it still counts that run's processes)."""
     end = time.monotonic() + patience
     while os.getloadavg()[0] > limit and time.monotonic() < end:
         time.sleep(2.0)
@@ -43,7 +44,9 @@ def wait_for_quiet(limit: float = 1.0, patience: float = 60.0) -> float:
 def run_one(name: str, agents: int, latency: float, drop: float, seed: int, out: Path) -> dict:
     run_dir = out / f"{name}{agents}-lat{latency:g}-drop{drop:g}"
     if (run_dir / "summary.json").exists():
-        return json.loads((run_dir / "summary.json").read_text())  # resumable table
+        done = json.loads((run_dir / "summary.json").read_text())
+        if done.get("stop_reason") != "interrupted":
+            return done  # a resumable table: finished runs are kept
     if run_dir.exists():
         subprocess.run(["rm", "-rf", str(run_dir)], check=True)
     argv = [sys.executable, "-m", "swarm", "launch", "--scenario", name, "--agents", str(agents),

@@ -503,6 +503,15 @@ class World:
         live_missing = ~answered & self.alive
         self.deadline_misses += int(live_missing.sum())
         apply = self.alive & (answered | (tick - target <= self.timing.hold_ticks))
+        # An agent that has arrived only parks, and how it parks depends on its own state
+        # alone: when its answer is missing, the world parks it as the agent would
+        # (rlorca.decision.decide with arrived=True) instead of repeating an older action
+        # that may still be driving on towards the goal.
+        park = self.alive & ~answered & self.sim.metrics.arrived
+        for i in np.flatnonzero(park):
+            d = self._park(i)
+            actions[i], combined[i], status[i], backing[i] = d.action, d.action, int(d.status), False
+        apply |= park
         brake = ~apply
         if brake.any():
             actions[brake] = brake_actions(self.sim.states[brake], self.sim.bike.max_accel, self.sim.dt)
@@ -511,6 +520,13 @@ class World:
         self._newly_braking = np.flatnonzero(brake & ~self.braking & self.alive)
         self.braking = brake
         return actions, combined, status, backing
+
+    def _park(self, i: int):
+        from rlorca.decision import decide
+
+        sim, empty = self.sim, np.zeros((0, 2))
+        return decide(sim.states[i], sim.velocities[i], sim.goals[i], empty, empty, True, False,
+                      policy=sim.policy, method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt)
 
     # -- presence -----------------------------------------------------------------------
     def _update_presence(self, tick: int, record: bool = True) -> list[dict[str, Any]]:
