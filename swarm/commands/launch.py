@@ -108,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
                       for i in range(scenario.agents)}
         for name, argv in agent_argv.items():
             launcher.start(name, argv)
-        timing_argv = run_argv(args)[run_argv(args).index("--lockstep-deadline"):]
+        world_argv = run_argv(args)
+        timing_argv = world_argv[world_argv.index("--lockstep-deadline"):]
         resume_argv = {"world": ["world", "--resume", str(run_dir), "--connect", endpoint, *timing_argv,
                                  *fault_argv(args), *secure.argv("world")]}
         restarter = _Restarter(launcher, {**agent_argv, **resume_argv}) if args.restart else None

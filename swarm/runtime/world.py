@@ -235,6 +235,11 @@ class World:
         self.started: float | None = None
         self._last_metrics = -float("inf")
         self._publishers: dict[str, Any] = {}
+        self._presence_events: list[dict[str, Any]] = []  # runtime events of the tick to come
+        self._newly_braking: Any = ()
+        pts = np.concatenate([setup.scenario.starts[:, :2], self.sim.goals])
+        lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0  # [m] a margin round it
+        self._arena_box = [round(float(v), 3) for v in (*lo, *hi)]
 
     # -- the run ------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
@@ -347,8 +352,6 @@ class World:
                     old.drop if fault.drop is None else fault.drop)
 
     def _runtime_event(self, kind: str, agents: list[int], detail: str) -> None:
-        if not hasattr(self, "_presence_events"):
-            self._presence_events = []
         self._presence_events.append({"kind": kind, "agents": agents, "value": None, "detail": detail})
 
     @property
@@ -530,8 +533,6 @@ class World:
 
     # -- presence -----------------------------------------------------------------------
     def _update_presence(self, tick: int, record: bool = True) -> list[dict[str, Any]]:
-        if not hasattr(self, "_presence_events"):
-            self._presence_events: list[dict[str, Any]] = []
         time_now = tick * self.sim.dt
         for agent, alive in self.presence.drain():
             if agent is None or not 0 <= agent < self.n or bool(self.alive[agent]) == alive:
@@ -551,7 +552,7 @@ class World:
         if not record:
             return []
         events = self._presence_events
-        for agent in getattr(self, "_newly_braking", ()):
+        for agent in self._newly_braking:
             events.append({"kind": "agent_braking", "agents": [int(agent)], "value": None,
                            "detail": f"no action for more than {self.timing.hold_ticks} ticks"})
         self._newly_braking = ()
@@ -615,11 +616,7 @@ class World:
         return snap
 
     def _arena(self) -> list[float]:
-        if not hasattr(self, "_arena_box"):
-            pts = np.concatenate([self.sim.scenario.starts[:, :2], self.sim.goals])
-            margin = 1.0
-            lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
-            self._arena_box = [round(float(v), 3) for v in (*lo, *hi)]
+        """[m] the bounding box of starts and goals, with a metre round it."""
         return self._arena_box
 
     def _publish_metrics(self, *, stop_reason: str | None, force: bool = False) -> None:
