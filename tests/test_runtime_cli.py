@@ -395,3 +395,13 @@ def test_a_flood_of_hostile_messages_is_counted_and_changes_nothing(tmp_path):
     assert after - before < 50  # [MB]
     np.testing.assert_allclose(end["final_states"], ref["final_states"], rtol=0, atol=1e-9)
     assert end["arrival_times"] == ref["arrival_times"] and end["collisions"] == 0
+
+
+def test_an_agent_still_looking_for_its_run_stops_at_the_first_ctrl_c(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with launched("router", "--listen", endpoint, cwd=tmp_path):
+        time.sleep(0.5)
+        with launched("agent", "--id", "0", "--connect", endpoint, "--wait", "60", cwd=tmp_path) as (agent, _):
+            time.sleep(1.5)  # connected, polling for a live world that never comes
+            agent.send_signal(signal.SIGINT)
+            assert agent.wait(timeout=5) == 130

@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
 
     from swarm.errors import UsageError
     from swarm.net.config import ZenohOptions, build_config, open_session
-    from swarm.runtime.agent import Agent, fetch_config, find_run
+    from swarm.runtime.agent import Agent, Stopped, fetch_config, find_run
     from swarm.runtime.lifeline import parent_gone
     from swarm.signals import StopRequest
 
@@ -69,8 +69,11 @@ def run(args: argparse.Namespace) -> int:
     conf = build_config(ZenohOptions.from_args(args), role="client")
     with StopRequest() as stop:
         with open_session(conf, f"swarm agent {args.id}") as session:
-            run_id = args.run or find_run(session, args.wait)
-            config = fetch_config(session, run_id, args.wait)
+            try:
+                run_id = args.run or find_run(session, args.wait, stop=stop)
+                config = fetch_config(session, run_id, args.wait, stop=stop)
+            except Stopped:
+                return stop.exit_status
             agent = Agent(session, config, args.id, stop=stop, world_timeout=args.world_timeout,
                           parent_gone=parent_gone, faults=faults, seed=args.seed)
             why = agent.run()

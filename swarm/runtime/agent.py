@@ -100,11 +100,23 @@ def parse_config(payload: bytes) -> RunConfig:
     return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy)
 
 
-def find_run(session: Any, timeout: float, clock: Callable[[], float] = time.monotonic) -> str:
+class Stopped(Exception):
+    """Asked to stop (SIGINT/SIGTERM) while still looking for the run."""
+
+
+def _check_stop(stop: Any) -> None:
+    if stop is not None and stop.requested:
+        raise Stopped
+
+
+def find_run(session: Any, timeout: float, clock: Callable[[], float] = time.monotonic,
+             stop: Any = None) -> str:
     """The id of the one run whose world is alive; :class:`RunError` when there is none
-    or more than one (then ``--run`` must say which)."""
+    or more than one (then ``--run`` must say which); :class:`Stopped` if ``stop`` is
+    requested meanwhile."""
     deadline = clock() + timeout
     while True:
+        _check_stop(stop)
         runs = sorted({keys.run_of(str(reply.ok.key_expr)) for reply in
                        session.liveliness().get(keys.ALL_ALIVE_WORLDS, timeout=1.0) if reply.ok} - {None})
         if len(runs) == 1:
@@ -118,11 +130,13 @@ def find_run(session: Any, timeout: float, clock: Callable[[], float] = time.mon
 
 
 def fetch_config(session: Any, run_id: str, timeout: float,
-                 clock: Callable[[], float] = time.monotonic) -> RunConfig:
-    """Ask the world of ``run_id`` for the configuration, retrying until ``timeout`` [s]."""
+                 clock: Callable[[], float] = time.monotonic, stop: Any = None) -> RunConfig:
+    """Ask the world of ``run_id`` for the configuration, retrying until ``timeout`` [s]
+    (:class:`Stopped` if ``stop`` is requested meanwhile)."""
     deadline = clock() + timeout
     problem = "no world answered"
     while True:
+        _check_stop(stop)
         for reply in session.get(keys.config(run_id), timeout=1.0):
             if reply.ok is None:
                 problem = f"the query failed: {reply.err.payload.to_string()}"

@@ -374,7 +374,7 @@ class World:
         while not self.alive.all():
             if self._stopping():
                 return False
-            self._update_presence(tick=0)
+            self._update_presence(tick=0, record=False)  # deaths are logged at the first tick
             self._publish_metrics(stop_reason=None)
             if self.clock() > deadline:
                 missing = np.flatnonzero(~self.alive).tolist()
