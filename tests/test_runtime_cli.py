@@ -405,3 +405,15 @@ def test_an_agent_still_looking_for_its_run_stops_at_the_first_ctrl_c(tmp_path):
             time.sleep(1.5)  # connected, polling for a live world that never comes
             agent.send_signal(signal.SIGINT)
             assert agent.wait(timeout=5) == 130
+
+
+def test_resume_refuses_what_it_cannot_continue(tmp_path):
+    ran = run_swarm("eval", "--scenario", "swap", "--agents", "3", "--headless", "--out", tmp_path / "done",
+                    cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    for argv, text in ((("--resume", tmp_path / "done"), "has ended already"),
+                       (("--resume", tmp_path / "nowhere"), "no trajectory.mcap"),
+                       (("--resume", tmp_path / "done", "--scenario", "swap"), "drop --scenario"),
+                       ((), "pass --scenario NAME")):
+        ran = run_swarm("world", *argv, "--connect", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path, timeout=60)
+        assert ran.returncode == 2 and text in ran.stderr, (argv, ran.stderr)
