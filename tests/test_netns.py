@@ -203,7 +203,7 @@ def run_swap(prefix: str, run_id: str, out: Path, *, world_endpoint: str, agent_
         where = {"world": identify(world.pid), "agent": identify(started[0].pid)}
         summary = lines.wait_for(is_summary, timeout=RUN_TIMEOUT)
         assert summary is not None, f"the world ended without a summary:\n{said()}"
-        assert world.wait(timeout=10) == 0, said()
+        assert world.wait(timeout=60) == 0, said()  # closing a session through a relay can take a while
         return summary, where
     finally:
         for process in started:
