@@ -815,8 +815,8 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         "reflects that run for minutes, as it averages the run queue over a minute) and the "
         "machine's busy CPU over the last 2 s before the run (after waiting up to "
         f"{args.busy_wait:g} s for it to be under {args.max_busy:g} % of a core). A run during "
-        f"which other processes used more than {args.max_others:g} % of a core is run once more "
-        "and the attempt with less of that is kept (attempt column).",
+        f"which other processes used more than {args.max_others:g} % of a core is run again (up "
+        f"to {args.reruns} times) and the attempt with the least of that is kept (attempt column).",
         "",
         "| agents | join [s] | agent start-up median (max) [s] | start-up CPU/agent [s] | load at start | busy before [% core] | waited [s] | attempt |",
         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
@@ -828,8 +828,7 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         L.append(f"| {r['n']} | {r['join_s']:.1f} | {fmt(r['startup_median_s'], '.2f')} "
                  f"({fmt(r['startup_max_s'], '.2f')}) | {fmt(r['boot_cpu_median_s'], '.2f')} | "
                  f"{r['load1']:.2f} | {r['busy_before_pct']:.0f} | {r['waited_s']:.0f} | {r['attempt']}"
-                 f"{' (others ' + format(r['first_others_cpu'], '.0f') + ' % in attempt 1)' if r.get('first_others_cpu') is not None else ''}"
-                 f"{' (attempt 2: others ' + format(r['rerun_others_cpu'], '.0f') + ' %)' if r.get('rerun_others_cpu') is not None else ''} |")
+                 f"{attempts(r)} |")
     L += ["", "## Targets", ""]
     L += verdicts(results)
     cores = int(facts["cores"])
@@ -897,14 +896,33 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
     return "\n".join(L).rstrip() + "\n"
 
 
+def attempts(r: dict[str, Any]) -> str:
+    tried = r.get("others_by_attempt") or []
+    if len(tried) < 2:
+        return ""
+    return " of " + str(len(tried)) + " (others: " + ", ".join(
+        "failed" if o is None else f"{o:.0f} %" for o in tried) + ")"
+
+
 def code_line(before: dict[str, Any], after: dict[str, Any]) -> str:
     line = f"Code: commit {before['commit']}"
     if before["dirty"]:
         line += f" with uncommitted changes to {', '.join(f'`{p}`' for p in before['dirty'])}"
     line += f" (swarm/ and rlorca/ fingerprint {before['fingerprint']})"
-    if after["fingerprint"] != before["fingerprint"] or after["commit"] != before["commit"]:
+    if after["fingerprint"] == before["fingerprint"]:
+        if after["commit"] != before["commit"]:
+            line += (f"; commits made while the benchmark ran (to {after['commit']}) left swarm/ and "
+                     "rlorca/ as they were (same fingerprint at the end)")
+    else:
+        changed = set(before["dirty"]) | set(after["dirty"])
+        if after["commit"] != before["commit"]:
+            changed |= set(subprocess.run(
+                ["git", "diff", "--name-only", before["commit"], after["commit"], "--", "swarm", "rlorca"],
+                cwd=ROOT, capture_output=True, text=True, check=False).stdout.split())
         line += (f"; **the code changed while the benchmark ran** (commit {after['commit']}, "
-                 f"fingerprint {after['fingerprint']} at the end): runs measured different code")
+                 f"fingerprint {after['fingerprint']} at the end; files that differ: "
+                 f"{', '.join(f'`{p}`' for p in sorted(changed)) or 'none listed'}), so later runs "
+                 "may have measured different code")
     return line + "."
 
 
@@ -950,12 +968,23 @@ def main() -> int:
                         help="[%% of a core] then wait for the machine to be less busy than this over 2 s")
     parser.add_argument("--busy-wait", type=float, default=120.0, help="[s] at most, for that")
     parser.add_argument("--max-others", type=float, default=25.0,
-                        help="[%% of a core] rerun an N once if other processes used more than this during it")
+                        help="[%% of a core] rerun an N if other processes used more than this during it")
+    parser.add_argument("--reruns", type=int, default=2, help="at most this many reruns per N (default 2)")
     parser.add_argument("--sweep", type=int, nargs="*", default=[20, 50, 100, 200, 500, 1000, 2000],
                         help="N of the view-size table from geometry alone (none: skip it)")
     parser.add_argument("--keep", type=Path, help="keep the run directories here")
     parser.add_argument("--no-write", action="store_true", help="print, do not write docs/runtime.md")
+    parser.add_argument("--render-from", type=Path, metavar="RESULTS.json",
+                        help="write the document again from the results.json that --keep kept; run nothing")
     args = parser.parse_args()
+    if args.render_from is not None:
+        saved = json.loads(args.render_from.read_text())
+        text = render(saved["results"], saved["sweep"], argparse.Namespace(**saved["args"]),
+                      saved["facts"], saved["started"], tuple(saved["code"]))
+        print(text)
+        if not args.no_write:
+            DOC.write_text(text)
+        return 0
 
     def on_term(signum, frame):
         raise KeyboardInterrupt
@@ -965,22 +994,24 @@ def main() -> int:
     started = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     base = Path(tempfile.mkdtemp(prefix="bench_runtime.")) if args.keep is None else args.keep
     base.mkdir(parents=True, exist_ok=True)
-    results = []
+    results: list[dict[str, Any]] = []
+    sweep: list[dict[str, Any]] = []
     code_before = code_state()
     try:
         sweep = view_sweep(args.sweep, args.seed) if args.sweep else []
         for n in args.agents:
             t0 = time.monotonic()
             r = run_one(n, args, base)
-            if not r["failed"] and (r.get("others_cpu") or 0) > args.max_others:
+            tried = [r]
+            while (not r["failed"] and (r.get("others_cpu") or 0) > args.max_others
+                   and len(tried) <= args.reruns):
                 log(f"N={n}: other processes used {r['others_cpu']:.0f} % of a core during the run; "
                     "running it again")
-                again = run_one(n, args, base, attempt=2)
-                if again["failed"] or (again.get("others_cpu") or 0) >= r["others_cpu"]:
-                    r["rerun_others_cpu"] = None if again["failed"] else again.get("others_cpu")
-                else:
-                    again["first_others_cpu"] = r["others_cpu"]
+                again = run_one(n, args, base, attempt=len(tried) + 1)
+                tried.append(again)
+                if not again["failed"] and (again.get("others_cpu") or 0) < r["others_cpu"]:
                     r = again
+            r["others_by_attempt"] = [None if t["failed"] else t.get("others_cpu") for t in tried]
             results.append(r)
             if r["failed"]:
                 log(f"N={n}: FAILED (launch status {r['launch_status']}) after {time.monotonic() - t0:.0f} s")
@@ -994,12 +1025,15 @@ def main() -> int:
         log("interrupted; every process of the run has been stopped")
         return 130
     finally:
-        (base / "results.json").write_text(json.dumps(results, indent=1, default=str))
+        saved = {"started": started, "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
+                 "facts": machine_facts(), "sweep": sweep, "code": [code_before, code_state()],
+                 "results": results}
+        (base / "results.json").write_text(json.dumps(saved, indent=1, default=str))
         if args.keep is None:
             shutil.rmtree(base, ignore_errors=True)
         else:
             log(f"run directories and results.json kept in {base}")
-    text = render(results, sweep, args, machine_facts(), started, (code_before, code_state()))
+    text = render(results, sweep, args, saved["facts"], started, tuple(saved["code"]))
     print(text)
     if not args.no_write:
         DOC.write_text(text)
