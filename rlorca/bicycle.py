@@ -161,6 +161,14 @@ def step(
     return next_states, velocities
 
 
+def brake(states: np.ndarray, params: BicycleParams, dt: float = DT) -> np.ndarray:
+    """Straight wheels and the deceleration that stops each vehicle of ``states (..., 4)``
+    soonest without reversing: actions ``(..., 2)`` [rad, m/s^2]."""
+    states = np.asarray(states, dtype=float)
+    accel = np.clip(-states[..., V] / dt, -params.max_accel, params.max_accel)
+    return np.stack([np.zeros_like(accel), accel], axis=-1)
+
+
 def heading_velocity(states: np.ndarray) -> np.ndarray:
     """[m/s] ``v (cos psi, sin psi)``: the velocity of a robot with straight wheels, used
     before the first step, when no mean velocity exists yet."""

@@ -248,3 +248,13 @@ def test_derived_parameters():
     assert BIKE.max_slip == pytest.approx(math.atan(0.5 * math.tan(0.5)))
     assert BIKE.min_turn_radius == pytest.approx(0.15 / math.sin(BIKE.max_slip))
     np.testing.assert_array_equal(BIKE.action_scale, [0.5, 2.0])
+
+
+def test_brake_stops_soonest_without_reversing():
+    from rlorca.bicycle import BicycleParams, brake
+
+    params = BicycleParams()  # max_accel 2 m/s^2
+    states = np.array([[0, 0, 0, 1.0], [0, 0, 0, 0.05], [0, 0, 0, -0.3], [0, 0, 0, 0.0]])
+    # 1 m/s needs -20 m/s^2 to stop in one 0.05 s step: limited to -2; 0.05 m/s stops in one.
+    assert brake(states, params, 0.05).tolist() == [[0, -2.0], [0, -1.0], [0, 2.0], [0, 0.0]]
+    assert brake(states[0], params, 0.05).shape == (2,)

@@ -13,7 +13,6 @@ trajectory.mcap and exits 0; Ctrl-C or SIGTERM end the run early (recorded as
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -142,9 +141,13 @@ def run(args: argparse.Namespace) -> int:
         schedule = load_schedule(args.faults, agents)
     if resume is None:
         build_scenario(args), resolve_policy(args.method, args.policy), load_decision_params(args.params)
-    out = sys.stdout
-    on_metrics = (lambda snap: print(json.dumps(_without_tables(snap)), file=out, flush=True)) \
-        if args.headless else (lambda snap: None)
+    lines = None
+    if args.headless:
+        from swarm.dashboard.headless import JsonLines
+
+        lines = JsonLines(sys.stdout, interval=0.0)  # every metrics message the world publishes
+    on_metrics = (lambda snap: lines.update({k: v for k, v in snap.items() if k != "v"})) \
+        if lines is not None else (lambda snap: None)
     with StopRequest() as stop, open_session(conf, "swarm world") as session:
         # The run directory is made once the session is up: a world that cannot reach its
         # router leaves nothing behind.
@@ -153,8 +156,8 @@ def run(args: argparse.Namespace) -> int:
         world = World(session, setup, timing, stop=_StopOrOrphan(stop, parent_gone), on_metrics=on_metrics,
                       faults=faults, resume=resume, schedule=schedule)
         summary = world.run()
-    if args.headless:
-        print(json.dumps({"type": "summary", **summary}), file=out, flush=True)
+    if lines is not None:
+        lines.summary(summary)
     else:
         print(result_line(summary), flush=True)
         print(f"run directory: {setup.run_dir}", flush=True)
@@ -177,8 +180,3 @@ class _StopOrOrphan:
     @property
     def requested(self) -> bool:
         return self._stop.requested or self._parent_gone()
-
-
-def _without_tables(snapshot: dict) -> dict:
-    """A metrics line without the per-agent arrays (they are in the log)."""
-    return {k: v for k, v in snapshot.items() if k not in ("agent_table", "v")}

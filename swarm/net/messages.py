@@ -276,10 +276,6 @@ def unpack_map(payload: bytes, limit: int = MAX_CONFIG_BYTES) -> dict[str, Any]:
     return _unpack(payload, limit)
 
 
-def pack_array(array: np.ndarray, dtype: str = "<f8") -> bytes:
-    return np.ascontiguousarray(array, dtype=dtype).tobytes()
-
-
 class InvalidLog:
     """Counts rejected messages and prints at most one line per sender per ``period``
     seconds of the injected ``clock``, with how many more there were meanwhile."""

@@ -309,9 +309,10 @@ class Agent:
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
             # trusting. Brake (straight wheels, the deceleration that stops soonest).
-            speed = float(view.state[3])
-            accel = min(max(-speed / cfg.dt, -cfg.bike.max_accel), cfg.bike.max_accel)
-            payload = pack_action(self.id, view.tick, (0.0, accel), (0.0, accel), STALE_STATUS, False,
+            from rlorca.bicycle import brake
+
+            action = brake(view.state, cfg.bike, cfg.dt)
+            payload = pack_action(self.id, view.tick, action, action, STALE_STATUS, False,
                                   0.0, self.invalid.count, self.link.dropped, 0)
             self.stale_views += 1
             self.last_tick = view.tick

@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass
 from typing import Any, Callable, TextIO
 
 import numpy as np
+from rlorca import bicycle
 
 from swarm.errors import RunError
 from swarm.net import keys
@@ -156,13 +157,6 @@ class Presence:
         while self._changes:
             out.append(self._changes.popleft())
         return out
-
-
-def brake_actions(states: np.ndarray, max_accel: float, dt: float) -> np.ndarray:
-    """Straight wheels and the deceleration that stops each vehicle of ``states (M, 4)``
-    soonest without reversing: ``(M, 2)`` [rad, m/s^2]."""
-    accel = np.clip(-states[:, 3] / dt, -max_accel, max_accel)
-    return np.stack([np.zeros(len(states)), accel], axis=1)
 
 
 class World:
@@ -328,11 +322,7 @@ class World:
             return
         for fault in self.schedule.due(self.sim.time):
             if fault.kind == "link":
-                old = self.link.faults
-                new = LinkFaults(old.latency if fault.latency is None else fault.latency,
-                                 old.jitter if fault.jitter is None else fault.jitter,
-                                 old.drop if fault.drop is None else fault.drop)
-                self.link.faults = self.link_in.faults = self.faults = new
+                self._set_link(fault)
             elif fault.kind == "cut":
                 for i in fault.agents:
                     self.cut_until[i] = self.sim.time + fault.duration
@@ -345,11 +335,15 @@ class World:
             return
         for fault in self.schedule.due(self.sim.time - 1e-6):
             if fault.kind == "link":
-                old = self.link.faults
-                self.link.faults = self.link_in.faults = self.faults = LinkFaults(
-                    old.latency if fault.latency is None else fault.latency,
-                    old.jitter if fault.jitter is None else fault.jitter,
-                    old.drop if fault.drop is None else fault.drop)
+                self._set_link(fault)
+
+    def _set_link(self, fault: Any) -> None:
+        """Both directions take the values a ``link`` fault sets and keep the others."""
+        old = self.link.faults
+        self.link.faults = self.link_in.faults = self.faults = LinkFaults(
+            old.latency if fault.latency is None else fault.latency,
+            old.jitter if fault.jitter is None else fault.jitter,
+            old.drop if fault.drop is None else fault.drop)
 
     def _runtime_event(self, kind: str, agents: list[int], detail: str) -> None:
         self._presence_events.append({"kind": kind, "agents": agents, "value": None, "detail": detail})
@@ -517,7 +511,7 @@ class World:
         apply |= park
         brake = ~apply
         if brake.any():
-            actions[brake] = brake_actions(self.sim.states[brake], self.sim.bike.max_accel, self.sim.dt)
+            actions[brake] = bicycle.brake(self.sim.states[brake], self.sim.bike, self.sim.dt)
             combined[brake] = actions[brake]
             status[brake], backing[brake] = 0, False
         self._newly_braking = np.flatnonzero(brake & ~self.braking & self.alive)
