@@ -13,9 +13,12 @@ Definitions (all distances between disc centres; ``r`` the disc radius):
 * **arrival**: the centre comes within ``arrival_radius`` of the goal; it is final, the time
   is that of the first such tick;
 * **deadlock**: an agent that has not arrived and has not come ``deadlock_progress`` closer
-  to its goal than ever before for ``deadlock_window`` seconds is *stuck*; it stops being
-  stuck when it makes that progress. The run ends early when every agent has arrived or is
-  stuck;
+  to its goal for ``deadlock_window`` seconds is *stuck*: closer, that is, than the farthest
+  it has been since it last made progress, so an agent that was pushed away and is coming
+  back makes progress again (measured against the closest it had ever been, an agent on
+  its way back after a detour counted as stuck until it was within 0.25 m of its best).
+  It stops being stuck when it makes that progress. The run ends early when every agent
+  has arrived or is stuck;
 * **extra time**: arrival time minus the straight-line time at top speed, d_0 / v_max;
 * **path length ratio**: distance driven until arrival over d_0 (arrived agents);
 * **smoothness**: mean absolute change of steering [rad/s] and of acceleration [m/s^3] per
@@ -87,7 +90,7 @@ class RunMetrics:
         self.arrived = self.d0 < params.arrival_radius
         self.arrival_times: list[float | None] = [0.0 if a else None for a in self.arrived]
         self.path_length = np.zeros(n)
-        self.best_dist = self.d0.copy()
+        self.peak_dist = self.d0.copy()  #: (N,) [m] farthest from the goal since the last progress
         self.last_progress = np.zeros(n)
         self.stuck = np.zeros(n, dtype=bool)
         self.contacts: set[tuple[int, int]] = set()
@@ -129,8 +132,9 @@ class RunMetrics:
             self.stuck[i] = False
             events.append(Event(self.tick, self.time, "arrival", (int(i),), self.time))
 
-        improved = dist < self.best_dist - self.params.deadlock_progress
-        self.best_dist = np.where(improved, dist, self.best_dist)
+        self.peak_dist = np.maximum(self.peak_dist, dist)
+        improved = dist < self.peak_dist - self.params.deadlock_progress
+        self.peak_dist = np.where(improved, dist, self.peak_dist)
         self.last_progress = np.where(improved, self.time, self.last_progress)
         idle = (self.time - self.last_progress) >= self.params.deadlock_window - 1e-9
         now_stuck = ~self.arrived & idle

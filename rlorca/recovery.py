@@ -10,9 +10,24 @@ heading towards the goal (reversing turns the other way: steer right to face a g
 left), down to ``-reverse_speed``. The safety filter stays in charge: backing off is only
 the target the QP starts from, so it never backs into anyone.
 
-The state is per agent (where and when it last moved), so the manoeuvre is the one stateful
-part of a decision; the simulator keeps one :class:`Recovery` for all agents, an agent
-process one for itself. The clock is the simulated time passed in.
+**Orbiting.** A forward-only bicycle turns no tighter than ``min_turn_radius`` (0.57 m):
+a goal inside its turning circle cannot be reached by steering at it, and an agent that
+comes close to its goal at the wrong angle (pushed off its line by the others, as happens
+in every crowd) can circle it at full speed for ever, never stalled, never arriving. So the
+watch also keeps, per agent, the closest it has come to its goal (since it was last
+``escape_end`` away): when an agent that has come within ``orbit_range`` of its goal has
+not come ``orbit_progress`` closer for ``orbit_time``, it
+and has driven at least ``orbit_travel`` meanwhile (it is circling, not held up), it
+*escapes*: the policy is shown, instead of the goal, a waypoint ``escape_distance`` out
+from the goal through the agent's position, until the agent is ``escape_end`` from the goal
+(or ``escape_time`` has passed). From there it comes back to the goal the way it does from
+afar, which the policy does at any angle. Only the goal the policy sees changes; the
+half-planes and the QP stay in charge, and arrival is measured against the real goal.
+
+The state is per agent (where and when it last moved, how close it has come to its goal),
+so the watch is the one stateful part of a decision; the simulator keeps one
+:class:`Recovery` for all agents, an agent process one for itself. The clock is the
+simulated time passed in.
 """
 
 from __future__ import annotations
@@ -37,11 +52,34 @@ class RecoveryParams:
     a symmetric jam (a ring) all back off at once, and close in again at once."""
     enabled: bool = True
     """False: never back off (the paper's algorithm as it stands)."""
+    orbit_range: float = 1.2
+    """[m] the orbit watch fires only for an agent that has come this close to its goal
+    (a goal inside a turning circle is at most two turning radii away)."""
+    orbit_time: float = 3.0
+    """[s] an agent within ``orbit_range`` that has not come ``orbit_progress`` closer to
+    its goal for this long is orbiting it."""
+    orbit_progress: float = 0.1
+    """[m] coming this much closer to the goal counts as progress."""
+    orbit_travel: float = 1.5
+    """[m] and it has driven at least this far meanwhile: an agent held up by its
+    neighbours is not orbiting, and sending it away would only disturb the crowd."""
+    escape_distance: float = 2.5
+    """[m] the escape waypoint lies this far from the goal, beyond the agent."""
+    escape_end: float = 1.4
+    """[m] the escape ends when the agent is this far from its goal."""
+    escape_time: float = 4.0
+    """[s] the longest an escape lasts."""
+    escape: bool = True
+    """False: no orbit watch (the policy always sees the goal)."""
 
     def __post_init__(self) -> None:
-        for name in ("stall_time", "stall_distance", "back_off_time"):
+        for name in ("stall_time", "stall_distance", "back_off_time", "orbit_range", "orbit_time",
+                     "orbit_progress", "orbit_travel", "escape_distance", "escape_end", "escape_time"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"RecoveryParams.{name} must be positive, got {getattr(self, name)!r}")
+        if not self.escape_end < self.escape_distance:
+            raise ValueError(f"RecoveryParams.escape_end ({self.escape_end}) must be below escape_distance "
+                             f"({self.escape_distance}): the waypoint lies beyond where the escape ends")
 
 
 class Recovery:
@@ -62,10 +100,21 @@ class Recovery:
         self.until = np.full(n, -np.inf)  #: (N,) [s] end of the current back-off
         spread = (ids * 0.6180339887498949) % 1.0
         self.patience = params.stall_time * (1.0 + params.patience_spread * spread)  #: (N,) [s]
+        self.closest = np.full(n, np.inf)  #: (N,) [m] closest to the goal since the orbit watch last reset
+        self.closest_time = np.full(n, float(time))  #: (N,) [s] when that was
+        self.escaping = np.zeros(n, dtype=bool)  #: (N,) the policy sees ``waypoint``, not the goal
+        self.escape_until = np.full(n, -np.inf)  #: (N,) [s] the latest an escape ends
+        self.waypoint = np.zeros((n, 2))  #: (N, 2) [m] the current escape waypoints
+        self.last_position = positions.copy()  #: (N, 2) [m] at the last update
+        self.travelled = np.zeros(n)  #: (N,) [m] driven since the orbit watch last reset
 
-    def update(self, time: float, positions: np.ndarray, arrived: np.ndarray | None = None) -> np.ndarray:
-        """Take the agents' ``positions (N, 2)`` at ``time`` [s]; return which of them back
-        off in the decision about to be taken, ``(N,)`` bool."""
+    def update(self, time: float, positions: np.ndarray, arrived: np.ndarray | None = None,
+               goals: np.ndarray | None = None, headings: np.ndarray | None = None,
+               turn_radius: float = 0.0) -> np.ndarray:
+        """Take the agents' ``positions (N, 2)`` at ``time`` [s] (and, for the orbit watch,
+        their ``goals (N, 2)``, ``headings (N,)`` [rad] and the vehicles' ``turn_radius`` [m]);
+        return which of them back off in the decision about to be
+        taken, ``(N,)`` bool. :meth:`policy_goals` then gives the goals their policy sees."""
         p = self.params
         positions = np.asarray(positions, dtype=float).reshape(-1, 2)
         arrived = np.zeros(len(positions), dtype=bool) if arrived is None else np.asarray(arrived, dtype=bool)
@@ -80,12 +129,54 @@ class Recovery:
             # The stall watch restarts when the back-off ends.
             self.anchor_time = np.where(stalled, time + p.back_off_time, self.anchor_time)
             backing = backing | stalled
+        if goals is not None and headings is not None and p.escape:
+            self._watch_orbits(time, positions, np.asarray(goals, dtype=float).reshape(-1, 2),
+                               np.asarray(headings, dtype=float).reshape(-1), turn_radius, arrived, backing)
         return backing & ~arrived
 
-    def update_one(self, time: float, x: float, y: float, arrived: bool = False) -> bool:
+    def _watch_orbits(self, time: float, positions: np.ndarray, goals: np.ndarray, headings: np.ndarray,
+                      turn_radius: float, arrived: np.ndarray, backing: np.ndarray) -> None:
+        p = self.params
+        dx, dy = positions[:, 0] - goals[:, 0], positions[:, 1] - goals[:, 1]
+        dist = np.sqrt(dx * dx + dy * dy)
+        mx, my = positions[:, 0] - self.last_position[:, 0], positions[:, 1] - self.last_position[:, 1]
+        self.last_position = positions.copy()
+        self.travelled = self.travelled + np.sqrt(mx * mx + my * my)
+        ending = self.escaping & ((dist >= p.escape_end) | (time >= self.escape_until) | arrived)
+        self.escaping = self.escaping & ~ending
+        reset = ((dist > p.escape_end) | (dist < self.closest - p.orbit_progress) | self.escaping | ending
+                 | backing | arrived)
+        start = (~reset & (self.closest <= p.orbit_range) & (time - self.closest_time >= p.orbit_time - 1e-9)
+                 & (self.travelled >= p.orbit_travel))
+        if np.any(start):  # and the goal is where steering at it cannot reach it
+            start = start & np.array([inside_turning_circle(float(positions[i, 0]), float(positions[i, 1]),
+                                                            float(headings[i]), float(goals[i, 0]),
+                                                            float(goals[i, 1]), turn_radius)
+                                      for i in range(len(start))])
+        reset = reset | start
+        self.travelled = np.where(reset, 0.0, self.travelled)
+        self.closest = np.where(reset, dist, self.closest)
+        self.closest_time = np.where(reset, time, self.closest_time)
+        if np.any(start):
+            away = dist > 1e-9
+            ux = np.where(away, dx / np.where(away, dist, 1.0), 1.0)
+            uy = np.where(away, dy / np.where(away, dist, 1.0), 0.0)
+            wx, wy = goals[:, 0] + p.escape_distance * ux, goals[:, 1] + p.escape_distance * uy
+            self.waypoint = np.where(start[:, None], np.stack([wx, wy], axis=1), self.waypoint)
+            self.escape_until = np.where(start, time + p.escape_time, self.escape_until)
+            self.escaping = self.escaping | start
+
+    def policy_goals(self, goals: np.ndarray) -> np.ndarray:
+        """The goals ``(N, 2)`` the agents' policy sees: the escape waypoint of those
+        escaping an orbit, ``goals (N, 2)`` for the others."""
+        return np.where(self.escaping[:, None], self.waypoint, np.asarray(goals, dtype=float))
+
+    def update_one(self, time: float, x: float, y: float, arrived: bool = False,
+                   goal: tuple[float, float] | None = None, heading: float = 0.0, turn_radius: float = 0.0) -> bool:
         """:meth:`update` for a watch of one agent (an agent process watching itself), in
         plain floats: numpy's per-call cost would be most of it. The same arithmetic, so
-        the same answers to the last bit (a test holds the two together)."""
+        the same answers to the last bit (a test holds the two together).
+        :meth:`policy_goal` then gives the goal its policy sees."""
         if len(self.anchor) != 1:
             raise ValueError("update_one is for a Recovery of one agent")
         p = self.params
@@ -99,7 +190,51 @@ class Recovery:
             self.until[0] = time + p.back_off_time
             self.anchor_time[0] = time + p.back_off_time  # the watch restarts when it ends
             backing = True
+        if goal is not None and p.escape:
+            self._watch_orbit_one(time, x, y, float(goal[0]), float(goal[1]), float(heading), turn_radius,
+                                  bool(arrived), backing)
         return backing and not arrived
+
+    def _watch_orbit_one(self, time: float, x: float, y: float, gx: float, gy: float, heading: float,
+                         turn_radius: float, arrived: bool, backing: bool) -> None:
+        p = self.params
+        dx, dy = x - gx, y - gy
+        dist = math.sqrt(dx * dx + dy * dy)
+        mx, my = x - float(self.last_position[0, 0]), y - float(self.last_position[0, 1])
+        self.last_position[0, 0], self.last_position[0, 1] = x, y
+        travelled = float(self.travelled[0]) + math.sqrt(mx * mx + my * my)
+        escaping = bool(self.escaping[0])
+        ending = escaping and (dist >= p.escape_end or time >= float(self.escape_until[0]) or arrived)
+        escaping = escaping and not ending
+        reset = (dist > p.escape_end or dist < float(self.closest[0]) - p.orbit_progress or escaping or ending
+                 or backing or arrived)
+        start = (not reset and float(self.closest[0]) <= p.orbit_range
+                 and time - float(self.closest_time[0]) >= p.orbit_time - 1e-9 and travelled >= p.orbit_travel
+                 and inside_turning_circle(x, y, heading, gx, gy, turn_radius))
+        if reset or start:
+            self.closest[0], self.closest_time[0] = dist, time
+            travelled = 0.0
+        self.travelled[0] = travelled
+        if start:
+            ux, uy = (dx / dist, dy / dist) if dist > 1e-9 else (1.0, 0.0)
+            self.waypoint[0, 0], self.waypoint[0, 1] = gx + p.escape_distance * ux, gy + p.escape_distance * uy
+            self.escape_until[0] = time + p.escape_time
+            escaping = True
+        self.escaping[0] = escaping
+
+    def policy_goal(self, goal) -> np.ndarray:
+        """:meth:`policy_goals` for a watch of one agent: ``(2,)``."""
+        return self.waypoint[0].copy() if self.escaping[0] else np.asarray(goal, dtype=float)
+
+
+def inside_turning_circle(x: float, y: float, psi: float, gx: float, gy: float, radius: float) -> bool:
+    """Whether the goal ``(gx, gy)`` lies inside either circle of ``radius`` [m] tangent to
+    the heading ``psi`` [rad] at ``(x, y)``: where a forward bicycle steering at it at full
+    lock (turning circle ``radius``) can never reach it."""
+    c, s = math.cos(psi), math.sin(psi)
+    dx, dy = gx - x, gy - y
+    ahead, left = c * dx + s * dy, -s * dx + c * dy  # the goal in the vehicle frame
+    return ahead * ahead + (abs(left) - radius) ** 2 < radius * radius
 
 
 def back_off_target(heading: np.ndarray, to_goal: np.ndarray) -> np.ndarray:

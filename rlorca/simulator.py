@@ -109,16 +109,19 @@ class Simulator:
         """Every agent's decision from the current snapshot (the first phase of a tick)."""
         positions = self.states[:, :2]
         idx, mask = neighbour_table(positions, self.params.max_neighbours, self.params.sensing_range)
-        backing = self.recovery.update(self.time, positions, self.metrics.arrived)
+        backing = self.recovery.update(self.time, positions, self.metrics.arrived, self.goals, self.states[:, 2],
+                                       self.bike.min_turn_radius)
+        goals = self.recovery.policy_goals(self.goals)  # an orbit's escape waypoint, or the goal
         if not self.per_agent:
             return decide_batch(
-                self.states, self.velocities, self.goals,
+                self.states, self.velocities, goals,
                 positions[idx], self.velocities[idx], mask, self.metrics.arrived, backing,
                 policy=self.policy, method=self.method, bike=self.bike, params=self.params, dt=self.dt,
             )
-        return self._decide_each(idx, mask, backing)
+        return self._decide_each(idx, mask, backing, goals)
 
-    def _decide_each(self, idx: np.ndarray, mask: np.ndarray, backing: np.ndarray) -> DecisionBatch:
+    def _decide_each(self, idx: np.ndarray, mask: np.ndarray, backing: np.ndarray,
+                     goals: np.ndarray) -> DecisionBatch:
         n = len(self.states)
         actions, combined = np.zeros((n, 2)), np.zeros((n, 2))
         status, violation = np.zeros(n, dtype=np.int64), np.zeros(n)
@@ -128,7 +131,7 @@ class Simulator:
             # The neighbours in the order an agent process receives them: by agent id.
             ids = np.sort(idx[i][mask[i]])
             d = decide(
-                self.states[i], self.velocities[i], self.goals[i], positions[ids],
+                self.states[i], self.velocities[i], goals[i], positions[ids],
                 self.velocities[ids], bool(self.metrics.arrived[i]), bool(backing[i]),
                 policy=self.policy, method=self.method, bike=self.bike, params=self.params, dt=self.dt,
             )

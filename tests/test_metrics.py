@@ -127,3 +127,29 @@ def test_smoothness_by_hand():
 def test_bad_metric_parameters_are_rejected():
     with pytest.raises(ValueError, match="deadlock_window"):
         MetricParams(deadlock_window=0.0)
+
+
+def test_an_agent_coming_back_after_a_detour_is_not_stuck():
+    # Pushed 2 m away from its goal over 5 s, then driving back at 0.5 m/s: it comes closer
+    # than the farthest it had been, so it makes progress, although it is not yet as close
+    # as it was at the start.
+    params = MetricParams(deadlock_window=10.0, deadlock_progress=0.25)
+    metrics = RunMetrics(states_at([0, 0]), np.array([[5.0, 0.0]]), R, 1.0, DT, params)
+    tick = 0
+    for k in range(100):  # 5 s: 0 -> -2 m
+        tick += 1
+        metrics.observe(tick, states_at([-0.02 * (k + 1), 0.0]), np.zeros((1, 2)))
+    for k in range(120):  # 6 s: back from -2 m to +1 m
+        tick += 1
+        metrics.observe(tick, states_at([-2.0 + 0.025 * (k + 1), 0.0]), np.zeros((1, 2)))
+    assert metrics.time > 10.0 and not metrics.deadlocked
+
+
+def test_an_agent_circling_in_place_without_coming_closer_is_stuck():
+    # Moving all the time, but on a small circle around a far point: no progress.
+    params = MetricParams(deadlock_window=2.0, deadlock_progress=0.25)
+    metrics = RunMetrics(states_at([0.1, 0]), np.array([[5.0, 0.0]]), R, 1.0, DT, params)
+    for tick in range(1, 61):
+        a = 0.3 * tick
+        metrics.observe(tick, states_at([0.1 * np.cos(a), 0.1 * np.sin(a)]), np.zeros((1, 2)))
+    assert metrics.deadlocked

@@ -190,3 +190,95 @@ def test_an_agent_watching_itself_behaves_as_its_row_of_everyone():
             assert scalar[i].update_one(k * 0.05, *positions[i], bool(arrived[i])) == together[i]
         backed += int(together.sum())
     assert backed > 0  # the walk stalls often enough for agents to back off
+
+
+# -- the orbit watch -------------------------------------------------------------------------
+
+
+def test_the_turning_circle_test():
+    r = BIKE.min_turn_radius
+    from rlorca.recovery import inside_turning_circle
+
+    assert inside_turning_circle(0.0, 0.0, 0.0, 0.0, 0.9 * r, r)  # beside, within a radius: inside left
+    assert inside_turning_circle(0.0, 0.0, 0.0, 0.2, -r, r)  # inside the right circle
+    assert not inside_turning_circle(0.0, 0.0, 0.0, 1.0, 0.0, r)  # straight ahead: reachable
+    assert not inside_turning_circle(0.0, 0.0, 0.0, 0.0, 2.1 * r, r)  # beyond both circles
+    # The same place seen from a turned frame.
+    assert inside_turning_circle(1.0, 2.0, np.pi / 2, 1.0 - 0.9 * r, 2.0, r)
+
+
+def _steer_at_goal_at_full_speed():
+    """A hand-wired policy that steers at the side its goal is on and always speeds up: what
+    orbits a goal inside the turning circle."""
+    from rlorca.policy import Policy, layer_shapes
+
+    layers = [np.zeros(shape) for shape in layer_shapes()]
+    layers[0][1, 0] = 20.0  # local goal_y -> first hidden unit
+    layers[2][0, 0] = 3.0
+    layers[4][0, 0] = 3.0  # -> steering, saturated towards the goal's side
+    layers[5][1] = 3.0  # -> acceleration: always forward
+    return Policy(tuple(layers), np.array([1.5, 1.5, 1.0, 1.0, 5.0, 5.0, 1.0, 1.0]), 1.5)
+
+
+def test_a_lone_agent_reaches_a_goal_inside_its_turning_circle():
+    # Driving at top speed with the goal 0.5 m to its left, inside the left turning circle:
+    # steering at it circles it for ever; the orbit watch gets it out.
+    scenario = Scenario("one", np.array([[0.0, 0.0, 0.0, 1.0]]), np.array([[0.0, 0.5]]), 20.0, 1.0, 0)
+    arrived = {}
+    for escape in (False, True):
+        sim = Simulator(scenario, policy=_steer_at_goal_at_full_speed(), per_agent=True,
+                        recovery=RecoveryParams(escape=escape))
+        escaped = False
+        while not sim.finished:
+            sim.step()
+            escaped |= bool(sim.recovery.escaping[0])
+        arrived[escape] = (sim.metrics.arrival_times[0], escaped)
+    assert arrived[False] == (None, False)  # the orbit, for the whole 20 s
+    time_with, escaped = arrived[True]
+    assert escaped and time_with is not None and time_with < 10.0
+
+
+def test_an_agent_held_up_near_its_goal_is_not_sent_away():
+    # Within orbit_range of its goal, not coming closer, but not driving either (held up by
+    # its neighbours): no escape, however long.
+    params = RecoveryParams(enabled=False)
+    rec = Recovery(np.array([[0.0, 0.0]]), params)
+    goal = np.array([[0.0, 0.4]])  # inside the left circle
+    for k in range(400):
+        rec.update(k * DT, np.array([[0.001 * (k % 2), 0.0]]), None, goal, np.zeros(1), BIKE.min_turn_radius)
+        assert not rec.escaping[0]
+
+
+def test_the_orbit_watch_of_one_agent_matches_its_row_of_everyone():
+    """Random walks near goals: update_one and update agree on every escape, waypoint and
+    back-off, to the last bit."""
+    rng = np.random.default_rng(5)
+    n, params = 6, RecoveryParams(stall_time=0.5, orbit_time=0.4, orbit_travel=0.3)
+    positions = rng.uniform(-0.3, 0.3, (n, 2))
+    goals = rng.uniform(-0.5, 0.5, (n, 2))
+    everyone = Recovery(positions, params)
+    scalar = [Recovery(positions[i : i + 1], params, ids=np.array([i])) for i in range(n)]
+    headings = rng.uniform(-np.pi, np.pi, n)
+    escapes = 0
+    for k in range(400):
+        # circle near the goals most of the time, with a dash away now and then
+        headings += 0.15
+        step = 0.05 * np.stack([np.cos(headings), np.sin(headings)], axis=1)
+        positions = positions + step * (1.0 + 4.0 * (k % 97 < 5))
+        arrived = np.zeros(n, dtype=bool)
+        together = everyone.update(k * DT, positions, arrived, goals, headings, BIKE.min_turn_radius)
+        seen = everyone.policy_goals(goals)
+        for i in range(n):
+            one = scalar[i].update_one(k * DT, *positions[i], False, goals[i], headings[i], BIKE.min_turn_radius)
+            assert one == together[i]
+            assert scalar[i].escaping[0] == everyone.escaping[i]
+            np.testing.assert_array_equal(scalar[i].policy_goal(goals[i]), seen[i])
+        escapes += int(everyone.escaping.sum())
+    assert escapes > 0
+
+
+def test_bad_orbit_parameters_are_rejected():
+    with pytest.raises(ValueError, match="orbit_time"):
+        RecoveryParams(orbit_time=0.0)
+    with pytest.raises(ValueError, match="escape_end"):
+        RecoveryParams(escape_end=3.0, escape_distance=2.5)

@@ -304,7 +304,8 @@ class Agent:
         position = view.state[None, :2]
         if self.recovery is None:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
-        backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived)
+        backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived,
+                                           view.goal, float(view.state[2]), cfg.bike.min_turn_radius)
         state, velocity, nbr, params, lead = self._predict(view)
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
@@ -318,7 +319,8 @@ class Agent:
             self.last_tick = view.tick
             put(payload)
             return True
-        decision = self._decide(state, velocity, view.goal, nbr[:, :2], nbr[:, 2:],
+        goal = self.recovery.policy_goal(view.goal)  # an orbit's escape waypoint, or the goal
+        decision = self._decide(state, velocity, goal, nbr[:, :2], nbr[:, 2:],
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=cfg.bike, params=params, dt=cfg.dt)
         compute_us = (time.perf_counter() - started) * 1e6
