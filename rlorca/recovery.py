@@ -44,7 +44,7 @@ class RecoveryParams:
     """[s] an agent that has moved less than ``stall_distance`` for this long is stalled."""
     stall_distance: float = 0.2
     """[m] the displacement that counts as moving."""
-    back_off_time: float = 1.5
+    back_off_time: float = 2.5
     """[s] how long a stalled agent reverses before it drives on."""
     patience_spread: float = 0.5
     """Agents differ in patience: agent i waits ``stall_time (1 + spread f_i)`` with ``f_i``
