@@ -24,6 +24,8 @@ sys.path.insert(0, str(ROOT))
 VARIANTS = {
     "defaults (shipped)": ({}, {}),
     "no back-off (recovery off)": ({}, {"enabled": False}),
+    "no orbit escape": ({}, {"escape": False}),
+    "back off for 1.5 s (was the default)": ({}, {"back_off_time": 1.5}),
     "standing neighbours as any other (tau 2 s, half responsibility)": (
         {"standing_time_horizon": 2.0, "standing_responsibility": 0.5}, {}),
     "safety margin 0.05 m": ({"safety_margin": 0.05}, {}),
