@@ -154,3 +154,51 @@ def test_invalid_messages_are_logged_once_per_sender_and_period():
 def test_pack_refuses_nothing_it_is_given_but_unpack_checks_the_version():
     with pytest.raises(InvalidMessage, match="version"):
         unpack_action(pack({"v": 0}), 2, 5, 7, BOUNDS)
+
+
+def _same_view(a, b):
+    assert (a.tick, a.id, a.arrived, a.sent) == (b.tick, b.id, b.arrived, b.sent)
+    for name in ("state", "velocity", "goal", "nbr_ids", "nbr"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y), name
+
+
+@pytest.mark.parametrize("ids", [[], [1], [0], [0, 1, 3], [1, 2, 4], [0, 2, 3, 4], [2, 3]])
+def test_the_quick_checks_give_the_view_the_field_by_field_checks_give(ids):
+    from swarm.net.messages import _fast_view, _unpack_view_checked
+
+    rng = np.random.default_rng(len(ids))
+    nbr = rng.normal(size=(len(ids), 4)) * 1e3
+    payload = pack_view(9, 1, rng.normal(size=4), rng.normal(size=2), rng.normal(size=2), bool(len(ids) % 2),
+                        np.array(ids, dtype="<i4").tobytes(), nbr.tobytes(), 1234.5)
+    assert _fast_view(msgpack.unpackb(payload, raw=False), 1, 5) is not None  # the quick way is taken
+    _same_view(unpack_view(payload, 1, 5), _unpack_view_checked(payload, 1, 5))
+
+
+@pytest.mark.parametrize("changes", [
+    {"sent": 7},  # an integer time
+    {"state": [1, 2, 0, 0]},  # integer numbers
+    {"nbr": np.full(12, 1e307).tobytes()},  # huge but finite: the quick check is not sure
+    {"state": [1e308, 1e308, 0.0, 0.0]},  # their sum overflows
+    {"arrived": True, "tick": 0},
+])
+def test_what_the_quick_checks_are_not_sure_of_is_still_accepted(changes):
+    from swarm.net.messages import _unpack_view_checked
+
+    payload = _view(**changes)
+    _same_view(unpack_view(payload, 1, 5), _unpack_view_checked(payload, 1, 5))
+
+
+def test_the_largest_msgpack_integer_is_a_number_both_ways():
+    from swarm.net.messages import _unpack_view_checked
+
+    payload = _view(state=[2**64 - 1, -(2**63), 0, 0])
+    _same_view(unpack_view(payload, 1, 5), _unpack_view_checked(payload, 1, 5))
+
+
+def test_the_quick_action_checks_give_the_action_the_field_by_field_checks_give():
+    from swarm.net.messages import _unpack_action_checked
+
+    for payload in (_action(), _action(compute_us=3), _action(action=[0, 1]), _action(backing=True, lead=3)):
+        assert (unpack_action(payload, 2, 5, 7, BOUNDS)
+                == _unpack_action_checked(payload, 2, 5, 7, BOUNDS))

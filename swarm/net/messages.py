@@ -11,8 +11,11 @@ trusted before it is checked: types, shapes, finite numbers, known ids, sane tic
 
 from __future__ import annotations
 
+import bisect
 import math
+import struct
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, TextIO
@@ -32,16 +35,35 @@ class InvalidMessage(ValueError):
 
 
 def pack(message: dict[str, Any]) -> bytes:
-    return msgpack.packb(message, use_bin_type=True)
+    """``msgpack.packb(message, use_bin_type=True)``, with one reused packer per thread."""
+    try:
+        packer = _packers.packer
+    except AttributeError:
+        packer = _packers.packer = msgpack.Packer(use_bin_type=True)
+    return packer.pack(message)
+
+
+_packers = threading.local()
+
+
+def _unpack_options(limit: int) -> dict[str, Any]:
+    options = _UNPACK_OPTIONS.get(limit)
+    if options is None:
+        options = dict(raw=False, strict_map_key=True, use_list=True, max_str_len=limit,
+                       max_bin_len=limit, max_array_len=limit, max_map_len=1024, max_ext_len=0)
+        if len(_UNPACK_OPTIONS) < 64:
+            _UNPACK_OPTIONS[limit] = options
+    return options
+
+
+_UNPACK_OPTIONS: dict[int, dict[str, Any]] = {}
 
 
 def _unpack(payload: bytes, limit: int) -> dict[str, Any]:
     if len(payload) > limit:
         raise InvalidMessage(f"{len(payload)} bytes, more than the {limit} allowed")
     try:
-        message = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True,
-                                  max_str_len=limit, max_bin_len=limit, max_array_len=limit,
-                                  max_map_len=1024, max_ext_len=0)
+        message = msgpack.unpackb(payload, **_unpack_options(limit))
     except Exception as exc:  # msgpack raises several types for bad bytes
         raise InvalidMessage(f"not msgpack ({type(exc).__name__}: {exc})") from None
     if not isinstance(message, dict):
@@ -148,23 +170,104 @@ class View:
     sent: float  #: [s] the world's wall clock (time.time()) when it published the view
 
 
+def _float_list(values) -> list[float]:
+    """``[float(x) for x in values]``; a float64 array's ``tolist`` is the same list, sooner."""
+    if type(values) is np.ndarray and values.dtype == _F8 and values.ndim == 1:
+        return values.tolist()
+    return [float(x) for x in values]
+
+
 def pack_view(tick: int, agent: int, state: np.ndarray, velocity: np.ndarray, goal: np.ndarray,
               arrived: bool, nbr_ids: bytes, nbr: bytes, sent: float) -> bytes:
     """``nbr_ids`` (int32 LE) and ``nbr`` (float64 LE, 4 per neighbour) already packed,
     since a whole cell shares them."""
     return pack({
         "v": SCHEMA_VERSION, "tick": int(tick), "id": int(agent),
-        "state": [float(x) for x in state], "vel": [float(x) for x in velocity],
-        "goal": [float(x) for x in goal], "arrived": bool(arrived),
+        "state": _float_list(state), "vel": _float_list(velocity),
+        "goal": _float_list(goal), "arrived": bool(arrived),
         "nbr_ids": nbr_ids, "nbr": nbr, "sent": float(sent),
     })
 
 
+_unpack_options(MAX_VIEW_BYTES)
 _VIEW_FIELDS = ("tick", "id", "state", "vel", "goal", "arrived", "nbr_ids", "nbr", "sent")
 
 
 def unpack_view(payload: bytes, agent: int, agents: int) -> View:
-    """Decode and check a view meant for ``agent`` of a run of ``agents``."""
+    """Decode and check a view meant for ``agent`` of a run of ``agents``.
+
+    A well-formed view passes a few cheap checks in one go (an agent decodes one every
+    tick); anything they do not accept, or are not sure of, goes through the field by
+    field checks of :func:`_unpack_view_checked`, which say what is wrong. Both give the
+    same view for the same bytes."""
+    if len(payload) <= MAX_VIEW_BYTES:
+        try:
+            m = msgpack.unpackb(payload, **_UNPACK_OPTIONS[MAX_VIEW_BYTES])
+        except Exception:  # the checked path says why
+            m = None
+        if type(m) is dict and m.keys() == _VIEW_KEYS:
+            view = _fast_view(m, agent, agents)
+            if view is not None:
+                return view
+    return _unpack_view_checked(payload, agent, agents)
+
+
+_VIEW_KEYS = frozenset(("v", "tick", "id", "state", "vel", "goal", "arrived", "nbr_ids", "nbr", "sent"))
+_NUMBER_TYPES = frozenset((float, int))  # bool is not a number here
+
+
+def _fast_view(m: dict[str, Any], agent: int, agents: int) -> View | None:
+    """The view in the decoded map ``m`` (every field present, none unknown) if every check
+    passes; None when any does not (or cannot tell), for the checked path to decide."""
+    v, tick, ident, arrived, sent = m["v"], m["tick"], m["id"], m["arrived"], m["sent"]
+    state, vel, goal, raw_ids, raw_nbr = m["state"], m["vel"], m["goal"], m["nbr_ids"], m["nbr"]
+    if not (type(v) is int and v == SCHEMA_VERSION and type(tick) is int and 0 <= tick <= 2**31 - 1
+            and type(ident) is int and ident == agent and 0 <= agent < agents
+            and type(arrived) is bool and type(sent) is float
+            and type(state) is list and len(state) == 4 and type(vel) is list and len(vel) == 2
+            and type(goal) is list and len(goal) == 2
+            and type(raw_ids) is bytes and type(raw_nbr) is bytes and not len(raw_ids) % 4
+            and len(raw_nbr) == 8 * len(raw_ids)):
+        return None
+    own = state + vel + goal
+    if not _NUMBER_TYPES.issuperset(map(type, own)):
+        return None
+    try:
+        total = sum(own) + sent  # NaN or infinite if any is; overflow only sends it the slow way
+    except OverflowError:  # an int too large for a float
+        return None
+    count = len(raw_ids) // 4
+    if count:
+        ids = memoryview(raw_ids).cast("i").tolist() if _NATIVE_LE else np.frombuffer(raw_ids, dtype=_I4).tolist()
+        if not (ids[0] >= 0 and ids[-1] < agents and (count == 1 or ids == sorted(set(ids)))):
+            return None
+        # A float64 is NaN or infinite only if its exponent bits are all set, so its top
+        # byte (the last, little-endian) is 0x7f or 0xff; so is that of a finite one above
+        # about 1e306, which the checked path then accepts.
+        tops = raw_nbr[7::8]
+        if b"\x7f" in tops or b"\xff" in tops:
+            return None
+        at = bisect.bisect_left(ids, agent)
+        if at < count and ids[at] == agent:  # the recipient itself is in its block
+            raw_ids = raw_ids[: 4 * at] + raw_ids[4 * at + 4:]
+            raw_nbr = raw_nbr[: 32 * at] + raw_nbr[32 * at + 32:]
+            count -= 1
+    if not math.isfinite(total):
+        return None
+    own_array = np.array(own, dtype=float)
+    view = _new_view(View)  # what View(...) makes, without its frozen __init__'s nine setattrs
+    view.__dict__.update(tick=tick, id=agent, state=own_array[:4], velocity=own_array[4:6],
+                         goal=own_array[6:], arrived=arrived, nbr_ids=np.frombuffer(raw_ids, dtype=_I4),
+                         nbr=np.frombuffer(raw_nbr, dtype=_F8).reshape(count, 4), sent=sent)
+    return view
+
+
+_new_view = object.__new__
+_NATIVE_LE = sys.byteorder == "little" and struct.calcsize("i") == 4
+
+
+def _unpack_view_checked(payload: bytes, agent: int, agents: int) -> View:
+    """:func:`unpack_view` field by field: the reason of the first check that fails."""
     m = _unpack(payload, MAX_VIEW_BYTES)
     _fields(m, _VIEW_FIELDS)
     tick = _int(m, "tick", 0, 2**31 - 1)
@@ -243,6 +346,53 @@ def unpack_action(payload: bytes, key_agent: int | None, agents: int, max_tick: 
     """Decode and check an action that arrived on agent ``key_agent``'s key in a run of
     ``agents`` that has published views up to ``max_tick``. ``bounds`` = (max steer [rad],
     max acceleration [m/s^2]): an action outside them is invalid, never clipped."""
+    if key_agent is not None and 0 <= key_agent < agents and len(payload) <= MAX_ACTION_BYTES:
+        try:
+            m = msgpack.unpackb(payload, **_UNPACK_OPTIONS[MAX_ACTION_BYTES])
+        except Exception:  # the checked path says why
+            m = None
+        if type(m) is dict and m.keys() == _ACTION_KEYS:
+            action = _fast_action(m, key_agent, max_tick, bounds)
+            if action is not None:
+                return action
+    return _unpack_action_checked(payload, key_agent, agents, max_tick, bounds)
+
+
+_ACTION_KEYS = frozenset(("v", *_ACTION_FIELDS))
+_unpack_options(MAX_ACTION_BYTES)
+
+
+def _fast_action(m: dict[str, Any], key_agent: int, max_tick: int,
+                 bounds: tuple[float, float]) -> Action | None:
+    """The action in the decoded map ``m`` (every field present, none unknown) if every
+    check passes at once; None when any does not, for the checked path to say why."""
+    v, ident, tick, action, combined = m["v"], m["id"], m["tick"], m["action"], m["combined"]
+    status, backing, compute_us = m["status"], m["backing"], m["compute_us"]
+    rejected, dropped, lead = m["rejected"], m["dropped"], m["lead"]
+    if not (type(v) is int and v == SCHEMA_VERSION and type(ident) is int and ident == key_agent
+            and type(tick) is int and 0 <= tick <= max_tick
+            and type(action) is list and len(action) == 2 and type(combined) is list and len(combined) == 2
+            and type(status) is int and STATUS_CODES.start <= status < STATUS_CODES.stop
+            and type(backing) is bool and type(compute_us) is float
+            and type(rejected) is int and 0 <= rejected <= 2**62 and type(dropped) is int
+            and 0 <= dropped <= 2**62 and type(lead) is int and 0 <= lead <= MAX_LEAD):
+        return None
+    steer, accel = action
+    c0, c1 = combined
+    if not (type(steer) is float and type(accel) is float and type(c0) is float and type(c1) is float
+            and math.isfinite(steer + accel + c0 + c1 + compute_us)):
+        return None
+    max_steer, max_accel = bounds
+    tol = 1e-9
+    if abs(steer) > max_steer * (1 + tol) or abs(accel) > max_accel * (1 + tol):
+        return None
+    return Action(key_agent, tick, (steer, accel), (c0, c1), status, backing, compute_us, rejected,
+                  dropped, lead)
+
+
+def _unpack_action_checked(payload: bytes, key_agent: int | None, agents: int, max_tick: int,
+                           bounds: tuple[float, float]) -> Action:
+    """:func:`unpack_action` field by field: the reason of the first check that fails."""
     if key_agent is None or not 0 <= key_agent < agents:
         raise InvalidMessage(f"no agent {key_agent} in a run of {agents}")
     m = _unpack(payload, MAX_ACTION_BYTES)
