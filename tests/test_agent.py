@@ -83,3 +83,60 @@ def test_a_replayed_view_gets_the_same_answer_and_an_older_one_none():
     tampered = msgpack.unpackb(changed, raw=False)
     tampered["state"][0] += 1e-9
     assert not agent.answer([msgpack.packb(tampered)], out.append)  # not the view it answered
+
+
+class _Bytes:
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def to_bytes(self) -> bytes:
+        return self.data
+
+
+class _Sample:
+    def __init__(self, payload: bytes, attachment: bytes | None = None) -> None:
+        self.payload = _Bytes(payload)
+        self.attachment = None if attachment is None else _Bytes(attachment)
+
+
+class _Channel:
+    def __init__(self, samples) -> None:
+        self.samples = list(samples)
+
+    def try_recv(self):
+        return self.samples.pop(0) if self.samples else None
+
+
+def test_the_loop_takes_what_waits_drops_the_wakers_samples_and_counts_the_oversize():
+    from swarm.net.messages import MAX_VIEW_BYTES
+    from swarm.runtime.agent import _take
+
+    mark = b"m" * 16
+    waiting = [_Sample(b"", mark), _Sample(b"x" * (MAX_VIEW_BYTES + 1)), _Sample(b"b"),
+               _Sample(b"c", b"not the mark")]
+    channel = _Channel(waiting)
+    assert _take(_Sample(b"a"), channel, mark) == ([b"a", b"b", b"c"], 1)
+    assert channel.samples == []
+
+
+def test_the_loop_keeps_at_most_the_queue_bytes_and_leaves_a_flood_for_the_next_pass():
+    from swarm.net.messages import MAX_VIEW_BYTES
+    from swarm.runtime.agent import VIEW_QUEUE, VIEW_QUEUE_BYTES, _take
+
+    big = b"y" * MAX_VIEW_BYTES
+    fit = VIEW_QUEUE_BYTES // MAX_VIEW_BYTES
+    payloads, oversize = _take(_Sample(big), _Channel([_Sample(big) for _ in range(fit + 2)]), b"m")
+    assert len(payloads) == fit and oversize == 0  # the oldest pushed out
+    channel = _Channel([_Sample(b"z") for _ in range(VIEW_QUEUE + 10)])
+    payloads, _ = _take(_Sample(b"first"), channel, b"m")
+    assert len(payloads) == VIEW_QUEUE and payloads[-1] == b"z" and len(channel.samples) == 10
+
+
+def test_old_ticks_are_forgotten_from_the_front():
+    from swarm.runtime.agent import _forget_before
+
+    by_tick = {t: t for t in (3, 5, 6, 9)}
+    _forget_before(by_tick, 6)
+    assert list(by_tick) == [6, 9]
+    _forget_before(by_tick, 100)
+    assert by_tick == {}

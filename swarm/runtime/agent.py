@@ -6,11 +6,14 @@ answers every view with an action: :func:`rlorca.decision.decide` on what the vi
 with its own :class:`rlorca.recovery.Recovery` (the one stateful part of a decision). It
 knows nothing of the agents the world did not tell it about.
 
-The Zenoh callback only queues what arrives on the view key (at most
-:data:`VIEW_QUEUE` samples and :data:`VIEW_QUEUE_BYTES`, the oldest pushed out; anything
-larger than a view may be is counted, not kept) and wakes the main loop; decoding,
-validation, the decision and the reply happen there, for the newest valid view of the
-batch, so a burst of garbage on the key does not hide the world's view. A view that fails
+What arrives on the view key waits in Zenoh's own ring channel (at most :data:`VIEW_QUEUE`
+samples, the oldest pushed out), so no Python runs on Zenoh's threads for a view: the main
+loop blocks on the channel (a waker thread puts a marked, session-local sample there every
+:data:`WAKE_PERIOD` so that the loop's periodic checks run when no view comes), takes what
+waits (at most :data:`VIEW_QUEUE_BYTES` of it, the oldest pushed out; anything larger than
+a view may be is counted, not kept) and decodes, validates, decides and replies there, for
+the newest valid view of the batch, so a burst of garbage on the key does not hide the
+world's view. A view that fails
 validation is counted (and reported to the world in the next action's ``rejected``),
 logged once per period and dropped. The agent stops when the world publishes the run's
 summary, when asked to (SIGINT/SIGTERM), when its launcher is gone, or when no world has
@@ -176,11 +179,6 @@ class Agent:
         self.log_stream = log_stream if log_stream is not None else sys.stderr
         self.invalid = InvalidLog(f"swarm agent {agent_id}", self.log_stream, clock=clock)
         self.link = FaultyLink(faults, [int(seed), 1, int(agent_id)], clock=clock)  # actions out
-        self._inbox: collections.deque = collections.deque()
-        self._lock = threading.Lock()
-        self._queued_bytes = 0
-        self._oversize = 0
-        self._wake = threading.Event()
         self._summaries: collections.deque = collections.deque(maxlen=256)  # checked in the main loop
         self._world_alive = True
         self._world_seen = clock()
@@ -198,50 +196,48 @@ class Agent:
 
         self._decide, self._Recovery = decide, Recovery
 
-    # Zenoh callbacks: store and wake, nothing else.
-    def _on_view(self, sample: Any) -> None:
-        payload = sample.payload.to_bytes()
-        with self._lock:
-            if len(payload) > MAX_VIEW_BYTES:
-                self._oversize += 1  # not kept: counted as invalid by the main loop
-            else:
-                self._inbox.append(payload)
-                self._queued_bytes += len(payload)
-                while len(self._inbox) > VIEW_QUEUE or self._queued_bytes > VIEW_QUEUE_BYTES:
-                    self._queued_bytes -= len(self._inbox.popleft())
-        self._wake.set()
-
+    # Zenoh callbacks (rare messages): store, nothing else; the main loop looks every wake.
     def _on_summary(self, sample: Any) -> None:
         self._summaries.append(sample.payload.to_bytes())  # garbage cannot hide the real one
-        self._wake.set()
 
     def _on_world(self, sample: Any) -> None:
         self._world_alive = str(sample.kind).endswith("PUT")
-        self._wake.set()
 
     def run(self) -> str:
         """Answer views until the run ends; returns why it stopped: "ended", "stopped",
         "parent gone" or "world gone"."""
+        from zenoh import Locality
+        from zenoh.handlers import RingChannel
+
         s, run = self.session, self.config.run_id
         publisher = s.declare_publisher(keys.action(run, self.id))
+        # The views wait in Zenoh's own ring (the oldest pushed out), read by the main loop:
+        # no Python runs on Zenoh's threads for a view. The loop blocks on it; a waker
+        # thread puts a marked, session-local sample on the same key every WAKE_PERIOD so
+        # that the periodic checks run even when no view comes.
+        views = s.declare_subscriber(keys.view(run, self.id), RingChannel(VIEW_QUEUE))
+        waker = _Waker(s.declare_publisher(keys.view(run, self.id),
+                                           allowed_destination=Locality.SESSION_LOCAL))
         declared = [
-            s.declare_subscriber(keys.view(run, self.id), self._on_view),
             s.declare_subscriber(keys.world(run, "summary"), self._on_summary),
             s.liveliness().declare_subscriber(keys.alive_world(run), self._on_world, history=True),
         ]
         token = s.liveliness().declare_token(keys.alive_agent(run, self.id))
         try:
-            return self._loop(publisher)
+            waker.start()
+            return self._loop(publisher, views, waker.mark)
         finally:
+            waker.stop()
             self.link.close()
             token.undeclare()
-            for entity in declared + [publisher]:
+            for entity in declared + [views, waker.publisher, publisher]:
                 entity.undeclare()
 
-    def _loop(self, publisher: Any) -> str:
+    def _loop(self, publisher: Any, views: Any, mark: bytes) -> str:
+        put = publisher.put
+        send = self.link.send
         while True:
-            self._wake.wait(0.25)
-            self._wake.clear()
+            payloads, oversize = _take(views.recv(), views, mark)
             if any(self._run_ended(self._summaries.popleft()) for _ in range(len(self._summaries))):
                 return "ended"
             if self.stop is not None and self.stop.requested:
@@ -253,15 +249,10 @@ class Agent:
                 self._world_seen = now
             elif now - self._world_seen > self.world_timeout:
                 return "world gone"
-            with self._lock:
-                payloads = list(self._inbox)
-                self._inbox.clear()
-                self._queued_bytes = 0
-                oversize, self._oversize = self._oversize, 0
             for _ in range(oversize):
                 self.invalid.reject(keys.view(self.config.run_id, self.id), "larger than a view may be")
             if payloads:
-                self.answer(payloads, lambda payload: self.link.send(publisher.put, payload))
+                self.answer(payloads, lambda payload: send(put, payload))
 
     def _run_ended(self, payload: bytes) -> bool:
         """Whether ``payload`` is this run's summary (anything else is counted and dropped)."""
@@ -324,13 +315,11 @@ class Agent:
         compute_us = (time.perf_counter() - started) * 1e6
         self._compute_s = 0.9 * self._compute_s + 0.1 * compute_us * 1e-6  # running mean
         self._sent[view.tick] = np.asarray(decision.action, dtype=float)
-        for old in [t for t in self._sent if t < view.tick - 16]:
-            del self._sent[old]
+        _forget_before(self._sent, view.tick - 16)
         payload = pack_action(self.id, view.tick, decision.action, decision.combined, int(decision.status),
                               decision.backing, compute_us, self.invalid.count, self.link.dropped, lead)
         self._answers[view.tick] = (digest, payload)
-        for old in [t for t in self._answers if t < view.tick - ANSWER_MEMORY]:
-            del self._answers[old]
+        _forget_before(self._answers, view.tick - ANSWER_MEMORY)
         put(payload)
         self.last_tick = view.tick
         self.answered += 1
@@ -376,6 +365,74 @@ class Agent:
         nbr[:, :2] += nbr[:, 2:] * horizon
         margin = cfg.decision.safety_margin + 0.5 * cfg.bike.max_accel * horizon**2
         return state[0], velocity[0], nbr, replace(cfg.decision, safety_margin=margin), lead
+
+
+WAKE_PERIOD = 0.25  # [s] the main loop's periodic checks run at least this often
+
+
+class _Waker:
+    """A daemon thread that puts an empty sample carrying a random ``mark`` (as its
+    attachment) on the view key every WAKE_PERIOD, through a session-local ``publisher``:
+    it wakes the main loop, which blocks on the view channel, and never leaves the process."""
+
+    def __init__(self, publisher: Any) -> None:
+        import secrets
+
+        self.publisher = publisher
+        self.mark = secrets.token_bytes(16)
+        self._stopped = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="agent-waker", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stopped.wait(WAKE_PERIOD):
+            try:
+                self.publisher.put(b"", attachment=self.mark)
+            except Exception:  # the session is closing
+                return
+
+    def stop(self) -> None:
+        self._stopped.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+
+
+def _take(sample: Any, views: Any, mark: bytes) -> tuple[list[bytes], int]:
+    """``sample`` and every other sample waiting in ``views``: the payloads to decide on
+    (at most VIEW_QUEUE of at most VIEW_QUEUE_BYTES in all, the oldest pushed out) and how
+    many were larger than a view may be (counted, not kept); at most VIEW_QUEUE + 1 samples
+    per call. The waker's samples are dropped."""
+    payloads: collections.deque = collections.deque()
+    queued = oversize = 0
+    taken = 0
+    while sample is not None:
+        attachment = sample.attachment
+        if attachment is None or attachment.to_bytes() != mark:
+            payload = sample.payload.to_bytes()
+            if len(payload) > MAX_VIEW_BYTES:
+                oversize += 1
+            else:
+                payloads.append(payload)
+                queued += len(payload)
+                while len(payloads) > VIEW_QUEUE or queued > VIEW_QUEUE_BYTES:
+                    queued -= len(payloads.popleft())
+        taken += 1
+        if taken > VIEW_QUEUE:  # a flood: what comes meanwhile waits for the next pass
+            break
+        sample = views.try_recv()
+    return list(payloads), oversize
+
+
+def _forget_before(by_tick: dict[int, Any], tick: int) -> None:
+    """Delete the entries of ticks before ``tick`` from ``by_tick``, whose ticks were
+    inserted in ascending order (so they are the first ones)."""
+    while by_tick:
+        first = next(iter(by_tick))
+        if first >= tick:
+            return
+        del by_tick[first]
 
 
 def _digest(view: View) -> bytes:
