@@ -126,7 +126,10 @@ class ActionInbox:
                 while len(self._queue) > self.capacity or self._bytes > self.max_bytes:
                     self._bytes -= len(self._queue.popleft()[1])
                     self.overflow += 1
-        self._event.set()
+        # Appended before the flag is looked at, and drain() clears the flag before it
+        # takes: a set flag means a wake-up is due that will find this sample.
+        if not self._event.is_set():
+            self._event.set()
 
     def drain(self) -> list[tuple[str, bytes, float]]:
         self._event.clear()
@@ -473,8 +476,10 @@ class World:
             self.invalid.reject(key, str(exc))
             return None
         i = action.id
-        self.agent_rejected[i] = max(self.agent_rejected[i], action.rejected)
-        self.agent_dropped[i] = max(self.agent_dropped[i], action.dropped)
+        if action.rejected > self.agent_rejected[i]:
+            self.agent_rejected[i] = action.rejected
+        if action.dropped > self.agent_dropped[i]:
+            self.agent_dropped[i] = action.dropped
         self.compute_us.append(action.compute_us)
         if len(self.compute_us) > 100_000:
             del self.compute_us[: len(self.compute_us) // 2]
