@@ -114,7 +114,7 @@ def test_watch_attaches_to_a_running_launch_and_q_leaves_it_running(tmp_path):
     with launched("launch", "--scenario", "flower", "--agents", "6", "--port", str(port),
                   "--headless", "--out", tmp_path / "run", cwd=tmp_path) as (launch, lines):
         lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] > 0)
-        term = Terminal(swarm_command("watch", "--connect", f"tcp/127.0.0.1:{port}"), tmp_path)
+        term = Terminal(swarm_command("watch", "--connect", f"tcp/127.0.0.1:{port}", "--connect-wait", "0.5"), tmp_path)
         try:
             term.wait_for(r"flower · rl-orca · 6 agents")
             term.wait_for(r"last update \d\.\d s ago")
@@ -129,7 +129,7 @@ def test_watch_attaches_to_a_running_launch_and_q_leaves_it_running(tmp_path):
 
 def test_watch_shows_the_summary_when_the_run_ends(tmp_path):
     port = free_port()
-    term = Terminal(swarm_command("watch", "--connect", f"tcp/127.0.0.1:{port}"), tmp_path)
+    term = Terminal(swarm_command("watch", "--connect", f"tcp/127.0.0.1:{port}", "--connect-wait", "0.5"), tmp_path)
     try:
         # The watcher is started first: it fails to connect (no router yet) and says so.
         assert term.wait(timeout=20) == 1
@@ -140,7 +140,7 @@ def test_watch_shows_the_summary_when_the_run_ends(tmp_path):
     with launched("launch", "--scenario", "swap", "--agents", "3", "--port", str(port), "--headless",
                   "--out", tmp_path / "run", cwd=tmp_path) as (launch, lines):
         lines.wait_for(lambda m: m.get("type") == "metrics")
-        term = Terminal(swarm_command("watch", "--connect", f"tcp/127.0.0.1:{port}"), tmp_path)
+        term = Terminal(swarm_command("watch", "--connect", f"tcp/127.0.0.1:{port}", "--connect-wait", "0.5"), tmp_path)
         try:
             term.wait_for(r"arrived\s+3 / 3", timeout=60)
             term.wait_for(r"collisions\s+0")

@@ -231,10 +231,43 @@ def test_a_bad_zenoh_config_file_is_a_usage_error(tmp_path):
     assert ran.returncode == 2 and "PROTOCOL/ADDRESS" in ran.stderr
 
 
-def test_an_agent_without_a_router_fails_fast_with_a_hint(tmp_path):
-    ran = run_swarm("agent", "--id", "0", "--connect", f"tcp/127.0.0.1:{free_port()}", cwd=tmp_path,
-                    timeout=30)
+def test_an_agent_without_a_router_fails_with_a_hint_once_its_wait_is_over(tmp_path):
+    ran = run_swarm("agent", "--id", "0", "--connect", f"tcp/127.0.0.1:{free_port()}", "--connect-wait", "0",
+                    cwd=tmp_path, timeout=30)
     assert ran.returncode == 1 and "is `swarm router` running there" in ran.stderr
+    assert "trying again" not in ran.stderr
+    started = time.monotonic()
+    ran = run_swarm("agent", "--id", "0", "--connect", f"tcp/127.0.0.1:{free_port()}", "--connect-wait", "1.5",
+                    cwd=tmp_path, timeout=30)
+    assert time.monotonic() - started >= 1.5
+    assert ran.returncode == 1 and "trying again for up to 1.5 s" in ran.stderr
+    assert "(tried for 1.5 s)" in ran.stderr and "is `swarm router` running there" in ran.stderr
+    ran = run_swarm("agent", "--id", "0", "--connect-wait", "-1", cwd=tmp_path, timeout=30)
+    assert ran.returncode == 2 and "--connect-wait" in ran.stderr
+
+
+def test_parts_started_before_their_router_wait_for_it(tmp_path):
+    """The world and an agent started first, the router 2 s later: both join and the run
+    ends as usual (parts of a deployment come up in any order)."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    out = tmp_path / "late-router"
+    with launched("world", "--scenario", "swap", "--agents", "2", "--run", "late", "--out", out, "--connect",
+                  endpoint, "--headless", cwd=tmp_path) as (world, lines):
+        agents = [launched("agent", "--id", str(i), "--run", "late", "--connect", endpoint, cwd=tmp_path)
+                  for i in range(2)]
+        started = [a.__enter__() for a in agents]
+        try:
+            time.sleep(2.0)
+            assert world.poll() is None and all(p.poll() is None for p, _ in started)
+            with launched("router", "--listen", endpoint, cwd=tmp_path):
+                end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=90)
+                assert world.wait(timeout=10) == 0
+                assert [p.wait(timeout=10) for p, _ in started] == [0, 0]
+        finally:
+            for a in agents:
+                a.__exit__(None, None, None)
+        assert "no router at" in world.stderr.read()
+    assert end["arrived"] == 2 and end["collisions"] == 0
 
 
 def test_with_latency_jitter_and_drops_the_swarm_still_arrives_without_contact(tmp_path):

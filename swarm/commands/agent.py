@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         return _run_many(args)
     conf = build_config(ZenohOptions.from_args(args), role="client")
     with StopRequest() as stop:
-        with open_session(conf, f"swarm agent {args.id}") as session:
+        with open_session(conf, f"swarm agent {args.id}", args.connect_wait) as session:
             try:
                 run_id = args.run or find_run(session, args.wait, stop=stop)
                 config = fetch_config(session, run_id, args.wait, stop=stop)

@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(str(exc)) from None
     conf = build_config(ZenohOptions.from_args(args), role="client")
     display = Display(args.headless)
-    with StopRequest() as stop, open_session(conf, "swarm watch") as session, \
+    with StopRequest() as stop, open_session(conf, "swarm watch", args.connect_wait) as session, \
             KeyReader(enabled=not display.headless) as keys_pressed:
         run_id = args.run
         with display:

@@ -148,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
         lines = JsonLines(sys.stdout, interval=0.0)  # every metrics message the world publishes
     on_metrics = (lambda snap: lines.update({k: v for k, v in snap.items() if k != "v"})) \
         if lines is not None else (lambda snap: None)
-    with StopRequest() as stop, open_session(conf, "swarm world") as session:
+    with StopRequest() as stop, open_session(conf, "swarm world", args.connect_wait) as session:
         # The run directory is made once the session is up: a world that cannot reach its
         # router leaves nothing behind.
         setup = resume.setup if resume else prepare_setup(args, run_id=args.run, adopt=args.adopt_run_dir)

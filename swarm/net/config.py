@@ -25,6 +25,8 @@ from typing import Any
 from swarm.errors import UsageError
 
 DEFAULT_PORT = 7447  # Zenoh's own default router port
+CONNECT_WAIT = 10.0  # [s] how long a client keeps trying to reach its router by default
+RETRY_PERIOD = 0.2  # [s] between two attempts
 DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
 MODES = ("client", "peer", "router")
 
@@ -37,10 +39,12 @@ class ZenohOptions:
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     config_file: Path | None = None
+    connect_wait: float = 0.0  #: [s] how long a client retries reaching its router
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> "ZenohOptions":
-        return cls(args.mode, tuple(args.connect or ()), tuple(args.listen or ()), args.zenoh_config)
+        return cls(args.mode, tuple(args.connect or ()), tuple(args.listen or ()), args.zenoh_config,
+                   getattr(args, "connect_wait", 0.0))
 
 
 def add_zenoh_options(parser: argparse.ArgumentParser, *, role: str) -> None:
@@ -60,6 +64,20 @@ def add_zenoh_options(parser: argparse.ArgumentParser, *, role: str) -> None:
                        help=f"a json5 Zenoh configuration; replaces swarm's defaults (a {role} "
                             f"with multicast scouting off that {where} {DEFAULT_ENDPOINT}); "
                             "--mode, --connect and --listen still apply on top")
+    if role != "router":
+        group.add_argument("--connect-wait", type=_wait_seconds, default=CONNECT_WAIT, metavar="SECONDS",
+                           help="a client that finds no router keeps trying this long, so the parts "
+                                f"may start in any order (default {CONNECT_WAIT:g}; 0: fail at once)")
+
+
+def _wait_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r}: give a finite number of seconds >= 0")
+    return value
 
 
 def _check_endpoint(endpoint: str) -> str:
@@ -112,21 +130,38 @@ def option_argv(options: ZenohOptions) -> list[str]:
         argv += ["--listen", endpoint]
     if options.config_file is not None:
         argv += ["--zenoh-config", str(options.config_file)]
+    if options.connect_wait != CONNECT_WAIT:
+        argv += ["--connect-wait", repr(options.connect_wait)]
     return argv
 
 
-def open_session(conf: Any, what: str) -> Any:
+def open_session(conf: Any, what: str, wait: float = 0.0) -> Any:
     """``zenoh.open(conf)``, with a :class:`swarm.errors.RunError` that says what to check
-    when it fails (a client that finds no router fails here)."""
+    when it fails. A client that finds no router tries again for up to ``wait`` [s] (saying
+    so once on stderr), so that parts started together need not wait for the router."""
+    import sys
+    import time
+
     import zenoh
 
     from swarm.errors import RunError
 
-    try:
-        return zenoh.open(conf)
-    except Exception as exc:
-        reason = str(exc).split(" at /")[0].strip()  # drop the Rust source location
-        endpoints = conf.get_json("connect/endpoints") if "client" in conf.get_json("mode") else \
-            conf.get_json("listen/endpoints")
-        raise RunError(f"{what} could not open its Zenoh session ({reason}); endpoints {endpoints}: "
-                       "is `swarm router` running there, and is the port free?") from None
+    client = "client" in conf.get_json("mode")
+    endpoints = conf.get_json("connect/endpoints") if client else conf.get_json("listen/endpoints")
+    deadline = time.monotonic() + wait
+    told = False
+    while True:
+        try:
+            return zenoh.open(conf)
+        except Exception as exc:
+            reason = str(exc).split(" at /")[0].strip()  # drop the Rust source location
+            if client and time.monotonic() + RETRY_PERIOD < deadline:
+                if not told:
+                    print(f"{what}: no router at {endpoints} yet ({reason}); trying again for up to "
+                          f"{wait:g} s", file=sys.stderr, flush=True)
+                    told = True
+                time.sleep(RETRY_PERIOD)
+                continue
+            waited = f" (tried for {wait:g} s)" if client and wait > 0 else ""
+            raise RunError(f"{what} could not open its Zenoh session ({reason}){waited}; endpoints "
+                           f"{endpoints}: is `swarm router` running there, and is the port free?") from None
