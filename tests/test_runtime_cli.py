@@ -397,8 +397,12 @@ def test_a_flood_of_hostile_messages_is_counted_and_changes_nothing(tmp_path):
     ]
     port = free_port()
     out = tmp_path / "flood"
-    with launched("launch", *scenario, "--clock", "lockstep", "--max-rate", "10", "--port", str(port),
-                  "--headless", "--out", out, cwd=tmp_path) as (proc, lines), zenoh_client(port) as session:
+    # The lockstep deadline is long: the flood (some 100 MB of oversized arrays) can hold an
+    # honest action up behind it for longer than the default 2 s, and a held action would
+    # change the run for timing reasons, which is not what this test is about.
+    with launched("launch", *scenario, "--clock", "lockstep", "--max-rate", "10", "--lockstep-deadline", "30",
+                  "--port", str(port), "--headless", "--out", out, cwd=tmp_path) as (proc, lines), \
+            zenoh_client(port) as session:
         run_id = lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 1)["run_id"]
         (world,) = processes_with(f"world --scenario flower --seed 0 --method rl-orca --agents 6")
         before = _rss_mb(world)
@@ -425,6 +429,7 @@ def test_a_flood_of_hostile_messages_is_counted_and_changes_nothing(tmp_path):
     ref = _summary(tmp_path / "eval")
     assert end["invalid_messages"] == at_world + at_agents
     assert end["runtime"]["inbox_overflow"] == 0
+    assert end["deadline_misses"] == 0
     assert after - before < 50  # [MB]
     np.testing.assert_allclose(end["final_states"], ref["final_states"], rtol=0, atol=1e-9)
     assert end["arrival_times"] == ref["arrival_times"] and end["collisions"] == 0
