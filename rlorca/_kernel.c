@@ -21,7 +21,7 @@
 enum {
     P_MAX_NBRS, P_RANGE, P_RADIUS, P_TAU, P_TAU_STANDING, P_STANDING_SPEED, P_STANDING_SHARE,
     P_ALPHA, P_BETA, P_GOAL_CLIP, P_LF, P_LR, P_VMAX, P_VMIN, P_STEER, P_ACCEL, P_DT, P_FLOOR,
-    P_METHOD_RL, P_BACKING, P_COUNT
+    P_METHOD_RL, P_BACKING, P_TOP_SPEED, P_COUNT
 };
 enum { O_COMB_D, O_COMB_A, O_AIM_D, O_AIM_A, O_U_D, O_U_A, O_LO_A, O_HI_A, O_UNSAFE, O_QP, O_QP_D, O_QP_A,
        O_HEADER = 16 };
@@ -257,7 +257,7 @@ static PyObject *decide_core(PyObject *self, PyObject *args) {
     double scale_d = p[P_STEER], scale_a = p[P_ACCEL];
     double speed_c = clampd(speed, p[P_VMIN], p[P_VMAX]);
     double a_lo = clampd((p[P_FLOOR] - speed_c) / p[P_DT], -p[P_ACCEL], p[P_ACCEL]);
-    double a_hi = fmin(p[P_ACCEL], (p[P_VMAX] - speed_c) / p[P_DT]);
+    double a_hi = fmin(p[P_ACCEL], (p[P_TOP_SPEED] - speed_c) / p[P_DT]);  /* rlorca.decision.approach_speed */
     if (a_hi < a_lo) a_hi = a_lo;
     double lo_a = a_lo / scale_a, hi_a = a_hi / scale_a;
 

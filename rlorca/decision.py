@@ -101,11 +101,16 @@ class DecisionParams:
     """[s/m] velocity scaling of the pseudo-distance, gamma = exp(-beta |v_j|)."""
     goal_gain: float = 1.0
     """[1/s] ``orca``'s preferred speed is min(max_speed, goal_gain * distance to goal)."""
-    park_decel: float = 2.0
+    park_decel: float = 1.0
     """[m/s^2] how hard an agent that has arrived brakes to a stop (capped by max_accel).
     ORCA assumes a neighbour keeps its velocity; one that stops dead in front of a close
     follower breaks that promise faster than the follower can answer, while one that coasts
     on runs into those already parked."""
+    approach_decel: float = 1.0
+    """[m/s^2] near its goal an agent drives no faster than it could stop from there at this
+    deceleration, sqrt(2 approach_decel d) at distance d (the action box enforces it), so it
+    arrives slowly and parks without braking hard in front of whoever follows it; 0: no
+    limit (the agent reaches its goal at full speed and then brakes at ``park_decel``)."""
     reverse_speed: float = 0.3
     """[m/s] how fast an agent backing off (:mod:`rlorca.recovery`) may reverse; the robot's
     ``BicycleParams.min_speed`` caps it. Otherwise agents drive forward only."""
@@ -115,7 +120,7 @@ class DecisionParams:
                      "park_decel"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"DecisionParams.{name} must be positive, got {getattr(self, name)!r}")
-        for name in ("safety_margin", "alpha", "beta", "standing_speed"):
+        for name in ("safety_margin", "alpha", "beta", "standing_speed", "approach_decel"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"DecisionParams.{name} must be >= 0, got {getattr(self, name)!r}")
         if not 0.0 < self.standing_responsibility <= 1.0:
@@ -148,10 +153,26 @@ class Decision(NamedTuple):
     backing: bool = False  #: the agent was backing off (its target was reverse)
 
 
-def _normalised_box(states, bike: BicycleParams, dt: float, floor=0.0):
+def _distance(x: float, y: float, gx: float, gy: float) -> float:
+    return math.sqrt((gx - x) * (gx - x) + (gy - y) * (gy - y))
+
+
+def approach_speed(distance: float, bike: BicycleParams, params: "DecisionParams") -> float:
+    """[m/s] the top speed of an agent ``distance`` [m] from its goal: ``max_speed``, or
+    less near the goal (``DecisionParams.approach_decel``)."""
+    if params.approach_decel <= 0.0:
+        return bike.max_speed
+    return min(bike.max_speed, math.sqrt(2.0 * params.approach_decel * distance))
+
+
+def _normalised_box(states, bike: BicycleParams, dt: float, floor=0.0, top_speed=None):
     """Bounds ``(lo, hi) (N, 2)`` on the normalised action; the acceleration part keeps the
-    speed inside [floor, max_speed] over the next step (floor 0: forward only)."""
+    speed inside [floor, top_speed] over the next step (floor 0: forward only; top_speed
+    ``(N,)``, default max_speed)."""
     a_lo, a_hi = bicycle.accel_bounds(states, bike, dt, floor)
+    if top_speed is not None:
+        speed = np.clip(np.asarray(states, dtype=float)[..., 3], bike.min_speed, bike.max_speed)
+        a_hi = np.maximum(np.minimum(bike.max_accel, (top_speed - speed) / dt), a_lo)
     ones = np.ones_like(a_lo)
     lo = np.stack([-ones, a_lo / bike.max_accel], axis=-1)
     hi = np.stack([ones, a_hi / bike.max_accel], axis=-1)
@@ -213,7 +234,11 @@ def decide_batch(
     backing = backing & ~arrived if method is Method.RL_ORCA else np.zeros(n, dtype=bool)
     scale = bike.action_scale
     reverse = min(params.reverse_speed, -bike.min_speed)
-    lo, hi = _normalised_box(states, bike, dt, np.where(backing, -reverse, 0.0))
+    to_goal = goals - states[:, :2]
+    goal_dist = np.sqrt(to_goal[:, 0] * to_goal[:, 0] + to_goal[:, 1] * to_goal[:, 1])
+    top = (np.where(arrived, bike.max_speed, np.minimum(bike.max_speed, np.sqrt(2.0 * params.approach_decel * goal_dist)))
+           if params.approach_decel > 0.0 else None)  # an agent that has arrived parks at park_decel
+    lo, hi = _normalised_box(states, bike, dt, np.where(backing, -reverse, 0.0), top)
     status = np.full(n, Status.FREE, dtype=np.int8)
     violation = np.zeros(n)
 
@@ -324,7 +349,9 @@ def decide(
     # bicycle.accel_bounds, in floats: keep the speed in [floor, max_speed] over the step.
     speed_c = min(max(speed, bike.min_speed), bike.max_speed)
     a_lo = min(max((floor - speed_c) / dt, -bike.max_accel), bike.max_accel)
-    a_hi = max(min(bike.max_accel, (bike.max_speed - speed_c) / dt), a_lo)
+    # An agent that has arrived parks at park_decel: no approach limit on its box.
+    top = bike.max_speed if arrived else approach_speed(_distance(x, y, gx, gy), bike, params)
+    a_hi = max(min(bike.max_accel, (top - speed_c) / dt), a_lo)
     lo = (-1.0, a_lo / scale_a)
     hi = (1.0, a_hi / scale_a)
     radius = bike.radius + params.safety_margin
@@ -432,6 +459,7 @@ def _decide_compiled(state, velocity, goal, nbr_positions, nbr_velocities, backi
         params.alpha, params.beta, policy.goal_clip, bike.l_f, bike.l_r, bike.max_speed,
         bike.min_speed, bike.max_steer, bike.max_accel, dt, floor,
         1.0 if method is Method.RL else 0.0, 1.0 if backing else 0.0,
+        approach_speed(_distance(float(state[0]), float(state[1]), float(goal[0]), float(goal[1])), bike, params),
     ])
     out = np.empty(_HEADER + 7 * k_max)
     chosen = np.empty(k_max, dtype=np.int64)

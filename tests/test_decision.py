@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rlorca import bicycle
-from rlorca.bicycle import BicycleParams
+from rlorca.bicycle import DT, BicycleParams
 from rlorca.decision import DecisionParams, Method, decide, decide_batch
 from rlorca.neighbours import neighbour_table
 from rlorca.safety import Status
@@ -68,8 +68,26 @@ def test_arrived_agents_brake_with_straight_wheels(make_policy):
     for method in METHODS:
         batch, _, _ = batch_from_table(states, bicycle.heading_velocity(states), states[:, :2],
                                        np.ones(3, dtype=bool), policy=make_policy(0), method=method)
-        np.testing.assert_allclose(batch.actions, [[0.0, -2.0], [0.0, -0.4], [0.0, 0.0]], atol=1e-12)
+        park = DecisionParams().park_decel  # from 1 m/s: park_decel; from 0.02 m/s: to rest in one step
+        np.testing.assert_allclose(batch.actions, [[0.0, -park], [0.0, -0.4], [0.0, 0.0]], atol=1e-12)
         np.testing.assert_array_equal(batch.status, Status.ARRIVED)
+
+
+@pytest.mark.parametrize("distance", [0.05, 0.2, 0.4, 3.0])
+def test_near_its_goal_an_agent_drives_no_faster_than_it_could_stop_there(make_policy, distance):
+    # Heading straight at its goal at top speed: the action box holds the next speed to
+    # sqrt(2 approach_decel d) (as far as max_accel allows), in every implementation.
+    params = DecisionParams()
+    state = np.array([0.0, 0.0, 0.0, 1.0])
+    goal = np.array([distance, 0.0])
+    top = min(BIKE.max_speed, np.sqrt(2.0 * params.approach_decel * distance))
+    allowed = max(top, 1.0 - BIKE.max_accel * DT)  # the hardest braking there is
+    one = decide(state, np.array([1.0, 0.0]), goal, np.zeros((0, 2)), np.zeros((0, 2)), policy=make_policy(1))
+    batch = decide_batch(state[None], np.array([[1.0, 0.0]]), goal[None], np.zeros((1, 1, 2)), np.zeros((1, 1, 2)),
+                         np.zeros((1, 1), dtype=bool), policy=make_policy(1))
+    for accel in (one.action[1], batch.actions[0, 1]):
+        assert 1.0 + accel * DT <= allowed + 1e-12
+    np.testing.assert_allclose(one.action, batch.actions[0], atol=1e-9)
 
 
 def test_rl_has_no_constraints(make_policy):
