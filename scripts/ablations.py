@@ -26,6 +26,7 @@ VARIANTS = {
     "no back-off (recovery off)": ({}, {"enabled": False}),
     "no orbit escape": ({}, {"escape": False}),
     "back off for 1.5 s (was the default)": ({}, {"back_off_time": 1.5}),
+    "arrive at full speed, park at 2 m/s^2 (was the default)": ({"approach_decel": 0.0, "park_decel": 2.0}, {}),
     "standing neighbours as any other (tau 2 s, half responsibility)": (
         {"standing_time_horizon": 2.0, "standing_responsibility": 0.5}, {}),
     "safety margin 0.05 m": ({"safety_margin": 0.05}, {}),

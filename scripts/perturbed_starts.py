@@ -71,11 +71,13 @@ def main() -> int:
         *(f"| seed {r['seed']} | {r['arrived']}/{args.agents} | {r['contacts']} | {r['stop']} | {r['time']:.2f} |"
           for r in rows),
         "",
-        "The symmetric scenarios of the table are exactly symmetric. Moved by a centimetre, the "
-        f"{args.scenario} of {args.agents} leaves agents stuck inside the ring of those parked at the "
-        "inner goals: that it clears in the table owes much to its symmetry (the realtime runtime "
-        "perturbs it the same way, docs/robustness.md). The table of every scenario and method is "
-        "docs/results.md.",
+        f"{sum(r['arrived'] == args.agents for r in rows)} of {len(rows)} perturbed starts brought all "
+        f"{args.agents} home; {sum(r['arrived'] for r in rows)} of {args.agents * len(rows)} agents arrived, "
+        f"{sum(r['contacts'] for r in rows)} contacts in all. The symmetric scenarios of the table are "
+        "exactly symmetric, and what they show owes something to that: the agents left out here are mostly "
+        "inner ones still inside the ring of agents parked at the inner goals when the time runs out (the "
+        "realtime runtime perturbs the start the same way, docs/robustness.md). The table of every "
+        "scenario and method is docs/results.md.",
     ]
     block = "\n".join(lines) + "\n"
     print(block)
