@@ -16,9 +16,9 @@ comes close to its goal at the wrong angle (pushed off its line by the others, a
 in every crowd) can circle it at full speed for ever, never stalled, never arriving. So the
 watch also keeps, per agent, the closest it has come to its goal (since it was last
 ``escape_end`` away): when an agent that has come within ``orbit_range`` of its goal has
-not come ``orbit_progress`` closer for ``orbit_time``, it
-and has driven at least ``orbit_travel`` meanwhile (it is circling, not held up), it
-*escapes*: the policy is shown, instead of the goal, a waypoint ``escape_distance`` out
+not come ``orbit_progress`` closer for ``orbit_time``, has driven at least
+``orbit_travel`` meanwhile (it is circling, not held up) and has the goal inside a turning
+circle, it *escapes*: the policy is shown, instead of the goal, a waypoint ``escape_distance`` out
 from the goal through the agent's position, until the agent is ``escape_end`` from the goal
 (or ``escape_time`` has passed). From there it comes back to the goal the way it does from
 afar, which the policy does at any angle. Only the goal the policy sees changes; the
@@ -36,6 +36,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from rlorca.bicycle import BicycleParams
+
+_TURN_RADIUS = BicycleParams().min_turn_radius  # [m] the default robot's, when none is given
 
 
 @dataclass(frozen=True)
@@ -110,7 +114,7 @@ class Recovery:
 
     def update(self, time: float, positions: np.ndarray, arrived: np.ndarray | None = None,
                goals: np.ndarray | None = None, headings: np.ndarray | None = None,
-               turn_radius: float = 0.0) -> np.ndarray:
+               turn_radius: float = _TURN_RADIUS) -> np.ndarray:
         """Take the agents' ``positions (N, 2)`` at ``time`` [s] (and, for the orbit watch,
         their ``goals (N, 2)``, ``headings (N,)`` [rad] and the vehicles' ``turn_radius`` [m]);
         return which of them back off in the decision about to be
@@ -172,7 +176,8 @@ class Recovery:
         return np.where(self.escaping[:, None], self.waypoint, np.asarray(goals, dtype=float))
 
     def update_one(self, time: float, x: float, y: float, arrived: bool = False,
-                   goal: tuple[float, float] | None = None, heading: float = 0.0, turn_radius: float = 0.0) -> bool:
+                   goal: tuple[float, float] | None = None, heading: float = 0.0,
+                   turn_radius: float = _TURN_RADIUS) -> bool:
         """:meth:`update` for a watch of one agent (an agent process watching itself), in
         plain floats: numpy's per-call cost would be most of it. The same arithmetic, so
         the same answers to the last bit (a test holds the two together).

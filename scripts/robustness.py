@@ -8,7 +8,9 @@ agent) with ``--latency L --jitter L/5 --drop P --seed S``; the table reports co
 arrivals, minimum clearance, mean and worst extra time, deadline misses and the messages
 dropped, and writes docs/robustness.md with the exact command. Runs are one after another
 (each one is already as many processes as agents). Realtime runs depend on the machine's
-load: the script waits for a quiet machine before each run and records the load.
+load: the script waits for a quiet machine before each run and records the load. A run
+left finished under ``--out`` by the same code (commit, and any change under rlorca/ and
+swarm/) is reused, so an interrupted table resumes; anything else is run again.
 
     python scripts/robustness.py [--scenarios flower:20 circle:42] [--latency 0 20 50 100]
                                  [--drop 0 0.05 0.1 0.2] [--seed 0] [--out runs/robustness]
@@ -41,12 +43,26 @@ def wait_for_quiet(limit: float = 3.0, patience: float = 15.0) -> float:
     return os.getloadavg()[0]
 
 
+def code_version() -> str:
+    """The commit and, if the tree has changes under rlorca/ or swarm/, a digest of them:
+    a finished run is only reused by a table made from the same code."""
+    import hashlib
+
+    def git(*argv: str) -> str:
+        return subprocess.run(["git", *argv], cwd=ROOT, capture_output=True, text=True, check=False).stdout
+
+    head = git("rev-parse", "HEAD").strip() or "unknown"
+    changes = git("diff", "HEAD", "--", "rlorca", "swarm")
+    return head + ("+" + hashlib.sha256(changes.encode()).hexdigest()[:12] if changes else "")
+
+
 def run_one(name: str, agents: int, latency: float, drop: float, seed: int, out: Path) -> dict:
     run_dir = out / f"{name}{agents}-lat{latency:g}-drop{drop:g}"
-    if (run_dir / "summary.json").exists():
+    marker = run_dir / "code-version.txt"
+    if (run_dir / "summary.json").exists() and marker.exists() and marker.read_text().strip() == code_version():
         done = json.loads((run_dir / "summary.json").read_text())
         if done.get("stop_reason") != "interrupted":
-            return done  # a resumable table: finished runs are kept
+            return done  # a resumable table: finished runs of the same code are kept
     if run_dir.exists():
         subprocess.run(["rm", "-rf", str(run_dir)], check=True)
     argv = [sys.executable, "-m", "swarm", "launch", "--scenario", name, "--agents", str(agents),
@@ -57,6 +73,7 @@ def run_one(name: str, agents: int, latency: float, drop: float, seed: int, out:
                           text=True, timeout=900)
     if done.returncode != 0:
         raise RuntimeError(f"{shlex.join(argv)} failed ({done.returncode}): {done.stderr[-2000:]}")
+    marker.write_text(code_version() + "\n")
     return json.loads((run_dir / "summary.json").read_text())
 
 
