@@ -177,17 +177,21 @@ def heading_velocity(states: np.ndarray) -> np.ndarray:
     return np.stack([v * np.cos(psi), v * np.sin(psi)], axis=-1)
 
 
-def accel_bounds(states: np.ndarray, params: BicycleParams, dt: float = DT, floor: float = 0.0):
+def accel_bounds(states: np.ndarray, params: BicycleParams, dt: float = DT, floor: float = 0.0,
+                 ceiling=None):
     """[m/s^2] the accelerations ``(lo, hi)`` that keep the speed inside [``floor``,
-    max_speed] through the next step, intersected with ``[-max_accel, max_accel]``. Inside
+    ``ceiling``] through the next step, intersected with ``[-max_accel, max_accel]``. Inside
     them the velocity is smooth in the action, so the linearisation holds.
 
     ``floor`` [m/s] is the lowest speed wanted: 0 (the default) drives forward only, a value
     down to ``min_speed`` allows reversing. From a speed below ``floor``, ``lo`` is the
-    acceleration back towards it."""
+    acceleration back towards it. ``ceiling`` [m/s] (scalar or per state; default
+    ``max_speed``) is the highest: from above it, ``hi`` is the hardest braking ``lo``
+    allows."""
     speed = np.clip(np.asarray(states, dtype=float)[..., V], params.min_speed, params.max_speed)
+    top = params.max_speed if ceiling is None else ceiling
     lo = np.clip((floor - speed) / dt, -params.max_accel, params.max_accel)
-    hi = np.maximum(np.minimum(params.max_accel, (params.max_speed - speed) / dt), lo)
+    hi = np.maximum(np.minimum(params.max_accel, (top - speed) / dt), lo)
     return lo, hi
 
 

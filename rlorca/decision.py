@@ -165,14 +165,18 @@ def approach_speed(distance: float, bike: BicycleParams, params: "DecisionParams
     return min(bike.max_speed, math.sqrt(2.0 * params.approach_decel * distance))
 
 
+def approach_speeds(distances: np.ndarray, bike: BicycleParams, params: "DecisionParams") -> np.ndarray:
+    """:func:`approach_speed` for ``distances (N,)`` at once."""
+    if params.approach_decel <= 0.0:
+        return np.full(np.shape(distances), bike.max_speed)
+    return np.minimum(bike.max_speed, np.sqrt(2.0 * params.approach_decel * np.asarray(distances, dtype=float)))
+
+
 def _normalised_box(states, bike: BicycleParams, dt: float, floor=0.0, top_speed=None):
     """Bounds ``(lo, hi) (N, 2)`` on the normalised action; the acceleration part keeps the
     speed inside [floor, top_speed] over the next step (floor 0: forward only; top_speed
     ``(N,)``, default max_speed)."""
-    a_lo, a_hi = bicycle.accel_bounds(states, bike, dt, floor)
-    if top_speed is not None:
-        speed = np.clip(np.asarray(states, dtype=float)[..., 3], bike.min_speed, bike.max_speed)
-        a_hi = np.maximum(np.minimum(bike.max_accel, (top_speed - speed) / dt), a_lo)
+    a_lo, a_hi = bicycle.accel_bounds(states, bike, dt, floor, top_speed)
     ones = np.ones_like(a_lo)
     lo = np.stack([-ones, a_lo / bike.max_accel], axis=-1)
     hi = np.stack([ones, a_hi / bike.max_accel], axis=-1)
@@ -236,8 +240,8 @@ def decide_batch(
     reverse = min(params.reverse_speed, -bike.min_speed)
     to_goal = goals - states[:, :2]
     goal_dist = np.sqrt(to_goal[:, 0] * to_goal[:, 0] + to_goal[:, 1] * to_goal[:, 1])
-    top = (np.where(arrived, bike.max_speed, np.minimum(bike.max_speed, np.sqrt(2.0 * params.approach_decel * goal_dist)))
-           if params.approach_decel > 0.0 else None)  # an agent that has arrived parks at park_decel
+    # An agent that has arrived parks at park_decel: no approach limit on its box.
+    top = np.where(arrived, bike.max_speed, approach_speeds(goal_dist, bike, params))
     lo, hi = _normalised_box(states, bike, dt, np.where(backing, -reverse, 0.0), top)
     status = np.full(n, Status.FREE, dtype=np.int8)
     violation = np.zeros(n)
@@ -256,8 +260,7 @@ def decide_batch(
         line_mask = nbr_mask
 
     if method is Method.ORCA:
-        to_goal = goals - states[:, :2]
-        dist = np.sqrt(np.einsum("ni,ni->n", to_goal, to_goal))
+        dist = goal_dist
         pref_speed = np.minimum(bike.max_speed, params.goal_gain * dist)
         preferred = to_goal * (pref_speed / np.maximum(dist, 1e-12))[:, None]
         combined_phys = track_velocity(states, preferred, bike, dt)
@@ -346,7 +349,7 @@ def decide(
     scale_d, scale_a = bike.max_steer, bike.max_accel
     backing = bool(backing) and not arrived and method is Method.RL_ORCA
     floor = -min(params.reverse_speed, -bike.min_speed) if backing else 0.0
-    # bicycle.accel_bounds, in floats: keep the speed in [floor, max_speed] over the step.
+    # bicycle.accel_bounds, in floats: keep the speed in [floor, top] over the step.
     speed_c = min(max(speed, bike.min_speed), bike.max_speed)
     a_lo = min(max((floor - speed_c) / dt, -bike.max_accel), bike.max_accel)
     # An agent that has arrived parks at park_decel: no approach limit on its box.

@@ -152,11 +152,9 @@ class Recovery:
                  | backing | arrived)
         start = (~reset & (self.closest <= p.orbit_range) & (time - self.closest_time >= p.orbit_time - 1e-9)
                  & (self.travelled >= p.orbit_travel))
-        if np.any(start):  # and the goal is where steering at it cannot reach it
-            start = start & np.array([inside_turning_circle(float(positions[i, 0]), float(positions[i, 1]),
-                                                            float(headings[i]), float(goals[i, 0]),
-                                                            float(goals[i, 1]), turn_radius)
-                                      for i in range(len(start))])
+        for i in np.flatnonzero(start):  # and only where steering at the goal cannot reach it
+            start[i] = inside_turning_circle(float(positions[i, 0]), float(positions[i, 1]), float(headings[i]),
+                                             float(goals[i, 0]), float(goals[i, 1]), turn_radius)
         reset = reset | start
         self.travelled = np.where(reset, 0.0, self.travelled)
         self.closest = np.where(reset, dist, self.closest)
