@@ -140,3 +140,28 @@ def test_old_ticks_are_forgotten_from_the_front():
     assert list(by_tick) == [6, 9]
     _forget_before(by_tick, 100)
     assert by_tick == {}
+
+
+def test_the_roll_forward_applies_the_sent_actions_at_the_ticks_they_are_meant_for(monkeypatch):
+    """Views 5 (lead 2) and 6 (lead 1) are both answered for tick 7; the world applies the
+    newer, and holds it at tick 8 (tests/test_world_actions.py). The view of tick 7,
+    answered 2 ticks ahead, rolls the agent forward over ticks 7 and 8 under that action
+    twice, not under the answers to views 5 and 6 in turn."""
+    from rlorca import bicycle
+
+    agent, out = _agent("realtime")
+    for tick, age, lead in ((5, 0.07, 2), (6, 0.04, 1)):
+        assert agent.answer([_view(tick, age)[0]], out.append)
+        assert _sent(out)["lead"] == lead
+    newer = _sent(out)["action"]
+    assert newer != msgpack.unpackb(out[0], raw=False)["action"]
+    seen = []
+    real_step = bicycle.step
+
+    def spy(state, action, bike, dt):
+        seen.append(list(np.asarray(action)[0]))
+        return real_step(state, action, bike, dt)
+
+    monkeypatch.setattr(bicycle, "step", spy)
+    assert agent.answer([_view(7, age=0.07)[0]], out.append)
+    assert seen == [pytest.approx(newer, abs=0)] * 2

@@ -60,8 +60,9 @@ def add_timing_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--lockstep-deadline", type=float, default=2.0, metavar="S",
                        help="lockstep: seconds to wait for the slowest live agent (default 2)")
     group.add_argument("--hold-ticks", type=int, default=2, metavar="K",
-                       help="a late agent's newest action is applied again for at most K ticks "
-                            "past the tick it was meant for; then its vehicle brakes (default 2)")
+                       help="when no action of an agent is meant for the tick, its last one is applied "
+                            "again for at most K ticks past the tick it was meant for; then its vehicle "
+                            "brakes (default 2)")
     group.add_argument("--join-timeout", type=float, default=60.0, metavar="S",
                        help="seconds to wait for every agent to be alive (default 60)")
     group.add_argument("--max-rate", type=float, metavar="HZ",

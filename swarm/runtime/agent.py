@@ -187,7 +187,7 @@ class Agent:
         self.recovery = None
         self.predict = predict
         self._wall_clock = wall_clock
-        self._sent: dict[int, np.ndarray] = {}  # view tick -> the action sent for it
+        self._sent: dict[int, np.ndarray] = {}  # tick it is meant for -> the action sent
         self._compute_s = 0.0  # [s] running mean of the decision time
         self.stale_views = 0  # views too old to decide on: answered by braking
         self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
@@ -316,8 +316,9 @@ class Agent:
                                 bike=cfg.bike, params=params, dt=cfg.dt)
         compute_us = (time.perf_counter() - started) * 1e6
         self._compute_s = 0.9 * self._compute_s + 0.1 * compute_us * 1e-6  # running mean
-        self._sent[view.tick] = np.asarray(decision.action, dtype=float)
-        _forget_before(self._sent, view.tick - 16)
+        self._sent[view.tick + lead] = np.asarray(decision.action, dtype=float)
+        if len(self._sent) > 2 * MAX_LEAD:
+            self._sent = {t: a for t, a in self._sent.items() if t >= view.tick - MAX_LEAD}
         payload = pack_action(self.id, view.tick, decision.action, decision.combined, int(decision.status),
                               decision.backing, compute_us, self.invalid.count, self.link.dropped, lead)
         self._answers[view.tick] = (digest, payload)
@@ -336,7 +337,9 @@ class Agent:
         twice the view's age by the world's wall clock in ``sent``, plus the decision time)
         ends ``lead`` periods after that is applied at tick ``t + lead``:
         the agent then decides for its own state rolled forward under the actions it has
-        already sent for those ticks (the bicycle model), for its neighbours moved on at
+        already sent for ticks ``t`` to ``t + lead - 1``, as the world applies them (at each
+        tick the one meant for it, or for the latest tick before; the bicycle model), for
+        its neighbours moved on at
         their velocity (``p + v * age``), and with the safety margin grown by the distance
         a neighbour could deviate from that in the meantime, ``max_accel * age^2 / 2``.
         """
@@ -358,10 +361,11 @@ class Agent:
         from rlorca import bicycle
 
         state, velocity = view.state[None], view.velocity[None]
-        newest = np.zeros(2)
-        for tick in range(view.tick - lead, view.tick):
-            newest = self._sent.get(tick, newest)
-            state, velocity = bicycle.step(state, newest[None], cfg.bike, cfg.dt)
+        before = [t for t in self._sent if t <= view.tick]
+        applied = self._sent[max(before)] if before else np.zeros(2)
+        for tick in range(view.tick, view.tick + lead):
+            applied = self._sent.get(tick, applied)
+            state, velocity = bicycle.step(state, applied[None], cfg.bike, cfg.dt)
         horizon = lead * cfg.dt  # [s]
         nbr = view.nbr.copy()
         nbr[:, :2] += nbr[:, 2:] * horizon

@@ -66,9 +66,10 @@ class WorldTiming:
     hold_ticks: int = 2
     """An action is meant for tick ``view tick + lead`` (``lead``: the ticks the agent
     predicted ahead for the round trip, 0 in lockstep). When no action of an agent is meant
-    for the current tick (a deadline miss), its newest one is applied again if it was meant
-    for at most this many ticks ago; otherwise its vehicle brakes to a stop (straight
-    wheels, full deceleration) until actions arrive again."""
+    for the current tick (a deadline miss), the one meant for the latest tick before it is
+    applied again if that tick is at most this many ticks ago; otherwise its vehicle brakes
+    to a stop (straight wheels, full deceleration) until actions arrive again. An action
+    meant for a later tick (it came early) waits for its tick."""
     join_timeout: float = 60.0
     """[s] how long the world waits for every agent to be alive before the first tick."""
     metrics_interval: float = 0.25
@@ -218,7 +219,9 @@ class World:
         self.invalid = InvalidLog("swarm world", self.log_stream, clock=clock)
         self.alive = np.zeros(self.n, dtype=bool)
         self.joined = np.zeros(self.n, dtype=bool)  # has been alive at least once
-        self.newest: list[Any] = [None] * self.n  # each agent's newest valid Action
+        # Each agent's valid actions by the tick they are meant for (view tick + lead), the
+        # newest view's for each; those before the tick applied last are forgotten.
+        self.pending: list[dict[int, Any]] = [{} for _ in range(self.n)]
         self.braking = np.zeros(self.n, dtype=bool)
         self.deadline_misses = 0
         self.late_actions = 0  # actions that arrived after their tick was stepped
@@ -447,7 +450,7 @@ class World:
         """Take actions until the deadline (realtime) or until every live agent has one
         for ``tick`` (lockstep); returns who has and when the last of them came."""
         lockstep = self.timing.clock == "lockstep"
-        answered = np.array([a is not None and a.tick + a.lead >= tick for a in self.newest])
+        answered = np.array([tick in pending for pending in self.pending])
         last = self.clock()
         while True:
             for key, payload, at in self.inbox.drain():
@@ -464,8 +467,8 @@ class World:
             self.inbox.wait(min(deadline - now, 0.05))
 
     def _accept(self, key: str, payload: bytes, tick: int) -> int | None:
-        """Check one action; keep it if it is the agent's newest. Returns the agent's id
-        when it now has an action meant for ``tick``."""
+        """Check one action; keep it unless the agent has sent one from a newer view for the
+        same tick. Returns the agent's id when it now has an action meant for ``tick``."""
         bike = self.sim.bike
         try:
             action = unpack_action(payload, keys.agent_of(key), self.n, max(tick, 0),
@@ -483,25 +486,36 @@ class World:
         self.compute_us.append(action.compute_us)
         if len(self.compute_us) > 100_000:
             del self.compute_us[: len(self.compute_us) // 2]
-        if action.tick + action.lead < tick:
+        target = action.tick + action.lead
+        if target < tick:
             self.late_actions += 1
-        newest = self.newest[i]
-        if newest is None or (action.tick + action.lead, action.tick) > (newest.tick + newest.lead, newest.tick):
-            self.newest[i] = newest = action
-        return i if newest.tick + newest.lead >= tick else None
+            if target < tick - self.timing.hold_ticks:
+                return None  # too old even to hold
+        pending = self.pending[i]
+        known = pending.get(target)
+        if known is None or action.tick >= known.tick:
+            pending[target] = action
+        return i if target == tick else None
 
     def _actions_for(self, tick: int, answered: np.ndarray):
-        """The actions to apply at ``tick``: each live agent's newest action if it was meant
-        for this tick (the view's tick plus the agent's prediction lead) or is at most
-        ``hold_ticks`` older than that (a deadline miss); brakes for everyone else."""
+        """The actions to apply at ``tick``: each live agent's action meant for this tick (the
+        view's tick plus the agent's prediction lead) or, failing that (a deadline miss), the
+        one meant for the latest tick before, if at most ``hold_ticks`` before; brakes for
+        everyone else. Actions meant for later ticks wait."""
         n = self.n
         actions, combined = np.zeros((n, 2)), np.zeros((n, 2))
         status, backing = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool)
         target = np.full(n, -(10**9), dtype=np.int64)
-        for i, a in enumerate(self.newest):
-            if a is not None:
-                actions[i], combined[i], status[i], backing[i] = a.action, a.combined, a.status, a.backing
-                target[i] = a.tick + a.lead
+        for i, pending in enumerate(self.pending):
+            due = [t for t in pending if t <= tick]
+            if not due:
+                continue
+            target[i] = latest = max(due)
+            a = pending[latest]
+            actions[i], combined[i], status[i], backing[i] = a.action, a.combined, a.status, a.backing
+            for t in due:
+                if t < latest:
+                    del pending[t]
         live_missing = ~answered & self.alive
         self.deadline_misses += int(live_missing.sum())
         apply = self.alive & (answered | (tick - target <= self.timing.hold_ticks))
