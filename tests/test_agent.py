@@ -51,15 +51,37 @@ def test_in_lockstep_the_answer_is_the_decision_on_the_snapshot_itself():
     assert _sent(out)["lead"] == 0
 
 
-@pytest.mark.parametrize("age, lead", [(0.0, 0), (0.02, 0), (0.05, 1), (0.1, 3), (0.26, MAX_LEAD)])
+@pytest.mark.parametrize("age, lead", [(0.0, 0), (0.02, 0), (0.03, 1), (0.05, 2), (0.1, 4), (0.26, MAX_LEAD)])
 def test_in_realtime_the_lead_covers_the_round_trip(age, lead):
-    """The world steps every 50 ms from the view's publication on; an answer whose round
-    trip is 2 x age (5 ms of slack) lands after ceil((2 age - 5 ms) / 50 ms) steps, the
-    first of which is the view's own tick: 50 ms each way lands one tick late."""
+    """The world steps every 50 ms from the view's publication on; an agent's first answer,
+    whose round trip is planned as 2 x age + 2 ms, lands after ceil((2 age + 2 ms - 50 ms)
+    / 50 ms) steps: 50 ms each way misses the step at 100 ms and lands two ticks late."""
     agent, out = _agent("realtime")
     payload, _ = _view(5, age)
     assert agent.answer([payload], out.append)
     assert _sent(out)["lead"] == lead
+
+
+def _leads(agent, out, ages):
+    leads = []
+    for tick, age in enumerate(ages):
+        assert agent.answer([_view(tick, age)[0]], out.append)
+        leads.append(_sent(out)["lead"])
+    return leads
+
+
+def test_the_way_back_is_planned_on_a_slow_recent_way_here():
+    """Views 15 or 35 ms old: a 15 ms view's answer may take 35 ms back, so it is planned
+    one tick ahead (twice its own age would say it makes the next step)."""
+    agent, out = _agent("realtime")
+    assert _leads(agent, out, [0.035, 0.015] * 4)[-1] == 1
+
+
+def test_one_slow_view_does_not_set_the_plan():
+    """The second slowest of the last 20 ways here is planned on, not the slowest: the 200 ms
+    view itself lands after ceil((200 + 15 + 2 - 50) / 50) = 4 steps, the next ones in time."""
+    agent, out = _agent("realtime")
+    assert _leads(agent, out, [0.015] * 6 + [0.2] + [0.015] * 3) == [0] * 6 + [4] + [0] * 3
 
 
 def test_a_view_too_old_to_predict_gets_a_brake():
@@ -150,7 +172,7 @@ def test_the_roll_forward_applies_the_sent_actions_at_the_ticks_they_are_meant_f
     from rlorca import bicycle
 
     agent, out = _agent("realtime")
-    for tick, age, lead in ((5, 0.07, 2), (6, 0.04, 1)):
+    for tick, age, lead in ((5, 0.07, 2), (6, 0.01, 1)):
         assert agent.answer([_view(tick, age)[0]], out.append)
         assert _sent(out)["lead"] == lead
     newer = _sent(out)["action"]

@@ -281,7 +281,10 @@ def test_with_latency_jitter_and_drops_the_swarm_still_arrives_without_contact(t
     # About a tenth of the messages are lost each way (views and actions, ~2 per agent-tick).
     assert 0.05 < faults["drops_injected"] / (2 * 4 * s["ticks"]) < 0.15
     assert s["collisions"] == 0 and s["arrived"] == 4
-    assert s["deadline_misses"] > 0 and s["runtime"]["late_actions"] > 0  # the faults were real
+    # The faults were real: drops cost deadline misses, and a round trip of 100 +- 20 ms
+    # (more than two periods) had the agents plan their answers two or three ticks ahead.
+    assert s["deadline_misses"] > 0
+    assert s["runtime"]["lead_ticks"]["p50"] >= 2
 
 
 def test_fault_options_are_checked(tmp_path):

@@ -81,3 +81,11 @@ def test_pending_actions_stay_bounded_under_a_flood_of_leads(world):
     assert len(world.pending[0]) <= MAX_LEAD + 11
     applied(world, 50)
     assert all(t >= 50 for t in world.pending[0])
+
+
+def test_the_summary_tells_how_far_ahead_the_agents_planned(world):
+    assert world._runtime_figures()["lead_ticks"] == {"p50": None, "max": None}
+    for view_tick, lead in ((10, 2), (11, 2), (12, 1), (13, 5)):
+        send(world, view_tick, view_tick, lead, 0.0)
+    send(world, 14, 14, 99, 0.0)  # invalid (lead above the protocol's limit): not counted
+    assert world._runtime_figures()["lead_ticks"] == {"p50": 2, "max": 5}

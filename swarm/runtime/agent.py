@@ -52,7 +52,8 @@ from swarm.net.messages import (
 VIEW_QUEUE = 1024  # samples of the view key waiting for the main loop, at most
 VIEW_QUEUE_BYTES = 8 << 20  # [bytes] and in all at most
 ANSWER_MEMORY = 64  # [ticks] answers kept to resend to a resumed world (its log may lag 20)
-LEAD_SLACK = 0.005  # [s]
+LEAD_WINDOW = 20  # [views] the recent one-way ages and decision times the lead is planned on
+LEAD_SLACK = 0.002  # [s] added to the planned round trip: the world's own lag in taking it in
 MAX_LEAD = 10  # [ticks] the farthest an agent predicts: a view whose answer would land later
 # than this (STALE_LIMIT = MAX_LEAD x dt = 0.5 s after it was taken) is too old: brake.
 STALE_STATUS = 3  # rlorca.safety.Status.FALLBACK: the safety layer had no answer to give  # [ticks] the farthest an agent predicts ahead (0.5 s); staler data is used as it is
@@ -188,7 +189,8 @@ class Agent:
         self.predict = predict
         self._wall_clock = wall_clock
         self._sent: dict[int, np.ndarray] = {}  # tick it is meant for -> the action sent
-        self._compute_s = 0.0  # [s] running mean of the decision time
+        self._ages: collections.deque = collections.deque(maxlen=LEAD_WINDOW)  # [s] one way
+        self._computes: collections.deque = collections.deque(maxlen=LEAD_WINDOW)  # [s]
         self.stale_views = 0  # views too old to decide on: answered by braking
         self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
         from rlorca.decision import decide
@@ -315,7 +317,7 @@ class Agent:
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=cfg.bike, params=params, dt=cfg.dt)
         compute_us = (time.perf_counter() - started) * 1e6
-        self._compute_s = 0.9 * self._compute_s + 0.1 * compute_us * 1e-6  # running mean
+        self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = np.asarray(decision.action, dtype=float)
         if len(self._sent) > 2 * MAX_LEAD:
             self._sent = {t: a for t, a in self._sent.items() if t >= view.tick - MAX_LEAD}
@@ -333,9 +335,10 @@ class Agent:
 
         In lockstep the world waits for the answer, so the snapshot is used as it is (and
         the run stays exact against ``swarm eval``). In realtime the world steps one period
-        after it published the view of tick ``t``; an answer whose round trip (estimated as
-        twice the view's age by the world's wall clock in ``sent``, plus the decision time)
-        ends ``lead`` periods after that is applied at tick ``t + lead``:
+        after it published the view of tick ``t``; an answer whose round trip (planned as the view's
+        age by the world's wall clock in ``sent``, plus a slow recent age for the way back,
+        plus a slow recent decision time; docs/protocol.md, "Why views carry the world's
+        wall clock") ends ``lead`` periods after that is applied at tick ``t + lead``:
         the agent then decides for its own state rolled forward under the actions it has
         already sent for ticks ``t`` to ``t + lead - 1``, as the world applies them (at each
         tick the one meant for it, or for the latest tick before; the bicycle model), for
@@ -346,11 +349,17 @@ class Agent:
         cfg = self.config
         if cfg.clock != "realtime" or not self.predict:
             return view.state, view.velocity, view.nbr, cfg.decision, 0
-        age = max(0.0, self._wall_clock() - view.sent)  # [s] one way, and so back again
-        # The world steps one period after it published the view; an answer that reaches it
-        # later is applied that many steps later. A few ms of slack keep a loaded machine's
-        # jitter from predicting for answers that make it in time after all.
-        late = 2.0 * age + self._compute_s - cfg.dt - LEAD_SLACK
+        age = max(0.0, self._wall_clock() - view.sent)  # [s] this view's way here
+        self._ages.append(age)
+        # The answer's way back is planned on a slow one of the recent ways here (the two
+        # directions' delays are drawn independently: a view's jitter says nothing of its
+        # answer's), the decision on a slow recent decision: the second slowest of the last
+        # LEAD_WINDOW, so that one hiccup does not set the plan for a second. Planning a
+        # tick too late costs a tick of reaction; planning too early gets the answer
+        # applied a tick later than the agent rolled itself forward for, the very error
+        # the prediction is there to remove. The world steps one period after it published
+        # the view, then every period.
+        late = age + _slow(self._ages) + _slow(self._computes) + LEAD_SLACK - cfg.dt
         lead = 0 if late <= 0 else math.ceil(late / cfg.dt)
         if lead > MAX_LEAD:  # too stale to predict: answer() brakes instead
             return view.state, view.velocity, view.nbr, cfg.decision, lead
@@ -371,6 +380,13 @@ class Agent:
         nbr[:, :2] += nbr[:, 2:] * horizon
         margin = cfg.decision.safety_margin + 0.5 * cfg.bike.max_accel * horizon**2
         return state[0], velocity[0], nbr, replace(cfg.decision, safety_margin=margin), lead
+
+
+def _slow(samples: collections.deque) -> float:
+    """The second largest of ``samples`` (the largest while there are fewer than 5; 0 if none)."""
+    if len(samples) < 5:
+        return max(samples, default=0.0)
+    return sorted(samples)[-2]
 
 
 WAKE_PERIOD = 0.25  # [s] the main loop's periodic checks run at least this often

@@ -39,6 +39,7 @@ from swarm.errors import RunError
 from swarm.net import keys
 from swarm.net.faults import FaultyLink, LinkFaults
 from swarm.net.messages import (
+    MAX_LEAD,
     SCHEMA_VERSION,
     InvalidLog,
     InvalidMessage,
@@ -225,6 +226,7 @@ class World:
         self.braking = np.zeros(self.n, dtype=bool)
         self.deadline_misses = 0
         self.late_actions = 0  # actions that arrived after their tick was stepped
+        self.lead_counts = np.zeros(MAX_LEAD + 1, dtype=np.int64)  # valid actions by their lead
         self.agent_rejected = np.zeros(self.n, dtype=np.int64)  # views agents rejected
         self.tick_latency = LatencyWindow(200)  # [s] publication -> last action, recent ticks
         self.all_latencies: list[float] = []
@@ -486,6 +488,7 @@ class World:
         self.compute_us.append(action.compute_us)
         if len(self.compute_us) > 100_000:
             del self.compute_us[: len(self.compute_us) // 2]
+        self.lead_counts[action.lead] += 1
         target = action.tick + action.lead
         if target < tick:
             self.late_actions += 1
@@ -674,6 +677,7 @@ class World:
             "decision_us": {"p50": None if c50 is None else round(c50, 1),
                             "p99": None if c99 is None else round(c99, 1)},
             "late_actions": self.late_actions,
+            "lead_ticks": _lead_figures(self.lead_counts),
             "inbox_overflow": self.inbox.overflow,
             "world_overruns": self.world_overruns,
             # per simulated second: the same as per wall second in realtime
@@ -683,6 +687,16 @@ class World:
             "resumed_at_tick": self.resumed_at,
             "faults": {**self.faults.describe(), "drops_injected": self.drops_injected},
         }
+
+
+def _lead_figures(counts: np.ndarray) -> dict[str, int | None]:
+    """The median and the largest lead of the valid actions counted by lead in ``counts``."""
+    total = int(counts.sum())
+    if total == 0:
+        return {"p50": None, "max": None}
+    cumulative = np.cumsum(counts)
+    return {"p50": int(np.searchsorted(cumulative, (total + 1) / 2)),
+            "max": int(np.flatnonzero(counts)[-1])}
 
 
 def _ms(seconds: float | None) -> float | None:
