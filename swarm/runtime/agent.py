@@ -56,7 +56,7 @@ LEAD_WINDOW = 20  # [views] the recent one-way ages and decision times the lead 
 LEAD_SLACK = 0.002  # [s] added to the planned round trip: the world's own lag in taking it in
 MAX_LEAD = 10  # [ticks] the farthest an agent predicts: a view whose answer would land later
 # than this (STALE_LIMIT = MAX_LEAD x dt = 0.5 s after it was taken) is too old: brake.
-STALE_STATUS = 3  # rlorca.safety.Status.FALLBACK: the safety layer had no answer to give  # [ticks] the farthest an agent predicts ahead (0.5 s); staler data is used as it is
+STALE_STATUS = 3  # rlorca.safety.Status.FALLBACK: the safety layer had no answer to give
 
 
 @dataclass(frozen=True)
