@@ -208,11 +208,15 @@ class Agent:
     def run(self) -> str:
         """Answer views until the run ends; returns why it stopped: "ended", "stopped",
         "parent gone" or "world gone"."""
-        from zenoh import Locality
+        from zenoh import CongestionControl, Locality
         from zenoh.handlers import RingChannel
 
         s, run = self.session, self.config.run_id
-        publisher = s.declare_publisher(keys.action(run, self.id))
+        # In lockstep the world waits for every answer, so an answer dropped on a congested
+        # link (a flood on the same router) costs a whole lockstep deadline: block instead.
+        # In realtime a late answer is worth less than the next one: drop.
+        congestion = CongestionControl.BLOCK if self.config.clock == "lockstep" else CongestionControl.DROP
+        publisher = s.declare_publisher(keys.action(run, self.id), congestion_control=congestion)
         # The views wait in Zenoh's own ring (the oldest pushed out), read by the main loop:
         # no Python runs on Zenoh's threads for a view. The loop blocks on it; a waker
         # thread puts a marked, session-local sample on the same key every WAKE_PERIOD so

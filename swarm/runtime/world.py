@@ -261,7 +261,13 @@ class World:
             s.liveliness().declare_subscriber(keys.alive_agent(run, "*"), self.presence, history=True),
             s.declare_subscriber(keys.action(run, "*"), self._on_action),
         ]
-        self._views = [s.declare_publisher(keys.view(run, i)) for i in range(self.n)]
+        # Lockstep waits for the answers, so a view must not be dropped on a congested link
+        # (the answer would never come); in realtime a stale view is worth less than the next.
+        from zenoh import CongestionControl
+
+        congestion = CongestionControl.BLOCK if self.timing.clock == "lockstep" else CongestionControl.DROP
+        self._views = [s.declare_publisher(keys.view(run, i), congestion_control=congestion)
+                       for i in range(self.n)]
         for topic in ("states", "metrics", "events", "summary"):
             self._publishers[topic] = s.declare_publisher(keys.world(run, topic))
         token = s.liveliness().declare_token(keys.alive_world(run))
