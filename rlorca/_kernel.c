@@ -21,10 +21,10 @@
 enum {
     P_MAX_NBRS, P_RANGE, P_RADIUS, P_TAU, P_TAU_STANDING, P_STANDING_SPEED, P_STANDING_SHARE,
     P_ALPHA, P_BETA, P_GOAL_CLIP, P_LF, P_LR, P_VMAX, P_VMIN, P_STEER, P_ACCEL, P_DT, P_FLOOR,
-    P_METHOD_RL, P_BACKING, P_TOP_SPEED, P_COUNT
+    P_METHOD_RL, P_BACKING, P_TOP_SPEED, P_STEER_WEIGHT, P_WEIGHT_RANGE, P_COUNT
 };
 enum { O_COMB_D, O_COMB_A, O_AIM_D, O_AIM_A, O_U_D, O_U_A, O_LO_A, O_HI_A, O_UNSAFE, O_QP, O_QP_D, O_QP_A,
-       O_HEADER = 16 };
+       O_WEIGHT, O_HEADER = 16 };
 
 #define MIN_DISTANCE 1e-3
 #define MIN_SPEED 1e-9
@@ -139,18 +139,21 @@ static void linearise(double psi, double speed, double steer, double accel, cons
 /* The QP of rlorca.safety, exactly, when it is feasible: with two unknowns its solution is
  * the aim, the aim's projection onto one boundary, or a crossing of two (rows or box
  * edges); the nearest feasible candidate wins (rlorca.safety.filter_batch does the same in
- * numpy). Returns 0 when no candidate is feasible: the constraints are infeasible and the
- * caller's soft QP (piqp) decides. */
+ * numpy). The steering weight w is taken as rlorca.safety does: the plain problem in
+ * (sqrt(w) u_steer, u_accel). Returns 0 when no candidate is feasible: the constraints are
+ * infeasible and the caller's soft QP (piqp) decides. */
 static int qp_enumerate(const double *G, const double *h, int k, double lo_a, double hi_a, double aim_d,
-                        double aim_a, double *best) {
+                        double aim_a, double weight, double *best) {
     double g0[MAX_K + 4], g1[MAX_K + 4], hh[MAX_K + 4];
+    double kw = weight != 1.0 ? sqrt(weight) : 1.0;
     int n = 0;
     for (int j = 0; j < k; ++j, ++n) {
-        g0[n] = G[2 * j];
+        g0[n] = weight != 1.0 ? G[2 * j] / kw : G[2 * j];
         g1[n] = G[2 * j + 1];
         hh[n] = h[j];
     }
-    const double box[4][3] = {{1.0, 0.0, -1.0}, {-1.0, 0.0, -1.0}, {0.0, 1.0, lo_a}, {0.0, -1.0, -hi_a}};
+    if (weight != 1.0) aim_d = aim_d * kw;
+    const double box[4][3] = {{1.0, 0.0, -kw}, {-1.0, 0.0, -kw}, {0.0, 1.0, lo_a}, {0.0, -1.0, -hi_a}};
     for (int j = 0; j < 4; ++j, ++n) {
         g0[n] = box[j][0];
         g1[n] = box[j][1];
@@ -187,7 +190,8 @@ static int qp_enumerate(const double *G, const double *h, int k, double lo_a, do
     }
 #undef TRY
     if (found) {
-        best[0] = clampd(best[0], -1.0, 1.0);
+        best[0] = clampd(best[0], -kw, kw);
+        if (weight != 1.0) best[0] = clampd(best[0] / kw, -1.0, 1.0);
         best[1] = clampd(best[1], lo_a, hi_a);
     }
     return found;
@@ -367,10 +371,24 @@ static PyObject *decide_core(PyObject *self, PyObject *args) {
             if (g1 * u_d + g2 * u_a - hh < -FEASIBILITY_TOL) out[O_UNSAFE] = 1.0;
         }
     }
+    /* rlorca.decision.qp_steer_weight */
+    double weight = p[P_BACKING] != 0.0 ? 1.0 : p[P_STEER_WEIGHT];
+    if (weight != 1.0) {
+        double reach_sq = p[P_WEIGHT_RANGE] * p[P_WEIGHT_RANGE];
+        for (int j = 0; j < k; ++j) {
+            const double *q = npos + 2 * chosen[j], *qv = nvel + 2 * chosen[j];
+            double dx = q[0] - x, dy = q[1] - y;
+            if (qv[0] * qv[0] + qv[1] * qv[1] < standing_sq && dx * dx + dy * dy < reach_sq) {
+                weight = 1.0;
+                break;
+            }
+        }
+    }
+    out[O_WEIGHT] = weight;
     out[O_QP] = 0.0;
     if (out[O_UNSAFE] != 0.0) {
         double best[2];
-        int found = qp_enumerate(G, h, k, lo_a, hi_a, out[O_AIM_D], out[O_AIM_A], best);
+        int found = qp_enumerate(G, h, k, lo_a, hi_a, out[O_AIM_D], out[O_AIM_A], weight, best);
         out[O_QP] = found ? 1.0 : 2.0;
         if (found) {
             out[O_QP_D] = best[0];

@@ -12,7 +12,9 @@
    avoidance, over a shorter horizon (docs/algorithm.md says why);
 4. the half-planes are mapped into action space through ``v_{k+1} ~= A_v a + b_v``
    linearised at the combined action (:func:`rlorca.bicycle.velocity_jacobian`), and the QP
-   of :mod:`rlorca.safety` picks the nearest safe action.
+   of :mod:`rlorca.safety` picks the nearest safe action: nearest in a distance that counts
+   steering ``steer_weight`` times acceleration (the paper's is plain; :class:`DecisionParams`
+   says why and when).
 
 ``rl`` stops after step 2 (the ablation without constraints). ``orca`` skips the policy: it
 takes the preferred velocity straight at the goal, solves ORCA's own velocity LP
@@ -114,15 +116,29 @@ class DecisionParams:
     reverse_speed: float = 0.3
     """[m/s] how fast an agent backing off (:mod:`rlorca.recovery`) may reverse; the robot's
     ``BicycleParams.min_speed`` caps it. Otherwise agents drive forward only."""
+    steer_weight: float = 8.0
+    """How much rather the safety QP gives up speed than steering: its distance counts a
+    unit of normalised steering this many times a unit of normalised acceleration
+    (:mod:`rlorca.safety`). With the paper's plain distance (1), two agents driving side by
+    side, the goal of one on the other's side, drive on together past that goal: the QP
+    straightens the one that wants to turn, at full speed, for as long as the other is
+    there. Weighted, it brakes, lets the other pass and turns in behind it. Not while
+    backing off, nor with a standing neighbour (slower than ``standing_speed``) within
+    ``steer_weight_range``: one that waits or has parked never passes, and braking in front
+    of it only stalls; there the plain distance steers round it."""
+    steer_weight_range: float = 1.0
+    """[m] centre distance within which a standing neighbour turns ``steer_weight`` off."""
 
     def __post_init__(self) -> None:
         for name in ("sensing_range", "time_horizon", "standing_time_horizon", "goal_gain", "reverse_speed",
                      "park_decel"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"DecisionParams.{name} must be positive, got {getattr(self, name)!r}")
-        for name in ("safety_margin", "alpha", "beta", "standing_speed", "approach_decel"):
+        for name in ("safety_margin", "alpha", "beta", "standing_speed", "approach_decel", "steer_weight_range"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"DecisionParams.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not (self.steer_weight > 0 and math.isfinite(self.steer_weight)):
+            raise ValueError(f"DecisionParams.steer_weight must be positive and finite, got {self.steer_weight!r}")
         if not 0.0 < self.standing_responsibility <= 1.0:
             raise ValueError(f"DecisionParams.standing_responsibility must be in (0, 1], got {self.standing_responsibility!r}")
         if int(self.max_neighbours) != self.max_neighbours or self.max_neighbours < 1:
@@ -163,6 +179,30 @@ def approach_speed(distance: float, bike: BicycleParams, params: "DecisionParams
     if params.approach_decel <= 0.0:
         return bike.max_speed
     return min(bike.max_speed, math.sqrt(2.0 * params.approach_decel * distance))
+
+
+def qp_steer_weight(x: float, y: float, nbr_p, nbr_v, backing: bool, params: "DecisionParams") -> float:
+    """The QP's ``steer_weight`` for one agent at ``(x, y)`` with its K chosen neighbours
+    ``nbr_p, nbr_v`` (sequences of pairs): ``params.steer_weight``, or 1 while it backs off
+    or with a standing neighbour within ``params.steer_weight_range``."""
+    if backing or params.steer_weight == 1.0:
+        return 1.0
+    reach_sq, standing_sq = params.steer_weight_range ** 2, params.standing_speed ** 2
+    for (qx, qy), (qvx, qvy) in zip(nbr_p, nbr_v):
+        if qvx * qvx + qvy * qvy < standing_sq and (qx - x) * (qx - x) + (qy - y) * (qy - y) < reach_sq:
+            return 1.0
+    return float(params.steer_weight)
+
+
+def qp_steer_weights(positions: np.ndarray, nbr_positions: np.ndarray, standing: np.ndarray, nbr_mask: np.ndarray,
+                     backing: np.ndarray, params: "DecisionParams") -> np.ndarray:
+    """:func:`qp_steer_weight` for N agents at ``positions (N, 2)``: neighbours
+    ``nbr_positions (N, K, 2)``, which of them stand ``standing (N, K)``, which are real
+    ``nbr_mask (N, K)``. Returns ``(N,)``."""
+    off = nbr_positions - positions[:, None, :]
+    near = np.einsum("nki,nki->nk", off, off) < params.steer_weight_range ** 2
+    plain = backing | np.any(near & standing & nbr_mask, axis=1)
+    return np.where(plain, 1.0, float(params.steer_weight))
 
 
 def approach_speeds(distances: np.ndarray, bike: BicycleParams, params: "DecisionParams") -> np.ndarray:
@@ -294,8 +334,10 @@ def decide_batch(
             slack = np.einsum("nkj,nj->nk", G, start) - h
             unsafe = np.flatnonzero(np.any((slack < -FEASIBILITY_TOL) & line_mask, axis=-1) & ~arrived)
             if len(unsafe):
+                weight = qp_steer_weights(states[unsafe, :2], nbr_positions[unsafe], standing[unsafe],
+                                          nbr_mask[unsafe], backing[unsafe], params)
                 actions[unsafe], status[unsafe], violation[unsafe] = filter_batch(
-                    combined[unsafe], G[unsafe], h[unsafe], line_mask[unsafe], lo[unsafe], hi[unsafe]
+                    combined[unsafe], G[unsafe], h[unsafe], line_mask[unsafe], lo[unsafe], hi[unsafe], weight
                 )
         actions_phys = actions * scale
 
@@ -390,6 +432,7 @@ def decide(
         action = track_velocity(st, chosen_v, bike, dt)
         return Decision(action, combined, status, violation, line_arrays, chosen)
 
+    weight = qp_steer_weight(x, y, nbr_p, nbr_v, backing, params)
     # Policy action per neighbour, in the agent's frame (rlorca.observation's table).
     c, s = math.cos(psi), math.sin(psi)
     if not nbr_p:  # the absent neighbour of rlorca.observation: at rest, straight behind
@@ -439,7 +482,7 @@ def decide(
     if not unsafe:
         action = np.array([u_d * scale_d, u_a * scale_a])
         return Decision(action, combined, Status.FREE, 0.0, line_arrays, chosen, backing)
-    result = filter_action(aim, G, h, lo, hi)
+    result = filter_action(aim, G, h, lo, hi, weight)
     action = result.action * bike.action_scale
     return Decision(action, combined, result.status, result.violation, line_arrays, chosen, backing)
 
@@ -463,6 +506,7 @@ def _decide_compiled(state, velocity, goal, nbr_positions, nbr_velocities, backi
         bike.min_speed, bike.max_steer, bike.max_accel, dt, floor,
         1.0 if method is Method.RL else 0.0, 1.0 if backing else 0.0,
         approach_speed(_distance(float(state[0]), float(state[1]), float(goal[0]), float(goal[1])), bike, params),
+        params.steer_weight, params.steer_weight_range,
     ])
     out = np.empty(_HEADER + 7 * k_max)
     chosen = np.empty(k_max, dtype=np.int64)
@@ -489,6 +533,6 @@ def _decide_compiled(state, velocity, goal, nbr_positions, nbr_velocities, backi
     g_at = _HEADER + 4 * k_max
     h_at = g_at + 2 * k_max
     result = filter_action((out[2], out[3]), out[g_at : g_at + 2 * k].reshape(k, 2), out[h_at : h_at + k],
-                           (-1.0, out[6]), (1.0, out[7]))
+                           (-1.0, out[6]), (1.0, out[7]), out[12])
     return Decision(result.action * bike.action_scale, combined, result.status, result.violation, lines, chosen,
                     backing)

@@ -2,9 +2,15 @@
 
 In normalised action units ``u`` (``u * action_scale`` is the physical action)::
 
-    minimise    |u - u_comb|^2
+    minimise    w (u_steer - c_steer)^2 + (u_accel - c_accel)^2      (c = u_comb)
     subject to  G u >= h        # ORCA half-planes mapped into action space (paper eq. (cons))
                 lo <= u <= hi   # the action box
+
+``w`` (``steer_weight``) is 1 in the paper, whose distance is plain: then the QP gives up
+steering as readily as speed. With ``w > 1`` it would rather brake than turn away from
+where it meant to go (:attr:`rlorca.decision.DecisionParams.steer_weight` says when the
+decision asks for that). Every function here solves the weighted problem as the plain one
+in the variables ``(sqrt(w) u_steer, u_accel)``, so one code path serves both.
 
 Each row of ``G u >= h`` is one half-plane ``n . (A_v u + b_v) >= n . point`` with the unit
 normal ``n``, so a row's violation ``h - G u`` is in velocity units [m/s].
@@ -95,13 +101,24 @@ def _clamp(v: float, low: float, high: float) -> float:
     return min(max(v, low), high)
 
 
-def filter_action(target, G, h, lo, hi) -> SafetyResult:
+def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0) -> SafetyResult:
     """The action nearest ``target (2,)`` satisfying ``G (K, 2) u >= h (K,)`` and the box
-    ``lo <= u <= hi``; see the module docstring for what happens when none does.
+    ``lo <= u <= hi``, nearest in the distance that counts steering ``steer_weight`` times
+    (module docstring); see there too for what happens when no action satisfies them.
 
     Written in plain floats around the solver calls: with two unknowns and tens of rows,
     numpy's per-call cost would exceed the solve itself.
     """
+    if steer_weight != 1.0:
+        if not steer_weight > 0.0 or not math.isfinite(steer_weight):
+            raise ValueError(f"steer_weight must be positive and finite, got {steer_weight!r}")
+        k = math.sqrt(steer_weight)  # w = k u_steer: the plain problem in (w, u_accel)
+        rows, rhs = _as_rows(G, h)
+        inner = filter_action((float(target[0]) * k, float(target[1])), [(g0 / k, g1) for g0, g1 in rows], rhs,
+                              (float(lo[0]) * k, float(lo[1])), (float(hi[0]) * k, float(hi[1])))
+        # Back to u; the clamp (a NaN bound is none) only undoes rounding at the box's edge.
+        action = np.array([_clamp(float(inner.action[0]) / k, float(lo[0]), float(hi[0])), float(inner.action[1])])
+        return SafetyResult(action, inner.status, inner.violation)
     # A NaN bound is no bound; a non-finite target component counts as 0 for the start.
     lo0, lo1 = (v if v == v else -math.inf for v in (float(lo[0]), float(lo[1])))
     hi0, hi1 = (v if v == v else math.inf for v in (float(hi[0]), float(hi[1])))
@@ -163,10 +180,10 @@ def filter_action(target, G, h, lo, hi) -> SafetyResult:
     return SafetyResult(u, Status.FALLBACK, max_violation(rows, rhs, u))
 
 
-def filter_batch(targets, G, h, mask, lo, hi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`filter_action` for B agents at once: ``targets (B, 2)``, rows ``G (B, K, 2)``,
-    ``h (B, K)`` of which ``mask (B, K)`` are real, box ``lo, hi (B, 2)``. Returns ``(actions
-    (B, 2), status (B,), violation (B,))``.
+    ``h (B, K)`` of which ``mask (B, K)`` are real, box ``lo, hi (B, 2)``, ``steer_weight
+    (B,)`` (None: 1 for all). Returns ``(actions (B, 2), status (B,), violation (B,))``.
 
     The QP has two unknowns, so its solution is the aim itself, its projection onto one
     constraint's boundary, or a vertex where two boundaries (rows or box edges) cross: all
@@ -174,6 +191,18 @@ def filter_batch(targets, G, h, mask, lo, hi) -> tuple[np.ndarray, np.ndarray, n
     agent with no feasible candidate has infeasible constraints: :func:`filter_action` (piqp,
     soft QP) decides for it, one by one. A test holds this to ``filter_action`` everywhere.
     """
+    if steer_weight is not None:
+        weight = np.asarray(steer_weight, dtype=float).reshape(-1)
+        if not np.all((weight > 0.0) & np.isfinite(weight)):
+            raise ValueError("steer_weight must be positive and finite")
+        if np.any(weight != 1.0):  # the plain problem in (sqrt(w) u_steer, u_accel)
+            k = np.stack([np.sqrt(weight), np.ones_like(weight)], axis=1)  # (B, 2)
+            lo_k, hi_k = np.asarray(lo, dtype=float) * k, np.asarray(hi, dtype=float) * k
+            actions, status, violation = filter_batch(np.asarray(targets, dtype=float) * k,
+                                                      np.asarray(G, dtype=float) / k[:, None, :], h, mask, lo_k, hi_k)
+            lo_u = np.where(np.isnan(lo), -np.inf, lo)  # the clip only undoes rounding at the box's edge
+            hi_u = np.where(np.isnan(hi), np.inf, hi)
+            return np.clip(actions / k, lo_u, hi_u), status, violation
     targets = np.asarray(targets, dtype=float)
     lo = np.where(np.isnan(lo), -np.inf, np.asarray(lo, dtype=float))
     hi = np.where(np.isnan(hi), np.inf, np.asarray(hi, dtype=float))

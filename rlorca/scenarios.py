@@ -25,6 +25,7 @@ speed, plus 20 s, rounded up to whole seconds.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -169,3 +170,16 @@ def make_scenario(
         longest = float(np.max(np.linalg.norm(goals - starts[:, :2], axis=1)))
         max_time = float(math.ceil(2.0 * longest / bike.max_speed + 20.0))
     return Scenario(name, starts, goals, float(max_time), spacing, int(seed))
+
+
+def perturb_starts(scenario: Scenario, seed: int, sigma: float = 0.01, sigma_heading: float = 0.01) -> Scenario:
+    """``scenario`` with every start moved by N(0, ``sigma``) [m] in x and y and turned by
+    N(0, ``sigma_heading``) [rad], drawn from ``seed``: how much a symmetric scenario owes to
+    its symmetry (scripts/perturbed_starts.py). Goals, time limit and speeds stay."""
+    if not (sigma >= 0 and sigma_heading >= 0 and math.isfinite(sigma) and math.isfinite(sigma_heading)):
+        raise ValueError(f"sigma and sigma_heading must be finite and >= 0, got {sigma!r}, {sigma_heading!r}")
+    rng = np.random.default_rng(seed)
+    starts = scenario.starts.copy()
+    starts[:, :2] += rng.normal(0.0, sigma, (scenario.agents, 2))
+    starts[:, 2] += rng.normal(0.0, sigma_heading, scenario.agents)
+    return dataclasses.replace(scenario, starts=starts)

@@ -14,25 +14,21 @@ docs/sensitivity.md.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rlorca import Simulator, load_policy, make_scenario  # noqa: E402
+from rlorca import DecisionParams, Simulator, load_policy, make_scenario  # noqa: E402
+from rlorca.scenarios import perturb_starts  # noqa: E402
 
-def run(name: str, agents: int, seed: int, sigma: float, sigma_heading: float, policy) -> dict:
-    scenario = make_scenario(name, agents)
-    rng = np.random.default_rng(seed)
-    starts = scenario.starts.copy()
-    starts[:, :2] += rng.normal(0.0, sigma, (agents, 2))
-    starts[:, 2] += rng.normal(0.0, sigma_heading, agents)
-    sim = Simulator(dataclasses.replace(scenario, starts=starts), policy=policy, per_agent=True)
+
+def run(name: str, agents: int, seed: int, sigma: float, sigma_heading: float, policy,
+        params: DecisionParams = DecisionParams()) -> dict:
+    scenario = perturb_starts(make_scenario(name, agents), seed, sigma, sigma_heading)
+    sim = Simulator(scenario, policy=policy, params=params, per_agent=True)
     while not sim.finished:
         sim.step()
     return {"seed": seed, "arrived": int(sim.metrics.arrived.sum()), "contacts": sim.metrics.collisions,
@@ -50,13 +46,18 @@ def main() -> int:
     args = parser.parse_args()
     policy = load_policy()
     started = time.monotonic()
-    rows = []
+    plain_params = DecisionParams(steer_weight=1.0)
+    rows, plain = [], []
     for seed in range(args.seeds):
         r = run(args.scenario, args.agents, seed, args.sigma, args.sigma_heading, policy)
         rows.append(r)
+        plain.append(run(args.scenario, args.agents, seed, args.sigma, args.sigma_heading, policy, plain_params))
         print(f"seed {seed}: {r['arrived']}/{args.agents} arrived, {r['contacts']} contacts, "
-              f"{r['stop']} at {r['time']:.2f} s", file=sys.stderr, flush=True)
+              f"{r['stop']} at {r['time']:.2f} s (steer_weight 1: {plain[-1]['arrived']}/{args.agents})",
+              file=sys.stderr, flush=True)
     exact = run(args.scenario, args.agents, 0, 0.0, 0.0, policy)
+    exact_plain = run(args.scenario, args.agents, 0, 0.0, 0.0, policy, plain_params)
+    cell = lambda r: f"{r['arrived']}/{args.agents}" + (f", {r['contacts']} contacts" if r["contacts"] else "")  # noqa: E731
     lines = [
         "# Sensitivity to the start",
         "",
@@ -65,19 +66,23 @@ def main() -> int:
         f"({time.monotonic() - started:.0f} s). rl-orca, the shipped policy, `swarm eval`'s per-agent decisions; "
         f"every start moved by N(0, {args.sigma:g} m) in x and y and turned by N(0, {args.sigma_heading:g} rad).",
         "",
-        "| start | arrived | contacts | stop | simulated time [s] |",
-        "| --- | ---: | ---: | --- | ---: |",
-        f"| exact | {exact['arrived']}/{args.agents} | {exact['contacts']} | {exact['stop']} | {exact['time']:.2f} |",
-        *(f"| seed {r['seed']} | {r['arrived']}/{args.agents} | {r['contacts']} | {r['stop']} | {r['time']:.2f} |"
-          for r in rows),
+        "| start | arrived | contacts | stop | simulated time [s] | steer_weight 1 (the paper's QP distance): "
+        "arrived, stop, time [s] |",
+        "| --- | ---: | ---: | --- | ---: | --- |",
+        *(f"| {label} | {r['arrived']}/{args.agents} | {r['contacts']} | {r['stop']} | {r['time']:.2f} "
+          f"| {cell(q)}, {q['stop']}, {q['time']:.2f} |"
+          for label, r, q in [("exact", exact, exact_plain)]
+          + [(f"seed {r['seed']}", r, q) for r, q in zip(rows, plain)]),
         "",
         f"{sum(r['arrived'] == args.agents for r in rows)} of {len(rows)} perturbed starts brought all "
         f"{args.agents} home; {sum(r['arrived'] for r in rows)} of {args.agents * len(rows)} agents arrived, "
-        f"{sum(r['contacts'] for r in rows)} contacts in all. The symmetric scenarios of the table are "
-        "exactly symmetric, and what they show owes something to that: the agents left out here are mostly "
-        "inner ones still inside the ring of agents parked at the inner goals when the time runs out (the "
-        "realtime runtime perturbs the start the same way, docs/robustness.md). The table of every "
-        "scenario and method is docs/results.md.",
+        f"{sum(r['contacts'] for r in rows)} contacts in all. With the QP's plain distance "
+        f"(`DecisionParams(steer_weight=1.0)`): {sum(r['arrived'] == args.agents for r in plain)} of {len(plain)}, "
+        f"{sum(r['arrived'] for r in plain)} of {args.agents * len(plain)} agents, "
+        f"{sum(r['contacts'] for r in plain)} contacts. The symmetric scenarios of the table are exactly "
+        "symmetric, and what they show owes something to that; this is how much survives a nudge (the "
+        "realtime runtime's timing nudges them too, docs/robustness.md). docs/algorithm.md says what "
+        "steer_weight does; the table of every scenario and method is docs/results.md.",
     ]
     block = "\n".join(lines) + "\n"
     print(block)

@@ -160,3 +160,57 @@ def test_bad_method_and_parameters_are_rejected():
         DecisionParams(max_neighbours=0)
     with pytest.raises(ValueError, match="time_horizon"):
         DecisionParams(time_horizon=0.0)
+
+
+def test_the_steering_weight_is_off_while_backing_and_next_to_a_standing_neighbour():
+    from rlorca.decision import qp_steer_weight, qp_steer_weights
+
+    params = DecisionParams(steer_weight=8.0, steer_weight_range=1.0)
+    moving, standing = (0.6, 0.0), (0.01, 0.0)
+    assert qp_steer_weight(0.0, 0.0, [(0.8, 0.0)], [moving], False, params) == 8.0  # a moving one, near
+    assert qp_steer_weight(0.0, 0.0, [(0.8, 0.0)], [standing], False, params) == 1.0  # a standing one, near
+    assert qp_steer_weight(0.0, 0.0, [(1.2, 0.0)], [standing], False, params) == 8.0  # standing, beyond range
+    assert qp_steer_weight(0.0, 0.0, [(0.8, 0.0)], [moving], True, params) == 1.0  # backing off
+    assert qp_steer_weight(0.0, 0.0, [], [], False, params) == 8.0
+    assert qp_steer_weight(0.0, 0.0, [(0.8, 0.0)], [moving], False, DecisionParams(steer_weight=1.0)) == 1.0
+    positions = np.zeros((4, 2))
+    nbr = np.array([[[0.8, 0.0]], [[0.8, 0.0]], [[1.2, 0.0]], [[0.8, 0.0]]])
+    still = np.array([[False], [True], [True], [False]])
+    weights = qp_steer_weights(positions, nbr, still, np.ones((4, 1), bool), np.array([False, False, False, True]),
+                               params)
+    np.testing.assert_array_equal(weights, [8.0, 1.0, 8.0, 1.0])
+    # a standing neighbour outside the mask does not count
+    assert qp_steer_weights(positions[:1], nbr[1:2], still[1:2], np.zeros((1, 1), bool), np.array([False]),
+                            params)[0] == 8.0
+    for bad in (0.0, -2.0, np.nan, np.inf):
+        with pytest.raises(ValueError, match="steer_weight"):
+            DecisionParams(steer_weight=bad)
+    with pytest.raises(ValueError, match="steer_weight_range"):
+        DecisionParams(steer_weight_range=-1.0)
+
+
+def test_a_heavier_steering_weight_never_gives_up_more_steering(make_policy):
+    # For min w a^2 + b^2 over a convex set, |a| at the optimum does not grow with w: the QP
+    # with steer_weight 8 stays at least as near the combined steering as the plain one,
+    # and pays for it in acceleration. Every agent of ten crowds, one at a time and as a batch.
+    plain = DecisionParams(**dict(PARAMS.__dict__, steer_weight=1.0))
+    heavy = DecisionParams(**dict(PARAMS.__dict__, steer_weight=8.0, steer_weight_range=0.0))
+    scale = BIKE.action_scale
+    compared = kept = 0
+    for seed in range(10):
+        policy = make_policy(seed)
+        states, velocities, goals, arrived = crowd(seed)
+        batch, _, _ = batch_from_table(states, velocities, goals, arrived, params=heavy, policy=policy)
+        for i in range(len(states)):
+            others = (np.delete(states[:, :2], i, 0), np.delete(velocities, i, 0))
+            p = decide(states[i], velocities[i], goals[i], *others, bool(arrived[i]), policy=policy, params=plain)
+            q = decide(states[i], velocities[i], goals[i], *others, bool(arrived[i]), policy=policy, params=heavy)
+            np.testing.assert_allclose(q.action, batch.actions[i], atol=SOLVER_TOL, err_msg=f"crowd {seed}, agent {i}")
+            if p.status != Status.SOLVED or q.status != Status.SOLVED:
+                continue
+            aim = p.combined / scale  # the QP's target (nobody backs off here), the same for both
+            off_plain, off_heavy = abs(p.action[0] / scale[0] - aim[0]), abs(q.action[0] / scale[0] - aim[0])
+            assert off_heavy <= off_plain + 1e-4, f"crowd {seed}, agent {i}"
+            compared += 1
+            kept += off_heavy < off_plain - 1e-3
+    assert compared >= 10 and kept >= 3, (compared, kept)

@@ -36,9 +36,10 @@ def crowd_cases(seed, count):
 def test_the_compiled_decision_equals_the_float_path(monkeypatch, make_policy, method):
     policy = make_policy(4)
     statuses = set()
+    params = DecisionParams()
     for state, velocity, goal, nbr_pos, nbr_vel, backing in crowd_cases(1, 300):
         one, ref = both(monkeypatch, state, velocity, goal, nbr_pos, nbr_vel, False, backing,
-                        policy=policy, method=method, params=DecisionParams())
+                        policy=policy, method=method, params=params)
         np.testing.assert_array_equal(one.neighbours, ref.neighbours)
         assert one.status == ref.status and one.backing == ref.backing
         np.testing.assert_allclose(one.combined, ref.combined, atol=1e-12)
@@ -47,9 +48,11 @@ def test_the_compiled_decision_equals_the_float_path(monkeypatch, make_policy, m
         # the kernel solves a feasible QP exactly; the float path asks piqp
         np.testing.assert_allclose(one.action, ref.action, atol=1e-5)
         assert one.violation == pytest.approx(ref.violation, abs=1e-9)
-        statuses.add(one.status.name)
-    if method == "rl-orca":
-        assert {"FREE", "SOLVED", "RELAXED"} <= statuses
+        weight = decision.qp_steer_weight(state[0], state[1], nbr_pos[one.neighbours].tolist(),
+                                          nbr_vel[one.neighbours].tolist(), backing, params)
+        statuses.add(one.status.name if one.status.name in ("FREE", "UNFILTERED") else f"{one.status.name} w{weight:g}")
+    if method == "rl-orca":  # both QP weights, feasible and not
+        assert {"FREE", "SOLVED w1", "SOLVED w8", "RELAXED w1", "RELAXED w8"} <= statuses, statuses
     else:
         assert statuses == {"UNFILTERED"}
 

@@ -187,3 +187,73 @@ def test_one_active_row_is_solved_in_closed_form_as_piqp_would():
     assert result.status is Status.SOLVED
     x = safety._solve(safety._HARD_P, -2.0 * target, np.asfortranarray(G), h, BOX_LO, BOX_HI)
     np.testing.assert_allclose(result.action, x, atol=1e-6)
+
+
+def test_a_steering_weight_gives_the_nearest_action_in_the_weighted_distance():
+    # Brute force in u itself: the feasible polygon's vertices and, on each edge line, the
+    # foot of the weighted projection; the smallest w du_steer^2 + du_accel^2 wins.
+    rng = np.random.default_rng(11)
+    solved = 0
+    for case in range(150):
+        w = float(rng.choice([0.25, 4.0, 8.0]))
+        k = int(rng.integers(1, 5))
+        angles = rng.uniform(-np.pi, np.pi, k)
+        G = np.column_stack([np.cos(angles), np.sin(angles)]) * rng.uniform(0.2, 2.0, (k, 1))
+        h = rng.uniform(-1.0, 0.8, k)
+        lo, hi = np.array([-1.0, rng.uniform(-1.0, 0.0)]), np.array([1.0, rng.uniform(0.0, 1.0)])
+        target = rng.uniform(-1.5, 1.5, 2)
+        rows = np.vstack([G, np.eye(2), -np.eye(2)])
+        rhs = np.concatenate([h, lo, -hi])
+        inv = np.array([1.0 / w, 1.0])  # W^-1: the weighted foot is target + W^-1 a t
+        candidates = [target] + [target + (b - a @ target) / (a @ (inv * a)) * inv * a for a, b in zip(rows, rhs)]
+        for (a1, b1), (a2, b2) in itertools.combinations(zip(rows, rhs), 2):
+            if abs(np.linalg.det(np.array([a1, a2]))) > 1e-12:
+                candidates.append(np.linalg.solve(np.array([a1, a2]), [b1, b2]))
+        feasible = [c for c in candidates if np.all(rows @ c >= rhs - 1e-12)]
+        result = filter_action(target, G, h, lo, hi, steer_weight=w)
+        assert np.all(result.action >= lo) and np.all(result.action <= hi)
+        if not feasible:
+            assert result.status is Status.RELAXED, f"case {case}"
+            continue
+        expected = min(feasible, key=lambda c: w * (c[0] - target[0]) ** 2 + (c[1] - target[1]) ** 2)
+        solved += result.status is Status.SOLVED
+        np.testing.assert_allclose(result.action, expected, atol=1e-6, err_msg=f"case {case}, w {w}")
+    assert solved >= 30
+
+
+def test_weighted_steering_is_given_up_last():
+    # One row, u_steer - u_accel >= 0: steering right (u_steer < 0) only while braking as
+    # hard. The target asks for hard right at constant speed; the plain distance meets the
+    # row halfway (-0.4, -0.4), the weighted one keeps most of the turn and brakes for it.
+    plain = filter_action([-0.8, 0.0], [[1.0, -1.0]], [0.0], BOX_LO, BOX_HI)
+    heavy = filter_action([-0.8, 0.0], [[1.0, -1.0]], [0.0], BOX_LO, BOX_HI, steer_weight=8.0)
+    np.testing.assert_allclose(plain.action, [-0.4, -0.4], atol=1e-9)
+    np.testing.assert_allclose(heavy.action, [-0.8 / 1.125, -0.8 / 1.125], atol=1e-9)
+    assert heavy.status is plain.status is Status.SOLVED
+    for bad in (0.0, -1.0, np.nan, np.inf):
+        with pytest.raises(ValueError, match="steer_weight"):
+            filter_action([0.0, 0.0], [[1.0, 0.0]], [0.5], BOX_LO, BOX_HI, steer_weight=bad)
+
+
+def test_the_batch_filter_equals_the_one_agent_filter_with_steering_weights():
+    from rlorca.safety import filter_batch
+
+    rng = np.random.default_rng(1)
+    b, k = 400, 8
+    targets = rng.uniform(-1.5, 1.5, (b, 2))
+    G = rng.normal(size=(b, k, 2)) * rng.uniform(0.01, 1.0, (b, k, 1))
+    h = rng.normal(size=(b, k)) * 0.3 - 0.4
+    mask = rng.uniform(size=(b, k)) < 0.7
+    lo = np.column_stack([-np.ones(b), rng.uniform(-1, 0, b)])
+    hi = np.column_stack([np.ones(b), rng.uniform(0, 1, b)])
+    weights = rng.choice([1.0, 8.0, 0.5], b)
+    actions, status, violation = filter_batch(targets, G, h, mask, lo, hi, weights)
+    seen = set()
+    for i in range(b):
+        one = filter_action(targets[i], G[i][mask[i]], h[i][mask[i]], lo[i], hi[i], steer_weight=weights[i])
+        assert int(one.status) == int(status[i]), i
+        np.testing.assert_allclose(actions[i], one.action, atol=1e-5, err_msg=str(i))
+        assert violation[i] == pytest.approx(one.violation, abs=1e-9)
+        seen.add((Status(int(status[i])), weights[i]))
+    assert {(Status.SOLVED, 8.0), (Status.RELAXED, 8.0), (Status.SOLVED, 1.0)} <= seen
+    assert np.all(actions >= lo) and np.all(actions <= hi)

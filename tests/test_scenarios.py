@@ -127,3 +127,20 @@ def test_defaults():
 def test_bad_arguments_raise_helpful_value_errors(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make_scenario(**kwargs)
+
+
+def test_perturbed_starts_move_each_start_a_little_and_nothing_else():
+    from rlorca.scenarios import perturb_starts
+
+    base = make_scenario("flower", 20)
+    a, b, c = perturb_starts(base, 3), perturb_starts(base, 3), perturb_starts(base, 4)
+    np.testing.assert_array_equal(a.starts, b.starts)  # seeded
+    assert not np.array_equal(a.starts, c.starts)
+    moved = a.starts - base.starts
+    assert 0.0 < np.abs(moved[:, :3]).max() < 0.06  # 1 cm, 0.01 rad: within 6 sigma
+    np.testing.assert_array_equal(moved[:, 3], 0.0)  # speeds stay
+    np.testing.assert_array_equal(a.goals, base.goals)
+    assert a.max_time == base.max_time and a.name == base.name
+    np.testing.assert_array_equal(perturb_starts(base, 3, sigma=0.0, sigma_heading=0.0).starts, base.starts)
+    with pytest.raises(ValueError, match="sigma"):
+        perturb_starts(base, 0, sigma=-0.1)

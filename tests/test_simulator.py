@@ -151,3 +151,18 @@ def test_advance_moves_with_the_given_actions_like_step():
         d = b.decide()
         rb = b.advance(d.actions, d.combined, d.status, d.backing)
         assert np.array_equal(ra.states, rb.states) and ra.tick == rb.tick
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_the_flower_with_perturbed_starts_brings_everyone_home(seed):
+    """Starts moved by 1 cm and headings by 0.01 rad (scripts/perturbed_starts.py): with the
+    plain QP distance (steer_weight 1) these runs left 2 and 10 of the 20 short, pairs of
+    agents driving side by side past their goals; DecisionParams.steer_weight brakes instead."""
+    from rlorca.policy import load_policy
+    from rlorca.scenarios import perturb_starts
+
+    scenario = perturb_starts(make_scenario("flower", 20), seed)
+    sim = Simulator(scenario, policy=load_policy(), per_agent=False)
+    while not sim.finished:
+        sim.step()
+    assert sim.stop_reason == "arrived" and sim.metrics.collisions == 0
