@@ -371,22 +371,22 @@ static PyObject *decide_core(PyObject *self, PyObject *args) {
             if (g1 * u_d + g2 * u_a - hh < -FEASIBILITY_TOL) out[O_UNSAFE] = 1.0;
         }
     }
-    /* rlorca.decision.qp_steer_weight */
-    double weight = p[P_BACKING] != 0.0 ? 1.0 : p[P_STEER_WEIGHT];
-    if (weight != 1.0) {
-        double reach_sq = p[P_WEIGHT_RANGE] * p[P_WEIGHT_RANGE];
-        for (int j = 0; j < k; ++j) {
-            const double *q = npos + 2 * chosen[j], *qv = nvel + 2 * chosen[j];
-            double dx = q[0] - x, dy = q[1] - y;
-            if (qv[0] * qv[0] + qv[1] * qv[1] < standing_sq && dx * dx + dy * dy < reach_sq) {
-                weight = 1.0;
-                break;
-            }
-        }
-    }
-    out[O_WEIGHT] = weight;
     out[O_QP] = 0.0;
     if (out[O_UNSAFE] != 0.0) {
+        /* rlorca.decision.qp_steer_weight; out[O_WEIGHT] also serves the soft QP in Python */
+        double weight = p[P_BACKING] != 0.0 ? 1.0 : p[P_STEER_WEIGHT];
+        if (weight != 1.0) {
+            double reach_sq = p[P_WEIGHT_RANGE] * p[P_WEIGHT_RANGE];
+            for (int j = 0; j < k; ++j) {
+                const double *q = npos + 2 * chosen[j], *qv = nvel + 2 * chosen[j];
+                double dx = q[0] - x, dy = q[1] - y;
+                if (qv[0] * qv[0] + qv[1] * qv[1] < standing_sq && dx * dx + dy * dy < reach_sq) {
+                    weight = 1.0;
+                    break;
+                }
+            }
+        }
+        out[O_WEIGHT] = weight;
         double best[2];
         int found = qp_enumerate(G, h, k, lo_a, hi_a, out[O_AIM_D], out[O_AIM_A], weight, best);
         out[O_QP] = found ? 1.0 : 2.0;

@@ -432,7 +432,7 @@ def decide(
         action = track_velocity(st, chosen_v, bike, dt)
         return Decision(action, combined, status, violation, line_arrays, chosen)
 
-    weight = qp_steer_weight(x, y, nbr_p, nbr_v, backing, params)
+    seen_p, seen_v = nbr_p, nbr_v  # the chosen neighbours, before the absent one stands in
     # Policy action per neighbour, in the agent's frame (rlorca.observation's table).
     c, s = math.cos(psi), math.sin(psi)
     if not nbr_p:  # the absent neighbour of rlorca.observation: at rest, straight behind
@@ -482,12 +482,13 @@ def decide(
     if not unsafe:
         action = np.array([u_d * scale_d, u_a * scale_a])
         return Decision(action, combined, Status.FREE, 0.0, line_arrays, chosen, backing)
-    result = filter_action(aim, G, h, lo, hi, weight)
+    result = filter_action(aim, G, h, lo, hi, qp_steer_weight(x, y, seen_p, seen_v, backing, params))
     action = result.action * bike.action_scale
     return Decision(action, combined, result.status, result.violation, line_arrays, chosen, backing)
 
 
 _HEADER = 16  # rlorca/_kernel.c's out[] layout: 16 scalars, then lines (4K), G (2K), h (K)
+_O_WEIGHT = 12  # out[] slot of the QP's steer weight (O_WEIGHT there), set when the QP ran
 
 
 def _decide_compiled(state, velocity, goal, nbr_positions, nbr_velocities, backing, *,
@@ -533,6 +534,6 @@ def _decide_compiled(state, velocity, goal, nbr_positions, nbr_velocities, backi
     g_at = _HEADER + 4 * k_max
     h_at = g_at + 2 * k_max
     result = filter_action((out[2], out[3]), out[g_at : g_at + 2 * k].reshape(k, 2), out[h_at : h_at + k],
-                           (-1.0, out[6]), (1.0, out[7]), out[12])
+                           (-1.0, out[6]), (1.0, out[7]), out[_O_WEIGHT])
     return Decision(result.action * bike.action_scale, combined, result.status, result.violation, lines, chosen,
                     backing)

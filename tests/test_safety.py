@@ -152,9 +152,11 @@ def test_broken_inputs_give_a_finite_action(target, G, h, lo, hi):
     assert isinstance(result.status, Status)
 
 
-def test_the_batch_filter_equals_the_one_agent_filter_everywhere():
+@pytest.mark.parametrize("weighted", [False, True], ids=["plain", "steer-weights"])
+def test_the_batch_filter_equals_the_one_agent_filter_everywhere(weighted):
     # filter_batch enumerates the QP exactly; filter_action uses a closed form for one active
-    # row and piqp otherwise. Random problems: free, one active row, vertices, infeasible.
+    # row and piqp otherwise. Random problems: free, one active row, vertices, infeasible;
+    # with steering weights of 1, 8 and 0.5 mixed in the batch, or none.
     from rlorca.safety import filter_batch
 
     rng = np.random.default_rng(0)
@@ -165,15 +167,18 @@ def test_the_batch_filter_equals_the_one_agent_filter_everywhere():
     mask = rng.uniform(size=(b, k)) < 0.7
     lo = np.column_stack([-np.ones(b), rng.uniform(-1, 0, b)])
     hi = np.column_stack([np.ones(b), rng.uniform(0, 1, b)])
-    actions, status, violation = filter_batch(targets, G, h, mask, lo, hi)
+    weights = rng.choice([1.0, 8.0, 0.5], b) if weighted else np.ones(b)
+    actions, status, violation = filter_batch(targets, G, h, mask, lo, hi, weights if weighted else None)
     seen = set()
     for i in range(b):
-        one = filter_action(targets[i], G[i][mask[i]], h[i][mask[i]], lo[i], hi[i])
+        one = filter_action(targets[i], G[i][mask[i]], h[i][mask[i]], lo[i], hi[i], steer_weight=weights[i])
         assert int(one.status) == int(status[i]), i
         np.testing.assert_allclose(actions[i], one.action, atol=1e-5, err_msg=str(i))
         assert violation[i] == pytest.approx(one.violation, abs=1e-9)
-        seen.add(Status(int(status[i])))
-    assert {Status.FREE, Status.SOLVED, Status.RELAXED} <= seen
+        seen.add((Status(int(status[i])), weights[i]))
+    assert np.all(actions >= lo) and np.all(actions <= hi)
+    for w in (1.0, 8.0) if weighted else (1.0,):
+        assert {(Status.FREE, w), (Status.SOLVED, w), (Status.RELAXED, w)} <= seen, w
 
 
 def test_one_active_row_is_solved_in_closed_form_as_piqp_would():
@@ -234,26 +239,3 @@ def test_weighted_steering_is_given_up_last():
         with pytest.raises(ValueError, match="steer_weight"):
             filter_action([0.0, 0.0], [[1.0, 0.0]], [0.5], BOX_LO, BOX_HI, steer_weight=bad)
 
-
-def test_the_batch_filter_equals_the_one_agent_filter_with_steering_weights():
-    from rlorca.safety import filter_batch
-
-    rng = np.random.default_rng(1)
-    b, k = 400, 8
-    targets = rng.uniform(-1.5, 1.5, (b, 2))
-    G = rng.normal(size=(b, k, 2)) * rng.uniform(0.01, 1.0, (b, k, 1))
-    h = rng.normal(size=(b, k)) * 0.3 - 0.4
-    mask = rng.uniform(size=(b, k)) < 0.7
-    lo = np.column_stack([-np.ones(b), rng.uniform(-1, 0, b)])
-    hi = np.column_stack([np.ones(b), rng.uniform(0, 1, b)])
-    weights = rng.choice([1.0, 8.0, 0.5], b)
-    actions, status, violation = filter_batch(targets, G, h, mask, lo, hi, weights)
-    seen = set()
-    for i in range(b):
-        one = filter_action(targets[i], G[i][mask[i]], h[i][mask[i]], lo[i], hi[i], steer_weight=weights[i])
-        assert int(one.status) == int(status[i]), i
-        np.testing.assert_allclose(actions[i], one.action, atol=1e-5, err_msg=str(i))
-        assert violation[i] == pytest.approx(one.violation, abs=1e-9)
-        seen.add((Status(int(status[i])), weights[i]))
-    assert {(Status.SOLVED, 8.0), (Status.RELAXED, 8.0), (Status.SOLVED, 1.0)} <= seen
-    assert np.all(actions >= lo) and np.all(actions <= hi)
