@@ -25,9 +25,8 @@ speed, plus 20 s, rounded up to whole seconds.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -182,4 +181,4 @@ def perturb_starts(scenario: Scenario, seed: int, sigma: float = 0.01, sigma_hea
     starts = scenario.starts.copy()
     starts[:, :2] += rng.normal(0.0, sigma, (scenario.agents, 2))
     starts[:, 2] += rng.normal(0.0, sigma_heading, scenario.agents)
-    return dataclasses.replace(scenario, starts=starts)
+    return replace(scenario, starts=starts)
