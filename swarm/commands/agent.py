@@ -26,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "its views with actions until the run ends.",
     )
     which = parser.add_mutually_exclusive_group(required=True)
-    which.add_argument("--id", type=int, metavar="I", help="agent id, 0 to N-1")
+    which.add_argument("--id", type=_agent_id, metavar="I", help="agent id, 0 to N-1")
     which.add_argument("--ids", metavar="A-B", help="agents A to B, one process each (a host's share "
                                                     "of the run); {id} in --zenoh-config is each id")
     parser.add_argument("--run", metavar="ID", help="run id (default: the only live run)")
@@ -84,14 +84,27 @@ def run(args: argparse.Namespace) -> int:
     return 0 if why in ("ended", "parent gone") else stop.exit_status
 
 
+def _agent_id(text: str) -> int:
+    """``--id``: an agent id as a key spells it (swarm.net.keys.parse_agent_id)."""
+    from swarm.net.keys import parse_agent_id
+
+    agent = parse_agent_id(text)
+    if agent is None:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an agent id: write it in ASCII digits "
+                                         "without a sign or leading zeros, e.g. --id 3")
+    return agent
+
+
 def _id_range(text: str) -> range:
     from swarm.errors import UsageError
+    from swarm.net.keys import parse_agent_id
 
     first, dash, last = text.partition("-")
     last = last if dash else first  # "7" is the range 7-7
-    if not (first.isdigit() and last.isdigit() and int(first) <= int(last)):
-        raise UsageError(f"--ids {text!r}: write A-B with 0 <= A <= B, e.g. --ids 0-9")
-    return range(int(first), int(last) + 1)
+    a, b = parse_agent_id(first), parse_agent_id(last)
+    if a is None or b is None or a > b:
+        raise UsageError(f"--ids {text!r}: write A-B with 0 <= A <= B in ASCII digits, e.g. --ids 0-9")
+    return range(a, b + 1)
 
 
 def _run_many(args: argparse.Namespace) -> int:

@@ -18,6 +18,9 @@ import re
 
 PREFIX = "swarm"
 _CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
+# An agent id: ASCII decimal, no leading zero, fewer than 10 digits. Written out as [0-9]
+# (never \d, str.isdigit or int() alone, which take every Unicode digit: "٣", "３", "³").
+_AGENT_ID = re.compile(r"(?:0|[1-9][0-9]{0,8})", re.ASCII)
 
 
 def check_run_id(run_id: str) -> str:
@@ -60,17 +63,39 @@ ALL_ALIVE_WORLDS = f"{PREFIX}/*/alive/world"
 """Matches the world token of every run (how ``swarm agent`` and ``swarm watch`` find one)."""
 
 
+def parse_agent_id(text: str) -> int | None:
+    """The agent id that ``text`` spells, or None: the one place an id is read, from a key
+    or from the command line. Only ASCII digits, no sign, no leading zero (``0``, ``7``,
+    ``12``; not ``07``, ``-1``, ``+1``, ``٣``, ``３`` or ``³``), fewer than 10 digits.
+    Never raises."""
+    if isinstance(text, str) and _AGENT_ID.fullmatch(text):
+        return int(text)
+    return None
+
+
 def agent_of(key: str) -> int | None:
     """The agent id in ``.../agents/<i>/...`` or ``.../alive/agents/<i>``; None if the key
-    holds no well-formed id (``07`` and ``-1`` are not ids)."""
+    holds no well-formed id (:func:`parse_agent_id`)."""
     parts = str(key).split("/")
     for at, part in enumerate(parts[:-1]):
         if part == "agents":
-            chunk = parts[at + 1]
-            if chunk.isdigit() and (chunk == "0" or not chunk.startswith("0")) and len(chunk) < 10:
-                return int(chunk)
-            return None
+            return parse_agent_id(parts[at + 1])
     return None
+
+
+def sender_of(key: str, agents: int) -> str:
+    """Whom to log a rejected message of ``key`` under (``InvalidLog``): the key itself when
+    it names an agent of a run of ``agents``, else one shared name for every key that does
+    not (``.../agents/<not an id>/...``), so that a flood of fresh malformed keys prints at
+    most one line per period."""
+    agent = agent_of(key)
+    if agent is not None and 0 <= agent < agents:
+        return str(key)
+    parts = str(key).split("/")
+    if "agents" in parts[:-1]:
+        at = parts.index("agents")
+        return "/".join(parts[: at + 1] + ["<not an agent id>"] + parts[at + 2:])
+    return str(key)
 
 
 def run_of(key: str) -> str | None:

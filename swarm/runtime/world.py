@@ -484,7 +484,7 @@ class World:
             if tick < 0:
                 raise InvalidMessage("an action before the world published any view")
         except InvalidMessage as exc:
-            self.invalid.reject(key, str(exc))
+            self.invalid.reject(keys.sender_of(key, self.n), str(exc))
             return None
         i = action.id
         if action.rejected > self.agent_rejected[i]:
