@@ -17,7 +17,13 @@ import argparse
 import sys
 from typing import Any
 
-from swarm.commands.world import CLOCK_HELP, add_fault_options, add_timing_options, fault_argv
+from swarm.commands.world import (
+    CLOCK_HELP,
+    add_fault_options,
+    add_timing_options,
+    every_agent_gone,
+    fault_argv,
+)
 from swarm.options import add_run_options
 
 MAX_RESTARTS = 5  # per agent: a process that keeps crashing is left dead after that
@@ -112,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
         timing_argv = world_argv[world_argv.index("--lockstep-deadline"):]
         resume_argv = {"world": ["world", "--resume", str(run_dir), "--connect", endpoint, *timing_argv,
                                  *fault_argv(args), *secure.argv("world")]}
-        restarter = _Restarter(launcher, {**agent_argv, **resume_argv}) if args.restart else None
+        restarter = _Restarter(launcher, {**agent_argv, **resume_argv}, run_dir) if args.restart else None
         display = Display(args.headless)
         with display:
             outcome = _watch(args, launcher, endpoint, run_id, stop, display, restarter,
@@ -124,16 +130,22 @@ def run(args: argparse.Namespace) -> int:
         if outcome == "router failed":
             raise RunError(f"the router failed (see {run_dir / 'logs'}):\n"
                            f"{launcher.children['router'].tail()}")
-        if world.returncode not in (0, 130, 143, None) and not stop.requested:
+        summary = read_summary(run_dir)
+        agents_gone = summary is not None and every_agent_gone(summary)
+        if world.returncode not in (0, 130, 143, None) and not stop.requested and not agents_gone:
             raise RunError(f"the world failed (see {run_dir / 'logs'}):\n{world.tail()}")
         if outcome.startswith("agent failed"):
             raise RunError(f"{outcome}; see {run_dir / 'logs'}")
-    summary = read_summary(run_dir)
     if summary is None:
         raise RunError(f"the run ended without a summary; see {run_dir / 'logs'}")
     display.end(summary, run_dir)
     if stop.requested:
         print(f"swarm launch: interrupted; wrote what exists to {run_dir}", file=sys.stderr)
+    elif agents_gone:
+        print(f"swarm launch: the run ended with every agent gone ({summary['agents']} of "
+              f"{summary['agents']}): nothing drove the vehicles at the end; see "
+              f"{run_dir / 'logs'}", file=sys.stderr)
+        return 1
     return stop.exit_status
 
 
@@ -141,15 +153,19 @@ class _Restarter:
     """``--restart``: agents that die while the run goes on are started again; a world that
     dies is started again with ``--resume`` (it continues from its log)."""
 
-    def __init__(self, launcher: Any, argv: dict[str, list[str]]) -> None:
-        self.launcher, self.argv = launcher, argv
+    def __init__(self, launcher: Any, argv: dict[str, list[str]], run_dir: Any) -> None:
+        self.launcher, self.argv, self.run_dir = launcher, argv, run_dir
         self.restarts: dict[str, int] = {}
 
     def world_resumed(self) -> bool:
         """Resume the world if it died (not if it ended or was stopped); whether it did."""
+        from swarm.rundir import SUMMARY_FILE
+
         world = self.launcher.children["world"]
         if world.returncode in (None, 0, 130, 143) or self.restarts.get("world", 0) >= MAX_RESTARTS:
             return False
+        if (self.run_dir / SUMMARY_FILE).exists():
+            return False  # it ended and wrote its summary (exit 1: every agent was gone)
         self.restarts["world"] = self.restarts.get("world", 0) + 1
         world.log.write(f"--- swarm launch: the world exited with status {world.returncode}; "
                         "resuming it from its log ---\n".encode())

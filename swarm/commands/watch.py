@@ -35,6 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from swarm.errors import RunError, UsageError
     from swarm.net.config import ZenohOptions, build_config, open_session
     from swarm.net.keys import check_run_id
+    from swarm.net.world_session import EndWatch
     from swarm.runtime.observer import Display, RunFeed, live_runs
     from swarm.runtime.terminal_keys import KeyReader
     from swarm.signals import StopRequest
@@ -61,16 +62,20 @@ def run(args: argparse.Namespace) -> int:
                 if stop.requested or "q" in keys_pressed.read():
                     return 0
                 time.sleep(0.5)
-            summary = None
+            # A summary is the end once the world has gone (a client could publish one).
+            end = EndWatch(session, run_id, time.monotonic)
             with RunFeed(session, run_id) as feed:
-                while summary is None:
+                while True:
                     update = feed.poll(0.25)
                     display.show(update.snapshot)
                     if update.world_alive is False and not display.headless:
                         print("swarm watch: the world went away; waiting for it to come back",
                               file=sys.stderr)
-                    summary = update.summary
+                    if update.summary is not None and update.summary.get("run_id") == run_id:
+                        end.summary_came(update.summary, replace=True)
+                    if end.check() == "ended":
+                        break
                     if stop.requested or "q" in keys_pressed.read():
                         return 0
-        display.end(summary)
+        display.end(end.pending)
     return 0

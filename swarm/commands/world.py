@@ -162,7 +162,20 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(result_line(summary), flush=True)
         print(f"run directory: {setup.run_dir}", flush=True)
+    if not stop.requested and every_agent_gone(summary):
+        print(f"swarm world: the run ended with every agent gone ({summary['agents']} of "
+              f"{summary['agents']}): nothing drove the vehicles at the end; see the agents' logs",
+              file=sys.stderr, flush=True)
+        return 1
     return stop.exit_status
+
+
+def every_agent_gone(summary: dict) -> bool:
+    """Whether a run ended with no agent process alive (the agents stopped or died before
+    the world ended: their vehicles only braked). ``swarm world`` and ``swarm launch`` then
+    exit 1."""
+    runtime = summary.get("runtime") or {}
+    return summary.get("agents", 0) > 0 and runtime.get("agents_gone_at_end") == summary.get("agents")
 
 
 def _announce(args: argparse.Namespace, setup) -> None:

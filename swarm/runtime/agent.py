@@ -136,23 +136,32 @@ def find_run(session: Any, timeout: float, clock: Callable[[], float] = time.mon
 def fetch_config(session: Any, run_id: str, timeout: float,
                  clock: Callable[[], float] = time.monotonic, stop: Any = None) -> RunConfig:
     """Ask the world of ``run_id`` for the configuration, retrying until ``timeout`` [s]
-    (:class:`Stopped` if ``stop`` is requested meanwhile)."""
+    (:class:`Stopped` if ``stop`` is requested meanwhile). Only a reply from the world's own
+    session counts (:mod:`swarm.net.world_session`); :class:`RunError` when several sessions
+    answer as the world."""
+    from swarm.net import world_session
+
     deadline = clock() + timeout
     problem = "no world answered"
     while True:
         _check_stop(stop)
-        for reply in session.get(keys.config(run_id), timeout=1.0):
-            if reply.ok is None:
-                problem = f"the query failed: {reply.err.payload.to_string()}"
-                continue
+        found = world_session.replies(session, run_id)
+        try:
+            world = world_session.the_world(found, run_id)
+        except world_session.Impostor as exc:
+            raise RunError(str(exc)) from None
+        if world is not None:
             try:
-                config = parse_config(reply.ok.payload.to_bytes())
+                config = parse_config(world[1])
                 if config.run_id != run_id:
                     raise InvalidMessage(f"it is the configuration of run {config.run_id!r}")
                 return config
             except InvalidMessage as exc:
                 raise RunError(f"the world of run {run_id} sent a configuration this agent "
                                f"cannot use: {exc}") from None
+        if found:
+            problem = (f"{len(found)} repl{'y' if len(found) == 1 else 'ies'} came, none from a "
+                       "world's own session (a configuration naming its sender in world_session)")
         if clock() >= deadline:
             raise RunError(f"run {run_id}: {problem} on {keys.config(run_id)} within {timeout:g} s; "
                            "is `swarm world` running and connected to the same router?")
@@ -181,6 +190,9 @@ class Agent:
         self.invalid = InvalidLog(f"swarm agent {agent_id}", self.log_stream, clock=clock)
         self.link = FaultyLink(faults, [int(seed), 1, int(agent_id)], clock=clock)  # actions out
         self._summaries: collections.deque = collections.deque(maxlen=256)  # checked in the main loop
+        from swarm.net.world_session import EndWatch
+
+        self._end = EndWatch(session, config.run_id, clock)  # a summary, till the world has gone
         self._world_alive = True
         self._world_seen = clock()
         self.last_tick = -1
@@ -244,7 +256,7 @@ class Agent:
         send = self.link.send
         while True:
             payloads, oversize = _take(views.recv(), views, mark)
-            if any(self._run_ended(self._summaries.popleft()) for _ in range(len(self._summaries))):
+            if self._run_ended():
                 return "ended"
             if self.stop is not None and self.stop.requested:
                 return "stopped"
@@ -260,16 +272,24 @@ class Agent:
             if payloads:
                 self.answer(payloads, lambda payload: send(put, payload))
 
-    def _run_ended(self, payload: bytes) -> bool:
-        """Whether ``payload`` is this run's summary (anything else is counted and dropped)."""
-        try:
-            summary = unpack_map(payload)
-            if summary.get("run_id") != self.config.run_id:
-                raise InvalidMessage(f"a summary of run {summary.get('run_id')!r}")
-        except InvalidMessage as exc:
-            self.invalid.reject(keys.world(self.config.run_id, "summary"), str(exc))
-            return False
-        return True
+    def _run_ended(self) -> bool:
+        """Whether the run has ended: a summary of this run came and the world has gone
+        since (swarm.net.world_session.EndWatch). Anything else on the summary key, and a
+        summary the world outlives, is counted as invalid and dropped."""
+        key = keys.world(self.config.run_id, "summary")
+        while self._summaries:
+            try:
+                summary = unpack_map(self._summaries.popleft())
+                if summary.get("run_id") != self.config.run_id:
+                    raise InvalidMessage(f"a summary of run {summary.get('run_id')!r}")
+                if not self._end.summary_came(summary):
+                    raise InvalidMessage("another summary while one waits for the world to go")
+            except InvalidMessage as exc:
+                self.invalid.reject(key, str(exc))
+        outcome = self._end.check()
+        if outcome == "forged":
+            self.invalid.reject(key, "a summary the world outlived: not the world's")
+        return outcome == "ended"
 
     def answer(self, payloads: list[bytes], put: Callable[[bytes], None]) -> bool:
         """Decide on the newest valid view among ``payloads`` and ``put`` the action;

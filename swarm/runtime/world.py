@@ -220,6 +220,7 @@ class World:
         self.invalid = InvalidLog("swarm world", self.log_stream, clock=clock)
         self.alive = np.zeros(self.n, dtype=bool)
         self.joined = np.zeros(self.n, dtype=bool)  # has been alive at least once
+        self.deaths = 0  # tokens seen vanishing (agent_died events), restarted agents' too
         # Each agent's valid actions by the tick they are meant for (view tick + lead), the
         # newest view's for each; those before the tick applied last are forgotten.
         self.pending: list[dict[int, Any]] = [{} for _ in range(self.n)]
@@ -568,6 +569,7 @@ class World:
             else:
                 detail = "its process is gone; the vehicle brakes and stays as an obstacle"
             self.joined[agent] |= alive
+            self.deaths += not alive
             if self.started is not None or not alive:
                 self._presence_events.append({"kind": kind, "agents": [agent], "value": None,
                                               "detail": detail})
@@ -670,6 +672,9 @@ class World:
                 "recovery": asdict(RecoveryParams()),
                 "policy": None if policy.path is None else policy.path.read_bytes(),
                 "policy_sha256": policy.sha256,
+                # Who the world is: an agent believes a configuration only from the session
+                # it names, and a summary only once that session has gone (swarm.net.world_session).
+                "world_session": None if self.session is None else str(self.session.zid()),
             })
         return self._config_payload
 
@@ -689,7 +694,8 @@ class World:
             # per simulated second: the same as per wall second in realtime
             "view_bytes_per_agent_per_s": (round(self.view_bytes / self.n / self.sim.time, 1)
                                            if self.sim.time > 0 else None),
-            "agents_died": int((~self.alive & self.joined).sum()),
+            "agents_died": self.deaths,
+            "agents_gone_at_end": int((~self.alive).sum()),
             "resumed_at_tick": self.resumed_at,
             "faults": {**self.faults.describe(), "drops_injected": self.drops_injected},
         }
