@@ -1,0 +1,195 @@
+"""Global routes around static obstacles: a visibility graph, searched once per agent.
+
+Steering straight at a goal behind a wall ends against the wall: ORCA keeps the agent off it
+but nothing brings it round. So each agent gets a route, a polyline of waypoints from its
+start to its goal, and the policy (or ``orca``'s preferred velocity) aims at the route's
+current waypoint instead of the goal.
+
+The route is the shortest path in a **visibility graph** (Lozano-Perez and Wesley 1979) of
+the obstacles grown by ``d = radius + clearance``: its nodes are the start, the goal and one
+point off each convex vertex, at distance ``d`` from both edges that meet there (the corner of
+the grown polygon); two nodes are joined when the segment between them keeps at least ``d``
+from every obstacle (near the start and the goal, which may lie closer to a wall than ``d``,
+at least as much as they do). Where no route keeps ``d``, the search is repeated keeping only
+the radius; where none exists even then, :class:`NoRoute` says so. The path is the shortest
+at that clearance among those that bend only at the grown corners, which is the shortest one
+for polygons grown with mitred corners.
+
+Cost: the graph over the V convex vertices is built once per clearance (V^2 / 2 segment tests
+against all E edges); each agent's route adds its start and goal (2 V tests) and a Dijkstra
+search; following it costs one segment test per tick (:func:`advance`).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rlorca.obstacles import STRAIGHT_TOLERANCE, ObstacleMap
+
+_SLACK = 1e-9  # [m] rounding allowed in a clearance test
+
+
+class NoRoute(ValueError):
+    """No path keeps the agent's disc off the obstacles from its start to its goal."""
+
+
+@dataclass(frozen=True)
+class RouteParams:
+    clearance: float = 0.1
+    """[m] kept between the disc and the obstacles along a route, beyond the radius, where
+    there is room; a passage narrower than that is taken with the radius alone."""
+
+    def __post_init__(self) -> None:
+        if not (self.clearance >= 0 and math.isfinite(self.clearance)):
+            raise ValueError(f"RouteParams.clearance must be finite and >= 0, got {self.clearance!r}")
+
+
+def corner_points(obstacles: ObstacleMap, distance: float) -> np.ndarray:
+    """``(C, 2)`` [m]: off each convex vertex, the point at ``distance`` from both edges
+    that meet there, outside (the mitred corner of the polygon grown by ``distance``);
+    only those at least ``distance`` from every obstacle."""
+    pts, dirs, prv = obstacles.points, obstacles.directions, obstacles.prev
+    if len(pts) == 0:
+        return np.empty((0, 2))
+    d_in, d_out = dirs[prv], dirs
+    turn = d_in[:, 0] * d_out[:, 1] - d_in[:, 1] * d_out[:, 0]
+    strictly_convex = turn > STRAIGHT_TOLERANCE
+    n_in = np.column_stack([d_in[:, 1], -d_in[:, 0]])  # outward normals (solid on the left)
+    n_out = np.column_stack([d_out[:, 1], -d_out[:, 0]])
+    mitre = (n_in + n_out) / (1.0 + np.einsum("ki,ki->k", n_in, n_out))[:, None]
+    corners = pts[strictly_convex] + distance * mitre[strictly_convex]
+    free = obstacles.signed_distances(corners) >= distance - _SLACK
+    return corners[free]
+
+
+def _visible(obstacles: ObstacleMap, a: np.ndarray, b: np.ndarray, need: float) -> bool:
+    return obstacles.segment_clearance(a, b) >= need - _SLACK
+
+
+@dataclass(frozen=True)
+class VisibilityGraph:
+    """The corners of the obstacles grown by ``distance`` [m] and which of them see each
+    other at that clearance, with the length of each such segment (``inf``: not joined)."""
+
+    obstacles: ObstacleMap
+    distance: float
+    corners: np.ndarray = field(init=False, repr=False)
+    lengths: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        corners = corner_points(self.obstacles, self.distance)
+        c = len(corners)
+        lengths = np.full((c, c), np.inf)
+        for i in range(c):
+            lengths[i, i] = 0.0
+            for j in range(i + 1, c):
+                if _visible(self.obstacles, corners[i], corners[j], self.distance):
+                    lengths[i, j] = lengths[j, i] = float(np.linalg.norm(corners[i] - corners[j]))
+        object.__setattr__(self, "corners", corners)
+        object.__setattr__(self, "lengths", lengths)
+
+    def shortest_path(self, start: np.ndarray, goal: np.ndarray) -> np.ndarray | None:
+        """Waypoints ``(W, 2)`` after ``start`` up to and including ``goal``, or None."""
+        start, goal = np.asarray(start, float), np.asarray(goal, float)
+        m = self.obstacles
+        need_start = min(self.distance, float(m.signed_distances(start)))
+        need_goal = min(self.distance, float(m.signed_distances(goal)))
+        if _visible(m, start, goal, min(need_start, need_goal)):
+            return goal[None].copy()
+        c = len(self.corners)
+        from_start = np.array([np.linalg.norm(k - start) if _visible(m, start, k, need_start) else np.inf
+                               for k in self.corners]).reshape(c)
+        to_goal = np.array([np.linalg.norm(k - goal) if _visible(m, k, goal, need_goal) else np.inf
+                            for k in self.corners]).reshape(c)
+        # Dijkstra over the corners; node c is the goal.
+        best = np.append(from_start, np.inf)
+        previous = np.full(c + 1, -1)
+        done = np.zeros(c + 1, dtype=bool)
+        queue = [(float(best[k]), k) for k in range(c) if np.isfinite(best[k])]
+        heapq.heapify(queue)
+        while queue:
+            cost, k = heapq.heappop(queue)
+            if done[k]:
+                continue
+            done[k] = True
+            if k == c:
+                break
+            steps = np.append(self.lengths[k], to_goal[k])
+            better = np.flatnonzero(cost + steps < best)
+            for j in better:
+                best[j] = cost + steps[j]
+                previous[j] = k
+                heapq.heappush(queue, (float(best[j]), int(j)))
+        if not np.isfinite(best[c]):
+            return None
+        path, k = [goal], int(previous[c])
+        while k >= 0:
+            path.append(self.corners[k])
+            k = int(previous[k])
+        return np.array(path[::-1])
+
+
+class RoutePlanner:
+    """Routes for many agents on one map: the visibility graph of each clearance is built
+    the first time it is needed and kept."""
+
+    def __init__(self, obstacles: ObstacleMap, params: RouteParams = RouteParams()) -> None:
+        self.obstacles = obstacles
+        self.params = params
+        self._graphs: dict[float, VisibilityGraph] = {}
+
+    def graph(self, distance: float) -> VisibilityGraph:
+        if distance not in self._graphs:
+            self._graphs[distance] = VisibilityGraph(self.obstacles, distance)
+        return self._graphs[distance]
+
+    def route(self, start: np.ndarray, goal: np.ndarray, radius: float) -> np.ndarray:
+        """Waypoints ``(W, 2)`` [m] from ``start`` (excluded) to ``goal`` (the last) for a disc
+        of ``radius`` [m]; raises :class:`NoRoute` when there is none."""
+        start, goal = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
+        if not self.obstacles:
+            return goal[None].copy()
+        for distance in dict.fromkeys((radius + self.params.clearance, radius)):
+            path = self.graph(distance).shortest_path(start, goal)
+            if path is not None:
+                return path
+        raise NoRoute(f"no route from ({start[0]:g}, {start[1]:g}) to ({goal[0]:g}, {goal[1]:g}) "
+                      f"keeps a disc of radius {radius:g} m off the obstacles")
+
+
+def plan_routes(obstacles: ObstacleMap, starts: np.ndarray, goals: np.ndarray, radii: np.ndarray,
+                params: RouteParams = RouteParams()) -> list[np.ndarray]:
+    """One route per agent (:meth:`RoutePlanner.route`); ``NoRoute`` names the agent."""
+    planner = RoutePlanner(obstacles, params)
+    routes = []
+    for i, (start, goal, radius) in enumerate(zip(np.asarray(starts, float), np.asarray(goals, float),
+                                                  np.broadcast_to(np.asarray(radii, float), len(starts)))):
+        try:
+            routes.append(planner.route(start, goal, float(radius)))
+        except NoRoute as err:
+            raise NoRoute(f"agent {i}: {err}") from None
+    return routes
+
+
+def advance(obstacles: ObstacleMap, route: np.ndarray, index: int, position: np.ndarray, radius: float,
+            params: RouteParams = RouteParams()) -> int:
+    """The index of the waypoint to aim at next, from ``index``: past every waypoint the
+    agent at ``position`` has reached (within ``radius``) or can already cut past, because
+    the one after it is in sight, the segment keeping ``radius + clearance`` from the
+    obstacles (or, for an agent that is closer to one than that, as much as it keeps now,
+    and at least ``radius``). Never goes back; the last waypoint is the goal."""
+    position = np.asarray(position, float)[:2]
+    last = len(route) - 1
+    if index >= last:
+        return last
+    need = max(radius, min(radius + params.clearance, float(obstacles.signed_distances(position))))
+    while index < last:
+        reached = float(np.hypot(*(route[index] - position))) <= radius
+        if not (reached or _visible(obstacles, position, route[index + 1], need)):
+            break
+        index += 1
+    return index

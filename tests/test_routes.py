@@ -1,0 +1,82 @@
+"""Routes around obstacles: cases checked by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rlorca.obstacles import ObstacleMap
+from rlorca.routes import NoRoute, RoutePlanner, RouteParams, advance, corner_points, plan_routes
+
+SQUARE = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]
+PARAMS = RouteParams(clearance=0.25)  # with radius 0.25: 0.5 m from the walls
+
+
+def box(x0, y0, x1, y1):
+    return [[x0, y0], [x1, y0], [x1, y1], [x0, y1]]
+
+
+def room_with_door(door):
+    """A 4 x 4 m room of 0.2 m walls around the origin, a ``door`` [m] wide gap centred in
+    its bottom wall."""
+    return ObstacleMap.of([
+        box(-2.2, 2.0, 2.2, 2.2), box(-2.2, -2.0, -2.0, 2.0), box(2.0, -2.0, 2.2, 2.0),
+        box(-2.2, -2.2, -door / 2, -2.0), box(door / 2, -2.2, 2.2, -2.0),
+    ])
+
+
+def test_corners_of_a_grown_square():
+    corners = corner_points(ObstacleMap.of([SQUARE]), 0.5)
+    np.testing.assert_allclose(corners, [[-1.5, -1.5], [1.5, -1.5], [1.5, 1.5], [-1.5, 1.5]], atol=1e-15)
+
+
+def test_no_obstacles_or_a_clear_view_goes_straight():
+    goal = np.array([3.0, 0.5])
+    np.testing.assert_array_equal(RoutePlanner(ObstacleMap.of([])).route([-3, 0.5], goal, 0.25), [goal])
+    np.testing.assert_array_equal(RoutePlanner(ObstacleMap.of([SQUARE]), PARAMS).route([-3, 2], [3, 2], 0.25),
+                                  [[3, 2]])
+
+
+def test_round_a_square_over_the_shorter_side():
+    # From (-3, 0.5) to (3, 0.5) behind a 2 m square: over the top corners (-1.5, 1.5) and
+    # (1.5, 1.5), 2 * sqrt(1.5^2 + 1^2) + 3 = 6.61 m; under the bottom would be 8 m.
+    route = RoutePlanner(ObstacleMap.of([SQUARE]), PARAMS).route([-3, 0.5], [3, 0.5], 0.25)
+    np.testing.assert_allclose(route, [[-1.5, 1.5], [1.5, 1.5], [3, 0.5]], atol=1e-12)
+    legs = np.linalg.norm(np.diff(np.vstack([[-3, 0.5], route]), axis=0), axis=1)
+    assert legs.sum() == pytest.approx(2 * math.sqrt(1.5**2 + 1) + 3)
+
+
+def test_a_narrow_door_is_taken_with_the_radius_alone():
+    # A 0.7 m door: a 0.25 m disc keeping 0.25 m more (1 m needed) cannot pass it, but it
+    # fits with its radius alone (0.5 m), so the route goes through the door's corners.
+    m = room_with_door(0.7)
+    route = RoutePlanner(m, PARAMS).route([0.0, -4.0], [0.0, 0.0], 0.25)
+    assert route[-1].tolist() == [0.0, 0.0]
+    for a, b in zip(np.vstack([[0, -4], route[:-1]]), route):
+        assert m.segment_clearance(a, b) >= 0.25 - 1e-9
+    # A 0.4 m door is too narrow even for that.
+    with pytest.raises(NoRoute, match=r"no route from \(0, -4\) to \(0, 0\).*radius 0.25"):
+        RoutePlanner(room_with_door(0.4), PARAMS).route([0.0, -4.0], [0.0, 0.0], 0.25)
+    with pytest.raises(NoRoute, match="agent 1: no route"):
+        plan_routes(room_with_door(0.4), np.array([[0, -4], [1, -4]]), np.array([[0, -5], [0, 0]]), 0.25)
+
+
+def test_a_start_near_a_wall_may_leave_along_it():
+    # The start is 0.3 m from the square, closer than the 0.5 m asked for: leaving it
+    # parallel to the wall keeps those 0.3 m, which is allowed.
+    route = RoutePlanner(ObstacleMap.of([SQUARE]), PARAMS).route([-1.3, 0.0], [-1.3, 3.0], 0.25)
+    np.testing.assert_allclose(route, [[-1.3, 3.0]])
+
+
+def test_advance_cuts_past_waypoints_in_sight_and_never_goes_back():
+    m = ObstacleMap.of([SQUARE])
+    route = np.array([[-1.5, 1.5], [1.5, 1.5], [3, 0.5]])
+    # At the start the second waypoint is behind the square's corner.
+    assert advance(m, route, 0, [-3, 0.5], 0.25, PARAMS) == 0
+    # Within the radius of the first corner point, it is reached; the goal is still hidden.
+    assert advance(m, route, 0, [-1.5, 1.4], 0.25, PARAMS) == 1
+    # Above the square, the goal is in sight: aim at it directly.
+    assert advance(m, route, 0, [0.5, 2.5], 0.25, PARAMS) == 2
+    assert advance(m, route, 2, [-3, 0.5], 0.25, PARAMS) == 2
