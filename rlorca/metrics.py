@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from rlorca.neighbours import close_pairs
+from rlorca.obstacles import ObstacleMap
 
 
 @dataclass(frozen=True)
@@ -54,13 +55,17 @@ class MetricParams:
 class Event:
     tick: int
     time: float  #: [s] simulated
-    kind: str  #: "contact", "contact_end", "arrival", "stuck", "unstuck"
+    kind: str  #: "contact", "contact_end", "arrival", "stuck", "unstuck", "obstacle_contact", "obstacle_contact_end"
     agents: tuple[int, ...]
     value: float | None = None  #: contact: the clearance [m]; arrival: the arrival time [s]
+    obstacle: int | None = None  #: obstacle contacts: the polygon's index in the map
 
     def to_dict(self) -> dict[str, Any]:
-        return {"tick": self.tick, "time": self.time, "kind": self.kind,
-                "agents": list(self.agents), "value": self.value}
+        out = {"tick": self.tick, "time": self.time, "kind": self.kind,
+               "agents": list(self.agents), "value": self.value}
+        if self.obstacle is not None:
+            out["obstacle"] = self.obstacle
+        return out
 
 
 class RunMetrics:
@@ -243,3 +248,43 @@ def _mean_or_none(x: np.ndarray) -> float | None:
 
 def _max_or_none(x: np.ndarray) -> float | None:
     return float(np.max(x)) if len(x) else None
+
+
+class ObstacleContacts:
+    """Agent-obstacle contacts of a run, apart from the agents' own (summary.json
+    ``obstacle_collisions`` and ``min_obstacle_clearance``).
+
+    * **obstacle contact**: an agent's disc starts to overlap a polygon (its centre closer
+      than its radius to the polygon, or inside it); counts once per agent and polygon for
+      as long as the overlap lasts, as an event ``obstacle_contact`` of that agent whose
+      value is the clearance and whose ``obstacle`` is the polygon's index;
+    * **obstacle clearance**: distance from the centre to the nearest polygon minus the
+      radius (negative: overlap); ``min_obstacle_clearance`` is its smallest over the run.
+    """
+
+    def __init__(self, obstacles: ObstacleMap, radii: np.ndarray | float, agents: int) -> None:
+        self.obstacles = obstacles
+        self.radii = np.broadcast_to(np.asarray(radii, dtype=float), (agents,)).copy()
+        self.contacts: set[tuple[int, int]] = set()  #: (agent, polygon) pairs overlapping now
+        self.collisions = 0
+        self.min_clearance = np.inf
+
+    def observe(self, tick: int, time: float, positions: np.ndarray, events: list[Event]) -> None:
+        """Measure ``positions (N, 2)``; append the contact events of this tick to ``events``."""
+        if not self.obstacles or len(self.radii) == 0:
+            return
+        clearance = self.obstacles.polygon_distances(np.asarray(positions, dtype=float)[:, :2]) \
+            - self.radii[:, None]
+        self.min_clearance = min(self.min_clearance, float(clearance.min()))
+        agent, polygon = np.nonzero(clearance < 0.0)
+        overlapping = set(zip(agent.tolist(), polygon.tolist()))
+        for i, k in sorted(overlapping - self.contacts):
+            self.collisions += 1
+            events.append(Event(tick, time, "obstacle_contact", (i,), float(clearance[i, k]), obstacle=k))
+        for i, k in sorted(self.contacts - overlapping):
+            events.append(Event(tick, time, "obstacle_contact_end", (i,), None, obstacle=k))
+        self.contacts = overlapping
+
+    def summary(self) -> dict[str, Any]:
+        return {"obstacle_collisions": int(self.collisions),
+                "min_obstacle_clearance": _finite_or_none(self.min_clearance)}

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rlorca.metrics import MetricParams, RunMetrics
+from rlorca.metrics import MetricParams, ObstacleContacts, RunMetrics
+from rlorca.obstacles import ObstacleMap
 
 DT = 0.05  # [s]
 R = 0.25  # [m] disc radius: contact below 0.5 m between centres
@@ -153,3 +154,35 @@ def test_an_agent_circling_in_place_without_coming_closer_is_stuck():
         a = 0.3 * tick
         metrics.observe(tick, states_at([0.1 * np.cos(a), 0.1 * np.sin(a)]), np.zeros((1, 2)))
     assert metrics.deadlocked
+
+
+# -- obstacle contacts -------------------------------------------------------------------------
+
+
+def test_obstacle_contacts_count_once_per_agent_and_polygon():
+    square = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]
+    m = ObstacleMap.of([square, [[3.0, -1.0], [4.0, -1.0], [4.0, 1.0], [3.0, 1.0]]])
+    contacts = ObstacleContacts(m, [0.25, 0.5], 2)
+    events = []
+    # Agent 0 1.5 m left of the square (clearance 1.25); agent 1 midway between (1 m from each, 0.5).
+    contacts.observe(0, 0.0, np.array([[-2.5, 0.0], [2.0, 0.0]]), events)
+    assert events == [] and contacts.min_clearance == pytest.approx(0.5)
+    # Agent 0 touches the square (0.1 m deep); agent 1 moves 0.6 m right: 0.4 m from the
+    # second box, 0.1 m into it.
+    contacts.observe(1, 0.05, np.array([[-1.15, 0.0], [2.6, 0.0]]), events)
+    assert [(e.kind, e.agents, e.obstacle) for e in events] == [
+        ("obstacle_contact", (0,), 0), ("obstacle_contact", (1,), 1)]
+    assert events[0].value == pytest.approx(-0.1) and events[0].to_dict()["obstacle"] == 0
+    # Still touching: no new event; then agent 0 leaves.
+    events.clear()
+    contacts.observe(2, 0.1, np.array([[-1.2, 0.0], [2.6, 0.0]]), events)
+    assert events == []
+    contacts.observe(3, 0.15, np.array([[-2.0, 0.0], [2.6, 0.0]]), events)
+    assert [(e.kind, e.agents) for e in events] == [("obstacle_contact_end", (0,))]
+    assert contacts.summary() == {"obstacle_collisions": 2, "min_obstacle_clearance": pytest.approx(-0.1)}
+
+
+def test_no_obstacles_no_obstacle_figures():
+    contacts = ObstacleContacts(ObstacleMap.of([]), 0.25, 3)
+    contacts.observe(0, 0.0, np.zeros((3, 2)), [])
+    assert contacts.summary() == {"obstacle_collisions": 0, "min_obstacle_clearance": None}
