@@ -34,7 +34,12 @@ _SLACK = 1e-9  # [m] rounding allowed in a clearance test
 
 
 class NoRoute(ValueError):
-    """No path keeps the agent's disc off the obstacles from its start to its goal."""
+    """No path keeps the agent's disc off the obstacles from its start to its goal;
+    ``agent`` is its index where :func:`plan_routes` knows it."""
+
+    def __init__(self, message: str, agent: int | None = None) -> None:
+        super().__init__(message)
+        self.agent = agent
 
 
 @dataclass(frozen=True)
@@ -171,8 +176,13 @@ def plan_routes(obstacles: ObstacleMap, starts: np.ndarray, goals: np.ndarray, r
         try:
             routes.append(planner.route(start, goal, float(radius)))
         except NoRoute as err:
-            raise NoRoute(f"agent {i}: {err}") from None
+            raise NoRoute(f"agent {i}: {err}", agent=i) from None
     return routes
+
+
+def route_length(start: np.ndarray, route: np.ndarray) -> float:
+    """[m] length of the polyline from ``start`` through the waypoints of ``route``."""
+    return float(np.sum(np.linalg.norm(np.diff(np.vstack([np.asarray(start, float)[:2], route]), axis=0), axis=1)))
 
 
 def advance(obstacles: ObstacleMap, route: np.ndarray, index: int, position: np.ndarray, radius: float,

@@ -1,4 +1,6 @@
-"""The scenarios of the contract: ``swap``, ``circle``, ``flower`` and ``random``.
+"""The scenarios of the contract: ``swap``, ``circle``, ``flower`` and ``random``, and those
+with static obstacles, ``corridor``, ``doorway``, ``crossing`` and ``blocks``
+(:mod:`rlorca.obstacle_scenarios`).
 
 Distances are given in agent diameters ``2 r`` (``spacing``), so a scenario stays equally
 hard whatever the robot's size. On a ring, ``spacing`` is the straight-line distance between
@@ -20,22 +22,30 @@ neighbouring start positions; the ring radius follows as ``spacing / (2 sin(pi /
   goals at least a quarter side away from their starts; headings at random, standing.
 
 Time limit (``max_time``) when none is given: twice the longest straight-line time at top
-speed, plus 20 s, rounded up to whole seconds.
+speed, plus 20 s, rounded up to whole seconds; with obstacles, the longest route's time
+(:mod:`rlorca.routes`) instead of the straight line's.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
+from rlorca import obstacle_scenarios
 from rlorca.bicycle import BicycleParams
+from rlorca.obstacles import ObstacleMap, Polygon
+from rlorca.routes import route_length
 
 SCENARIOS = ("swap", "circle", "flower", "random")
-DEFAULT_AGENTS = {"swap": 8, "circle": 42, "flower": 20, "random": 20}
-DEFAULT_SPACING = {"swap": 4.0, "circle": 3.0, "flower": 4.0, "random": 4.0}  # [diameters]
-MIN_AGENTS = {"swap": 2, "circle": 2, "flower": 4, "random": 1}
+# Built here, offered on the command line once the simulator and the world take obstacles.
+BUILT_IN = SCENARIOS + obstacle_scenarios.OBSTACLE_SCENARIOS
+DEFAULT_AGENTS = {"swap": 8, "circle": 42, "flower": 20, "random": 20, **obstacle_scenarios.DEFAULT_AGENTS}
+DEFAULT_SPACING = {"swap": 4.0, "circle": 3.0, "flower": 4.0, "random": 4.0,  # [diameters]
+                   **obstacle_scenarios.DEFAULT_SPACING}
+MIN_AGENTS = {"swap": 2, "circle": 2, "flower": 4, "random": 1, **obstacle_scenarios.MIN_AGENTS}
 FLOWER_INNER_RATIO = 0.6  # inner ring radius / outer ring radius (why: module docstring)
 CIRCLE_START_SPEED = 0.5  # fraction of max_speed at which ``circle`` agents start
 
@@ -50,10 +60,16 @@ class Scenario:
     max_time: float  #: [s] simulated time before the run stops
     spacing: float  #: [diameters] as built
     seed: int
+    obstacles: tuple[Polygon, ...] = field(default=())  #: static polygons (the map)
 
     @property
     def agents(self) -> int:
         return len(self.starts)
+
+    @cached_property
+    def obstacle_map(self) -> ObstacleMap:
+        """The obstacles as one :class:`ObstacleMap`, built on first use."""
+        return ObstacleMap(tuple(self.obstacles))
 
     @property
     def straight_distances(self) -> np.ndarray:
@@ -142,8 +158,8 @@ def make_scenario(
 ) -> Scenario:
     """Build scenario ``name`` with ``agents`` agents, ``spacing`` diameters between
     neighbours (defaults per scenario), ``seed`` for anything random and a time limit."""
-    if name not in SCENARIOS:
-        raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
+    if name not in BUILT_IN:
+        raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(BUILT_IN)}")
     n = DEFAULT_AGENTS[name] if agents is None else int(agents)
     if n < MIN_AGENTS[name]:
         raise ValueError(f"scenario {name!r} needs at least {MIN_AGENTS[name]} agents, got {n}")
@@ -157,6 +173,13 @@ def make_scenario(
     diameter = 2.0 * bike.radius
     spacing_m = spacing * diameter
     rng = np.random.default_rng(seed)
+    if name in obstacle_scenarios.BUILDERS:
+        starts, goals, polygons = obstacle_scenarios.BUILDERS[name](n, spacing, diameter)
+        routes = obstacle_scenarios.check_layout(starts, goals, bike.radius, ObstacleMap(polygons))
+        if max_time is None:
+            longest = max(route_length(start, route) for start, route in zip(starts, routes))
+            max_time = float(math.ceil(2.0 * longest / bike.max_speed + 20.0))
+        return Scenario(name, starts, goals, float(max_time), spacing, int(seed), polygons)
     if name == "swap":
         starts, goals = _swap(n, spacing_m, rng)
     elif name == "circle":

@@ -1,0 +1,119 @@
+"""Scenario files: the shipped examples, and every kind of bad input refused saying where."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rlorca.obstacle_scenarios import OBSTACLE_SCENARIOS
+from rlorca.scenarios import make_scenario
+
+from swarm.errors import UsageError
+from swarm.scenario_file import read_scenario_file, scenario_to_toml
+
+ROOT = Path(__file__).resolve().parent.parent
+
+GOOD = """\
+name = "pillars"
+max_time = 60.0
+
+[defaults]
+dynamics = "bicycle"
+radius = 0.25
+
+[[obstacles]]
+vertices = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]
+
+[[agents]]
+start = [-8.0, 0.5, 0.0]
+goal = [8.0, 0.5]
+dynamics = "unicycle"
+radius = 0.3
+
+[[agents]]
+start = [8.0, -0.5, 3.14, 0.5]
+goal = [-8.0, -0.5]
+"""
+
+
+def write(tmp_path, text, name="s.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("name", OBSTACLE_SCENARIOS)
+def test_the_shipped_files_are_the_built_in_scenarios(name):
+    read = read_scenario_file(ROOT / "scenarios" / f"{name}.toml").scenario
+    built = make_scenario(name)
+    np.testing.assert_array_equal(read.starts, built.starts)
+    np.testing.assert_array_equal(read.goals, built.goals)
+    assert read.max_time == built.max_time and read.name == name
+    assert [p.to_list() for p in read.obstacles] == [p.to_list() for p in built.obstacles]
+
+
+def test_the_contract_example_reads_with_defaults_and_overrides(tmp_path):
+    read = read_scenario_file(write(tmp_path, GOOD))
+    assert read.dynamics == ("unicycle", "bicycle") and read.radii == (0.3, 0.25)
+    np.testing.assert_array_equal(read.scenario.starts, [[-8, 0.5, 0, 0], [8, -0.5, 3.14, 0.5]])
+    assert read.scenario.max_time == 60.0 and len(read.scenario.obstacles) == 1
+
+
+def test_without_max_time_the_route_sets_the_limit(tmp_path):
+    # Around the 2 m square from (-8, 0.5) to (8, 0.5) at radius 0.3 (+0.1 m clearance):
+    # about 16.2 m at 1 m/s, twice that plus 20 s, rounded up.
+    read = read_scenario_file(write(tmp_path, GOOD.replace("max_time = 60.0\n", "")))
+    assert read.scenario.max_time == 53.0
+
+
+def test_writing_and_reading_back_is_exact(tmp_path):
+    built = make_scenario("crossing", agents=7, spacing=2.7)
+    read = read_scenario_file(write(tmp_path, scenario_to_toml(built, comment="a\nb"))).scenario
+    np.testing.assert_array_equal(read.starts, built.starts)
+    np.testing.assert_array_equal(read.goals, built.goals)
+
+
+@pytest.mark.parametrize("change, message", [
+    (("[1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]", "[1.0, -1.0]]"), r"obstacles\[0\]\.vertices \(the 1st \[\[obstacles\]\]\): a polygon needs at least 3 vertices, got 2"),
+    (("[1.0, 1.0], [-1.0, 1.0]]", "[-1.0, 1.0], [1.0, 1.0]]"), r"obstacles\[0\]\.vertices .*: the polygon intersects itself: edge 1"),
+    (("start = [-8.0, 0.5, 0.0]", "start = [0.0, 0.5, 0.0]"), r"agents\[0\]\.start .*: \(0, 0.5\) is inside obstacles\[0\]"),
+    (("goal = [8.0, 0.5]", "goal = [1.2, 0.5]"), r"agents\[0\]\.goal .*: \(1.2, 0.5\) is 0.1 m into obstacles\[0\]"),
+    (("start = [8.0, -0.5, 3.14, 0.5]", "start = [-8.0, 0.0, 3.14, 0.5]"), r"agents\[1\]\.start \(the 2nd \[\[agents\]\]\): \(-8, 0\) overlaps agents\[0\]\.start by 0.05 m"),
+    (("goal = [-8.0, -0.5]", "goal = [8.0, 0.0]"), r"agents\[1\]\.goal .*: \(8, 0\) overlaps agents\[0\]\.goal"),
+    (("goal = [8.0, 0.5]", "goal = [8.0, 0.5]\nspeed = 2"), r"agents\[0\] \(the 1st \[\[agents\]\]\): unknown key 'speed' \(valid keys: start, goal, dynamics, radius\)"),
+    (("max_time = 60.0", "max_tme = 60.0"), r"s.toml: unknown key 'max_tme' \(valid keys: name, agents, max_time, defaults, obstacles\)"),
+    (("radius = 0.3", 'radius = "big"'), r"agents\[0\]\.radius .*: expected a number, got `str`"),
+    (("radius = 0.3", "radius = -0.3"), r"agents\[0\]\.radius .*: must be a positive number of metres, got -0.3"),
+    (("goal = [8.0, 0.5]", "goal = [8.0, 0.5, 1.0]"), r"agents\[0\]\.goal .*: expected `array` of length 2"),
+    (("start = [-8.0, 0.5, 0.0]", "start = [-8.0, 0.5]"), r"agents\[0\]\.start .*: expected \[x, y, heading\]"),
+    (('dynamics = "unicycle"', 'dynamics = "tank"'), r"agents\[0\]\.dynamics .*: unknown robot model 'tank'"),
+    (('name = "pillars"', 'name = "my map"'), r"name: 'my map' must be letters"),
+    (("max_time = 60.0", "max_time = -1"), r"max_time: must be a positive number of seconds"),
+    (("max_time = 60.0", "max_time = = 60"), r"not valid TOML: .*line 2"),
+    (("[[agents]]\nstart = [8.0", "[[agents]]\ngoal = [1, 1]\nstart = [8.0"), r"not valid TOML: Cannot overwrite a value \(at line 20"),
+    (('name = "pillars"\n', ""), r"missing required key 'name'"),
+])
+def test_bad_input_names_the_file_the_entry_and_the_problem(tmp_path, change, message):
+    old, new = change
+    assert old in GOOD
+    path = write(tmp_path, GOOD.replace(old, new, 1))
+    with pytest.raises(UsageError, match=message) as err:
+        read_scenario_file(path)
+    assert str(err.value).startswith(f"{path}: ") and err.value.exit_status == 2
+    assert "\n" not in str(err.value)
+
+
+def test_a_goal_no_route_reaches(tmp_path):
+    room = "".join(f"\n[[obstacles]]\nvertices = {v}\n" for v in (
+        "[[-1, -1], [1, -1], [1, -0.8], [-1, -0.8]]", "[[-1, 0.8], [1, 0.8], [1, 1], [-1, 1]]",
+        "[[-1, -0.8], [-0.8, -0.8], [-0.8, 0.8], [-1, 0.8]]", "[[0.8, -0.8], [1, -0.8], [1, 0.8], [0.8, 0.8]]"))
+    text = f'name = "room"\n{room}\n[[agents]]\nstart = [-3, 0, 0]\ngoal = [0, 0]\n'
+    with pytest.raises(UsageError, match=r"agents\[0\]\.goal .*: no route from \(-3, 0\) to \(0, 0\)"):
+        read_scenario_file(write(tmp_path, text))
+
+
+def test_a_missing_file_is_a_usage_error(tmp_path):
+    with pytest.raises(UsageError, match="nope.toml: cannot read the scenario file"):
+        read_scenario_file(tmp_path / "nope.toml")
