@@ -14,6 +14,7 @@ status is 130 (143). The parts' own output is in ``<run dir>/logs/``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from typing import Any
 
@@ -73,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
     from swarm.net.security import INSECURE, secure_setup
     from swarm.options import build_scenario, load_decision_params, resolve_policy
     from swarm.rundir import RunDirectoryTaken, create_run_dir, make_run_id, read_summary
+    from swarm.runtime import run_registry
     from swarm.runtime.launcher import Launcher, free_port
     from swarm.runtime.observer import Display
     from swarm.signals import StopRequest
@@ -101,10 +103,16 @@ def run(args: argparse.Namespace) -> int:
         raise RunError(f"cannot create the run directory: {exc}") from None
     run_dir = run_dir.resolve()
 
-    with StopRequest() as stop, Launcher(run_dir / "logs") as launcher:
+    with StopRequest() as stop, Launcher(run_dir / "logs") as launcher, contextlib.ExitStack() as stack:
         port = args.port or free_port()
         secure = secure_setup(run_dir, scenario.agents, f"tcp/127.0.0.1:{port}") if args.secure else INSECURE
         endpoint = launcher.start_router(port, argv=secure.argv("router"))
+        registered = run_registry.register(run_id, endpoint, run_dir, secure.config("observer"))
+        stack.callback(run_registry.unregister, registered)
+        print(f"swarm launch: run {run_id}; watch with: swarm watch --run {run_id} --connect {endpoint}"
+              + (f" --zenoh-config {secure.config('observer')}" if args.secure else "")
+              + (" (or plain `swarm watch` on this machine)" if registered is not None else ""),
+              file=sys.stderr, flush=True)
         launcher.start("world", ["world", *run_argv(args), "--clock", timing.clock, "--run", run_id,
                                  "--out", str(run_dir), "--adopt-run-dir", "--connect", endpoint,
                                  *fault_argv(args), *secure.argv("world")])

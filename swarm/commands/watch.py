@@ -1,14 +1,18 @@
 """``swarm watch``: the dashboard of a run that is already going, from any terminal or host.
 
-    swarm watch                                   # the one live run, router on loopback
+    swarm watch                                   # the newest run `swarm launch` serves here
     swarm watch --run RUN_ID --connect tcp/10.0.0.5:7447
     swarm watch --headless                        # JSON lines instead of the dashboard
 
-It attaches read-only (it subscribes, it never publishes), waits for a run when none is
-live yet, keeps waiting when the world goes away (a world restarted with the same run id
-is picked up again), and when the run ends shows the summary and exits 0. ``q`` or Ctrl-C
-leave the watcher without touching the run.
-"""
+Without --connect, --listen, --mode or --zenoh-config it looks in this machine's registry
+of launched runs (swarm.runtime.run_registry): the newest live one, or the one --run names,
+with its router's endpoint (and the observer's credentials of a --secure run); else the
+router at tcp/127.0.0.1:7447 and the only live run there. It attaches read-only (it
+subscribes, it never publishes), waits up to --connect-wait seconds for the run's world to
+be seen (then exit 1, saying which runs are live there), keeps waiting when the world goes
+away later (a world restarted with the same run id is picked up again), and when the run
+ends shows the summary and exits 0. ``q`` or Ctrl-C leave the watcher without touching the
+run."""
 
 from __future__ import annotations
 
@@ -31,12 +35,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
     import time
+    from dataclasses import replace
 
     from swarm.errors import RunError, UsageError
     from swarm.net.config import ZenohOptions, build_config, open_session
     from swarm.net.keys import check_run_id
     from swarm.net.world_session import EndWatch
-    from swarm.runtime.observer import Display, RunFeed, live_runs
+    from swarm.runtime.observer import Display, RunFeed
     from swarm.runtime.terminal_keys import KeyReader
     from swarm.signals import StopRequest
 
@@ -45,23 +50,25 @@ def run(args: argparse.Namespace) -> int:
             check_run_id(args.run)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
-    conf = build_config(ZenohOptions.from_args(args), role="client")
+    options = ZenohOptions.from_args(args)
+    registered = None
+    if not (options.connect or options.listen or options.mode or options.config_file):
+        from swarm.runtime.run_registry import find
+
+        registered = find(args.run)  # a run `swarm launch` serves on this machine
+        if registered is not None:
+            options = replace(options, connect=(registered.endpoint,),
+                              config_file=registered.zenoh_config)
+    conf = build_config(options, role="client")
     display = Display(args.headless)
     with StopRequest() as stop, open_session(conf, "swarm watch", args.connect_wait) as session, \
             KeyReader(enabled=not display.headless) as keys_pressed:
-        run_id = args.run
         with display:
-            while run_id is None:  # find the run: the only live one
-                runs = live_runs(session)
-                if len(runs) > 1:
-                    raise RunError(f"{len(runs)} runs are live ({', '.join(runs)}); pick one with --run ID")
-                if runs:
-                    run_id = runs[0]
-                    break
-                display.show(None)
-                if stop.requested or "q" in keys_pressed.read():
-                    return 0
-                time.sleep(0.5)
+            run_id = args.run or (registered.run_id if registered is not None else None)
+            run_id = _find_run(session, run_id, args.connect_wait, _endpoints(conf),
+                               display, stop, keys_pressed)
+            if run_id is None:
+                return 0
             # A summary is the end once the world has gone (a client could publish one).
             end = EndWatch(session, run_id, time.monotonic)
             with RunFeed(session, run_id) as feed:
@@ -79,3 +86,39 @@ def run(args: argparse.Namespace) -> int:
                         return 0
         display.end(end.pending)
     return 0
+
+
+def _endpoints(conf) -> list[str]:
+    import json
+
+    found = json.loads(conf.get_json("connect/endpoints"))
+    return [str(e) for e in found] if isinstance(found, list) and found else ["the configured router"]
+
+
+def _find_run(session, run_id, wait, endpoints, display, stop, keys_pressed) -> str | None:
+    """The run to watch: ``run_id`` once its world is seen, or the only live run; None if
+    the user left meanwhile. :class:`RunError` when it is not seen within ``wait`` [s]."""
+    import time
+
+    from swarm.errors import RunError
+    from swarm.runtime.observer import live_runs
+
+    deadline = time.monotonic() + wait
+    while True:
+        runs = live_runs(session)
+        if run_id is not None and run_id in runs:
+            return run_id
+        if run_id is None and len(runs) > 1:
+            raise RunError(f"{len(runs)} runs are live ({', '.join(runs)}); pick one with --run ID")
+        if run_id is None and runs:
+            return runs[0]
+        if time.monotonic() >= deadline:
+            there = f"live there: {', '.join(runs)}" if runs else "no run is live there"
+            wanted = f"run {run_id} is not live" if run_id else "no run is live"
+            raise RunError(f"{wanted} at {', '.join(endpoints)} after {wait:g} s (--connect-wait)"
+                           f"{'; ' + there if run_id else ''}; start it with `swarm launch`, or "
+                           "pass --connect ENDPOINT (`swarm launch` prints it: \"watch with: ...\")")
+        display.show(None)
+        if stop.requested or "q" in keys_pressed.read():
+            return None
+        time.sleep(0.2)

@@ -1,0 +1,128 @@
+"""`swarm watch` from another terminal finds the run `swarm launch` serves on this machine
+with no flags (swarm.runtime.run_registry), as a user would try it: two tmux panes. And a
+watcher asked for a run that does not exist says so within its --connect-wait."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import time
+
+import pytest
+
+from cli_support import run_swarm, swarm_command, swarm_env
+from runtime_support import free_port, launched, processes_with
+
+pytestmark = pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux")
+
+
+class Tmux:
+    """A private tmux server (its own socket) whose panes stay after their command ends."""
+
+    def __init__(self, name: str, env: dict[str, str]) -> None:
+        self.name, self.env = name, env
+        self("new-session", "-d", "-s", "t", "-x", "130", "-y", "60", "sleep 600")
+        self("set-option", "-g", "remain-on-exit", "on")
+
+    def __call__(self, *args: str) -> str:
+        return subprocess.run(["tmux", "-L", self.name, "-f", "/dev/null", *args], env=self.env,
+                              capture_output=True, text=True, timeout=30, check=True).stdout
+
+    def window(self, argv: list[str]) -> str:
+        """A new window running ``argv`` with this server's environment; its pane id."""
+        line = " ".join(f"{k}={shlex.quote(v)}" for k, v in self.env.items()
+                        if k in ("PYTHONPATH", "PYTHONUNBUFFERED", "SWARM_RUNTIME_DIR", "PATH"))
+        return self("new-window", "-d", "-P", "-F", "#{pane_id}", "-t", "t",
+                    f"env {line} {shlex.join(argv)}").strip()
+
+    def status(self, pane: str) -> tuple[bool, int | None]:
+        dead, code = self("display-message", "-p", "-t", pane, "#{pane_dead} #{pane_dead_status}").split(" ")
+        return dead == "1", int(code) if code.strip() else None
+
+    def text(self, pane: str) -> str:
+        return self("capture-pane", "-p", "-J", "-S", "-", "-t", pane)
+
+    def kill(self) -> None:
+        subprocess.run(["tmux", "-L", self.name, "kill-server"], env=self.env, capture_output=True, timeout=30)
+
+
+def _wait(predicate, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        found = predicate()
+        if found:
+            return found
+        time.sleep(0.2)
+    raise TimeoutError(what)
+
+
+def _ticks(text: str) -> tuple[int, int]:
+    """The last dashboard tick and the summary's ticks drawn in a pane."""
+    header = [int(t) for t in re.findall(r"· tick (\d+) ·", text)]
+    summary = [int(t) for t in re.findall(r"^\s*ticks\s+(\d+)\s*$", text, re.M)]
+    assert header and summary, text
+    return header[-1], summary[-1]
+
+
+def test_plain_watch_in_another_pane_finds_the_launch_and_shows_the_same_tick(tmp_path):
+    registry = tmp_path / "registry"
+    env = {**swarm_env(), "SWARM_RUNTIME_DIR": str(registry)}
+    out = tmp_path / "run"
+    tmux = Tmux(f"swarm-test-{os.getpid()}", env)
+    try:
+        # lockstep at 5 ticks a second: 89 ticks, long enough for a watcher to attach
+        launch = tmux.window(swarm_command("launch", "--scenario", "swap", "--agents", "3", "--clock",
+                                           "lockstep", "--max-rate", "5", "--out", str(out)))
+        _wait(lambda: list(registry.glob("*.json")), 60, "launch registered no run")
+        watch = tmux.window(swarm_command("watch"))
+        _wait(lambda: tmux.status(launch)[0] and tmux.status(watch)[0], 120, "the panes did not end")
+        assert tmux.status(launch) == (True, 0), tmux.text(launch)
+        assert tmux.status(watch) == (True, 0), tmux.text(watch)
+        launched_text, watched_text = tmux.text(launch), tmux.text(watch)
+    finally:
+        tmux.kill()
+    assert "watch with: swarm watch --run " in launched_text
+    summary = json.loads((out / "summary.json").read_text())
+    assert _ticks(launched_text) == _ticks(watched_text) == (summary["ticks"], summary["ticks"])
+    assert "swap · rl-orca · 3 agents" in watched_text
+    record = json.loads((out / "endpoint.json").read_text())
+    assert record["run_id"] == summary["run_id"] and record["endpoint"].startswith("tcp/127.0.0.1:")
+    assert not list(registry.glob("*.json"))  # launch removed its record
+    assert not processes_with(str(out))
+
+
+def test_watch_of_a_run_that_does_not_exist_fails_within_its_connect_wait(tmp_path):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    with launched("router", "--listen", endpoint, cwd=tmp_path):
+        started = time.monotonic()
+        ran = run_swarm("watch", "--run", "NONEXISTENT", "--connect", endpoint, "--connect-wait", "3",
+                        "--headless", cwd=tmp_path, timeout=60)
+        took = time.monotonic() - started
+    assert ran.returncode == 1, ran.stderr
+    assert f"run NONEXISTENT is not live at {endpoint} after 3 s (--connect-wait)" in ran.stderr
+    assert "no run is live there" in ran.stderr and "Traceback" not in ran.stderr
+    assert took < 60
+
+
+def test_a_stale_record_of_a_dead_launcher_is_not_a_live_run(tmp_path, monkeypatch):
+    from swarm.runtime import run_registry
+
+    monkeypatch.setenv(run_registry.REGISTRY_ENV, str(tmp_path / "registry"))
+    run_dir = tmp_path / "r"
+    run_dir.mkdir()
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    path = run_registry.register("old", "tcp/127.0.0.1:1", run_dir)
+    record = json.loads(path.read_text())
+    path.write_text(json.dumps({**record, "pid": dead.pid}))
+    newer = run_registry.register("new", "tcp/127.0.0.1:2", run_dir)
+    assert [e.run_id for e in run_registry.registered()] == ["new"]
+    assert not path.exists()  # the stale record is cleaned away
+    assert run_registry.find("old") is None and run_registry.find().endpoint == "tcp/127.0.0.1:2"
+    run_registry.unregister(newer)
+    assert run_registry.find() is None
