@@ -76,16 +76,17 @@ def _incremental(lines, radius, opt, direction_opt, result):
     return len(lines)
 
 
-def _least_violation(lines, begin, radius, result):
-    """RVO2's linearProgram3 (without obstacles): from line ``begin`` on, minimise the
-    largest violation by solving a 1-D-lower LP over the bisectors of the violated lines."""
+def _least_violation(lines, begin, radius, result, hard=0):
+    """RVO2's linearProgram3: from line ``begin`` on, minimise the largest violation by
+    solving a 1-D-lower LP over the bisectors of the violated lines. The first ``hard``
+    lines (obstacles') are kept whole, never traded against the others."""
     distance = 0.0
     for i in range(begin, len(lines)):
         (px, py), (dx, dy) = lines[i]
         if _det(dx, dy, px - result[0], py - result[1]) <= distance:
             continue
-        projected = []
-        for j in range(i):
+        projected = list(lines[:hard])
+        for j in range(hard, i):
             (qx, qy), (ex, ey) = lines[j]
             determinant = _det(dx, dy, ex, ey)
             if abs(determinant) <= _EPS:
@@ -105,11 +106,12 @@ def _least_violation(lines, begin, radius, result):
         distance = _det(dx, dy, px - result[0], py - result[1])
 
 
-def solve_velocity(lines: Lines, preferred: np.ndarray, max_speed: float) -> tuple[np.ndarray, bool]:
+def solve_velocity(lines: Lines, preferred: np.ndarray, max_speed: float, hard: int = 0) -> tuple[np.ndarray, bool]:
     """The velocity [m/s] closest to ``preferred (2,)`` with speed at most ``max_speed``
     that satisfies every half-plane of ``lines (K, 2)``. Returns ``(velocity (2,),
     feasible)``; when no velocity satisfies them all, ``feasible`` is False and the velocity
-    is the one that minimises the largest violation."""
+    is the one that minimises the largest violation, keeping the first ``hard`` lines (the
+    static obstacles', which RVO2 lists first) satisfied where they leave room."""
     as_list = [
         ((float(p[0]), float(p[1])), (float(d[0]), float(d[1])))
         for p, d in zip(np.asarray(lines.points), np.asarray(lines.directions))
@@ -119,5 +121,5 @@ def solve_velocity(lines: Lines, preferred: np.ndarray, max_speed: float) -> tup
     failed = _incremental(as_list, float(max_speed), opt, False, result)
     feasible = failed == len(as_list)
     if not feasible:
-        _least_violation(as_list, failed, float(max_speed), result)
+        _least_violation(as_list, failed, float(max_speed), result, hard)
     return np.array(result), feasible

@@ -31,19 +31,19 @@ def _cross(ax: float, ay: float, bx: float, by: float) -> float:
     return ax * by - ay * bx
 
 
-def _segments_cross(p: np.ndarray, q: np.ndarray, r: np.ndarray, s: np.ndarray) -> bool:
-    """Whether the closed segments p-q and r-s share a point."""
-    d1 = _cross(*(q - p), *(r - p))
-    d2 = _cross(*(q - p), *(s - p))
-    d3 = _cross(*(s - r), *(p - r))
-    d4 = _cross(*(s - r), *(q - r))
-    if ((d1 > 0) != (d2 > 0)) and d1 != 0 and d2 != 0 and ((d3 > 0) != (d4 > 0)) and d3 != 0 and d4 != 0:
-        return True
+def _touching(p: np.ndarray, q: np.ndarray, r: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Whether the closed segment p-q shares a point with each segment ``r[k]``-``s[k]``."""
+    def orient(a, b, c):  # sign of the turn a -> b -> c
+        return np.sign((b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0]))
 
-    def on(a, b, c, d):  # c collinear with a-b (d == 0) and within its box
-        return d == 0 and min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
+    def within(a, b, c):  # c, collinear with a-b, lies in the box of a-b
+        return ((np.minimum(a[..., 0], b[..., 0]) <= c[..., 0]) & (c[..., 0] <= np.maximum(a[..., 0], b[..., 0]))
+                & (np.minimum(a[..., 1], b[..., 1]) <= c[..., 1]) & (c[..., 1] <= np.maximum(a[..., 1], b[..., 1])))
 
-    return on(p, q, r, d1) or on(p, q, s, d2) or on(r, s, p, d3) or on(r, s, q, d4)
+    d1, d2, d3, d4 = orient(p, q, r), orient(p, q, s), orient(r, s, p), orient(r, s, q)
+    proper = (d1 * d2 < 0) & (d3 * d4 < 0)
+    return (proper | ((d1 == 0) & within(p, q, r)) | ((d2 == 0) & within(p, q, s))
+            | ((d3 == 0) & within(r, s, p)) | ((d4 == 0) & within(r, s, q)))
 
 
 @dataclass(frozen=True)
@@ -65,23 +65,24 @@ class Polygon:
             raise ValueError(f"a polygon needs at least 3 vertices, got {n}")
         if not np.all(np.isfinite(v)):
             raise ValueError("vertices must be finite numbers")
+        _, first, counts = np.unique(v, axis=0, return_index=True, return_counts=True)
+        if np.any(counts > 1):
+            j = int(np.min(np.setdiff1d(np.arange(n), first)))
+            i = int(np.flatnonzero(np.all(v[:j] == v[j], axis=1))[0])
+            raise ValueError(f"vertex {j} repeats vertex {i} at ({v[i][0]:g}, {v[i][1]:g})")
+        ends = np.roll(v, -1, axis=0)
         for i in range(n):
-            for j in range(i + 1, n):
-                if np.array_equal(v[i], v[j]):
-                    raise ValueError(f"vertex {j} repeats vertex {i} at ({v[i][0]:g}, {v[i][1]:g})")
-        for i in range(n):
-            for j in range(i + 1, n):
-                adjacent = j == i + 1 or (i == 0 and j == n - 1)
-                p, q, r, s = v[i], v[(i + 1) % n], v[j], v[(j + 1) % n]
-                if adjacent:
-                    # Adjacent edges share one vertex; they must not fold back onto each other.
-                    shared, a, b = (q, p, s) if j == i + 1 else (p, q, r)
-                    if _cross(*(a - shared), *(b - shared)) == 0 and np.dot(a - shared, b - shared) > 0:
-                        raise ValueError(f"edges {i} and {j} fold back onto each other at "
-                                         f"({shared[0]:g}, {shared[1]:g})")
-                elif _segments_cross(p, q, r, s):
-                    raise ValueError(f"the polygon intersects itself: edge {i} (vertex {i} to "
-                                     f"{(i + 1) % n}) meets edge {j} (vertex {j} to {(j + 1) % n})")
+            # Adjacent edges share one vertex; they must not fold back onto each other.
+            a, shared, b = v[i - 1], v[i], ends[i]
+            if _cross(*(a - shared), *(b - shared)) == 0 and np.dot(a - shared, b - shared) > 0:
+                raise ValueError(f"edges {(i - 1) % n} and {i} fold back onto each other at "
+                                 f"({shared[0]:g}, {shared[1]:g})")
+            later = np.arange(i + 2, n if i > 0 else n - 1)  # the edges that share no vertex with edge i
+            hit = later[_touching(v[i], ends[i], v[later], ends[later])]
+            if len(hit):
+                j = int(hit[0])
+                raise ValueError(f"the polygon intersects itself: edge {i} (vertex {i} to "
+                                 f"{(i + 1) % n}) meets edge {j} (vertex {j} to {(j + 1) % n})")
         if self.signed_area_of(v) < 0:
             raise ValueError("vertices are clockwise; list them counter-clockwise "
                              "(the solid is to the left of each edge)")

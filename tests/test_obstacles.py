@@ -132,11 +132,10 @@ def random_world(rng):
         polygons.append(star_polygon(rng, c, rng.uniform(0.5, 1.2)))
     radius = float(f32(rng.uniform(0.1, 0.5)))
     m = ObstacleMap.of([Polygon(p) for p in polygons])
-    for _ in range(1000):
-        position = f32(rng.uniform(-4.5, 4.5, 2))
-        gap = m.signed_distances(position)
-        if gap > 0.02 and (gap < radius or rng.random() < 0.5):
-            break
+    candidates = f32(rng.uniform(-4.5, 4.5, (400, 2)))
+    gap = m.signed_distances(candidates)
+    fits = (gap > 0.02) & ((gap < radius) | (rng.random(400) < 0.5))
+    position = candidates[np.argmax(fits)]
     velocity = f32(rng.uniform(-1.5, 1.5, 2))
     max_speed = float(f32(rng.uniform(0.5, 2.0)))
     return polygons, position, velocity, radius, max_speed
@@ -230,3 +229,69 @@ def test_lines_match_rvo2_on_random_worlds():
         seen["split"] += sum(map(len, split)) > sum(map(len, polygons))
     for name, count in seen.items():
         assert count >= 10, f"the random worlds hit {name} only {count} times: {seen}"
+
+
+def test_velocities_with_obstacles_and_agents_match_rvo2():
+    """RVO2's whole step with obstacles: its obstacle lines first, then the agents', and the
+    LP keeping the obstacle lines whole when the others leave no room (linearProgram3)."""
+    pyrvo = pytest.importorskip("pyrvo")
+    from rlorca.linear_program import solve_velocity
+    from rlorca.orca import Lines, orca_lines
+
+    rng = np.random.default_rng(81)
+    outcomes = {"feasible": 0, "infeasible": 0, "with obstacle lines": 0}
+    for case in range(300):
+        polygons, position, velocity, radius, max_speed = random_world(rng)
+        m0 = ObstacleMap.of([Polygon(p) for p in polygons])
+        k = int(rng.integers(1, 5))
+        candidates = f32(position + rng.uniform(-2, 2, (100, 2)))
+        others = candidates[m0.signed_distances(candidates) > radius][:k]
+        nbr_pos = np.array(others).reshape(-1, 2)
+        nbr_vel = f32(rng.uniform(-1, 1, (len(nbr_pos), 2)))
+        preferred = f32(rng.uniform(-1.5, 1.5, 2))
+        sim = pyrvo.RVOSimulator()
+        sim.set_time_step(DT)
+        firsts = [sim.add_obstacle([tuple(v) for v in poly]) for poly in polygons]
+        sim.process_obstacles()
+        sim.set_agent_defaults(10.0, 10, 2.0, TAU_OBST, radius, max_speed)
+        for j, p in enumerate([position, *nbr_pos]):
+            sim.add_agent(tuple(p))
+            v = velocity if j == 0 else nbr_vel[j - 1]
+            sim.set_agent_velocity(j, tuple(v))
+            sim.set_agent_pref_velocity(j, tuple(preferred if j == 0 else v))
+        sim.do_step()
+        split = []
+        for first in firsts:
+            walk, v = [], first
+            while True:
+                walk.append(sim.get_obstacle_vertex(v).to_tuple())
+                v = sim.get_next_obstacle_vertex(v)
+                if v == first:
+                    break
+            split.append(straighten(np.array(walk, dtype=float), polygons[len(split)]))
+        m = ObstacleMap.of([Polygon(p) for p in split])
+        obst = obstacle_lines(position, velocity, radius, m, TAU_OBST,
+                              default_obstacle_range(TAU_OBST, max_speed, radius))
+        n_agent_lines = sim.get_agent_num_agent_neighbors(0)
+        order = [sim.get_agent_agent_neighbor(0, i) - 1 for i in range(n_agent_lines)]
+        agents = orca_lines(position, velocity, radius, nbr_pos[order], nbr_vel[order], np.full(len(order), radius),
+                            2.0, DT)
+        rvo_n_obst = sim.get_agent_num_orca_lines(0) - n_agent_lines
+        if rvo_n_obst != len(obst.points):
+            continue  # equally near edges in another order (see above): other lines
+        lines = Lines(np.vstack([obst.points, agents.points]), np.vstack([obst.directions, agents.directions]))
+        chosen, feasible = solve_velocity(lines, preferred, max_speed, hard=len(obst.points))
+        rvo_velocity = np.array(sim.get_agent_velocity(0).to_tuple())
+        outcomes["with obstacle lines"] += len(obst.points) > 0
+        scale = 1.0 + np.abs(lines.points).max(initial=0.0)
+        if feasible:
+            outcomes["feasible"] += 1
+            np.testing.assert_allclose(chosen, rvo_velocity, rtol=0, atol=2e-5 * scale, err_msg=f"case {case}")
+        else:
+            outcomes["infeasible"] += 1
+            # As for the agents' lines alone (tests/test_orca.py): float32 ties move the
+            # optimum along a bisector; where RVO2 stays inside its speed circle, close.
+            if np.linalg.norm(rvo_velocity) <= max_speed + 1e-3:
+                np.testing.assert_allclose(chosen, rvo_velocity, atol=1e-2, err_msg=f"case {case}")
+    for name, count in outcomes.items():
+        assert count >= 10, f"the random cases hit {name} only {count} times: {outcomes}"
