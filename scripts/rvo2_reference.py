@@ -9,7 +9,10 @@ neighbour distance, ``max_neighbours``). RVO2 gets the exact radius: it has no
 linearisation error to absorb, so no ``safety_margin``.
 
 The preferred velocity is RVO2's examples' (``Blocks.cpp``, ``Circle.cpp``): straight at the
-goal, at top speed beyond ``slow_radius`` and scaled down linearly inside it. An agent that
+goal, at top speed beyond ``slow_radius`` and scaled down linearly inside it. With static
+obstacles, RVO2 gets the same polygons (``add_obstacle``, ``process_obstacles``) and each
+agent the same route as the bicycles (:mod:`rlorca.routes`): the preferred velocity points
+at the route's current waypoint, at top speed until the last one (the goal). An agent that
 has arrived (final, as in :class:`rlorca.metrics.RunMetrics`) gets preferred velocity 0 and
 keeps running ORCA, so it still steps aside for the others. Method ``rvo2`` stops there,
 like ``Circle.cpp``; ``rvo2-perturbed`` also adds ``Blocks.cpp``'s "perturb a little to avoid
@@ -39,7 +42,8 @@ import numpy as np
 
 from rlorca.bicycle import DT, BicycleParams, heading_velocity
 from rlorca.decision import DecisionParams
-from rlorca.metrics import Event, MetricParams, RunMetrics
+from rlorca.metrics import Event, MetricParams, ObstacleContacts, RunMetrics
+from rlorca.routes import advance, plan_routes
 from rlorca.safety import Status
 from rlorca.scenarios import Scenario
 
@@ -74,7 +78,7 @@ class Rvo2Params:
     neighbor_dist: float  #: [m] RVO2's neighborDist
     max_neighbors: int  #: RVO2's maxNeighbors
     time_horizon: float  #: [s] RVO2's timeHorizon
-    time_horizon_obst: float  #: [s] RVO2's timeHorizonObst (no obstacles here)
+    time_horizon_obst: float  #: [s] RVO2's timeHorizonObst
     radius: float  #: [m]
     max_speed: float  #: [m/s]
     slow_radius: float = 1.0
@@ -86,12 +90,12 @@ class Rvo2Params:
     def matching(cls, params: DecisionParams, bike: BicycleParams,
                  perturbation: float = 0.0) -> "Rvo2Params":
         return cls(params.sensing_range, int(params.max_neighbours), params.time_horizon,
-                   params.time_horizon, bike.radius, bike.max_speed,
+                   getattr(params, "time_horizon_obst", params.time_horizon), bike.radius, bike.max_speed,
                    perturbation=perturbation)
 
 
 def preferred_velocities(positions: np.ndarray, goals: np.ndarray, arrived: np.ndarray,
-                         max_speed: float, slow_radius: float) -> np.ndarray:
+                         max_speed: float, slow_radius: float | np.ndarray) -> np.ndarray:
     """[m/s] ``(N, 2)``: towards the goal at ``max_speed * min(1, d / slow_radius)``; 0 for
     agents that have arrived."""
     to_goal = goals - positions
@@ -131,11 +135,19 @@ class Rvo2Run:
         r = self.rvo
         self.sim.set_agent_defaults(r.neighbor_dist, r.max_neighbors, r.time_horizon,
                                     r.time_horizon_obst, r.radius, r.max_speed)
+        for polygon in scenario.obstacles:
+            self.sim.add_obstacle([(float(x), float(y)) for x, y in polygon.vertices])
+        self.sim.process_obstacles()
         for (x, y), (vx, vy) in zip(self.states[:, :2], self.velocities):
             i = self.sim.add_agent((float(x), float(y)))
             self.sim.set_agent_velocity(i, (float(vx), float(vy)))
+        self.map = scenario.obstacle_map
+        self.routes = plan_routes(self.map, self.states, self.goals, bike.radius)
+        self.waypoint = np.zeros(len(self.goals), dtype=int)
         self.metrics = RunMetrics(self.states, self.goals, bike.radius, bike.max_speed, dt,
                                   metric_params)
+        self.obstacle_contacts = ObstacleContacts(self.map, bike.radius, len(self.goals))
+        self.obstacle_contacts.observe(0, 0.0, self.states[:, :2], [])
         self.tick = 0
         self.max_ticks = int(round(scenario.max_time / dt))
 
@@ -167,8 +179,14 @@ class Rvo2Run:
         """Set every preferred velocity, let RVO2 step, measure; returns the log's status
         codes ``(N,)`` and the step's events."""
         arrived = self.metrics.arrived.copy()
-        pref = preferred_velocities(self.states[:, :2], self.goals, arrived,
-                                    self.rvo.max_speed, self.rvo.slow_radius)
+        targets = self.goals.copy()
+        slow = np.full(len(targets), self.rvo.slow_radius)
+        for i, route in enumerate(self.routes):
+            self.waypoint[i] = advance(self.map, route, int(self.waypoint[i]), self.states[i, :2], self.rvo.radius)
+            targets[i] = route[self.waypoint[i]]
+            if self.waypoint[i] < len(route) - 1:
+                slow[i] = 1e-9  # on the way: top speed at the corner
+        pref = preferred_velocities(self.states[:, :2], targets, arrived, self.rvo.max_speed, slow)
         if self.rvo.perturbation > 0:
             angle = self.rng.uniform(0.0, 2.0 * np.pi, len(pref))
             length = self.rng.uniform(0.0, self.rvo.perturbation, len(pref))
@@ -187,6 +205,7 @@ class Rvo2Run:
         status = np.where(changed, Status.SOLVED, Status.FREE).astype(np.int8)
         status[arrived] = Status.ARRIVED
         events = self.metrics.observe(self.tick, self.states, np.zeros((len(pref), 2)))
+        self.obstacle_contacts.observe(self.tick, self.time, self.states[:, :2], events)
         return status, events
 
     def summary(self) -> dict[str, Any]:
@@ -194,6 +213,8 @@ class Rvo2Run:
         out = {"ticks": self.tick, "sim_time": round(self.time, 6),
                "stop_reason": self.stop_reason}
         out.update(self.metrics.summary())
+        if self.scenario.obstacles:
+            out.update(self.obstacle_contacts.summary())
         out["steer_rate"] = None
         out["jerk"] = None
         out["smoothness"] = SMOOTHNESS_NOTE
