@@ -96,26 +96,32 @@ def plan(cases: Sequence[Case], methods: Sequence[str], max_time: float | None) 
 
 def execute(spec: RunSpec, run_dir: str, policy_path: str | None,
             params: dict[str, Any]) -> str:
-    """Run ``spec`` into the empty directory ``run_dir``; returns it. Runs in a worker."""
+    """Run ``spec`` into the empty directory ``run_dir``; returns it. Runs in a worker.
+    ``params``: ``decision`` and ``recovery``, each its dataclass as a plain dict."""
     from rlorca._config import from_mapping
     from rlorca.decision import DecisionParams
+    from rlorca.recovery import RecoveryParams
     from rlorca.scenarios import make_scenario
 
     scenario = make_scenario(spec.scenario, spec.agents, spec.spacing, spec.seed, spec.max_time)
-    decision = from_mapping(DecisionParams, params)
+    decision = from_mapping(DecisionParams, params["decision"])
+    recovery = from_mapping(RecoveryParams, params["recovery"])
     Path(run_dir).mkdir(parents=True, exist_ok=False)
     if spec.method.startswith("rvo2"):
         from rvo2_reference import run_rvo2
 
         run_rvo2(scenario, Path(run_dir), run_id=spec.name, method=spec.method, params=decision)
     else:
-        from swarm.evaluation import EvalSetup, run_eval
+        from swarm.evaluation import EVAL_CLOCK, start_run, run_eval
         from swarm.options import resolve_policy
+        from swarm.runsetup import PolicyRef, RunSetup, ScenarioSetup, Timing
 
         policy = resolve_policy(spec.method, None if policy_path is None else Path(policy_path))
         started = datetime.now(timezone.utc).isoformat(timespec="seconds")
-        run_eval(EvalSetup(spec.name, Path(run_dir), scenario, spec.method, policy, started,
-                           decision))
+        setup = RunSetup(spec.name, started, ScenarioSetup.from_scenario(scenario), spec.method,
+                         PolicyRef(None if policy.path is None else str(policy.path), policy.sha256),
+                         decision, recovery, Timing(clock=EVAL_CLOCK), seed=spec.seed)
+        run_eval(start_run(setup, policy, Path(run_dir), adopt=True))
     return run_dir
 
 
@@ -263,7 +269,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from rvo2_reference import available as rvo2_available
     from swarm.errors import CommandError
-    from swarm.options import load_decision_params, resolve_policy
+    from swarm.options import resolve_policy
+    from swarm.runsetup import load_params
 
     if args.jobs < 1:
         return _fail(f"--jobs must be 1 or more, got {args.jobs}")
@@ -277,7 +284,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.out.parent.is_dir():
         return _fail(f"--out {args.out}: directory {args.out.parent} does not exist")
     try:
-        params = load_decision_params(args.params)
+        params, recovery = load_params(args.params)
         methods = [m for m in METHODS + EXTRA_METHODS if m in args.methods]
         needs_policy = [m for m in methods if m in POLICY_METHODS]
         choice = resolve_policy(needs_policy[0], args.policy) if needs_policy else None
@@ -290,7 +297,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                  for c in cases]
     specs = plan(cases, methods, args.max_time)
     policy_path = None if choice is None else str(choice.path)
-    params_dict = asdict(params)
+    params_dict = asdict(params)  # the decision parameters, as the report lists them
+    run_params = {"decision": params_dict, "recovery": asdict(recovery)}
 
     start = time.monotonic()
     print(f"eval_table.py: {len(specs)} runs, {args.jobs} at a time", file=sys.stderr)
@@ -298,10 +306,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.runs_dir is not None:
             args.runs_dir.mkdir(parents=True, exist_ok=True)
-            summaries = run_all(specs, args.runs_dir, policy_path, params_dict, args.jobs, log)
+            summaries = run_all(specs, args.runs_dir, policy_path, run_params, args.jobs, log)
         else:
             with tempfile.TemporaryDirectory(prefix="eval-table-") as tmp:
-                summaries = run_all(specs, Path(tmp), policy_path, params_dict, args.jobs, log)
+                summaries = run_all(specs, Path(tmp), policy_path, run_params, args.jobs, log)
     except KeyboardInterrupt:
         print("eval_table.py: interrupted; nothing written", file=sys.stderr)
         return 130

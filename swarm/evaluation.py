@@ -12,11 +12,13 @@ from __future__ import annotations
 import platform
 import time
 from dataclasses import asdict, dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Callable
 
 from swarm import __version__
 from swarm.options import PolicyChoice
+from swarm.runsetup import RunSetup
 from swarm.rundir import build_summary, write_summary
 from swarm.runlog import LOG_FILE, FlushPolicy, RunLogWriter
 from swarm.signals import StopRequest
@@ -25,74 +27,86 @@ EVAL_CLOCK = "lockstep"
 
 
 @dataclass(frozen=True)
-class EvalSetup:
-    """What one eval run is: the scenario, the method and where it is recorded."""
+class Run:
+    """A run about to happen: its setup (:class:`swarm.runsetup.RunSetup`), the directory it
+    is recorded in (holding its setup.json) and its policy, loaded."""
 
-    run_id: str
+    setup: RunSetup
     run_dir: Path
-    scenario: Any  #: rlorca.scenarios.Scenario
-    method: str  #: "rl-orca", "rl" or "orca"
     policy: PolicyChoice
-    started_at: str  #: ISO 8601, UTC, to the second
-    params: Any = None  #: rlorca.decision.DecisionParams; None for the defaults
+
+    @property
+    def run_id(self) -> str:
+        return self.setup.run_id
+
+    @cached_property
+    def scenario(self) -> Any:
+        """The :class:`rlorca.scenarios.Scenario` the simulator runs."""
+        return self.setup.scenario_value()
+
+    def simulator(self) -> Any:
+        """The :class:`rlorca.simulator.Simulator` of this run (eval and the world alike)."""
+        from rlorca.simulator import Simulator
+
+        s = self.setup
+        return Simulator(self.scenario, policy=self.policy.policy, method=s.method, bike=s.scenario.robot,
+                         params=s.decision, recovery=s.recovery, per_agent=True)
 
 
-def prepare_setup(args: Any, run_id: str | None = None, adopt: bool = False) -> EvalSetup:
-    """The run that the parsed options of ``eval``, ``world`` or ``launch`` ask for, with
-    its run directory created: :class:`swarm.errors.UsageError` for bad options,
-    :class:`swarm.errors.RunError` when the directory cannot be made. ``run_id`` (default:
-    made from the scenario, method, seed and the time) names the run. ``adopt``: ``--out``
-    was made for this run by ``swarm launch`` (it holds the parts' logs), use it as it is."""
-    from datetime import datetime, timezone
+def start_run(setup: RunSetup, policy: PolicyChoice, out: Path | None, adopt: bool = False) -> Run:
+    """Create the run directory of ``setup`` and write its setup.json there: ``out``, or
+    ``runs/<run id>/`` (suffixed when taken, and the run id with it). ``adopt``: ``out`` was
+    made for this run by ``swarm launch`` (it holds the parts' logs), use it as it is.
+    :class:`swarm.errors.UsageError` when ``out`` holds a run already,
+    :class:`swarm.errors.RunError` when the directory cannot be made."""
+    from dataclasses import replace
 
     from swarm.errors import RunError, UsageError
-    from swarm.options import build_scenario, load_decision_params, resolve_policy
-    from swarm.rundir import RunDirectoryTaken, create_run_dir, make_run_id
+    from swarm.rundir import RunDirectoryTaken, create_run_dir
+    from swarm.runsetup import write_setup
 
-    scenario = build_scenario(args)
-    policy = resolve_policy(args.method, args.policy)
-    params = load_decision_params(args.params)
-    now = datetime.now(timezone.utc)
-    if run_id is None:
-        run_id = make_run_id(scenario.name, args.method, scenario.seed, now)
     try:
-        if adopt and args.out is not None:
-            run_dir = Path(args.out)
+        if adopt and out is not None:
+            run_id, run_dir = setup.run_id, Path(out)
             run_dir.mkdir(parents=True, exist_ok=True)
         else:
-            run_id, run_dir = create_run_dir(run_id, args.out)
+            run_id, run_dir = create_run_dir(setup.run_id, out)
+        setup = replace(setup, run_id=run_id)
+        write_setup(run_dir, setup)
     except RunDirectoryTaken as exc:
         raise UsageError(f"{exc}: it may hold another run; pass a new or empty --out DIR") from None
     except OSError as exc:
         raise RunError(f"cannot create the run directory: {exc}") from None
-    return EvalSetup(run_id, run_dir, scenario, args.method, policy,
-                     now.isoformat(timespec="seconds"), params)
+    return Run(setup, run_dir, policy)
 
 
-def describe_setup(setup: EvalSetup, sim: Any, clock: str = EVAL_CLOCK) -> dict[str, Any]:
+def describe_setup(run: Run, sim: Any, clock: str = EVAL_CLOCK) -> dict[str, Any]:
     """The run's parameters as summary.json records them (everything but the results);
     ``clock`` is how the run stepped (eval: lockstep)."""
     import numpy as np
     import rlorca
 
+    setup = run.setup
     return {
         "run_id": setup.run_id,
         "scenario": setup.scenario.name,
         "method": setup.method,
-        "agents": setup.scenario.agents,
-        "seed": setup.scenario.seed,
+        "agents": setup.agents,
+        "seed": setup.seed,
         "clock": clock,
         "started_at": setup.started_at,
         "spacing": setup.scenario.spacing,
         "max_time": setup.scenario.max_time,
         "dt": sim.dt,
         "radius": sim.bike.radius,
-        **setup.policy.describe(),
+        **run.policy.describe(),
         "params": {
             "bicycle": asdict(sim.bike),
             "decision": asdict(sim.params),
+            "recovery": asdict(setup.recovery),
             "metrics": asdict(sim.metrics.params),
         },
+        "setup_version": setup.version,
         "versions": {
             "swarm": __version__, "rlorca": rlorca.__version__, "numpy": np.__version__,
             "python": platform.python_version(),
@@ -123,29 +137,24 @@ def live_snapshot(described: dict[str, Any], sim: Any, wall_time: float,
 
 
 def run_eval(
-    setup: EvalSetup,
+    run: Run,
     *,
     on_tick: Callable[[dict[str, Any]], None] = lambda snapshot: None,
     stop: StopRequest | None = None,
     clock: Callable[[], float] = time.monotonic,
     flush: FlushPolicy = FlushPolicy(),
 ) -> dict[str, Any]:
-    """Run ``setup`` to its end and return the summary written to summary.json.
+    """Run ``run`` to its end and return the summary written to summary.json.
 
     ``on_tick`` gets :func:`live_snapshot` after every tick and once more at the end;
     ``stop`` (checked between ticks) ends the run early as ``"interrupted"``; ``clock`` [s]
     measures wall time.
     """
-    from rlorca.decision import DecisionParams
-    from rlorca.simulator import Simulator
-
     start = clock()
-    params = DecisionParams() if setup.params is None else setup.params
-    sim = Simulator(setup.scenario, policy=setup.policy.policy, method=setup.method,
-                    params=params, per_agent=True)
-    described = describe_setup(setup, sim)
+    sim = run.simulator()
+    described = describe_setup(run, sim)
     stop_reason: str | None = None
-    log = RunLogWriter(setup.run_dir / LOG_FILE, scenario_message(described, sim), flush)
+    log = RunLogWriter(run.run_dir / LOG_FILE, scenario_message(described, sim), flush)
     try:
         while not sim.finished:
             if stop is not None and stop.requested:
@@ -170,7 +179,7 @@ def run_eval(
         if stop_reason is not None:
             metrics["stop_reason"] = stop_reason
         summary = build_summary(described, metrics, wall_time=clock() - start)
-        write_summary(setup.run_dir, summary)
+        write_summary(run.run_dir, summary)
     on_tick(live_snapshot(described, sim, summary["wall_time"], summary["stop_reason"]))
     return summary
 

@@ -1,18 +1,18 @@
-"""The options ``swarm eval`` (and later ``swarm launch``) share, and their validation.
+"""The options the commands share (``eval``, ``launch``, ``world``, ``agent``), their
+validation, and the one place they become a run's setup (:func:`setup_from_args`).
 
 Registering the options imports nothing heavy, so the scenario and method names are spelled
 out here; a test checks they equal :data:`rlorca.scenarios.SCENARIOS` and
-:class:`rlorca.decision.Method`. Turning parsed arguments into a scenario and a policy
-(:func:`build_scenario`, :func:`resolve_policy`) imports rlorca and raises
-:class:`swarm.errors.UsageError` (exit 2) for bad values, :class:`swarm.errors.RunError`
-(exit 1) when the run cannot happen.
+:class:`rlorca.decision.Method`. Defaults are not repeated here: an option left out is None
+and the field's default in :mod:`swarm.runsetup` (or the scenario's) applies. Turning parsed
+arguments into a setup imports rlorca and raises :class:`swarm.errors.UsageError` (exit 2)
+for bad values, :class:`swarm.errors.RunError` (exit 1) when the run cannot happen.
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,29 +21,37 @@ from typing import TYPE_CHECKING, Any
 from swarm.errors import RunError, UsageError
 
 if TYPE_CHECKING:
-    from rlorca.decision import DecisionParams
     from rlorca.policy import Policy
     from rlorca.scenarios import Scenario
+
+    from swarm.runsetup import PolicyRef, RunSetup
 
 SCENARIO_NAMES = ("swap", "circle", "flower", "random")  # the contract's scenario names
 METHOD_NAMES = ("rl-orca", "rl", "orca")  # the contract's methods; rlorca.decision.Method
 CLOCK_NAMES = ("lockstep", "realtime")
 
+SETUP_FLAGS = ("scenario", "agents", "spacing", "seed", "method", "max_time", "policy", "params")
+"""The options a ``--setup FILE`` stands for (with the timing and fault options)."""
+TIMING_FLAGS = ("clock", "lockstep_deadline", "hold_ticks", "join_timeout", "max_rate")
+FAULT_FLAGS = ("latency", "jitter", "drop", "faults")
 
-def add_run_options(parser: argparse.ArgumentParser, *, clock_help: str,
-                    scenario_required: bool = True) -> None:
+
+def add_run_options(parser: argparse.ArgumentParser, *, clock_help: str) -> None:
     """Add the scenario, method and output options of the contract to ``parser``."""
-    parser.add_argument("--scenario", required=scenario_required, choices=SCENARIO_NAMES, metavar="NAME",
-                        help=f"one of {', '.join(SCENARIO_NAMES)}")
+    parser.add_argument("--scenario", choices=SCENARIO_NAMES, metavar="NAME",
+                        help=f"one of {', '.join(SCENARIO_NAMES)} (or --setup FILE)")
+    parser.add_argument("--setup", type=Path, metavar="FILE",
+                        help="start from a run's setup.json instead of the scenario, method, "
+                             "policy, parameter, timing and fault options: the same run again")
     parser.add_argument("--agents", type=int, metavar="N",
                         help="number of agents (default per scenario: swap 8, circle 42, "
                              "flower 20, random 20)")
     parser.add_argument("--spacing", type=float, metavar="S",
                         help="distance between neighbouring starts, in agent diameters "
                              "(default per scenario)")
-    parser.add_argument("--seed", type=int, default=0, metavar="S",
+    parser.add_argument("--seed", type=int, metavar="S",
                         help="seeds everything random (default 0)")
-    parser.add_argument("--method", choices=METHOD_NAMES, default="rl-orca", metavar="M",
+    parser.add_argument("--method", choices=METHOD_NAMES, metavar="M",
                         help="rl-orca (the paper, default), rl (policy only) or orca "
                              "(no policy)")
     parser.add_argument("--clock", choices=CLOCK_NAMES, metavar="CLOCK", help=clock_help)
@@ -52,12 +60,131 @@ def add_run_options(parser: argparse.ArgumentParser, *, clock_help: str,
     parser.add_argument("--policy", type=Path, metavar="PATH",
                         help="policy .npz written by `swarm train` (default: the shipped one)")
     parser.add_argument("--params", type=Path, metavar="FILE.json",
-                        help="JSON object overriding rlorca.decision.DecisionParams fields, "
-                             'e.g. {"safety_margin": 0.05} (default: none)')
+                        help="JSON object setting fields of rlorca.decision.DecisionParams and "
+                             'rlorca.recovery.RecoveryParams, e.g. {"safety_margin": 0.05, '
+                             '"stall_time": 3} (default: none)')
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="run directory (default runs/<run-id>/)")
     parser.add_argument("--headless", action="store_true",
                         help="no live view: one JSON object of metrics per line on stdout")
+
+
+def add_fault_options(parser: argparse.ArgumentParser, with_schedule: bool = True) -> None:
+    group = parser.add_argument_group("fault injection (every message between world and agents)")
+    group.add_argument("--latency", type=float, metavar="MS",
+                       help="one-way delay added to every message [ms] (default 0)")
+    group.add_argument("--jitter", type=float, metavar="MS",
+                       help="uniform spread of the delay, +/- [ms] (default 0)")
+    group.add_argument("--drop", type=float, metavar="P",
+                       help="probability that a message is dropped, 0 to 1 (default 0)")
+    if not with_schedule:
+        return
+    group.add_argument("--faults", type=Path, metavar="FILE.toml",
+                       help="a fault schedule: kill, pause or cut off agents, kill the world, change "
+                            "latency and drop at given simulated times (see swarm/runtime/schedule.py)")
+
+
+def add_timing_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("timing")
+    group.add_argument("--lockstep-deadline", type=float, metavar="S",
+                       help="lockstep: seconds to wait for the slowest live agent (default 2)")
+    group.add_argument("--hold-ticks", type=int, metavar="K",
+                       help="when no action of an agent is meant for the tick, its last one is applied "
+                            "again for at most K ticks past the tick it was meant for; then its vehicle "
+                            "brakes (default 2)")
+    group.add_argument("--join-timeout", type=float, metavar="S",
+                       help="seconds to wait for every agent to be alive (default 60)")
+    group.add_argument("--max-rate", type=float, metavar="HZ",
+                       help="lockstep: step at most this often (default: as fast as the agents "
+                            "answer); the run stays exact")
+
+
+def given_flags(args: argparse.Namespace, names: tuple[str, ...]) -> list[str]:
+    """The flags among ``names`` (attribute names) that the command line set."""
+    return ["--" + name.replace("_", "-") for name in names if getattr(args, name, None) is not None]
+
+
+def link_faults_from_args(args: argparse.Namespace):
+    """The :class:`swarm.net.faults.LinkFaults` of ``--latency``, ``--jitter``, ``--drop``."""
+    from swarm.net.faults import LinkFaults
+
+    values = {name: getattr(args, name) for name in ("latency", "jitter", "drop")
+              if getattr(args, name, None) is not None}
+    for name in ("latency", "jitter"):
+        if name in values:
+            values[name] /= 1e3  # [ms] -> [s]
+    try:
+        return LinkFaults(**values)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def timing_from_args(args: argparse.Namespace, clock: str | None = None):
+    """The :class:`swarm.runsetup.Timing` of the timing options; ``clock`` when given."""
+    from swarm.runsetup import Timing
+
+    values = {name: getattr(args, name) for name in TIMING_FLAGS
+              if getattr(args, name, None) is not None}
+    if clock is not None:
+        values["clock"] = clock
+    try:
+        return Timing(**values)
+    except ValueError as exc:
+        raise UsageError("--" + str(exc).replace("Timing.", "").replace("_", "-")) from None
+
+
+def setup_from_args(args: argparse.Namespace, run_id: str | None = None, *, clock: str | None = None,
+                    networked: bool = True) -> tuple["RunSetup", "PolicyChoice"]:
+    """The run the options ask for, with its policy loaded: from ``--setup FILE`` (which
+    stands for every option that sets the run up: passing one besides is refused) or from
+    the scenario, method, policy, parameter, timing and fault options. ``run_id`` (default:
+    made from the scenario, method, seed and the time) names the run; ``clock`` overrides
+    the timing's (``eval`` steps in lockstep); ``networked`` False: timing and faults are
+    not options of this command."""
+    from dataclasses import replace
+    from datetime import datetime, timezone
+
+    from swarm.rundir import make_run_id
+    from swarm.runsetup import FaultSetup, PolicyRef, RunSetup, ScenarioSetup, Timing, load_params, read_setup
+
+    now = datetime.now(timezone.utc)
+    started_at = now.isoformat(timespec="seconds")
+    if getattr(args, "setup", None) is not None:
+        flags = SETUP_FLAGS + ((TIMING_FLAGS + FAULT_FLAGS) if networked else ())
+        given = given_flags(args, tuple(f for f in flags if f != "clock" or networked))
+        if given:
+            raise UsageError(f"--setup {args.setup} sets the run up; drop {', '.join(given)}")
+        setup = read_setup(args.setup)
+        run_id = run_id or make_run_id(setup.scenario.name, setup.method, setup.seed, now)
+        timing = setup.timing if clock is None else replace(setup.timing, clock=clock)
+        setup = replace(setup, run_id=run_id, started_at=started_at, timing=timing)
+        return setup, load_policy(setup.method, setup.policy)
+    if args.scenario is None:
+        raise UsageError("pass --scenario NAME (or --setup FILE)")
+    method = args.method or "rl-orca"
+    seed = 0 if args.seed is None else args.seed
+    scenario = build_scenario(args)
+    policy = resolve_policy(method, args.policy)
+    decision, recovery = load_params(args.params)
+    if networked:
+        timing = timing_from_args(args, clock)
+        faults = FaultSetup(link_faults_from_args(args), _schedule(args, scenario.agents))
+    else:
+        timing, faults = Timing(clock=clock or "lockstep"), FaultSetup()
+    setup = RunSetup(
+        run_id=run_id or make_run_id(scenario.name, method, seed, now), started_at=started_at,
+        scenario=ScenarioSetup.from_scenario(scenario), method=method,
+        policy=PolicyRef(None if policy.path is None else str(policy.path), policy.sha256),
+        decision=decision, recovery=recovery, timing=timing, faults=faults, seed=seed)
+    return setup, policy
+
+
+def _schedule(args: argparse.Namespace, agents: int) -> tuple:
+    if getattr(args, "faults", None) is None:
+        return ()
+    from swarm.runtime.schedule import load_schedule
+
+    return tuple(load_schedule(args.faults, agents).faults)
 
 
 def build_scenario(args: argparse.Namespace) -> "Scenario":
@@ -65,6 +192,7 @@ def build_scenario(args: argparse.Namespace) -> "Scenario":
     from rlorca.scenarios import MIN_AGENTS, make_scenario
 
     name = args.scenario
+    seed = 0 if args.seed is None else args.seed
     if args.agents is not None and args.agents < MIN_AGENTS[name]:
         raise UsageError(f"scenario {name!r} needs at least {MIN_AGENTS[name]} agents, got "
                          f"--agents {args.agents}; pass --agents {MIN_AGENTS[name]} or more")
@@ -77,38 +205,12 @@ def build_scenario(args: argparse.Namespace) -> "Scenario":
     if args.max_time is not None and not (args.max_time > 0 and math.isfinite(args.max_time)):
         raise UsageError(f"--max-time must be a positive number of simulated seconds, got "
                          f"{args.max_time}; try --max-time 60")
-    if args.seed < 0:
-        raise UsageError(f"--seed must be 0 or more, got {args.seed}")
+    if seed < 0:
+        raise UsageError(f"--seed must be 0 or more, got {seed}")
     try:
-        return make_scenario(name, args.agents, args.spacing, args.seed, args.max_time)
+        return make_scenario(name, args.agents, args.spacing, seed, args.max_time)
     except ValueError as exc:
         raise UsageError(f"cannot build scenario {name!r}: {exc}") from None
-
-
-def load_decision_params(path: Path | None) -> "DecisionParams":
-    """The :class:`rlorca.decision.DecisionParams` of ``--params FILE.json``: the defaults
-    with the file's fields replaced. An unreadable file, a misspelled field or a bad value
-    is a :class:`UsageError` naming the field and the valid ones."""
-    from rlorca._config import from_mapping
-    from rlorca.decision import DecisionParams
-
-    if path is None:
-        return DecisionParams()
-    try:
-        values = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise UsageError(f"--params {path}: cannot read it ({exc.strerror or exc}); pass a "
-                         'JSON file such as {"safety_margin": 0.05}') from None
-    except ValueError as exc:
-        raise UsageError(f"--params {path} is not valid JSON ({exc}); write an object such "
-                         'as {"safety_margin": 0.05}') from None
-    if not isinstance(values, dict):
-        raise UsageError(f"--params {path} holds a JSON {type(values).__name__}, not an "
-                         'object; write one such as {"safety_margin": 0.05}')
-    try:
-        return from_mapping(DecisionParams, values)
-    except (TypeError, ValueError) as exc:
-        raise UsageError(f"--params {path}: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -152,3 +254,24 @@ def resolve_policy(method: str, path: Path | None) -> PolicyChoice:
         raise UsageError(f"cannot read policy {path}: {exc}; pass a .npz written by "
                          "`swarm train`") from None
     return PolicyChoice(policy, path.resolve(), hashlib.sha256(data).hexdigest())
+
+
+def load_policy(method: str, ref: "PolicyRef") -> PolicyChoice:
+    """The policy a setup names, checked against its sha256: a run reproduced from a
+    setup.json refuses a different file at that path (:class:`RunError`)."""
+    if method == "orca":
+        return PolicyChoice(None, None, None)
+    path = None if ref.path is None else Path(ref.path)
+    if path is not None and not path.exists() and ref.sha256 is not None:
+        # A setup.json from another checkout or host: its shipped policy is ours if the
+        # bytes are the same.
+        from rlorca.policy import default_policy_path
+
+        shipped = default_policy_path()
+        if shipped.is_file() and hashlib.sha256(shipped.read_bytes()).hexdigest() == ref.sha256:
+            path = shipped
+    choice = resolve_policy(method, path)
+    if ref.sha256 is not None and choice.sha256 != ref.sha256:
+        raise RunError(f"the policy at {ref.path} is not the one the setup names (its sha256 "
+                       f"differs: {choice.sha256[:12]}... against {ref.sha256[:12]}...)")
+    return choice

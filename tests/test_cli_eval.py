@@ -17,6 +17,7 @@ from cli_support import (
 )
 from swarm.rundir import CONTRACT_FIELDS, SUMMARY_FILE, VOLATILE_FIELDS
 from swarm.runlog import LOG_FILE, read_run_log
+from swarm.runsetup import SETUP_FILE
 
 SWAP4 = ("eval", "--scenario", "swap", "--agents", "4", "--method", "orca", "--max-time", "6")
 RUN_ID = re.compile(r"^\d{8}-\d{6}-swap-orca-s0(-\d+)?$")
@@ -59,7 +60,7 @@ def test_eval_writes_the_contract_run_directory(tmp_path):
     result = run_swarm(*SWAP4, "--out", out, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert str(out) in result.stdout
-    assert sorted(p.name for p in out.iterdir()) == [SUMMARY_FILE, LOG_FILE]
+    assert sorted(p.name for p in out.iterdir()) == [SETUP_FILE, SUMMARY_FILE, LOG_FILE]
     summary = summary_of(out)
     assert [f for f in CONTRACT_FIELDS if f not in summary] == []
     assert (summary["scenario"], summary["method"], summary["agents"], summary["seed"]) == (
@@ -250,9 +251,27 @@ def test_params_file_overrides_decision_params_and_is_recorded(tmp_path):
     assert decision["max_neighbours"] == 10  # the fields not in the file keep their defaults
 
 
+def test_params_file_sets_recovery_params_too_and_both_are_recorded(tmp_path):
+    params = tmp_path / "params.json"
+    params.write_text(json.dumps({"stall_time": 3.5, "escape": False, "safety_margin": 0.04}))
+    out = tmp_path / "run"
+    result = run_swarm(*SWAP4, "--params", params, "--out", out, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    recorded = summary_of(out)["params"]
+    assert recorded["recovery"]["stall_time"] == 3.5 and recorded["recovery"]["escape"] is False
+    assert recorded["recovery"]["back_off_time"] == 2.5 and recorded["decision"]["safety_margin"] == 0.04
+    setup = json.loads((out / SETUP_FILE).read_text())
+    assert setup["recovery"] == recorded["recovery"] and setup["decision"] == recorded["decision"]
+
+
 @pytest.mark.parametrize("text, hint", [
-    ('{"safety_marign": 0.05}', "unknown DecisionParams key(s) ['safety_marign']"),
+    ('{"safety_marign": 0.05}', "unknown key(s) ['safety_marign']"),
     ('{"time_horizon": -1}', "time_horizon must be positive"),
+    ('{"steer_weight": "8"}', "Expected `float`, got `str` - at `$.steer_weight`"),
+    ('{"max_neighbours": 2.5}', "Expected `int`, got `float` - at `$.max_neighbours`"),
+    ('{"safety_margin": ">=0"}', "Expected `float`, got `str` - at `$.safety_margin`"),
+    ('{"enabled": "no"}', "Expected `bool`, got `str` - at `$.enabled`"),
+    ('{"stall_time": 0}', "RecoveryParams.stall_time must be positive"),
     ('{"time_horizon": ', "not valid JSON"),
     ('[0.05]', "not an object"),
 ])

@@ -20,6 +20,7 @@ from runtime_support import (
     wait_gone,
     zenoh_client,
 )
+from swarm.rundir import VOLATILE_FIELDS
 from swarm.runlog import read_run_log
 
 
@@ -27,16 +28,18 @@ def _summary(run_dir):
     return json.loads((run_dir / "summary.json").read_text())
 
 
-@pytest.mark.parametrize("scenario", [
-    ("--scenario", "swap", "--agents", "4"),
-    ("--scenario", "random", "--agents", "6", "--seed", "2"),
+@pytest.mark.parametrize("scenario, from_setup", [
+    (("--scenario", "swap", "--agents", "4"), False),
+    (("--scenario", "random", "--agents", "6", "--seed", "2"), True),
 ])
-def test_lockstep_launch_is_exact_against_eval(tmp_path, scenario):
+def test_lockstep_launch_is_exact_against_eval(tmp_path, scenario, from_setup):
+    """And each reproduces the other from its setup.json: `swarm launch --setup` from the
+    eval's (which steps in lockstep), `swarm eval --setup` from the launch's."""
     eval_dir, launch_dir = tmp_path / "eval", tmp_path / "launch"
     ran = run_swarm("eval", *scenario, "--headless", "--out", eval_dir, cwd=tmp_path)
     assert ran.returncode == 0, ran.stderr
-    ran = run_swarm("launch", *scenario, "--clock", "lockstep", "--headless", "--out", launch_dir,
-                    cwd=tmp_path)
+    how = ("--setup", eval_dir / "setup.json") if from_setup else (*scenario, "--clock", "lockstep")
+    ran = run_swarm("launch", *how, "--headless", "--out", launch_dir, cwd=tmp_path)
     assert ran.returncode == 0, ran.stderr
     ref, net = _summary(eval_dir), _summary(launch_dir)
     assert net["clock"] == "lockstep" and net["ticks"] == ref["ticks"]
@@ -52,6 +55,15 @@ def test_lockstep_launch_is_exact_against_eval(tmp_path, scenario):
     assert len(log.ticks) == net["ticks"]
     assert {p.name for p in (launch_dir / "logs").iterdir()} >= {"router.log", "world.log", "agent-0.log"}
     assert not processes_with(str(launch_dir))
+    again_dir = tmp_path / "again"
+    ran = run_swarm("eval", "--setup", launch_dir / "setup.json", "--headless", "--out", again_dir, cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    again = _summary(again_dir)
+    assert set(again) <= set(net)
+    for key in set(again) - set(VOLATILE_FIELDS) - {"final_states", "arrival_times", "min_clearance"}:
+        assert again[key] == net[key], key
+    np.testing.assert_allclose(again["final_states"], net["final_states"], rtol=0, atol=1e-9)
+    assert again["min_clearance"] == pytest.approx(net["min_clearance"], abs=1e-9)
 
 
 def test_a_realtime_run_goes_to_its_end(tmp_path):
@@ -347,7 +359,7 @@ def test_with_restart_killed_agents_and_world_come_back_and_the_run_ends_well(tm
                               timeout=20)
         # The log is flushed every simulated second: let the rejoins reach the disk.
         lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= back["tick"] + 30)
-        (world,) = processes_with(f"world --scenario flower --seed 0 --method rl-orca --agents 8")
+        (world,) = processes_with(f"world --run-dir {out.resolve()} ")
         os.kill(world, signal.SIGKILL)
         end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=90)
         assert proc.wait(timeout=10) == 0
@@ -407,7 +419,7 @@ def test_a_flood_of_hostile_messages_is_counted_and_changes_nothing(tmp_path):
                   "--port", str(port), "--headless", "--out", out, cwd=tmp_path) as (proc, lines), \
             zenoh_client(port) as session:
         run_id = lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 1)["run_id"]
-        (world,) = processes_with(f"world --scenario flower --seed 0 --method rl-orca --agents 6")
+        (world,) = processes_with(f"world --run-dir {out.resolve()} ")
         before = _rss_mb(world)
         at_world = at_agents = 0
         import zenoh

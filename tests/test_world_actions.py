@@ -9,17 +9,19 @@ import numpy as np
 import pytest
 
 from rlorca.scenarios import make_scenario
-from swarm.evaluation import EvalSetup
+from swarm.evaluation import Run
 from swarm.net import keys
 from swarm.net.messages import pack_action
 from swarm.options import PolicyChoice
-from swarm.runtime.world import World, WorldTiming
+from swarm.runsetup import RunSetup, ScenarioSetup, Timing
+from swarm.runtime.world import World
 
 
 @pytest.fixture
 def world(tmp_path):
-    setup = EvalSetup("r1", tmp_path, make_scenario("swap", 3), "orca", PolicyChoice(None, None, None), "now")
-    w = World(None, setup, WorldTiming(clock="realtime", hold_ticks=2))
+    setup = RunSetup("r1", "now", ScenarioSetup.from_scenario(make_scenario("swap", 3)), "orca",
+                     timing=Timing(clock="realtime", hold_ticks=2))
+    w = World(None, Run(setup, tmp_path, PolicyChoice(None, None, None)))
     w.alive[0] = True  # the others are dead: only agent 0 is counted
     return w
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import argparse
 
-from swarm.commands.world import add_fault_options
+from swarm.options import add_fault_options
 from swarm.net.config import add_zenoh_options
 
 
@@ -61,9 +61,9 @@ def run(args: argparse.Namespace) -> int:
             check_run_id(args.run)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
-    from swarm.commands.world import faults_from_args
+    from swarm.options import link_faults_from_args
 
-    faults = faults_from_args(args)
+    faults = link_faults_from_args(args)
     if args.ids is not None:
         return _run_many(args)
     conf = build_config(ZenohOptions.from_args(args), role="client")
@@ -103,7 +103,6 @@ def _run_many(args: argparse.Namespace) -> int:
     import sys
     import time
 
-    from swarm.commands.world import fault_argv
     from swarm.net.config import ZenohOptions, option_argv
     from swarm.runtime.lifeline import child_environment
     from swarm.signals import StopRequest
@@ -119,8 +118,12 @@ def _run_many(args: argparse.Namespace) -> int:
         if missing:
             raise UsageError(f"--zenoh-config: {len(missing)} of the {len(ids)} agents' files are missing "
                              f"(first: {missing[0]}); write {{id}} where the id goes, e.g. agent-{{id}}.json5")
+    # Each child is `swarm agent --id I` with this command's own options.
     common = ["--wait", str(args.wait), "--world-timeout", str(args.world_timeout), "--seed", str(args.seed),
-              *fault_argv(args), *(["--run", args.run] if args.run else [])]
+              *(["--run", args.run] if args.run else [])]
+    for flag in ("latency", "jitter", "drop"):
+        if getattr(args, flag) is not None:
+            common += [f"--{flag}", str(getattr(args, flag))]
     zenoh_argv = option_argv(ZenohOptions.from_args(args))
     children: dict[int, subprocess.Popen] = {}
     with StopRequest() as stop:

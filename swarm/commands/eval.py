@@ -49,16 +49,18 @@ class HeadlessLines:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from swarm.evaluation import prepare_setup
+    from swarm.evaluation import EVAL_CLOCK, start_run
+    from swarm.options import setup_from_args
     from swarm.signals import StopRequest
     from swarm.status_view import result_line
 
-    setup = prepare_setup(args)
+    setup, policy = setup_from_args(args, clock=EVAL_CLOCK, networked=False)
+    setup = start_run(setup, policy, args.out)
     run_dir = setup.run_dir
     if args.clock == "realtime":
         print("swarm eval: note: --clock is ignored; eval always steps in lockstep",
               file=sys.stderr)
-    if args.method == "orca" and args.policy is not None:
+    if setup.setup.method == "orca" and args.policy is not None:
         print("swarm eval: note: --policy is ignored by --method orca", file=sys.stderr)
 
     console = Console()

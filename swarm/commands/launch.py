@@ -17,8 +17,8 @@ import argparse
 import sys
 from typing import Any
 
-from swarm.commands.world import CLOCK_HELP, add_fault_options, add_timing_options, fault_argv
-from swarm.options import add_run_options
+from swarm.commands.world import CLOCK_HELP
+from swarm.options import add_fault_options, add_run_options, add_timing_options
 
 MAX_RESTARTS = 5  # per agent: a process that keeps crashing is left dead after that
 
@@ -43,75 +43,39 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "admits only them and lets each do only its own job (deploy/README.md)")
 
 
-def run_argv(args: argparse.Namespace) -> list[str]:
-    """The scenario options of ``args`` as flags for ``swarm world``."""
-    argv = ["--scenario", args.scenario, "--seed", str(args.seed), "--method", args.method]
-    for flag, value in (("--agents", args.agents), ("--spacing", args.spacing),
-                        ("--max-time", args.max_time), ("--policy", args.policy),
-                        ("--params", args.params)):
-        if value is not None:
-            argv += [flag, str(value)]
-    argv += ["--lockstep-deadline", str(args.lockstep_deadline), "--hold-ticks", str(args.hold_ticks),
-             "--join-timeout", str(args.join_timeout)]
-    if args.max_rate is not None:
-        argv += ["--max-rate", str(args.max_rate)]
-    return argv
-
-
 def run(args: argparse.Namespace) -> int:
-    from datetime import datetime, timezone
-    from pathlib import Path
-
-    from swarm.commands.world import faults_from_args, timing_from_args
     from swarm.errors import RunError, UsageError
+    from swarm.evaluation import start_run
     from swarm.net.security import INSECURE, secure_setup
-    from swarm.options import build_scenario, load_decision_params, resolve_policy
-    from swarm.rundir import RunDirectoryTaken, create_run_dir, make_run_id, read_summary
+    from swarm.options import setup_from_args
+    from swarm.rundir import read_summary
     from swarm.runtime.launcher import Launcher, free_port
     from swarm.runtime.observer import Display
+    from swarm.runtime.schedule import Schedule
     from swarm.signals import StopRequest
 
-    scenario = build_scenario(args)
-    resolve_policy(args.method, args.policy)
-    load_decision_params(args.params)
-    timing = timing_from_args(args)
-    faults_from_args(args)
-    schedule = None
-    if args.faults is not None:
-        from swarm.runtime.schedule import load_schedule
-
-        schedule = load_schedule(args.faults, scenario.agents)
     if args.port is not None and not 1 <= args.port <= 65535:
         raise UsageError(f"--port must be a TCP port 1 to 65535, got {args.port}")
-    for name in ("policy", "params"):
-        if getattr(args, name) is not None:
-            setattr(args, name, Path(getattr(args, name)).resolve())
-    now = datetime.now(timezone.utc)
-    try:
-        run_id, run_dir = create_run_dir(make_run_id(scenario.name, args.method, scenario.seed, now), args.out)
-    except RunDirectoryTaken as exc:
-        raise UsageError(f"{exc}: it may hold another run; pass a new or empty --out DIR") from None
-    except OSError as exc:
-        raise RunError(f"cannot create the run directory: {exc}") from None
-    run_dir = run_dir.resolve()
+    setup, policy = setup_from_args(args)
+    # The run's setup is written once, here; the world reads it from the run directory
+    # (and so does a world resumed after a crash).
+    run = start_run(setup, policy, args.out)
+    run_id, run_dir, n = run.run_id, run.run_dir.resolve(), run.setup.agents
+    schedule = Schedule(list(setup.faults.schedule)) if setup.faults.schedule else None
 
     with StopRequest() as stop, Launcher(run_dir / "logs") as launcher:
         port = args.port or free_port()
-        secure = secure_setup(run_dir, scenario.agents, f"tcp/127.0.0.1:{port}") if args.secure else INSECURE
+        secure = secure_setup(run_dir, n, f"tcp/127.0.0.1:{port}") if args.secure else INSECURE
         endpoint = launcher.start_router(port, argv=secure.argv("router"))
-        launcher.start("world", ["world", *run_argv(args), "--clock", timing.clock, "--run", run_id,
-                                 "--out", str(run_dir), "--adopt-run-dir", "--connect", endpoint,
-                                 *fault_argv(args), *secure.argv("world")])
+        world_argv = ["--connect", endpoint, *secure.argv("world")]
+        launcher.start("world", ["world", "--run-dir", str(run_dir), *world_argv])
         # The world injects the faults on both directions; the agents need no fault options.
         agent_argv = {f"agent-{i}": ["agent", "--run", run_id, "--id", str(i), "--connect", endpoint,
                                      *secure.argv(f"agent-{i}")]
-                      for i in range(scenario.agents)}
+                      for i in range(n)}
         for name, argv in agent_argv.items():
             launcher.start(name, argv)
-        world_argv = run_argv(args)
-        timing_argv = world_argv[world_argv.index("--lockstep-deadline"):]
-        resume_argv = {"world": ["world", "--resume", str(run_dir), "--connect", endpoint, *timing_argv,
-                                 *fault_argv(args), *secure.argv("world")]}
+        resume_argv = {"world": ["world", "--resume", str(run_dir), *world_argv]}
         restarter = _Restarter(launcher, {**agent_argv, **resume_argv}) if args.restart else None
         display = Display(args.headless)
         with display:

@@ -17,57 +17,10 @@ import sys
 from pathlib import Path
 
 from swarm.net.config import add_zenoh_options
-from swarm.options import add_run_options
+from swarm.options import add_fault_options, add_run_options, add_timing_options
 
 CLOCK_HELP = ("lockstep (step when every live agent has answered, or the deadline passed) "
               "or realtime (20 Hz wall clock; the default)")
-
-
-def add_fault_options(parser: argparse.ArgumentParser, with_schedule: bool = True) -> None:
-    group = parser.add_argument_group("fault injection (every message between world and agents)")
-    group.add_argument("--latency", type=float, default=0.0, metavar="MS",
-                       help="one-way delay added to every message [ms] (default 0)")
-    group.add_argument("--jitter", type=float, default=0.0, metavar="MS",
-                       help="uniform spread of the delay, +/- [ms] (default 0)")
-    group.add_argument("--drop", type=float, default=0.0, metavar="P",
-                       help="probability that a message is dropped, 0 to 1 (default 0)")
-    if not with_schedule:
-        return
-    group.add_argument("--faults", type=Path, metavar="FILE.toml",
-                       help="a fault schedule: kill, pause or cut off agents, kill the world, change "
-                            "latency and drop at given simulated times (see swarm/runtime/schedule.py)")
-
-
-def faults_from_args(args: argparse.Namespace):
-    from swarm.errors import UsageError
-    from swarm.net.faults import LinkFaults
-
-    try:
-        return LinkFaults(args.latency / 1e3, args.jitter / 1e3, args.drop)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-
-
-def fault_argv(args: argparse.Namespace) -> list[str]:
-    argv = ["--latency", str(args.latency), "--jitter", str(args.jitter), "--drop", str(args.drop)]
-    if getattr(args, "faults", None) is not None:
-        argv += ["--faults", str(Path(args.faults).resolve())]
-    return argv
-
-
-def add_timing_options(parser: argparse.ArgumentParser) -> None:
-    group = parser.add_argument_group("timing")
-    group.add_argument("--lockstep-deadline", type=float, default=2.0, metavar="S",
-                       help="lockstep: seconds to wait for the slowest live agent (default 2)")
-    group.add_argument("--hold-ticks", type=int, default=2, metavar="K",
-                       help="when no action of an agent is meant for the tick, its last one is applied "
-                            "again for at most K ticks past the tick it was meant for; then its vehicle "
-                            "brakes (default 2)")
-    group.add_argument("--join-timeout", type=float, default=60.0, metavar="S",
-                       help="seconds to wait for every agent to be alive (default 60)")
-    group.add_argument("--max-rate", type=float, metavar="HZ",
-                       help="lockstep: step at most this often (default: as fast as the agents "
-                            "answer); the run stays exact")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -76,7 +29,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Run the world of a scenario: wait for the agent processes, integrate "
                     "the bicycles, apply their actions, write the run directory.",
     )
-    add_run_options(parser, clock_help=CLOCK_HELP, scenario_required=False)
+    add_run_options(parser, clock_help=CLOCK_HELP)
     parser.add_argument("--resume", type=Path, metavar="RUN_DIR",
                         help="continue the run in RUN_DIR whose world died, from the last tick "
                              "its log holds (instead of --scenario); its agents carry on")
@@ -84,28 +37,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                                     "method, seed and time)")
     add_timing_options(parser)
     add_fault_options(parser)
-    parser.add_argument("--adopt-run-dir", action="store_true", help=argparse.SUPPRESS)
+    # swarm launch: it made the run directory and wrote the run's setup.json there.
+    parser.add_argument("--run-dir", type=Path, help=argparse.SUPPRESS)
     add_zenoh_options(parser, role="client")
-
-
-def timing_from_args(args: argparse.Namespace):
-    from swarm.errors import UsageError
-    from swarm.runtime.world import WorldTiming
-
-    try:
-        return WorldTiming(clock=args.clock or "realtime", lockstep_deadline=args.lockstep_deadline,
-                           hold_ticks=args.hold_ticks, join_timeout=args.join_timeout,
-                           max_rate=args.max_rate)
-    except ValueError as exc:
-        raise UsageError(str(exc).replace("WorldTiming.", "--").replace("_", "-")) from None
 
 
 def run(args: argparse.Namespace) -> int:
     from swarm.errors import UsageError
-    from swarm.evaluation import prepare_setup
     from swarm.net.config import ZenohOptions, build_config, open_session
     from swarm.net.keys import check_run_id
-    from swarm.options import build_scenario, load_decision_params, resolve_policy
     from swarm.runtime.lifeline import parent_gone
     from swarm.runtime.world import World
     from swarm.signals import StopRequest
@@ -116,32 +56,8 @@ def run(args: argparse.Namespace) -> int:
             check_run_id(args.run)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
-    resume = None
-    if args.resume is not None:
-        from swarm.runtime.resume import load_resume
-
-        given = [flag for flag, value in (("--scenario", args.scenario), ("--agents", args.agents),
-                                          ("--spacing", args.spacing), ("--max-time", args.max_time),
-                                          ("--policy", args.policy), ("--params", args.params),
-                                          ("--run", args.run), ("--out", args.out)) if value is not None]
-        if given:
-            raise UsageError(f"--resume takes the run from its log; drop {', '.join(given)}")
-        resume = load_resume(args.resume)
-        if args.clock is None:
-            args.clock = resume.clock
-    elif args.scenario is None:
-        raise UsageError("pass --scenario NAME (or --resume RUN_DIR to continue a run)")
-    timing = timing_from_args(args)
-    faults = faults_from_args(args)
+    run, resume, fresh = _the_run(args)
     conf = build_config(ZenohOptions.from_args(args), role="client")
-    schedule = None
-    if args.faults is not None:
-        from swarm.runtime.schedule import load_schedule
-
-        agents = resume.setup.scenario.agents if resume else build_scenario(args).agents
-        schedule = load_schedule(args.faults, agents)
-    if resume is None:
-        build_scenario(args), resolve_policy(args.method, args.policy), load_decision_params(args.params)
     lines = None
     if args.headless:
         from swarm.dashboard.headless import JsonLines
@@ -152,23 +68,55 @@ def run(args: argparse.Namespace) -> int:
     with StopRequest() as stop, open_session(conf, "swarm world", args.connect_wait) as session:
         # The run directory is made once the session is up: a world that cannot reach its
         # router leaves nothing behind.
-        setup = resume.setup if resume else prepare_setup(args, run_id=args.run, adopt=args.adopt_run_dir)
-        _announce(args, setup)
-        world = World(session, setup, timing, stop=_StopOrOrphan(stop, parent_gone), on_metrics=on_metrics,
-                      faults=faults, resume=resume, schedule=schedule)
+        if fresh is not None:
+            from swarm.evaluation import start_run
+
+            run = start_run(*fresh, args.out)
+        _announce(args, run)
+        world = World(session, run, stop=_StopOrOrphan(stop, parent_gone), on_metrics=on_metrics,
+                      resume=resume)
         summary = world.run()
     if lines is not None:
         lines.summary(summary)
     else:
         print(result_line(summary), flush=True)
-        print(f"run directory: {setup.run_dir}", flush=True)
+        print(f"run directory: {run.run_dir}", flush=True)
     return stop.exit_status
 
 
-def _announce(args: argparse.Namespace, setup) -> None:
+def _the_run(args: argparse.Namespace):
+    """``(run, resume, fresh)``: the run of ``--run-dir`` (launch made it), or of ``--resume``
+    (with its :class:`swarm.runtime.resume.Resume`), or ``fresh``, the setup and policy of a
+    new run whose directory is yet to be made."""
+    from swarm.errors import UsageError
+    from swarm.options import FAULT_FLAGS, SETUP_FLAGS, TIMING_FLAGS, given_flags, setup_from_args
+
+    own = ("--run-dir", args.run_dir) if args.run_dir is not None else ("--resume", args.resume)
+    if own[1] is not None:
+        given = given_flags(args, ("setup",) + SETUP_FLAGS + TIMING_FLAGS + FAULT_FLAGS + ("run", "out"))
+        if given:
+            raise UsageError(f"{own[0]} takes the run from {own[1]}/setup.json; drop {', '.join(given)}")
+    if args.resume is not None:
+        from swarm.runtime.resume import load_resume
+
+        resume = load_resume(args.resume)
+        return resume.run, resume, None
+    if args.run_dir is not None:
+        from swarm.evaluation import Run
+        from swarm.options import load_policy
+        from swarm.runsetup import read_setup
+
+        setup = read_setup(args.run_dir)
+        return Run(setup, args.run_dir, load_policy(setup.method, setup.policy)), None, None
+    if args.scenario is None and args.setup is None:
+        raise UsageError("pass --scenario NAME or --setup FILE (or --resume RUN_DIR to continue a run)")
+    return None, None, setup_from_args(args, run_id=args.run)
+
+
+def _announce(args: argparse.Namespace, run) -> None:
     if not args.headless:
-        print(f"swarm world: run {setup.run_id}, {setup.scenario.agents} agents, writing "
-              f"{setup.run_dir}; start the agents with `swarm agent --run {setup.run_id} --id I`",
+        print(f"swarm world: run {run.run_id}, {run.setup.agents} agents, writing "
+              f"{run.run_dir}; start the agents with `swarm agent --run {run.run_id} --id I`",
               file=sys.stderr, flush=True)
 
 

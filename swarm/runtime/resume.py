@@ -1,8 +1,9 @@
 """Continuing a run whose world died: ``swarm world --resume RUN_DIR``.
 
-The run log holds everything needed: the ``/scenario`` message (scenario, seed, spacing,
-method, the policy's path and sha256, every parameter) and, per tick, the actions that were
-applied. :func:`load_resume` rebuilds the run's setup from it, and the world then *replays*
+The run directory holds everything needed: ``setup.json`` (:mod:`swarm.runsetup`: the
+scenario, the method, the policy's path and sha256, every parameter, the timing and the
+faults) and the log with, per tick, the actions that were applied. :func:`load_resume`
+reads both, and the world then *replays*
 the logged actions through the same :meth:`rlorca.simulator.Simulator.advance` (checking
 that it reproduces the logged states), so states and metrics (contacts, arrivals, the
 deadlock watch) are exactly what they were at the last tick the log holds; the log is
@@ -28,23 +29,18 @@ RUNTIME_EVENTS = ("agent_joined", "agent_died", "agent_braking", "fault")
 
 @dataclass(frozen=True)
 class Resume:
-    setup: Any  #: swarm.evaluation.EvalSetup
+    run: Any  #: swarm.evaluation.Run, from the run directory's setup.json
     log: Any  #: swarm.runlog.RunLog
-    clock: str  #: the clock the run had
     old_log: Path  #: where the previous log was moved
 
 
 def load_resume(run_dir: Path) -> Resume:
-    """The setup and log of the run in ``run_dir``; :class:`UsageError` when it holds no
-    resumable run."""
-    from rlorca._config import from_mapping
-    from rlorca.decision import DecisionParams
-    from rlorca.scenarios import make_scenario
-
-    from swarm.evaluation import EvalSetup
-    from swarm.options import resolve_policy
+    """The run and log in ``run_dir``; :class:`UsageError` when it holds no resumable run."""
+    from swarm.evaluation import Run
+    from swarm.options import load_policy
     from swarm.rundir import read_summary
     from swarm.runlog import LOG_FILE, read_run_log
+    from swarm.runsetup import SETUP_FILE, read_setup
 
     run_dir = Path(run_dir)
     path = run_dir / LOG_FILE
@@ -53,27 +49,20 @@ def load_resume(run_dir: Path) -> Resume:
                          "the world that died")
     if read_summary(run_dir) is not None:
         raise UsageError(f"--resume {run_dir}: the run has ended already (summary.json exists)")
+    if not (run_dir / SETUP_FILE).is_file():
+        raise UsageError(f"--resume {run_dir}: no {SETUP_FILE} there (a run of an older swarm); "
+                         "it cannot be resumed")
+    setup = read_setup(run_dir / SETUP_FILE)
     try:
         log = read_run_log(path)
     except (OSError, ValueError) as exc:
         raise UsageError(f"--resume {run_dir}: cannot read {LOG_FILE}: {exc}") from None
-    sc = log.scenario
-    params = sc["params"]
-    try:
-        scenario = make_scenario(sc["scenario"], sc["agents"], params["spacing"], sc["seed"], sc["max_time"])
-        decision = from_mapping(DecisionParams, params["params"]["decision"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise UsageError(f"--resume {run_dir}: the log's setup is not one this version can run ({exc})") from None
-    if not (np.array_equal(scenario.starts, log.starts) and np.array_equal(scenario.goals, log.goals)):
-        raise RunError(f"--resume {run_dir}: this version builds different starts for {sc['scenario']!r}")
-    policy = resolve_policy(sc["method"], None if params.get("policy") is None else Path(params["policy"]))
-    if policy.sha256 != params.get("policy_sha256"):
-        raise RunError(f"--resume {run_dir}: the policy at {params.get('policy')} is not the one the run used "
-                       "(its sha256 differs)")
-    setup = EvalSetup(sc["run_id"], run_dir, scenario, sc["method"], policy, params["started_at"], decision)
-    k = len(log.ticks)
-    old = run_dir / f"trajectory.before-resume-{k}.mcap"
-    return Resume(setup, log, params.get("clock", "realtime"), old)
+    run = Run(setup, run_dir, load_policy(setup.method, setup.policy))
+    if log.scenario.get("run_id") != setup.run_id or not (
+            np.array_equal(run.scenario.starts, log.starts) and np.array_equal(run.scenario.goals, log.goals)):
+        raise RunError(f"--resume {run_dir}: its {LOG_FILE} is not the log of the run its {SETUP_FILE} sets up")
+    old = run_dir / f"trajectory.before-resume-{len(log.ticks)}.mcap"
+    return Resume(run, log, old)
 
 
 def replay(world: Any, resume: Resume, log_writer: Any) -> None:

@@ -47,49 +47,10 @@ from swarm.net.messages import (
     pack_view,
     unpack_action,
 )
+from swarm.runsetup import Timing
 from swarm.runtime.neighbourhood import Neighbourhoods
+from swarm.runtime.schedule import Schedule
 from swarm.runtime.stats import LatencyWindow, percentiles
-
-CLOCKS = ("lockstep", "realtime")
-
-
-@dataclass(frozen=True)
-class WorldTiming:
-    """When the world steps and how long it waits for whom."""
-
-    clock: str = "realtime"
-    """"lockstep": step when every live agent has answered (or ``lockstep_deadline``
-    passed); "realtime": step every ``period`` of wall time."""
-    period: float = 0.05
-    """[s] wall time per tick in realtime (20 Hz, the simulation's dt)."""
-    lockstep_deadline: float = 2.0
-    """[s] how long lockstep waits for the slowest live agent before it steps without it."""
-    hold_ticks: int = 2
-    """An action is meant for tick ``view tick + lead`` (``lead``: the ticks the agent
-    predicted ahead for the round trip, 0 in lockstep). When no action of an agent is meant
-    for the current tick (a deadline miss), the one meant for the latest tick before it is
-    applied again if that tick is at most this many ticks ago; otherwise its vehicle brakes
-    to a stop (straight wheels, full deceleration) until actions arrive again. An action
-    meant for a later tick (it came early) waits for its tick."""
-    join_timeout: float = 60.0
-    """[s] how long the world waits for every agent to be alive before the first tick."""
-    metrics_interval: float = 0.25
-    """[s] wall time between metrics messages (4 Hz)."""
-    max_rate: float | None = None
-    """[Hz] lockstep only: step at most this often (None: as fast as the agents answer);
-    lockstep stays exact, only slower, e.g. to watch it."""
-
-    def __post_init__(self) -> None:
-        if self.clock not in CLOCKS:
-            raise ValueError(f"clock must be one of {CLOCKS}, got {self.clock!r}")
-        for name in ("period", "lockstep_deadline", "join_timeout", "metrics_interval"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"WorldTiming.{name} must be positive, got {getattr(self, name)!r}")
-        if self.max_rate is not None and not self.max_rate > 0:
-            raise ValueError(f"WorldTiming.max_rate must be positive, got {self.max_rate!r}")
-        if self.hold_ticks < 0:
-            raise ValueError(f"WorldTiming.hold_ticks must be 0 or more, got {self.hold_ticks}")
-
 
 class ActionInbox:
     """Where the Zenoh callback thread leaves the raw action samples for the main loop.
@@ -167,51 +128,45 @@ class Presence:
 class World:
     """One run of the world on an open Zenoh ``session``; :meth:`run` to its end.
 
-    ``setup`` is the run (:class:`swarm.evaluation.EvalSetup`: scenario, method, policy,
-    parameters, run directory). ``stop`` (anything with ``requested``) ends it early as
+    ``run`` is the run (:class:`swarm.evaluation.Run`: its setup, with the timing and the
+    faults, its directory and its policy). ``stop`` (anything with ``requested``) ends it early as
     "interrupted". ``on_metrics`` gets every metrics snapshot the world publishes.
     """
 
     def __init__(
         self,
         session: Any,
-        setup: Any,
-        timing: WorldTiming = WorldTiming(),
+        run: Any,
         *,
         stop: Any = None,
         on_metrics: Callable[[dict[str, Any]], None] = lambda snapshot: None,
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
         log_stream: TextIO | None = None,
-        faults: LinkFaults = LinkFaults(),
         resume: Any = None,
-        schedule: Any = None,
     ) -> None:
-        from rlorca.decision import DecisionParams
-        from rlorca.simulator import Simulator
-
+        setup = run.setup
         self.session = session
-        self.setup = setup
-        self.timing = timing
+        self.context = run
+        self.timing: Timing = setup.timing
         self.stop = stop
         self.on_metrics = on_metrics
         self.clock = clock
         self.wall_clock = wall_clock
         self.log_stream = log_stream if log_stream is not None else sys.stderr
-        params = DecisionParams() if setup.params is None else setup.params
-        self.sim = Simulator(setup.scenario, policy=setup.policy.policy, method=setup.method,
-                             params=params, per_agent=True)
-        self.n = setup.scenario.agents
+        self.sim = run.simulator()
+        self.n = setup.agents
         self.run_id = setup.run_id
-        self.hood = Neighbourhoods(params.sensing_range)
-        self.faults = faults
+        self.hood = Neighbourhoods(setup.decision.sensing_range)
+        self.faults: LinkFaults = setup.faults.link
+        faults = self.faults
         self.resume = resume  #: swarm.runtime.resume.Resume, or None for a fresh run
         self.resumed_at: int | None = None
         # Injected faults act here, on both directions: the views going out, the actions
         # coming in (swarm.net.faults); a schedule (swarm.runtime.schedule) changes them.
-        self.link = FaultyLink(faults, [int(setup.scenario.seed), 0], clock=clock)  # views out
-        self.link_in = FaultyLink(faults, [int(setup.scenario.seed), 2], clock=clock)  # actions in
-        self.schedule = schedule
+        self.link = FaultyLink(faults, [setup.seed, 0], clock=clock)  # views out
+        self.link_in = FaultyLink(faults, [setup.seed, 2], clock=clock)  # actions in
+        self.schedule = Schedule(list(setup.faults.schedule)) if setup.faults.schedule else None
         self.cut_until = np.full(self.n, -np.inf)  # [s] simulated: cut off until then
         self.cut_dropped = 0
         self.agent_dropped = np.zeros(self.n, dtype=np.int64)  # actions the agents dropped
@@ -239,7 +194,7 @@ class World:
         self._publishers: dict[str, Any] = {}
         self._presence_events: list[dict[str, Any]] = []  # runtime events of the tick to come
         self._newly_braking: Any = ()
-        pts = np.concatenate([setup.scenario.starts[:, :2], self.sim.goals])
+        pts = np.concatenate([self.sim.states[:, :2], self.sim.goals])
         lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0  # [m] a margin round it
         self._arena_box = [round(float(v), 3) for v in (*lo, *hi)]
 
@@ -251,7 +206,7 @@ class World:
         from swarm.rundir import build_summary, write_summary
         from swarm.runlog import LOG_FILE, RunLogWriter
 
-        described = describe_setup(self.setup, self.sim, clock=self.timing.clock)
+        described = describe_setup(self.context, self.sim, clock=self.timing.clock)
         described["timing"] = asdict(self.timing)
         self.described = described
         s = self.session
@@ -276,8 +231,8 @@ class World:
         start = self.clock()
         try:
             if self.resume is not None:
-                (self.setup.run_dir / LOG_FILE).rename(self.resume.old_log)
-            log = RunLogWriter(self.setup.run_dir / LOG_FILE, scenario_message(described, self.sim))
+                (self.context.run_dir / LOG_FILE).rename(self.resume.old_log)
+            log = RunLogWriter(self.context.run_dir / LOG_FILE, scenario_message(described, self.sim))
             if self.resume is not None:
                 from swarm.runtime.resume import replay
 
@@ -304,7 +259,7 @@ class World:
             summary = build_summary(described, metrics, wall_time=self.clock() - start,
                                     invalid_messages=self.invalid_messages,
                                     deadline_misses=self.deadline_misses)
-            write_summary(self.setup.run_dir, summary)
+            write_summary(self.context.run_dir, summary)
             try:
                 self._publish_metrics(force=True, stop_reason=summary["stop_reason"])
                 self._publishers["summary"].put(pack({"v": SCHEMA_VERSION, **_plain(summary)}))
@@ -659,15 +614,13 @@ class World:
 
     def config_payload(self) -> bytes:
         if not hasattr(self, "_config_payload"):
-            from rlorca.recovery import RecoveryParams
-
-            policy = self.setup.policy
+            setup, policy = self.context.setup, self.context.policy
             self._config_payload = pack({
                 "v": SCHEMA_VERSION, "run_id": self.run_id, "agents": self.n,
-                "method": self.setup.method, "dt": self.sim.dt, "clock": self.timing.clock,
-                "scenario": self.setup.scenario.name, "seed": self.setup.scenario.seed,
-                "bike": asdict(self.sim.bike), "decision": asdict(self.sim.params),
-                "recovery": asdict(RecoveryParams()),
+                "method": setup.method, "dt": self.sim.dt, "clock": self.timing.clock,
+                "scenario": setup.scenario.name, "seed": setup.seed,
+                "bike": asdict(setup.scenario.robot), "decision": asdict(setup.decision),
+                "recovery": asdict(setup.recovery),
                 "policy": None if policy.path is None else policy.path.read_bytes(),
                 "policy_sha256": policy.sha256,
             })
