@@ -14,11 +14,12 @@ import unicodedata
 import pytest
 
 from rlorca.scenarios import make_scenario
-from swarm.evaluation import EvalSetup
+from swarm.evaluation import Run
 from swarm.net import keys
 from swarm.net.messages import pack_action
 from swarm.options import PolicyChoice
-from swarm.runtime.world import Presence, World, WorldTiming
+from swarm.runsetup import RunSetup, ScenarioSetup, Timing
+from swarm.runtime.world import Presence, World
 
 
 def _numeric_characters() -> list[str]:
@@ -64,10 +65,11 @@ def test_no_unicode_digit_is_taken_for_an_agent_id_and_none_raises():
 
 @pytest.fixture
 def world(tmp_path):
-    setup = EvalSetup("r1", tmp_path, make_scenario("swap", 4), "orca", PolicyChoice(None, None, None), "now")
+    setup = RunSetup("r1", "now", ScenarioSetup.from_scenario(make_scenario("swap", 4)), "orca",
+                     timing=Timing(clock="lockstep"))
     clock = [100.0]
     log = io.StringIO()
-    w = World(None, setup, WorldTiming(clock="lockstep"), clock=lambda: clock[0], log_stream=log)
+    w = World(None, Run(setup, tmp_path, PolicyChoice(None, None, None)), clock=lambda: clock[0], log_stream=log)
     w.alive[:] = True
     return w, clock, log
 
