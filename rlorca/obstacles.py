@@ -395,8 +395,8 @@ def _circle_line(vx, vy, cx, cy, cut_radius):
     """The half-plane tangent to the cut-off circle (centre ``c``, radius ``cut_radius``)
     at the point nearest the velocity."""
     wx, wy = vx - cx, vy - cy
-    norm = math.hypot(wx, wy)
+    norm = math.sqrt(wx * wx + wy * wy)
     if norm == 0.0:  # the velocity is the centre itself: push back towards zero velocity
-        wx, wy, norm = -cx, -cy, math.hypot(cx, cy)
+        wx, wy, norm = -cx, -cy, math.sqrt(cx * cx + cy * cy)
     ux, uy = wx / norm, wy / norm
     return cx + cut_radius * ux, cy + cut_radius * uy, uy, -ux

@@ -17,7 +17,8 @@ for polygons grown with mitred corners.
 
 Cost: the graph over the V convex vertices is built once per clearance (V^2 / 2 segment tests
 against all E edges); each agent's route adds its start and goal (2 V tests) and a Dijkstra
-search; following it costs one segment test per tick (:func:`advance`).
+search; following it costs a few float operations a tick, and a segment test once the
+agent is past its waypoint (:func:`advance`).
 """
 
 from __future__ import annotations
@@ -187,19 +188,27 @@ def route_length(start: np.ndarray, route: np.ndarray) -> float:
 
 def advance(obstacles: ObstacleMap, route: np.ndarray, index: int, position: np.ndarray, radius: float,
             params: RouteParams = RouteParams()) -> int:
-    """The index of the waypoint to aim at next, from ``index``: past every waypoint the
-    agent at ``position`` has reached (within ``radius``) or can already cut past, because
-    the one after it is in sight, the segment keeping ``radius + clearance`` from the
-    obstacles (or, for an agent that is closer to one than that, as much as it keeps now,
-    and at least ``radius``). Never goes back; the last waypoint is the goal."""
+    """The index of the waypoint to aim at next, from ``index``: past each waypoint the
+    agent at ``position`` has reached (come within ``radius`` of), or has passed (it is
+    beyond the line through the waypoint square to the route's next leg) with the next
+    waypoint in sight: the segment to it keeps ``radius + clearance`` from the obstacles
+    (or, for an agent closer to one than that, as much as it keeps now, and at least
+    ``radius``). Never goes back; the last waypoint is the goal.
+
+    Cost: a few float operations a tick, and a segment test against the obstacle edges only
+    once the agent has passed its waypoint."""
     position = np.asarray(position, float)[:2]
     last = len(route) - 1
-    if index >= last:
-        return last
-    need = max(radius, min(radius + params.clearance, float(obstacles.signed_distances(position))))
     while index < last:
-        reached = float(np.hypot(*(route[index] - position))) <= radius
-        if not (reached or _visible(obstacles, position, route[index + 1], need)):
+        here, after = route[index], route[index + 1]
+        to_agent = position - here
+        reached = float(np.hypot(to_agent[0], to_agent[1])) <= radius
+        passed = float(np.dot(to_agent, after - here)) > 0.0
+        if not (reached or passed):
             break
+        if not reached:
+            need = max(radius, min(radius + params.clearance, float(obstacles.signed_distances(position))))
+            if not _visible(obstacles, position, after, need):
+                break
         index += 1
     return index

@@ -70,13 +70,17 @@ def test_a_start_near_a_wall_may_leave_along_it():
     np.testing.assert_allclose(route, [[-1.3, 3.0]])
 
 
-def test_advance_cuts_past_waypoints_in_sight_and_never_goes_back():
+def test_advance_past_reached_or_passed_waypoints_with_the_next_in_sight():
     m = ObstacleMap.of([SQUARE])
     route = np.array([[-1.5, 1.5], [1.5, 1.5], [3, 0.5]])
-    # At the start the second waypoint is behind the square's corner.
+    # At the start, short of the first corner point.
     assert advance(m, route, 0, [-3, 0.5], 0.25, PARAMS) == 0
     # Within the radius of the first corner point, it is reached; the goal is still hidden.
     assert advance(m, route, 0, [-1.5, 1.4], 0.25, PARAMS) == 1
-    # Above the square, the goal is in sight: aim at it directly.
-    assert advance(m, route, 0, [0.5, 2.5], 0.25, PARAMS) == 2
+    # Past the first corner point (x > -1.5) with the second in sight: aim at the second;
+    # past that too with the goal in sight: aim at the goal.
+    assert advance(m, route, 0, [-1.2, 1.8], 0.25, PARAMS) == 1
+    assert advance(m, route, 0, [2.0, 1.6], 0.25, PARAMS) == 2
+    # Past the first corner's line but on the square's far side, the second is hidden: stay.
+    assert advance(m, route, 0, [-1.4, -0.5], 0.25, PARAMS) == 0
     assert advance(m, route, 2, [-3, 0.5], 0.25, PARAMS) == 2
