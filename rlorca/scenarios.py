@@ -121,16 +121,23 @@ def _flower(n, spacing_m, rng):
 
 def _spread(rng, n, side, min_gap, avoid=None, min_away=0.0, tries=20000):
     """n points in [-side/2, side/2]^2, pairwise >= min_gap apart, point i >= min_away from
-    avoid[i]; rejection sampling, seeded."""
+    avoid[i]; rejection sampling, seeded. The points placed so far are kept in a grid of
+    cells a little over ``min_gap`` wide, so a draw is checked against the 3 x 3 cells
+    around it only (the same decisions as against every point, in O(1) instead of O(i))."""
     pts = np.empty((n, 2))
+    cell = min_gap * 1.01  # [m] any point closer than min_gap is in a neighbouring cell
+    grid: dict[tuple[int, int], list[int]] = {}
     for i in range(n):
         for _ in range(tries):
             p = rng.uniform(-side / 2, side / 2, size=2)
-            if i and np.min(np.linalg.norm(pts[:i] - p, axis=1)) < min_gap:
+            cx, cy = math.floor(p[0] / cell), math.floor(p[1] / cell)
+            near = [j for dx in (-1, 0, 1) for dy in (-1, 0, 1) for j in grid.get((cx + dx, cy + dy), ())]
+            if near and np.min(np.linalg.norm(pts[near] - p, axis=1)) < min_gap:
                 continue
             if avoid is not None and np.linalg.norm(avoid[i] - p) < min_away:
                 continue
             pts[i] = p
+            grid.setdefault((cx, cy), []).append(i)
             break
         else:
             raise ValueError(

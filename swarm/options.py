@@ -67,6 +67,9 @@ def add_run_options(parser: argparse.ArgumentParser, *, clock_help: str) -> None
                         help="run directory (default runs/<run-id>/)")
     parser.add_argument("--headless", action="store_true",
                         help="no live view: one JSON object of metrics per line on stdout")
+    parser.add_argument("--force", action="store_true",
+                        help="run even with more agents than this machine can take (the ceiling "
+                             "from its memory and process limits: swarm.limits, docs/runtime.md)")
 
 
 def add_fault_options(parser: argparse.ArgumentParser, with_schedule: bool = True) -> None:
@@ -158,12 +161,14 @@ def setup_from_args(args: argparse.Namespace, run_id: str | None = None, *, cloc
         run_id = run_id or make_run_id(setup.scenario.name, setup.method, setup.seed, now)
         timing = setup.timing if clock is None else replace(setup.timing, clock=clock)
         setup = replace(setup, run_id=run_id, started_at=started_at, timing=timing)
+        _check_agents(args, setup.agents)
         return setup, load_policy(setup.method, setup.policy)
     if args.scenario is None:
         raise UsageError("pass --scenario NAME (or --setup FILE)")
     method = args.method or "rl-orca"
     seed = 0 if args.seed is None else args.seed
     scenario = build_scenario(args)
+    _check_agents(args, scenario.agents)  # a scenario file sets its own count
     policy = resolve_policy(method, args.policy)
     decision, recovery = load_params(args.params)
     if networked:
@@ -187,6 +192,13 @@ def _schedule(args: argparse.Namespace, agents: int) -> tuple:
     return tuple(load_schedule(args.faults, agents).faults)
 
 
+def _check_agents(args: argparse.Namespace, agents: int | None) -> None:
+    """The ceiling on --agents of the command (swarm.limits): UsageError above it, unless --force."""
+    from swarm.limits import check_agents
+
+    check_agents(getattr(args, "command", None), agents, getattr(args, "force", False))
+
+
 def build_scenario(args: argparse.Namespace) -> "Scenario":
     """The scenario the arguments ask for; :class:`UsageError` naming the flag otherwise."""
     from rlorca.scenarios import MIN_AGENTS, make_scenario
@@ -207,6 +219,7 @@ def build_scenario(args: argparse.Namespace) -> "Scenario":
                          f"{args.max_time}; try --max-time 60")
     if seed < 0:
         raise UsageError(f"--seed must be 0 or more, got {seed}")
+    _check_agents(args, args.agents)  # before a scenario of a million agents is built
     try:
         return make_scenario(name, args.agents, args.spacing, seed, args.max_time)
     except ValueError as exc:

@@ -101,6 +101,28 @@ def test_random_keeps_its_gaps(seed):
     assert np.all(np.abs(s.starts[:, 2]) <= math.pi)
 
 
+def test_random_placement_decides_as_the_check_against_every_point_would():
+    """The grid in _spread checks a draw against nearby points only: every draw it accepts
+    keeps its gap to all points placed before, and every draw it rejects was too close to
+    one of them (the decisions of the plain O(n^2) rejection sampler), on random sizes."""
+    from rlorca import scenarios
+
+    rng = np.random.default_rng(11)
+    for trial in range(20):
+        n, gap = int(rng.integers(2, 300)), float(rng.uniform(0.3, 2.0))
+        side = gap * math.sqrt(n) * float(rng.uniform(1.6, 4.0))
+        seed = int(rng.integers(1 << 30))
+        pts = scenarios._spread(np.random.default_rng(seed), n, side, gap)
+        replay, placed = np.random.default_rng(seed), []
+        for _ in range(n):  # the plain sampler on the same draws
+            while True:
+                p = replay.uniform(-side / 2, side / 2, size=2)
+                if not placed or np.min(np.linalg.norm(np.array(placed) - p, axis=1)) >= gap:
+                    placed.append(p)
+                    break
+        np.testing.assert_array_equal(pts, np.array(placed))
+
+
 def test_defaults():
     for name in SCENARIOS:
         s = make_scenario(name)
