@@ -1,7 +1,7 @@
 """Build hook for the one compiled piece of rlorca; everything else is in pyproject.toml.
 
-rlorca/_kernel.c is one agent's decision in C (rlorca.decision._decide_compiled). It is
-optional: where it does not compile, rlorca runs the identical float path instead.
+rlorca/_kernel.c is the decision compiled, for a batch of agents (rlorca.decision). It is
+optional: where it does not compile, rlorca decides with the numpy reference instead.
 """
 
 from setuptools import Extension, setup

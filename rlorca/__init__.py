@@ -5,8 +5,8 @@ no UI, no torch at import. Start with :func:`rlorca.decision.decide` (one agent)
 :class:`rlorca.simulator.Simulator` (a whole scenario in one process).
 """
 
-from rlorca.bicycle import DT, BicycleParams
-from rlorca.decision import Decision, DecisionParams, Method, decide, decide_batch
+from rlorca.dynamics.bicycle import DT, BicycleParams
+from rlorca.decision import Decision, DecisionBatch, DecisionParams, Method, decide, decide_batch, decide_crowd
 from rlorca.metrics import MetricParams, RunMetrics
 from rlorca.orca import Lines, orca_lines
 from rlorca.policy import Policy, load_policy
@@ -18,7 +18,8 @@ from rlorca.simulator import Simulator, TickRecord
 __version__ = "0.1.0"
 
 __all__ = [
-    "DT", "BicycleParams", "Decision", "DecisionParams", "Method", "decide", "decide_batch",
+    "DT", "BicycleParams", "Decision", "DecisionBatch", "DecisionParams", "Method", "decide", "decide_batch",
+    "decide_crowd",
     "MetricParams", "RunMetrics", "Lines", "orca_lines", "Policy", "load_policy", "Recovery",
     "RecoveryParams", "Status",
     "SCENARIOS", "Scenario", "make_scenario", "Simulator", "TickRecord",

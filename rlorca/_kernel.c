@@ -1,16 +1,22 @@
-/* One agent's decision up to the QP, compiled: rlorca.decision.decide's float path in C.
+/* The decision of rlorca.decision.decide_batch, compiled, for a batch of agents.
  *
- * The same computation, in the same order, as the plain-float code of rlorca.decision.decide
- * (neighbour selection, ORCA half-planes, observations through Policy.preprocess, the MLP,
- * the combination, the action box, the linearisation and the constraint rows), and the QP
- * when it is feasible, by exact enumeration as rlorca.safety.filter_batch does; infeasible
- * ones go back to Python, to piqp's soft QP. A test holds the two paths to the same answers. It exists for
- * speed only: an agent process decides 20 times a second, and numpy's per-call cost on
- * arrays of ten entries dominates the Python path.
+ * The same steps, in the same order, as the numpy reference rlorca.decision.decide_batch,
+ * for each agent on its own (so one agent decided alone and the same agent decided among
+ * ten thousand give the same bits): neighbour selection (a grid of cells one sensing range
+ * wide), the action box, the ORCA half-planes, the park brake of an arrived agent, the
+ * policy over each neighbour and the combination, the back-off target, the constraint rows
+ * in action space and the QP when it is feasible (exact enumeration, as
+ * rlorca.safety.filter_batch); `orca` solves RVO2's velocity LP and tracks the result. An
+ * infeasible QP is flagged (`soft_qp`) and rlorca.decision hands it to piqp's soft QP.
  *
- * decide_core(state[4], velocity[2], goal[2], nbr_pos[M*2], nbr_vel[M*2], params[P],
- *             layers[L+1] (int64: layer widths, 8 ... 2), theta[n], inv_scale[8],
- *             out[16 + 7 K] (written), chosen[K] (int64, written)) -> k, the neighbours used.
+ * Every name crossing the boundary is declared once, below: PARAMS (read by name from a
+ * dict that rlorca.decision builds from the parameter dataclasses), STATUSES (the codes of
+ * rlorca.safety.Status, passed in by name), METHODS, INPUTS and OUTPUTS (keyword buffers;
+ * the module exports OUTPUTS so Python allocates them from this list).
+ *
+ * The robot model enters through `Model` (state layout, action box, velocity Jacobian in
+ * action space, step, park brake, velocity tracking); the kinematic bicycle of
+ * rlorca.dynamics.bicycle is the one model. docs/algorithm.md says how to add one.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -18,87 +24,101 @@
 #include <stdint.h>
 #include <string.h>
 
-enum {
-    P_MAX_NBRS, P_RANGE, P_RADIUS, P_TAU, P_TAU_STANDING, P_STANDING_SPEED, P_STANDING_SHARE,
-    P_ALPHA, P_BETA, P_GOAL_CLIP, P_LF, P_LR, P_VMAX, P_VMIN, P_STEER, P_ACCEL, P_DT, P_FLOOR,
-    P_METHOD_RL, P_BACKING, P_TOP_SPEED, P_STEER_WEIGHT, P_WEIGHT_RANGE, P_COUNT
-};
-enum { O_COMB_D, O_COMB_A, O_AIM_D, O_AIM_A, O_U_D, O_U_A, O_LO_A, O_HI_A, O_UNSAFE, O_QP, O_QP_D, O_QP_A,
-       O_WEIGHT, O_HEADER = 16 };
+/* ---- names shared with Python --------------------------------------------------------- */
 
-#define MIN_DISTANCE 1e-3
-#define MIN_SPEED 1e-9
-#define FEASIBILITY_TOL 1e-9
+/* rlorca.decision.DecisionParams, then rlorca.dynamics.bicycle.BicycleParams, then the run. */
+#define PARAMS(X)                                                                                       \
+    X(sensing_range) X(max_neighbours) X(time_horizon) X(standing_time_horizon) X(standing_speed)       \
+    X(standing_responsibility) X(safety_margin) X(alpha) X(beta) X(goal_gain) X(park_decel)             \
+    X(approach_decel) X(reverse_speed) X(steer_weight) X(steer_weight_range)                            \
+    X(l_f) X(l_r) X(radius) X(max_speed) X(min_speed) X(max_steer) X(max_accel)                         \
+    X(goal_clip) X(dt) X(method)
+#define STATUSES(X) X(FREE) X(SOLVED) X(RELAXED) X(FALLBACK) X(ARRIVED) X(UNFILTERED) X(BRAKED)
+#define METHODS(X) X(RL_ORCA, "rl-orca") X(RL, "rl") X(ORCA, "orca")
+/* Buffers per agent: name, C type, Python struct code, width = fixed + per_k * K. */
+#define INPUTS(X)                                                                                       \
+    X(states, double, "d", 4, 0) X(velocities, double, "d", 2, 0) X(goals, double, "d", 2, 0)          \
+    X(arrived, uint8_t, "?", 1, 0) X(backing, uint8_t, "?", 1, 0)
+#define OUTPUTS(X)                                                                                      \
+    X(actions, double, "d", 2, 0) X(combined, double, "d", 2, 0) X(aim, double, "d", 2, 0)             \
+    X(lo, double, "d", 2, 0) X(hi, double, "d", 2, 0) X(status, int8_t, "b", 1, 0)                     \
+    X(violation, double, "d", 1, 0) X(weight, double, "d", 1, 0) X(backed, uint8_t, "?", 1, 0)         \
+    X(soft_qp, uint8_t, "?", 1, 0) X(count, int64_t, "q", 1, 0) X(neighbours, int64_t, "q", 0, 1)      \
+    X(lines, double, "d", 0, 4) X(rows, double, "d", 0, 2) X(rhs, double, "d", 0, 1)
+
+#define AS_FIELD(name) double name;
+typedef struct { PARAMS(AS_FIELD) } Params;
+#undef AS_FIELD
+#define AS_STATUS_FIELD(name) int8_t name;
+typedef struct { STATUSES(AS_STATUS_FIELD) } Statuses;
+#undef AS_STATUS_FIELD
+#define AS_ENUM(name, text) METHOD_##name,
+enum { METHODS(AS_ENUM) METHOD_COUNT };
+#undef AS_ENUM
+#define AS_POINTER(name, ctype, code, fixed, per_k) ctype *name;
+typedef struct { INPUTS(AS_POINTER) } Inputs;
+typedef struct { OUTPUTS(AS_POINTER) } Outputs;
+#undef AS_POINTER
+
+#define MIN_DISTANCE 1e-3    /* [m] rlorca.combine.MIN_DISTANCE */
+#define MIN_SPEED 1e-9       /* [m/s] rlorca.combine.MIN_SPEED */
+#define FEASIBILITY_TOL 1e-9 /* [m/s] rlorca.safety.FEASIBILITY_TOL */
+#define LP_EPS 1e-5          /* [m/s] rlorca.linear_program._EPS */
+#define CRAWL 0.2            /* rlorca.tracking.CRAWL */
 #define MAX_WIDTH 64
 #define MAX_K 256
 
 static double clampd(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
 
-/* rlorca.orca.orca_line */
-static void orca_line(double px, double py, double vx, double vy, double radius, double qx, double qy,
-                      double qvx, double qvy, double q_radius, double tau, double dt, double share,
-                      double *line) {
-    double rx = qx - px, ry = qy - py, rvx = vx - qvx, rvy = vy - qvy;
-    double comb = radius + q_radius, comb_sq = comb * comb;
-    double dist_sq = rx * rx + ry * ry;
-    int colliding = dist_sq <= comb_sq;
-    double inv_tau = colliding ? 1.0 / dt : 1.0 / tau;
-    double wx = rvx - inv_tau * rx, wy = rvy - inv_tau * ry;
-    double w_sq = wx * wx + wy * wy, dot1 = wx * rx + wy * ry;
-    if (colliding || (dot1 < 0.0 && dot1 * dot1 > comb_sq * w_sq)) {
-        double w_len = sqrt(w_sq), ux, uy;
-        if (w_len > 0.0) {
-            ux = wx / w_len;
-            uy = wy / w_len;
-        } else {
-            double norm = sqrt(dist_sq);
-            if (norm > 0.0) {
-                ux = -rx / norm;
-                uy = -ry / norm;
-            } else {
-                ux = 1.0;
-                uy = 0.0;
-            }
-        }
-        double grow = comb * inv_tau - w_len;
-        line[0] = vx + share * grow * ux;
-        line[1] = vy + share * grow * uy;
-        line[2] = uy;
-        line[3] = -ux;
-        return;
-    }
-    double leg = sqrt(dist_sq - comb_sq), dx, dy;
-    if (rx * wy - ry * wx > 0.0) {
-        dx = (rx * leg - ry * comb) / dist_sq;
-        dy = (rx * comb + ry * leg) / dist_sq;
-    } else {
-        dx = -(rx * leg + ry * comb) / dist_sq;
-        dy = -(-rx * comb + ry * leg) / dist_sq;
-    }
-    double dot2 = rvx * dx + rvy * dy;
-    line[0] = vx + share * (dot2 * dx - rvx);
-    line[1] = vy + share * (dot2 * dy - rvy);
-    line[2] = dx;
-    line[3] = dy;
+/* ---- the robot model: the kinematic bicycle (rlorca.dynamics.bicycle) ---------------- */
+
+typedef struct {
+    int state_size;                  /* x, y first; then whatever the model keeps */
+    int heading;                     /* state index of the heading the observation frame uses */
+    void (*action_scale)(const Params *p, double scale[2]);
+    /* [normalised] box keeping the speed in [floor, top] over the next step */
+    void (*action_box)(const Params *p, const double *state, double floor, double top, double lo[2], double hi[2]);
+    /* next mean velocity ~= A a + b around the physical action a; A row-major */
+    void (*velocity_jacobian)(const Params *p, const double *state, const double action[2], double a[4], double b[2]);
+    /* physical action that brakes towards standing at `decel`, inside the normalised box */
+    void (*park)(const Params *p, const double *state, double decel, const double lo[2], const double hi[2],
+                 double action[2]);
+    /* physical action that tracks the velocity `desired` (the `orca` baseline's controller) */
+    void (*track)(const Params *p, const double *state, const double desired[2], double action[2]);
+} Model;
+
+static void bicycle_action_scale(const Params *p, double scale[2]) {
+    scale[0] = p->max_steer;
+    scale[1] = p->max_accel;
 }
 
-/* rlorca.combine.pseudo_distance_one */
-static double pseudo_distance(double px, double py, double vx, double vy, double beta) {
-    double speed = hypot(vx, vy);
-    if (speed <= MIN_SPEED) return hypot(px, py);
-    double along = (px * vx + py * vy) / speed;
-    if (along < 0.0) return hypot(px, py);
-    double across = (px * vy - py * vx) / speed;
-    return hypot(across, exp(-beta * speed) * along);
+/* rlorca.dynamics.bicycle.accel_bounds, normalised */
+static void bicycle_accel_bounds(const Params *p, const double *state, double floor, double top, double *lo,
+                                 double *hi) {
+    double speed = clampd(state[3], p->min_speed, p->max_speed);
+    *lo = clampd((floor - speed) / p->dt, -p->max_accel, p->max_accel);
+    *hi = fmin(p->max_accel, (top - speed) / p->dt);
+    if (*hi < *lo) *hi = *lo;
 }
 
-/* rlorca.bicycle.linearise_one: A row-major into a[4], b into b[2] */
-static void linearise(double psi, double speed, double steer, double accel, const double *p, double *a, double *b) {
-    double dt = p[P_DT], v_min = p[P_VMIN], v_max = p[P_VMAX], l_r = p[P_LR];
-    steer = clampd(steer, -p[P_STEER], p[P_STEER]);
-    accel = clampd(accel, -p[P_ACCEL], p[P_ACCEL]);
-    speed = clampd(speed, v_min, v_max);
-    double ratio = l_r / (p[P_LF] + l_r);
+static void bicycle_action_box(const Params *p, const double *state, double floor, double top, double lo[2],
+                               double hi[2]) {
+    double a_lo, a_hi;
+    bicycle_accel_bounds(p, state, floor, top, &a_lo, &a_hi);
+    lo[0] = -1.0;
+    hi[0] = 1.0;
+    lo[1] = a_lo / p->max_accel;
+    hi[1] = a_hi / p->max_accel;
+}
+
+/* rlorca.dynamics.bicycle.velocity_jacobian */
+static void bicycle_velocity_jacobian(const Params *p, const double *state, const double action[2], double a[4],
+                                      double b[2]) {
+    double dt = p->dt, v_min = p->min_speed, v_max = p->max_speed, l_r = p->l_r;
+    double steer = clampd(action[0], -p->max_steer, p->max_steer);
+    double accel = clampd(action[1], -p->max_accel, p->max_accel);
+    double speed = clampd(state[3], v_min, v_max);
+    double ratio = l_r / (p->l_f + l_r);
     double beta = atan(ratio * tan(steer));
     double sin_d = sin(steer), cos_d = cos(steer);
     double dbeta = ratio / (cos_d * cos_d + ratio * ratio * sin_d * sin_d);
@@ -125,7 +145,7 @@ static void linearise(double psi, double speed, double steer, double accel, cons
         dsinc = (half * cos(half) - sin(half)) / (half * half);
     }
     double chord = dist * sinc, chord_a = ddist * sinc + dist * dsinc * half_a, chord_d = dist * dsinc * half_d;
-    double theta = psi + beta + half, ux = cos(theta), uy = sin(theta);
+    double theta = state[2] + beta + half, ux = cos(theta), uy = sin(theta);
     double turn_d = chord * (dbeta + half_d), turn_a = chord * half_a;
     a[0] = (chord_d * ux - turn_d * uy) / dt;
     a[2] = (chord_d * uy + turn_d * ux) / dt;
@@ -136,24 +156,195 @@ static void linearise(double psi, double speed, double steer, double accel, cons
     b[1] = vel_y - a[2] * steer - a[3] * accel;
 }
 
-/* The QP of rlorca.safety, exactly, when it is feasible: with two unknowns its solution is
- * the aim, the aim's projection onto one boundary, or a crossing of two (rows or box
- * edges); the nearest feasible candidate wins (rlorca.safety.filter_batch does the same in
- * numpy). The steering weight w is taken as rlorca.safety does: the plain problem in
- * (sqrt(w) u_steer, u_accel). Returns 0 when no candidate is feasible: the constraints are
- * infeasible and the caller's soft QP (piqp) decides. */
-static int qp_enumerate(const double *G, const double *h, int k, double lo_a, double hi_a, double aim_d,
-                        double aim_a, double weight, double *best) {
+static void bicycle_park(const Params *p, const double *state, double decel, const double lo[2], const double hi[2],
+                         double action[2]) {
+    double stop = clampd(-state[3] / p->dt, -decel, decel);
+    action[0] = 0.0;
+    action[1] = clampd(stop, lo[1] * p->max_accel, hi[1] * p->max_accel);
+}
+
+/* numpy's floor remainder, as rlorca.tracking.wrap_angle takes it */
+static double wrap_angle(double angle) {
+    double m = fmod(angle + M_PI, 2.0 * M_PI);
+    if (m != 0.0 && m < 0.0) m += 2.0 * M_PI;
+    return m - M_PI;
+}
+
+/* rlorca.tracking.track_velocity */
+static void bicycle_track(const Params *p, const double *state, const double desired[2], double action[2]) {
+    double speed_des = sqrt(desired[0] * desired[0] + desired[1] * desired[1]);
+    double error = speed_des > 1e-9 ? wrap_angle(atan2(desired[1], desired[0]) - state[2]) : 0.0;
+    double ratio = p->l_r / (p->l_f + p->l_r);
+    double max_slip = atan(ratio * tan(p->max_steer));
+    double beta = clampd(error, -max_slip, max_slip);
+    action[0] = atan(tan(beta) * (p->l_f + p->l_r) / p->l_r);
+    double target = speed_des * fmax(cos(error), CRAWL), lo, hi;
+    bicycle_accel_bounds(p, state, 0.0, p->max_speed, &lo, &hi);
+    action[1] = clampd((target - state[3]) / p->dt, lo, hi);
+}
+
+static const Model BICYCLE = {4, 2, bicycle_action_scale, bicycle_action_box, bicycle_velocity_jacobian,
+                              bicycle_park, bicycle_track};
+
+/* ---- the decision's parts ----------------------------------------------------------------- */
+
+/* rlorca.orca.orca_lines for one neighbour: line = (point x, y, direction x, y) */
+static void orca_line(double px, double py, double vx, double vy, double comb, double qx, double qy, double qvx,
+                      double qvy, double tau, double dt, double share, double *line) {
+    double rx = qx - px, ry = qy - py, rvx = vx - qvx, rvy = vy - qvy;
+    double comb_sq = comb * comb, dist_sq = rx * rx + ry * ry;
+    int colliding = dist_sq <= comb_sq;
+    double inv_tau = colliding ? 1.0 / dt : 1.0 / tau;
+    double wx = rvx - inv_tau * rx, wy = rvy - inv_tau * ry;
+    double w_sq = wx * wx + wy * wy, dot1 = wx * rx + wy * ry;
+    if (colliding || (dot1 < 0.0 && dot1 * dot1 > comb_sq * w_sq)) {
+        double w_len = sqrt(w_sq), ux = 1.0, uy = 0.0;
+        if (w_len > 0.0) {
+            ux = wx / w_len;
+            uy = wy / w_len;
+        } else if (dist_sq > 0.0) {
+            double norm = sqrt(dist_sq);
+            ux = -rx / norm;
+            uy = -ry / norm;
+        }
+        double grow = comb * inv_tau - w_len;
+        line[0] = vx + share * grow * ux;
+        line[1] = vy + share * grow * uy;
+        line[2] = uy;
+        line[3] = -ux;
+        return;
+    }
+    double leg = sqrt(dist_sq - comb_sq), dx, dy;
+    if (rx * wy - ry * wx > 0.0) { /* left leg */
+        dx = (rx * leg - ry * comb) / dist_sq;
+        dy = (rx * comb + ry * leg) / dist_sq;
+    } else { /* right leg */
+        dx = -(rx * leg + ry * comb) / dist_sq;
+        dy = -(-rx * comb + ry * leg) / dist_sq;
+    }
+    double dot2 = rvx * dx + rvy * dy;
+    line[0] = vx + share * (dot2 * dx - rvx);
+    line[1] = vy + share * (dot2 * dy - rvy);
+    line[2] = dx;
+    line[3] = dy;
+}
+
+/* rlorca.combine.pseudo_distance; (px, py) = p_i - p_j, (vx, vy) = v_j */
+static double pseudo_distance(double px, double py, double vx, double vy, double beta) {
+    double speed = hypot(vx, vy);
+    if (speed <= MIN_SPEED) return hypot(px, py);
+    double along = (px * vx + py * vy) / speed;
+    if (along < 0.0) return hypot(px, py);
+    double across = (px * vy - py * vx) / speed;
+    return hypot(across, exp(-beta * speed) * along);
+}
+
+typedef struct {
+    const int64_t *widths; /* layer widths, 8 ... 2 */
+    Py_ssize_t layers;     /* number of weight layers */
+    const double *theta;   /* rlorca.policy.Policy.flat() */
+    const double *inv_scale;
+} Policy;
+
+/* The MLP of rlorca.policy.Policy.network on one input row; out = the 2 outputs. */
+static void policy_network(const Policy *pol, double *in, double out[2]) {
+    double hid[MAX_WIDTH];
+    const double *w = pol->theta;
+    for (Py_ssize_t l = 0; l < pol->layers; ++l) {
+        int n_in = (int)pol->widths[l], n_out = (int)pol->widths[l + 1];
+        const double *bias = w + n_in * n_out;
+        for (int o = 0; o < n_out; ++o) {
+            double acc = 0.0;
+            for (int i = 0; i < n_in; ++i) acc += in[i] * w[i * n_out + o];
+            hid[o] = tanh(acc + bias[o]);
+        }
+        memcpy(in, hid, n_out * sizeof(double));
+        w = bias + n_out;
+    }
+    out[0] = in[0];
+    out[1] = in[1];
+}
+
+/* Step 2 of the paper: the policy's action for each neighbour (the observation table of
+ * rlorca.observation through Policy.preprocess) combined with weights exp(-alpha D) / D
+ * (rlorca.combine). k = 0: the absent neighbour stands in. Returns the normalised action. */
+static void policy_action(const Params *p, const Model *m, const Policy *pol, const double *state,
+                          const double *vel, const double *goal, const double *nbr_p, const double *nbr_v,
+                          int k, double comb[2]) {
+    double x = state[0], y = state[1], psi = state[m->heading], vx = vel[0], vy = vel[1];
+    const double *inv = pol->inv_scale;
+    double c = cos(psi), s = sin(psi), gdx = goal[0] - x, gdy = goal[1] - y;
+    double gdist = hypot(gdx, gdy), clip = p->goal_clip;
+    double shrink = clip / (gdist > clip ? gdist : clip);
+    double own[4] = {(c * gdx + s * gdy) * shrink * inv[0], (-s * gdx + c * gdy) * shrink * inv[1],
+                     (c * vx + s * vy) * inv[2], (-s * vx + c * vy) * inv[3]};
+    int n_rows = k > 0 ? k : 1;
+    double log_w[MAX_K], act_d[MAX_K], act_a[MAX_K];
+    for (int j = 0; j < n_rows; ++j) {
+        double qx = x - p->sensing_range * c, qy = y - p->sensing_range * s, qvx = 0.0, qvy = 0.0;
+        if (k > 0) {
+            qx = nbr_p[2 * j];
+            qy = nbr_p[2 * j + 1];
+            qvx = nbr_v[2 * j];
+            qvy = nbr_v[2 * j + 1];
+        }
+        double rx = qx - x, ry = qy - y, in[MAX_WIDTH], act[2];
+        memcpy(in, own, sizeof own);
+        in[4] = (c * rx + s * ry) * inv[4];
+        in[5] = (-s * rx + c * ry) * inv[5];
+        in[6] = (c * qvx + s * qvy) * inv[6];
+        in[7] = (-s * qvx + c * qvy) * inv[7];
+        policy_network(pol, in, act);
+        act_d[j] = act[0];
+        act_a[j] = act[1];
+        double d = pseudo_distance(-rx, -ry, qvx, qvy, p->beta);
+        if (!(d > MIN_DISTANCE)) d = MIN_DISTANCE;
+        log_w[j] = -p->alpha * d - log(d);
+    }
+    /* rlorca.combine.combination_weights: in log space relative to the largest */
+    double top = log_w[0], total = 0.0, wts[MAX_K];
+    for (int j = 1; j < n_rows; ++j) top = log_w[j] > top ? log_w[j] : top;
+    for (int j = 0; j < n_rows; ++j) {
+        wts[j] = exp(log_w[j] - top);
+        total += wts[j];
+    }
+    comb[0] = comb[1] = 0.0;
+    for (int j = 0; j < n_rows; ++j) {
+        double wj = wts[j] / total;
+        comb[0] += wj * act_d[j];
+        comb[1] += wj * act_a[j];
+    }
+}
+
+/* rlorca.decision.qp_steer_weights for one agent */
+static double qp_steer_weight(const Params *p, const double *state, const double *nbr_p, const double *nbr_v, int k,
+                              int backing) {
+    if (backing) return 1.0;
+    double reach_sq = p->steer_weight_range * p->steer_weight_range, standing_sq = p->standing_speed * p->standing_speed;
+    for (int j = 0; j < k; ++j) {
+        double dx = nbr_p[2 * j] - state[0], dy = nbr_p[2 * j + 1] - state[1];
+        double vx = nbr_v[2 * j], vy = nbr_v[2 * j + 1];
+        if (vx * vx + vy * vy < standing_sq && dx * dx + dy * dy < reach_sq) return 1.0;
+    }
+    return p->steer_weight;
+}
+
+/* The QP of rlorca.safety when it is feasible: with two unknowns its solution is the aim,
+ * the aim's projection onto one boundary, or a crossing of two (rows or box edges); the
+ * nearest feasible candidate wins (rlorca.safety.filter_batch). The steering weight w is
+ * taken as rlorca.safety does: the plain problem in (sqrt(w) u_steer, u_accel). Returns 0
+ * when no candidate is feasible: then the constraints are, and piqp's soft QP decides. */
+static int qp_enumerate(const double *G, const double *h, int k, const double lo[2], const double hi[2],
+                        const double aim_in[2], double weight, double best[2]) {
     double g0[MAX_K + 4], g1[MAX_K + 4], hh[MAX_K + 4];
-    double kw = weight != 1.0 ? sqrt(weight) : 1.0;
+    double kw = weight != 1.0 ? sqrt(weight) : 1.0, aim_d = aim_in[0] * kw, aim_a = aim_in[1];
     int n = 0;
     for (int j = 0; j < k; ++j, ++n) {
         g0[n] = weight != 1.0 ? G[2 * j] / kw : G[2 * j];
         g1[n] = G[2 * j + 1];
         hh[n] = h[j];
     }
-    if (weight != 1.0) aim_d = aim_d * kw;
-    const double box[4][3] = {{1.0, 0.0, -kw}, {-1.0, 0.0, -kw}, {0.0, 1.0, lo_a}, {0.0, -1.0, -hi_a}};
+    const double box[4][3] = {{1.0, 0.0, lo[0] * kw}, {-1.0, 0.0, -hi[0] * kw}, {0.0, 1.0, lo[1]}, {0.0, -1.0, -hi[1]}};
     for (int j = 0; j < 4; ++j, ++n) {
         g0[n] = box[j][0];
         g1[n] = box[j][1];
@@ -161,20 +352,19 @@ static int qp_enumerate(const double *G, const double *h, int k, double lo_a, do
     }
     double best_d = INFINITY;
     int found = 0;
-#define TRY(cx, cy)                                                                  \
-    do {                                                                             \
+#define TRY(cx, cy)                                                                                  \
+    do {                                                                                             \
         double _x = (cx), _y = (cy), _dd = (_x - aim_d) * (_x - aim_d) + (_y - aim_a) * (_y - aim_a); \
-        if (_dd < best_d) {                                                          \
-            int _ok = 1;                                                             \
-            for (int _r = 0; _r < n && _ok; ++_r)                                    \
-                _ok = g0[_r] * _x + g1[_r] * _y - hh[_r] >= -FEASIBILITY_TOL;        \
-            if (_ok) {                                                               \
-                best_d = _dd;                                                        \
-                best[0] = _x;                                                        \
-                best[1] = _y;                                                        \
-                found = 1;                                                           \
-            }                                                                        \
-        }                                                                            \
+        if (_dd < best_d) {                                                                          \
+            int _ok = 1;                                                                             \
+            for (int _r = 0; _r < n && _ok; ++_r) _ok = g0[_r] * _x + g1[_r] * _y - hh[_r] >= -FEASIBILITY_TOL; \
+            if (_ok) {                                                                               \
+                best_d = _dd;                                                                        \
+                best[0] = _x;                                                                        \
+                best[1] = _y;                                                                        \
+                found = 1;                                                                           \
+            }                                                                                        \
+        }                                                                                            \
     } while (0)
     TRY(aim_d, aim_a);
     for (int a = 0; a < n; ++a) {
@@ -190,12 +380,113 @@ static int qp_enumerate(const double *G, const double *h, int k, double lo_a, do
     }
 #undef TRY
     if (found) {
-        best[0] = clampd(best[0], -kw, kw);
-        if (weight != 1.0) best[0] = clampd(best[0] / kw, -1.0, 1.0);
-        best[1] = clampd(best[1], lo_a, hi_a);
+        best[0] = clampd(best[0], lo[0] * kw, hi[0] * kw);
+        if (weight != 1.0) best[0] = clampd(best[0] / kw, lo[0], hi[0]);
+        best[1] = clampd(best[1], lo[1], hi[1]);
     }
     return found;
 }
+
+/* ---- ORCA's velocity LP (rlorca.linear_program, RVO2's linearProgram1/2/3) ------------------ */
+
+static double det2(double ax, double ay, double bx, double by) { return ax * by - ay * bx; }
+
+/* lines: k rows of (point x, y, direction x, y) */
+static int lp_on_line(const double *lines, int line_no, double radius, const double opt[2], int direction_opt,
+                      double result[2]) {
+    const double *l = lines + 4 * line_no;
+    double px = l[0], py = l[1], dx = l[2], dy = l[3];
+    double dot = px * dx + py * dy, disc = dot * dot + radius * radius - (px * px + py * py);
+    if (disc < 0.0) return 0;
+    double root = sqrt(disc), t_left = -dot - root, t_right = -dot + root;
+    for (int i = 0; i < line_no; ++i) {
+        const double *q = lines + 4 * i;
+        double denom = det2(dx, dy, q[2], q[3]), numer = det2(q[2], q[3], px - q[0], py - q[1]);
+        if (fabs(denom) <= LP_EPS) {
+            if (numer < 0.0) return 0;
+            continue;
+        }
+        double t = numer / denom;
+        if (denom >= 0.0) t_right = fmin(t_right, t);
+        else t_left = fmax(t_left, t);
+        if (t_left > t_right) return 0;
+    }
+    double t;
+    if (direction_opt) t = opt[0] * dx + opt[1] * dy > 0.0 ? t_right : t_left;
+    else t = fmin(fmax(dx * (opt[0] - px) + dy * (opt[1] - py), t_left), t_right);
+    result[0] = px + t * dx;
+    result[1] = py + t * dy;
+    return 1;
+}
+
+static int lp_incremental(const double *lines, int k, double radius, const double opt[2], int direction_opt,
+                          double result[2]) {
+    if (direction_opt) {
+        result[0] = opt[0] * radius;
+        result[1] = opt[1] * radius;
+    } else {
+        double norm = hypot(opt[0], opt[1]), scale = norm > radius ? radius / norm : 1.0;
+        result[0] = opt[0] * scale;
+        result[1] = opt[1] * scale;
+    }
+    for (int i = 0; i < k; ++i) {
+        const double *l = lines + 4 * i;
+        if (det2(l[2], l[3], l[0] - result[0], l[1] - result[1]) > 0.0) {
+            double saved[2] = {result[0], result[1]};
+            if (!lp_on_line(lines, i, radius, opt, direction_opt, result)) {
+                result[0] = saved[0];
+                result[1] = saved[1];
+                return i;
+            }
+        }
+    }
+    return k;
+}
+
+static void lp_least_violation(const double *lines, int k, int begin, double radius, double result[2]) {
+    double distance = 0.0, projected[4 * MAX_K];
+    for (int i = begin; i < k; ++i) {
+        const double *l = lines + 4 * i;
+        double px = l[0], py = l[1], dx = l[2], dy = l[3];
+        if (det2(dx, dy, px - result[0], py - result[1]) <= distance) continue;
+        int n = 0;
+        for (int j = 0; j < i; ++j) {
+            const double *q = lines + 4 * j;
+            double ex = q[2], ey = q[3], determinant = det2(dx, dy, ex, ey), pt_x, pt_y;
+            if (fabs(determinant) <= LP_EPS) {
+                if (dx * ex + dy * ey > 0.0) continue;
+                pt_x = 0.5 * (px + q[0]);
+                pt_y = 0.5 * (py + q[1]);
+            } else {
+                double t = det2(ex, ey, px - q[0], py - q[1]) / determinant;
+                pt_x = px + t * dx;
+                pt_y = py + t * dy;
+            }
+            double bx = ex - dx, by = ey - dy, norm = hypot(bx, by);
+            projected[4 * n] = pt_x;
+            projected[4 * n + 1] = pt_y;
+            projected[4 * n + 2] = bx / norm;
+            projected[4 * n + 3] = by / norm;
+            ++n;
+        }
+        double saved[2] = {result[0], result[1]}, opt[2] = {-dy, dx};
+        if (lp_incremental(projected, n, radius, opt, 1, result) < n) {
+            result[0] = saved[0];
+            result[1] = saved[1];
+        }
+        distance = det2(dx, dy, px - result[0], py - result[1]);
+    }
+}
+
+/* rlorca.linear_program.solve_velocity: returns 1 when feasible */
+static int solve_velocity(const double *lines, int k, const double preferred[2], double max_speed, double result[2]) {
+    int failed = lp_incremental(lines, k, max_speed, preferred, 0, result);
+    if (failed == k) return 1;
+    lp_least_violation(lines, k, failed, max_speed, result);
+    return 0;
+}
+
+/* ---- neighbour selection (rlorca.neighbours) ------------------------------------------------ */
 
 typedef struct {
     double d;
@@ -209,213 +500,462 @@ static int near_cmp(const void *x, const void *y) {
     return a->i < b->i ? -1 : (a->i > b->i);
 }
 
-static PyObject *decide_core(PyObject *self, PyObject *args) {
-    Py_buffer bs, bv, bg, bp, bw, bpar, bl, bt, bsc, bo, bc;
-    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*y*y*w*w*", &bs, &bv, &bg, &bp, &bw, &bpar, &bl, &bt, &bsc, &bo, &bc))
+typedef struct {
+    int64_t key, index;
+} Cell;
+
+static int cell_cmp(const void *x, const void *y) {
+    const Cell *a = x, *b = y;
+    if (a->key != b->key) return a->key < b->key ? -1 : 1;
+    return a->index < b->index ? -1 : (a->index > b->index);
+}
+
+/* The others, and (when there are many) a grid of cells a little wider than the sensing
+ * range over them, so the 3 x 3 block round an agent holds everyone in range. */
+typedef struct {
+    const double *pos, *vel;
+    Py_ssize_t m;
+    Cell *cells; /* sorted by key; NULL: search them all */
+    double cell, x0, y0;
+    int64_t width;
+} Others;
+
+#define GRID_FROM 32 /* others below which a brute-force search is as fast */
+
+static int grid_build(Others *o, double sensing_range) {
+    o->cells = NULL;
+    if (o->m < GRID_FROM) return 0;
+    o->cell = sensing_range * (1.0 + 1e-9); /* rounding in floor() never skips a cell */
+    double x0 = INFINITY, y0 = INFINITY, x1 = -INFINITY, y1 = -INFINITY;
+    for (Py_ssize_t j = 0; j < o->m; ++j) {
+        x0 = fmin(x0, o->pos[2 * j]);
+        y0 = fmin(y0, o->pos[2 * j + 1]);
+        x1 = fmax(x1, o->pos[2 * j]);
+        y1 = fmax(y1, o->pos[2 * j + 1]);
+    }
+    if (!(isfinite(x0) && isfinite(y0) && isfinite(x1) && isfinite(y1))) return 0; /* brute force copes */
+    double span_x = (x1 - x0) / o->cell + 3.0, span_y = (y1 - y0) / o->cell + 3.0;
+    if (span_x * span_y > 4e18) return 0;
+    o->x0 = x0 - o->cell;
+    o->y0 = y0 - o->cell;
+    o->width = (int64_t)span_y + 1;
+    o->cells = PyMem_Malloc(o->m * sizeof(Cell));
+    if (!o->cells) return -1;
+    for (Py_ssize_t j = 0; j < o->m; ++j) {
+        int64_t cx = (int64_t)floor((o->pos[2 * j] - o->x0) / o->cell);
+        int64_t cy = (int64_t)floor((o->pos[2 * j + 1] - o->y0) / o->cell);
+        o->cells[j].key = cx * o->width + cy;
+        o->cells[j].index = j;
+    }
+    qsort(o->cells, o->m, sizeof(Cell), cell_cmp);
+    return 0;
+}
+
+static void consider(const Others *o, Py_ssize_t j, int64_t skip, double x, double y, double limit, Near *near,
+                     Py_ssize_t *inside) {
+    if (j == skip) return;
+    double dx = o->pos[2 * j] - x, dy = o->pos[2 * j + 1] - y, d = dx * dx + dy * dy;
+    if (d < limit) {
+        near[*inside].d = d;
+        near[*inside].i = j;
+        ++*inside;
+    }
+}
+
+/* rlorca.neighbours.nearest_within: the at most k_max others strictly within range, nearest
+ * first, ties by index, `skip` (the agent itself among the others, or -1) left out. */
+static int select_neighbours(const Params *p, const Others *o, double x, double y, int64_t skip, int k_max,
+                             Near *near, int64_t *chosen) {
+    Py_ssize_t inside = 0;
+    double limit = p->sensing_range * p->sensing_range;
+    if (o->cells == NULL || !isfinite(x) || !isfinite(y)) {
+        for (Py_ssize_t j = 0; j < o->m; ++j) consider(o, j, skip, x, y, limit, near, &inside);
+    } else {
+        int64_t cx = (int64_t)floor((x - o->x0) / o->cell), cy = (int64_t)floor((y - o->y0) / o->cell);
+        for (int64_t ox = -1; ox <= 1; ++ox) {
+            for (int64_t oy = -1; oy <= 1; ++oy) {
+                int64_t key = (cx + ox) * o->width + (cy + oy);
+                Py_ssize_t lo = 0, hi = o->m; /* first cell with this key */
+                while (lo < hi) {
+                    Py_ssize_t mid = (lo + hi) / 2;
+                    if (o->cells[mid].key < key) lo = mid + 1;
+                    else hi = mid;
+                }
+                for (; lo < o->m && o->cells[lo].key == key; ++lo)
+                    consider(o, o->cells[lo].index, skip, x, y, limit, near, &inside);
+            }
+        }
+    }
+    int k = inside < k_max ? (int)inside : k_max;
+    if (inside > 1) {
+        /* only the k nearest need ordering: a partial selection, then qsort of those */
+        if (inside > 4 * (Py_ssize_t)k_max) {
+            for (int a = 0; a < k; ++a) {
+                Py_ssize_t best = a;
+                for (Py_ssize_t b = a + 1; b < inside; ++b)
+                    if (near_cmp(&near[b], &near[best]) < 0) best = b;
+                Near tmp = near[a];
+                near[a] = near[best];
+                near[best] = tmp;
+            }
+        } else {
+            qsort(near, inside, sizeof(Near), near_cmp);
+        }
+    }
+    for (int j = 0; j < k; ++j) chosen[j] = near[j].i;
+    return k;
+}
+
+/* ---- one agent's decision: the steps of rlorca.decision.decide_batch ----------------------- */
+
+static void decide_agent(const Params *p, const Statuses *st, const Model *m, const Policy *pol, int method,
+                         const Inputs *in, Py_ssize_t i, const Others *others, int64_t skip, int k_max, Near *near,
+                         const Outputs *out) {
+    const double *state = in->states + m->state_size * i, *vel = in->velocities + 2 * i, *goal = in->goals + 2 * i;
+    int arrived = in->arrived[i] != 0;
+    int backing = in->backing[i] != 0 && !arrived && method == METHOD_RL_ORCA;
+    double *action = out->actions + 2 * i, *combined = out->combined + 2 * i, *aim = out->aim + 2 * i;
+    double *lo = out->lo + 2 * i, *hi = out->hi + 2 * i;
+    int64_t *chosen = out->neighbours + (Py_ssize_t)k_max * i;
+    double *lines = out->lines + 4 * (Py_ssize_t)k_max * i, *G = out->rows + 2 * (Py_ssize_t)k_max * i;
+    double *h = out->rhs + (Py_ssize_t)k_max * i;
+    double scale[2], nbr_p[2 * MAX_K], nbr_v[2 * MAX_K];
+    m->action_scale(p, scale);
+    out->backed[i] = (uint8_t)backing;
+    out->soft_qp[i] = 0;
+    out->violation[i] = 0.0;
+    out->weight[i] = 1.0;
+    aim[0] = aim[1] = 0.0;
+
+    /* 1. the K nearest neighbours in range */
+    int k = select_neighbours(p, others, state[0], state[1], skip, k_max, near, chosen);
+    out->count[i] = k;
+    for (int j = k; j < k_max; ++j) chosen[j] = -1;
+    for (int j = 0; j < k; ++j) {
+        nbr_p[2 * j] = others->pos[2 * chosen[j]];
+        nbr_p[2 * j + 1] = others->pos[2 * chosen[j] + 1];
+        nbr_v[2 * j] = others->vel[2 * chosen[j]];
+        nbr_v[2 * j + 1] = others->vel[2 * chosen[j] + 1];
+    }
+
+    /* 2. the action box: forward only (reverse while backing off), slower near the goal */
+    double goal_dist = sqrt((goal[0] - state[0]) * (goal[0] - state[0]) + (goal[1] - state[1]) * (goal[1] - state[1]));
+    double top = p->max_speed;
+    if (!arrived && p->approach_decel > 0.0) top = fmin(p->max_speed, sqrt(2.0 * p->approach_decel * goal_dist));
+    double floor_speed = backing ? -fmin(p->reverse_speed, -p->min_speed) : 0.0;
+    m->action_box(p, state, floor_speed, top, lo, hi);
+
+    /* 3. ORCA half-planes in velocity space, one per neighbour */
+    int with_lines = method != METHOD_RL;
+    double radius = p->radius + p->safety_margin, standing_sq = p->standing_speed * p->standing_speed;
+    memset(lines, 0, 4 * (size_t)k_max * sizeof(double));
+    memset(G, 0, 2 * (size_t)k_max * sizeof(double));
+    memset(h, 0, (size_t)k_max * sizeof(double));
+    if (with_lines) {
+        for (int j = 0; j < k; ++j) {
+            double qvx = nbr_v[2 * j], qvy = nbr_v[2 * j + 1];
+            int standing = qvx * qvx + qvy * qvy < standing_sq;
+            orca_line(state[0], state[1], vel[0], vel[1], 2.0 * radius, nbr_p[2 * j], nbr_p[2 * j + 1], qvx, qvy,
+                      standing ? p->standing_time_horizon : p->time_horizon, p->dt,
+                      standing ? p->standing_responsibility : 0.5, lines + 4 * j);
+        }
+    }
+
+    /* 4. an arrived agent parks */
+    if (arrived) {
+        m->park(p, state, p->park_decel, lo, hi, action);
+        combined[0] = action[0];
+        combined[1] = action[1];
+        out->status[i] = st->ARRIVED;
+        return;
+    }
+
+    /* orca: ORCA's LP on the preferred velocity, then the tracking controller */
+    if (method == METHOD_ORCA) {
+        double dx = goal[0] - state[0], dy = goal[1] - state[1];
+        double pref_speed = fmin(p->max_speed, p->goal_gain * goal_dist);
+        double kk = pref_speed / fmax(goal_dist, 1e-12);
+        double preferred[2] = {dx * kk, dy * kk}, velocity[2] = {preferred[0], preferred[1]};
+        out->status[i] = st->FREE;
+        int violated = 0;
+        for (int j = 0; j < k; ++j) {
+            const double *l = lines + 4 * j;
+            if (det2(l[2], l[3], preferred[0] - l[0], preferred[1] - l[1]) < -FEASIBILITY_TOL) violated = 1;
+        }
+        if (violated) {
+            int feasible = solve_velocity(lines, k, preferred, p->max_speed, velocity);
+            out->status[i] = feasible ? st->SOLVED : st->RELAXED;
+            double worst = 0.0;
+            for (int j = 0; j < k; ++j) {
+                const double *l = lines + 4 * j;
+                worst = fmax(worst, -det2(l[2], l[3], velocity[0] - l[0], velocity[1] - l[1]));
+            }
+            out->violation[i] = worst;
+        }
+        m->track(p, state, preferred, combined);
+        m->track(p, state, velocity, action);
+        return;
+    }
+
+    /* 5. the policy over each neighbour, combined (paper eq. (combine)) */
+    double u[2];
+    policy_action(p, m, pol, state, vel, goal, nbr_p, nbr_v, k, u);
+    combined[0] = u[0] * scale[0];
+    combined[1] = u[1] * scale[1];
+
+    /* 6. the QP's target: the combined action, or full reverse while backing off
+     * (rlorca.recovery.back_off_target) */
+    if (backing) {
+        double psi = state[m->heading], side = -sin(psi) * (goal[0] - state[0]) + cos(psi) * (goal[1] - state[1]);
+        u[0] = side > 0.0 ? -1.0 : 1.0;
+        u[1] = -1.0;
+    }
+    aim[0] = u[0];
+    aim[1] = u[1];
+    double start[2] = {clampd(u[0], lo[0], hi[0]), clampd(u[1], lo[1], hi[1])};
+    action[0] = start[0] * scale[0];
+    action[1] = start[1] * scale[1];
+    if (method == METHOD_RL) {
+        out->status[i] = st->UNFILTERED;
+        return;
+    }
+
+    /* 7. the half-planes in action space, n.(A u + b) >= n.p, linearised at the start
+     * (paper eqs. (linear), (cons)) */
+    double a[4], b[2];
+    m->velocity_jacobian(p, state, action, a, b);
+    double a11 = a[0] * scale[0], a21 = a[2] * scale[0], a12 = a[1] * scale[1], a22 = a[3] * scale[1];
+    int unsafe = 0;
+    for (int j = 0; j < k; ++j) {
+        const double *ln = lines + 4 * j;
+        double nx = -ln[3], ny = ln[2];
+        G[2 * j] = nx * a11 + ny * a21;
+        G[2 * j + 1] = nx * a12 + ny * a22;
+        h[j] = nx * ln[0] + ny * ln[1] - (nx * b[0] + ny * b[1]);
+        if (G[2 * j] * start[0] + G[2 * j + 1] * start[1] - h[j] < -FEASIBILITY_TOL) unsafe = 1;
+    }
+    out->status[i] = st->FREE;
+    if (!unsafe) return;
+
+    /* 8. the nearest safe action (paper eq. (mca)) */
+    double weight = qp_steer_weight(p, state, nbr_p, nbr_v, k, backing), best[2] = {0.0, 0.0};
+    out->weight[i] = weight;
+    if (qp_enumerate(G, h, k, lo, hi, aim, weight, best)) {
+        action[0] = best[0] * scale[0];
+        action[1] = best[1] * scale[1];
+        out->status[i] = st->SOLVED;
+    } else {
+        out->soft_qp[i] = 1; /* infeasible: rlorca.decision runs piqp's soft QP */
+        out->status[i] = st->RELAXED;
+    }
+}
+
+/* ---- the Python entry point ------------------------------------------------------------------ */
+
+static int read_params(PyObject *dict, Params *p, Statuses *st, int *method) {
+    if (!PyDict_Check(dict)) {
+        PyErr_SetString(PyExc_TypeError, "decide: params must be a dict");
+        return -1;
+    }
+    Py_ssize_t known = 0;
+    PyObject *v;
+#define READ(name)                                                                         \
+    v = PyDict_GetItemString(dict, #name);                                                 \
+    if (!v) {                                                                              \
+        PyErr_SetString(PyExc_KeyError, "decide: params lack '" #name "'");                \
+        return -1;                                                                         \
+    }                                                                                      \
+    p->name = PyFloat_AsDouble(v);                                                         \
+    if (p->name == -1.0 && PyErr_Occurred()) return -1;                                    \
+    ++known;
+    PARAMS(READ)
+#undef READ
+#define READ_STATUS(name)                                                                  \
+    v = PyDict_GetItemString(dict, "status_" #name);                                       \
+    if (!v) {                                                                              \
+        PyErr_SetString(PyExc_KeyError, "decide: params lack 'status_" #name "'");         \
+        return -1;                                                                         \
+    }                                                                                      \
+    st->name = (int8_t)PyLong_AsLong(v);                                                   \
+    if (PyErr_Occurred()) return -1;                                                       \
+    ++known;
+    STATUSES(READ_STATUS)
+#undef READ_STATUS
+    if (PyDict_Size(dict) != known) {
+        PyErr_SetString(PyExc_KeyError, "decide: params hold a key the kernel does not know (see PARAMS)");
+        return -1;
+    }
+    *method = (int)p->method;
+    if (*method < 0 || *method >= METHOD_COUNT || p->max_neighbours < 1 || p->max_neighbours > MAX_K) {
+        PyErr_SetString(PyExc_ValueError, "decide: method or max_neighbours out of range");
+        return -1;
+    }
+    return 0;
+}
+
+static int check_buffer(const Py_buffer *b, const char *name, Py_ssize_t itemsize, Py_ssize_t n, Py_ssize_t width) {
+    if (b->len != itemsize * n * width) {
+        PyErr_Format(PyExc_ValueError, "decide: %s holds %zd bytes, expected %zd", name, b->len, itemsize * n * width);
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
+    static char *kwlist[] = {"params", "policy", "others_pos", "others_vel", "self_neighbours",
+#define AS_NAME(name, ctype, code, fixed, per_k) #name,
+                             INPUTS(AS_NAME) OUTPUTS(AS_NAME)
+#undef AS_NAME
+                             NULL};
+    PyObject *params_dict, *policy_obj;
+    int self_neighbours;
+    Py_buffer b_opos, b_ovel;
+#define AS_BUFFER(name, ctype, code, fixed, per_k) Py_buffer b_##name;
+    INPUTS(AS_BUFFER)
+    OUTPUTS(AS_BUFFER)
+#undef AS_BUFFER
+    if (!PyArg_ParseTupleAndKeywords(args, kwargs,
+                                     "OOy*y*p"
+#define AS_IN_FMT(name, ctype, code, fixed, per_k) "y*"
+                                     INPUTS(AS_IN_FMT)
+#undef AS_IN_FMT
+#define AS_OUT_FMT(name, ctype, code, fixed, per_k) "w*"
+                                     OUTPUTS(AS_OUT_FMT)
+#undef AS_OUT_FMT
+                                     ":decide",
+                                     kwlist, &params_dict, &policy_obj, &b_opos, &b_ovel, &self_neighbours
+#define AS_ADDR(name, ctype, code, fixed, per_k) , &b_##name
+                                     INPUTS(AS_ADDR) OUTPUTS(AS_ADDR)
+#undef AS_ADDR
+                                     ))
         return NULL;
     PyObject *result = NULL;
-    const double *state = bs.buf, *vel = bv.buf, *goal = bg.buf, *npos = bp.buf, *nvel = bw.buf;
-    const double *p = bpar.buf, *theta = bt.buf, *inv = bsc.buf;
-    const int64_t *widths = bl.buf;
-    double *out = bo.buf;
-    int64_t *chosen = bc.buf;
-    Py_ssize_t m = bp.len / (Py_ssize_t)(2 * sizeof(double));
-    Py_ssize_t n_layers = bl.len / (Py_ssize_t)sizeof(int64_t) - 1;
-    int k_max = (int)p[P_MAX_NBRS];
-    if (bpar.len < (Py_ssize_t)(P_COUNT * sizeof(double)) || n_layers < 1 || k_max > MAX_K || k_max < 1 ||
-        bc.len < (Py_ssize_t)(k_max * sizeof(int64_t)) || bo.len < (Py_ssize_t)((O_HEADER + 7 * k_max) * sizeof(double))) {
-        PyErr_SetString(PyExc_ValueError, "decide_core: buffers of the wrong size");
+    Py_buffer b_widths = {0}, b_theta = {0}, b_inv = {0};
+    int have_policy = 0;
+    Near *near = NULL;
+    Others others = {0};
+    Params p;
+    Statuses st;
+    int method;
+    if (read_params(params_dict, &p, &st, &method) < 0) goto done;
+    int k_max = (int)p.max_neighbours;
+    const Model *model = &BICYCLE;
+    Py_ssize_t n = b_states.len / (Py_ssize_t)(model->state_size * sizeof(double));
+    others.pos = b_opos.buf;
+    others.vel = b_ovel.buf;
+    others.m = b_opos.len / (Py_ssize_t)(2 * sizeof(double));
+    if (b_ovel.len != b_opos.len || (self_neighbours && others.m != n)) {
+        PyErr_SetString(PyExc_ValueError, "decide: others_pos and others_vel differ, or do not match the agents");
         goto done;
     }
-    for (Py_ssize_t l = 0; l <= n_layers; ++l) {
-        if (widths[l] < 1 || widths[l] > MAX_WIDTH) {
-            PyErr_SetString(PyExc_ValueError, "decide_core: layer width out of range");
+#define CHECK(name, ctype, code, fixed, per_k) \
+    if (check_buffer(&b_##name, #name, sizeof(ctype), n, (fixed) + (per_k) * k_max) < 0) goto done;
+    INPUTS(CHECK)
+    OUTPUTS(CHECK)
+#undef CHECK
+    Policy pol = {0};
+    if (method != METHOD_ORCA) {
+        if (!PyArg_ParseTuple(policy_obj, "y*y*y*", &b_widths, &b_theta, &b_inv)) goto done;
+        have_policy = 1;
+        pol.widths = b_widths.buf;
+        pol.layers = b_widths.len / (Py_ssize_t)sizeof(int64_t) - 1;
+        pol.theta = b_theta.buf;
+        pol.inv_scale = b_inv.buf;
+        Py_ssize_t n_theta = 0;
+        for (Py_ssize_t l = 0; l < pol.layers; ++l) {
+            if (pol.widths[l] < 1 || pol.widths[l] > MAX_WIDTH || pol.widths[l + 1] < 1 || pol.widths[l + 1] > MAX_WIDTH) {
+                PyErr_SetString(PyExc_ValueError, "decide: policy layer width out of range");
+                goto done;
+            }
+            n_theta += (pol.widths[l] + 1) * pol.widths[l + 1];
+        }
+        if (pol.layers < 1 || pol.widths[0] != 8 || pol.widths[pol.layers] != 2 ||
+            b_theta.len != n_theta * (Py_ssize_t)sizeof(double) || b_inv.len != 8 * (Py_ssize_t)sizeof(double)) {
+            PyErr_SetString(PyExc_ValueError, "decide: the policy's buffers do not describe an 8-...-2 MLP");
             goto done;
         }
     }
-    double x = state[0], y = state[1], psi = state[2], speed = state[3];
-    double vx = vel[0], vy = vel[1], gx = goal[0], gy = goal[1];
-
-    /* rlorca.neighbours.nearest_within */
-    Near *near = PyMem_Malloc((m > 0 ? m : 1) * sizeof(Near));
-    if (!near) {
+    Inputs in;
+    Outputs out;
+#define TAKE(name, ctype, code, fixed, per_k) in.name = b_##name.buf;
+    INPUTS(TAKE)
+#undef TAKE
+#define TAKE(name, ctype, code, fixed, per_k) out.name = b_##name.buf;
+    OUTPUTS(TAKE)
+#undef TAKE
+    near = PyMem_Malloc((others.m > 0 ? others.m : 1) * sizeof(Near));
+    if (!near || grid_build(&others, p.sensing_range) < 0) {
         PyErr_NoMemory();
         goto done;
     }
-    Py_ssize_t inside = 0;
-    double limit = p[P_RANGE] * p[P_RANGE];
-    for (Py_ssize_t j = 0; j < m; ++j) {
-        double dx = npos[2 * j] - x, dy = npos[2 * j + 1] - y, d = dx * dx + dy * dy;
-        if (d < limit) {
-            near[inside].d = d;
-            near[inside].i = j;
-            ++inside;
-        }
-    }
-    qsort(near, inside, sizeof(Near), near_cmp);
-    int k = inside < k_max ? (int)inside : k_max;
-    for (int j = 0; j < k; ++j) chosen[j] = near[j].i;
-    PyMem_Free(near);
-
-    /* The action box (bicycle.accel_bounds with its floor). */
-    double scale_d = p[P_STEER], scale_a = p[P_ACCEL];
-    double speed_c = clampd(speed, p[P_VMIN], p[P_VMAX]);
-    double a_lo = clampd((p[P_FLOOR] - speed_c) / p[P_DT], -p[P_ACCEL], p[P_ACCEL]);
-    double a_hi = fmin(p[P_ACCEL], (p[P_TOP_SPEED] - speed_c) / p[P_DT]);  /* rlorca.decision.approach_speed */
-    if (a_hi < a_lo) a_hi = a_lo;
-    double lo_a = a_lo / scale_a, hi_a = a_hi / scale_a;
-
-    /* ORCA half-planes. */
-    double *lines = out + O_HEADER, *G = lines + 4 * k_max, *h = G + 2 * k_max;
-    int method_rl = p[P_METHOD_RL] != 0.0;
-    double standing_sq = p[P_STANDING_SPEED] * p[P_STANDING_SPEED];
-    if (!method_rl) {
-        for (int j = 0; j < k; ++j) {
-            const double *q = npos + 2 * chosen[j], *qv = nvel + 2 * chosen[j];
-            int standing = qv[0] * qv[0] + qv[1] * qv[1] < standing_sq;
-            orca_line(x, y, vx, vy, p[P_RADIUS], q[0], q[1], qv[0], qv[1], p[P_RADIUS],
-                      standing ? p[P_TAU_STANDING] : p[P_TAU], p[P_DT], standing ? p[P_STANDING_SHARE] : 0.5,
-                      lines + 4 * j);
-        }
-    }
-
-    /* Network inputs (observation table through Policy.preprocess), per neighbour. */
-    double c = cos(psi), s = sin(psi);
-    double gdx = gx - x, gdy = gy - y;
-    double gdist = hypot(gdx, gdy), clip = p[P_GOAL_CLIP];
-    double shrink = clip / (gdist > clip ? gdist : clip);
-    double own[4] = {(c * gdx + s * gdy) * shrink * inv[0], (-s * gdx + c * gdy) * shrink * inv[1],
-                     (c * vx + s * vy) * inv[2], (-s * vx + c * vy) * inv[3]};
-    int rows = k > 0 ? k : 1;
-    double log_w[MAX_K], act_d[MAX_K], act_a[MAX_K];
-    for (int j = 0; j < rows; ++j) {
-        double qx, qy, qvx, qvy;
-        if (k > 0) {
-            qx = npos[2 * chosen[j]];
-            qy = npos[2 * chosen[j] + 1];
-            qvx = nvel[2 * chosen[j]];
-            qvy = nvel[2 * chosen[j] + 1];
-        } else { /* the absent neighbour: at rest, straight behind */
-            qx = x - p[P_RANGE] * c;
-            qy = y - p[P_RANGE] * s;
-            qvx = qvy = 0.0;
-        }
-        double rx = qx - x, ry = qy - y;
-        double in[MAX_WIDTH], hid[MAX_WIDTH];
-        in[0] = own[0], in[1] = own[1], in[2] = own[2], in[3] = own[3];
-        in[4] = (c * rx + s * ry) * inv[4];
-        in[5] = (-s * rx + c * ry) * inv[5];
-        in[6] = (c * qvx + s * qvy) * inv[6];
-        in[7] = (-s * qvx + c * qvy) * inv[7];
-        const double *w = theta;
-        for (Py_ssize_t l = 0; l < n_layers; ++l) {
-            int n_in = (int)widths[l], n_out = (int)widths[l + 1];
-            const double *bias = w + n_in * n_out;
-            for (int o = 0; o < n_out; ++o) {
-                double acc = 0.0;
-                for (int i = 0; i < n_in; ++i) acc += in[i] * w[i * n_out + o];
-                hid[o] = tanh(acc + bias[o]);
-            }
-            memcpy(in, hid, n_out * sizeof(double));
-            w = bias + n_out;
-        }
-        act_d[j] = in[0];
-        act_a[j] = in[1];
-        double d = pseudo_distance(-rx, -ry, qvx, qvy, p[P_BETA]);
-        if (!(d > MIN_DISTANCE)) d = MIN_DISTANCE;
-        log_w[j] = -p[P_ALPHA] * d - log(d);
-    }
-    /* rlorca.combine.combination_weights_one, and the weighted sum. */
-    double top = log_w[0];
-    for (int j = 1; j < rows; ++j) top = log_w[j] > top ? log_w[j] : top;
-    double total = 0.0, wts[MAX_K];
-    for (int j = 0; j < rows; ++j) {
-        wts[j] = exp(log_w[j] - top);
-        total += wts[j];
-    }
-    double u_d = 0.0, u_a = 0.0;
-    for (int j = 0; j < rows; ++j) {
-        double wj = wts[j] / total;
-        u_d += wj * act_d[j];
-        u_a += wj * act_a[j];
-    }
-    out[O_COMB_D] = u_d;
-    out[O_COMB_A] = u_a;
-    if (p[P_BACKING] != 0.0) { /* rlorca.recovery.back_off_target */
-        double side = -s * gdx + c * gdy;
-        u_d = side > 0.0 ? -1.0 : 1.0;
-        u_a = -1.0;
-    }
-    out[O_AIM_D] = u_d;
-    out[O_AIM_A] = u_a;
-    u_d = clampd(u_d, -1.0, 1.0);
-    u_a = clampd(u_a, lo_a, hi_a);
-    out[O_U_D] = u_d;
-    out[O_U_A] = u_a;
-    out[O_LO_A] = lo_a;
-    out[O_HI_A] = hi_a;
-    out[O_UNSAFE] = 0.0;
-
-    if (!method_rl && k > 0) { /* rows n.(A u + b) >= n.p of paper eq. (cons) */
-        double a[4], b[2];
-        linearise(psi, speed, u_d * scale_d, u_a * scale_a, p, a, b);
-        double a11 = a[0] * scale_d, a21 = a[2] * scale_d, a12 = a[1] * scale_a, a22 = a[3] * scale_a;
-        for (int j = 0; j < k; ++j) {
-            const double *ln = lines + 4 * j;
-            double nx = -ln[3], ny = ln[2];
-            double g1 = nx * a11 + ny * a21, g2 = nx * a12 + ny * a22;
-            double hh = nx * (ln[0] - b[0]) + ny * (ln[1] - b[1]);
-            G[2 * j] = g1;
-            G[2 * j + 1] = g2;
-            h[j] = hh;
-            if (g1 * u_d + g2 * u_a - hh < -FEASIBILITY_TOL) out[O_UNSAFE] = 1.0;
-        }
-    }
-    out[O_QP] = 0.0;
-    if (out[O_UNSAFE] != 0.0) {
-        /* rlorca.decision.qp_steer_weight; out[O_WEIGHT] also serves the soft QP in Python */
-        double weight = p[P_BACKING] != 0.0 ? 1.0 : p[P_STEER_WEIGHT];
-        if (weight != 1.0) {
-            double reach_sq = p[P_WEIGHT_RANGE] * p[P_WEIGHT_RANGE];
-            for (int j = 0; j < k; ++j) {
-                const double *q = npos + 2 * chosen[j], *qv = nvel + 2 * chosen[j];
-                double dx = q[0] - x, dy = q[1] - y;
-                if (qv[0] * qv[0] + qv[1] * qv[1] < standing_sq && dx * dx + dy * dy < reach_sq) {
-                    weight = 1.0;
-                    break;
-                }
-            }
-        }
-        out[O_WEIGHT] = weight;
-        double best[2];
-        int found = qp_enumerate(G, h, k, lo_a, hi_a, out[O_AIM_D], out[O_AIM_A], weight, best);
-        out[O_QP] = found ? 1.0 : 2.0;
-        if (found) {
-            out[O_QP_D] = best[0];
-            out[O_QP_A] = best[1];
-        }
-    }
-    result = PyLong_FromLong(k);
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; ++i)
+        decide_agent(&p, &st, model, &pol, method, &in, i, &others, self_neighbours ? i : -1, k_max, near, &out);
+    Py_END_ALLOW_THREADS
+    result = Py_None;
+    Py_INCREF(result);
 done:
-    PyBuffer_Release(&bs);
-    PyBuffer_Release(&bv);
-    PyBuffer_Release(&bg);
-    PyBuffer_Release(&bp);
-    PyBuffer_Release(&bw);
-    PyBuffer_Release(&bpar);
-    PyBuffer_Release(&bl);
-    PyBuffer_Release(&bt);
-    PyBuffer_Release(&bsc);
-    PyBuffer_Release(&bo);
-    PyBuffer_Release(&bc);
+    PyMem_Free(near);
+    PyMem_Free(others.cells);
+    if (have_policy) {
+        PyBuffer_Release(&b_widths);
+        PyBuffer_Release(&b_theta);
+        PyBuffer_Release(&b_inv);
+    }
+    PyBuffer_Release(&b_opos);
+    PyBuffer_Release(&b_ovel);
+#define RELEASE(name, ctype, code, fixed, per_k) PyBuffer_Release(&b_##name);
+    INPUTS(RELEASE)
+    OUTPUTS(RELEASE)
+#undef RELEASE
     return result;
 }
 
 static PyMethodDef methods[] = {
-    {"decide_core", decide_core, METH_VARARGS, "One agent's decision up to the QP (see rlorca/_kernel.c)."},
+    {"decide", (PyCFunction)(void (*)(void))decide, METH_VARARGS | METH_KEYWORDS,
+     "decide(params, policy, others_pos, others_vel, self_neighbours, <INPUTS>, <OUTPUTS>): the decisions of a "
+     "batch of agents, written into the OUTPUTS buffers (see rlorca/_kernel.c)."},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "rlorca._kernel", NULL, -1, methods};
 
-PyMODINIT_FUNC PyInit__kernel(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__kernel(void) {
+    PyObject *mod = PyModule_Create(&module);
+    if (!mod) return NULL;
+#define AS_STR(name) #name,
+    const char *params[] = {PARAMS(AS_STR)};
+    const char *statuses[] = {STATUSES(AS_STR)};
+#undef AS_STR
+#define AS_TEXT(name, text) text,
+    const char *method_names[] = {METHODS(AS_TEXT)};
+#undef AS_TEXT
+    PyObject *t_params = PyTuple_New(sizeof params / sizeof *params);
+    for (size_t j = 0; j < sizeof params / sizeof *params; ++j) PyTuple_SET_ITEM(t_params, j, PyUnicode_FromString(params[j]));
+    PyObject *t_status = PyTuple_New(sizeof statuses / sizeof *statuses);
+    for (size_t j = 0; j < sizeof statuses / sizeof *statuses; ++j)
+        PyTuple_SET_ITEM(t_status, j, PyUnicode_FromString(statuses[j]));
+    PyObject *t_methods = PyTuple_New(METHOD_COUNT);
+    for (int j = 0; j < METHOD_COUNT; ++j) PyTuple_SET_ITEM(t_methods, j, PyUnicode_FromString(method_names[j]));
+    PyObject *t_out = PyList_New(0);
+    PyObject *t_in = PyList_New(0);
+#define AS_SPEC(name, ctype, code, fixed, per_k)                          \
+    {                                                                     \
+        PyObject *spec = Py_BuildValue("(ssii)", #name, code, fixed, per_k); \
+        PyList_Append(list, spec);                                        \
+        Py_XDECREF(spec);                                                 \
+    }
+    PyObject *list = t_out;
+    OUTPUTS(AS_SPEC)
+    list = t_in;
+    INPUTS(AS_SPEC)
+#undef AS_SPEC
+    PyModule_AddObject(mod, "PARAMS", t_params);
+    PyModule_AddObject(mod, "STATUSES", t_status);
+    PyModule_AddObject(mod, "METHODS", t_methods);
+    PyModule_AddObject(mod, "OUTPUTS", PyList_AsTuple(t_out));
+    PyModule_AddObject(mod, "INPUTS", PyList_AsTuple(t_in));
+    Py_DECREF(t_out);
+    Py_DECREF(t_in);
+    return mod;
+}

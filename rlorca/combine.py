@@ -15,7 +15,6 @@ drives at ``i``, the nearer it counts.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
@@ -60,28 +59,3 @@ def combination_weights(distances: np.ndarray, alpha: float, mask: np.ndarray | 
 def combine_actions(actions: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """The weighted mean ``(..., 2)`` of ``actions (..., K, 2)`` under ``weights (..., K)``."""
     return np.einsum("...k,...ki->...i", weights, actions)
-
-
-def pseudo_distance_one(px: float, py: float, vx: float, vy: float, beta: float) -> float:
-    """:func:`pseudo_distance` for one neighbour in plain floats; ``(px, py) = p_i - p_j``
-    [m], ``(vx, vy) = v_j`` [m/s]."""
-    speed = math.hypot(vx, vy)
-    if speed <= MIN_SPEED:
-        return math.hypot(px, py)
-    along = (px * vx + py * vy) / speed
-    if along < 0.0:
-        return math.hypot(px, py)
-    across = (px * vy - py * vx) / speed
-    return math.hypot(across, math.exp(-beta * speed) * along)
-
-
-def combination_weights_one(distances: list[float], alpha: float) -> list[float]:
-    """:func:`combination_weights` for one agent's neighbours, as a list of floats."""
-    log_w = []
-    for d in distances:
-        d = d if d > MIN_DISTANCE else MIN_DISTANCE
-        log_w.append(-alpha * d - math.log(d))
-    top = max(log_w)
-    w = [math.exp(x - top) for x in log_w]
-    total = sum(w)
-    return [x / total for x in w]

@@ -12,7 +12,6 @@ mirror-image half-planes.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -119,40 +118,3 @@ def orca_lines(
     directions[..., 0] = dir_x
     directions[..., 1] = dir_y
     return Lines(points, directions)
-
-
-def orca_line(
-    px: float, py: float, vx: float, vy: float, radius: float,
-    qx: float, qy: float, qvx: float, qvy: float, q_radius: float,
-    time_horizon: float, dt: float, responsibility: float = 0.5,
-) -> tuple[float, float, float, float]:
-    """One half-plane, in plain floats: agent at ``(px, py)`` moving ``(vx, vy)`` against a
-    neighbour at ``(qx, qy)`` moving ``(qvx, qvy)``. Returns ``(point_x, point_y, dir_x,
-    dir_y)``; the same function as :func:`orca_lines`, for one agent's decision, where a few
-    float operations per neighbour cost far less than numpy calls on tiny arrays."""
-    rx, ry = qx - px, qy - py
-    rvx, rvy = vx - qvx, vy - qvy
-    comb = radius + q_radius
-    comb_sq = comb * comb
-    dist_sq = rx * rx + ry * ry
-    colliding = dist_sq <= comb_sq
-    inv_tau = 1.0 / dt if colliding else 1.0 / time_horizon
-    wx, wy = rvx - inv_tau * rx, rvy - inv_tau * ry
-    w_sq = wx * wx + wy * wy
-    dot1 = wx * rx + wy * ry
-    if colliding or (dot1 < 0.0 and dot1 * dot1 > comb_sq * w_sq):
-        w_len = math.sqrt(w_sq)
-        if w_len > 0.0:
-            ux, uy = wx / w_len, wy / w_len
-        else:
-            norm = math.sqrt(dist_sq)
-            ux, uy = (-rx / norm, -ry / norm) if norm > 0.0 else (1.0, 0.0)
-        grow = comb * inv_tau - w_len
-        return vx + responsibility * grow * ux, vy + responsibility * grow * uy, uy, -ux
-    leg = math.sqrt(dist_sq - comb_sq)
-    if rx * wy - ry * wx > 0.0:  # left leg
-        dx, dy = (rx * leg - ry * comb) / dist_sq, (rx * comb + ry * leg) / dist_sq
-    else:  # right leg
-        dx, dy = -(rx * leg + ry * comb) / dist_sq, -(-rx * comb + ry * leg) / dist_sq
-    dot2 = rvx * dx + rvy * dy
-    return vx + responsibility * (dot2 * dx - rvx), vy + responsibility * (dot2 * dy - rvy), dx, dy

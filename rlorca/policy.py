@@ -8,7 +8,7 @@ Forward pass, for one observation ``o`` (8 numbers, :mod:`rlorca.observation`)::
     h2 = tanh(h1 W2 + b2)         (16)
     u  = tanh(h2 W3 + b3)         (2)  normalised action in [-1, 1]^2
 
-``u`` times :attr:`rlorca.bicycle.BicycleParams.action_scale` is the physical action
+``u`` times :attr:`rlorca.dynamics.bicycle.BicycleParams.action_scale` is the physical action
 (steering [rad], acceleration [m/s^2]). Weights live in a small ``.npz``; the torch twin used
 for training (:mod:`rlorca.training.torch_policy`) computes the same function.
 """
@@ -100,12 +100,6 @@ class Policy:
         x = obs * self._inv_scale
         x[..., 0:2] *= shrink[..., None]
         return x
-
-    def goal_shrink(self, distance: float) -> float:
-        """The factor :meth:`preprocess` multiplies a goal vector of length ``distance`` [m]
-        by: 1 inside ``goal_clip``, ``goal_clip / distance`` beyond (plain float, for one
-        agent, whose neighbours all share its goal)."""
-        return self.goal_clip / max(distance, self.goal_clip)
 
     @property
     def inv_scale(self) -> np.ndarray:

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rlorca.bicycle import BicycleParams
+from rlorca.dynamics.bicycle import BicycleParams
 
 _TURN_RADIUS = BicycleParams().min_turn_radius  # [m] the default robot's, when none is given
 

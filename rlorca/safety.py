@@ -52,6 +52,7 @@ class Status(enum.IntEnum):
     FALLBACK = 3  #: the solver failed; a finite best-effort action was taken
     ARRIVED = 4  #: the agent is at its goal and brakes; no filter ran
     UNFILTERED = 5  #: the method has no safety layer (``rl``)
+    BRAKED = 6  #: not the agent's decision: the runtime braked for it (no action in time, or a view too old)
 
 
 class SafetyResult(NamedTuple):

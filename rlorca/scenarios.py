@@ -30,7 +30,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from rlorca.bicycle import BicycleParams
+from rlorca.dynamics.bicycle import BicycleParams
 
 SCENARIOS = ("swap", "circle", "flower", "random")
 DEFAULT_AGENTS = {"swap": 8, "circle": 42, "flower": 20, "random": 20}

@@ -1,14 +1,11 @@
 """The in-process reference simulator: every agent in one process, no network.
 
 Each tick has RVO2's two phases: every agent decides from the same frozen snapshot (states,
-velocities, the K nearest neighbours within sensing range), then every agent moves
-(:func:`rlorca.bicycle.step`). :class:`rlorca.metrics.RunMetrics` watches the result.
-
-Two ways to decide, held to each other by tests: ``per_agent=True`` calls
-:func:`rlorca.decision.decide` once per agent, exactly as an agent process of the networked
-runtime does (so ``swarm eval`` and ``swarm launch --clock lockstep`` agree to the last
-bit); ``per_agent=False`` decides for everyone at once with
-:func:`rlorca.decision.decide_batch` (numpy; the fast path for large crowds). The phases are
+velocities, the K nearest neighbours within sensing range: :func:`rlorca.decision.decide_crowd`,
+compiled where built), then every agent moves (the robot model's step).
+:class:`rlorca.metrics.RunMetrics` watches the result. An agent decided here gets the same
+bits as the agent process of the networked runtime that decides for it alone, so
+``swarm eval`` and ``swarm launch --clock lockstep`` agree to the last bit. The phases are
 also separate: :meth:`Simulator.decide` then :meth:`Simulator.advance`, so the networked
 world, whose decisions come from the agent processes, moves the vehicles with the same code.
 
@@ -25,12 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from rlorca import bicycle
-from rlorca.bicycle import DT, BicycleParams
-from rlorca.decision import DecisionBatch, DecisionParams, Method, decide, decide_batch
+from rlorca.dynamics import bicycle
+from rlorca.dynamics.bicycle import DT, BicycleParams
+from rlorca.decision import DecisionBatch, DecisionParams, Method, decide_crowd
 from rlorca.metrics import Event, MetricParams, RunMetrics
-from rlorca.neighbours import neighbour_table
-from rlorca.orca import Lines
 from rlorca.policy import Policy
 from rlorca.recovery import Recovery, RecoveryParams
 from rlorca.scenarios import Scenario
@@ -65,7 +60,6 @@ class Simulator:
         metric_params: MetricParams = MetricParams(),
         recovery: RecoveryParams = RecoveryParams(),
         dt: float = DT,
-        per_agent: bool = False,
     ) -> None:
         self.method = Method.parse(method)
         if self.method is not Method.ORCA and policy is None:
@@ -75,10 +69,9 @@ class Simulator:
         self.bike = bike
         self.params = params
         self.dt = dt
-        self.per_agent = per_agent
         self.states = np.array(scenario.starts, dtype=float)
         self.goals = np.array(scenario.goals, dtype=float)
-        self.velocities = bicycle.heading_velocity(self.states)
+        self.velocities = bicycle.heading_velocity(self.states)  # before the first step
         self.metrics = RunMetrics(
             self.states, self.goals, bike.radius, bike.max_speed, dt, metric_params,
         )
@@ -108,39 +101,11 @@ class Simulator:
     def decide(self) -> DecisionBatch:
         """Every agent's decision from the current snapshot (the first phase of a tick)."""
         positions = self.states[:, :2]
-        idx, mask = neighbour_table(positions, self.params.max_neighbours, self.params.sensing_range)
         backing = self.recovery.update(self.time, positions, self.metrics.arrived, self.goals, self.states[:, 2],
                                        self.bike.min_turn_radius)
         goals = self.recovery.policy_goals(self.goals)  # an orbit's escape waypoint, or the goal
-        if not self.per_agent:
-            return decide_batch(
-                self.states, self.velocities, goals,
-                positions[idx], self.velocities[idx], mask, self.metrics.arrived, backing,
-                policy=self.policy, method=self.method, bike=self.bike, params=self.params, dt=self.dt,
-            )
-        return self._decide_each(idx, mask, backing, goals)
-
-    def _decide_each(self, idx: np.ndarray, mask: np.ndarray, backing: np.ndarray,
-                     goals: np.ndarray) -> DecisionBatch:
-        n = len(self.states)
-        actions, combined = np.zeros((n, 2)), np.zeros((n, 2))
-        status, violation = np.zeros(n, dtype=np.int64), np.zeros(n)
-        backed = np.zeros(n, dtype=bool)
-        positions = self.states[:, :2]
-        for i in range(n):
-            # The neighbours in the order an agent process receives them: by agent id.
-            ids = np.sort(idx[i][mask[i]])
-            d = decide(
-                self.states[i], self.velocities[i], goals[i], positions[ids],
-                self.velocities[ids], bool(self.metrics.arrived[i]), bool(backing[i]),
-                policy=self.policy, method=self.method, bike=self.bike, params=self.params, dt=self.dt,
-            )
-            actions[i], combined[i] = d.action, d.combined
-            status[i], violation[i], backed[i] = int(d.status), d.violation, d.backing
-        k = self.params.max_neighbours
-        no_lines = Lines(np.zeros((n, k, 2)), np.zeros((n, k, 2)))
-        return DecisionBatch(actions, combined, status, violation, no_lines,
-                             np.zeros((n, k), dtype=bool), backed)
+        return decide_crowd(self.states, self.velocities, goals, self.metrics.arrived, backing, policy=self.policy,
+                            method=self.method, bike=self.bike, params=self.params, dt=self.dt)
 
     def advance(
         self,
@@ -154,7 +119,7 @@ class Simulator:
         ``backing`` are only recorded (the networked world gets them from the agents)."""
         n = len(self.states)
         actions = np.asarray(actions, dtype=float).reshape(n, 2)
-        self.states, self.velocities = bicycle.step(self.states, actions, self.bike, self.dt)
+        self.states, self.velocities = self.bike.step(self.states, actions, self.dt)
         self.tick += 1
         events = self.metrics.observe(self.tick, self.states, actions)
         return TickRecord(

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rlorca.bicycle import DT, BicycleParams, accel_bounds
+from rlorca.dynamics.bicycle import DT, BicycleParams, accel_bounds
 
 CRAWL = 0.2  # fraction of the desired speed kept while the heading error exceeds 78 degrees
 

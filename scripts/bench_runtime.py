@@ -572,7 +572,7 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
     from swarm.net.messages import pack_view
     from swarm.runtime.neighbourhood import Neighbourhoods
 
-    from rlorca.bicycle import BicycleParams
+    from rlorca.dynamics.bicycle import BicycleParams
     from rlorca.policy import Policy, default_policy_path
     from rlorca.recovery import RecoveryParams
     from swarm.net.messages import unpack_view

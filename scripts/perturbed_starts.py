@@ -3,7 +3,7 @@
 
 For each seed, every agent's start position is moved by N(0, sigma) in x and y and its heading by
 N(0, sigma_heading), then the scenario runs in `swarm eval`'s reference
-(``Simulator(per_agent=True)``, rl-orca, the shipped policy) to its end. The script prints one row
+(``Simulator``, rl-orca, the shipped policy) to its end. The script prints one row
 per seed (arrived, contacts, stop reason, simulated time) and, with ``--write``, writes
 docs/sensitivity.md.
 
@@ -28,7 +28,7 @@ from rlorca.scenarios import perturb_starts  # noqa: E402
 def run(name: str, agents: int, seed: int, sigma: float, sigma_heading: float, policy,
         params: DecisionParams = DecisionParams()) -> dict:
     scenario = perturb_starts(make_scenario(name, agents), seed, sigma, sigma_heading)
-    sim = Simulator(scenario, policy=policy, params=params, per_agent=True)
+    sim = Simulator(scenario, policy=policy, params=params)
     while not sim.finished:
         sim.step()
     return {"seed": seed, "arrived": int(sim.metrics.arrived.sum()), "contacts": sim.metrics.collisions,

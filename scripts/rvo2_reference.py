@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from rlorca.bicycle import DT, BicycleParams, heading_velocity
+from rlorca.dynamics.bicycle import DT, BicycleParams, heading_velocity
 from rlorca.decision import DecisionParams
 from rlorca.metrics import Event, MetricParams, RunMetrics
 from rlorca.safety import Status

@@ -141,8 +141,7 @@ def run_eval(
 
     start = clock()
     params = DecisionParams() if setup.params is None else setup.params
-    sim = Simulator(setup.scenario, policy=setup.policy.policy, method=setup.method,
-                    params=params, per_agent=True)
+    sim = Simulator(setup.scenario, policy=setup.policy.policy, method=setup.method, params=params)
     described = describe_setup(setup, sim)
     stop_reason: str | None = None
     log = RunLogWriter(setup.run_dir / LOG_FILE, scenario_message(described, sim), flush)

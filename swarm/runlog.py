@@ -27,6 +27,8 @@ from typing import Any, BinaryIO, Iterable, Iterator, Mapping
 
 import numpy as np
 
+from rlorca.safety import Status
+
 LOG_FILE = "trajectory.mcap"
 SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"
@@ -37,8 +39,8 @@ EVENT_KINDS = ("contact", "contact_end", "arrival", "stuck", "unstuck",
 """The first five come from :class:`rlorca.metrics.RunMetrics`; the rest from the networked
 world (:mod:`swarm.runtime.world`): an agent process appeared or vanished, a vehicle brakes
 because its agent's actions stopped arriving, a fault was injected."""
-STATUS_NAMES = ("free", "solved", "relaxed", "fallback", "arrived", "unfiltered")
-"""Names of the safety status codes 0..5 (:class:`rlorca.safety.Status`)."""
+STATUS_NAMES = tuple(s.name.lower() for s in sorted(Status))
+"""Names of the safety status codes (:class:`rlorca.safety.Status`), by code."""
 
 _SIM_TIME = {"type": "number", "description": "[s] simulated time"}
 _TICK = {"type": "integer", "minimum": 0, "description": "tick index (1 for the first step)"}

@@ -8,11 +8,13 @@ import msgpack
 import numpy as np
 import pytest
 
-from rlorca import bicycle, make_scenario
-from rlorca.bicycle import BicycleParams
+from rlorca import make_scenario
+from rlorca.dynamics import bicycle
+from rlorca.dynamics.bicycle import BicycleParams
 from rlorca.decision import DecisionParams, decide
 from rlorca.policy import load_policy
 from rlorca.recovery import RecoveryParams
+from rlorca.safety import Status
 from swarm.net.messages import pack_view
 from swarm.runtime.agent import MAX_LEAD, Agent, RunConfig
 from swarm.runtime.neighbourhood import Neighbourhoods
@@ -90,7 +92,7 @@ def test_a_view_too_old_to_predict_gets_a_brake():
     assert agent.answer([payload], out.append)
     m = _sent(out)
     assert m["action"][0] == 0.0 and m["action"][1] == pytest.approx(-min(0.8 / 0.05, 2.0))
-    assert m["status"] == 3 and agent.stale_views == 1
+    assert m["status"] == Status.BRAKED and agent.stale_views == 1
 
 
 def test_a_replayed_view_gets_the_same_answer_and_an_older_one_none():
@@ -169,7 +171,7 @@ def test_the_roll_forward_applies_the_sent_actions_at_the_ticks_they_are_meant_f
     newer, and holds it at tick 8 (tests/test_world_actions.py). The view of tick 7,
     answered 2 ticks ahead, rolls the agent forward over ticks 7 and 8 under that action
     twice, not under the answers to views 5 and 6 in turn."""
-    from rlorca import bicycle
+    from rlorca.dynamics import bicycle
 
     agent, out = _agent("realtime")
     for tick, age, lead in ((5, 0.07, 2), (6, 0.01, 1)):

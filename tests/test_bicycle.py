@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from rlorca import bicycle
-from rlorca.bicycle import DT, BicycleParams
+from rlorca.dynamics import bicycle
+from rlorca.dynamics.bicycle import DT, BicycleParams
 
 BIKE = BicycleParams()  # l_f = l_r = 0.15 m, max_speed 1 m/s, max_accel 2 m/s^2, max_steer 0.5 rad
 FORWARD = BicycleParams(min_speed=0.0)  # a robot that cannot reverse
@@ -251,7 +251,7 @@ def test_derived_parameters():
 
 
 def test_brake_stops_soonest_without_reversing():
-    from rlorca.bicycle import BicycleParams, brake
+    from rlorca.dynamics.bicycle import BicycleParams, brake
 
     params = BicycleParams()  # max_accel 2 m/s^2
     states = np.array([[0, 0, 0, 1.0], [0, 0, 0, 0.05], [0, 0, 0, -0.3], [0, 0, 0, 0.0]])

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rlorca import bicycle
-from rlorca.bicycle import DT, BicycleParams
+from rlorca.dynamics import bicycle
+from rlorca.dynamics.bicycle import DT, BicycleParams
 from rlorca.decision import DecisionParams, Method, decide, decide_batch
 from rlorca.neighbours import neighbour_table
 from rlorca.safety import Status
@@ -163,16 +163,23 @@ def test_bad_method_and_parameters_are_rejected():
 
 
 def test_the_steering_weight_is_off_while_backing_and_next_to_a_standing_neighbour():
-    from rlorca.decision import qp_steer_weight, qp_steer_weights
+    from rlorca.decision import qp_steer_weights
 
     params = DecisionParams(steer_weight=8.0, steer_weight_range=1.0)
+
+    def qp_steer_weight(nbr_p, nbr_v, backing, params):  # one agent at the origin
+        nbr_p, nbr_v = np.array(nbr_p, dtype=float).reshape(1, -1, 2), np.array(nbr_v, dtype=float).reshape(1, -1, 2)
+        still = np.einsum("nki,nki->nk", nbr_v, nbr_v) < params.standing_speed ** 2
+        return qp_steer_weights(np.zeros((1, 2)), nbr_p, still, np.ones(still.shape, bool), np.array([backing]),
+                                params)[0]
+
     moving, standing = (0.6, 0.0), (0.01, 0.0)
-    assert qp_steer_weight(0.0, 0.0, [(0.8, 0.0)], [moving], False, params) == 8.0  # a moving one, near
-    assert qp_steer_weight(0.0, 0.0, [(0.8, 0.0)], [standing], False, params) == 1.0  # a standing one, near
-    assert qp_steer_weight(0.0, 0.0, [(1.2, 0.0)], [standing], False, params) == 8.0  # standing, beyond range
-    assert qp_steer_weight(0.0, 0.0, [(0.8, 0.0)], [moving], True, params) == 1.0  # backing off
-    assert qp_steer_weight(0.0, 0.0, [], [], False, params) == 8.0
-    assert qp_steer_weight(0.0, 0.0, [(0.8, 0.0)], [moving], False, DecisionParams(steer_weight=1.0)) == 1.0
+    assert qp_steer_weight([(0.8, 0.0)], [moving], False, params) == 8.0  # a moving one, near
+    assert qp_steer_weight([(0.8, 0.0)], [standing], False, params) == 1.0  # a standing one, near
+    assert qp_steer_weight([(1.2, 0.0)], [standing], False, params) == 8.0  # standing, beyond range
+    assert qp_steer_weight([(0.8, 0.0)], [moving], True, params) == 1.0  # backing off
+    assert qp_steer_weight([], [], False, params) == 8.0
+    assert qp_steer_weight([(0.8, 0.0)], [moving], False, DecisionParams(steer_weight=1.0)) == 1.0
     positions = np.zeros((4, 2))
     nbr = np.array([[[0.8, 0.0]], [[0.8, 0.0]], [[1.2, 0.0]], [[0.8, 0.0]]])
     still = np.array([[False], [True], [True], [False]])

@@ -1,64 +1,192 @@
-"""rlorca/_kernel.c against the float path of rlorca.decision.decide it mirrors."""
+"""rlorca/_kernel.c, the compiled decision, against the numpy reference decide_batch.
+
+Random crowds with every field of DecisionParams, RecoveryParams and BicycleParams
+perturbed, run for a few ticks so that agents stall and back off, arrive and stand, and QPs
+run out of room; at every tick both decide on the same snapshot.
+"""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
 import rlorca.decision as decision
-from rlorca import bicycle
-from rlorca.decision import DecisionParams, decide
+from rlorca import Simulator, load_policy
+from rlorca.decision import DecisionParams, Method, decide, decide_batch, decide_crowd
+from rlorca.dynamics import bicycle
+from rlorca.dynamics.bicycle import BicycleParams
+from rlorca.neighbours import neighbour_table
+from rlorca.recovery import RecoveryParams
+from rlorca.safety import Status
+from rlorca.scenarios import Scenario
 
-kernel = pytest.importorskip("rlorca._kernel", reason="the compiled kernel is not built (pip install -e .)")
+if decision.KERNEL_PROBLEM is not None and decision._kernel is None:
+    pytest.skip("the compiled kernel is not built (pip install -e .)", allow_module_level=True)
+
+CROWDS = 210
+TICKS = 6  # decisions compared per crowd, on consecutive snapshots
 
 
-def both(monkeypatch, *args, **kwargs):
-    compiled = decide(*args, **kwargs)
-    with monkeypatch.context() as m:
-        m.setattr(decision, "_kernel", None)
-        floats = decide(*args, **kwargs)
-    return compiled, floats
+def test_the_built_kernel_matches_this_source():
+    """A kernel that is built but out of date is an error, not a silent fallback."""
+    assert decision.KERNEL_PROBLEM is None, decision.KERNEL_PROBLEM
 
 
-def crowd_cases(seed, count):
+def _perturbed(cls, rng, overrides=None):
+    """``cls`` with every field moved from its default (bools flipped now and then)."""
+    values = {}
+    for f in dataclasses.fields(cls):
+        default = f.default
+        if isinstance(default, bool):
+            values[f.name] = bool(rng.uniform() < 0.85) if default else bool(rng.uniform() < 0.15)
+        elif isinstance(default, int):
+            values[f.name] = int(rng.integers(1, 2 * default + 1))
+        else:
+            values[f.name] = float(default * rng.uniform(0.5, 1.5))
+    values.update(overrides or {})
+    return cls(**values)
+
+
+def random_run(seed: int, policy):
+    """A crowd of 2..30 agents in a square, with perturbed parameters throughout."""
     rng = np.random.default_rng(seed)
-    for _ in range(count):
-        m = int(rng.integers(0, 25))
-        state = np.array([0.0, 0.0, rng.uniform(-np.pi, np.pi), rng.uniform(-0.3, 1.0)])
-        velocity = bicycle.heading_velocity(state) + rng.normal(scale=0.05, size=2)
-        goal = rng.uniform(-6, 6, 2)
-        nbr_pos = rng.uniform(-4, 4, (m, 2))
-        nbr_vel = rng.normal(scale=0.5, size=(m, 2)) * (rng.uniform(size=(m, 1)) < 0.7)  # some standing
-        yield state, velocity, goal, nbr_pos, nbr_vel, bool(rng.uniform() < 0.2)
+    n = int(rng.integers(2, 31))
+    side = float(np.sqrt(n) * rng.uniform(0.6, 2.0))  # from packed tight to sparse
+    starts = np.zeros((n, 4))
+    starts[:, :2] = rng.uniform(0, side, (n, 2))
+    starts[:, 2] = rng.uniform(-np.pi, np.pi, n)
+    starts[:, 3] = rng.uniform(0.0, 0.8, n)
+    goals = rng.uniform(0, side, (n, 2))
+    home = rng.uniform(size=n) < 0.15  # some start on their goal: they arrive at once and stand
+    goals[home] = starts[home, :2]
+    bike = _perturbed(BicycleParams, rng, {"max_steer": float(rng.uniform(0.3, 0.7))})
+    params = _perturbed(DecisionParams, rng, {"steer_weight": float(rng.choice([1.0, rng.uniform(2, 12)])),
+                                              "standing_responsibility": float(rng.uniform(0.3, 1.0)),
+                                              "approach_decel": float(rng.choice([0.0, rng.uniform(0.5, 1.5)]))})
+    escape_distance = float(rng.uniform(1.5, 3.5))
+    recovery = _perturbed(RecoveryParams, rng, {"stall_time": float(rng.uniform(0.05, 0.2)),
+                                                "back_off_time": float(rng.uniform(0.1, 0.4)),
+                                                "escape_distance": escape_distance,
+                                                "escape_end": escape_distance * float(rng.uniform(0.3, 0.8))})
+    method = [Method.RL_ORCA] * 6 + [Method.RL, Method.ORCA]
+    method = method[int(rng.integers(len(method)))]
+    scenario = Scenario("random", starts, goals, max_time=60.0, spacing=1.0, seed=seed)
+    return Simulator(scenario, policy=policy, method=method, bike=bike, params=params, recovery=recovery), rng
 
 
-@pytest.mark.parametrize("method", ["rl-orca", "rl"])
-def test_the_compiled_decision_equals_the_float_path(monkeypatch, make_policy, method):
-    policy = make_policy(4)
-    statuses = set()
-    params = DecisionParams()
-    for state, velocity, goal, nbr_pos, nbr_vel, backing in crowd_cases(1, 300):
-        one, ref = both(monkeypatch, state, velocity, goal, nbr_pos, nbr_vel, False, backing,
-                        policy=policy, method=method, params=params)
-        np.testing.assert_array_equal(one.neighbours, ref.neighbours)
-        assert one.status == ref.status and one.backing == ref.backing
-        np.testing.assert_allclose(one.combined, ref.combined, atol=1e-12)
-        np.testing.assert_allclose(one.lines.points, ref.lines.points, atol=1e-12)
-        np.testing.assert_allclose(one.lines.directions, ref.lines.directions, atol=1e-12)
-        # the kernel solves a feasible QP exactly; the float path asks piqp
-        np.testing.assert_allclose(one.action, ref.action, atol=1e-5)
-        assert one.violation == pytest.approx(ref.violation, abs=1e-9)
-        weight = decision.qp_steer_weight(state[0], state[1], nbr_pos[one.neighbours].tolist(),
-                                          nbr_vel[one.neighbours].tolist(), backing, params)
-        statuses.add(one.status.name if one.status.name in ("FREE", "UNFILTERED") else f"{one.status.name} w{weight:g}")
-    if method == "rl-orca":  # both QP weights, feasible and not
-        assert {"FREE", "SOLVED w1", "SOLVED w8", "RELAXED w1", "RELAXED w8"} <= statuses, statuses
-    else:
-        assert statuses == {"UNFILTERED"}
+def reference(sim, goals, arrived, backing):
+    idx, mask = neighbour_table(sim.states[:, :2], sim.params.max_neighbours, sim.params.sensing_range)
+    return decide_batch(sim.states, sim.velocities, goals, sim.states[idx, :2], sim.velocities[idx], mask, arrived,
+                        backing, policy=sim.policy, method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt), \
+        np.where(mask, idx, -1)
 
 
-def test_bad_buffers_raise_instead_of_crashing():
-    with pytest.raises(ValueError, match="wrong size"):
-        kernel.decide_core(np.zeros(4), np.zeros(2), np.zeros(2), np.zeros(0), np.zeros(0), np.zeros(3),
-                           np.array([8, 2], dtype=np.int64), np.zeros(18), np.ones(8), np.zeros(4),
-                           np.zeros(1, dtype=np.int64))
+def assert_same(fast, ref, ref_nbrs, method, arrived):
+    np.testing.assert_array_equal(fast.neighbours, ref_nbrs)
+    np.testing.assert_array_equal(fast.status, ref.status)
+    np.testing.assert_array_equal(fast.backing, ref.backing)
+    np.testing.assert_allclose(fast.actions, ref.actions, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.combined, ref.combined, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.violation, ref.violation, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(fast.line_mask, ref.line_mask)
+    m = ref.line_mask
+    np.testing.assert_allclose(fast.lines.points[m], ref.lines.points[m], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.lines.directions[m], ref.lines.directions[m], rtol=0, atol=1e-9)
+    if method is Method.RL_ORCA:
+        rows = m & ~arrived[:, None]
+        np.testing.assert_allclose(fast.rows[rows], ref.rows[rows], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(fast.rhs[rows], ref.rhs[rows], rtol=0, atol=1e-9)
+
+
+def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy):
+    seen = {s: 0 for s in Status if s not in (Status.BRAKED, Status.FALLBACK)}  # piqp failing; the runtime's brake
+    backed = 0
+    for seed in range(CROWDS):
+        sim, rng = random_run(seed, make_policy(seed % 7) if seed % 3 else load_policy())
+        for _ in range(TICKS):
+            backing = sim.recovery.update(sim.time, sim.states[:, :2], sim.metrics.arrived, sim.goals,
+                                          sim.states[:, 2], sim.bike.min_turn_radius)
+            goals = sim.recovery.policy_goals(sim.goals)
+            arrived = sim.metrics.arrived | (rng.uniform(size=len(goals)) < 0.05)  # and a few more
+            backing = backing | (rng.uniform(size=len(goals)) < 0.1)
+            fast = decide_crowd(sim.states, sim.velocities, goals, arrived, backing, policy=sim.policy,
+                                method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt)
+            ref, ref_nbrs = reference(sim, goals, arrived, backing)
+            try:
+                assert_same(fast, ref, ref_nbrs, sim.method, arrived)
+            except AssertionError as exc:
+                raise AssertionError(f"crowd {seed}, tick {sim.tick}: {exc}") from None
+            for s in fast.status:
+                seen[Status(int(s))] += 1
+            backed += int(fast.backing.sum())
+            sim.advance(fast.actions, fast.combined, fast.status, fast.backing)
+    assert all(count > 0 for count in seen.values()), seen  # every status, incl. relaxed QPs
+    assert backed > 0
+
+
+@pytest.mark.parametrize("method", list(Method))
+def test_one_agent_alone_gets_the_bits_of_the_crowd(make_policy, method):
+    """An agent process decides for itself alone, on its neighbours by id; the simulator for
+    everyone at once: the same bits, so lockstep runs equal ``swarm eval``."""
+    policy = make_policy(3)
+    for seed in range(20):
+        sim, rng = random_run(1000 + seed, policy)
+        sim.method = method
+        arrived = rng.uniform(size=len(sim.states)) < 0.2
+        backing = rng.uniform(size=len(sim.states)) < 0.3
+        crowd = decide_crowd(sim.states, sim.velocities, sim.goals, arrived, backing, policy=policy, method=method,
+                             bike=sim.bike, params=sim.params, dt=sim.dt)
+        for i in range(len(sim.states)):
+            others = np.delete(np.arange(len(sim.states)), i)  # the view: everybody else, by id
+            one = decide(sim.states[i], sim.velocities[i], sim.goals[i], sim.states[others, :2],
+                         sim.velocities[others], bool(arrived[i]), bool(backing[i]), policy=policy, method=method,
+                         bike=sim.bike, params=sim.params, dt=sim.dt)
+            assert np.array_equal(one.action, crowd.actions[i]) and int(one.status) == crowd.status[i]
+            assert np.array_equal(one.combined, crowd.combined[i])
+            np.testing.assert_array_equal(others[one.neighbours], crowd.neighbours[i][crowd.neighbours[i] >= 0])
+
+
+def test_without_the_kernel_the_reference_decides_and_says_so_once(monkeypatch, capsys, make_policy):
+    policy = make_policy(0)
+    sim, _ = random_run(7, policy)
+    sim.method = Method.RL_ORCA
+    fast = decide_crowd(sim.states, sim.velocities, sim.goals, policy=policy, bike=sim.bike, params=sim.params)
+    monkeypatch.setattr(decision, "_kernel", None)
+    monkeypatch.setattr(decision, "KERNEL_PROBLEM", "it is not built")
+    monkeypatch.setattr(decision, "_warned", False)
+    slow = [decide_crowd(sim.states, sim.velocities, sim.goals, policy=policy, bike=sim.bike, params=sim.params)
+            for _ in range(2)]
+    one = decide(sim.states[0], sim.velocities[0], sim.goals[0], sim.states[1:, :2], sim.velocities[1:],
+                 policy=policy, bike=sim.bike, params=sim.params)
+    err = capsys.readouterr().err
+    assert err.count("numpy reference") == 1 and "not built" in err
+    np.testing.assert_allclose(slow[0].actions, fast.actions, atol=1e-9)
+    np.testing.assert_allclose(one.action, fast.actions[0], atol=1e-9)
+
+
+def test_the_kernel_rejects_what_it_does_not_know(make_policy):
+    from rlorca import _kernel
+
+    params = dict(decision._kernel_params(DecisionParams(), BicycleParams(), 5.0, 0.05, Method.RL_ORCA))
+    state = np.zeros((1, 4))
+    out = {name: np.empty((1, fixed + per_k * 10), dtype=np.dtype(code)) for name, code, fixed, per_k in _kernel.OUTPUTS}
+    policy = make_policy(0)
+    net = (policy._widths, policy._theta, policy.inv_scale)
+    args = dict(policy=net, others_pos=np.zeros((0, 2)), others_vel=np.zeros((0, 2)), self_neighbours=False,
+                states=state, velocities=np.zeros((1, 2)), goals=np.ones((1, 2)), arrived=np.zeros(1, bool),
+                backing=np.zeros(1, bool), **out)
+    _kernel.decide(params=params, **args)  # as it should be
+    with pytest.raises(KeyError, match="does not know"):
+        _kernel.decide(params={**params, "typo_range": 1.0}, **args)
+    missing = dict(params)
+    del missing["alpha"]
+    with pytest.raises(KeyError, match="alpha"):
+        _kernel.decide(params=missing, **args)
+    with pytest.raises(ValueError, match="states"):
+        _kernel.decide(params=params, **{**args, "states": np.zeros((1, 3))})
+    with pytest.raises(ValueError, match="policy"):
+        _kernel.decide(params=params, **{**args, "policy": (policy._widths, policy._theta[:-1], policy.inv_scale)})
+    with pytest.raises(TypeError):
+        _kernel.decide(params=params, **{k: v for k, v in args.items() if k != "rhs"})

@@ -8,6 +8,7 @@ import msgpack
 import numpy as np
 import pytest
 
+from rlorca.safety import Status
 from swarm.net import keys
 from swarm.net.messages import (
     SCHEMA_VERSION,
@@ -107,7 +108,7 @@ def test_an_action_round_trips():
     ({"action": [0.0, -2.5]}, 2, "limits"),
     ({"action": [float("nan"), 0.0]}, 2, "finite"),
     ({"action": [0.0]}, 2, "2 numbers"),
-    ({"status": 6}, 2, "status"),
+    ({"status": len(Status)}, 2, "status"),
     ({"backing": "no"}, 2, "boolean"),
     ({"compute_us": float("inf")}, 2, "finite"),
     ({"rejected": -1}, 2, "rejected"),

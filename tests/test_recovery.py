@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rlorca import bicycle
-from rlorca.bicycle import DT, BicycleParams
+from rlorca.dynamics import bicycle
+from rlorca.dynamics.bicycle import DT, BicycleParams
 from rlorca.decision import DecisionParams, decide, decide_batch
 from rlorca.neighbours import neighbour_table
-from rlorca.orca import orca_line, orca_lines
+from rlorca.orca import orca_lines
 from rlorca.recovery import Recovery, RecoveryParams, back_off_target
 
 SOLVER_TOL = 1e-5  # [rad, m/s^2] piqp (one agent) against the exact enumeration (a batch)
@@ -114,6 +114,13 @@ def test_backing_batch_equals_one_agent_at_a_time(make_policy):
 # -- standing neighbours ---------------------------------------------------------------------
 
 
+def orca_line(px, py, vx, vy, radius, qx, qy, qvx, qvy, q_radius, tau, dt, responsibility=0.5):
+    """One half-plane of :func:`orca_lines`: ``(point x, y, direction x, y)``."""
+    lines = orca_lines(np.array([px, py]), np.array([vx, vy]), radius, np.array([[qx, qy]]), np.array([[qvx, qvy]]),
+                       q_radius, tau, dt, responsibility)
+    return tuple(np.r_[lines.points[0], lines.directions[0]])
+
+
 def test_full_responsibility_moves_the_line_twice_as_far():
     args = (0.0, 0.0, 1.0, 0.0, 0.27, 1.0, 0.1, 0.0, 0.0, 0.27, 2.0, DT)
     half = orca_line(*args)
@@ -121,9 +128,6 @@ def test_full_responsibility_moves_the_line_twice_as_far():
     assert full[2:] == half[2:]  # same direction
     u_half = np.subtract(half[:2], (1.0, 0.0))
     np.testing.assert_allclose(np.subtract(full[:2], (1.0, 0.0)), 2 * u_half, atol=1e-15)
-    lines = orca_lines(np.zeros(2), np.array([1.0, 0.0]), 0.27, np.array([[1.0, 0.1]]), np.zeros((1, 2)), 0.27,
-                       2.0, DT, responsibility=np.array([1.0]))
-    np.testing.assert_allclose(lines.points[0], full[:2], atol=1e-15)
 
 
 def test_a_standing_neighbour_gets_the_standing_horizon_and_full_responsibility(make_policy):
@@ -226,7 +230,7 @@ def test_a_lone_agent_reaches_a_goal_inside_its_turning_circle():
     scenario = Scenario("one", np.array([[0.0, 0.0, 0.0, 1.0]]), np.array([[0.0, 0.5]]), 20.0, 1.0, 0)
     arrived = {}
     for escape in (False, True):
-        sim = Simulator(scenario, policy=_steer_at_goal_at_full_speed(), per_agent=True,
+        sim = Simulator(scenario, policy=_steer_at_goal_at_full_speed(),
                         recovery=RecoveryParams(escape=escape))
         escaped = False
         while not sim.finished:

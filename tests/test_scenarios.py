@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from rlorca.bicycle import BicycleParams
+from rlorca.dynamics.bicycle import BicycleParams
 from rlorca.scenarios import DEFAULT_AGENTS, SCENARIOS, make_scenario
 
 BIKE = BicycleParams()  # radius 0.25 m: one diameter is 0.5 m

@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rlorca import bicycle
-from rlorca.decision import decide_batch
-from rlorca.neighbours import neighbour_table
+from rlorca.dynamics import bicycle
+from rlorca.decision import decide_crowd
 from rlorca.safety import Status
 from rlorca.scenarios import make_scenario
 from rlorca.simulator import Simulator
@@ -56,9 +55,8 @@ def test_tick_decides_from_one_snapshot_then_moves_everybody(goal_seeker):
     states = scenario.starts.copy()
     velocities = bicycle.heading_velocity(states)  # before the first step: straight wheels
     for _ in range(5):
-        idx, mask = neighbour_table(states[:, :2], sim.params.max_neighbours, sim.params.sensing_range)
-        decision = decide_batch(states, velocities, scenario.goals, states[idx, :2], velocities[idx], mask,
-                                sim.metrics.arrived.copy(), policy=goal_seeker, method="rl-orca")
+        decision = decide_crowd(states, velocities, scenario.goals, sim.metrics.arrived.copy(), policy=goal_seeker,
+                                method="rl-orca")
         states, velocities = bicycle.step(states, decision.actions, sim.bike)
         record = sim.step()
         np.testing.assert_array_equal(record.actions, decision.actions)
@@ -124,17 +122,22 @@ def test_summary_fields():
 
 
 @pytest.mark.parametrize("method", ["rl-orca", "rl", "orca"])
-def test_per_agent_decisions_agree_with_the_batch(method):
-    """The two decision paths of the simulator (decide per agent, as agent processes do, and
-    decide_batch) give the same run on a small scenario."""
+def test_the_reference_gives_the_same_run(monkeypatch, method):
+    """Without the compiled decision (rlorca.decision falls back to the numpy reference) a
+    small scenario runs the same."""
+    import rlorca.decision
     from rlorca.policy import load_policy
 
     scenario = make_scenario("swap", 4)
     policy = None if method == "orca" else load_policy()
-    a = Simulator(scenario, policy=policy, method=method, per_agent=True)
-    b = Simulator(scenario, policy=policy, method=method, per_agent=False)
+    a = Simulator(scenario, policy=policy, method=method)
+    b = Simulator(scenario, policy=policy, method=method)
+    monkeypatch.setattr(rlorca.decision, "_warned", True)
     for _ in range(60):
-        ra, rb = a.step(), b.step()
+        ra = a.step()
+        with monkeypatch.context() as m:
+            m.setattr(rlorca.decision, "_kernel", None)
+            rb = b.step()
         np.testing.assert_allclose(ra.actions, rb.actions, atol=1e-6)
         np.testing.assert_allclose(ra.states, rb.states, atol=1e-6)
         assert np.array_equal(ra.status, rb.status)
@@ -144,8 +147,8 @@ def test_advance_moves_with_the_given_actions_like_step():
     from rlorca.policy import load_policy
 
     scenario = make_scenario("swap", 3)
-    a = Simulator(scenario, policy=load_policy(), per_agent=True)
-    b = Simulator(scenario, policy=load_policy(), per_agent=True)
+    a = Simulator(scenario, policy=load_policy())
+    b = Simulator(scenario, policy=load_policy())
     for _ in range(20):
         ra = a.step()
         d = b.decide()
@@ -162,7 +165,7 @@ def test_the_flower_with_perturbed_starts_brings_everyone_home(seed):
     from rlorca.scenarios import perturb_starts
 
     scenario = perturb_starts(make_scenario("flower", 20), seed)
-    sim = Simulator(scenario, policy=load_policy(), per_agent=False)
+    sim = Simulator(scenario, policy=load_policy())
     while not sim.finished:
         sim.step()
     assert sim.stop_reason == "arrived" and sim.metrics.collisions == 0

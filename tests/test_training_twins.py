@@ -6,8 +6,9 @@ import pytest
 torch = pytest.importorskip("torch")
 torch.set_num_threads(1)  # two cores shared with other jobs: OpenMP threads would spin
 
-from rlorca import bicycle, observation  # noqa: E402
-from rlorca.bicycle import BicycleParams  # noqa: E402
+from rlorca import observation  # noqa: E402
+from rlorca.dynamics import bicycle  # noqa: E402
+from rlorca.dynamics.bicycle import BicycleParams  # noqa: E402
 from rlorca.policy import Policy, num_params  # noqa: E402
 from rlorca.training import torch_bicycle, torch_observation  # noqa: E402
 from rlorca.training.problem import ProblemParams, pair_observations  # noqa: E402

@@ -10,7 +10,7 @@ module                         torch?  holds
 :mod:`.problem`                no      the two-agent problem: constants, rewards, and the
                                        reference episode logic (one episode, numpy)
 :mod:`.env`                    no      the same problem as a Gymnasium environment
-:mod:`.torch_bicycle`          yes     torch twin of :mod:`rlorca.bicycle`
+:mod:`.torch_bicycle`          yes     torch twin of :mod:`rlorca.dynamics.bicycle`
 :mod:`.torch_observation`      yes     torch twin of :mod:`rlorca.observation`
 :mod:`.torch_policy`           yes     torch twin of :class:`rlorca.policy.Policy`, one set
                                        of weights per population member

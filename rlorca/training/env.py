@@ -2,7 +2,7 @@
 
 Single-agent view of :class:`rlorca.training.problem.PairEpisode`: the learner drives agent
 0 with the normalised action ``[steer, accel]`` in [-1, 1]^2 (times
-:attr:`rlorca.bicycle.BicycleParams.action_scale` = physical); agent 1 is driven by
+:attr:`rlorca.dynamics.bicycle.BicycleParams.action_scale` = physical); agent 1 is driven by
 ``other``, either a :class:`rlorca.policy.Policy` or any function from agent 1's
 observation (same form as the learner's) to its normalised action: pass the learner's own
 predict function for self-play, as in the paper, where both agents share the policy.

@@ -38,7 +38,7 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from rlorca.bicycle import BicycleParams
+from rlorca.dynamics.bicycle import BicycleParams
 
 VALIDATION_SEED = 20191024  # the held-out validation set is drawn from this seed (arXiv date)
 MAX_TRIES = 1000  # redraws of one episode before the parameters are declared impossible

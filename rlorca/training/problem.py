@@ -25,7 +25,7 @@ Episode logic, chosen so that no shortcut beats driving well:
 An agent's actions go through the same clipping as at deployment (method ``rl`` of
 :func:`rlorca.decision.decide_batch` with its single neighbour): the normalised
 acceleration is clipped to the range that keeps the speed in [0, max_speed] over the step,
-then both components are scaled by :attr:`rlorca.bicycle.BicycleParams.action_scale`.
+then both components are scaled by :attr:`rlorca.dynamics.bicycle.BicycleParams.action_scale`.
 
 :class:`PairEpisode` is the reference implementation, one episode in numpy (the Gymnasium
 environment runs it); :func:`rlorca.training.rollout.rollout` is its batched torch twin,
@@ -38,8 +38,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rlorca import bicycle
-from rlorca.bicycle import DT, BicycleParams
+from rlorca.dynamics import bicycle
+from rlorca.dynamics.bicycle import DT, BicycleParams
 from rlorca.decision import DecisionParams
 from rlorca.metrics import MetricParams
 from rlorca.observation import absent_neighbour, observe

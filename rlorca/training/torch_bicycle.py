@@ -1,9 +1,9 @@
-"""Torch twin of :mod:`rlorca.bicycle`: the same exact zero-order-hold step, batched.
+"""Torch twin of :mod:`rlorca.dynamics.bicycle`: the same exact zero-order-hold step, batched.
 
-Line for line the numpy functions :func:`rlorca.bicycle.step`,
-:func:`rlorca.bicycle.heading_velocity` and :func:`rlorca.bicycle.accel_bounds`, on tensors
+Line for line the numpy functions :func:`rlorca.dynamics.bicycle.step`,
+:func:`rlorca.dynamics.bicycle.heading_velocity` and :func:`rlorca.dynamics.bicycle.accel_bounds`, on tensors
 of any dtype; ``tests/test_training_twins.py`` proves that they agree. The model and its
-derivation are documented in :mod:`rlorca.bicycle`, not here.
+derivation are documented in :mod:`rlorca.dynamics.bicycle`, not here.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import math
 
 import torch
 
-from rlorca.bicycle import ACCEL, DT, PSI, STEER, V, BicycleParams
+from rlorca.dynamics.bicycle import ACCEL, DT, PSI, STEER, V, BicycleParams
 
 
 def slip_angle(steer: torch.Tensor, params: BicycleParams) -> torch.Tensor:
@@ -22,7 +22,7 @@ def slip_angle(steer: torch.Tensor, params: BicycleParams) -> torch.Tensor:
 
 def _distance_travelled(speed, accel, params: BicycleParams, dt: float):
     """Signed arc length [m] over one step of a speed ramp clipped to [min_speed, max_speed],
-    and the end speed [m/s] (:func:`rlorca.bicycle._distance_travelled` without the
+    and the end speed [m/s] (:func:`rlorca.dynamics.bicycle._distance_travelled` without the
     derivative)."""
     v_min, v_max = params.min_speed, params.max_speed
     ramp_end = speed + accel * dt
@@ -72,7 +72,7 @@ def heading_velocity(states: torch.Tensor) -> torch.Tensor:
 
 
 def accel_bounds(states: torch.Tensor, params: BicycleParams, dt: float = DT, floor: float = 0.0):
-    """[m/s^2] ``(lo, hi)``: :func:`rlorca.bicycle.accel_bounds` (the accelerations that keep
+    """[m/s^2] ``(lo, hi)``: :func:`rlorca.dynamics.bicycle.accel_bounds` (the accelerations that keep
     the speed in [floor, max_speed] over the next step, within [-max_accel, max_accel])."""
     return accel_bounds_parts(states[..., V], params, dt, floor)
 

@@ -30,7 +30,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from rlorca.bicycle import BicycleParams
+from rlorca.dynamics.bicycle import BicycleParams
 from rlorca.policy import HIDDEN, Policy, layer_shapes, num_params
 from rlorca.training.episodes import EpisodeParams, Episodes, Kind, Sampler, sample_episodes, validation_episodes
 from rlorca.training.es import Adam, es_gradient

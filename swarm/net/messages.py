@@ -23,11 +23,13 @@ from typing import Any, Callable, TextIO
 import msgpack
 import numpy as np
 
+from rlorca.safety import Status
+
 SCHEMA_VERSION = 1
 MAX_ACTION_BYTES = 1024  # [bytes] an action message is ~150
 MAX_VIEW_BYTES = 1 << 20  # [bytes] a view with thousands of neighbours still fits
 MAX_CONFIG_BYTES = 1 << 20
-STATUS_CODES = range(6)  # rlorca.safety.Status
+STATUS_CODES = range(min(Status), max(Status) + 1)  # rlorca.safety.Status
 
 
 class InvalidMessage(ValueError):

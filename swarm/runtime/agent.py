@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, TextIO
 
 import numpy as np
+from rlorca.safety import Status
 
 from swarm.errors import RunError
 from swarm.net import keys
@@ -56,7 +57,6 @@ LEAD_WINDOW = 20  # [views] the recent one-way ages and decision times the lead 
 LEAD_SLACK = 0.002  # [s] added to the planned round trip: the world's own lag in taking it in
 MAX_LEAD = 10  # [ticks] the farthest an agent predicts: a view whose answer would land later
 # than this (STALE_LIMIT = MAX_LEAD x dt = 0.5 s after it was taken) is too old: brake.
-STALE_STATUS = 3  # rlorca.safety.Status.FALLBACK: the safety layer had no answer to give
 
 
 @dataclass(frozen=True)
@@ -68,7 +68,7 @@ class RunConfig:
     method: str
     dt: float
     clock: str
-    bike: Any  #: rlorca.bicycle.BicycleParams
+    bike: Any  #: rlorca.dynamics.bicycle.BicycleParams
     decision: Any  #: rlorca.decision.DecisionParams
     recovery: Any  #: rlorca.recovery.RecoveryParams
     policy: Any  #: rlorca.policy.Policy or None (orca)
@@ -77,7 +77,7 @@ class RunConfig:
 def parse_config(payload: bytes) -> RunConfig:
     """Decode and check the config message; :class:`InvalidMessage` says what is wrong."""
     from rlorca._config import from_mapping
-    from rlorca.bicycle import BicycleParams
+    from rlorca.dynamics.bicycle import BicycleParams
     from rlorca.decision import DecisionParams, Method
     from rlorca.policy import Policy
     from rlorca.recovery import RecoveryParams
@@ -307,10 +307,10 @@ class Agent:
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
             # trusting. Brake (straight wheels, the deceleration that stops soonest).
-            from rlorca.bicycle import brake
+            from rlorca.dynamics.bicycle import brake
 
             action = brake(view.state, cfg.bike, cfg.dt)
-            payload = pack_action(self.id, view.tick, action, action, STALE_STATUS, False,
+            payload = pack_action(self.id, view.tick, action, action, Status.BRAKED, False,
                                   0.0, self.invalid.count, self.link.dropped, 0)
             self.stale_views += 1
             self.last_tick = view.tick
@@ -371,7 +371,7 @@ class Agent:
             return view.state, view.velocity, view.nbr, cfg.decision, 0
         from dataclasses import replace
 
-        from rlorca import bicycle
+        from rlorca.dynamics import bicycle
 
         state, velocity = view.state[None], view.velocity[None]
         before = [t for t in self._sent if t <= view.tick]

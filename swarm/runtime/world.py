@@ -18,7 +18,7 @@ One tick of the world (``k`` is :attr:`rlorca.simulator.Simulator.tick`):
    the states, the events and (a few times a second) the metrics.
 
 With every agent alive and in lockstep, the decisions are those of
-``Simulator(per_agent=True)``, so ``swarm launch --clock lockstep`` and ``swarm eval`` end
+the in-process :class:`rlorca.simulator.Simulator`'s, so ``swarm launch --clock lockstep`` and ``swarm eval`` end
 in the same states to the last bit. The clock is injected (``clock``, ``wait``), so tests
 drive time by hand.
 """
@@ -33,7 +33,8 @@ from dataclasses import asdict, dataclass
 from typing import Any, Callable, TextIO
 
 import numpy as np
-from rlorca import bicycle
+from rlorca.dynamics import bicycle
+from rlorca.safety import Status
 
 from swarm.errors import RunError
 from swarm.net import keys
@@ -199,8 +200,7 @@ class World:
         self.wall_clock = wall_clock
         self.log_stream = log_stream if log_stream is not None else sys.stderr
         params = DecisionParams() if setup.params is None else setup.params
-        self.sim = Simulator(setup.scenario, policy=setup.policy.policy, method=setup.method,
-                             params=params, per_agent=True)
+        self.sim = Simulator(setup.scenario, policy=setup.policy.policy, method=setup.method, params=params)
         self.n = setup.scenario.agents
         self.run_id = setup.run_id
         self.hood = Neighbourhoods(params.sensing_range)
@@ -541,7 +541,7 @@ class World:
         if brake.any():
             actions[brake] = bicycle.brake(self.sim.states[brake], self.sim.bike, self.sim.dt)
             combined[brake] = actions[brake]
-            status[brake], backing[brake] = 0, False
+            status[brake], backing[brake] = Status.BRAKED, False
         self._newly_braking = np.flatnonzero(brake & ~self.braking & self.alive)
         self.braking = brake
         return actions, combined, status, backing

@@ -28,7 +28,6 @@ constrain, and the one :func:`velocity_jacobian` linearises (paper eq. (linear))
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,6 +91,40 @@ class BicycleParams:
     def action_scale(self) -> np.ndarray:
         """[rad, m/s^2] the physical action for a normalised action of (1, 1)."""
         return np.array([self.max_steer, self.max_accel])
+
+    # The robot-model interface (rlorca.dynamics.RobotModel), as the decision uses it.
+
+    def action_box(self, states: np.ndarray, dt: float, floor=0.0, ceiling=None) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds ``(lo, hi) (N, 2)`` on the normalised action: full steering, and the
+        accelerations that keep the speed in [``floor``, ``ceiling``] over the next step
+        (:func:`accel_bounds`)."""
+        a_lo, a_hi = accel_bounds(states, self, dt, floor, ceiling)
+        ones = np.ones_like(a_lo)
+        return (np.stack([-ones, a_lo / self.max_accel], axis=-1),
+                np.stack([ones, a_hi / self.max_accel], axis=-1))
+
+    def velocity_jacobian(self, states: np.ndarray, actions: np.ndarray, dt: float):
+        """:func:`velocity_jacobian` of this robot."""
+        return velocity_jacobian(states, actions, self, dt)
+
+    def step(self, states: np.ndarray, actions: np.ndarray, dt: float):
+        """:func:`step` of this robot."""
+        return step(states, actions, self, dt)
+
+    def park(self, states: np.ndarray, decel: float, lo: np.ndarray, hi: np.ndarray, dt: float) -> np.ndarray:
+        """Physical actions ``(N, 2)`` that brake towards standing still at ``decel`` [m/s^2]
+        (from either side when the robot can reverse), straight wheels, inside the normalised
+        box ``lo, hi (N, 2)``."""
+        stop = np.clip(np.clip(-np.asarray(states, dtype=float)[..., V] / dt, -decel, decel),
+                       lo[..., 1] * self.max_accel, hi[..., 1] * self.max_accel)
+        return np.stack([np.zeros_like(stop), stop], axis=-1)
+
+    def track(self, states: np.ndarray, desired: np.ndarray, dt: float) -> np.ndarray:
+        """Physical actions that steer towards the velocities ``desired (N, 2)`` [m/s] (the
+        ``orca`` baseline's controller, :func:`rlorca.tracking.track_velocity`)."""
+        from rlorca.tracking import track_velocity  # it builds on this module
+
+        return track_velocity(states, desired, self, dt)
 
 
 def slip_angle(steer: np.ndarray, params: BicycleParams) -> np.ndarray:
@@ -230,55 +263,3 @@ def velocity_jacobian(
     a0 = np.stack([steer, accel], axis=-1)
     offset = velocity - np.einsum("...ij,...j->...i", jac, a0)
     return jac, offset
-
-
-def linearise_one(
-    psi: float, speed: float, steer: float, accel: float, params: BicycleParams, dt: float = DT
-) -> tuple[tuple[float, float, float, float], tuple[float, float]]:
-    """:func:`velocity_jacobian` for one agent in plain floats (its heading ``psi`` [rad],
-    ``speed`` [m/s] and the action it is linearised around). Returns ``((A11, A12, A21,
-    A22), (b1, b2))`` with ``A`` row-major. An agent process calls this every tick, and a
-    handful of float operations costs far less than numpy calls on 0-d arrays."""
-    steer = min(max(steer, -params.max_steer), params.max_steer)
-    accel = min(max(accel, -params.max_accel), params.max_accel)
-    speed = min(max(speed, params.min_speed), params.max_speed)
-    v_min, v_max, l_r = params.min_speed, params.max_speed, params.l_r
-    ratio = l_r / params.wheelbase
-    tan_d = math.tan(steer)
-    beta = math.atan(ratio * tan_d)
-    sin_d, cos_d = math.sin(steer), math.cos(steer)
-    dbeta = ratio / (cos_d * cos_d + ratio * ratio * sin_d * sin_d)
-    ramp_end = speed + accel * dt
-    if ramp_end > v_max or ramp_end < v_min:
-        bound = v_max if ramp_end > v_max else v_min
-        t_star = (bound - speed) / accel
-        dist = 0.5 * (speed + bound) * t_star + bound * (dt - t_star)
-        ddist = (bound - speed) ** 2 / (2.0 * accel * accel)
-    else:
-        dist = speed * dt + 0.5 * accel * dt * dt
-        ddist = 0.5 * dt * dt
-    sin_b, cos_b = math.sin(beta), math.cos(beta)
-    half = 0.5 * dist * sin_b / l_r
-    half_a = 0.5 * ddist * sin_b / l_r
-    half_d = 0.5 * dist * cos_b * dbeta / l_r
-    if abs(half) < 1e-3:
-        sinc = 1.0 - half * half / 6.0
-        dsinc = -half / 3.0 + half**3 / 30.0
-    else:
-        sinc = math.sin(half) / half
-        dsinc = (half * math.cos(half) - math.sin(half)) / (half * half)
-    chord = dist * sinc
-    chord_a = ddist * sinc + dist * dsinc * half_a
-    chord_d = dist * dsinc * half_d
-    theta = psi + beta + half
-    ux, uy = math.cos(theta), math.sin(theta)
-    turn_d = chord * (dbeta + half_d)
-    turn_a = chord * half_a
-    a11 = (chord_d * ux - turn_d * uy) / dt
-    a21 = (chord_d * uy + turn_d * ux) / dt
-    a12 = (chord_a * ux - turn_a * uy) / dt
-    a22 = (chord_a * uy + turn_a * ux) / dt
-    vel_x, vel_y = chord * ux / dt, chord * uy / dt
-    b1 = vel_x - a11 * steer - a12 * accel
-    b2 = vel_y - a21 * steer - a22 * accel
-    return (a11, a12, a21, a22), (b1, b2)
