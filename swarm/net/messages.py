@@ -12,6 +12,7 @@ trusted before it is checked: types, shapes, finite numbers, known ids, sane tic
 from __future__ import annotations
 
 import bisect
+import functools
 import math
 import struct
 import sys
@@ -23,13 +24,20 @@ from typing import Any, Callable, TextIO
 import msgpack
 import numpy as np
 
-from rlorca.safety import Status
-
 SCHEMA_VERSION = 1
 MAX_ACTION_BYTES = 1024  # [bytes] an action message is ~150
 MAX_VIEW_BYTES = 1 << 20  # [bytes] a view with thousands of neighbours still fits
 MAX_CONFIG_BYTES = 1 << 20
-STATUS_CODES = range(min(Status), max(Status) + 1)  # rlorca.safety.Status
+
+
+@functools.cache
+def status_count() -> int:
+    """How many codes :class:`rlorca.safety.Status` has (0 ..); imported on first use, so an
+    agent looking for its run answers Ctrl-C before rlorca has loaded."""
+    from rlorca.safety import Status
+
+    assert [int(s) for s in Status] == list(range(len(Status)))
+    return len(Status)
 
 
 class InvalidMessage(ValueError):
@@ -374,7 +382,7 @@ def _fast_action(m: dict[str, Any], key_agent: int, max_tick: int,
     if not (type(v) is int and v == SCHEMA_VERSION and type(ident) is int and ident == key_agent
             and type(tick) is int and 0 <= tick <= max_tick
             and type(action) is list and len(action) == 2 and type(combined) is list and len(combined) == 2
-            and type(status) is int and STATUS_CODES.start <= status < STATUS_CODES.stop
+            and type(status) is int and 0 <= status < status_count()
             and type(backing) is bool and type(compute_us) is float
             and type(rejected) is int and 0 <= rejected <= 2**62 and type(dropped) is int
             and 0 <= dropped <= 2**62 and type(lead) is int and 0 <= lead <= MAX_LEAD):
@@ -409,7 +417,7 @@ def _unpack_action_checked(payload: bytes, key_agent: int | None, agents: int, m
         raise InvalidMessage(f"action ({steer}, {accel}) outside the vehicle's limits "
                              f"(|steer| <= {max_steer}, |accel| <= {max_accel})")
     combined = _floats(m, "combined", 2)
-    status = _int(m, "status", STATUS_CODES.start, STATUS_CODES.stop - 1)
+    status = _int(m, "status", 0, status_count() - 1)
     backing = _bool(m, "backing")
     compute_us = _number(m["compute_us"], "compute_us")
     rejected = _int(m, "rejected", 0, 2**62)

@@ -35,7 +35,6 @@ from dataclasses import dataclass
 from typing import Any, Callable, TextIO
 
 import numpy as np
-from rlorca.safety import Status
 
 from swarm.errors import RunError
 from swarm.net import keys
@@ -328,6 +327,7 @@ class Agent:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
             # trusting. Brake (straight wheels, the deceleration that stops soonest).
             from rlorca.dynamics.bicycle import brake
+            from rlorca.safety import Status
 
             action = brake(view.state, cfg.bike, cfg.dt)
             payload = pack_action(self.id, view.tick, action, action, Status.BRAKED, False,
