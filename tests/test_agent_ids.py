@@ -70,7 +70,7 @@ def world(tmp_path):
     clock = [100.0]
     log = io.StringIO()
     w = World(None, Run(setup, tmp_path, PolicyChoice(None, None, None)), clock=lambda: clock[0], log_stream=log)
-    w.alive[:] = True
+    w.roster.alive[:] = True
     return w, clock, log
 
 
@@ -82,13 +82,13 @@ def test_the_world_counts_every_unicode_spelled_action_as_invalid_and_logs_the_l
     taken = w.inbox.drain()
     assert len(taken) == len(NUMERIC)
     for key, payload, _ in taken:
-        assert w._accept(key, payload, 0) is None  # never agent 3's action
+        assert w.book.accept(key, payload, 0) is None  # never agent 3's action
     assert w.invalid.count == len(NUMERIC)
-    assert not any(w.pending[i] for i in range(w.n))
+    assert not any(w.book.pending[i] for i in range(w.n))
     lines = log.getvalue().splitlines()
     assert len(lines) == 1 and "agents/<not an agent id>/action" in lines[0]
     clock[0] += 10.0  # a period later: one more line, saying how many were not printed
-    w._accept(keys.action("r1", "٣"), b"x", 0)
+    w.book.accept(keys.action("r1", "٣"), b"x", 0)
     lines = log.getvalue().splitlines()
     assert len(lines) == 2 and f"({len(NUMERIC) - 1} more since the last report)" in lines[1]
 
@@ -101,8 +101,8 @@ def test_a_unicode_spelled_token_is_nobody_s_presence(world):
     w, _, _ = world
     for ch in ("٣", "３", "³"):  # the withdrawn token of "agent ٣" does not kill agent 3
         w.presence(_Sample(keys.alive_agent("r1", ch), b"", kind="SampleKind.DELETE"))
-    w._update_presence(5)
-    assert w.alive.all()
+    w._update_presence()
+    assert w.roster.alive.all()
 
 
 class _Sample:

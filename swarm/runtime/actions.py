@@ -1,0 +1,127 @@
+"""The world's action bookkeeping: which action of which agent is applied at which tick.
+
+:class:`ActionBook` checks every action that comes in (:func:`swarm.net.messages.unpack_action`),
+keeps each agent's valid actions by the tick they are meant for (``view tick + lead``) and,
+at each tick, chooses what every vehicle does: the action meant for the tick, a held one
+(a deadline miss, at most ``hold_ticks`` old), a park (an agent that has arrived), or a
+brake. It counts what the summary reports of it. No Zenoh, no clock: tested on its own
+(tests/test_world_actions.py).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+from rlorca import bicycle
+from rlorca.safety import Status
+
+from swarm.net import keys
+from swarm.net.messages import MAX_LEAD, InvalidLog, InvalidMessage, unpack_action
+
+COMPUTE_SAMPLES = 100_000  # decision times kept for the percentiles; the older half goes
+
+
+class ActionBook:
+    """The actions of ``n`` agents of a robot ``bike`` (its action box bounds them);
+    ``invalid`` logs and counts what is rejected."""
+
+    def __init__(self, n: int, hold_ticks: int, bike: Any, invalid: InvalidLog) -> None:
+        self.n, self.hold_ticks, self.bike, self.invalid = n, hold_ticks, bike, invalid
+        # Each agent's valid actions by the tick they are meant for (view tick + lead), the
+        # newest view's for each; those before the tick applied last are forgotten.
+        self.pending: list[dict[int, Any]] = [{} for _ in range(n)]
+        self.braking = np.zeros(n, dtype=bool)  #: braking at the world's hand at the last tick
+        self.newly_braking: np.ndarray = np.zeros(0, dtype=np.int64)  #: live ones that began to
+        self.deadline_misses = 0  #: per live agent and tick: stepped without its action
+        self.late_actions = 0  #: valid actions that arrived after their tick was stepped
+        self.lead_counts = np.zeros(MAX_LEAD + 1, dtype=np.int64)  #: valid actions by their lead
+        self.agent_rejected = np.zeros(n, dtype=np.int64)  #: views the agents say they rejected
+        self.agent_dropped = np.zeros(n, dtype=np.int64)  #: actions the agents' own faults dropped
+        self.compute_us: list[float] = []  #: [us] the agents' decision times
+
+    def answered(self, tick: int) -> np.ndarray:
+        """(N,) bool: who has an action meant for ``tick`` already."""
+        return np.array([tick in pending for pending in self.pending])
+
+    def accept(self, key: str, payload: bytes, tick: int) -> int | None:
+        """Check one action received on ``key`` while the world is at ``tick`` (-1: before
+        the first view); keep it unless the agent has sent one from a newer view for the same
+        tick. Returns the agent's id when it now has an action meant for ``tick``."""
+        try:
+            action = unpack_action(payload, keys.agent_of(key), self.n, max(tick, 0),
+                                   (self.bike.max_steer, self.bike.max_accel))
+            if tick < 0:
+                raise InvalidMessage("an action before the world published any view")
+        except InvalidMessage as exc:
+            self.invalid.reject(keys.sender_of(key, self.n), str(exc))
+            return None
+        i = action.id
+        self.agent_rejected[i] = max(self.agent_rejected[i], action.rejected)
+        self.agent_dropped[i] = max(self.agent_dropped[i], action.dropped)
+        self.compute_us.append(action.compute_us)
+        if len(self.compute_us) > COMPUTE_SAMPLES:
+            del self.compute_us[: len(self.compute_us) // 2]
+        self.lead_counts[action.lead] += 1
+        target = action.tick + action.lead
+        if target < tick:
+            self.late_actions += 1
+            if target < tick - self.hold_ticks:
+                return None  # too old even to hold
+        pending = self.pending[i]
+        known = pending.get(target)
+        if known is None or action.tick >= known.tick:
+            pending[target] = action
+        return i if target == tick else None
+
+    def actions_for(self, tick: int, answered: np.ndarray, alive: np.ndarray, arrived: np.ndarray,
+                    states: np.ndarray, dt: float, park: Callable[[int], Any]):
+        """The actions to apply at ``tick``: ``(actions, combined, status, backing)``.
+
+        Each live agent's action meant for this tick (the view's tick plus the agent's
+        prediction lead) or, failing that (a deadline miss), the one meant for the latest tick
+        before, if at most ``hold_ticks`` before. A live agent that has ``arrived`` and whose
+        answer is missing is parked by ``park(i)`` (a :class:`rlorca.decision.Decision`), as
+        it would park itself, instead of repeating an older action that may still be driving
+        on towards the goal. Everyone else brakes (``states``: the vehicles, to brake from).
+        Actions meant for later ticks wait."""
+        n = self.n
+        actions, combined = np.zeros((n, 2)), np.zeros((n, 2))
+        status, backing = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool)
+        target = np.full(n, -(10**9), dtype=np.int64)
+        for i, pending in enumerate(self.pending):
+            due = [t for t in pending if t <= tick]
+            if not due:
+                continue
+            target[i] = latest = max(due)
+            a = pending[latest]
+            actions[i], combined[i], status[i], backing[i] = a.action, a.combined, a.status, a.backing
+            for t in due:
+                if t < latest:
+                    del pending[t]
+        live_missing = ~answered & alive
+        self.deadline_misses += int(live_missing.sum())
+        apply = alive & (answered | (tick - target <= self.hold_ticks))
+        parking = alive & ~answered & arrived
+        for i in np.flatnonzero(parking):
+            d = park(int(i))
+            actions[i], combined[i], status[i], backing[i] = d.action, d.action, int(d.status), False
+        apply |= parking
+        brake = ~apply
+        if brake.any():
+            actions[brake] = bicycle.brake(states[brake], self.bike, dt)
+            combined[brake] = actions[brake]
+            status[brake], backing[brake] = int(Status.FREE), False
+        self.newly_braking = np.flatnonzero(brake & ~self.braking & alive)
+        self.braking = brake
+        return actions, combined, status, backing
+
+    def lead_figures(self) -> dict[str, int | None]:
+        """The median and the largest lead of the valid actions (summary.json ``lead_ticks``)."""
+        counts = self.lead_counts
+        total = int(counts.sum())
+        if total == 0:
+            return {"p50": None, "max": None}
+        cumulative = np.cumsum(counts)
+        return {"p50": int(np.searchsorted(cumulative, (total + 1) / 2)),
+                "max": int(np.flatnonzero(counts)[-1])}
