@@ -14,6 +14,7 @@ status is 130 (143). The parts' own output is in ``<run dir>/logs/``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from typing import Any
 
@@ -49,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from swarm.net.security import INSECURE, secure_setup
     from swarm.options import setup_from_args
     from swarm.rundir import read_summary
+    from swarm.runtime import run_registry
     from swarm.runtime.launcher import Launcher, free_port
     from swarm.runtime.observer import Display
     from swarm.runtime.schedule import Schedule
@@ -63,10 +65,16 @@ def run(args: argparse.Namespace) -> int:
     run_id, run_dir, n = run.run_id, run.run_dir.resolve(), run.setup.agents
     schedule = Schedule(list(setup.faults.schedule)) if setup.faults.schedule else None
 
-    with StopRequest() as stop, Launcher(run_dir / "logs") as launcher:
+    with StopRequest() as stop, Launcher(run_dir / "logs") as launcher, contextlib.ExitStack() as stack:
         port = args.port or free_port()
         secure = secure_setup(run_dir, n, f"tcp/127.0.0.1:{port}") if args.secure else INSECURE
         endpoint = launcher.start_router(port, argv=secure.argv("router"))
+        registered = run_registry.register(run_id, endpoint, run_dir, secure.config("observer"))
+        stack.callback(run_registry.unregister, registered)
+        print(f"swarm launch: run {run_id}; watch with: swarm watch --run {run_id} --connect {endpoint}"
+              + (f" --zenoh-config {secure.config('observer')}" if args.secure else "")
+              + (" (or plain `swarm watch` on this machine)" if registered is not None else ""),
+              file=sys.stderr, flush=True)
         world_argv = ["--connect", endpoint, *secure.argv("world")]
         launcher.start("world", ["world", "--run-dir", str(run_dir), *world_argv])
         # The world injects the faults on both directions; the agents need no fault options.
