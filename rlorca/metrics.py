@@ -22,7 +22,9 @@ Definitions (all distances between disc centres; ``r`` the disc radius):
 * **extra time**: arrival time minus the straight-line time at top speed, d_0 / v_max;
 * **path length ratio**: distance driven until arrival over d_0 (arrived agents);
 * **smoothness**: mean absolute change of steering [rad/s] and of acceleration [m/s^3] per
-  second, over the ticks before each agent's arrival.
+  second, over the ticks before each agent's arrival;
+* with static obstacles, agent-obstacle contacts and clearance apart from the agents' own
+  (:class:`ObstacleContacts`: ``obstacle_collisions``, ``min_obstacle_clearance``).
 """
 
 from __future__ import annotations
@@ -80,6 +82,7 @@ class RunMetrics:
         dt: float,
         params: MetricParams = MetricParams(),
         contact_cutoff: float | None = None,
+        obstacles: ObstacleMap | None = None,
     ) -> None:
         self.starts = np.asarray(starts, dtype=float)
         self.goals = np.asarray(goals, dtype=float)
@@ -108,7 +111,10 @@ class RunMetrics:
         self._change_ticks = np.zeros(n)
         self.tick = 0
         self.time = 0.0
+        self.obstacles = ObstacleContacts(obstacles, self.radius, n) if obstacles else None
         self._measure_contacts(self.starts[:, :2], [])
+        if self.obstacles is not None:
+            self.obstacles.observe(0, 0.0, self.starts[:, :2], [])
 
     # -- per tick ---------------------------------------------------------------------
     def observe(self, tick: int, states: np.ndarray, actions: np.ndarray) -> list[Event]:
@@ -150,6 +156,8 @@ class RunMetrics:
         self.stuck = now_stuck
 
         self._measure_contacts(positions, events)
+        if self.obstacles is not None:
+            self.obstacles.observe(self.tick, self.time, positions, events)
         return events
 
     def _measure_contacts(self, positions: np.ndarray, events: list[Event]) -> None:
@@ -212,6 +220,10 @@ class RunMetrics:
             "in_contact": len(self.contacts),
             "stuck": int(self.stuck.sum()),
             "min_clearance": _finite_or_none(self.min_clearance),
+            **({} if self.obstacles is None else {
+                "obstacle_collisions": self.obstacles.collisions,
+                "in_obstacle_contact": len(self.obstacles.contacts),
+                "min_obstacle_clearance": _finite_or_none(self.obstacles.min_clearance)}),
         }
 
     def summary(self) -> dict[str, Any]:
@@ -235,6 +247,7 @@ class RunMetrics:
             "path_length_ratio": _mean_or_none(ratio),
             "steer_rate": _mean_or_none((self._steer_change / ticks)[counted]),
             "jerk": _mean_or_none((self._accel_change / ticks)[counted]),
+            **({} if self.obstacles is None else self.obstacles.summary()),
         }
 
 

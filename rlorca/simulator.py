@@ -81,6 +81,7 @@ class Simulator:
         self.velocities = bicycle.heading_velocity(self.states)
         self.metrics = RunMetrics(
             self.states, self.goals, bike.radius, bike.max_speed, dt, metric_params,
+            obstacles=scenario.obstacle_map if scenario.obstacles else None,
         )
         self.recovery = Recovery(self.states[:, :2], recovery)
         self.tick = 0

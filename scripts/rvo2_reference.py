@@ -42,7 +42,7 @@ import numpy as np
 
 from rlorca.bicycle import DT, BicycleParams, heading_velocity
 from rlorca.decision import DecisionParams
-from rlorca.metrics import Event, MetricParams, ObstacleContacts, RunMetrics
+from rlorca.metrics import Event, MetricParams, RunMetrics
 from rlorca.routes import advance, plan_routes
 from rlorca.safety import Status
 from rlorca.scenarios import Scenario
@@ -145,9 +145,7 @@ class Rvo2Run:
         self.routes = plan_routes(self.map, self.states, self.goals, bike.radius)
         self.waypoint = np.zeros(len(self.goals), dtype=int)
         self.metrics = RunMetrics(self.states, self.goals, bike.radius, bike.max_speed, dt,
-                                  metric_params)
-        self.obstacle_contacts = ObstacleContacts(self.map, bike.radius, len(self.goals))
-        self.obstacle_contacts.observe(0, 0.0, self.states[:, :2], [])
+                                  metric_params, obstacles=self.map)
         self.tick = 0
         self.max_ticks = int(round(scenario.max_time / dt))
 
@@ -205,7 +203,6 @@ class Rvo2Run:
         status = np.where(changed, Status.SOLVED, Status.FREE).astype(np.int8)
         status[arrived] = Status.ARRIVED
         events = self.metrics.observe(self.tick, self.states, np.zeros((len(pref), 2)))
-        self.obstacle_contacts.observe(self.tick, self.time, self.states[:, :2], events)
         return status, events
 
     def summary(self) -> dict[str, Any]:
@@ -213,8 +210,6 @@ class Rvo2Run:
         out = {"ticks": self.tick, "sim_time": round(self.time, 6),
                "stop_reason": self.stop_reason}
         out.update(self.metrics.summary())
-        if self.scenario.obstacles:
-            out.update(self.obstacle_contacts.summary())
         out["steer_rate"] = None
         out["jerk"] = None
         out["smoothness"] = SMOOTHNESS_NOTE
@@ -255,6 +250,7 @@ def run_rvo2(scenario: Scenario, run_dir: Path, *, run_id: str, method: str = "r
     message = {key: described[key] for key in keys}
     message["starts"] = scenario.starts.tolist()
     message["goals"] = scenario.goals.tolist()
+    message["obstacles"] = [p.to_list() for p in scenario.obstacles]
     message["params"] = {k: v for k, v in described.items() if k not in keys}
     nothing = np.full((scenario.agents, 2), math.nan)  # no steering, no acceleration
     with RunLogWriter(Path(run_dir) / LOG_FILE, message) as log:

@@ -120,6 +120,7 @@ def scenario_message(described: dict[str, Any], sim: Any) -> dict[str, Any]:
     message = {key: described[key] for key in keys}
     message["starts"] = sim.scenario.starts.tolist()
     message["goals"] = sim.scenario.goals.tolist()
+    message["obstacles"] = [p.to_list() for p in sim.scenario.obstacles]
     message["params"] = {key: value for key, value in described.items() if key not in keys}
     return message
 

@@ -24,7 +24,7 @@ if TYPE_CHECKING:
     from rlorca.policy import Policy
     from rlorca.scenarios import Scenario
 
-    from swarm.runsetup import PolicyRef, RunSetup
+    from swarm.runsetup import PolicyRef, RunSetup, ScenarioSetup
 
 SCENARIO_NAMES = ("swap", "circle", "flower", "random")  # the contract's scenario names
 METHOD_NAMES = ("rl-orca", "rl", "orca")  # the contract's methods; rlorca.decision.Method
@@ -38,8 +38,9 @@ FAULT_FLAGS = ("latency", "jitter", "drop", "faults")
 
 def add_run_options(parser: argparse.ArgumentParser, *, clock_help: str) -> None:
     """Add the scenario, method and output options of the contract to ``parser``."""
-    parser.add_argument("--scenario", choices=SCENARIO_NAMES, metavar="NAME",
-                        help=f"one of {', '.join(SCENARIO_NAMES)} (or --setup FILE)")
+    parser.add_argument("--scenario", metavar="NAME|FILE.toml",
+                        help=f"one of {', '.join(SCENARIO_NAMES)}, or a scenario file (docs/obstacles.md) "
+                             "(or --setup FILE)")
     parser.add_argument("--setup", type=Path, metavar="FILE",
                         help="start from a run's setup.json instead of the scenario, method, "
                              "policy, parameter, timing and fault options: the same run again")
@@ -163,17 +164,17 @@ def setup_from_args(args: argparse.Namespace, run_id: str | None = None, *, cloc
         raise UsageError("pass --scenario NAME (or --setup FILE)")
     method = args.method or "rl-orca"
     seed = 0 if args.seed is None else args.seed
-    scenario = build_scenario(args)
+    scenario_setup = build_scenario_setup(args)
     policy = resolve_policy(method, args.policy)
     decision, recovery = load_params(args.params)
     if networked:
         timing = timing_from_args(args, clock)
-        faults = FaultSetup(link_faults_from_args(args), _schedule(args, scenario.agents))
+        faults = FaultSetup(link_faults_from_args(args), _schedule(args, len(scenario_setup.agents)))
     else:
         timing, faults = Timing(clock=clock or "lockstep"), FaultSetup()
     setup = RunSetup(
-        run_id=run_id or make_run_id(scenario.name, method, seed, now), started_at=started_at,
-        scenario=ScenarioSetup.from_scenario(scenario), method=method,
+        run_id=run_id or make_run_id(scenario_setup.name, method, seed, now), started_at=started_at,
+        scenario=scenario_setup, method=method,
         policy=PolicyRef(None if policy.path is None else str(policy.path), policy.sha256),
         decision=decision, recovery=recovery, timing=timing, faults=faults, seed=seed)
     return setup, policy
@@ -187,11 +188,50 @@ def _schedule(args: argparse.Namespace, agents: int) -> tuple:
     return tuple(load_schedule(args.faults, agents).faults)
 
 
+def is_scenario_file(scenario: str) -> bool:
+    """Whether ``--scenario`` names a file rather than a built-in scenario."""
+    return scenario.endswith(".toml")
+
+
+def build_scenario_setup(args: argparse.Namespace) -> "ScenarioSetup":
+    """The scenario part of the setup: a built-in scenario (:func:`build_scenario`) or a
+    scenario file (:mod:`swarm.scenario_file`)."""
+    from swarm.runsetup import ScenarioSetup
+
+    if not is_scenario_file(args.scenario):
+        return ScenarioSetup.from_scenario(build_scenario(args))
+    from dataclasses import replace
+
+    from rlorca.bicycle import BicycleParams
+
+    from swarm.scenario_file import read_scenario_file
+
+    given = given_flags(args, ("agents", "spacing"))
+    if given:
+        raise UsageError(f"{', '.join(given)} do not apply to a scenario file ({args.scenario} lists its "
+                         "agents); drop them")
+    robot = BicycleParams()
+    read = read_scenario_file(Path(args.scenario), default_radius=robot.radius)
+    models, radii = sorted(set(read.dynamics)), sorted(set(read.radii))
+    if models != ["bicycle"] or len(radii) != 1:
+        raise UsageError(f"{args.scenario}: every agent must be a bicycle of one radius for now "
+                         f"(the file has {', '.join(models)} and radii {', '.join(f'{r:g}' for r in radii)})")
+    scenario = read.scenario
+    if args.max_time is not None:
+        if not (args.max_time > 0 and math.isfinite(args.max_time)):
+            raise UsageError(f"--max-time must be a positive number of simulated seconds, got {args.max_time}")
+        scenario = replace(scenario, max_time=float(args.max_time))
+    return ScenarioSetup.from_scenario(scenario, replace(robot, radius=radii[0]))
+
+
 def build_scenario(args: argparse.Namespace) -> "Scenario":
     """The scenario the arguments ask for; :class:`UsageError` naming the flag otherwise."""
     from rlorca.scenarios import MIN_AGENTS, make_scenario
 
     name = args.scenario
+    if name not in SCENARIO_NAMES:
+        raise UsageError(f"--scenario {name!r} is neither a scenario ({', '.join(SCENARIO_NAMES)}) nor a "
+                         "scenario file (FILE.toml)")
     seed = 0 if args.seed is None else args.seed
     if args.agents is not None and args.agents < MIN_AGENTS[name]:
         raise UsageError(f"scenario {name!r} needs at least {MIN_AGENTS[name]} agents, got "

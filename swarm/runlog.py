@@ -74,6 +74,9 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                    "description": "[x m, y m, heading rad, speed m/s] per agent"},
         "goals": {"type": "array", "items": {"type": "array", "items": {"type": "number"}},
                   "description": "[x m, y m] per agent"},
+        "obstacles": {"type": "array",
+                      "items": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
+                      "description": "static polygons, each its [x m, y m] vertices counter-clockwise"},
         "params": {"type": "object", "description": "everything else the run was set up with"},
     }),
     TOPIC_STATES: _schema("swarm.States", "Every agent's state after a tick.", {
@@ -274,6 +277,11 @@ class RunLog:
     def radius(self) -> float:
         """[m] agent disc radius."""
         return float(self.scenario["radius"])
+
+    @property
+    def obstacles(self) -> list[np.ndarray]:
+        """The static polygons, each ``(V, 2)`` [m] counter-clockwise (none in older logs)."""
+        return [np.asarray(p, dtype=float) for p in self.scenario.get("obstacles", [])]
 
     @property
     def agents(self) -> int:

@@ -71,10 +71,21 @@ class ScenarioSetup:
     """The robot every agent is."""
     spacing: float | None = None
     """[agent diameters] a built-in scenario's spacing as built; None where none applies."""
+    obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()
+    """[m] the static map: closed polygons, each its vertices counter-clockwise
+    (:class:`rlorca.obstacles.Polygon`); sent once, with the run's configuration."""
 
     def __post_init__(self) -> None:
         if not self.agents:
             raise ValueError("a scenario needs at least one agent")
+        if self.obstacles:
+            from rlorca.obstacles import Polygon
+
+            for k, vertices in enumerate(self.obstacles):
+                try:
+                    Polygon(vertices)
+                except ValueError as exc:
+                    raise ValueError(f"obstacles[{k}]: {exc}") from None
         if not (self.max_time > 0 and math.isfinite(self.max_time)):
             raise ValueError(f"max_time must be a positive number of seconds, got {self.max_time!r}")
         for i, agent in enumerate(self.agents):
@@ -86,17 +97,21 @@ class ScenarioSetup:
         """The setup of a built :class:`rlorca.scenarios.Scenario` (starts and goals as built)."""
         agents = tuple(AgentSetup(tuple(float(v) for v in s), tuple(float(v) for v in g))
                        for s, g in zip(scenario.starts, scenario.goals))
-        return cls(scenario.name, float(scenario.max_time), agents, robot, float(scenario.spacing))
+        spacing = None if math.isnan(scenario.spacing) else float(scenario.spacing)
+        obstacles = tuple(tuple((float(x), float(y)) for x, y in p.vertices) for p in scenario.obstacles)
+        return cls(scenario.name, float(scenario.max_time), agents, robot, spacing, obstacles)
 
     def build(self, seed: int) -> Any:
         """The :class:`rlorca.scenarios.Scenario` the simulator runs."""
         import numpy as np
+        from rlorca.obstacles import Polygon
         from rlorca.scenarios import Scenario
 
         starts = np.array([a.start for a in self.agents], dtype=float)
         goals = np.array([a.goal for a in self.agents], dtype=float)
         spacing = math.nan if self.spacing is None else self.spacing
-        return Scenario(self.name, starts, goals, self.max_time, spacing, int(seed))
+        obstacles = tuple(Polygon(vertices) for vertices in self.obstacles)
+        return Scenario(self.name, starts, goals, self.max_time, spacing, int(seed), obstacles)
 
 
 @dataclass(frozen=True)

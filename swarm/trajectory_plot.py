@@ -2,7 +2,8 @@
 
 One colour per agent; along each path, discs of the agent's true radius every
 ``disc_interval`` seconds, fading from light (early) to solid (late); the start drawn as an
-outlined disc with a heading tick, the goal as a cross, contacts as red stars; equal aspect.
+outlined disc with a heading tick, the goal as a cross, contacts as red stars; static
+obstacles as grey polygons, agent-obstacle contacts as orange stars; equal aspect.
 matplotlib is imported inside :func:`draw_trajectories` and drawn without pyplot on the Agg
 canvas, so no display is needed and nothing global changes.
 """
@@ -60,8 +61,14 @@ def _title(log: RunLog, summary: Mapping[str, Any] | None) -> str:
         collisions = sum(1 for e in log.events if e["kind"] == "contact")
         t = float(log.times[-1]) if len(log.times) else 0.0
         end = f"log ends at {t:.1f} s: the run did not finish"
+    walls = ""
+    if log.obstacles:
+        hits = (summary or {}).get("obstacle_collisions")
+        if hits is None:
+            hits = sum(1 for e in log.events if e["kind"] == "obstacle_contact")
+        walls = f" · {hits} obstacle contacts"
     return (f"{sc['scenario']} · {sc['method']} · {n} agents · arrived {arrived}/{n} · "
-            f"{collisions} collisions\n{end}")
+            f"{collisions} collisions{walls}\n{end}")
 
 
 def draw_trajectories(log: RunLog, out: Path, summary: Mapping[str, Any] | None = None,
@@ -100,14 +107,20 @@ def draw_trajectories(log: RunLog, out: Path, summary: Mapping[str, Any] | None 
         ax.plot([x, x + r * math.cos(psi)], [y, y + r * math.sin(psi)], color=colours[i],
                 lw=1.2, zorder=3)
         ax.plot(goals[i, 0], goals[i, 1], marker="x", ms=7, mew=1.6, color=colours[i], zorder=4)
+    for polygon in log.obstacles:
+        ax.add_patch(_polygon(polygon))
     for e in log.events:
+        if e["kind"] == "obstacle_contact":
+            row = int(np.searchsorted(log.ticks, e["tick"])) + 1
+            at = paths[row, e["agents"][0]]
+            ax.plot(at[0], at[1], marker="*", ms=11, color="orange", mec="black", mew=0.5, zorder=5)
         if e["kind"] == "contact":
             row = int(np.searchsorted(log.ticks, e["tick"])) + 1
             a, b = e["agents"]
             mid = 0.5 * (paths[row, a] + paths[row, b])
             ax.plot(mid[0], mid[1], marker="*", ms=11, color="red", mec="black", mew=0.5,
                     zorder=5)
-    everything = np.vstack([paths.reshape(-1, 2), goals])
+    everything = np.vstack([paths.reshape(-1, 2), goals, *log.obstacles])
     lo, hi = everything.min(axis=0) - 2 * r, everything.max(axis=0) + 2 * r
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
@@ -117,7 +130,9 @@ def draw_trajectories(log: RunLog, out: Path, summary: Mapping[str, Any] | None 
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.set_title(_title(log, summary), fontsize=10)
     fig.text(0.01, 0.005, f"discs every {step * dt:.2f} s, lighter = earlier; "
-             "outlined disc = start, x = goal, red star = contact", fontsize=7, alpha=0.7)
+             "outlined disc = start, x = goal, red star = contact"
+             + (", grey = obstacle, orange star = obstacle contact" if log.obstacles else ""),
+             fontsize=7, alpha=0.7)
     fig.savefig(out, format="png")
     return Path(out)
 
@@ -126,3 +141,9 @@ def _circle(x: float, y: float, r: float, colour: np.ndarray):
     from matplotlib.patches import Circle
 
     return Circle((x, y), r, fill=False, edgecolor=colour, lw=1.2, zorder=3)
+
+
+def _polygon(vertices: np.ndarray):
+    from matplotlib.patches import Polygon
+
+    return Polygon(vertices, closed=True, facecolor="0.55", edgecolor="0.25", lw=0.8, zorder=1.5)

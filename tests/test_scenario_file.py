@@ -117,3 +117,63 @@ def test_a_goal_no_route_reaches(tmp_path):
 def test_a_missing_file_is_a_usage_error(tmp_path):
     with pytest.raises(UsageError, match="nope.toml: cannot read the scenario file"):
         read_scenario_file(tmp_path / "nope.toml")
+
+
+# -- on the command line -----------------------------------------------------------------------
+
+PILLAR = """\
+name = "pillar"
+max_time = 20.0
+
+[[obstacles]]
+vertices = [[-0.5, 1.0], [0.5, 1.0], [0.5, 2.0], [-0.5, 2.0]]
+
+[[agents]]
+start = [-3.0, 0.0, 0.0]
+goal = [3.0, 0.0]
+
+[[agents]]
+start = [3.0, 0.3, 3.14159]
+goal = [-3.0, 0.3]
+"""
+
+
+def test_eval_runs_a_scenario_file_and_the_log_and_plot_hold_the_map(tmp_path):
+    import json
+
+    from cli_support import run_swarm
+    from swarm.runlog import LOG_FILE, read_run_log
+
+    path = write(tmp_path, PILLAR, "pillar.toml")
+    out = tmp_path / "run"
+    result = run_swarm("eval", "--scenario", path, "--method", "orca", "--out", out, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scenario"] == "pillar" and summary["arrived"] == 2
+    assert summary["obstacle_collisions"] == 0 and summary["min_obstacle_clearance"] > 0.25
+    log = read_run_log(out / LOG_FILE)
+    np.testing.assert_array_equal(log.obstacles[0], [[-0.5, 1.0], [0.5, 1.0], [0.5, 2.0], [-0.5, 2.0]])
+    setup = json.loads((out / "setup.json").read_text())
+    assert setup["scenario"]["obstacles"] == [[[-0.5, 1.0], [0.5, 1.0], [0.5, 2.0], [-0.5, 2.0]]]
+    plotted = run_swarm("plot", out, "-o", tmp_path / "p.png", cwd=tmp_path)
+    assert plotted.returncode == 0, plotted.stderr
+    assert (tmp_path / "p.png").stat().st_size > 20_000
+    # The same run again from its setup.json.
+    again = run_swarm("eval", "--setup", out / "setup.json", "--out", tmp_path / "again", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert json.loads((tmp_path / "again" / "summary.json").read_text())["final_states"] == summary["final_states"]
+
+
+@pytest.mark.parametrize("text, flags, message", [
+    (PILLAR.replace("[0.5, 2.0], [-0.5, 2.0]", "[-0.5, 2.0], [0.5, 2.0]"), (),
+     "obstacles[0].vertices (the 1st [[obstacles]]): the polygon intersects itself"),
+    (PILLAR.replace("goal = [3.0, 0.0]", "goal = [0.0, 1.5]"), (), "agents[0].goal (the 1st [[agents]]): (0, 1.5) is inside obstacles[0]"),
+    (PILLAR, ("--agents", "4"), "--agents do not apply to a scenario file"),
+])
+def test_eval_refuses_a_bad_file_with_exit_2_and_no_traceback(tmp_path, text, flags, message):
+    from cli_support import run_swarm
+
+    path = write(tmp_path, text, "bad.toml")
+    result = run_swarm("eval", "--scenario", path, "--method", "orca", *flags, cwd=tmp_path)
+    assert result.returncode == 2
+    assert message in result.stderr and "Traceback" not in result.stderr
