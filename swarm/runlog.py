@@ -8,7 +8,8 @@ Foxglove and the ``mcap`` tools can show them; see docs/run-directory.md):
 * ``/states``: one message per tick, arrays over the agents: x, y, heading, speed, vx, vy;
 * ``/actions``: one message per tick: steer, accel (applied), combined_steer,
   combined_accel (before the safety layer), status (:class:`rlorca.safety.Status` codes);
-* ``/events``: one message per event (contact, contact_end, arrival, stuck, unstuck).
+* ``/events``: one message per event (contact, contact_end, arrival, stuck, unstuck,
+  obstacle_contact, obstacle_contact_end).
 
 Log time is simulated time in nanoseconds (tick * dt). The file stays readable when the
 writer dies before :meth:`RunLogWriter.close`: the chunk in progress is closed and the file
@@ -32,9 +33,9 @@ SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"
 TOPIC_SCENARIO, TOPIC_STATES, TOPIC_ACTIONS, TOPIC_EVENTS = (
     "/scenario", "/states", "/actions", "/events")
-EVENT_KINDS = ("contact", "contact_end", "arrival", "stuck", "unstuck",
-               "agent_joined", "agent_died", "agent_braking", "fault")
-"""The first five come from :class:`rlorca.metrics.RunMetrics`; the rest from the networked
+EVENT_KINDS = ("contact", "contact_end", "arrival", "stuck", "unstuck", "obstacle_contact",
+               "obstacle_contact_end", "agent_joined", "agent_died", "agent_braking", "fault")
+"""The first seven come from :class:`rlorca.metrics.RunMetrics`; the rest from the networked
 world (:mod:`swarm.runtime.world`): an agent process appeared or vanished, a vehicle brakes
 because its agent's actions stopped arriving, a fault was injected."""
 STATUS_NAMES = ("free", "solved", "relaxed", "fallback", "arrived", "unfiltered")
@@ -49,14 +50,15 @@ def _per_agent(description: str, item_type: str = "number") -> dict[str, Any]:
             "description": f"{description}, one per agent (null if not finite)"}
 
 
-def _schema(title: str, description: str, properties: dict[str, Any]) -> dict[str, Any]:
+def _schema(title: str, description: str, properties: dict[str, Any],
+            optional: tuple[str, ...] = ()) -> dict[str, Any]:
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": title,
         "description": description,
         "type": "object",
         "properties": properties,
-        "required": list(properties),
+        "required": [name for name in properties if name not in optional],
     }
 
 
@@ -78,7 +80,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                       "items": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
                       "description": "static polygons, each its [x m, y m] vertices counter-clockwise"},
         "params": {"type": "object", "description": "everything else the run was set up with"},
-    }),
+    }, optional=("obstacles",)),
     TOPIC_STATES: _schema("swarm.States", "Every agent's state after a tick.", {
         "tick": _TICK, "time": _SIM_TIME,
         "x": _per_agent("[m]"), "y": _per_agent("[m]"),
@@ -105,9 +107,9 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                   "description": "contact: clearance [m]; arrival: time [s]; stuck/unstuck: "
                                  "distance to goal [m]"},
         "detail": {"type": ["string", "null"], "description": "runtime events: what happened"},
-    }),
+        "obstacle": {"type": "integer", "description": "obstacle contacts: the polygon's index"},
+    }, optional=("detail", "obstacle")),
 }
-SCHEMAS[TOPIC_EVENTS]["required"].remove("detail")
 SCENARIO_REQUIRED = tuple(SCHEMAS[TOPIC_SCENARIO]["required"])
 
 

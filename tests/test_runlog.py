@@ -131,7 +131,7 @@ def test_eval_log_opens_with_make_reader_with_three_channels_and_schemas(eval_ru
     contacts = [m for topic, m in messages if topic == TOPIC_EVENTS and m["kind"] == "contact"]
     assert len(contacts) == summary["collisions"]
     for topic, message in messages:  # each message has its schema's fields, arrays per agent
-        assert set(message) == set(SCHEMAS[topic]["required"])
+        assert set(SCHEMAS[topic]["required"]) <= set(message) <= set(SCHEMAS[topic]["properties"])
         if topic in (TOPIC_STATES, TOPIC_ACTIONS):
             assert {len(v) for v in message.values() if isinstance(v, list)} == {6}
 
