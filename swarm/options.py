@@ -202,7 +202,7 @@ def build_scenario_setup(args: argparse.Namespace) -> "ScenarioSetup":
         return ScenarioSetup.from_scenario(build_scenario(args))
     from dataclasses import replace
 
-    from rlorca.bicycle import BicycleParams
+    from rlorca.dynamics.bicycle import BicycleParams
 
     from swarm.scenario_file import read_scenario_file
 
