@@ -18,7 +18,7 @@ from rich.panel import Panel
 
 from swarm.dashboard import render_dashboard
 from swarm.dashboard.agent_table import AgentTable
-from swarm.dashboard.arena_map import Scale, arrow, contacts_now, draw
+from swarm.dashboard.arena_map import Scale, arrow, contacts_now, draw, map_section
 from swarm.dashboard.events import describe
 from swarm.dashboard.figures import bar
 from swarm.dashboard.lines import StyledLines
@@ -279,6 +279,26 @@ def test_the_map_keeps_the_arena_proportions():
     assert scale.cell(-1.0, 1.0) == (0, 8)
     assert scale.cell(0.999, -0.999) == (15, 39)
     assert scale.cell(-50.0, 50.0) == (0, 0), "outside the box: clipped to its edge"
+
+
+def test_walls_on_the_map_by_hand():
+    """1 m per column, 2 m per row: a 4 m x 4 m block at x 10..14, y 20..24 covers columns
+    10 to 14 (its right edge runs down column 14) of rows 4 to 6 (y 24 is the top of row 4);
+    a wall thinner than a cell still shows along its edges; an agent drawn over a wall wins."""
+    snapshot = {"arena": [0.0, 0.0, 48.0, 32.0], "agents": 1, "in_contact": 0,
+                "agent_table": {"x": [11.5], "y": [21.0], "heading": [0.0], "status": ["driving"]},
+                "obstacles": [[[10, 20], [14, 20], [14, 24], [10, 24]],
+                              [[30, 1.2], [40, 1.2], [40, 1.3], [30, 1.3]],
+                              [[1, 1], ["x", 2], [2, 2]]]}  # garbage is ignored
+    rows = draw(snapshot).plain.split("\n")
+    assert rows[3] == " " * 48
+    assert rows[4][9:16] == " ░░░░░ "
+    assert rows[5][9:16] == " ░→░░░ "
+    assert rows[6][9:16] == " ░░░░░ "
+    assert rows[7].strip() == ""
+    assert rows[15][29:42] == " ░░░░░░░░░░░ "
+    assert "░ wall" in str(map_section(snapshot).renderable.renderables[1])
+    assert "wall" not in str(map_section(dict(snapshot, obstacles=[])).renderable.renderables[1])
 
 
 def test_contacts_on_the_map():

@@ -100,6 +100,22 @@ def test_the_world_serves_the_setups_parameters_to_the_agents(tmp_path):
     assert msgpack.unpackb(world.config_payload())["seed"] == 3
 
 
+def test_the_map_reads_back_and_travels_once_in_the_agents_configuration(tmp_path):
+    from swarm.runtime.agent import parse_config
+    from swarm.runtime.world import World
+
+    scenario = ScenarioSetup.from_scenario(make_scenario("doorway", 4))
+    setup = _setup(scenario=scenario)
+    assert decode_setup(encode_setup(setup), "test") == setup
+    assert len(scenario.obstacles) == 2 and scenario.obstacles[0][0] == (-0.25, 0.5)
+    config = parse_config(World(None, Run(setup, tmp_path, PolicyChoice(None, None, None))).config_payload())
+    assert [p.to_list() for p in config.obstacles.polygons] == [list(map(list, p)) for p in scenario.obstacles]
+    bent = json.loads(encode_setup(setup))
+    bent["scenario"]["obstacles"][1] = [[0, 0], [1, 1], [1, 0], [0, 1]]
+    with pytest.raises(UsageError, match="obstacles\\[1\\]: the polygon intersects itself"):
+        decode_setup(json.dumps(bent), "setup.json")
+
+
 def _outcome(summary):
     return {k: v for k, v in summary.items() if k not in VOLATILE_FIELDS}
 

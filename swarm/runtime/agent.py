@@ -72,6 +72,7 @@ class RunConfig:
     decision: Any  #: rlorca.decision.DecisionParams
     recovery: Any  #: rlorca.recovery.RecoveryParams
     policy: Any  #: rlorca.policy.Policy or None (orca)
+    obstacles: Any = None  #: rlorca.obstacles.ObstacleMap, the static map (empty for none)
 
 
 def parse_config(payload: bytes) -> RunConfig:
@@ -79,6 +80,7 @@ def parse_config(payload: bytes) -> RunConfig:
     from rlorca._config import from_mapping
     from rlorca.bicycle import BicycleParams
     from rlorca.decision import DecisionParams, Method
+    from rlorca.obstacles import ObstacleMap, Polygon
     from rlorca.policy import Policy
     from rlorca.recovery import RecoveryParams
 
@@ -99,9 +101,10 @@ def parse_config(payload: bytes) -> RunConfig:
             if hashlib.sha256(data).hexdigest() != m["policy_sha256"]:
                 raise ValueError("the policy's bytes do not match its sha256")
             policy = Policy.load(io.BytesIO(data))
+        obstacles = ObstacleMap(tuple(Polygon(vertices) for vertices in m.get("obstacles", [])))
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidMessage(f"bad run configuration: {exc}") from None
-    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy)
+    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles)
 
 
 class Stopped(Exception):

@@ -25,12 +25,20 @@ class Update:
     world_alive: bool | None = None  #: a change of the world's presence, if any
 
 
+MAP_TRIES = 5  # how many metrics messages may pass before the feed stops asking for the map
+
+
 class RunFeed:
-    """The metrics, summary and world presence of run ``run_id`` on ``session``."""
+    """The metrics, summary and world presence of run ``run_id`` on ``session``. The static
+    map (``obstacles``) comes once, from the world's configuration, and goes into every
+    snapshot, so the metrics message need not repeat it."""
 
     def __init__(self, session: Any, run_id: str, clock: Callable[[], float] = time.monotonic) -> None:
         self.run_id = run_id
         self.clock = clock
+        self._session = session
+        self._obstacles: list | None = None
+        self._map_tries = 0
         self._metrics: bytes | None = None
         self._summary: bytes | None = None
         self._presence: list[bool] = []
@@ -54,6 +62,21 @@ class RunFeed:
         self._presence.append(str(sample.kind).endswith("PUT"))
         self._wake.set()
 
+    def _map(self) -> list:
+        """The run's obstacles (polygons as vertex lists), asked of the world once it is
+        publishing; [] until it answers (or for a run without any)."""
+        if self._obstacles is None and self._map_tries < MAP_TRIES:
+            self._map_tries += 1
+            try:
+                for reply in self._session.get(keys.config(self.run_id), timeout=0.5):
+                    if reply.ok:
+                        obstacles = unpack_map(reply.ok.payload.to_bytes()).get("obstacles", [])
+                        if isinstance(obstacles, list):
+                            self._obstacles = obstacles
+            except Exception:  # a world that cannot answer yet: ask again with the next metrics
+                pass
+        return self._obstacles or []
+
     def poll(self, timeout: float) -> Update:
         """Wait up to ``timeout`` [s] for news; what arrived (fields None when nothing)."""
         self._wake.wait(timeout)
@@ -65,6 +88,7 @@ class RunFeed:
                 snapshot = unpack_map(payload)
                 snapshot.pop("v", None)
                 snapshot["received_at"] = self.clock()
+                snapshot["obstacles"] = self._map()
                 update.snapshot = snapshot
             except InvalidMessage:
                 pass

@@ -346,6 +346,7 @@ class World:
                 "scenario": setup.scenario.name, "seed": setup.seed,
                 "bike": asdict(setup.scenario.robot), "decision": asdict(setup.decision),
                 "recovery": asdict(setup.recovery),
+                "obstacles": [list(map(list, polygon)) for polygon in setup.scenario.obstacles],
                 "policy": None if policy.path is None else policy.path.read_bytes(),
                 "policy_sha256": policy.sha256,
                 # Who the world is: an agent believes a configuration only from the session
