@@ -39,6 +39,7 @@ stderr): :func:`decide_crowd` for N agents that see each other (the in-process s
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import functools
@@ -392,10 +393,25 @@ def _kernel_problem() -> str | None:
 KERNEL_PROBLEM = _kernel_problem()
 """Why the decision runs the numpy reference (None: it runs compiled)."""
 _warned = False
+_reference_only = False
+
+
+@contextlib.contextmanager
+def reference_decision():
+    """Inside the block every entry point decides with the numpy reference (to compare the
+    two, or to time the reference), kernel or not."""
+    global _reference_only
+    before, _reference_only = _reference_only, True
+    try:
+        yield
+    finally:
+        _reference_only = before
 
 
 def _use_kernel(bike) -> bool:
     global _warned
+    if _reference_only:
+        return False
     if _kernel is not None and KERNEL_PROBLEM is None and type(bike) is BicycleParams:
         return True
     if not _warned:

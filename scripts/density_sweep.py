@@ -21,8 +21,9 @@ Finished runs are kept in ``--cache`` (one JSON file a run) and reused only when
 code made them: the key hashes the run's description with the rlorca sources, the built
 kernel, the policy file, scripts/rvo2_reference.py, the function here that makes a run, and
 the numpy, pyrvo and Python versions. ``--variant`` runs rl-orca with named parameter changes
-(:data:`VARIANTS`, the ablation of docs/density.md); ``--path batch`` decides with
-:func:`rlorca.decision.decide_batch` instead of per agent. ``--plot-worst K`` redoes the K
+(:data:`VARIANTS`, the ablation of docs/density.md); ``--path batch`` decides with the
+numpy reference :func:`rlorca.decision.decide_batch` instead of the compiled decision that
+``swarm eval`` runs (the two agree to 1e-9 per decision, tests/test_kernel.py). ``--plot-worst K`` redoes the K
 worst rl-orca runs through ``swarm eval`` (a run directory with trajectory.mcap) and draws
 each with ``swarm plot``'s drawing.
 
@@ -36,6 +37,7 @@ a run failed.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import inspect
 import json
@@ -107,7 +109,7 @@ class Run:
     spacing: float  #: [diameters]
     seed: int
     variant: str = "defaults"  #: a key of VARIANTS (rl-orca only)
-    path: str = "eval"  #: "eval": per agent, as swarm eval; "batch": decide_batch (rl-orca only)
+    path: str = "eval"  #: "eval": the compiled decision, as swarm eval; "batch": the numpy reference (rl-orca only)
 
     @property
     def name(self) -> str:
@@ -183,9 +185,12 @@ def execute(run: Run, policy_path: str) -> dict[str, Any]:
 
         decision, recovery = VARIANTS[run.variant]
         sim = Simulator(scenario, policy=load_policy(policy_path), params=replace(DecisionParams(), **decision),
-                        recovery=replace(RecoveryParams(), **recovery), per_agent=run.path == "eval")
-    while not sim.finished:
-        sim.step()
+                        recovery=replace(RecoveryParams(), **recovery))
+    from rlorca.decision import reference_decision
+
+    with reference_decision() if run.path == "batch" else contextlib.nullcontext():
+        while not sim.finished:
+            sim.step()
     s = sim.summary()
     return {"run": asdict(run), "arrived": s["arrived"], "agents": run.agents, "collisions": s["collisions"],
             "min_clearance": s["min_clearance"], "stop_reason": s["stop_reason"], "sim_time": s["sim_time"],
@@ -391,7 +396,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--variant", choices=tuple(VARIANTS), default="defaults",
                         help="rl-orca with these parameter changes (default: the shipped parameters)")
     parser.add_argument("--path", choices=("eval", "batch"), default="eval",
-                        help="rl-orca per agent as swarm eval runs it (default), or decide_batch")
+                        help="rl-orca with the compiled decision as swarm eval runs it (default), or the numpy reference")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--policy", type=Path, default=None, help="policy .npz (default the shipped one)")
     parser.add_argument("--cache", type=Path, default=ROOT / "runs" / "density-cache",

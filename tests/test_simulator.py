@@ -122,21 +122,19 @@ def test_summary_fields():
 
 
 @pytest.mark.parametrize("method", ["rl-orca", "rl", "orca"])
-def test_the_reference_gives_the_same_run(monkeypatch, method):
-    """Without the compiled decision (rlorca.decision falls back to the numpy reference) a
-    small scenario runs the same."""
-    import rlorca.decision
+def test_the_reference_gives_the_same_run(method):
+    """With the numpy reference deciding (rlorca.decision.reference_decision, what runs where
+    the kernel is not built) a small scenario runs the same."""
+    from rlorca.decision import reference_decision
     from rlorca.policy import load_policy
 
     scenario = make_scenario("swap", 4)
     policy = None if method == "orca" else load_policy()
     a = Simulator(scenario, policy=policy, method=method)
     b = Simulator(scenario, policy=policy, method=method)
-    monkeypatch.setattr(rlorca.decision, "_warned", True)
     for _ in range(60):
         ra = a.step()
-        with monkeypatch.context() as m:
-            m.setattr(rlorca.decision, "_kernel", None)
+        with reference_decision():
             rb = b.step()
         np.testing.assert_allclose(ra.actions, rb.actions, atol=1e-6)
         np.testing.assert_allclose(ra.states, rb.states, atol=1e-6)
