@@ -135,7 +135,7 @@ def _model(entry: str, value: str) -> str:
 def _build(doc: ScenarioDocument, where: str, default_radius: float | None) -> FileScenario:
     import numpy as np
 
-    from rlorca.bicycle import BicycleParams
+    from rlorca.dynamics.bicycle import BicycleParams
     from rlorca.obstacle_scenarios import LayoutError, check_layout
     from rlorca.obstacles import ObstacleMap, Polygon
     from rlorca.routes import route_length
