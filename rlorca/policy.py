@@ -16,6 +16,7 @@ for training (:mod:`rlorca.training.torch_policy`) computes the same function.
 from __future__ import annotations
 
 import json
+import os
 import zipfile
 from dataclasses import dataclass, field
 from importlib import resources
@@ -161,20 +162,41 @@ class Policy:
 
     @classmethod
     def load(cls, path: str | Path) -> "Policy":
-        """Read a policy written by :meth:`save`; a damaged or foreign file raises ValueError."""
+        """Read a policy written by :meth:`save`; a damaged or foreign file raises ValueError
+        naming the file, what is wrong and what a policy file holds (:data:`POLICY_FILE`)."""
+        if isinstance(path, (str, os.PathLike)):
+            path = Path(path)
+            if not path.exists():
+                raise FileNotFoundError(f"no policy file {path}")
+            if not path.is_file() or not zipfile.is_zipfile(path):
+                size = path.stat().st_size if path.is_file() else 0
+                raise ValueError(f"{path} is not a policy file: its {size:,} bytes are not a .npz "
+                                 f"archive; expected {POLICY_FILE}")
+        else:  # a file object: the bytes of a policy file (an agent gets them from the world)
+            if not zipfile.is_zipfile(path):
+                raise ValueError(f"the policy bytes are not a .npz archive; expected {POLICY_FILE}")
+            path.seek(0)
         try:
             with np.load(path, allow_pickle=False) as data:
+                missing = [k for k in ("layer0", "obs_scale", "goal_clip") if k not in data.files]
+                if missing:
+                    held = ", ".join(data.files[:8]) or "nothing"
+                    raise ValueError(f"it has no {', '.join(missing)} (it holds {held})")
                 n = sum(1 for k in data.files if k.startswith("layer"))
                 layers = tuple(np.asarray(data[f"layer{i}"], dtype=float) for i in range(n))
                 obs_scale = np.asarray(data["obs_scale"], dtype=float)
                 goal_clip = float(data["goal_clip"])
                 metadata = json.loads(str(data["metadata"])) if "metadata" in data.files else {}
-        except FileNotFoundError:
-            raise
-        except (KeyError, ValueError, TypeError, OSError, EOFError, zipfile.BadZipFile) as exc:
-            # TypeError: a bare .npy; EOFError, BadZipFile: a truncated or empty file
-            raise ValueError(f"{path} is not a policy file written by rlorca ({exc})") from exc
-        return cls(layers, obs_scale, goal_clip, metadata)
+            return cls(layers, obs_scale, goal_clip, metadata)
+        except (KeyError, ValueError, TypeError, OSError, EOFError, IndexError, zipfile.BadZipFile) as exc:
+            # KeyError: layer numbers with a gap; TypeError: an array that is not numbers
+            raise ValueError(f"{path} is not a policy file: {exc}; expected {POLICY_FILE}") from None
+
+
+POLICY_FILE = ("a .npz archive (numpy.savez) holding layer0, layer1, ... (the MLP's weights "
+               f"and biases, {OBS_SIZE} inputs to {ACTION_SIZE} outputs), obs_scale ({OBS_SIZE} "
+               "positive numbers), goal_clip and metadata, as `swarm train` writes")
+"""What :meth:`Policy.load` expects, for its messages."""
 
 
 def default_policy_path() -> Path:

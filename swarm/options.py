@@ -298,14 +298,13 @@ def resolve_policy(method: str, path: Path | None) -> PolicyChoice:
                 "or run --method orca, which needs none"
             )
     elif not path.is_file():
-        raise UsageError(f"policy file {path} does not exist; pass the .npz that "
-                         "`swarm train` wrote")
+        raise UsageError(f"--policy {path}: {'not a file' if path.exists() else 'no such file'}; "
+                         "pass the .npz that `swarm train` wrote")
     try:
         data = path.read_bytes()
         policy = Policy.load(path)
     except (OSError, ValueError) as exc:
-        raise UsageError(f"cannot read policy {path}: {exc}; pass a .npz written by "
-                         "`swarm train`") from None
+        raise UsageError(f"--policy: {exc}") from None
     return PolicyChoice(policy, path.resolve(), hashlib.sha256(data).hexdigest())
 
 

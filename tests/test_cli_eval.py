@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from cli_support import (
@@ -118,7 +119,7 @@ def test_out_refuses_a_directory_that_holds_a_run(tmp_path):
     (("--scenario", "no-such-map.toml",), "no-such-map.toml: cannot read the scenario file"),
     (("--agents", "4",), "--scenario"),
     (("--scenario", "swap", "--agents", "four"), "--agents"),
-    (("--scenario", "swap", "--policy", "no-such.npz"), "does not exist"),
+    (("--scenario", "swap", "--policy", "no-such.npz"), "--policy no-such.npz: no such file"),
 ])
 def test_bad_arguments_exit_2_with_a_helpful_message(tmp_path, args, hint):
     result = run_swarm("eval", *args, cwd=tmp_path)
@@ -129,13 +130,25 @@ def test_bad_arguments_exit_2_with_a_helpful_message(tmp_path, args, hint):
     assert not (tmp_path / "runs").exists()
 
 
-def test_an_unreadable_policy_file_exits_2(tmp_path):
+@pytest.mark.parametrize("content, problem", [
+    (lambda path: path.write_text("not a policy"), "its 12 bytes are not a .npz archive"),
+    (lambda path: path.write_bytes(np.random.default_rng(0).bytes(4096)), "its 4,096 bytes are not a .npz archive"),
+    (lambda path: np.savez(path, w1=np.zeros((3, 3))), "it has no layer0, obs_scale, goal_clip (it holds w1)"),
+    (lambda path: np.savez(path, layer0=np.zeros((3, 3)), layer1=np.zeros(3), obs_scale=np.ones(8), goal_clip=1.0),
+     "policy layers have shapes [(3, 3), (3,)]"),
+])
+def test_an_unreadable_policy_file_exits_2_naming_it_and_what_was_expected(tmp_path, content, problem):
     bad = tmp_path / "bad.npz"
-    bad.write_text("not a policy")
+    content(bad)
+    if not bad.exists():  # np.savez adds .npz only to a name without it
+        bad = tmp_path / "bad.npz"
     result = run_swarm("eval", "--scenario", "swap", "--policy", bad, cwd=tmp_path)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and "cannot read policy" in lines[0] and "swarm train" in lines[0]
+    assert len(lines) == 1, lines
+    assert f"--policy: {bad} is not a policy file: {problem}" in lines[0]
+    assert "expected a .npz archive (numpy.savez) holding layer0, layer1, ..." in lines[0]
+    assert "swarm train" in lines[0] and "pickle" not in lines[0]
 
 
 def test_missing_shipped_policy_exits_1_and_says_to_train(tmp_path):
