@@ -16,12 +16,14 @@ from pathlib import Path
 from typing import Any, Callable
 
 from swarm import __version__
+from swarm.conditions import simulator_flags
 from swarm.options import PolicyChoice
 from swarm.rundir import build_summary, write_summary
 from swarm.runlog import LOG_FILE, FlushPolicy, RunLogWriter
 from swarm.signals import StopRequest
 
 EVAL_CLOCK = "lockstep"
+METRICS_EVERY = 5  # [ticks] between the log's /metrics messages: 4 per simulated second
 
 
 @dataclass(frozen=True)
@@ -154,8 +156,11 @@ def run_eval(
             record = sim.step()
             log.write_tick(record.tick, record.time, record.states, record.velocities,
                            record.actions, record.combined, record.status, record.events,
-                           record.backing)
-            on_tick(live_snapshot(described, sim, clock() - start, None))
+                           record.backing, simulator_flags(sim, record.backing))
+            snapshot = live_snapshot(described, sim, clock() - start, None)
+            if record.tick % METRICS_EVERY == 0:
+                log.write_metrics(record.tick, record.time, snapshot)
+            on_tick(snapshot)
     except KeyboardInterrupt:
         stop_reason = "interrupted"
         raise

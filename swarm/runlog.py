@@ -8,7 +8,14 @@ Foxglove and the ``mcap`` tools can show them; see docs/run-directory.md):
 * ``/states``: one message per tick, arrays over the agents: x, y, heading, speed, vx, vy;
 * ``/actions``: one message per tick: steer, accel (applied), combined_steer,
   combined_accel (before the safety layer), status (:class:`rlorca.safety.Status` codes);
-* ``/events``: one message per event (contact, contact_end, arrival, stuck, unstuck).
+* ``/events``: one message per event (contact, contact_end, arrival, stuck, unstuck);
+
+and, for Foxglove (:mod:`swarm.viewer.scene`, the same messages the live viewer sends):
+
+* ``/scene``: one ``foxglove.SceneUpdate`` per tick: every agent's footprint, heading,
+  goal and trail, coloured by its condition (:mod:`swarm.conditions`);
+* ``/log``: one ``foxglove.Log`` per event;
+* ``/metrics``: the dashboard's numbers (``swarm.Metrics``), when the caller writes them.
 
 Log time is simulated time in nanoseconds (tick * dt). The file stays readable when the
 writer dies before :meth:`RunLogWriter.close`: the chunk in progress is closed and the file
@@ -27,11 +34,17 @@ from typing import Any, BinaryIO, Iterable, Iterator, Mapping
 
 import numpy as np
 
+from swarm.viewer.scene import (
+    LOG_SCHEMA, LOG_TOPIC, METRICS_SCHEMA, METRICS_TOPIC, SCENE_SCHEMA, SCENE_TOPIC, log_message,
+    metrics_message, scene_of_scenario,
+)
+
 LOG_FILE = "trajectory.mcap"
 SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"
 TOPIC_SCENARIO, TOPIC_STATES, TOPIC_ACTIONS, TOPIC_EVENTS = (
     "/scenario", "/states", "/actions", "/events")
+TOPIC_SCENE, TOPIC_LOG, TOPIC_METRICS = SCENE_TOPIC, LOG_TOPIC, METRICS_TOPIC
 EVENT_KINDS = ("contact", "contact_end", "arrival", "stuck", "unstuck",
                "agent_joined", "agent_died", "agent_braking", "fault")
 """The first five come from :class:`rlorca.metrics.RunMetrics`; the rest from the networked
@@ -105,6 +118,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     }),
 }
 SCHEMAS[TOPIC_EVENTS]["required"].remove("detail")
+SCHEMAS.update({TOPIC_SCENE: SCENE_SCHEMA, TOPIC_LOG: LOG_SCHEMA, TOPIC_METRICS: METRICS_SCHEMA})
 SCENARIO_REQUIRED = tuple(SCHEMAS[TOPIC_SCENARIO]["required"])
 
 
@@ -164,16 +178,18 @@ class RunLogWriter:
                 name=schema["title"], encoding=SCHEMA_ENCODING, data=_dumps(schema))
             self._channels[topic] = self._writer.register_channel(
                 topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schema_id)
+        self.scene = scene_of_scenario(scenario)
         self._add(TOPIC_SCENARIO, 0.0, dict(scenario), 0)
         self._flush()
         self._last_flush = 0.0
         self.ticks = 0
         self.closed = False
 
-    def _add(self, topic: str, time: float, message: Mapping[str, Any], sequence: int) -> None:
+    def _add(self, topic: str, time: float, message: Mapping[str, Any] | bytes, sequence: int) -> None:
         ns = _ns(time)
+        data = message if isinstance(message, bytes) else _dumps(message)
         self._writer.add_message(self._channels[topic], log_time=ns, publish_time=ns,
-                                 data=_dumps(message), sequence=sequence)
+                                 data=data, sequence=sequence)
 
     def _flush(self) -> None:
         """Close the chunk in progress and push everything to the operating system."""
@@ -192,11 +208,15 @@ class RunLogWriter:
         status: np.ndarray,
         events: Iterable[Any] = (),
         backing: np.ndarray | None = None,
+        flags: np.ndarray | None = None,
     ) -> None:
         """Log tick ``tick`` ending at ``time`` [s]: ``states (N, 4)`` after it,
         ``velocities (N, 2)`` [m/s], ``actions, combined (N, 2)`` [rad, m/s^2],
-        ``status (N,)`` codes, its events (dicts, or objects with ``to_dict()``) and which
-        agents were backing off, ``backing (N,)`` (none when omitted)."""
+        ``status (N,)`` codes, its events (dicts, or objects with ``to_dict()``), which
+        agents were backing off, ``backing (N,)`` (none when omitted), and every agent's
+        condition after it, ``flags (N,)`` (:func:`swarm.conditions.agent_flags`; when
+        omitted the scene shows everyone driving)."""
+
         states = np.asarray(states, dtype=float)
         velocities = np.asarray(velocities, dtype=float)
         actions = np.asarray(actions, dtype=float)
@@ -216,14 +236,21 @@ class RunLogWriter:
             "backing": ([0] * len(actions) if backing is None
                         else [int(bool(b)) for b in np.asarray(backing).tolist()]),
         }, tick)
+        self._add(TOPIC_SCENE, time, self.scene.update(tick, time, states, flags, status), tick)
         for event in events:
             record = event.to_dict() if hasattr(event, "to_dict") else dict(event)
             record["tick"], record["time"] = int(tick), float(time)
             self._add(TOPIC_EVENTS, time, record, tick)
+            self._add(TOPIC_LOG, time, log_message(record, time), tick)
         self.ticks += 1
         if time - self._last_flush >= self.flush_policy.flush_interval - 1e-9:
             self._flush()
             self._last_flush = time
+
+    def write_metrics(self, tick: int, time: float, snapshot: Mapping[str, Any]) -> None:
+        """Log the dashboard's numbers of ``snapshot`` (:func:`swarm.viewer.scene.metrics_message`)
+        at ``time`` [s], after tick ``tick``."""
+        self._add(TOPIC_METRICS, time, metrics_message(snapshot), tick)
 
     def close(self) -> None:
         """Write the index and the footer; the file is then complete."""

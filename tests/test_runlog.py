@@ -103,13 +103,14 @@ def eval_run(tmp_path_factory):
     return out
 
 
-def test_eval_log_opens_with_make_reader_with_three_channels_and_schemas(eval_run):
+def test_eval_log_opens_with_make_reader_with_its_channels_and_schemas(eval_run):
     summary = json.loads((eval_run / SUMMARY_FILE).read_text())
     with open(eval_run / LOG_FILE, "rb") as f:
         reader = make_reader(f)
         info = reader.get_summary()
         channels = {c.topic: c for c in info.channels.values()}
-        assert {TOPIC_STATES, TOPIC_ACTIONS, TOPIC_EVENTS, TOPIC_SCENARIO} == set(channels)
+        assert set(SCHEMAS) == set(channels) == {TOPIC_STATES, TOPIC_ACTIONS, TOPIC_EVENTS,
+                                                 TOPIC_SCENARIO, "/scene", "/log", "/metrics"}
         for topic, channel in channels.items():
             schema = info.schemas[channel.schema_id]
             assert channel.message_encoding == MESSAGE_ENCODING

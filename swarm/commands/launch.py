@@ -19,6 +19,7 @@ from typing import Any
 
 from swarm.commands.world import CLOCK_HELP, add_fault_options, add_timing_options, fault_argv
 from swarm.options import add_run_options
+from swarm.viewer.live import add_foxglove_option
 
 MAX_RESTARTS = 5  # per agent: a process that keeps crashing is left dead after that
 
@@ -41,6 +42,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--secure", action="store_true",
                         help="fresh credentials for every part in <run dir>/secure/; the router "
                              "admits only them and lets each do only its own job (deploy/README.md)")
+    add_foxglove_option(parser)
 
 
 def run_argv(args: argparse.Namespace) -> list[str]:
@@ -70,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
     from swarm.runtime.launcher import Launcher, free_port
     from swarm.runtime.observer import Display
     from swarm.signals import StopRequest
+    from swarm.viewer.live import closing, open_viewer
 
     scenario = build_scenario(args)
     resolve_policy(args.method, args.policy)
@@ -86,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
     for name in ("policy", "params"):
         if getattr(args, name) is not None:
             setattr(args, name, Path(getattr(args, name)).resolve())
+    viewer = open_viewer(args.foxglove, "swarm launch")  # before the world: a viewer sees it all
     now = datetime.now(timezone.utc)
     try:
         run_id, run_dir = create_run_dir(make_run_id(scenario.name, args.method, scenario.seed, now), args.out)
@@ -95,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         raise RunError(f"cannot create the run directory: {exc}") from None
     run_dir = run_dir.resolve()
 
-    with StopRequest() as stop, Launcher(run_dir / "logs") as launcher:
+    with StopRequest() as stop, Launcher(run_dir / "logs") as launcher, closing(viewer):
         port = args.port or free_port()
         secure = secure_setup(run_dir, scenario.agents, f"tcp/127.0.0.1:{port}") if args.secure else INSECURE
         endpoint = launcher.start_router(port, argv=secure.argv("router"))
@@ -117,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
         with display:
             outcome = _watch(args, launcher, endpoint, run_id, stop, display, restarter,
                              _ProcessFaults(launcher, schedule) if schedule is not None else None,
-                             secure.config("observer"))
+                             secure.config("observer"), viewer)
             if outcome != "world exited":
                 launcher.stop_all()
         world = launcher.children["world"]
@@ -128,9 +132,11 @@ def run(args: argparse.Namespace) -> int:
             raise RunError(f"the world failed (see {run_dir / 'logs'}):\n{world.tail()}")
         if outcome.startswith("agent failed"):
             raise RunError(f"{outcome}; see {run_dir / 'logs'}")
-    summary = read_summary(run_dir)
-    if summary is None:
-        raise RunError(f"the run ended without a summary; see {run_dir / 'logs'}")
+        summary = read_summary(run_dir)
+        if summary is None:
+            raise RunError(f"the run ended without a summary; see {run_dir / 'logs'}")
+        if viewer is not None:
+            viewer.end(summary)
     display.end(summary, run_dir)
     if stop.requested:
         print(f"swarm launch: interrupted; wrote what exists to {run_dir}", file=sys.stderr)
@@ -203,26 +209,34 @@ class _ProcessFaults:
 
 def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, stop: Any,
            display: Any, restarter: _Restarter | None = None, faults: _ProcessFaults | None = None,
-           config_file: Any = None) -> str:
-    """Show the run until it ends (``config_file``: the observer's json5 of a secure run);
-    returns "world exited", "stopped", "router failed" or "agent failed: ..."."""
+           config_file: Any = None, viewer: Any = None) -> str:
+    """Show the run until it ends (``config_file``: the observer's json5 of a secure run;
+    ``viewer``: the Foxglove viewer, if any); returns "world exited", "stopped", "router
+    failed" or "agent failed: ..."."""
     from swarm.net.config import ZenohOptions, build_config, open_session
     from swarm.runtime.observer import RunFeed
 
     conf = build_config(ZenohOptions(connect=(endpoint,), config_file=config_file), role="client")
     started_stepping = False
-    with open_session(conf, "swarm launch") as session, RunFeed(session, run_id) as feed:
+    with open_session(conf, "swarm launch") as session, \
+            RunFeed(session, run_id, ticks=viewer is not None) as feed:
+        summary_seen = False
         while True:
             update = feed.poll(0.1)
             if update.snapshot is not None:
                 started_stepping = started_stepping or update.snapshot.get("tick", 0) > 0
             display.show(update.snapshot)
+            summary_seen = summary_seen or update.summary is not None
+            if viewer is not None:
+                viewer.show(update)
             if faults is not None:
                 faults.step(None if update.snapshot is None else update.snapshot.get("sim_time"))
             if stop.requested:
                 return "stopped"
             if launcher.children["world"].returncode is not None:
                 if restarter is None or not restarter.world_resumed():
+                    if viewer is not None and not summary_seen:
+                        viewer.drain(feed)
                     return "world exited"
             if launcher.children["router"].returncode is not None:
                 return "router failed"

@@ -3,6 +3,7 @@
     swarm watch                                   # the one live run, router on loopback
     swarm watch --run RUN_ID --connect tcp/10.0.0.5:7447
     swarm watch --headless                        # JSON lines instead of the dashboard
+    swarm watch --foxglove 8765                   # and serve it to Foxglove (docs/foxglove.md)
 
 It attaches read-only (it subscribes, it never publishes), waits for a run when none is
 live yet, keeps waiting when the world goes away (a world restarted with the same run id
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 
 from swarm.net.config import add_zenoh_options
+from swarm.viewer.live import add_foxglove_option
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -25,6 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--run", metavar="ID", help="run id (default: the only live run)")
     parser.add_argument("--headless", action="store_true",
                         help="no dashboard: one JSON object of metrics per line on stdout")
+    add_foxglove_option(parser)
     add_zenoh_options(parser, role="client")
 
 
@@ -38,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from swarm.runtime.observer import Display, RunFeed, live_runs
     from swarm.runtime.terminal_keys import KeyReader
     from swarm.signals import StopRequest
+    from swarm.viewer.live import closing, open_viewer
 
     if args.run is not None:
         try:
@@ -46,8 +50,9 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(str(exc)) from None
     conf = build_config(ZenohOptions.from_args(args), role="client")
     display = Display(args.headless)
+    viewer = open_viewer(args.foxglove, "swarm watch")
     with StopRequest() as stop, open_session(conf, "swarm watch", args.connect_wait) as session, \
-            KeyReader(enabled=not display.headless) as keys_pressed:
+            KeyReader(enabled=not display.headless) as keys_pressed, closing(viewer):
         run_id = args.run
         with display:
             while run_id is None:  # find the run: the only live one
@@ -62,15 +67,20 @@ def run(args: argparse.Namespace) -> int:
                     return 0
                 time.sleep(0.5)
             summary = None
-            with RunFeed(session, run_id) as feed:
+            with RunFeed(session, run_id, ticks=viewer is not None) as feed:
                 while summary is None:
                     update = feed.poll(0.25)
                     display.show(update.snapshot)
+                    if viewer is not None:
+                        viewer.show(update)
                     if update.world_alive is False and not display.headless:
                         print("swarm watch: the world went away; waiting for it to come back",
                               file=sys.stderr)
                     summary = update.summary
                     if stop.requested or "q" in keys_pressed.read():
                         return 0
+        if viewer is not None:
+            viewer.end(summary)
         display.end(summary)
     return 0
+

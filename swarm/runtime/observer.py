@@ -1,18 +1,22 @@
 """Following a run read-only: the world's metrics, its summary and its liveliness.
 
 What ``swarm launch`` and ``swarm watch`` show comes from here, so both show the same
-thing. :class:`RunFeed` declares three subscribers on an open session; their callbacks only
-store and wake. The main loop calls :meth:`RunFeed.poll`, which decodes what arrived and
-returns it. A feed never publishes anything.
+thing. :class:`RunFeed` declares three subscribers on an open session (five with
+``ticks``: every tick's states and every event too, for the Foxglove viewer); their
+callbacks only store and wake. The main loop calls :meth:`RunFeed.poll`, which decodes what
+arrived and returns it. A feed never publishes anything.
 """
 
 from __future__ import annotations
 
+import collections
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 from swarm.net import keys
 from swarm.net.messages import InvalidMessage, unpack_map
@@ -23,17 +27,53 @@ class Update:
     snapshot: dict[str, Any] | None = None  #: the newest metrics, stamped ``received_at``
     summary: dict[str, Any] | None = None  #: the run's summary, once it ended
     world_alive: bool | None = None  #: a change of the world's presence, if any
+    ticks: list[TickStates] = field(default_factory=list)  #: with ``ticks``: in arrival order
+    events: list[dict[str, Any]] = field(default_factory=list)  #: with ``ticks``: the events
+
+
+@dataclass(frozen=True)
+class TickStates:
+    """The world's ``states`` message of one tick (docs/protocol.md)."""
+
+    tick: int
+    time: float  #: [s] simulated
+    states: np.ndarray  #: (N, 4) [x m, y m, heading rad, speed m/s]
+    velocities: np.ndarray  #: (N, 2) [m/s]
+    flags: np.ndarray | None  #: (N,) swarm.conditions.Flag bits (None from an older world)
+    safety: np.ndarray | None  #: (N,) safety status codes (None from an older world)
+
+
+def unpack_states(payload: bytes) -> TickStates:
+    """Decode a ``states`` message; :class:`InvalidMessage` when it is not one."""
+    m = unpack_map(payload)
+    try:
+        tick, time_ = int(m["tick"]), float(m["time"])
+        states = np.frombuffer(m["states"], dtype="<f8").reshape(-1, 4)
+        velocities = np.frombuffer(m["vel"], dtype="<f8").reshape(len(states), 2)
+        flags = safety = None
+        if "flags" in m:
+            flags = np.frombuffer(m["flags"], dtype=np.uint8).reshape(len(states))
+            safety = np.frombuffer(m["safety"], dtype=np.uint8).reshape(len(states))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InvalidMessage(f"not a states message: {exc}") from None
+    return TickStates(tick, time_, states, velocities, flags, safety)
 
 
 class RunFeed:
-    """The metrics, summary and world presence of run ``run_id`` on ``session``."""
+    """The metrics, summary and world presence of run ``run_id`` on ``session``; with
+    ``ticks``, also every tick's states and every event (at most ``backlog`` of each wait
+    between polls; older ones are dropped, counted in :attr:`dropped`)."""
 
-    def __init__(self, session: Any, run_id: str, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, session: Any, run_id: str, clock: Callable[[], float] = time.monotonic,
+                 *, ticks: bool = False, backlog: int = 4096) -> None:
         self.run_id = run_id
         self.clock = clock
         self._metrics: bytes | None = None
         self._summary: bytes | None = None
         self._presence: list[bool] = []
+        self._states: collections.deque = collections.deque(maxlen=backlog)
+        self._events: collections.deque = collections.deque(maxlen=backlog)
+        self.dropped = 0
         self._wake = threading.Event()
         self._declared = [
             session.declare_subscriber(keys.world(run_id, "metrics"), self._on_metrics),
@@ -41,6 +81,19 @@ class RunFeed:
             session.liveliness().declare_subscriber(keys.alive_world(run_id), self._on_world,
                                                     history=True),
         ]
+        if ticks:
+            self._declared += [
+                session.declare_subscriber(keys.world(run_id, "states"),
+                                           lambda sample: self._keep(self._states, sample)),
+                session.declare_subscriber(keys.world(run_id, "events"),
+                                           lambda sample: self._keep(self._events, sample)),
+            ]
+
+    def _keep(self, queue: collections.deque, sample: Any) -> None:
+        if len(queue) == queue.maxlen:
+            self.dropped += 1  # the append pushes the oldest out
+        queue.append(sample.payload.to_bytes())
+        self._wake.set()
 
     def _on_metrics(self, sample: Any) -> None:
         self._metrics = sample.payload.to_bytes()
@@ -78,6 +131,18 @@ class RunFeed:
                 pass
         while self._presence:
             update.world_alive = self._presence.pop(0)
+        while self._states:
+            try:
+                update.ticks.append(unpack_states(self._states.popleft()))
+            except InvalidMessage:
+                pass
+        while self._events:
+            try:
+                event = unpack_map(self._events.popleft())
+                event.pop("v", None)
+                update.events.append(event)
+            except InvalidMessage:
+                pass
         return update
 
     def close(self) -> None:

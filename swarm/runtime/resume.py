@@ -79,6 +79,8 @@ def load_resume(run_dir: Path) -> Resume:
 def replay(world: Any, resume: Resume, log_writer: Any) -> None:
     """Bring ``world``'s simulator to the last logged tick by replaying the logged actions,
     writing each tick to ``log_writer``; RunError if a state differs from the log."""
+    from swarm.conditions import simulator_flags
+
     sim, log = world.sim, resume.log
     runtime = {}
     for e in log.events:
@@ -92,5 +94,6 @@ def replay(world: Any, resume: Resume, log_writer: Any) -> None:
         events = list(record.events) + [dict(e, tick=int(tick), time=float(record.time))
                                         for e in runtime.get(int(tick), [])]
         log_writer.write_tick(record.tick, record.time, record.states, record.velocities, record.actions,
-                              record.combined, record.status, events, record.backing)
+                              record.combined, record.status, events, record.backing,
+                              simulator_flags(sim, record.backing))
     world.resumed_at = int(sim.tick)

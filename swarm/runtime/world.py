@@ -35,6 +35,7 @@ from typing import Any, Callable, TextIO
 import numpy as np
 from rlorca import bicycle
 
+from swarm.conditions import simulator_flags
 from swarm.errors import RunError
 from swarm.net import keys
 from swarm.net.faults import FaultyLink, LinkFaults
@@ -239,6 +240,7 @@ class World:
         self._publishers: dict[str, Any] = {}
         self._presence_events: list[dict[str, Any]] = []  # runtime events of the tick to come
         self._newly_braking: Any = ()
+        self._log: Any = None  # the run log (swarm.runlog.RunLogWriter) once it is open
         pts = np.concatenate([setup.scenario.starts[:, :2], self.sim.goals])
         lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0  # [m] a margin round it
         self._arena_box = [round(float(v), 3) for v in (*lo, *hi)]
@@ -277,7 +279,8 @@ class World:
         try:
             if self.resume is not None:
                 (self.setup.run_dir / LOG_FILE).rename(self.resume.old_log)
-            log = RunLogWriter(self.setup.run_dir / LOG_FILE, scenario_message(described, self.sim))
+            log = self._log = RunLogWriter(self.setup.run_dir / LOG_FILE,
+                                           scenario_message(described, self.sim))
             if self.resume is not None:
                 from swarm.runtime.resume import replay
 
@@ -417,10 +420,11 @@ class World:
                 self.all_latencies.append(latency)
             record = sim.advance(actions, combined, status, backing)
             runtime_events = self._update_presence(record.tick)
+            flags = self._flags(record.backing)
             log.write_tick(record.tick, record.time, record.states, record.velocities,
                            record.actions, record.combined, record.status,
-                           list(record.events) + runtime_events, record.backing)
-            self._publish_tick(record, runtime_events)
+                           list(record.events) + runtime_events, record.backing, flags)
+            self._publish_tick(record, runtime_events, flags)
             self._publish_metrics(stop_reason=None)
             if timing.clock == "lockstep" and timing.max_rate is not None:
                 pause = published + 1.0 / timing.max_rate - self.clock()
@@ -584,11 +588,19 @@ class World:
         return events
 
     # -- step 4: publish ----------------------------------------------------------------
-    def _publish_tick(self, record: Any, runtime_events: list[dict[str, Any]]) -> None:
+    def _flags(self, backing: np.ndarray | None) -> np.ndarray:
+        """Every agent's condition after the tick just stepped (swarm.conditions)."""
+        return simulator_flags(self.sim, backing, braking=self.braking & self.alive,
+                               dead=~self.alive & self.joined, waiting=~self.joined)
+
+    def _publish_tick(self, record: Any, runtime_events: list[dict[str, Any]],
+                      flags: np.ndarray) -> None:
         self._publishers["states"].put(pack({
             "v": SCHEMA_VERSION, "tick": record.tick, "time": record.time,
             "states": record.states.astype("<f8").tobytes(),
             "vel": record.velocities.astype("<f8").tobytes(),
+            "flags": flags.astype(np.uint8).tobytes(),
+            "safety": np.asarray(record.status).astype(np.uint8).tobytes(),
         }))
         for event in list(record.events) + runtime_events:
             e = event.to_dict() if hasattr(event, "to_dict") else dict(event)
@@ -648,6 +660,8 @@ class World:
         self._last_metrics = now
         snap = self.snapshot(stop_reason)
         self._publishers["metrics"].put(pack(snap))
+        if self.started is not None and self._log is not None and not self._log.closed:
+            self._log.write_metrics(self.sim.tick, self.sim.time, snap)
         self.on_metrics(snap)
 
     def _answer_config(self, query: Any) -> None:
