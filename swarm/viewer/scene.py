@@ -252,7 +252,8 @@ class SceneBuilder:
 
     ``goals (N, 2)`` [m]; ``radii`` [m] one per agent (or one for all); ``models`` the robot
     model of each agent (or one for all; only shown as metadata for now: every model's
-    footprint is its disc); ``obstacles`` closed polygons, each ``(V, 2)`` [m].
+    footprint is its disc); ``obstacles`` closed polygons, each ``(V, 2)`` [m] (or a
+    :class:`rlorca.obstacles.Polygon`).
     """
 
     def __init__(self, goals: np.ndarray, radii: float | Sequence[float] = 0.25,
@@ -264,7 +265,8 @@ class SceneBuilder:
         self.models = [models] * n if isinstance(models, str) else list(models)
         if len(self.models) != n:
             raise ValueError(f"SceneBuilder: {len(self.models)} models for {n} agents")
-        self.obstacles = [np.asarray(p, dtype=float).reshape(-1, 2) for p in obstacles]
+        self.obstacles = [np.asarray(getattr(p, "vertices", p), dtype=float).reshape(-1, 2)
+                          for p in obstacles]  # arrays, or rlorca.obstacles.Polygon
         self.trails = Trails(n) if trails is None else trails
         self._obstacles_json = self._obstacle_entity_body() if self.obstacles else None
         self._trail_json = [""] * n  # each agent's kept trail points, each followed by a comma
