@@ -21,7 +21,7 @@ class Flag(enum.IntFlag):
     BACKING = 2  #: backing off to get free (rlorca.recovery)
     BRAKING = 4  #: the world brakes it: its actions stopped arriving (networked runs)
     DEAD = 8  #: its agent process is gone; the vehicle stands as an obstacle
-    CONTACT = 16  #: its disc overlaps another's now
+    CONTACT = 16  #: its disc overlaps another's, or an obstacle, now
     STUCK = 32  #: no progress for a while (rlorca.metrics: the deadlock watch)
     WAITING = 64  #: its agent process has not joined yet
 
@@ -51,10 +51,10 @@ def agent_flags(
     dead: np.ndarray | None = None,
     stuck: np.ndarray | None = None,
     waiting: np.ndarray | None = None,
-    contacts: Iterable[tuple[int, int]] = (),
+    contacts: Iterable[tuple[int, ...]] = (),
 ) -> np.ndarray:
-    """``(n,)`` uint8 flags from boolean ``(n,)`` masks (None: nobody) and the pairs in
-    contact now."""
+    """``(n,)`` uint8 flags from boolean ``(n,)`` masks (None: nobody) and the agents in
+    contact now (pairs of agents, or one agent touching an obstacle)."""
     flags = np.zeros(n, dtype=np.uint8)
     for flag, mask in ((Flag.ARRIVED, arrived), (Flag.BACKING, backing), (Flag.BRAKING, braking),
                        (Flag.DEAD, dead), (Flag.STUCK, stuck), (Flag.WAITING, waiting)):
@@ -67,8 +67,12 @@ def agent_flags(
 
 def simulator_flags(sim, backing: np.ndarray | None = None, **masks: np.ndarray | None) -> np.ndarray:
     """The flags of every agent of ``sim`` (:class:`rlorca.simulator.Simulator`) after its
-    latest tick: arrived, stuck and in contact from its metrics, ``backing (N,)`` from the
-    tick's record; ``masks`` (braking, dead, waiting) from the networked world."""
+    latest tick: arrived, stuck and in contact (with another agent or an obstacle) from its
+    metrics, ``backing (N,)`` from the tick's record; ``masks`` (braking, dead, waiting) from
+    the networked world."""
     m = sim.metrics
+    contacts = list(m.contacts)
+    if getattr(m, "obstacles", None) is not None:
+        contacts += [(agent,) for agent, _ in m.obstacles.contacts]
     return agent_flags(len(sim.states), arrived=m.arrived, stuck=m.stuck, backing=backing,
-                       contacts=m.contacts, **masks)
+                       contacts=contacts, **masks)

@@ -8,7 +8,8 @@ Foxglove and the ``mcap`` tools can show them; see docs/run-directory.md):
 * ``/states``: one message per tick, arrays over the agents: x, y, heading, speed, vx, vy;
 * ``/actions``: one message per tick: steer, accel (applied), combined_steer,
   combined_accel (before the safety layer), status (:class:`rlorca.safety.Status` codes);
-* ``/events``: one message per event (contact, contact_end, arrival, stuck, unstuck);
+* ``/events``: one message per event (contact, contact_end, arrival, stuck, unstuck,
+  obstacle_contact, obstacle_contact_end);
 
 and, for Foxglove (:mod:`swarm.viewer.scene`, the same messages the live viewer sends):
 
@@ -45,9 +46,9 @@ MESSAGE_ENCODING = "json"
 TOPIC_SCENARIO, TOPIC_STATES, TOPIC_ACTIONS, TOPIC_EVENTS = (
     "/scenario", "/states", "/actions", "/events")
 TOPIC_SCENE, TOPIC_LOG, TOPIC_METRICS = SCENE_TOPIC, LOG_TOPIC, METRICS_TOPIC
-EVENT_KINDS = ("contact", "contact_end", "arrival", "stuck", "unstuck",
-               "agent_joined", "agent_died", "agent_braking", "fault")
-"""The first five come from :class:`rlorca.metrics.RunMetrics`; the rest from the networked
+EVENT_KINDS = ("contact", "contact_end", "arrival", "stuck", "unstuck", "obstacle_contact",
+               "obstacle_contact_end", "agent_joined", "agent_died", "agent_braking", "fault")
+"""The first seven come from :class:`rlorca.metrics.RunMetrics`; the rest from the networked
 world (:mod:`swarm.runtime.world`): an agent process appeared or vanished, a vehicle brakes
 because its agent's actions stopped arriving, a fault was injected."""
 STATUS_NAMES = ("free", "solved", "relaxed", "fallback", "arrived", "unfiltered")
@@ -62,14 +63,15 @@ def _per_agent(description: str, item_type: str = "number") -> dict[str, Any]:
             "description": f"{description}, one per agent (null if not finite)"}
 
 
-def _schema(title: str, description: str, properties: dict[str, Any]) -> dict[str, Any]:
+def _schema(title: str, description: str, properties: dict[str, Any],
+            optional: tuple[str, ...] = ()) -> dict[str, Any]:
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": title,
         "description": description,
         "type": "object",
         "properties": properties,
-        "required": list(properties),
+        "required": [name for name in properties if name not in optional],
     }
 
 
@@ -87,8 +89,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                    "description": "[x m, y m, heading rad, speed m/s] per agent"},
         "goals": {"type": "array", "items": {"type": "array", "items": {"type": "number"}},
                   "description": "[x m, y m] per agent"},
+        "obstacles": {"type": "array",
+                      "items": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
+                      "description": "static polygons, each its [x m, y m] vertices counter-clockwise"},
         "params": {"type": "object", "description": "everything else the run was set up with"},
-    }),
+    }, optional=("obstacles",)),
     TOPIC_STATES: _schema("swarm.States", "Every agent's state after a tick.", {
         "tick": _TICK, "time": _SIM_TIME,
         "x": _per_agent("[m]"), "y": _per_agent("[m]"),
@@ -115,9 +120,9 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                   "description": "contact: clearance [m]; arrival: time [s]; stuck/unstuck: "
                                  "distance to goal [m]"},
         "detail": {"type": ["string", "null"], "description": "runtime events: what happened"},
-    }),
+        "obstacle": {"type": "integer", "description": "obstacle contacts: the polygon's index"},
+    }, optional=("detail", "obstacle")),
 }
-SCHEMAS[TOPIC_EVENTS]["required"].remove("detail")
 SCHEMAS.update({TOPIC_SCENE: SCENE_SCHEMA, TOPIC_LOG: LOG_SCHEMA, TOPIC_METRICS: METRICS_SCHEMA})
 SCENARIO_REQUIRED = tuple(SCHEMAS[TOPIC_SCENARIO]["required"])
 
@@ -301,6 +306,11 @@ class RunLog:
     def radius(self) -> float:
         """[m] agent disc radius."""
         return float(self.scenario["radius"])
+
+    @property
+    def obstacles(self) -> list[np.ndarray]:
+        """The static polygons, each ``(V, 2)`` [m] counter-clockwise (none in older logs)."""
+        return [np.asarray(p, dtype=float) for p in self.scenario.get("obstacles", [])]
 
     @property
     def agents(self) -> int:

@@ -353,7 +353,8 @@ def _json_text(text: str) -> str:
 
 
 # -- events as log lines --------------------------------------------------------------------
-_EVENT_LEVELS = {"contact": "warning", "contact_end": "info", "arrival": "info", "stuck": "warning",
+_EVENT_LEVELS = {"contact": "warning", "contact_end": "info", "obstacle_contact": "warning",
+                 "obstacle_contact_end": "info", "arrival": "info", "stuck": "warning",
                  "unstuck": "info", "agent_joined": "info", "agent_died": "error",
                  "agent_braking": "warning", "fault": "warning"}
 
@@ -368,6 +369,11 @@ def event_text(event: Mapping[str, Any]) -> str:
         text = f"contact: {who} touch" + (f" (clearance {value:+.3f} m)" if value is not None else "")
     elif kind == "contact_end":
         text = f"contact ended: {who} apart"
+    elif kind in ("obstacle_contact", "obstacle_contact_end"):
+        what = f"obstacle {event['obstacle']}" if event.get("obstacle") is not None else "an obstacle"
+        text = (f"obstacle contact: {who} touches {what}"
+                + (f" (clearance {value:+.3f} m)" if value is not None else "")
+                if kind == "obstacle_contact" else f"obstacle contact ended: {who} clear of {what}")
     elif kind == "arrival":
         text = f"{who} arrived" + (f" after {value:.2f} s" if value is not None else "")
     elif kind == "stuck":
