@@ -35,7 +35,7 @@ from functools import cached_property
 import numpy as np
 
 from rlorca import obstacle_scenarios
-from rlorca.bicycle import BicycleParams
+from rlorca.dynamics.bicycle import BicycleParams
 from rlorca.obstacles import ObstacleMap, Polygon
 from rlorca.routes import route_length
 

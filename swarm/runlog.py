@@ -36,8 +36,8 @@ from typing import Any, BinaryIO, Iterable, Iterator, Mapping
 import numpy as np
 
 from swarm.viewer.scene import (
-    LOG_SCHEMA, LOG_TOPIC, METRICS_SCHEMA, METRICS_TOPIC, SCENE_SCHEMA, SCENE_TOPIC, log_message,
-    metrics_message, scene_of_scenario,
+    LOG_SCHEMA, LOG_TOPIC, METRICS_SCHEMA, METRICS_TOPIC, SAFETY_NAMES, SCENE_SCHEMA, SCENE_TOPIC,
+    log_message, metrics_message, scene_of_scenario,
 )
 
 LOG_FILE = "trajectory.mcap"
@@ -51,8 +51,8 @@ EVENT_KINDS = ("contact", "contact_end", "arrival", "stuck", "unstuck", "obstacl
 """The first seven come from :class:`rlorca.metrics.RunMetrics`; the rest from the networked
 world (:mod:`swarm.runtime.world`): an agent process appeared or vanished, a vehicle brakes
 because its agent's actions stopped arriving, a fault was injected."""
-STATUS_NAMES = ("free", "solved", "relaxed", "fallback", "arrived", "unfiltered")
-"""Names of the safety status codes 0..5 (:class:`rlorca.safety.Status`)."""
+STATUS_NAMES = SAFETY_NAMES
+"""Names of the safety status codes (:class:`rlorca.safety.Status`), by code."""
 
 _SIM_TIME = {"type": "number", "description": "[s] simulated time"}
 _TICK = {"type": "integer", "minimum": 0, "description": "tick index (1 for the first step)"}

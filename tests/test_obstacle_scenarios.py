@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from rlorca.bicycle import BicycleParams
+from rlorca.dynamics.bicycle import BicycleParams
 from rlorca.obstacle_scenarios import LayoutError, box, check_layout
 from rlorca.obstacles import ObstacleMap
 from rlorca.scenarios import make_scenario

@@ -10,7 +10,7 @@ import io
 import numpy as np
 import pytest
 
-from rlorca.bicycle import BicycleParams
+from rlorca.dynamics.bicycle import BicycleParams
 from rlorca.scenarios import make_scenario
 from swarm.net import keys
 from swarm.net.faults import LinkFaults

@@ -56,7 +56,6 @@ LEAD_WINDOW = 20  # [views] the recent one-way ages and decision times the lead 
 LEAD_SLACK = 0.002  # [s] added to the planned round trip: the world's own lag in taking it in
 MAX_LEAD = 10  # [ticks] the farthest an agent predicts: a view whose answer would land later
 # than this (STALE_LIMIT = MAX_LEAD x dt = 0.5 s after it was taken) is too old: brake.
-STALE_STATUS = 3  # rlorca.safety.Status.FALLBACK: the safety layer had no answer to give
 
 
 @dataclass(frozen=True)
@@ -68,17 +67,19 @@ class RunConfig:
     method: str
     dt: float
     clock: str
-    bike: Any  #: rlorca.bicycle.BicycleParams
+    bike: Any  #: rlorca.dynamics.bicycle.BicycleParams
     decision: Any  #: rlorca.decision.DecisionParams
     recovery: Any  #: rlorca.recovery.RecoveryParams
     policy: Any  #: rlorca.policy.Policy or None (orca)
+    obstacles: Any = None  #: rlorca.obstacles.ObstacleMap, the static map (empty for none)
 
 
 def parse_config(payload: bytes) -> RunConfig:
     """Decode and check the config message; :class:`InvalidMessage` says what is wrong."""
     from rlorca._config import from_mapping
-    from rlorca.bicycle import BicycleParams
+    from rlorca.dynamics.bicycle import BicycleParams
     from rlorca.decision import DecisionParams, Method
+    from rlorca.obstacles import ObstacleMap, Polygon
     from rlorca.policy import Policy
     from rlorca.recovery import RecoveryParams
 
@@ -99,9 +100,10 @@ def parse_config(payload: bytes) -> RunConfig:
             if hashlib.sha256(data).hexdigest() != m["policy_sha256"]:
                 raise ValueError("the policy's bytes do not match its sha256")
             policy = Policy.load(io.BytesIO(data))
+        obstacles = ObstacleMap(tuple(Polygon(vertices) for vertices in m.get("obstacles", [])))
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidMessage(f"bad run configuration: {exc}") from None
-    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy)
+    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles)
 
 
 class Stopped(Exception):
@@ -327,10 +329,11 @@ class Agent:
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
             # trusting. Brake (straight wheels, the deceleration that stops soonest).
-            from rlorca.bicycle import brake
+            from rlorca.dynamics.bicycle import brake
+            from rlorca.safety import Status
 
             action = brake(view.state, cfg.bike, cfg.dt)
-            payload = pack_action(self.id, view.tick, action, action, STALE_STATUS, False,
+            payload = pack_action(self.id, view.tick, action, action, Status.BRAKED, False,
                                   0.0, self.invalid.count, self.link.dropped, 0)
             self.stale_views += 1
             self.last_tick = view.tick
@@ -391,7 +394,7 @@ class Agent:
             return view.state, view.velocity, view.nbr, cfg.decision, 0
         from dataclasses import replace
 
-        from rlorca import bicycle
+        from rlorca.dynamics import bicycle
 
         state, velocity = view.state[None], view.velocity[None]
         before = [t for t in self._sent if t <= view.tick]

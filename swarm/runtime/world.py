@@ -28,7 +28,7 @@ applied when), :class:`~swarm.runtime.roster.Roster` (who is alive; the runtime 
 ``runtime``).
 
 With every agent alive and in lockstep, the decisions are those of
-``Simulator(per_agent=True)``, so ``swarm launch --clock lockstep`` and ``swarm eval`` end
+the in-process :class:`rlorca.simulator.Simulator`'s, so ``swarm launch --clock lockstep`` and ``swarm eval`` end
 in the same states to the last bit. The clock is injected (``clock``, ``wait``), so tests
 drive time by hand.
 """
@@ -361,6 +361,7 @@ class World:
                 "scenario": setup.scenario.name, "seed": setup.seed,
                 "bike": asdict(setup.scenario.robot), "decision": asdict(setup.decision),
                 "recovery": asdict(setup.recovery),
+                "obstacles": [list(map(list, polygon)) for polygon in setup.scenario.obstacles],
                 "policy": None if policy.path is None else policy.path.read_bytes(),
                 "policy_sha256": policy.sha256,
                 # Who the world is: an agent believes a configuration only from the session

@@ -29,6 +29,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from rlorca.safety import Status
 
 from swarm.conditions import CONDITIONS, condition_of
 
@@ -54,7 +55,7 @@ FOOTPRINT_HEIGHT = 0.10  # [m] thickness of the footprint disc
 GOAL_HEIGHT = 0.02  # [m]
 ARROW_LENGTH = 1.5  # [radii] the heading arrow
 TRAIL_THICKNESS = 0.04  # [m]
-SAFETY_NAMES = ("free", "solved", "relaxed", "fallback", "arrived", "unfiltered")
+SAFETY_NAMES = tuple(s.name.lower() for s in sorted(Status))
 """Names of the safety status codes (:class:`rlorca.safety.Status`), as in swarm.runlog."""
 
 # -- JSON Schemas: Foxglove's JSON encoding of its message types, and swarm's metrics --------
