@@ -20,6 +20,7 @@ from typing import Any
 
 from swarm.commands.world import CLOCK_HELP, every_agent_gone
 from swarm.options import add_fault_options, add_run_options, add_timing_options
+from swarm.viewer.live import add_foxglove_option
 
 MAX_RESTARTS = 5  # per agent: a process that keeps crashing is left dead after that
 
@@ -42,6 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--secure", action="store_true",
                         help="fresh credentials for every part in <run dir>/secure/; the router "
                              "admits only them and lets each do only its own job (deploy/README.md)")
+    add_foxglove_option(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -55,17 +57,20 @@ def run(args: argparse.Namespace) -> int:
     from swarm.runtime.observer import Display
     from swarm.runtime.schedule import Schedule
     from swarm.signals import StopRequest
+    from swarm.viewer.live import closing, open_viewer
 
     if args.port is not None and not 1 <= args.port <= 65535:
         raise UsageError(f"--port must be a TCP port 1 to 65535, got {args.port}")
     setup, policy = setup_from_args(args)
+    viewer = open_viewer(args.foxglove, "swarm launch")  # before the world: a viewer sees it all
     # The run's setup is written once, here; the world reads it from the run directory
     # (and so does a world resumed after a crash).
     run = start_run(setup, policy, args.out)
     run_id, run_dir, n = run.run_id, run.run_dir.resolve(), run.setup.agents
     schedule = Schedule(list(setup.faults.schedule)) if setup.faults.schedule else None
 
-    with StopRequest() as stop, Launcher(run_dir / "logs") as launcher, contextlib.ExitStack() as stack:
+    with StopRequest() as stop, Launcher(run_dir / "logs") as launcher, contextlib.ExitStack() as stack, \
+            closing(viewer):
         port = args.port or free_port()
         secure = secure_setup(run_dir, n, f"tcp/127.0.0.1:{port}") if args.secure else INSECURE
         endpoint = launcher.start_router(port, argv=secure.argv("router"))
@@ -89,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         with display:
             outcome = _watch(args, launcher, endpoint, run_id, stop, display, restarter,
                              _ProcessFaults(launcher, schedule) if schedule is not None else None,
-                             secure.config("observer"))
+                             secure.config("observer"), viewer)
             if outcome != "world exited":
                 launcher.stop_all()
         world = launcher.children["world"]
@@ -102,6 +107,8 @@ def run(args: argparse.Namespace) -> int:
             raise RunError(f"the world failed (see {run_dir / 'logs'}):\n{world.tail()}")
         if outcome.startswith("agent failed"):
             raise RunError(f"{outcome}; see {run_dir / 'logs'}")
+        if summary is not None and viewer is not None:
+            viewer.end(summary)
     if summary is None:
         raise RunError(f"the run ended without a summary; see {run_dir / 'logs'}")
     display.end(summary, run_dir)
@@ -185,26 +192,34 @@ class _ProcessFaults:
 
 def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, stop: Any,
            display: Any, restarter: _Restarter | None = None, faults: _ProcessFaults | None = None,
-           config_file: Any = None) -> str:
-    """Show the run until it ends (``config_file``: the observer's json5 of a secure run);
-    returns "world exited", "stopped", "router failed" or "agent failed: ..."."""
+           config_file: Any = None, viewer: Any = None) -> str:
+    """Show the run until it ends (``config_file``: the observer's json5 of a secure run;
+    ``viewer``: the Foxglove viewer, if any); returns "world exited", "stopped", "router
+    failed" or "agent failed: ..."."""
     from swarm.net.config import ZenohOptions, build_config, open_session
     from swarm.runtime.observer import RunFeed
 
     conf = build_config(ZenohOptions(connect=(endpoint,), config_file=config_file), role="client")
     started_stepping = False
-    with open_session(conf, "swarm launch") as session, RunFeed(session, run_id) as feed:
+    with open_session(conf, "swarm launch") as session, \
+            RunFeed(session, run_id, ticks=viewer is not None) as feed:
+        summary_seen = False
         while True:
             update = feed.poll(0.1)
             if update.snapshot is not None:
                 started_stepping = started_stepping or update.snapshot.get("tick", 0) > 0
             display.show(update.snapshot)
+            summary_seen = summary_seen or update.summary is not None
+            if viewer is not None:
+                viewer.show(update)
             if faults is not None:
                 faults.step(None if update.snapshot is None else update.snapshot.get("sim_time"))
             if stop.requested:
                 return "stopped"
             if launcher.children["world"].returncode is not None:
                 if restarter is None or not restarter.world_resumed():
+                    if viewer is not None and not summary_seen:
+                        viewer.drain(feed)
                     return "world exited"
             if launcher.children["router"].returncode is not None:
                 return "router failed"

@@ -42,6 +42,7 @@ from typing import Any, Callable, TextIO
 
 import numpy as np
 
+from swarm.conditions import simulator_flags
 from swarm.errors import RunError
 from swarm.net import keys
 from swarm.net.messages import SCHEMA_VERSION, InvalidLog, pack, pack_view
@@ -102,6 +103,7 @@ class World:
         self.bus: WorldBus | None = None
         self.started: float | None = None
         self._last_metrics = -float("inf")
+        self._log: Any = None  # the run log (swarm.runlog.RunLogWriter) once it is open
 
     # -- the run ------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
@@ -124,7 +126,8 @@ class World:
             try:
                 if self.resume is not None:
                     (self.context.run_dir / LOG_FILE).rename(self.resume.old_log)
-                log = RunLogWriter(self.context.run_dir / LOG_FILE, scenario_message(described, self.sim))
+                log = self._log = RunLogWriter(self.context.run_dir / LOG_FILE,
+                                               scenario_message(described, self.sim))
                 if self.resume is not None:
                     from swarm.runtime.resume import replay
 
@@ -231,10 +234,11 @@ class World:
             self._update_presence()
             runtime_events = self.roster.take_events(record.tick, record.tick * sim.dt, self.book.newly_braking)
             self.book.newly_braking = np.zeros(0, dtype=np.int64)
+            flags = self._flags(record.backing)
             log.write_tick(record.tick, record.time, record.states, record.velocities,
                            record.actions, record.combined, record.status,
-                           list(record.events) + runtime_events, record.backing)
-            self._publish_tick(record, runtime_events)
+                           list(record.events) + runtime_events, record.backing, flags)
+            self._publish_tick(record, runtime_events, flags)
             self._publish_metrics(stop_reason=None)
             if timing.clock == "lockstep" and timing.max_rate is not None:
                 pause = published + 1.0 / timing.max_rate - self.clock()
@@ -299,11 +303,20 @@ class World:
                       policy=sim.policy, method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt)
 
     # -- step 4: publish ----------------------------------------------------------------
-    def _publish_tick(self, record: Any, runtime_events: list[dict[str, Any]]) -> None:
+    def _flags(self, backing: np.ndarray | None) -> np.ndarray:
+        """Every agent's condition after the tick just stepped (swarm.conditions)."""
+        roster = self.roster
+        return simulator_flags(self.sim, backing, braking=self.book.braking & roster.alive,
+                               dead=roster.dead, waiting=~roster.joined)
+
+    def _publish_tick(self, record: Any, runtime_events: list[dict[str, Any]],
+                      flags: np.ndarray) -> None:
         self.bus.put("states", pack({
             "v": SCHEMA_VERSION, "tick": record.tick, "time": record.time,
             "states": record.states.astype("<f8").tobytes(),
             "vel": record.velocities.astype("<f8").tobytes(),
+            "flags": flags.astype(np.uint8).tobytes(),
+            "safety": np.asarray(record.status).astype(np.uint8).tobytes(),
         }))
         for event in list(record.events) + runtime_events:
             e = event.to_dict() if hasattr(event, "to_dict") else dict(event)
@@ -328,6 +341,8 @@ class World:
         self._last_metrics = now
         snap = self.snapshot(stop_reason)
         self.bus.put("metrics", pack(snap))
+        if self.started is not None and self._log is not None and not self._log.closed:
+            self._log.write_metrics(self.sim.tick, self.sim.time, snap)
         self.on_metrics(snap)
 
     def _answer_config(self, query: Any) -> None:
