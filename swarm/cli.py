@@ -21,7 +21,7 @@ from types import ModuleType
 from swarm import __version__
 from swarm.errors import CommandError
 
-COMMANDS = ("launch", "eval", "watch", "router", "world", "agent", "deploy", "train", "plot")
+COMMANDS = ("launch", "eval", "watch", "router", "world", "agent", "deploy", "train", "plot", "explain")
 """Subcommands in the order ``swarm --help`` lists them; module ``swarm.commands.<name>``."""
 
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell's convention

@@ -139,6 +139,22 @@ def live_snapshot(described: dict[str, Any], sim: Any, wall_time: float,
     return snap
 
 
+def _step(sim: Any, log: RunLogWriter, diagnostics: str) -> Any:
+    """One tick of ``sim`` (as ``sim.step()``), its decisions logged at level ``diagnostics``."""
+    if diagnostics == "off":
+        return sim.step()
+    from swarm.diagnostics import crowd_whys, decisions_message
+
+    states, velocities, arrived = sim.states, sim.velocities, sim.metrics.arrived.copy()
+    batch = sim.decide()
+    goals = sim.recovery.policy_goals(sim.goals)  # what the policy aimed at, as decide() saw it
+    whys = crowd_whys(diagnostics, sim.tick, batch, states, velocities, goals, arrived, sim.params.safety_margin,
+                      sim.bike.action_scale, sim.method.value)
+    record = sim.advance(batch.actions, batch.combined, batch.status, batch.backing)
+    log.write_decisions(decisions_message(record.tick, record.time, diagnostics, whys))
+    return record
+
+
 def run_eval(
     run: Run,
     *,
@@ -163,7 +179,7 @@ def run_eval(
             if stop is not None and stop.requested:
                 stop_reason = "interrupted"
                 break
-            record = sim.step()
+            record = _step(sim, log, run.setup.diagnostics)
             log.write_tick(record.tick, record.time, record.states, record.velocities,
                            record.actions, record.combined, record.status, record.events,
                            record.backing, simulator_flags(sim, record.backing))

@@ -30,6 +30,7 @@ SCENARIO_NAMES = ("swap", "circle", "flower", "random")  # the contract's scenar
 METHOD_NAMES = ("rl-orca", "rl", "orca")  # the contract's methods; rlorca.decision.Method
 CLOCK_NAMES = ("lockstep", "realtime")
 
+DIAGNOSTICS_LEVELS = ("off", "summary", "full")  # swarm.diagnostics.LEVELS (a test holds them equal)
 SETUP_FLAGS = ("scenario", "agents", "spacing", "seed", "method", "max_time", "policy", "params")
 """The options a ``--setup FILE`` stands for (with the timing and fault options)."""
 TIMING_FLAGS = ("clock", "lockstep_deadline", "hold_ticks", "join_timeout", "max_rate")
@@ -71,6 +72,10 @@ def add_run_options(parser: argparse.ArgumentParser, *, clock_help: str) -> None
     parser.add_argument("--force", action="store_true",
                         help="run even with more agents than this machine can take (the ceiling "
                              "from its memory and process limits: swarm.limits, docs/runtime.md)")
+    parser.add_argument("--diagnostics", choices=DIAGNOSTICS_LEVELS, metavar="LEVEL",
+                        help="how much of every decision trajectory.mcap keeps (/decisions): off, "
+                             "summary (default: the QP's slack, neighbours used, binding constraints) "
+                             "or full (everything `swarm explain` needs; docs/diagnostics.md)")
 
 
 def add_fault_options(parser: argparse.ArgumentParser, with_schedule: bool = True) -> None:
@@ -161,7 +166,8 @@ def setup_from_args(args: argparse.Namespace, run_id: str | None = None, *, cloc
         setup = read_setup(args.setup)
         run_id = run_id or make_run_id(setup.scenario.name, setup.method, setup.seed, now)
         timing = setup.timing if clock is None else replace(setup.timing, clock=clock)
-        setup = replace(setup, run_id=run_id, started_at=started_at, timing=timing)
+        setup = replace(setup, run_id=run_id, started_at=started_at, timing=timing,
+                        diagnostics=getattr(args, "diagnostics", None) or setup.diagnostics)
         _check_agents(args, setup.agents)
         return setup, load_policy(setup.method, setup.policy)
     if args.scenario is None:
@@ -181,7 +187,8 @@ def setup_from_args(args: argparse.Namespace, run_id: str | None = None, *, cloc
         run_id=run_id or make_run_id(scenario_setup.name, method, seed, now), started_at=started_at,
         scenario=scenario_setup, method=method,
         policy=PolicyRef(None if policy.path is None else str(policy.path), policy.sha256),
-        decision=decision, recovery=recovery, timing=timing, faults=faults, seed=seed)
+        decision=decision, recovery=recovery, timing=timing, faults=faults, seed=seed,
+        diagnostics=getattr(args, "diagnostics", None) or "summary")
     return setup, policy
 
 

@@ -16,7 +16,10 @@ and, for Foxglove (:mod:`swarm.viewer.scene`, the same messages the live viewer 
 * ``/scene``: one ``foxglove.SceneUpdate`` per tick: every agent's footprint, heading,
   goal and trail, coloured by its condition (:mod:`swarm.conditions`);
 * ``/log``: one ``foxglove.Log`` per event;
-* ``/metrics``: the dashboard's numbers (``swarm.Metrics``), when the caller writes them.
+* ``/metrics``: the dashboard's numbers (``swarm.Metrics``), when the caller writes them;
+
+and ``/decisions``: why every agent did what it did, one message per tick at the run's
+``--diagnostics`` level (:mod:`swarm.diagnostics`; none with ``off``).
 
 Log time is simulated time in nanoseconds (tick * dt). The file stays readable when the
 writer dies before :meth:`RunLogWriter.close`: the chunk in progress is closed and the file
@@ -35,6 +38,7 @@ from typing import Any, BinaryIO, Iterable, Iterator, Mapping
 
 import numpy as np
 
+from swarm.diagnostics import DECISIONS_SCHEMA, TOPIC_DECISIONS
 from swarm.viewer.scene import (
     LOG_SCHEMA, LOG_TOPIC, METRICS_SCHEMA, METRICS_TOPIC, SAFETY_NAMES, SCENE_SCHEMA, SCENE_TOPIC,
     log_message, metrics_message, scene_of_scenario,
@@ -123,7 +127,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "obstacle": {"type": "integer", "description": "obstacle contacts: the polygon's index"},
     }, optional=("detail", "obstacle")),
 }
-SCHEMAS.update({TOPIC_SCENE: SCENE_SCHEMA, TOPIC_LOG: LOG_SCHEMA, TOPIC_METRICS: METRICS_SCHEMA})
+SCHEMAS.update({TOPIC_SCENE: SCENE_SCHEMA, TOPIC_LOG: LOG_SCHEMA, TOPIC_METRICS: METRICS_SCHEMA,
+                TOPIC_DECISIONS: DECISIONS_SCHEMA})
 SCENARIO_REQUIRED = tuple(SCHEMAS[TOPIC_SCENARIO]["required"])
 
 
@@ -256,6 +261,10 @@ class RunLogWriter:
         """Log the dashboard's numbers of ``snapshot`` (:func:`swarm.viewer.scene.metrics_message`)
         at ``time`` [s], after tick ``tick``."""
         self._add(TOPIC_METRICS, time, metrics_message(snapshot), tick)
+
+    def write_decisions(self, message: Mapping[str, Any]) -> None:
+        """Log a ``/decisions`` message (:func:`swarm.diagnostics.decisions_message`)."""
+        self._add(TOPIC_DECISIONS, message["time"], message, message["tick"])
 
     def close(self) -> None:
         """Write the index and the footer; the file is then complete."""

@@ -191,6 +191,9 @@ class RunSetup:
     faults: FaultSetup = FaultSetup()
     seed: int = 0
     """Seeds everything random that remains once the scenario is built: the fault draws."""
+    diagnostics: str = "summary"
+    """How much of every decision the log keeps: off, summary or full (swarm.diagnostics);
+    it changes what is recorded, never what the run does."""
     version: int = SETUP_VERSION
 
     def __post_init__(self) -> None:
@@ -201,6 +204,8 @@ class RunSetup:
                              f"{SETUP_VERSION})")
         if self.seed < 0:
             raise ValueError(f"seed must be 0 or more, got {self.seed}")
+        if self.diagnostics not in ("off", "summary", "full"):
+            raise ValueError(f"diagnostics must be off, summary or full, got {self.diagnostics!r}")
         if self.method != "orca" and self.policy.path is None:
             raise ValueError(f"method {self.method!r} needs a policy; give policy.path")
 

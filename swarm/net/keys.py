@@ -46,6 +46,11 @@ def action(run_id: str, agent: int | str) -> str:
     return f"{run_prefix(run_id)}/agents/{agent}/action"
 
 
+def why(run_id: str, agent: int | str) -> str:
+    """Agent ``agent``'s decision diagnostics (swarm.diagnostics), with ``--diagnostics``."""
+    return f"{run_prefix(run_id)}/agents/{agent}/why"
+
+
 def world(run_id: str, topic: str) -> str:
     """``topic``: states, metrics, events or summary."""
     return f"{run_prefix(run_id)}/world/{topic}"

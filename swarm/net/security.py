@@ -16,10 +16,11 @@ The rules name keys with ``swarm/*/...``, so one set of files serves any run id.
 user may do (keys after ``swarm/<run>/``; "read" is subscribe, get and the liveliness
 subscriber and get, with the deliveries that answer them):
 
-* ``agent-<i>`` writes ``agents/<i>/action`` and the token ``alive/agents/<i>``; reads
+* ``agent-<i>`` writes ``agents/<i>/action`` (and ``agents/<i>/why``, its decisions'
+  diagnostics) and the token ``alive/agents/<i>``; reads
   ``agents/<i>/view``, ``world/summary``, ``config`` and ``alive/world``;
 * ``world`` writes ``agents/*/view`` and ``world/*``, the token ``alive/world`` and the
-  answers to ``config``; reads ``agents/*/action`` and ``alive/agents/*``;
+  answers to ``config``; reads ``agents/*/action``, ``agents/*/why`` and ``alive/agents/*``;
 * ``observer`` writes nothing; reads ``world/*``, ``config`` and ``alive/**``.
 
 Everything else is denied: agent 3 putting on ``agents/4/action`` is dropped by the router
@@ -123,7 +124,8 @@ def agent_rules(agent: int) -> list[dict[str, Any]]:
     """What agent ``agent`` alone may do (with :func:`every_agent_rules`)."""
     me = agent_user(agent)
     return [
-        _rule(f"{me} publish", "ingress", [_PUT], [f"swarm/*/agents/{agent}/action"]),
+        _rule(f"{me} publish", "ingress", [_PUT], [f"swarm/*/agents/{agent}/action",
+                                                   f"swarm/*/agents/{agent}/why"]),
         _rule(f"{me} alive", "ingress", [_TOKEN], [f"swarm/*/alive/agents/{agent}"]),
         *_reads(me, subscribe=[f"swarm/*/agents/{agent}/view"]),
     ]
@@ -134,7 +136,8 @@ def every_agent_rules() -> list[dict[str, Any]]:
     to all agents' at once; an agent still puts on its own key alone), and read the
     summary, the configuration and the world's presence."""
     return [
-        _rule(f"{AGENTS} listeners", "egress", [_SUBSCRIBE], ["swarm/*/agents/*/action"]),
+        _rule(f"{AGENTS} listeners", "egress", [_SUBSCRIBE], ["swarm/*/agents/*/action",
+                                                               "swarm/*/agents/*/why"]),
         *_reads(AGENTS, subscribe=["swarm/*/world/summary"], query=["swarm/*/config"],
                 liveliness=["swarm/*/alive/world"]),
     ]
@@ -148,7 +151,8 @@ def world_rules() -> list[dict[str, Any]]:
         # queries, sends the replies.
         _rule("world serve", "ingress", [_QUERYABLE, _REPLY], ["swarm/*/config"]),
         _rule("world queries", "egress", [_QUERY], ["swarm/*/config"]),
-        *_reads("world", subscribe=["swarm/*/agents/*/action"], liveliness=["swarm/*/alive/agents/*"]),
+        *_reads("world", subscribe=["swarm/*/agents/*/action", "swarm/*/agents/*/why"],
+                liveliness=["swarm/*/alive/agents/*"]),
     ]
 
 

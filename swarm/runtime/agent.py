@@ -72,6 +72,7 @@ class RunConfig:
     recovery: Any  #: rlorca.recovery.RecoveryParams
     policy: Any  #: rlorca.policy.Policy or None (orca)
     obstacles: Any = None  #: rlorca.obstacles.ObstacleMap, the static map (empty for none)
+    diagnostics: str = "off"  #: how much of each decision to report on the why key (swarm.diagnostics)
 
 
 def parse_config(payload: bytes) -> RunConfig:
@@ -82,6 +83,8 @@ def parse_config(payload: bytes) -> RunConfig:
     from rlorca.obstacles import ObstacleMap, Polygon
     from rlorca.policy import Policy
     from rlorca.recovery import RecoveryParams
+
+    from swarm.diagnostics import check_level
 
     m = unpack_map(payload)
     try:
@@ -101,9 +104,11 @@ def parse_config(payload: bytes) -> RunConfig:
                 raise ValueError("the policy's bytes do not match its sha256")
             policy = Policy.load(io.BytesIO(data))
         obstacles = ObstacleMap(tuple(Polygon(vertices) for vertices in m.get("obstacles", [])))
+        diagnostics = check_level(m.get("diagnostics", "off"))  # a world older than it asks for none
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidMessage(f"bad run configuration: {exc}") from None
-    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles)
+    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles,
+                     diagnostics)
 
 
 class Stopped(Exception):
@@ -200,6 +205,7 @@ class Agent:
         self.last_tick = -1
         self.answered = 0
         self.recovery = None
+        self._why_put: Callable[[bytes], None] | None = None  # the why publisher, with diagnostics
         self.predict = predict
         self._wall_clock = wall_clock
         self._sent: dict[int, np.ndarray] = {}  # tick it is meant for -> the action sent
@@ -231,6 +237,11 @@ class Agent:
         # In realtime a late answer is worth less than the next one: drop.
         congestion = CongestionControl.BLOCK if self.config.clock == "lockstep" else CongestionControl.DROP
         publisher = s.declare_publisher(keys.action(run, self.id), congestion_control=congestion)
+        # The decision's diagnostics never hold the run up: dropped when the link is congested.
+        why = None
+        if self.config.diagnostics != "off":
+            why = s.declare_publisher(keys.why(run, self.id), congestion_control=CongestionControl.DROP)
+            self._why_put = why.put
         # The views wait in Zenoh's own ring (the oldest pushed out), read by the main loop:
         # no Python runs on Zenoh's threads for a view. The loop blocks on it; a waker
         # thread puts a marked, session-local sample on the same key every WAKE_PERIOD so
@@ -250,7 +261,7 @@ class Agent:
             waker.stop()
             self.link.close()
             token.undeclare()
-            for entity in declared + [views, waker.publisher, publisher]:
+            for entity in declared + [views, waker.publisher, publisher] + ([why] if why is not None else []):
                 entity.undeclare()
 
     def _loop(self, publisher: Any, views: Any, mark: bytes) -> str:
@@ -344,6 +355,8 @@ class Agent:
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=cfg.bike, params=params, dt=cfg.dt)
         compute_us = (time.perf_counter() - started) * 1e6
+        if self._why_put is not None:  # before the action: the world has it when the action comes
+            self._report(view, lead, state, velocity, goal, nbr, params, backing, decision)
         self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = np.asarray(decision.action, dtype=float)
         if len(self._sent) > 2 * MAX_LEAD:
@@ -356,6 +369,25 @@ class Agent:
         self.last_tick = view.tick
         self.answered += 1
         return True
+
+    def _report(self, view: View, lead: int, state, velocity, goal, nbr, params, backing: bool, decision) -> None:
+        """Put the decision's record on the why key (swarm.diagnostics; docs/protocol.md)."""
+        from swarm.diagnostics import pack_why, why_of
+
+        cfg = self.config
+        used = decision.neighbours
+        record = why_of(cfg.diagnostics, view.tick, lead, state=state, velocity=velocity, goal=goal,
+                        arrived=view.arrived, backing=decision.backing, safety_margin=params.safety_margin,
+                        neighbour_ids=view.nbr_ids[used], nbr_positions=nbr[used, :2],
+                        nbr_velocities=nbr[used, 2:], action=decision.action, combined=decision.combined,
+                        violation=decision.violation,
+                        rows=decision.rows if cfg.method == "rl-orca" else np.zeros((0, 2)),
+                        rhs=decision.rhs if cfg.method == "rl-orca" else np.zeros(0),
+                        action_scale=cfg.bike.action_scale)
+        try:
+            self._why_put(pack_why(self.id, record))
+        except Exception:  # noqa: BLE001 - diagnostics are best effort; the action matters
+            pass
 
     def _predict(self, view: View):
         """What the view's snapshot will have become when this answer is applied.

@@ -47,7 +47,9 @@ from swarm.errors import RunError
 from swarm.net import keys
 from swarm.net.messages import SCHEMA_VERSION, InvalidLog, pack, pack_view
 from swarm.runsetup import Timing
+from swarm.diagnostics import decisions_message
 from swarm.runtime.actions import ActionBook
+from swarm.runtime.decision_book import DecisionBook
 from swarm.runtime.inbox import ActionInbox, Presence
 from swarm.runtime.neighbourhood import Neighbourhoods
 from swarm.runtime.roster import Roster
@@ -104,6 +106,8 @@ class World:
         self.started: float | None = None
         self._last_metrics = -float("inf")
         self._log: Any = None  # the run log (swarm.runlog.RunLogWriter) once it is open
+        self.decisions = (None if self.context.setup.diagnostics == "off" else
+                          DecisionBook(self.n, int(self.sim.params.max_neighbours), self.invalid, 64 * self.n + 1024))
 
     # -- the run ------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
@@ -117,7 +121,8 @@ class World:
         described["timing"] = asdict(self.timing)
         self.described = described
         bus = WorldBus(self.session, self.run_id, self.n, self.timing.clock == "lockstep",
-                       on_config=self._answer_config, on_presence=self.presence, on_action=self._on_action)
+                       on_config=self._answer_config, on_presence=self.presence, on_action=self._on_action,
+                       on_why=self.decisions)
         stop_reason: str | None = None
         log = None
         start = self.clock()
@@ -231,6 +236,9 @@ class World:
             if answered.any():
                 self.figures.tick_answered(last_arrival - published)
             record = sim.advance(actions, combined, status, backing)
+            if self.decisions is not None:
+                log.write_decisions(decisions_message(record.tick, record.time, self.context.setup.diagnostics,
+                                                      self.decisions.take(tick)))
             self._update_presence()
             runtime_events = self.roster.take_events(record.tick, record.tick * sim.dt, self.book.newly_braking)
             self.book.newly_braking = np.zeros(0, dtype=np.int64)
@@ -363,7 +371,7 @@ class World:
                 "recovery": asdict(setup.recovery),
                 "obstacles": [list(map(list, polygon)) for polygon in setup.scenario.obstacles],
                 "policy": None if policy.path is None else policy.path.read_bytes(),
-                "policy_sha256": policy.sha256,
+                "policy_sha256": policy.sha256, "diagnostics": setup.diagnostics,
                 # Who the world is: an agent believes a configuration only from the session
                 # it names, and a summary only once that session has gone (swarm.net.world_session).
                 "world_session": None if self.session is None else str(self.session.zid()),

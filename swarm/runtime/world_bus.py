@@ -17,13 +17,15 @@ class WorldBus:
     """Run ``run_id``'s keys on ``session`` for ``n`` agents. ``lockstep``: views block on
     a congested link (lockstep waits for the answers, so a view must not be dropped); in
     realtime they are dropped (a stale view is worth less than the next). The callbacks
-    run on Zenoh's threads: ``on_config(query)``, ``on_presence(sample)``, ``on_action(sample)``."""
+    run on Zenoh's threads: ``on_config(query)``, ``on_presence(sample)``, ``on_action(sample)``
+    and, with diagnostics, ``on_why(sample)`` (the agents' decision records)."""
 
     def __init__(self, session: Any, run_id: str, n: int, lockstep: bool, *,
                  on_config: Callable[[Any], None], on_presence: Callable[[Any], None],
-                 on_action: Callable[[Any], None]) -> None:
+                 on_action: Callable[[Any], None], on_why: Callable[[Any], None] | None = None) -> None:
         self.session, self.run_id, self.n, self.lockstep = session, run_id, n, lockstep
         self._callbacks = (on_config, on_presence, on_action)
+        self._on_why = on_why
         self.views: list[Any] = []
         self._topics: dict[str, Any] = {}
         self._declared: list[Any] = []
@@ -39,6 +41,8 @@ class WorldBus:
             s.liveliness().declare_subscriber(keys.alive_agent(run, "*"), on_presence, history=True),
             s.declare_subscriber(keys.action(run, "*"), on_action),
         ]
+        if self._on_why is not None:
+            self._declared.append(s.declare_subscriber(keys.why(run, "*"), self._on_why))
         congestion = CongestionControl.BLOCK if self.lockstep else CongestionControl.DROP
         self.views = [s.declare_publisher(keys.view(run, i), congestion_control=congestion)
                       for i in range(self.n)]
