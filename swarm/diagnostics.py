@@ -187,10 +187,11 @@ DECISIONS_SCHEMA: dict[str, Any] = {
         "used": {**_PER_AGENT, "description": "neighbours the decision used"},
         "binding": {**_PER_AGENT, "description": "their constraints binding at the chosen action"},
         "view_tick": {**_PER_AGENT, "description": "the tick of the view the agent decided on"},
+        "lead": {**_PER_AGENT, "description": "ticks ahead of its view the decision was meant for (0 in lockstep)"},
         "detail": {"type": "array", "items": {"type": ["object", "null"]},
                    "description": "full only: the decision's inputs, half-planes and outputs per agent"},
     },
-    "required": ["tick", "time", "level", "violation", "used", "binding", "view_tick"],
+    "required": ["tick", "time", "level", "violation", "used", "binding", "view_tick", "lead"],
 }
 
 
@@ -203,6 +204,7 @@ def decisions_message(tick: int, time: float, level: str, whys: list[AgentWhy | 
         "used": [None if w is None else w.used for w in whys],
         "binding": [None if w is None else w.binding for w in whys],
         "view_tick": [None if w is None else w.tick for w in whys],
+        "lead": [None if w is None else w.lead for w in whys],
     }
     if level == "full":
         message["detail"] = [None if w is None else w.detail for w in whys]

@@ -30,16 +30,18 @@ class Moment:
     used: int | None
     binding: int | None
     view_tick: int | None
+    lead: int | None
     detail: dict[str, Any] | None  #: full only
     applied: np.ndarray  #: (2,) [rad, m/s^2] what the world applied (/actions)
     applied_combined: np.ndarray  #: (2,) before the safety layer, as /actions has it
     status: int  #: /actions status code
     backing: bool
+    actual_state: np.ndarray  #: (4,) the agent's state when the action was applied (start of the tick)
 
 
 def find_decision(run_dir: Path, agent: int, at: float, dt: float) -> Moment:
-    """The decision agent ``agent`` took on the view at time ``at`` [s] (the nearest tick),
-    applied one tick later. ValueError says what is missing."""
+    """The decision of agent ``agent`` applied from time ``at`` [s] (the nearest tick) for
+    one tick. ValueError says what is missing."""
     from mcap.reader import make_reader
 
     from swarm.diagnostics import TOPIC_DECISIONS
@@ -67,9 +69,11 @@ def find_decision(run_dir: Path, agent: int, at: float, dt: float) -> Moment:
     row = int(np.flatnonzero(log.ticks == tick)[0])
     detail = message.get("detail", [None] * log.agents)[agent] if message["level"] == "full" else None
     return Moment(agent, tick, float(message["time"]), message["level"], message["violation"][agent],
-                  message["used"][agent], message["binding"][agent], message["view_tick"][agent], detail,
+                  message["used"][agent], message["binding"][agent], message["view_tick"][agent],
+                  message.get("lead", [None] * log.agents)[agent], detail,
                   log.actions[row, agent].copy(), log.combined[row, agent].copy(), int(log.status[row, agent]),
-                  bool(log.backing[row, agent]) if log.backing is not None else False)
+                  bool(log.backing[row, agent]) if log.backing is not None else False,
+                  (log.states[row - 1, agent] if row > 0 else log.starts[agent]).copy())
 
 
 def _streamed_decisions(path: Path) -> list[dict[str, Any]]:
@@ -162,8 +166,9 @@ def explain_text(moment: Moment, setting: Setting | None) -> str:
     from swarm.runlog import STATUS_NAMES
 
     status = STATUS_NAMES[moment.status] if 0 <= moment.status < len(STATUS_NAMES) else str(moment.status)
-    lines = [f"agent {moment.agent}, tick {moment.tick} (applied from {moment.time - (setting.dt if setting else 0.05):.2f} "
-             f"to {moment.time:.2f} s; decided on the view of tick {moment.view_tick})"]
+    dt = setting.dt if setting else 0.05
+    view = "" if moment.view_tick is None else f"; decided on the view of tick {moment.view_tick}, {moment.view_tick * dt:.2f} s"
+    lines = [f"agent {moment.agent}, tick {moment.tick} (applied from {moment.time - dt:.2f} to {moment.time:.2f} s{view})"]
     lines.append(f"  applied   steer {moment.applied[0]:+.4f} rad, accel {moment.applied[1]:+.4f} m/s^2 "
                  f"(safety status {status}{', backing off' if moment.backing else ''})")
     lines.append(f"  preferred steer {moment.applied_combined[0]:+.4f} rad, accel {moment.applied_combined[1]:+.4f} "
@@ -179,12 +184,26 @@ def explain_text(moment: Moment, setting: Setting | None) -> str:
     d = moment.detail
     decided = np.array(d["action"])
     if not np.array_equal(decided, moment.applied):
-        lines.append(f"  the agent decided steer {decided[0]:+.4f}, accel {decided[1]:+.4f}; the world applied "
-                     "another action (that decision arrived late or was lost: the world held the one before, or braked)")
+        lines.append(f"  the agent decided steer {decided[0]:+.6f}, accel {decided[1]:+.6f} on this view; the world "
+                     "applied another action (this decision's action came too late or was lost: it held an "
+                     "earlier one, or braked)")
+    elif moment.view_tick is not None and moment.lead is not None and moment.view_tick != moment.tick - 1:
+        if moment.lead:
+            lines.append(f"  decided {moment.lead} ticks ahead of its view (latency: its own state and its "
+                         "neighbours' rolled forward to the tick the action was meant for)")
+        held = moment.tick - 1 - (moment.view_tick + moment.lead)
+        if held > 0:
+            lines.append(f"  applied {held} tick{'s' if held > 1 else ''} later than meant: the world held it, "
+                         "no newer action had come")
     state = d["state"]
     lines.append(f"  state x {state[0]:+.3f} m, y {state[1]:+.3f} m, heading {state[2]:+.3f} rad, speed {state[3]:+.3f} "
                  f"m/s; aiming at ({d['goal'][0]:+.3f}, {d['goal'][1]:+.3f}){'; arrived' if d['arrived'] else ''}"
                  f"; safety margin {d['safety_margin']:.3f} m")
+    actual = moment.actual_state
+    off = float(np.hypot(actual[0] - state[0], actual[1] - state[1]))
+    if off > 1e-9 or abs(actual[3] - state[3]) > 1e-9:
+        lines.append(f"  when the action was applied it was at x {actual[0]:+.3f} m, y {actual[1]:+.3f} m, speed "
+                     f"{actual[3]:+.3f} m/s: {off:.3f} m and {actual[3] - state[3]:+.3f} m/s off what it decided on")
     lines.append("  neighbour  distance  clearance  closing    slack")
     for row in constraint_table(d, setting):
         slack = "      -" if row["slack"] is None else f"{row['slack']:+8.4f}"
@@ -221,13 +240,22 @@ def draw_decision(moment: Moment, setting: Setting, out: Path) -> None:
     gx, gy = np.meshgrid(np.linspace(x0, x1, 300), np.linspace(y0, y1, 300))
     palette = [c for i, c in enumerate(plt.cm.tab10.colors) if i != 2]  # green is the agent's own
     colours = [palette[j % len(palette)] for j in range(max(len(d["neighbours"]), 1))]
+    clear = 0
     for j in range(len(rows)):
         # rows u >= rhs, u = a / scale: the physical half-plane (rows / scale) . a >= rhs
         n = rows[j] / scale
         inside = n[0] * gx + n[1] * gy - rhs[j] >= 0
-        plane.contourf(gx, gy, ~inside, levels=[0.5, 1.5], colors=[colours[j]], alpha=0.12)
-        plane.contour(gx, gy, n[0] * gx + n[1] * gy - rhs[j], levels=[0.0], colors=[colours[j]], linewidths=1.5)
-        plane.plot([], [], color=colours[j], label=f"ORCA half-plane of agent {d['neighbours'][j]} (shaded: unsafe)")
+        if inside.all():
+            clear += 1  # safe everywhere in view: nothing to draw
+            continue
+        plane.contourf(gx, gy, (~inside).astype(float), levels=[0.5, 1.5], colors=[colours[j]], alpha=0.15)
+        if not (~inside).all():
+            plane.contour(gx, gy, n[0] * gx + n[1] * gy - rhs[j], levels=[0.0], colors=[colours[j]], linewidths=1.5)
+        whole = " (unsafe everywhere)" if (~inside).all() else ""
+        plane.plot([], [], color=colours[j], lw=6, alpha=0.4,
+                   label=f"unsafe for agent {d['neighbours'][j]}{whole}")
+    if clear:
+        plane.plot([], [], " ", label=f"{clear} more half-plane{'s' if clear > 1 else ''}: safe everywhere here")
     combined, decided = np.array(d["combined"]), np.array(d["action"])
     plane.plot(*combined, "*", ms=16, color="tab:blue", label="preferred (policy, combined)")
     plane.plot(*decided, "o", ms=10, color="tab:green", label="chosen by the QP")
@@ -242,6 +270,11 @@ def draw_decision(moment: Moment, setting: Setting, out: Path) -> None:
     state = np.array(d["state"])
     radius = setting.bike.radius
     scene.add_patch(Circle(state[:2], radius, color="tab:green", alpha=0.6))
+    actual = moment.actual_state
+    if float(np.hypot(*(actual[:2] - state[:2]))) > 1e-9 or abs(actual[3] - state[3]) > 1e-9:
+        scene.add_patch(Circle(actual[:2], radius, fill=False, ls="--", lw=1.5, ec="tab:red"))
+        scene.annotate(f"where it was: {actual[3]:+.2f} m/s\n(it decided on {state[3]:+.2f} m/s)",
+                       actual[:2] + np.array([radius, -radius]), color="tab:red", fontsize=8)
     scene.arrow(*state[:2], *(np.array(d["velocity"]) * 0.5), width=0.02, color="tab:green", length_includes_head=True)
     heading = np.array([np.cos(state[2]), np.sin(state[2])]) * 1.5 * radius
     scene.plot(*np.stack([state[:2], state[:2] + heading]).T, "k-", lw=2)
@@ -253,11 +286,15 @@ def draw_decision(moment: Moment, setting: Setting, out: Path) -> None:
         scene.arrow(*p, *(v * 0.5), width=0.02, color=colour, length_includes_head=True)
         scene.annotate(str(ident), p, ha="center", va="center", fontsize=9)
     scene.plot(*d["goal"], "x", ms=10, color="tab:green")
-    span = np.vstack([state[:2], np.array(d["nbr_positions"]).reshape(-1, 2), [d["goal"]]])
-    middle, half = state[:2], max(2.0, float(np.max(np.abs(span - state[:2]))) + 0.5)
-    half = min(half, 6.0)
+    middle, half = state[:2], 1.6  # [m] round the agent: the neighbours that matter
+    to_goal = np.array(d["goal"]) - state[:2]
+    if np.max(np.abs(to_goal)) > half:  # the goal out of view: an arrow towards it
+        tip = state[:2] + to_goal / np.max(np.abs(to_goal)) * (half - 0.15)
+        scene.annotate("goal", tip, xytext=state[:2] + (tip - state[:2]) * 0.6, color="tab:green", fontsize=8,
+                       arrowprops=dict(arrowstyle="->", color="tab:green"))
     scene.set(xlim=(middle[0] - half, middle[0] + half), ylim=(middle[1] - half, middle[1] + half), aspect="equal",
-              xlabel="x [m]", ylabel="y [m]", title="the scene it decided on (velocities: 0.5 s ahead; x: goal)")
+              xlabel="x [m]", ylabel="y [m]",
+              title="the scene it decided on (arrows: velocity over 0.5 s)")
     scene.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(out, dpi=110)

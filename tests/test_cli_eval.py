@@ -32,7 +32,8 @@ def test_help_lists_the_commands_that_exist(tmp_path):
     result = run_swarm("--help", cwd=tmp_path)
     assert result.returncode == 0
     commands = re.findall(r"^    (\w+)\s", result.stdout, flags=re.M)
-    assert commands == ["launch", "eval", "watch", "router", "world", "agent", "deploy", "train", "plot"]
+    assert commands == ["launch", "eval", "watch", "router", "world", "agent", "deploy", "train", "plot",
+                        "explain"]
 
 
 def test_building_the_parser_imports_nothing_heavy(tmp_path):

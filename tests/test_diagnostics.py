@@ -76,7 +76,7 @@ def test_a_record_with_a_broken_detail_is_refused():
 def test_a_tick_message_has_a_column_per_figure_and_nulls_for_the_unknown():
     message = decisions_message(3, 0.15, "summary", [AgentWhy(2, 0, 0.1, 2, 1), None])
     assert message == {"tick": 3, "time": 0.15, "level": "summary", "violation": [0.1, None],
-                       "used": [2, None], "binding": [1, None], "view_tick": [2, None]}
+                       "used": [2, None], "binding": [1, None], "view_tick": [2, None], "lead": [0, None]}
 
 
 @pytest.fixture(scope="module")

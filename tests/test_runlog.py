@@ -110,7 +110,7 @@ def test_eval_log_opens_with_make_reader_with_its_channels_and_schemas(eval_run)
         info = reader.get_summary()
         channels = {c.topic: c for c in info.channels.values()}
         assert set(SCHEMAS) == set(channels) == {TOPIC_STATES, TOPIC_ACTIONS, TOPIC_EVENTS,
-                                                 TOPIC_SCENARIO, "/scene", "/log", "/metrics"}
+                                                 TOPIC_SCENARIO, "/scene", "/log", "/metrics", "/decisions"}
         for topic, channel in channels.items():
             schema = info.schemas[channel.schema_id]
             assert channel.message_encoding == MESSAGE_ENCODING

@@ -58,7 +58,7 @@ def test_agent_rules_name_only_its_own_keys_and_the_shared_ones():
     for rule in agent_rules(3) + every_agent_rules():
         for message in rule["messages"]:
             by_kind.setdefault((rule["flows"][0], message), set()).update(rule["key_exprs"])
-    assert by_kind[("ingress", "put")] == {"swarm/*/agents/3/action"}
+    assert by_kind[("ingress", "put")] == {"swarm/*/agents/3/action", "swarm/*/agents/3/why"}
     assert by_kind[("ingress", "liveliness_token")] == {"swarm/*/alive/agents/3"}
     assert by_kind[("ingress", "declare_subscriber")] == {"swarm/*/agents/3/view", "swarm/*/world/summary"}
     assert by_kind[("ingress", "query")] == {"swarm/*/config"}

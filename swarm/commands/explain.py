@@ -1,5 +1,5 @@
 """``swarm explain RUN_DIR --agent I --at T [-o FILE.png]``: why agent I did what it did at
-simulated time T [s]: the neighbours it used, the ORCA half-planes it faced in action
+simulated time T [s] (the action applied from T to T + dt): the neighbours it used, the ORCA half-planes it faced in action
 space, the preferred and the chosen action, the QP's slack and its recovery state, from the
 log's ``/decisions`` (``--diagnostics summary`` gives the figures, ``full`` everything and
 the drawing; docs/diagnostics.md).
@@ -21,7 +21,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a run directory")
     parser.add_argument("--agent", type=int, required=True, metavar="I", help="the agent's id")
     parser.add_argument("--at", type=float, required=True, metavar="T",
-                        help="simulated time [s] of the view the agent decided on (the nearest tick)")
+                        help="simulated time [s]: the decision applied from then on, for one tick (the nearest)")
     parser.add_argument("-o", "--output", type=Path, metavar="FILE.png",
                         help="also draw the decision there (needs --diagnostics full)")
 

@@ -12,9 +12,14 @@ from __future__ import annotations
 import collections
 from typing import Any
 
+import numpy as np
+
 from swarm.diagnostics import AgentWhy, unpack_why
 from swarm.net import keys
 from swarm.net.messages import InvalidMessage
+
+
+HELD_BACK = 3  # [ticks] records kept for ticks before the one stepped: a held action's (hold_ticks 2)
 
 
 class DecisionBook:
@@ -23,7 +28,7 @@ class DecisionBook:
     def __init__(self, n: int, max_neighbours: int, invalid: Any, capacity: int) -> None:
         self.n, self.max_neighbours, self.invalid = n, max_neighbours, invalid
         self._raw: collections.deque = collections.deque(maxlen=capacity)
-        self._filed: list[dict[int, AgentWhy]] = [{} for _ in range(n)]
+        self._filed: list[dict[tuple[int, int], AgentWhy]] = [{} for _ in range(n)]  # (target, view tick)
 
     def __call__(self, sample: Any) -> None:  # the Zenoh callback: no Zenoh calls, no blocking
         self._raw.append((str(sample.key_expr), sample.payload.to_bytes()))
@@ -32,9 +37,11 @@ class DecisionBook:
         """As the callback, for tests."""
         self._raw.append((key, payload))
 
-    def take(self, tick: int) -> list[AgentWhy | None]:
-        """Each agent's record of the decision meant for ``tick`` (the newest view's), None
-        where none came; records meant for earlier ticks are forgotten."""
+    def take(self, tick: int, applied: np.ndarray | None = None) -> list[AgentWhy | None]:
+        """Each agent's record of the decision applied at ``tick``: with full records, the one
+        whose action is the one applied, ``applied (N, 2)`` (a held action's, from a tick
+        before, too); otherwise, or when none is, the newest view's meant for ``tick``. None
+        where there is none. Records meant for ticks long before are forgotten."""
         while self._raw:
             key, payload = self._raw.popleft()
             try:
@@ -42,12 +49,18 @@ class DecisionBook:
             except InvalidMessage as exc:
                 self.invalid.reject(key, str(exc))
                 continue
-            known = self._filed[agent].get(why.target)
-            if known is None or why.tick >= known.tick:
-                self._filed[agent][why.target] = why
+            self._filed[agent][why.target, why.tick] = why
         out = []
-        for filed in self._filed:
-            out.append(filed.pop(tick, None))
-            for target in [t for t in filed if t < tick]:
-                del filed[target]
+        for i, filed in enumerate(self._filed):
+            chosen = None
+            if applied is not None:
+                matching = [(k, w) for k, w in filed.items() if k[0] <= tick and w.detail is not None
+                            and w.detail["action"] == [float(applied[i, 0]), float(applied[i, 1])]]
+                chosen = max(matching, key=lambda kw: kw[0])[1] if matching else None
+            if chosen is None:
+                due = [(k, w) for k, w in filed.items() if k[0] == tick]
+                chosen = max(due, key=lambda kw: kw[0])[1] if due else None
+            out.append(chosen)
+            for key in [k for k in filed if k[0] < tick - HELD_BACK]:
+                del filed[key]
         return out

@@ -35,6 +35,7 @@ drive time by hand.
 
 from __future__ import annotations
 
+import collections
 import sys
 import time
 from dataclasses import asdict
@@ -50,6 +51,8 @@ from swarm.runsetup import Timing
 from swarm.diagnostics import decisions_message
 from swarm.runtime.actions import ActionBook
 from swarm.runtime.decision_book import DecisionBook
+
+DECISIONS_DELAY = 2  # [ticks] the decisions of a tick are logged this many ticks after it
 from swarm.runtime.inbox import ActionInbox, Presence
 from swarm.runtime.neighbourhood import Neighbourhoods
 from swarm.runtime.roster import Roster
@@ -106,6 +109,7 @@ class World:
         self.started: float | None = None
         self._last_metrics = -float("inf")
         self._log: Any = None  # the run log (swarm.runlog.RunLogWriter) once it is open
+        self._decisions_due: collections.deque = collections.deque()  # ticks whose decisions are not logged yet
         self.decisions = (None if self.context.setup.diagnostics == "off" else
                           DecisionBook(self.n, int(self.sim.params.max_neighbours), self.invalid, 64 * self.n + 1024))
 
@@ -126,6 +130,8 @@ class World:
         stop_reason: str | None = None
         log = None
         start = self.clock()
+        cpu_start: float | None = None  # [s] the world process's CPU time when stepping began
+        tick_start = 0
         with bus:
             self.bus = bus
             try:
@@ -140,6 +146,7 @@ class World:
                     self.faults.skip_to(self.sim.time)
                 if self._wait_for_agents():
                     start = self.started = self.clock()
+                    cpu_start, tick_start = time.process_time(), self.sim.tick
                     stop_reason = self._loop(log)
                 else:
                     stop_reason = "interrupted"
@@ -151,6 +158,8 @@ class World:
                 raise
             finally:
                 if log is not None:
+                    if self.decisions is not None:
+                        self._write_decisions(log, keep=0)
                     log.close()
                 metrics = self.sim.summary()
                 if stop_reason is not None:
@@ -159,6 +168,9 @@ class World:
                     self.sim, self.roster, self.book, inbox_overflow=self.inbox.overflow,
                     resumed_at=self.resumed_at,
                     faults={**self.faults.faults.describe(), "drops_injected": self.drops_injected})
+                stepped = self.sim.tick - tick_start if cpu_start is not None else 0
+                metrics["runtime"]["world_cpu_ms_per_tick"] = (
+                    round((time.process_time() - cpu_start) / stepped * 1e3, 3) if stepped > 0 else None)
                 summary = build_summary(described, metrics, wall_time=self.clock() - start,
                                         invalid_messages=self.invalid_messages,
                                         deadline_misses=self.book.deadline_misses)
@@ -237,8 +249,8 @@ class World:
                 self.figures.tick_answered(last_arrival - published)
             record = sim.advance(actions, combined, status, backing)
             if self.decisions is not None:
-                log.write_decisions(decisions_message(record.tick, record.time, self.context.setup.diagnostics,
-                                                      self.decisions.take(tick)))
+                self._decisions_due.append((record.tick, record.time, tick, actions.copy()))
+                self._write_decisions(log, keep=DECISIONS_DELAY)
             self._update_presence()
             runtime_events = self.roster.take_events(record.tick, record.tick * sim.dt, self.book.newly_braking)
             self.book.newly_braking = np.zeros(0, dtype=np.int64)
@@ -311,6 +323,15 @@ class World:
                       policy=sim.policy, method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt)
 
     # -- step 4: publish ----------------------------------------------------------------
+    def _write_decisions(self, log: Any, keep: int) -> None:
+        """Log the decisions of the ticks stepped but the last ``keep``: an agent's record
+        (put before its action, on a key of its own) may come after the world stepped its
+        tick, though before the agent's next action; a few ticks later it is there."""
+        while len(self._decisions_due) > keep:
+            record_tick, record_time, tick, applied = self._decisions_due.popleft()
+            log.write_decisions(decisions_message(record_tick, record_time, self.context.setup.diagnostics,
+                                                  self.decisions.take(tick, applied)))
+
     def _flags(self, backing: np.ndarray | None) -> np.ndarray:
         """Every agent's condition after the tick just stepped (swarm.conditions)."""
         roster = self.roster
