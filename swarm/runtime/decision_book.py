@@ -37,11 +37,7 @@ class DecisionBook:
         """As the callback, for tests."""
         self._raw.append((key, payload))
 
-    def take(self, tick: int, applied: np.ndarray | None = None) -> list[AgentWhy | None]:
-        """Each agent's record of the decision applied at ``tick``: with full records, the one
-        whose action is the one applied, ``applied (N, 2)`` (a held action's, from a tick
-        before, too); otherwise, or when none is, the newest view's meant for ``tick``. None
-        where there is none. Records meant for ticks long before are forgotten."""
+    def _file(self) -> None:
         while self._raw:
             key, payload = self._raw.popleft()
             try:
@@ -50,6 +46,18 @@ class DecisionBook:
                 self.invalid.reject(key, str(exc))
                 continue
             self._filed[agent][why.target, why.tick] = why
+
+    def has(self, tick: int, agents: np.ndarray) -> bool:
+        """Whether every agent of ``agents (N,)`` (bool) has a record meant for ``tick``."""
+        self._file()
+        return all(any(k[0] == tick for k in self._filed[i]) for i in np.flatnonzero(agents))
+
+    def take(self, tick: int, applied: np.ndarray | None = None) -> list[AgentWhy | None]:
+        """Each agent's record of the decision applied at ``tick``: with full records, the one
+        whose action is the one applied, ``applied (N, 2)`` (a held action's, from a tick
+        before, too); otherwise, or when none is, the newest view's meant for ``tick``. None
+        where there is none. Records meant for ticks long before are forgotten."""
+        self._file()
         out = []
         for i, filed in enumerate(self._filed):
             chosen = None

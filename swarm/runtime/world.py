@@ -159,6 +159,7 @@ class World:
             finally:
                 if log is not None:
                     if self.decisions is not None:
+                        self._last_decisions()
                         self._write_decisions(log, keep=0)
                     log.close()
                 metrics = self.sim.summary()
@@ -331,6 +332,15 @@ class World:
             record_tick, record_time, tick, applied = self._decisions_due.popleft()
             log.write_decisions(decisions_message(record_tick, record_time, self.context.setup.diagnostics,
                                                   self.decisions.take(tick, applied)))
+
+    def _last_decisions(self, timeout: float = 2.0) -> None:
+        """Wait (at most ``timeout`` [s] of wall time) for the records of the last tick
+        stepped: they were put before the actions that made it, and may still be on their way."""
+        if not self._decisions_due:
+            return
+        tick, end = self._decisions_due[-1][2], time.monotonic() + timeout
+        while not self.decisions.has(tick, self.roster.alive) and time.monotonic() < end:
+            time.sleep(0.005)
 
     def _flags(self, backing: np.ndarray | None) -> np.ndarray:
         """Every agent's condition after the tick just stepped (swarm.conditions)."""
