@@ -65,7 +65,41 @@ def _register_unavailable(subparsers, name: str, exc: Exception) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Parse ``argv`` (default: ``sys.argv[1:]``), run the subcommand, return its exit status."""
+    """Parse ``argv`` (default: ``sys.argv[1:]``), run the subcommand, return its exit status.
+
+    Without ``argv`` this is the process's entry point (the ``swarm`` script, ``python -m
+    swarm``) and does not return: Ctrl-C at any moment, while the modules load too, ends
+    it with status 130 and one line, never a traceback; and once the command is done, the
+    process ends at once with its status (:func:`_exit_now`)."""
+    if argv is not None:
+        return _main(argv)
+    try:
+        status = _main(None)
+    except KeyboardInterrupt:
+        print("swarm: interrupted", file=sys.stderr)
+        status = EXIT_INTERRUPTED
+    _exit_now(status)
+
+
+def _exit_now(status: int) -> None:
+    """Flush stdout and stderr and end the process with ``status``, skipping the
+    interpreter's shutdown: every command has closed its files, sessions and children by
+    now, and what is left (finalizers, torch's threads: seconds on a loaded machine) is
+    where a Ctrl-C would print a traceback or kill the process with -SIGINT instead of
+    the status the command returned."""
+    import signal
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_IGN)  # a Ctrl-C now changes nothing
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:  # a closed pipe: nothing more can be said there
+            pass
+    os._exit(status)
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args, unknown = parser.parse_known_args(argv)
     prefix = f"swarm {args.command}: error:"

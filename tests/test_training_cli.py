@@ -117,18 +117,11 @@ def test_sigint_in_a_real_process_saves_and_exits_130(tmp_path):
     import sys
     from pathlib import Path
 
-    code = (
-        "import argparse, sys\n"
-        "from swarm.commands import train\n"
-        "p = argparse.ArgumentParser(prog='swarm')\n"
-        "train.register(p.add_subparsers(dest='command', required=True))\n"
-        "sys.exit(train.run(p.parse_args(sys.argv[1:])))\n"
-    )
     out = tmp_path / "p.npz"
     root = Path(__file__).parents[1]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
     proc = subprocess.Popen(
-        [sys.executable, "-c", code, "train", "--iterations", "1000", "--out", str(out), "--headless", *TINY],
+        [sys.executable, "-m", "swarm", "train", "--iterations", "1000", "--out", str(out), "--headless", *TINY],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=str(tmp_path),
     )
     try:

@@ -109,6 +109,10 @@ def run(args: argparse.Namespace) -> int:
             raise RunError(f"{outcome}; see {run_dir / 'logs'}")
         if summary is not None and viewer is not None:
             viewer.end(summary)
+    if summary is None and stop.requested:  # stopped before the world had begun the run
+        print(f"swarm launch: interrupted before the run began; nothing was run (see {run_dir})",
+              file=sys.stderr)
+        return stop.exit_status
     if summary is None:
         raise RunError(f"the run ended without a summary; see {run_dir / 'logs'}")
     display.end(summary, run_dir)

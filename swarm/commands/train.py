@@ -287,15 +287,26 @@ def _run(args: argparse.Namespace) -> int:
         print(f"swarm train: error: cannot create --checkpoint-dir {str(checkpoint_dir)!r}: {exc}", file=sys.stderr)
         return EXIT_FAILED
 
+    from swarm.signals import StopRequest
+
     display = _Display(args.headless, trainer.config.iterations, trainer.iteration)
+    # The first Ctrl-C (or SIGTERM) is a request, looked at between iterations. It used to
+    # be a KeyboardInterrupt raised wherever the signal landed, and now and then that one
+    # was lost (the training went on for minutes; seen 1 in 30 here, with the main thread
+    # deep in torch and the garbage collector). A second Ctrl-C still raises
+    # KeyboardInterrupt mid-iteration, which Trainer.step undoes.
+    interrupted = False
     try:
-        with display:
-            while not trainer.done:
+        with StopRequest() as stop, display:
+            while not trainer.done and not stop.requested:
                 report = trainer.step()
                 display.iteration(report, trainer.last_validation)
                 if report.validation is not None:
                     trainer.checkpoint(checkpoint)
+            interrupted = stop.requested
     except KeyboardInterrupt:
+        interrupted = True
+    if interrupted:
         out, ckpt = _save_results(trainer, args, checkpoint, command)
         display.emit({"event": "interrupted", "iteration": trainer.iteration, "out": str(out),
                       "checkpoint": str(ckpt), "validation": trainer.best.to_dict()})
