@@ -15,8 +15,10 @@
  * the module exports OUTPUTS so Python allocates them from this list).
  *
  * The robot model enters through `Model` (state layout, action box, velocity Jacobian in
- * action space, step, park brake, velocity tracking); the kinematic bicycle of
- * rlorca.dynamics.bicycle is the one model. docs/algorithm.md says how to add one.
+ * action space, park brake, velocity tracking), chosen by the parameter `model` (an index into
+ * MODELS, the names of rlorca.dynamics.MODELS): the kinematic bicycle, the unicycle and the
+ * double integrator of rlorca.dynamics. Each agent has its own radius (the `radius` input; the
+ * others' in `others_radius`). docs/algorithm.md says how to add a model.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -26,19 +28,23 @@
 
 /* ---- names shared with Python --------------------------------------------------------- */
 
-/* rlorca.decision.DecisionParams, then rlorca.dynamics.bicycle.BicycleParams, then the run. */
+/* rlorca.decision.DecisionParams, then every field of the models of rlorca.dynamics.MODELS but
+ * the radius (a model lacking one gets 0), then the run. */
 #define PARAMS(X)                                                                                       \
     X(sensing_range) X(max_neighbours) X(time_horizon) X(standing_time_horizon) X(standing_speed)       \
     X(standing_responsibility) X(safety_margin) X(alpha) X(beta) X(goal_gain) X(park_decel)             \
     X(approach_decel) X(reverse_speed) X(steer_weight) X(steer_weight_range)                            \
-    X(l_f) X(l_r) X(radius) X(max_speed) X(min_speed) X(max_steer) X(max_accel)                         \
-    X(goal_clip) X(dt) X(method)
+    X(l_f) X(l_r) X(max_speed) X(min_speed) X(max_steer) X(max_accel) X(max_yaw_rate)                   \
+    X(goal_clip) X(dt) X(method) X(model)
 #define STATUSES(X) X(FREE) X(SOLVED) X(RELAXED) X(FALLBACK) X(ARRIVED) X(UNFILTERED) X(BRAKED)
 #define METHODS(X) X(RL_ORCA, "rl-orca") X(RL, "rl") X(ORCA, "orca")
+/* rlorca.dynamics.MODELS, in order: name in C, name in Python */
+#define MODELS(X) X(BICYCLE, "bicycle") X(UNICYCLE, "unicycle") X(DOUBLE_INTEGRATOR, "double-integrator")
 /* Buffers per agent: name, C type, Python struct code, width = fixed + per_k * K. */
 #define INPUTS(X)                                                                                       \
     X(states, double, "d", 4, 0) X(velocities, double, "d", 2, 0) X(goals, double, "d", 2, 0)          \
-    X(arrived, uint8_t, "?", 1, 0) X(backing, uint8_t, "?", 1, 0)
+    X(arrived, uint8_t, "?", 1, 0) X(backing, uint8_t, "?", 1, 0) X(radius, double, "d", 1, 0)         \
+    X(skip, int64_t, "q", 1, 0)
 #define OUTPUTS(X)                                                                                      \
     X(actions, double, "d", 2, 0) X(combined, double, "d", 2, 0) X(aim, double, "d", 2, 0)             \
     X(lo, double, "d", 2, 0) X(hi, double, "d", 2, 0) X(status, int8_t, "b", 1, 0)                     \
@@ -54,6 +60,9 @@ typedef struct { STATUSES(AS_STATUS_FIELD) } Statuses;
 #undef AS_STATUS_FIELD
 #define AS_ENUM(name, text) METHOD_##name,
 enum { METHODS(AS_ENUM) METHOD_COUNT };
+#undef AS_ENUM
+#define AS_ENUM(name, text) MODEL_##name,
+enum { MODELS(AS_ENUM) MODEL_COUNT };
 #undef AS_ENUM
 #define AS_POINTER(name, ctype, code, fixed, per_k) ctype *name;
 typedef struct { INPUTS(AS_POINTER) } Inputs;
@@ -111,6 +120,33 @@ static void bicycle_action_box(const Params *p, const double *state, double floo
     hi[1] = a_hi / p->max_accel;
 }
 
+/* rlorca.dynamics.bicycle._distance_travelled: the signed distance [m] of a speed ramp clipped
+ * to [v_min, v_max] over one step, and its derivative in the acceleration [s^2] */
+static void ramp_distance(double speed, double accel, double v_min, double v_max, double dt, double *dist,
+                          double *ddist) {
+    double ramp_end = speed + accel * dt;
+    if (ramp_end > v_max || ramp_end < v_min) {
+        double bound = ramp_end > v_max ? v_max : v_min;
+        double t_star = (bound - speed) / accel;
+        *dist = 0.5 * (speed + bound) * t_star + bound * (dt - t_star);
+        *ddist = (bound - speed) * (bound - speed) / (2.0 * accel * accel);
+    } else {
+        *dist = speed * dt + 0.5 * accel * dt * dt;
+        *ddist = 0.5 * dt * dt;
+    }
+}
+
+/* sin(h) / h and its derivative, by their series near 0 */
+static void sinc_parts(double half, double *sinc, double *dsinc) {
+    if (fabs(half) < 1e-3) {
+        *sinc = 1.0 - half * half / 6.0;
+        *dsinc = -half / 3.0 + half * half * half / 30.0;
+    } else {
+        *sinc = sin(half) / half;
+        *dsinc = (half * cos(half) - sin(half)) / (half * half);
+    }
+}
+
 /* rlorca.dynamics.bicycle.velocity_jacobian */
 static void bicycle_velocity_jacobian(const Params *p, const double *state, const double action[2], double a[4],
                                       double b[2]) {
@@ -122,28 +158,14 @@ static void bicycle_velocity_jacobian(const Params *p, const double *state, cons
     double beta = atan(ratio * tan(steer));
     double sin_d = sin(steer), cos_d = cos(steer);
     double dbeta = ratio / (cos_d * cos_d + ratio * ratio * sin_d * sin_d);
-    double ramp_end = speed + accel * dt, dist, ddist;
-    if (ramp_end > v_max || ramp_end < v_min) {
-        double bound = ramp_end > v_max ? v_max : v_min;
-        double t_star = (bound - speed) / accel;
-        dist = 0.5 * (speed + bound) * t_star + bound * (dt - t_star);
-        ddist = (bound - speed) * (bound - speed) / (2.0 * accel * accel);
-    } else {
-        dist = speed * dt + 0.5 * accel * dt * dt;
-        ddist = 0.5 * dt * dt;
-    }
+    double dist, ddist;
+    ramp_distance(speed, accel, v_min, v_max, dt, &dist, &ddist);
     double sin_b = sin(beta), cos_b = cos(beta);
     double half = 0.5 * dist * sin_b / l_r;
     double half_a = 0.5 * ddist * sin_b / l_r;
     double half_d = 0.5 * dist * cos_b * dbeta / l_r;
     double sinc, dsinc;
-    if (fabs(half) < 1e-3) {
-        sinc = 1.0 - half * half / 6.0;
-        dsinc = -half / 3.0 + half * half * half / 30.0;
-    } else {
-        sinc = sin(half) / half;
-        dsinc = (half * cos(half) - sin(half)) / (half * half);
-    }
+    sinc_parts(half, &sinc, &dsinc);
     double chord = dist * sinc, chord_a = ddist * sinc + dist * dsinc * half_a, chord_d = dist * dsinc * half_d;
     double theta = state[2] + beta + half, ux = cos(theta), uy = sin(theta);
     double turn_d = chord * (dbeta + half_d), turn_a = chord * half_a;
@@ -185,6 +207,115 @@ static void bicycle_track(const Params *p, const double *state, const double des
 
 static const Model BICYCLE = {4, 2, bicycle_action_scale, bicycle_action_box, bicycle_velocity_jacobian,
                               bicycle_park, bicycle_track};
+
+/* ---- the robot model: differential drive (rlorca.dynamics.unicycle) ------------------------ */
+
+static void unicycle_action_scale(const Params *p, double scale[2]) {
+    scale[0] = p->max_yaw_rate;
+    scale[1] = p->max_accel;
+}
+
+/* UnicycleParams.velocity_jacobian */
+static void unicycle_velocity_jacobian(const Params *p, const double *state, const double action[2], double a[4],
+                                       double b[2]) {
+    double dt = p->dt;
+    double omega = clampd(action[0], -p->max_yaw_rate, p->max_yaw_rate);
+    double accel = clampd(action[1], -p->max_accel, p->max_accel);
+    double speed = clampd(state[3], p->min_speed, p->max_speed), dist, ddist, sinc, dsinc;
+    ramp_distance(speed, accel, p->min_speed, p->max_speed, dt, &dist, &ddist);
+    double half = 0.5 * omega * dt;
+    sinc_parts(half, &sinc, &dsinc);
+    double chord = dist * sinc, chord_w = dist * dsinc * 0.5 * dt, chord_a = ddist * sinc;
+    double theta = state[2] + half, ux = cos(theta), uy = sin(theta), turn_w = chord * 0.5 * dt;
+    a[0] = (chord_w * ux - turn_w * uy) / dt;
+    a[2] = (chord_w * uy + turn_w * ux) / dt;
+    a[1] = chord_a * ux / dt;
+    a[3] = chord_a * uy / dt;
+    double vel_x = chord * ux / dt, vel_y = chord * uy / dt;
+    b[0] = vel_x - a[0] * omega - a[1] * accel;
+    b[1] = vel_y - a[2] * omega - a[3] * accel;
+}
+
+/* UnicycleParams.track */
+static void unicycle_track(const Params *p, const double *state, const double desired[2], double action[2]) {
+    double speed_des = hypot(desired[0], desired[1]);
+    double error = speed_des > 1e-9 ? wrap_angle(atan2(desired[1], desired[0]) - state[2]) : 0.0;
+    action[0] = clampd(error / p->dt, -p->max_yaw_rate, p->max_yaw_rate);
+    double target = speed_des * fmax(cos(error), 0.0), lo, hi;
+    bicycle_accel_bounds(p, state, 0.0, p->max_speed, &lo, &hi);
+    action[1] = clampd((target - state[3]) / p->dt, lo, hi);
+}
+
+/* the box and the park brake are the bicycle's: any turn, the speed ramp bounded */
+static const Model UNICYCLE = {4, 2, unicycle_action_scale, bicycle_action_box, unicycle_velocity_jacobian,
+                               bicycle_park, unicycle_track};
+
+/* ---- the robot model: the double integrator (rlorca.dynamics.double_integrator) ------------- */
+
+static void double_integrator_action_scale(const Params *p, double scale[2]) {
+    scale[0] = p->max_accel;
+    scale[1] = p->max_accel;
+}
+
+static void double_integrator_action_box(const Params *p, const double *state, double floor, double top,
+                                         double lo[2], double hi[2]) {
+    bicycle_action_box(p, state, fmax(floor, 0.0), top, lo, hi);
+}
+
+/* v scaled onto the disc of radius `bound`, and the derivative of that map (row-major) */
+static void clip_norm(const double v[2], double bound, double out[2], double d[4]) {
+    double norm = hypot(v[0], v[1]);
+    if (norm > bound) {
+        double k = bound / norm, hx = v[0] / norm, hy = v[1] / norm;
+        out[0] = v[0] * k;
+        out[1] = v[1] * k;
+        d[0] = k * (1.0 - hx * hx);
+        d[1] = -k * hx * hy;
+        d[2] = -k * hy * hx;
+        d[3] = k * (1.0 - hy * hy);
+    } else {
+        out[0] = v[0];
+        out[1] = v[1];
+        d[0] = d[3] = 1.0;
+        d[1] = d[2] = 0.0;
+    }
+}
+
+/* DoubleIntegratorParams.velocity_jacobian: mean velocity (w + w_end) / 2 */
+static void double_integrator_velocity_jacobian(const Params *p, const double *state, const double action[2],
+                                                double a[4], double b[2]) {
+    double dt = p->dt, acc[2], d_acc[4], w_end[2], d_end[4];
+    clip_norm(action, p->max_accel, acc, d_acc);
+    double ux = cos(state[2]), uy = sin(state[2]), speed = clampd(state[3], 0.0, p->max_speed);
+    double wx = speed * ux, wy = speed * uy;
+    double raw[2] = {wx + dt * (acc[1] * ux + acc[0] * -uy), wy + dt * (acc[1] * uy + acc[0] * ux)};
+    clip_norm(raw, p->max_speed, w_end, d_end);
+    /* frame: column 0 = n (across), column 1 = u (along) */
+    double f[4] = {-uy, ux, ux, uy}, df[4];
+    for (int r = 0; r < 2; ++r)
+        for (int c = 0; c < 2; ++c) df[2 * r + c] = d_end[2 * r] * f[c] + d_end[2 * r + 1] * f[2 + c];
+    for (int r = 0; r < 2; ++r)
+        for (int c = 0; c < 2; ++c)
+            a[2 * r + c] = 0.5 * dt * (df[2 * r] * d_acc[c] + df[2 * r + 1] * d_acc[2 + c]);
+    b[0] = 0.5 * (wx + w_end[0]) - a[0] * action[0] - a[1] * action[1];
+    b[1] = 0.5 * (wy + w_end[1]) - a[2] * action[0] - a[3] * action[1];
+}
+
+/* DoubleIntegratorParams.track: the acceleration that reaches `desired` in one step, on the disc */
+static void double_integrator_track(const Params *p, const double *state, const double desired[2],
+                                    double action[2]) {
+    double ux = cos(state[2]), uy = sin(state[2]), speed = clampd(state[3], 0.0, p->max_speed), d[4];
+    double ax = (desired[0] - speed * ux) / p->dt, ay = (desired[1] - speed * uy) / p->dt;
+    double body[2] = {-uy * ax + ux * ay, ux * ax + uy * ay};
+    clip_norm(body, p->max_accel, action, d);
+}
+
+static const Model DOUBLE_INTEGRATOR = {4, 2, double_integrator_action_scale, double_integrator_action_box,
+                                        double_integrator_velocity_jacobian, bicycle_park, double_integrator_track};
+
+#define AS_MODEL(name, text) &name,
+static const Model *const MODEL_TABLE[MODEL_COUNT] = {MODELS(AS_MODEL)};
+#undef AS_MODEL
 
 /* ---- the decision's parts ----------------------------------------------------------------- */
 
@@ -513,7 +644,7 @@ static int cell_cmp(const void *x, const void *y) {
 /* The others, and (when there are many) a grid of cells a little wider than the sensing
  * range over them, so the 3 x 3 block round an agent holds everyone in range. */
 typedef struct {
-    const double *pos, *vel;
+    const double *pos, *vel, *radius;
     Py_ssize_t m;
     Cell *cells; /* sorted by key; NULL: search them all */
     double cell, x0, y0;
@@ -609,8 +740,9 @@ static int select_neighbours(const Params *p, const Others *o, double x, double 
 /* ---- one agent's decision: the steps of rlorca.decision.decide_batch ----------------------- */
 
 static void decide_agent(const Params *p, const Statuses *st, const Model *m, const Policy *pol, int method,
-                         const Inputs *in, Py_ssize_t i, const Others *others, int64_t skip, int k_max, Near *near,
+                         const Inputs *in, Py_ssize_t i, const Others *others, int k_max, Near *near,
                          const Outputs *out) {
+    int64_t skip = in->skip[i];
     const double *state = in->states + m->state_size * i, *vel = in->velocities + 2 * i, *goal = in->goals + 2 * i;
     int arrived = in->arrived[i] != 0;
     int backing = in->backing[i] != 0 && !arrived && method == METHOD_RL_ORCA;
@@ -619,7 +751,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     int64_t *chosen = out->neighbours + (Py_ssize_t)k_max * i;
     double *lines = out->lines + 4 * (Py_ssize_t)k_max * i, *G = out->rows + 2 * (Py_ssize_t)k_max * i;
     double *h = out->rhs + (Py_ssize_t)k_max * i;
-    double scale[2], nbr_p[2 * MAX_K], nbr_v[2 * MAX_K];
+    double scale[2], nbr_p[2 * MAX_K], nbr_v[2 * MAX_K], nbr_r[MAX_K];
     m->action_scale(p, scale);
     out->backed[i] = (uint8_t)backing;
     out->soft_qp[i] = 0;
@@ -636,6 +768,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
         nbr_p[2 * j + 1] = others->pos[2 * chosen[j] + 1];
         nbr_v[2 * j] = others->vel[2 * chosen[j]];
         nbr_v[2 * j + 1] = others->vel[2 * chosen[j] + 1];
+        nbr_r[j] = others->radius[chosen[j]];
     }
 
     /* 2. the action box: forward only (reverse while backing off), slower near the goal */
@@ -647,7 +780,8 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
 
     /* 3. ORCA half-planes in velocity space, one per neighbour */
     int with_lines = method != METHOD_RL;
-    double radius = p->radius + p->safety_margin, standing_sq = p->standing_speed * p->standing_speed;
+    /* combined radius r_i + r_j, each enlarged by the margin; each side takes its share */
+    double radius = in->radius[i] + p->safety_margin, standing_sq = p->standing_speed * p->standing_speed;
     memset(lines, 0, 4 * (size_t)k_max * sizeof(double));
     memset(G, 0, 2 * (size_t)k_max * sizeof(double));
     memset(h, 0, (size_t)k_max * sizeof(double));
@@ -655,7 +789,8 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
         for (int j = 0; j < k; ++j) {
             double qvx = nbr_v[2 * j], qvy = nbr_v[2 * j + 1];
             int standing = qvx * qvx + qvy * qvy < standing_sq;
-            orca_line(state[0], state[1], vel[0], vel[1], 2.0 * radius, nbr_p[2 * j], nbr_p[2 * j + 1], qvx, qvy,
+            orca_line(state[0], state[1], vel[0], vel[1], radius + (nbr_r[j] + p->safety_margin), nbr_p[2 * j],
+                      nbr_p[2 * j + 1], qvx, qvy,
                       standing ? p->standing_time_horizon : p->time_horizon, p->dt,
                       standing ? p->standing_responsibility : 0.5, lines + 4 * j);
         }
@@ -786,8 +921,9 @@ static int read_params(PyObject *dict, Params *p, Statuses *st, int *method) {
         return -1;
     }
     *method = (int)p->method;
-    if (*method < 0 || *method >= METHOD_COUNT || p->max_neighbours < 1 || p->max_neighbours > MAX_K) {
-        PyErr_SetString(PyExc_ValueError, "decide: method or max_neighbours out of range");
+    if (*method < 0 || *method >= METHOD_COUNT || p->max_neighbours < 1 || p->max_neighbours > MAX_K ||
+        !(p->model >= 0 && p->model < MODEL_COUNT) || p->model != (int)p->model) {
+        PyErr_SetString(PyExc_ValueError, "decide: method, model or max_neighbours out of range");
         return -1;
     }
     return 0;
@@ -802,20 +938,19 @@ static int check_buffer(const Py_buffer *b, const char *name, Py_ssize_t itemsiz
 }
 
 static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
-    static char *kwlist[] = {"params", "policy", "others_pos", "others_vel", "self_neighbours",
+    static char *kwlist[] = {"params", "policy", "others_pos", "others_vel", "others_radius",
 #define AS_NAME(name, ctype, code, fixed, per_k) #name,
                              INPUTS(AS_NAME) OUTPUTS(AS_NAME)
 #undef AS_NAME
                              NULL};
     PyObject *params_dict, *policy_obj;
-    int self_neighbours;
-    Py_buffer b_opos, b_ovel;
+    Py_buffer b_opos, b_ovel, b_orad;
 #define AS_BUFFER(name, ctype, code, fixed, per_k) Py_buffer b_##name;
     INPUTS(AS_BUFFER)
     OUTPUTS(AS_BUFFER)
 #undef AS_BUFFER
     if (!PyArg_ParseTupleAndKeywords(args, kwargs,
-                                     "OOy*y*p"
+                                     "OOy*y*y*"
 #define AS_IN_FMT(name, ctype, code, fixed, per_k) "y*"
                                      INPUTS(AS_IN_FMT)
 #undef AS_IN_FMT
@@ -823,7 +958,7 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
                                      OUTPUTS(AS_OUT_FMT)
 #undef AS_OUT_FMT
                                      ":decide",
-                                     kwlist, &params_dict, &policy_obj, &b_opos, &b_ovel, &self_neighbours
+                                     kwlist, &params_dict, &policy_obj, &b_opos, &b_ovel, &b_orad
 #define AS_ADDR(name, ctype, code, fixed, per_k) , &b_##name
                                      INPUTS(AS_ADDR) OUTPUTS(AS_ADDR)
 #undef AS_ADDR
@@ -839,13 +974,14 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
     int method;
     if (read_params(params_dict, &p, &st, &method) < 0) goto done;
     int k_max = (int)p.max_neighbours;
-    const Model *model = &BICYCLE;
+    const Model *model = MODEL_TABLE[(int)p.model];
     Py_ssize_t n = b_states.len / (Py_ssize_t)(model->state_size * sizeof(double));
     others.pos = b_opos.buf;
     others.vel = b_ovel.buf;
+    others.radius = b_orad.buf;
     others.m = b_opos.len / (Py_ssize_t)(2 * sizeof(double));
-    if (b_ovel.len != b_opos.len || (self_neighbours && others.m != n)) {
-        PyErr_SetString(PyExc_ValueError, "decide: others_pos and others_vel differ, or do not match the agents");
+    if (b_ovel.len != b_opos.len || b_orad.len != others.m * (Py_ssize_t)sizeof(double)) {
+        PyErr_SetString(PyExc_ValueError, "decide: others_pos, others_vel and others_radius differ in length");
         goto done;
     }
 #define CHECK(name, ctype, code, fixed, per_k) \
@@ -880,6 +1016,12 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
 #define TAKE(name, ctype, code, fixed, per_k) in.name = b_##name.buf;
     INPUTS(TAKE)
 #undef TAKE
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        if (in.skip[i] < -1 || in.skip[i] >= others.m) {
+            PyErr_SetString(PyExc_ValueError, "decide: skip holds an index outside the others");
+            goto done;
+        }
+    }
 #define TAKE(name, ctype, code, fixed, per_k) out.name = b_##name.buf;
     OUTPUTS(TAKE)
 #undef TAKE
@@ -890,7 +1032,7 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
     }
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n; ++i)
-        decide_agent(&p, &st, model, &pol, method, &in, i, &others, self_neighbours ? i : -1, k_max, near, &out);
+        decide_agent(&p, &st, model, &pol, method, &in, i, &others, k_max, near, &out);
     Py_END_ALLOW_THREADS
     result = Py_None;
     Py_INCREF(result);
@@ -904,6 +1046,7 @@ done:
     }
     PyBuffer_Release(&b_opos);
     PyBuffer_Release(&b_ovel);
+    PyBuffer_Release(&b_orad);
 #define RELEASE(name, ctype, code, fixed, per_k) PyBuffer_Release(&b_##name);
     INPUTS(RELEASE)
     OUTPUTS(RELEASE)
@@ -913,7 +1056,7 @@ done:
 
 static PyMethodDef methods[] = {
     {"decide", (PyCFunction)(void (*)(void))decide, METH_VARARGS | METH_KEYWORDS,
-     "decide(params, policy, others_pos, others_vel, self_neighbours, <INPUTS>, <OUTPUTS>): the decisions of a "
+     "decide(params, policy, others_pos, others_vel, others_radius, <INPUTS>, <OUTPUTS>): the decisions of a "
      "batch of agents, written into the OUTPUTS buffers (see rlorca/_kernel.c)."},
     {NULL, NULL, 0, NULL},
 };
@@ -929,6 +1072,7 @@ PyMODINIT_FUNC PyInit__kernel(void) {
 #undef AS_STR
 #define AS_TEXT(name, text) text,
     const char *method_names[] = {METHODS(AS_TEXT)};
+    const char *model_names[] = {MODELS(AS_TEXT)};
 #undef AS_TEXT
     PyObject *t_params = PyTuple_New(sizeof params / sizeof *params);
     for (size_t j = 0; j < sizeof params / sizeof *params; ++j) PyTuple_SET_ITEM(t_params, j, PyUnicode_FromString(params[j]));
@@ -937,6 +1081,8 @@ PyMODINIT_FUNC PyInit__kernel(void) {
         PyTuple_SET_ITEM(t_status, j, PyUnicode_FromString(statuses[j]));
     PyObject *t_methods = PyTuple_New(METHOD_COUNT);
     for (int j = 0; j < METHOD_COUNT; ++j) PyTuple_SET_ITEM(t_methods, j, PyUnicode_FromString(method_names[j]));
+    PyObject *t_models = PyTuple_New(MODEL_COUNT);
+    for (int j = 0; j < MODEL_COUNT; ++j) PyTuple_SET_ITEM(t_models, j, PyUnicode_FromString(model_names[j]));
     PyObject *t_out = PyList_New(0);
     PyObject *t_in = PyList_New(0);
 #define AS_SPEC(name, ctype, code, fixed, per_k)                          \
@@ -953,6 +1099,7 @@ PyMODINIT_FUNC PyInit__kernel(void) {
     PyModule_AddObject(mod, "PARAMS", t_params);
     PyModule_AddObject(mod, "STATUSES", t_status);
     PyModule_AddObject(mod, "METHODS", t_methods);
+    PyModule_AddObject(mod, "MODELS", t_models);
     PyModule_AddObject(mod, "OUTPUTS", PyList_AsTuple(t_out));
     PyModule_AddObject(mod, "INPUTS", PyList_AsTuple(t_in));
     Py_DECREF(t_out);

@@ -46,13 +46,14 @@ import functools
 import math
 import sys
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Mapping, NamedTuple
 
 import numpy as np
 
 from rlorca.combine import combination_weights, combine_actions, pseudo_distance
-from rlorca.dynamics import HEADING, POSITION, RobotModel
+from rlorca.dynamics import HEADING, MODELS, POSITION, RobotModel
 from rlorca.dynamics.bicycle import DT, BicycleParams
+from rlorca.dynamics.fleet import Fleet
 from rlorca.linear_program import solve_velocity
 from rlorca.neighbours import nearest_within, neighbour_table
 from rlorca.observation import absent_neighbour, observe
@@ -206,14 +207,16 @@ def standing_neighbours(nbr_velocities: np.ndarray, params: DecisionParams) -> n
     return np.einsum("nki,nki->nk", nbr_velocities, nbr_velocities) < params.standing_speed**2
 
 
-def orca_constraints(states, velocities, nbr_positions, nbr_velocities, bike: RobotModel,
+def orca_constraints(states, velocities, nbr_positions, nbr_velocities, radii, nbr_radii,
                      params: DecisionParams, dt: float) -> Lines:
-    """Step 3: one ORCA half-plane ``(N, K, 2)`` per neighbour slot, in velocity space; a
-    standing neighbour gets ``standing_time_horizon`` and ``standing_responsibility``."""
-    radius = bike.radius + params.safety_margin
+    """Step 3: one ORCA half-plane ``(N, K, 2)`` per neighbour slot, in velocity space, for
+    discs of ``radii (N,)`` and ``nbr_radii (N, K)`` [m] (the combined radius, each enlarged
+    by ``safety_margin``; each side takes its share whatever its size); a standing neighbour
+    gets ``standing_time_horizon`` and ``standing_responsibility``."""
     standing = standing_neighbours(nbr_velocities, params)
     return orca_lines(
-        states[:, POSITION], velocities, radius, nbr_positions, nbr_velocities, radius,
+        states[:, POSITION], velocities, radii + params.safety_margin, nbr_positions, nbr_velocities,
+        nbr_radii + params.safety_margin,
         np.where(standing, params.standing_time_horizon, params.time_horizon), dt,
         np.where(standing, params.standing_responsibility, 0.5),
     )
@@ -315,14 +318,17 @@ def decide_batch(
     bike: RobotModel = BicycleParams(),
     params: DecisionParams = DecisionParams(),
     dt: float = DT,
+    radii: np.ndarray | None = None,
+    nbr_radii: np.ndarray | None = None,
 ) -> DecisionBatch:
-    """The reference decision of N agents from one frozen snapshot.
+    """The reference decision of N agents of one robot model ``bike`` from one frozen snapshot.
 
     ``states (N, 4)``, ``velocities (N, 2)`` (mean over the last step), ``goals (N, 2)``;
     neighbour slots ``nbr_positions, nbr_velocities (N, K, 2)`` (nearest first) with
     ``nbr_mask (N, K)`` telling which slots hold a neighbour; ``arrived (N,)`` agents park;
     ``backing (N,)`` agents back off (:mod:`rlorca.recovery`; ``rl-orca`` only). ``policy``
-    may be None for ``orca``.
+    may be None for ``orca``. ``radii (N,)`` and ``nbr_radii (N, K)`` [m] are the discs'
+    (default: ``bike.radius`` for everyone).
     """
     method = Method.parse(method)
     states, velocities, goals = (np.asarray(a, dtype=float) for a in (states, velocities, goals))
@@ -330,6 +336,8 @@ def decide_batch(
     nbr_velocities = np.asarray(nbr_velocities, dtype=float)
     nbr_mask = np.asarray(nbr_mask, dtype=bool)
     n, k = nbr_mask.shape
+    radii = np.full(n, float(bike.radius)) if radii is None else np.asarray(radii, dtype=float).reshape(n)
+    nbr_radii = np.full((n, k), float(bike.radius)) if nbr_radii is None else np.asarray(nbr_radii, dtype=float)
     arrived = np.zeros(n, dtype=bool) if arrived is None else np.asarray(arrived, dtype=bool)
     backing = np.zeros(n, dtype=bool) if backing is None else np.asarray(backing, dtype=bool)
     backing = backing & ~arrived if method is Method.RL_ORCA else np.zeros(n, dtype=bool)
@@ -341,7 +349,8 @@ def decide_batch(
         lines = Lines(np.zeros((n, k, 2)), np.zeros((n, k, 2)))
         line_mask = np.zeros((n, k), dtype=bool)
     else:
-        lines = orca_constraints(states, velocities, nbr_positions, nbr_velocities, bike, params, dt)  # step 3
+        lines = orca_constraints(states, velocities, nbr_positions, nbr_velocities, radii, nbr_radii, params,
+                                 dt)  # step 3
         line_mask = nbr_mask
 
     if method is Method.ORCA:
@@ -380,14 +389,20 @@ def _kernel_problem() -> str | None:
     """Why the compiled decision cannot be used (None: it can)."""
     if _kernel is None:
         return "it is not built (pip install -e . builds rlorca/_kernel.c)"
-    expected = ({f.name for f in dataclasses.fields(DecisionParams)} | {f.name for f in dataclasses.fields(BicycleParams)}
-                | {"goal_clip", "dt", "method"})
     names = getattr(_kernel, "PARAMS", ())
-    if set(names) != expected or tuple(getattr(_kernel, "STATUSES", ())) != tuple(s.name for s in Status) \
-            or tuple(getattr(_kernel, "METHODS", ())) != tuple(m.value for m in Method):
-        return ("the built rlorca/_kernel is out of date with rlorca.decision (parameters, statuses or methods "
-                "differ; rebuild it with pip install -e .)")
+    if set(names) != set(_KERNEL_PARAMS) or tuple(getattr(_kernel, "STATUSES", ())) != tuple(s.name for s in Status) \
+            or tuple(getattr(_kernel, "METHODS", ())) != tuple(m.value for m in Method) \
+            or tuple(getattr(_kernel, "MODELS", ())) != tuple(MODELS):
+        return ("the built rlorca/_kernel is out of date with rlorca.decision (parameters, statuses, methods or "
+                "robot models differ; rebuild it with pip install -e .)")
     return None
+
+
+_MODEL_FIELDS = tuple(dict.fromkeys(f.name for cls in MODELS.values() for f in dataclasses.fields(cls)
+                                    if f.name != "radius"))
+"""Every robot model's parameters but the radius (which travels per agent): the kernel's."""
+_KERNEL_PARAMS = (tuple(f.name for f in dataclasses.fields(DecisionParams)) + _MODEL_FIELDS
+                  + ("goal_clip", "dt", "method", "model"))
 
 
 KERNEL_PROBLEM = _kernel_problem()
@@ -412,7 +427,7 @@ def _use_kernel(bike) -> bool:
     global _warned
     if _reference_only:
         return False
-    if _kernel is not None and KERNEL_PROBLEM is None and type(bike) is BicycleParams:
+    if _kernel is not None and KERNEL_PROBLEM is None and MODELS.get(getattr(bike, "name", None)) is type(bike):
         return True
     if not _warned:
         _warned = True
@@ -422,17 +437,20 @@ def _use_kernel(bike) -> bool:
 
 
 @functools.lru_cache(maxsize=64)
-def _kernel_params(params: DecisionParams, bike: BicycleParams, goal_clip: float, dt: float, method: Method) -> dict:
-    """The kernel's parameters by name (rlorca/_kernel.c's PARAMS and STATUSES)."""
-    values = {**dataclasses.asdict(params), **dataclasses.asdict(bike)}
-    values.update(goal_clip=goal_clip, dt=dt, method=_kernel.METHODS.index(method.value))
+def _kernel_params(params: DecisionParams, bike: RobotModel, goal_clip: float, dt: float, method: Method) -> dict:
+    """The kernel's parameters by name (rlorca/_kernel.c's PARAMS and STATUSES): the robot
+    model's own (its radius aside: that travels per agent), 0 for the other models' fields."""
+    values = dataclasses.asdict(params)
+    values.update({name: getattr(bike, name, 0.0) for name in _MODEL_FIELDS})
+    values.update(goal_clip=goal_clip, dt=dt, method=_kernel.METHODS.index(method.value),
+                  model=_kernel.MODELS.index(bike.name))
     values = {name: float(v) for name, v in values.items()}
     values.update({f"status_{s.name}": int(s) for s in Status})
     return values
 
 
-def _decide_compiled(states, velocities, goals, arrived, backing, others_pos, others_vel, self_neighbours: bool, *,
-                     policy: Policy | None, method: Method, bike: BicycleParams, params: DecisionParams,
+def _decide_compiled(states, velocities, goals, arrived, backing, radii, skip, others_pos, others_vel, others_radius,
+                     *, policy: Policy | None, method: Method, bike: RobotModel, params: DecisionParams,
                      dt: float) -> DecisionBatch:
     n, k = len(states), int(params.max_neighbours)
     out = {name: np.empty((n, fixed + per_k * k), dtype=np.dtype(code)) for name, code, fixed, per_k in _kernel.OUTPUTS}
@@ -441,7 +459,8 @@ def _decide_compiled(states, velocities, goals, arrived, backing, others_pos, ot
     _kernel.decide(
         params=_kernel_params(params, bike, float(goal_clip), float(dt), method), policy=net,
         others_pos=np.ascontiguousarray(others_pos, dtype=float), others_vel=np.ascontiguousarray(others_vel, dtype=float),
-        self_neighbours=self_neighbours, states=np.ascontiguousarray(states, dtype=float),
+        others_radius=np.ascontiguousarray(others_radius, dtype=float), states=np.ascontiguousarray(states, dtype=float),
+        radius=np.ascontiguousarray(radii, dtype=float), skip=np.ascontiguousarray(skip, dtype=np.int64),
         velocities=np.ascontiguousarray(velocities, dtype=float), goals=np.ascontiguousarray(goals, dtype=float),
         arrived=np.ascontiguousarray(arrived, dtype=bool), backing=np.ascontiguousarray(backing, dtype=bool), **out,
     )
@@ -459,6 +478,34 @@ def _decide_compiled(states, velocities, goals, arrived, backing, others_pos, ot
                          line_mask, out["backed"][:, 0], rows, rhs, out["neighbours"])
 
 
+def policy_for(policy, model: RobotModel) -> Policy | None:
+    """The policy an agent of ``model`` decides with: ``policy`` itself, or from a mapping
+    of model names to policies (a mixed fleet, each model with its own trained policy)."""
+    if isinstance(policy, Mapping):
+        return policy.get(model.name)
+    return policy
+
+
+def _merge(n: int, k: int, parts: list[tuple[np.ndarray, DecisionBatch]]) -> DecisionBatch:
+    """One batch of ``n`` agents from batches of groups of them (``parts``: indices, batch)."""
+    if len(parts) == 1 and len(parts[0][0]) == n and np.array_equal(parts[0][0], np.arange(n)):
+        return parts[0][1]
+    first = parts[0][1]
+
+    def gather(get):
+        sample = get(first)
+        out = np.zeros((n,) + sample.shape[1:], dtype=sample.dtype)
+        for idx, batch in parts:
+            out[idx] = get(batch)
+        return out
+
+    return DecisionBatch(
+        gather(lambda b: b.actions), gather(lambda b: b.combined), gather(lambda b: b.status),
+        gather(lambda b: b.violation), Lines(gather(lambda b: b.lines.points), gather(lambda b: b.lines.directions)),
+        gather(lambda b: b.line_mask), gather(lambda b: b.backing), gather(lambda b: b.rows), gather(lambda b: b.rhs),
+        gather(lambda b: b.neighbours))
+
+
 def decide_crowd(
     states: np.ndarray,
     velocities: np.ndarray,
@@ -466,27 +513,47 @@ def decide_crowd(
     arrived: np.ndarray | None = None,
     backing: np.ndarray | None = None,
     *,
-    policy: Policy | None,
+    policy: "Policy | Mapping[str, Policy] | None",
     method: Method | str = Method.RL_ORCA,
-    bike: RobotModel = BicycleParams(),
+    bike: "RobotModel | Fleet" = BicycleParams(),
     params: DecisionParams = DecisionParams(),
     dt: float = DT,
 ) -> DecisionBatch:
     """Every agent's decision, the N agents of ``states (N, 4)`` seeing each other (each its
-    K nearest others in range); arguments as :func:`decide_batch`'s."""
+    K nearest others in range); arguments as :func:`decide_batch`'s. ``bike`` may be a
+    :class:`rlorca.dynamics.fleet.Fleet` (a model and a radius per agent): each model's
+    agents decide with their own linearisation and ``policy_for`` their model."""
     method = Method.parse(method)
     states = np.asarray(states, dtype=float)
     velocities = np.asarray(velocities, dtype=float)
-    n = len(states)
+    goals = np.asarray(goals, dtype=float)
+    n, k = len(states), int(params.max_neighbours)
     arrived = np.zeros(n, dtype=bool) if arrived is None else np.asarray(arrived, dtype=bool)
     backing = np.zeros(n, dtype=bool) if backing is None else np.asarray(backing, dtype=bool)
-    if _use_kernel(bike):
-        return _decide_compiled(states, velocities, goals, arrived, backing, states[:, POSITION], velocities, True,
-                                policy=policy, method=method, bike=bike, params=params, dt=dt)
-    idx, mask = neighbour_table(states[:, POSITION], params.max_neighbours, params.sensing_range)
-    batch = decide_batch(states, velocities, goals, states[idx, :2], velocities[idx], mask, arrived, backing,
-                         policy=policy, method=method, bike=bike, params=params, dt=dt)
-    return batch._replace(neighbours=np.where(mask, idx, -1))
+    fleet = Fleet.of(bike, n)
+    radii = fleet.radii
+    parts = []
+    table = None
+    for model, g in fleet.groups:
+        pol = policy_for(policy, model)
+        if _use_kernel(model):
+            batch = _decide_compiled(states[g], velocities[g], goals[g], arrived[g], backing[g], radii[g], g,
+                                     states[:, POSITION], velocities, radii, policy=pol, method=method, bike=model,
+                                     params=params, dt=dt)
+        else:
+            if table is None:
+                table = neighbour_table(states[:, POSITION], params.max_neighbours, params.sensing_range)
+            idx, mask = table[0][g], table[1][g]
+            batch = decide_batch(states[g], velocities[g], goals[g], states[idx, :2], velocities[idx], mask,
+                                 arrived[g], backing[g], policy=pol, method=method, bike=model, params=params, dt=dt,
+                                 radii=radii[g], nbr_radii=radii[idx])
+            batch = batch._replace(neighbours=np.where(mask, idx, -1))
+        parts.append((g, batch))
+    if not parts:
+        return decide_batch(states, velocities, goals, np.zeros((0, k, 2)), np.zeros((0, k, 2)),
+                            np.zeros((0, k), dtype=bool), policy=None, method=method, params=params, dt=dt) \
+            ._replace(neighbours=np.zeros((0, k), dtype=np.int64))
+    return _merge(n, k, parts)
 
 
 def decide(
@@ -503,21 +570,28 @@ def decide(
     bike: RobotModel = BicycleParams(),
     params: DecisionParams = DecisionParams(),
     dt: float = DT,
+    nbr_radii: np.ndarray | None = None,
 ) -> Decision:
     """One agent's decision from its own ``state (4,)``, ``velocity (2,)``, ``goal (2,)`` and
-    every neighbour it observed, ``nbr_positions, nbr_velocities (M, 2)`` in any order and
-    range (the K nearest within sensing range are chosen, ties by the order given): what an
-    agent process runs every tick."""
+    every neighbour it observed, ``nbr_positions, nbr_velocities (M, 2)`` and ``nbr_radii
+    (M,)`` [m] (default: the agent's own radius, ``bike.radius``) in any order and range
+    (the K nearest within sensing range are chosen, ties by the order given): what an agent
+    process runs every tick."""
     method = Method.parse(method)
+    policy = policy_for(policy, bike)
     states = np.asarray(state, dtype=float).reshape(1, -1)
     velocities = np.asarray(velocity, dtype=float).reshape(1, 2)
     goals = np.asarray(goal, dtype=float).reshape(1, 2)
     nbr_positions = np.asarray(nbr_positions, dtype=float).reshape(-1, 2)
     nbr_velocities = np.asarray(nbr_velocities, dtype=float).reshape(-1, 2)
+    radius = float(bike.radius)
+    nbr_radii = (np.full(len(nbr_positions), radius) if nbr_radii is None
+                 else np.asarray(nbr_radii, dtype=float).reshape(len(nbr_positions)))
     flags = np.array([bool(arrived)]), np.array([bool(backing)])
     if _use_kernel(bike):
-        batch = _decide_compiled(states, velocities, goals, *flags, nbr_positions, nbr_velocities, False,
-                                 policy=policy, method=method, bike=bike, params=params, dt=dt)
+        batch = _decide_compiled(states, velocities, goals, *flags, np.array([radius]), np.array([-1]), nbr_positions,
+                                 nbr_velocities, nbr_radii, policy=policy, method=method, bike=bike, params=params,
+                                 dt=dt)
         chosen = batch.neighbours[0][: int(np.count_nonzero(batch.neighbours[0] >= 0))]
     else:
         chosen = nearest_within(states[0, :2], nbr_positions, params.max_neighbours, params.sensing_range)
@@ -527,8 +601,9 @@ def decide(
         mask = (np.arange(k) < len(chosen))[None]
         pos = nbr_positions[slots][None] if len(nbr_positions) else np.zeros((1, k, 2))
         vel = nbr_velocities[slots][None] if len(nbr_velocities) else np.zeros((1, k, 2))
-        batch = decide_batch(states, velocities, goals, pos, vel, mask, *flags,
-                             policy=policy, method=method, bike=bike, params=params, dt=dt)
+        rad = nbr_radii[slots][None] if len(nbr_radii) else np.full((1, k), radius)
+        batch = decide_batch(states, velocities, goals, pos, vel, mask, *flags, policy=policy, method=method,
+                             bike=bike, params=params, dt=dt, radii=np.array([radius]), nbr_radii=rad)
     c = len(chosen)
     used = c if method is not Method.RL else 0
     lines = Lines(batch.lines.points[0, :used].copy(), batch.lines.directions[0, :used].copy())

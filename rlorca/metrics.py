@@ -71,14 +71,15 @@ class Event:
 
 
 class RunMetrics:
-    """Accumulates the metrics of one run of N agents with radius ``radius`` [m]."""
+    """Accumulates the metrics of one run of N agents with discs of ``radius`` [m] (one for
+    all, or ``(N,)``: a contact is a centre distance below r_i + r_j)."""
 
     def __init__(
         self,
         starts: np.ndarray,
         goals: np.ndarray,
-        radius: float,
-        max_speed: float,
+        radius: float | np.ndarray,
+        max_speed: float | np.ndarray,
         dt: float,
         params: MetricParams = MetricParams(),
         contact_cutoff: float | None = None,
@@ -86,12 +87,13 @@ class RunMetrics:
     ) -> None:
         self.starts = np.asarray(starts, dtype=float)
         self.goals = np.asarray(goals, dtype=float)
-        self.radius = float(radius)
-        self.max_speed = float(max_speed)
         self.dt = float(dt)
         self.params = params
         n = len(self.starts)
         self.n = n
+        self.radii = np.broadcast_to(np.asarray(radius, dtype=float), (n,)).copy()  #: (N,) [m]
+        self.radius = float(self.radii.max()) if n else 0.0  #: [m] the largest
+        self.max_speeds = np.broadcast_to(np.asarray(max_speed, dtype=float), (n,)).copy()  #: (N,) [m/s]
         # Pairs are looked for within this distance; farther pairs have clearance above it.
         self.cutoff = max(contact_cutoff or 0.0, 8.0 * self.radius)
         self.d0 = np.linalg.norm(self.goals - self.starts[:, :2], axis=1)
@@ -111,7 +113,7 @@ class RunMetrics:
         self._change_ticks = np.zeros(n)
         self.tick = 0
         self.time = 0.0
-        self.obstacles = ObstacleContacts(obstacles, self.radius, n) if obstacles else None
+        self.obstacles = ObstacleContacts(obstacles, self.radii, n) if obstacles else None
         self._measure_contacts(self.starts[:, :2], [])
         if self.obstacles is not None:
             self.obstacles.observe(0, 0.0, self.starts[:, :2], [])
@@ -170,11 +172,11 @@ class RunMetrics:
             reach = self.cutoff
             while len(d) == 0:
                 reach *= 4.0
-                d = close_pairs(positions, reach)[2]
-            self.min_clearance = min(self.min_clearance, float(d.min()) - 2 * self.radius)
+                i, j, d = close_pairs(positions, reach)
+            self.min_clearance = min(self.min_clearance, float((d - self.radii[i] - self.radii[j]).min()))
             overlapping: set[tuple[int, int]] = set()
         else:
-            clearance = d - 2.0 * self.radius
+            clearance = d - (self.radii[i] + self.radii[j])
             self.min_clearance = min(self.min_clearance, float(clearance.min()))
             hit = clearance < 0.0
             overlapping = set(zip(i[hit].tolist(), j[hit].tolist()))
@@ -230,7 +232,7 @@ class RunMetrics:
         """The end-of-run metrics (the run-time fields of summary.json)."""
         arrived = self.arrived
         times = np.array([np.nan if t is None else t for t in self.arrival_times])
-        extra = times - self.d0 / self.max_speed
+        extra = times - self.d0 / self.max_speeds
         moved = arrived & (self.d0 > 0)
         ratio = self.path_length[moved] / self.d0[moved]
         ticks = np.maximum(self._change_ticks, 1)

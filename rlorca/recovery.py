@@ -114,9 +114,10 @@ class Recovery:
 
     def update(self, time: float, positions: np.ndarray, arrived: np.ndarray | None = None,
                goals: np.ndarray | None = None, headings: np.ndarray | None = None,
-               turn_radius: float = _TURN_RADIUS) -> np.ndarray:
+               turn_radius: "float | np.ndarray" = _TURN_RADIUS) -> np.ndarray:
         """Take the agents' ``positions (N, 2)`` at ``time`` [s] (and, for the orbit watch,
-        their ``goals (N, 2)``, ``headings (N,)`` [rad] and the vehicles' ``turn_radius`` [m]);
+        their ``goals (N, 2)``, ``headings (N,)`` [rad] and the vehicles' ``turn_radius`` [m],
+        one for all or ``(N,)``);
         return which of them back off in the decision about to be
         taken, ``(N,)`` bool. :meth:`policy_goals` then gives the goals their policy sees."""
         p = self.params
@@ -139,7 +140,7 @@ class Recovery:
         return backing & ~arrived
 
     def _watch_orbits(self, time: float, positions: np.ndarray, goals: np.ndarray, headings: np.ndarray,
-                      turn_radius: float, arrived: np.ndarray, backing: np.ndarray) -> None:
+                      turn_radius: "float | np.ndarray", arrived: np.ndarray, backing: np.ndarray) -> None:
         p = self.params
         dx, dy = positions[:, 0] - goals[:, 0], positions[:, 1] - goals[:, 1]
         dist = np.sqrt(dx * dx + dy * dy)
@@ -152,9 +153,10 @@ class Recovery:
                  | backing | arrived)
         start = (~reset & (self.closest <= p.orbit_range) & (time - self.closest_time >= p.orbit_time - 1e-9)
                  & (self.travelled >= p.orbit_travel))
+        turn_radii = np.broadcast_to(np.asarray(turn_radius, dtype=float), (len(positions),))
         for i in np.flatnonzero(start):  # and only where steering at the goal cannot reach it
             start[i] = inside_turning_circle(float(positions[i, 0]), float(positions[i, 1]), float(headings[i]),
-                                             float(goals[i, 0]), float(goals[i, 1]), turn_radius)
+                                             float(goals[i, 0]), float(goals[i, 1]), float(turn_radii[i]))
         reset = reset | start
         self.travelled = np.where(reset, 0.0, self.travelled)
         self.closest = np.where(reset, dist, self.closest)

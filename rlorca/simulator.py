@@ -22,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from rlorca.dynamics import bicycle
+from rlorca.dynamics import RobotModel, heading_velocity
 from rlorca.dynamics.bicycle import DT, BicycleParams
+from rlorca.dynamics.fleet import Fleet
 from rlorca.decision import DecisionBatch, DecisionParams, Method, decide_crowd
 from rlorca.metrics import Event, MetricParams, RunMetrics
 from rlorca.policy import Policy
@@ -39,7 +40,7 @@ class TickRecord:
     time: float  #: [s] simulated time at its end
     states: np.ndarray  #: (N, 4) after the step
     velocities: np.ndarray  #: (N, 2) mean velocity over the step
-    actions: np.ndarray  #: (N, 2) applied [rad, m/s^2]
+    actions: np.ndarray  #: (N, 2) applied, physical (each agent's model's units)
     combined: np.ndarray  #: (N, 2) before the safety layer
     status: np.ndarray  #: (N,) rlorca.safety.Status codes
     events: list[Event] = field(default_factory=list)
@@ -47,15 +48,17 @@ class TickRecord:
 
 
 class Simulator:
-    """Runs one scenario with one method; ``step()`` until ``finished``."""
+    """Runs one scenario with one method; ``step()`` until ``finished``. ``bike`` is every
+    agent's robot model, or a :class:`rlorca.dynamics.fleet.Fleet` (one per agent); ``policy``
+    a policy, or one per model name (a mixed fleet)."""
 
     def __init__(
         self,
         scenario: Scenario,
         *,
-        policy: Policy | None,
+        policy: "Policy | dict[str, Policy] | None",
         method: Method | str = Method.RL_ORCA,
-        bike: BicycleParams = BicycleParams(),
+        bike: "RobotModel | Fleet" = BicycleParams(),
         params: DecisionParams = DecisionParams(),
         metric_params: MetricParams = MetricParams(),
         recovery: RecoveryParams = RecoveryParams(),
@@ -71,9 +74,10 @@ class Simulator:
         self.dt = dt
         self.states = np.array(scenario.starts, dtype=float)
         self.goals = np.array(scenario.goals, dtype=float)
-        self.velocities = bicycle.heading_velocity(self.states)  # before the first step
+        self.fleet = Fleet.of(bike, len(self.states))
+        self.velocities = heading_velocity(self.states)  # before the first step
         self.metrics = RunMetrics(
-            self.states, self.goals, bike.radius, bike.max_speed, dt, metric_params,
+            self.states, self.goals, self.fleet.radii, self.fleet.max_speeds, dt, metric_params,
             obstacles=scenario.obstacle_map if scenario.obstacles else None,
         )
         self.recovery = Recovery(self.states[:, :2], recovery)
@@ -103,7 +107,7 @@ class Simulator:
         """Every agent's decision from the current snapshot (the first phase of a tick)."""
         positions = self.states[:, :2]
         backing = self.recovery.update(self.time, positions, self.metrics.arrived, self.goals, self.states[:, 2],
-                                       self.bike.min_turn_radius)
+                                       self.fleet.min_turn_radii)
         goals = self.recovery.policy_goals(self.goals)  # an orbit's escape waypoint, or the goal
         return decide_crowd(self.states, self.velocities, goals, self.metrics.arrived, backing, policy=self.policy,
                             method=self.method, bike=self.bike, params=self.params, dt=self.dt)
@@ -115,12 +119,12 @@ class Simulator:
         status: np.ndarray | None = None,
         backing: np.ndarray | None = None,
     ) -> TickRecord:
-        """Move every vehicle one step under ``actions (N, 2)`` [rad, m/s^2] (the second
+        """Move every vehicle one step under ``actions (N, 2)`` (physical) (the second
         phase of a tick) and return the tick's record; ``combined``, ``status`` and
         ``backing`` are only recorded (the networked world gets them from the agents)."""
         n = len(self.states)
         actions = np.asarray(actions, dtype=float).reshape(n, 2)
-        self.states, self.velocities = self.bike.step(self.states, actions, self.dt)
+        self.states, self.velocities = self.fleet.step(self.states, actions, self.dt)
         self.tick += 1
         events = self.metrics.observe(self.tick, self.states, actions)
         return TickRecord(

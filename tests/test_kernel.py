@@ -1,8 +1,9 @@
 """rlorca/_kernel.c, the compiled decision, against the numpy reference decide_batch.
 
-Random crowds with every field of DecisionParams, RecoveryParams and BicycleParams
-perturbed, run for a few ticks so that agents stall and back off, arrive and stand, and QPs
-run out of room; at every tick both decide on the same snapshot.
+Random crowds with every field of DecisionParams, RecoveryParams and the robot model's
+parameters perturbed, run for a few ticks so that agents stall and back off, arrive and
+stand, and QPs run out of room; at every tick both decide on the same snapshot. For every
+robot model, and for mixed fleets (the three models, each agent its own radius).
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ import pytest
 import rlorca.decision as decision
 from rlorca import Simulator, load_policy
 from rlorca.decision import DecisionParams, Method, decide, decide_batch, decide_crowd
-from rlorca.dynamics import bicycle
+from rlorca.dynamics import MODELS
 from rlorca.dynamics.bicycle import BicycleParams
+from rlorca.dynamics.fleet import Fleet
 from rlorca.neighbours import neighbour_table
 from rlorca.recovery import RecoveryParams
 from rlorca.safety import Status
@@ -25,7 +27,7 @@ from rlorca.scenarios import Scenario
 if decision.KERNEL_PROBLEM is not None and decision._kernel is None:
     pytest.skip("the compiled kernel is not built (pip install -e .)", allow_module_level=True)
 
-CROWDS = 210
+CROWDS = {**{name: 90 for name in MODELS}, "bicycle": 210, "mix": 90}  # per robot model, and mixed fleets
 TICKS = 6  # decisions compared per crowd, on consecutive snapshots
 
 
@@ -49,7 +51,24 @@ def _perturbed(cls, rng, overrides=None):
     return cls(**values)
 
 
-def random_run(seed: int, policy):
+def _robot(name: str, rng):
+    """A robot model ``name`` with perturbed parameters."""
+    overrides = {"max_steer": float(rng.uniform(0.3, 0.7))} if name == "bicycle" else {}
+    return _perturbed(MODELS[name], rng, overrides)
+
+
+def _fleet(name: str, n: int, rng):
+    """Every agent a perturbed ``name`` (one model, one radius), or for ``mix`` each a model
+    of its own with its own radius in [0.15, 0.45] m."""
+    if name != "mix":
+        return _robot(name, rng)
+    kinds = list(MODELS)
+    models = [dataclasses.replace(_robot(kinds[int(rng.integers(len(kinds)))], rng),
+                                  radius=float(rng.uniform(0.15, 0.45))) for _ in range(n)]
+    return Fleet(models)
+
+
+def random_run(seed: int, policy, model: str = "bicycle"):
     """A crowd of 2..30 agents in a square, with perturbed parameters throughout."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(2, 31))
@@ -61,7 +80,7 @@ def random_run(seed: int, policy):
     goals = rng.uniform(0, side, (n, 2))
     home = rng.uniform(size=n) < 0.15  # some start on their goal: they arrive at once and stand
     goals[home] = starts[home, :2]
-    bike = _perturbed(BicycleParams, rng, {"max_steer": float(rng.uniform(0.3, 0.7))})
+    bike = _fleet(model, n, rng)
     params = _perturbed(DecisionParams, rng, {"steer_weight": float(rng.choice([1.0, rng.uniform(2, 12)])),
                                               "standing_responsibility": float(rng.uniform(0.3, 1.0)),
                                               "approach_decel": float(rng.choice([0.0, rng.uniform(0.5, 1.5)]))})
@@ -77,10 +96,24 @@ def random_run(seed: int, policy):
 
 
 def reference(sim, goals, arrived, backing):
+    """decide_batch, model by model, each agent seeing everybody with their radii."""
     idx, mask = neighbour_table(sim.states[:, :2], sim.params.max_neighbours, sim.params.sensing_range)
-    return decide_batch(sim.states, sim.velocities, goals, sim.states[idx, :2], sim.velocities[idx], mask, arrived,
-                        backing, policy=sim.policy, method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt), \
-        np.where(mask, idx, -1)
+    radii = sim.fleet.radii
+    n, k = mask.shape
+    actions, combined, status = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n, dtype=np.int8)
+    violation, backed, line_mask = np.zeros(n), np.zeros(n, dtype=bool), np.zeros((n, k), dtype=bool)
+    points, directions, rows, rhs = np.zeros((n, k, 2)), np.zeros((n, k, 2)), np.zeros((n, k, 2)), np.zeros((n, k))
+    for model, g in sim.fleet.groups:
+        b = decide_batch(sim.states[g], sim.velocities[g], goals[g], sim.states[idx[g], :2], sim.velocities[idx[g]],
+                         mask[g], arrived[g], backing[g], policy=sim.policy, method=sim.method, bike=model,
+                         params=sim.params, dt=sim.dt, radii=radii[g], nbr_radii=radii[idx[g]])
+        actions[g], combined[g], status[g], violation[g], backed[g] = b.actions, b.combined, b.status, b.violation, \
+            b.backing
+        line_mask[g], points[g], directions[g], rows[g], rhs[g] = b.line_mask, b.lines.points, b.lines.directions, \
+            b.rows, b.rhs
+    batch = decision.DecisionBatch(actions, combined, status, violation, decision.Lines(points, directions),
+                                   line_mask, backed, rows, rhs)
+    return batch, np.where(mask, idx, -1)
 
 
 def assert_same(fast, ref, ref_nbrs, method, arrived):
@@ -100,14 +133,15 @@ def assert_same(fast, ref, ref_nbrs, method, arrived):
         np.testing.assert_allclose(fast.rhs[rows], ref.rhs[rows], rtol=0, atol=1e-9)
 
 
-def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy):
+@pytest.mark.parametrize("model", list(CROWDS))
+def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy, model):
     seen = {s: 0 for s in Status if s not in (Status.BRAKED, Status.FALLBACK)}  # piqp failing; the runtime's brake
     backed = 0
-    for seed in range(CROWDS):
-        sim, rng = random_run(seed, make_policy(seed % 7) if seed % 3 else load_policy())
+    for seed in range(CROWDS[model]):
+        sim, rng = random_run(seed, make_policy(seed % 7) if seed % 3 else load_policy(), model)
         for _ in range(TICKS):
             backing = sim.recovery.update(sim.time, sim.states[:, :2], sim.metrics.arrived, sim.goals,
-                                          sim.states[:, 2], sim.bike.min_turn_radius)
+                                          sim.states[:, 2], sim.fleet.min_turn_radii)
             goals = sim.recovery.policy_goals(sim.goals)
             arrived = sim.metrics.arrived | (rng.uniform(size=len(goals)) < 0.05)  # and a few more
             backing = backing | (rng.uniform(size=len(goals)) < 0.1)
@@ -126,13 +160,15 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
     assert backed > 0
 
 
+@pytest.mark.parametrize("model", ["bicycle", "mix"])
 @pytest.mark.parametrize("method", list(Method))
-def test_one_agent_alone_gets_the_bits_of_the_crowd(make_policy, method):
-    """An agent process decides for itself alone, on its neighbours by id; the simulator for
-    everyone at once: the same bits, so lockstep runs equal ``swarm eval``."""
+def test_one_agent_alone_gets_the_bits_of_the_crowd(make_policy, method, model):
+    """An agent process decides for itself alone, on its neighbours by id (with their
+    radii); the simulator for everyone at once: the same bits, so lockstep runs equal
+    ``swarm eval``."""
     policy = make_policy(3)
     for seed in range(20):
-        sim, rng = random_run(1000 + seed, policy)
+        sim, rng = random_run(1000 + seed, policy, model)
         sim.method = method
         arrived = rng.uniform(size=len(sim.states)) < 0.2
         backing = rng.uniform(size=len(sim.states)) < 0.3
@@ -142,7 +178,7 @@ def test_one_agent_alone_gets_the_bits_of_the_crowd(make_policy, method):
             others = np.delete(np.arange(len(sim.states)), i)  # the view: everybody else, by id
             one = decide(sim.states[i], sim.velocities[i], sim.goals[i], sim.states[others, :2],
                          sim.velocities[others], bool(arrived[i]), bool(backing[i]), policy=policy, method=method,
-                         bike=sim.bike, params=sim.params, dt=sim.dt)
+                         bike=sim.fleet.models[i], params=sim.params, dt=sim.dt, nbr_radii=sim.fleet.radii[others])
             assert np.array_equal(one.action, crowd.actions[i]) and int(one.status) == crowd.status[i]
             assert np.array_equal(one.combined, crowd.combined[i])
             np.testing.assert_array_equal(others[one.neighbours], crowd.neighbours[i][crowd.neighbours[i] >= 0])
@@ -174,9 +210,9 @@ def test_the_kernel_rejects_what_it_does_not_know(make_policy):
     out = {name: np.empty((1, fixed + per_k * 10), dtype=np.dtype(code)) for name, code, fixed, per_k in _kernel.OUTPUTS}
     policy = make_policy(0)
     net = (policy._widths, policy._theta, policy.inv_scale)
-    args = dict(policy=net, others_pos=np.zeros((0, 2)), others_vel=np.zeros((0, 2)), self_neighbours=False,
+    args = dict(policy=net, others_pos=np.zeros((0, 2)), others_vel=np.zeros((0, 2)), others_radius=np.zeros(0),
                 states=state, velocities=np.zeros((1, 2)), goals=np.ones((1, 2)), arrived=np.zeros(1, bool),
-                backing=np.zeros(1, bool), **out)
+                backing=np.zeros(1, bool), radius=np.full(1, 0.25), skip=np.full(1, -1), **out)
     _kernel.decide(params=params, **args)  # as it should be
     with pytest.raises(KeyError, match="does not know"):
         _kernel.decide(params={**params, "typo_range": 1.0}, **args)
@@ -184,6 +220,10 @@ def test_the_kernel_rejects_what_it_does_not_know(make_policy):
     del missing["alpha"]
     with pytest.raises(KeyError, match="alpha"):
         _kernel.decide(params=missing, **args)
+    with pytest.raises(ValueError, match="model"):
+        _kernel.decide(params={**params, "model": 7.0}, **args)
+    with pytest.raises(ValueError, match="skip"):
+        _kernel.decide(params=params, **{**args, "skip": np.full(1, 3)})
     with pytest.raises(ValueError, match="states"):
         _kernel.decide(params=params, **{**args, "states": np.zeros((1, 3))})
     with pytest.raises(ValueError, match="policy"):

@@ -1,21 +1,37 @@
 """Robot models: how a robot moves under an action, in the terms the decision needs.
 
 The decision (:mod:`rlorca.decision`, and its compiled twin ``rlorca/_kernel.c``) meets the
-robot only through :class:`RobotModel`; the kinematic bicycle of :mod:`rlorca.dynamics.bicycle`
-(:class:`BicycleParams`) is the one model today. docs/algorithm.md ("Adding a robot model")
-says what a new one brings.
+robot only through :class:`RobotModel`. Three models, by name (:data:`MODELS`):
+
+* ``bicycle``: the paper's kinematic bicycle (:class:`BicycleParams`, a small car);
+* ``unicycle``: differential drive, turning on the spot (:class:`UnicycleParams`);
+* ``double-integrator``: holonomic with inertia (:class:`DoubleIntegratorParams`, a drone in
+  a plane).
+
+Every model's state starts ``[x, y, heading, speed]`` (:data:`POSITION`, :data:`HEADING`,
+:data:`SPEED`), what the observation frame, the recovery, the dashboard and the run's
+``final_states`` read; a model may keep more after them. Its action is two numbers, the
+turning one first. A fleet of several models and radii is a :class:`rlorca.dynamics.fleet.Fleet`.
+docs/algorithm.md ("Adding a robot model") says what a new one brings.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Protocol
 
 import numpy as np
 
 from rlorca.dynamics.bicycle import BicycleParams
+from rlorca.dynamics.double_integrator import DoubleIntegratorParams
+from rlorca.dynamics.unicycle import UnicycleParams
 
 POSITION = slice(0, 2)  # every model's state starts with the centroid [m]
 HEADING = 2  # state index of the heading [rad] that the observation frame turns with
+SPEED = 3  # state index of the speed [m/s] along the heading
+
+MODELS = {cls.name: cls for cls in (BicycleParams, UnicycleParams, DoubleIntegratorParams)}
+"""Every robot model by its name (``--dynamics``, scenario files, policy files)."""
 
 
 class RobotModel(Protocol):
@@ -23,9 +39,14 @@ class RobotModel(Protocol):
     :data:`HEADING` where stated above; actions ``(N, 2)`` physical, and ``action_scale``
     times a normalised action in the box ``[-1, 1]^2`` (the policy's and the QP's units)."""
 
+    name: str  #: the model's name in :data:`MODELS`
     radius: float  #: [m] the disc that bounds the robot
     max_speed: float  #: [m/s]
     min_speed: float  #: [m/s] <= 0; below 0 the robot can reverse (backing off)
+
+    @property
+    def min_turn_radius(self) -> float:
+        """[m] the tightest circle it drives forward on (0: it turns on the spot)."""
 
     @property
     def action_scale(self) -> np.ndarray:
@@ -43,8 +64,47 @@ class RobotModel(Protocol):
     def park(self, states: np.ndarray, decel: float, lo: np.ndarray, hi: np.ndarray, dt: float) -> np.ndarray:
         """Physical actions that brake to a standstill at ``decel``, inside the box."""
 
+    def brake(self, states: np.ndarray, dt: float) -> np.ndarray:
+        """Physical actions that stop soonest without reversing (the runtime's stale-data brake)."""
+
     def track(self, states: np.ndarray, desired: np.ndarray, dt: float) -> np.ndarray:
         """Physical actions towards the velocities ``desired (N, 2)`` (the ``orca`` baseline)."""
 
 
-__all__ = ["BicycleParams", "HEADING", "POSITION", "RobotModel"]
+def model_names() -> str:
+    """The models' names, for messages."""
+    return ", ".join(MODELS)
+
+
+def make_model(name: str, **overrides) -> RobotModel:
+    """The model called ``name`` with its defaults, some replaced by ``overrides`` (e.g.
+    ``radius``); an unknown name or parameter is a ValueError that lists the known ones."""
+    cls = MODELS.get(name)
+    if cls is None:
+        raise ValueError(f"unknown robot model {name!r}; choose one of {model_names()}")
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise ValueError(f"{name} has no parameter {unknown[0]!r}; it has {', '.join(sorted(fields))}")
+    return cls(**overrides)
+
+
+def model_name(model) -> str:
+    """The name of ``model`` (an instance of one of :data:`MODELS`)."""
+    name = getattr(model, "name", None)
+    if MODELS.get(name) is not type(model):
+        raise TypeError(f"{type(model).__name__} is not one of the robot models ({model_names()})")
+    return name
+
+
+def heading_velocity(states: np.ndarray) -> np.ndarray:
+    """[m/s] ``v (cos psi, sin psi)``: the velocity along the heading, what a robot shows
+    before its first step, when no mean velocity exists yet (for the double integrator the
+    velocity itself)."""
+    states = np.asarray(states, dtype=float)
+    psi, v = states[..., HEADING], states[..., SPEED]
+    return np.stack([v * np.cos(psi), v * np.sin(psi)], axis=-1)
+
+
+__all__ = ["BicycleParams", "DoubleIntegratorParams", "HEADING", "MODELS", "POSITION", "RobotModel", "SPEED",
+           "UnicycleParams", "heading_velocity", "make_model", "model_name", "model_names"]

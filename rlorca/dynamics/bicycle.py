@@ -29,6 +29,7 @@ constrain, and the one :func:`velocity_jacobian` linearises (paper eq. (linear))
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -45,6 +46,8 @@ class BicycleParams:
     The defaults are those of a 1:10-scale research car slowed down for crowds (F1TENTH-like
     wheelbase and steering lock, a walking-pace speed limit).
     """
+
+    name: ClassVar[str] = "bicycle"
 
     l_f: float = 0.15
     """[m] centroid to front axle (paper's l_f)."""
@@ -118,6 +121,10 @@ class BicycleParams:
         stop = np.clip(np.clip(-np.asarray(states, dtype=float)[..., V] / dt, -decel, decel),
                        lo[..., 1] * self.max_accel, hi[..., 1] * self.max_accel)
         return np.stack([np.zeros_like(stop), stop], axis=-1)
+
+    def brake(self, states: np.ndarray, dt: float = DT) -> np.ndarray:
+        """:func:`brake` of this robot (the runtime's stale-data brake)."""
+        return brake(states, self, dt)
 
     def track(self, states: np.ndarray, desired: np.ndarray, dt: float) -> np.ndarray:
         """Physical actions that steer towards the velocities ``desired (N, 2)`` [m/s] (the
