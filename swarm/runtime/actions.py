@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Any, Callable
 
 import numpy as np
-from rlorca import bicycle
+from rlorca.dynamics import bicycle
 from rlorca.safety import Status
 
 from swarm.net import keys
@@ -111,7 +111,7 @@ class ActionBook:
         if brake.any():
             actions[brake] = bicycle.brake(states[brake], self.bike, dt)
             combined[brake] = actions[brake]
-            status[brake], backing[brake] = int(Status.FREE), False
+            status[brake], backing[brake] = int(Status.BRAKED), False
         self.newly_braking = np.flatnonzero(brake & ~self.braking & alive)
         self.braking = brake
         return actions, combined, status, backing
