@@ -2,8 +2,11 @@
 
     swarm world --scenario flower --agents 20 --clock lockstep
     swarm world --scenario flower --run demo --connect tcp/10.0.0.5:7447 --headless
+    swarm world --setup runs/X/setup.json --connect tcp/10.0.0.5:7447
+    swarm world --resume runs/X --connect tcp/10.0.0.5:7447
 
-It creates the run directory, waits until every agent process is alive (start them with
+It builds the run's setup (swarm.runsetup; from the options or from ``--setup FILE``),
+creates the run directory with its setup.json, waits until every agent process is alive (start them with
 ``swarm agent --run RUN_ID --id I``), runs the scenario to its end, writes summary.json and
 trajectory.mcap and exits 0; Ctrl-C or SIGTERM end the run early (recorded as
 "interrupted"). With ``--headless`` it prints one JSON metrics object per line on stdout

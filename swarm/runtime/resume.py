@@ -18,18 +18,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from swarm.errors import RunError, UsageError
+
+if TYPE_CHECKING:
+    from swarm.evaluation import Run
 
 RUNTIME_EVENTS = ("agent_joined", "agent_died", "agent_braking", "fault")
 
 
 @dataclass(frozen=True)
 class Resume:
-    run: Any  #: swarm.evaluation.Run, from the run directory's setup.json
+    run: Run  #: from the run directory's setup.json
     log: Any  #: swarm.runlog.RunLog
     old_log: Path  #: where the previous log was moved
 

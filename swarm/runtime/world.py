@@ -38,7 +38,7 @@ from __future__ import annotations
 import sys
 import time
 from dataclasses import asdict
-from typing import Any, Callable, TextIO
+from typing import TYPE_CHECKING, Any, Callable, TextIO
 
 import numpy as np
 
@@ -55,6 +55,10 @@ from swarm.runtime.world_bus import WorldBus
 from swarm.runtime.world_faults import WorldFaults
 from swarm.runtime.world_figures import WorldFigures, plain
 
+if TYPE_CHECKING:
+    from swarm.evaluation import Run
+    from swarm.runtime.resume import Resume
+
 __all__ = ["ActionInbox", "Presence", "World"]
 
 
@@ -69,14 +73,14 @@ class World:
     def __init__(
         self,
         session: Any,
-        run: Any,
+        run: Run,
         *,
         stop: Any = None,
         on_metrics: Callable[[dict[str, Any]], None] = lambda snapshot: None,
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
         log_stream: TextIO | None = None,
-        resume: Any = None,
+        resume: Resume | None = None,
     ) -> None:
         setup = run.setup
         self.session = session
