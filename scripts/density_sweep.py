@@ -353,10 +353,8 @@ def render(results: dict[Run, dict[str, Any]], set_name: str, variant: str, head
 def plot_runs(runs: Sequence[Run], policy_path: Path, out_dir: Path) -> list[tuple[Run, str]]:
     """Redo ``runs`` through ``swarm eval`` (default parameters) and draw each with ``swarm
     plot`` into ``out_dir``; returns (run, png path relative to docs/)."""
-    from datetime import datetime, timezone
-
     from rlorca.scenarios import make_scenario
-    from swarm.evaluation import EvalSetup, run_eval
+    from swarm.evaluation import eval_run, run_eval
     from swarm.options import resolve_policy
     from swarm.rundir import read_summary
     from swarm.runlog import LOG_FILE, read_run_log
@@ -368,9 +366,7 @@ def plot_runs(runs: Sequence[Run], policy_path: Path, out_dir: Path) -> list[tup
         scenario = make_scenario(run.scenario, run.agents, run.spacing, run.seed)
         with tempfile.TemporaryDirectory() as tmp:
             run_dir = Path(tmp) / run.name
-            started = datetime.now(timezone.utc).isoformat(timespec="seconds")
-            run_eval(EvalSetup(run.name, run_dir, scenario, run.method, resolve_policy(run.method, policy_path),
-                               started))
+            run_eval(eval_run(run.name, run_dir, scenario, run.method, resolve_policy(run.method, policy_path)))
             png = out_dir / f"{run.name}.png"
             draw_trajectories(read_run_log(run_dir / LOG_FILE), png, read_summary(run_dir))
         drawn.append((run, os.path.relpath(png, ROOT / "docs")))

@@ -112,16 +112,12 @@ def execute(spec: RunSpec, run_dir: str, policy_path: str | None,
 
         run_rvo2(scenario, Path(run_dir), run_id=spec.name, method=spec.method, params=decision)
     else:
-        from swarm.evaluation import EVAL_CLOCK, start_run, run_eval
+        from swarm.evaluation import eval_run, run_eval
         from swarm.options import resolve_policy
-        from swarm.runsetup import PolicyRef, RunSetup, ScenarioSetup, Timing
 
         policy = resolve_policy(spec.method, None if policy_path is None else Path(policy_path))
-        started = datetime.now(timezone.utc).isoformat(timespec="seconds")
-        setup = RunSetup(spec.name, started, ScenarioSetup.from_scenario(scenario), spec.method,
-                         PolicyRef(None if policy.path is None else str(policy.path), policy.sha256),
-                         decision, recovery, Timing(clock=EVAL_CLOCK), seed=spec.seed)
-        run_eval(start_run(setup, policy, Path(run_dir), adopt=True))
+        run_eval(eval_run(spec.name, Path(run_dir), scenario, spec.method, policy,
+                          decision=decision, recovery=recovery))
     return run_dir
 
 

@@ -82,6 +82,27 @@ def start_run(setup: RunSetup, policy: PolicyChoice, out: Path | None, adopt: bo
     return Run(setup, run_dir, policy)
 
 
+def eval_run(run_id: str, run_dir: Path, scenario: Any, method: str, policy: PolicyChoice, *,
+             decision: Any = None, recovery: Any = None) -> Run:
+    """``scenario`` (a built :class:`rlorca.scenarios.Scenario`) as ``swarm eval`` runs it,
+    recorded in ``run_dir`` (made if missing, its setup.json written): for the scripts that
+    build their own scenarios (scripts/eval_table.py, ...). ``decision``, ``recovery``:
+    the parameters, the defaults when None."""
+    from datetime import datetime, timezone
+
+    from rlorca.decision import DecisionParams
+    from rlorca.recovery import RecoveryParams
+
+    from swarm.runsetup import PolicyRef, ScenarioSetup, Timing
+
+    setup = RunSetup(run_id, datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                     ScenarioSetup.from_scenario(scenario), method,
+                     PolicyRef(None if policy.path is None else str(policy.path), policy.sha256),
+                     decision or DecisionParams(), recovery or RecoveryParams(), Timing(clock=EVAL_CLOCK),
+                     seed=int(scenario.seed))
+    return start_run(setup, policy, Path(run_dir), adopt=True)
+
+
 def describe_setup(run: Run, sim: Any, clock: str = EVAL_CLOCK) -> dict[str, Any]:
     """The run's parameters as summary.json records them (everything but the results);
     ``clock`` is how the run stepped (eval: lockstep)."""
