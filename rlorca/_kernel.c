@@ -246,23 +246,46 @@ typedef struct {
     const double *inv_scale;
 } Policy;
 
-/* The MLP of rlorca.policy.Policy.network on one input row; out = the 2 outputs. */
-static void policy_network(const Policy *pol, double *in, double out[2]) {
-    double hid[MAX_WIDTH];
+/* The MLP of rlorca.policy.Policy.network on `rows` input rows of 8 (in[rows * 8]) that
+ * share their first four entries (the agent's own part, summed once: the sums run in the
+ * same order as row by row, so the bits are the same); act[rows * 2] = the outputs. */
+static void policy_network(const Policy *pol, const double *in, int rows, double *act) {
+    double a[MAX_K * MAX_WIDTH], b[MAX_K * MAX_WIDTH];
     const double *w = pol->theta;
+    const double *x = in;
+    int width = 8;
     for (Py_ssize_t l = 0; l < pol->layers; ++l) {
         int n_in = (int)pol->widths[l], n_out = (int)pol->widths[l + 1];
         const double *bias = w + n_in * n_out;
-        for (int o = 0; o < n_out; ++o) {
-            double acc = 0.0;
-            for (int i = 0; i < n_in; ++i) acc += in[i] * w[i * n_out + o];
-            hid[o] = tanh(acc + bias[o]);
+        double *out = l % 2 == 0 ? a : b;
+        int from = 0;
+        if (l == 0) { /* the own part, once for all rows */
+            double own[MAX_WIDTH] = {0.0};
+            for (int i = 0; i < 4; ++i)
+                for (int o = 0; o < n_out; ++o) own[o] += x[i] * w[i * n_out + o];
+            for (int r = 0; r < rows; ++r) memcpy(out + r * n_out, own, n_out * sizeof(double));
+            from = 4;
+        } else {
+            memset(out, 0, (size_t)rows * n_out * sizeof(double));
         }
-        memcpy(in, hid, n_out * sizeof(double));
+        for (int r = 0; r < rows; ++r) {
+            double *acc = out + r * n_out;
+            const double *xr = x + r * width;
+            for (int i = from; i < n_in; ++i) {
+                double xi = xr[i];
+                const double *wi = w + i * n_out;
+                for (int o = 0; o < n_out; ++o) acc[o] += xi * wi[o];
+            }
+            for (int o = 0; o < n_out; ++o) acc[o] = tanh(acc[o] + bias[o]);
+        }
+        x = out;
+        width = n_out;
         w = bias + n_out;
     }
-    out[0] = in[0];
-    out[1] = in[1];
+    for (int r = 0; r < rows; ++r) {
+        act[2 * r] = x[r * width];
+        act[2 * r + 1] = x[r * width + 1];
+    }
 }
 
 /* Step 2 of the paper: the policy's action for each neighbour (the observation table of
@@ -279,7 +302,7 @@ static void policy_action(const Params *p, const Model *m, const Policy *pol, co
     double own[4] = {(c * gdx + s * gdy) * shrink * inv[0], (-s * gdx + c * gdy) * shrink * inv[1],
                      (c * vx + s * vy) * inv[2], (-s * vx + c * vy) * inv[3]};
     int n_rows = k > 0 ? k : 1;
-    double log_w[MAX_K], act_d[MAX_K], act_a[MAX_K];
+    double log_w[MAX_K], act[2 * MAX_K], in[8 * MAX_K];
     for (int j = 0; j < n_rows; ++j) {
         double qx = x - p->sensing_range * c, qy = y - p->sensing_range * s, qvx = 0.0, qvy = 0.0;
         if (k > 0) {
@@ -288,19 +311,17 @@ static void policy_action(const Params *p, const Model *m, const Policy *pol, co
             qvx = nbr_v[2 * j];
             qvy = nbr_v[2 * j + 1];
         }
-        double rx = qx - x, ry = qy - y, in[MAX_WIDTH], act[2];
-        memcpy(in, own, sizeof own);
-        in[4] = (c * rx + s * ry) * inv[4];
-        in[5] = (-s * rx + c * ry) * inv[5];
-        in[6] = (c * qvx + s * qvy) * inv[6];
-        in[7] = (-s * qvx + c * qvy) * inv[7];
-        policy_network(pol, in, act);
-        act_d[j] = act[0];
-        act_a[j] = act[1];
+        double rx = qx - x, ry = qy - y, *row = in + 8 * j;
+        memcpy(row, own, sizeof own);
+        row[4] = (c * rx + s * ry) * inv[4];
+        row[5] = (-s * rx + c * ry) * inv[5];
+        row[6] = (c * qvx + s * qvy) * inv[6];
+        row[7] = (-s * qvx + c * qvy) * inv[7];
         double d = pseudo_distance(-rx, -ry, qvx, qvy, p->beta);
         if (!(d > MIN_DISTANCE)) d = MIN_DISTANCE;
         log_w[j] = -p->alpha * d - log(d);
     }
+    policy_network(pol, in, n_rows, act);
     /* rlorca.combine.combination_weights: in log space relative to the largest */
     double top = log_w[0], total = 0.0, wts[MAX_K];
     for (int j = 1; j < n_rows; ++j) top = log_w[j] > top ? log_w[j] : top;
@@ -311,8 +332,8 @@ static void policy_action(const Params *p, const Model *m, const Policy *pol, co
     comb[0] = comb[1] = 0.0;
     for (int j = 0; j < n_rows; ++j) {
         double wj = wts[j] / total;
-        comb[0] += wj * act_d[j];
-        comb[1] += wj * act_a[j];
+        comb[0] += wj * act[2 * j];
+        comb[1] += wj * act[2 * j + 1];
     }
 }
 
@@ -587,20 +608,18 @@ static int select_neighbours(const Params *p, const Others *o, double x, double 
         }
     }
     int k = inside < k_max ? (int)inside : k_max;
-    if (inside > 1) {
-        /* only the k nearest need ordering: a partial selection, then qsort of those */
-        if (inside > 4 * (Py_ssize_t)k_max) {
-            for (int a = 0; a < k; ++a) {
-                Py_ssize_t best = a;
-                for (Py_ssize_t b = a + 1; b < inside; ++b)
-                    if (near_cmp(&near[b], &near[best]) < 0) best = b;
-                Near tmp = near[a];
-                near[a] = near[best];
-                near[best] = tmp;
-            }
-        } else {
-            qsort(near, inside, sizeof(Near), near_cmp);
+    /* the k nearest, in order: insertion into the first k slots (a total order, so the
+     * same result as sorting all of them) */
+    for (Py_ssize_t b = 0; b < inside; ++b) {
+        Near item = near[b];
+        Py_ssize_t at = b < k ? b : k;
+        if (at == k && near_cmp(&item, &near[k - 1]) >= 0) continue;
+        if (at == k) at = k - 1;
+        while (at > 0 && near_cmp(&item, &near[at - 1]) < 0) {
+            near[at] = near[at - 1];
+            --at;
         }
+        near[at] = item;
     }
     for (int j = 0; j < k; ++j) chosen[j] = near[j].i;
     return k;

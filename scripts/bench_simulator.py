@@ -1,13 +1,19 @@
 #!/usr/bin/env python3
-"""Benchmark: the in-process simulator's cost per tick against the number of agents.
+"""Benchmark: the in-process simulator's cost per tick against RVO2's, on the same crowds.
 
-For each N, a ``random`` crowd at the default spacing (4 diameters per agent, so density is
-the same at every N) runs with ``rl-orca`` and the shipped policy on one thread; after a
-warm-up, ``--ticks`` ticks are timed one by one (neighbour search, N decisions, the step,
-the metrics). Reports median, p99 and the share of agents whose combined action needed the
-QP, and writes docs/benchmarks.md (section "simulator"). Real time is 50 ms per tick.
+For each N, one ``random`` crowd at the default spacing (4 diameters per agent, so density is
+the same at every N) runs in two simulators side by side, tick for tick: rl-orca
+(``--method``, the shipped policy) in :class:`rlorca.simulator.Simulator`, everything of a
+tick counted (the neighbour search, N decisions, the step, the metrics), and RVO2 itself
+(pyrvo, ``scripts/rvo2_reference.py``: the same starts, goals, radius, top speed, time
+horizon, neighbour distance and count) of which only ``do_step`` is counted. The two take
+turns tick by tick, so both see the same load on the machine; after ``--warmup`` ticks,
+``--ticks`` are timed one by one. Reports the medians, their ratio, p99, where rl-orca's
+time goes (``decide``: neighbours and decisions; ``advance``: the step and the metrics) and
+the share of agents whose combined action needed the QP, and writes docs/benchmarks.md
+(section "simulator"). Real time is 50 ms per tick.
 
-    python scripts/bench_simulator.py [--agents 10 30 100 300 1000] [--ticks 100]
+    python scripts/bench_simulator.py [--agents 100 1000 10000] [--ticks 60] [--warmup 20]
 """
 
 from __future__ import annotations
@@ -25,72 +31,152 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+SCRIPTS = Path(__file__).resolve().parent
+for _path in (str(ROOT), str(SCRIPTS)):
+    if _path not in sys.path:
+        sys.path.insert(0, _path)
 
-from rlorca import Simulator, Status, load_policy, make_scenario  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchdoc import update_section  # noqa: E402
+from rlorca import Simulator, Status, load_policy, make_scenario  # noqa: E402
+from rlorca.decision import KERNEL_PROBLEM  # noqa: E402
+
+REAL_TIME = 50.0  # [ms] one tick of simulated time
 
 
-def measure(n: int, ticks: int, warmup: int, policy, method: str) -> dict:
-    sim = Simulator(make_scenario("random", agents=n, seed=1), policy=policy, method=method)
-    for _ in range(warmup):
-        sim.step()
-    per_tick, solved = [], []
-    for _ in range(ticks):
-        t0 = time.perf_counter()
-        record = sim.step()
-        per_tick.append((time.perf_counter() - t0) * 1000.0)
-        solved.append(np.isin(record.status, (Status.SOLVED, Status.RELAXED, Status.FALLBACK)).mean())
-    arr = np.array(per_tick)
-    return {"n": n, "median": float(np.median(arr)), "p99": float(np.percentile(arr, 99)),
-            "mean": float(arr.mean()), "qp_share": float(np.mean(solved))}
+def _ms(seconds: list[float]) -> np.ndarray:
+    return np.array(seconds) * 1000.0
+
+
+def measure(n: int, ticks: int, warmup: int, policy, method: str, rvo2: bool) -> dict:
+    scenario = make_scenario("random", agents=n, seed=1)
+    sim = Simulator(scenario, policy=policy, method=method)
+    ref = None
+    if rvo2:
+        from rvo2_reference import Rvo2Run
+
+        ref = Rvo2Run(scenario)
+    ours, cpu, decide, advance, theirs, theirs_cpu, solved, relaxed = [], [], [], [], [], [], [], []
+    for tick in range(warmup + ticks):
+        c0, t0 = time.process_time(), time.perf_counter()
+        decision = sim.decide()
+        t1 = time.perf_counter()
+        sim.advance(decision.actions, decision.combined, decision.status, decision.backing)
+        t2, c2 = time.perf_counter(), time.process_time()
+        rvo_step = _timed_rvo2_step(ref) if ref is not None else None
+        if tick >= warmup:
+            ours.append(t2 - t0)
+            cpu.append(c2 - c0)
+            decide.append(t1 - t0)
+            advance.append(t2 - t1)
+            if rvo_step is not None:
+                theirs.append(rvo_step[0])
+                theirs_cpu.append(rvo_step[1])
+            solved.append(np.isin(decision.status, (Status.SOLVED, Status.RELAXED, Status.FALLBACK)).mean())
+            relaxed.append(int(np.count_nonzero(decision.status == Status.RELAXED)))
+    row = {"n": n, "median": float(np.median(_ms(ours))), "p99": float(np.percentile(_ms(ours), 99)),
+           "cpu": float(np.median(_ms(cpu))), "decide": float(np.median(_ms(decide))),
+           "advance": float(np.median(_ms(advance))), "qp_share": float(np.mean(solved)),
+           "relaxed": float(np.mean(relaxed)), "rvo2": None, "rvo2_cpu": None, "ratio": None, "cpu_ratio": None}
+    if theirs:
+        row["rvo2"], row["rvo2_cpu"] = float(np.median(_ms(theirs))), float(np.median(_ms(theirs_cpu)))
+        row["ratio"] = row["median"] / row["rvo2"]
+        row["cpu_ratio"] = row["cpu"] / row["rvo2_cpu"] if row["rvo2_cpu"] > 0 else None
+    return row
+
+
+def _timed_rvo2_step(ref) -> tuple[float, float]:
+    """One tick of :class:`Rvo2Run` with ``do_step`` alone timed: (wall, CPU) [s]."""
+    inner = ref.sim
+    spent = []
+
+    class Timed:
+        def __getattr__(self, name):
+            return getattr(inner, name)
+
+        def do_step(self):
+            c0, t0 = time.process_time(), time.perf_counter()
+            inner.do_step()
+            spent.append((time.perf_counter() - t0, time.process_time() - c0))
+
+    ref.sim = Timed()
+    try:
+        ref.step()
+    finally:
+        ref.sim = inner
+    return spent[0]
+
+
+def render(rows: list[dict], args, rvo2: bool) -> str:
+    agents = " ".join(str(n) for n in args.agents)
+    lines = [
+        f"Command: `python scripts/bench_simulator.py --agents {agents} --ticks {args.ticks} --warmup {args.warmup} "
+        f"--method {args.method}`",
+        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}, numpy {np.__version__}; one thread"
+        + ("" if KERNEL_PROBLEM is None else f"; the numpy reference decided ({KERNEL_PROBLEM})") + ".",
+        "",
+        "`random` crowd, 4 diameters of spacing per agent (constant density), seed 1; "
+        f"{args.warmup} warm-up ticks, then {args.ticks} timed ticks, rl-orca and RVO2 taking turns tick by tick. "
+        "rl-orca counts the whole tick (neighbours, decisions, step, metrics; `decide` and `advance` split its wall "
+        "time); RVO2 counts `do_step` alone. Wall time [ms] first, then the CPU time of the process [ms] (what a "
+        "shared machine's load does not inflate), and rl-orca over RVO2 in each.",
+        "",
+        "| agents | rl-orca wall | p99 | decide | advance | RVO2 wall | wall ratio | rl-orca CPU | RVO2 CPU | CPU ratio "
+        "| needing the QP | relaxed QPs a tick | real-time factor (wall) |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in rows:
+        def num(key, unit=""):
+            return "n/a" if r[key] is None else f"{r[key]:.{1 if unit else 2}f}{unit}"
+
+        lines.append(f"| {r['n']} | {r['median']:.2f} | {r['p99']:.2f} | {r['decide']:.2f} | {r['advance']:.2f} | "
+                     f"{num('rvo2')} | {num('ratio', 'x')} | {r['cpu']:.2f} | {num('rvo2_cpu')} | "
+                     f"{num('cpu_ratio', 'x')} | {100 * r['qp_share']:.1f} % | {r['relaxed']:.1f} | "
+                     f"{REAL_TIME / r['median']:.1f}x |")
+    lines += ["", "Targets: 1000 agents in at most 2 times RVO2's time; 10,000 agents under 100 ms a tick "
+              "(stretch: 50 ms, real time)."]
+    for r in rows:
+        if r["n"] == 1000 and r["ratio"] is not None:
+            cpu = "" if r["cpu_ratio"] is None else f", {r['cpu_ratio']:.1f} times in CPU time"
+            lines.append(f"At 1000: {r['ratio']:.1f} times RVO2's wall time{cpu} "
+                         f"({'met' if max(r['ratio'], r['cpu_ratio'] or 0) <= 2.0 else 'missed'}).")
+        if r["n"] == 10000:
+            verdict = "met, and real time" if r["median"] < 50 else ("met" if r["median"] < 100 else "missed")
+            lines.append(f"At 10,000: median {r['median']:.1f} ms wall, {r['cpu']:.1f} ms CPU ({verdict}).")
+    if not rvo2:
+        lines.append("RVO2 not measured: pyrvo is not installed.")
+    return "\n".join(lines)
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--agents", type=int, nargs="+", default=[10, 30, 100, 300, 1000])
-    parser.add_argument("--ticks", type=int, default=100)
-    parser.add_argument("--warmup", type=int, default=40)
-    parser.add_argument("--method", default="rl-orca")
+    parser.add_argument("--agents", type=int, nargs="+", default=[100, 1000, 10000])
+    parser.add_argument("--ticks", type=int, default=60)
+    parser.add_argument("--warmup", type=int, default=20)
+    parser.add_argument("--method", default="rl-orca", choices=("rl-orca", "rl", "orca"))
     parser.add_argument("--policy", default=None)
+    parser.add_argument("--no-rvo2", action="store_true", help="time rl-orca alone")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
+    if min(args.agents) < 1 or args.ticks < 1 or args.warmup < 0:
+        parser.error("--agents and --ticks must be positive, --warmup at least 0")
+    from rvo2_reference import available
+
+    rvo2 = available() and not args.no_rvo2
     policy = load_policy(args.policy) if args.method != "orca" else None
     rows = []
     for n in args.agents:
-        row = measure(n, args.ticks, args.warmup, policy, args.method)
+        row = measure(n, args.ticks, args.warmup, policy, args.method, rvo2)
         rows.append(row)
-        print(f"N={n:5d}  median {row['median']:7.2f} ms  p99 {row['p99']:7.2f} ms  "
-              f"QP share {100 * row['qp_share']:4.1f} %", flush=True)
-    agents = " ".join(str(n) for n in args.agents)
-    lines = [
-        f"Command: `python scripts/bench_simulator.py --agents {agents} --ticks {args.ticks} "
-        f"--method {args.method}`",
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}, numpy {np.__version__}; one thread.",
-        "",
-        "`random` crowd, 4 diameters of spacing per agent (constant density), seed 1; "
-        f"{args.warmup} warm-up ticks, then {args.ticks} timed ticks.",
-        "",
-        "| agents | median [ms/tick] | p99 [ms/tick] | agents needing the QP | real-time factor (50 ms / median) |",
-        "| ---: | ---: | ---: | ---: | ---: |",
-    ]
-    for r in rows:
-        lines.append(f"| {r['n']} | {r['median']:.2f} | {r['p99']:.2f} | {100 * r['qp_share']:.1f} % | "
-                     f"{50.0 / r['median']:.1f}x |")
-    lines += ["", "Target: 1000 agents under 50 ms per tick on one core."]
-    big = [r for r in rows if r["n"] == 1000]
-    if big:
-        r = big[0]
-        lines[-1] += (f" At 1000: median {r['median']:.1f} ms ({'met' if r['median'] < 50 else 'missed'}), "
-                      f"p99 {r['p99']:.1f} ms ({'under' if r['p99'] < 50 else 'over'} 50 ms).")
-    text = "\n".join(lines)
+        rvo = "" if row["rvo2"] is None else (f"  RVO2 {row['rvo2']:7.2f} ms  ratio {row['ratio']:4.1f}"
+                                              f" (CPU {row['cpu']:.2f} / {row['rvo2_cpu']:.2f} ms)")
+        print(f"N={n:5d}  median {row['median']:7.2f} ms (decide {row['decide']:.2f}, advance {row['advance']:.2f})"
+              f"  p99 {row['p99']:7.2f} ms{rvo}", flush=True)
+    text = render(rows, args, rvo2)
     print(text)
     if not args.no_write:
         update_section(ROOT / "docs" / "benchmarks.md", f"simulator-{args.method}",
-                       f"In-process simulator, cost per tick ({args.method})", text)
+                       f"In-process simulator against RVO2, cost per tick ({args.method})", text)
     return 0
 
 

@@ -1,0 +1,28 @@
+"""The benchmark scripts run, on a tiny size (their figures live in docs/benchmarks.md;
+nothing here is timed)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_script(*argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / argv[0]), *argv[1:]], capture_output=True,
+                          text=True, cwd=ROOT, timeout=300, check=False)
+
+
+def test_the_simulator_benchmark_runs_beside_rvo2_on_a_tiny_crowd():
+    ran = run_script("bench_simulator.py", "--agents", "5", "--ticks", "3", "--warmup", "1", "--no-write")
+    assert ran.returncode == 0, ran.stderr
+    row = next(line for line in ran.stdout.splitlines() if line.startswith("| 5 |"))
+    assert len(row.split("|")) == 15  # agents, our times, RVO2's, the ratios, the QP shares, real time
+    assert "Targets:" in ran.stdout
+
+
+def test_the_simulator_benchmark_rejects_a_bad_size():
+    ran = run_script("bench_simulator.py", "--agents", "0", "--no-write")
+    assert ran.returncode == 2 and "--agents" in ran.stderr
