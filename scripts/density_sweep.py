@@ -4,7 +4,7 @@
 Circles of 4 to 64 agents at 2, 2.5, 3 and 4 diameters of start spacing, flowers of 12 to
 60 at 2.5, 3 and 4, random crowds of 20, 40 and 80 at 2.5, 3 and 4 on 10 seeds each
 (``--set report``, what docs/density.md shows), each with rl-orca as ``swarm eval`` runs it
-(:class:`rlorca.simulator.Simulator` with ``per_agent=True``, so any run can be redone by
+(:class:`rlorca.simulator.Simulator`, the same decisions, so any run can be redone by
 the ``swarm eval`` command its row names) and with RVO2 itself (``scripts/rvo2_reference.py``,
 holonomic discs) on the same geometry. Per run: agents home, contacts, the smallest
 clearance, how the run stopped.
