@@ -40,8 +40,13 @@ class Tmux:
                     f"env {line} {shlex.join(argv)}").strip()
 
     def status(self, pane: str) -> tuple[bool, int | None]:
-        dead, code = self("display-message", "-p", "-t", pane, "#{pane_dead} #{pane_dead_status}").split(" ")
-        return dead == "1", int(code) if code.strip() else None
+        """Whether the pane's command has ended, and its exit status (None: a signal ended it).
+        tmux marks a pane dead when its terminal closes, which can come before it has reaped
+        the process: until the status or the signal is known, the pane counts as running."""
+        dead, code, signal = self("display-message", "-p", "-t", pane,
+                                  "#{pane_dead}|#{pane_dead_status}|#{pane_dead_signal}").strip().split("|")
+        ended = dead == "1" and bool(code.strip() or signal.strip())
+        return ended, int(code) if ended and code.strip() else None
 
     def text(self, pane: str) -> str:
         return self("capture-pane", "-p", "-J", "-S", "-", "-t", pane)
@@ -74,7 +79,7 @@ def test_plain_watch_in_another_pane_finds_the_launch_and_shows_the_same_tick(tm
     out = tmp_path / "run"
     tmux = Tmux(f"swarm-test-{os.getpid()}", env)
     try:
-        # lockstep at 5 ticks a second: 89 ticks, long enough for a watcher to attach
+        # lockstep at 5 ticks a second: about 50 ticks (10 s), long enough for a watcher to attach
         launch = tmux.window(swarm_command("launch", "--scenario", "swap", "--agents", "3", "--clock",
                                            "lockstep", "--max-rate", "5", "--out", str(out)))
         _wait(lambda: list(registry.glob("*.json")), 60, "launch registered no run")
