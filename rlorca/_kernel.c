@@ -930,10 +930,86 @@ done:
     return result;
 }
 
+/* rlorca.neighbours.close_pairs: every pair i < j of positions[M * 2] strictly closer than
+ * cutoff, written to i_out, j_out, d_out (capacity c each, in no particular order); returns
+ * how many there are (more than c: call again with room for them). */
+static PyObject *close_pairs(PyObject *self, PyObject *args, PyObject *kwargs) {
+    static char *kwlist[] = {"positions", "cutoff", "i_out", "j_out", "d_out", NULL};
+    Py_buffer b_pos, b_i, b_j, b_d;
+    double cutoff;
+    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "y*dw*w*w*:close_pairs", kwlist, &b_pos, &cutoff, &b_i, &b_j,
+                                     &b_d))
+        return NULL;
+    PyObject *result = NULL;
+    Others o = {0};
+    o.pos = b_pos.buf;
+    o.m = b_pos.len / (Py_ssize_t)(2 * sizeof(double));
+    Py_ssize_t cap = b_i.len / (Py_ssize_t)sizeof(int64_t), count = 0;
+    if (b_j.len != b_i.len || b_d.len != cap * (Py_ssize_t)sizeof(double) || !(cutoff > 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "close_pairs: output buffers differ in size, or cutoff is not positive");
+        goto done;
+    }
+    if (grid_build(&o, cutoff) < 0) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    int64_t *io = b_i.buf, *jo = b_j.buf;
+    double *dout = b_d.buf, limit = cutoff * cutoff;
+    const double *pos = o.pos;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t a = 0; a < o.m; ++a) {
+        double x = pos[2 * a], y = pos[2 * a + 1];
+#define PAIR(b)                                                                        \
+    do {                                                                               \
+        Py_ssize_t _b = (b);                                                           \
+        if (_b > a) {                                                                  \
+            double dx = x - pos[2 * _b], dy = y - pos[2 * _b + 1], dd = dx * dx + dy * dy; \
+            if (dd <= limit * (1.0 + 1e-9) && sqrt(dd) < cutoff) {                     \
+                if (count < cap) {                                                     \
+                    io[count] = a;                                                     \
+                    jo[count] = _b;                                                    \
+                    dout[count] = sqrt(dd);                                            \
+                }                                                                      \
+                ++count;                                                               \
+            }                                                                          \
+        }                                                                              \
+    } while (0)
+        if (o.cells == NULL || !isfinite(x) || !isfinite(y)) {
+            for (Py_ssize_t b = a + 1; b < o.m; ++b) PAIR(b);
+            continue;
+        }
+        int64_t cx = (int64_t)floor((x - o.x0) / o.cell), cy = (int64_t)floor((y - o.y0) / o.cell);
+        for (int64_t ox = -1; ox <= 1; ++ox) {
+            for (int64_t oy = -1; oy <= 1; ++oy) {
+                int64_t key = (cx + ox) * o.width + (cy + oy);
+                Py_ssize_t lo = 0, hi = o.m;
+                while (lo < hi) {
+                    Py_ssize_t mid = (lo + hi) / 2;
+                    if (o.cells[mid].key < key) lo = mid + 1;
+                    else hi = mid;
+                }
+                for (; lo < o.m && o.cells[lo].key == key; ++lo) PAIR(o.cells[lo].index);
+            }
+        }
+#undef PAIR
+    }
+    Py_END_ALLOW_THREADS
+    result = PyLong_FromSsize_t(count);
+done:
+    PyMem_Free(o.cells);
+    PyBuffer_Release(&b_pos);
+    PyBuffer_Release(&b_i);
+    PyBuffer_Release(&b_j);
+    PyBuffer_Release(&b_d);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"decide", (PyCFunction)(void (*)(void))decide, METH_VARARGS | METH_KEYWORDS,
      "decide(params, policy, others_pos, others_vel, self_neighbours, <INPUTS>, <OUTPUTS>): the decisions of a "
      "batch of agents, written into the OUTPUTS buffers (see rlorca/_kernel.c)."},
+    {"close_pairs", (PyCFunction)(void (*)(void))close_pairs, METH_VARARGS | METH_KEYWORDS,
+     "close_pairs(positions, cutoff, i_out, j_out, d_out) -> count: the pairs closer than cutoff."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -9,6 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
+try:  # the compiled pair search (rlorca/_kernel.c), built on install
+    from rlorca import _kernel
+except ImportError:
+    _kernel = None
+
 
 def nearest_within(position: np.ndarray, others: np.ndarray, k: int, sensing_range: float) -> np.ndarray:
     """Indices into ``others (M, 2)`` of the at most ``k`` points strictly closer than
@@ -64,7 +69,23 @@ def neighbour_table(positions: np.ndarray, k: int, sensing_range: float) -> tupl
 
 def close_pairs(positions: np.ndarray, cutoff: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every pair ``i < j`` of ``positions (N, 2)`` strictly closer than ``cutoff`` [m]:
-    ``(i (P,), j (P,), distance (P,))``, found on a grid of cells ``cutoff`` wide."""
+    ``(i (P,), j (P,), distance (P,))`` in no particular order, found on a grid of cells
+    ``cutoff`` wide: compiled where built (the same pairs and distances, a test says so),
+    else :func:`close_pairs_reference`."""
+    positions = np.ascontiguousarray(positions, dtype=float)
+    if _kernel is None or not hasattr(_kernel, "close_pairs") or not cutoff > 0:
+        return close_pairs_reference(positions, cutoff)
+    room = 4 * len(positions) + 16
+    while True:
+        i, j, d = np.empty(room, dtype=np.int64), np.empty(room, dtype=np.int64), np.empty(room)
+        count = _kernel.close_pairs(positions=positions, cutoff=float(cutoff), i_out=i, j_out=j, d_out=d)
+        if count <= room:
+            return i[:count], j[:count], d[:count]
+        room = count
+
+
+def close_pairs_reference(positions: np.ndarray, cutoff: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`close_pairs` in numpy."""
     positions = np.asarray(positions, dtype=float)
     n = len(positions)
     empty = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))

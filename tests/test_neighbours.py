@@ -79,3 +79,22 @@ def test_close_pairs_equal_brute_force(name, positions, k, sensing_range):
     assert got.keys() == expected.keys()
     for pair, dist in expected.items():
         assert got[pair] == pytest.approx(dist, rel=1e-12)
+
+
+def test_the_compiled_pair_search_finds_the_pairs_and_distances_of_the_reference():
+    from rlorca import neighbours
+
+    rng = np.random.default_rng(5)
+    for trial in range(60):
+        n = int(rng.integers(0, 400))
+        positions = rng.uniform(0, rng.uniform(1, 40), (n, 2))
+        if trial % 5 == 0 and n > 3:
+            positions[1] = positions[0]  # a pair at distance 0
+            positions[3] = positions[2] + [0.5, 0.0]  # one exactly at a cutoff of 0.5
+        cutoff = float(rng.choice([0.5, rng.uniform(0.1, 3.0)]))
+        i, j, d = close_pairs(positions, cutoff)
+        ri, rj, rd = neighbours.close_pairs_reference(positions, cutoff)
+        assert np.all(i < j)
+        fast = sorted(zip(i.tolist(), j.tolist(), d.tolist()))
+        ref = sorted(zip(ri.tolist(), rj.tolist(), rd.tolist()))
+        assert fast == ref, f"trial {trial}"  # the same pairs, the distances to the bit
