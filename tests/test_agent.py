@@ -4,6 +4,8 @@ answer as before."""
 
 from __future__ import annotations
 
+import itertools
+
 import msgpack
 import numpy as np
 import pytest
@@ -25,7 +27,10 @@ NOW = 1000.0  # [s] the injected wall clock
 def _agent(clock: str) -> tuple[Agent, list]:
     config = RunConfig("r", 8, "rl-orca", 0.05, clock, BicycleParams(), DecisionParams(), RecoveryParams(),
                        load_policy())
-    return Agent(None, config, 2, wall_clock=lambda: NOW), []
+    ticks = itertools.count()
+    # Every decision takes 0.1 ms by this timer: the leads planned here depend on the view
+    # ages the tests choose, never on how loaded the machine is.
+    return Agent(None, config, 2, wall_clock=lambda: NOW, timer=lambda: next(ticks) * 1e-4), []
 
 
 def _view(tick: int, age: float) -> tuple[bytes, dict]:

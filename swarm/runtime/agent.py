@@ -177,7 +177,8 @@ class Agent:
                  clock: Callable[[], float] = time.monotonic, world_timeout: float = 60.0,
                  parent_gone: Callable[[], bool] = lambda: False, log_stream: TextIO | None = None,
                  faults: LinkFaults = LinkFaults(), seed: int = 0, predict: bool = True,
-                 wall_clock: Callable[[], float] = time.time) -> None:
+                 wall_clock: Callable[[], float] = time.time,
+                 timer: Callable[[], float] = time.perf_counter) -> None:
         if not 0 <= agent_id < config.agents:
             raise RunError(f"agent id {agent_id} is not in this run of {config.agents} agents "
                            f"(ids 0 to {config.agents - 1})")
@@ -202,6 +203,7 @@ class Agent:
         self.recovery = None
         self.predict = predict
         self._wall_clock = wall_clock
+        self._timer = timer  # [s] measures the decision's own time (compute_us), which plans the lead
         self._sent: dict[int, np.ndarray] = {}  # tick it is meant for -> the action sent
         self._ages: collections.deque = collections.deque(maxlen=LEAD_WINDOW)  # [s] one way
         self._computes: collections.deque = collections.deque(maxlen=LEAD_WINDOW)  # [s]
@@ -318,7 +320,7 @@ class Agent:
                 put(cached[1])
                 return True
             return False
-        started = time.perf_counter()
+        started = self._timer()
         now = view.tick * cfg.dt  # [s] simulated
         position = view.state[None, :2]
         if self.recovery is None:
@@ -343,7 +345,7 @@ class Agent:
         decision = self._decide(state, velocity, goal, nbr[:, :2], nbr[:, 2:],
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=cfg.bike, params=params, dt=cfg.dt)
-        compute_us = (time.perf_counter() - started) * 1e6
+        compute_us = (self._timer() - started) * 1e6
         self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = np.asarray(decision.action, dtype=float)
         if len(self._sent) > 2 * MAX_LEAD:
