@@ -45,6 +45,32 @@ from runtime_bench.runner import code_state, machine_facts, run_one, view_sweep 
 from runtime_bench.sampler import log  # noqa: E402
 
 
+def measure(n: int, args: argparse.Namespace, base: Path, echo: bool) -> dict[str, Any]:
+    """One N (echo agents or real ones), run again while others loaded the machine too much."""
+    what = f"N={n}{' echo' if echo else ''}"
+    t0 = time.monotonic()
+    r = run_one(n, args, base, echo=echo)
+    tried = [r]
+    while (not r["failed"] and (r.get("others_cpu") or 0) > args.max_others
+           and len(tried) <= args.reruns):
+        log(f"{what}: other processes used {r['others_cpu']:.0f} % of a core during the run; "
+            "running it again")
+        again = run_one(n, args, base, attempt=len(tried) + 1, echo=echo)
+        tried.append(again)
+        if not again["failed"] and (again.get("others_cpu") or 0) < r["others_cpu"]:
+            r = again
+    r["others_by_attempt"] = [None if t["failed"] else t.get("others_cpu") for t in tried]
+    if r["failed"]:
+        log(f"{what}: FAILED (launch status {r['launch_status']}) after {time.monotonic() - t0:.0f} s")
+    else:
+        log(f"{what}: p50 {r['p50']} ms, p99 {r['p99']} ms, max {r['max']} ms, "
+            f"{r['deadline_misses']} misses, {r['late_actions']} late, {r['world_overruns']} overruns, "
+            f"CPU/agent {fmt(r['cpu_mean'], '.2f')} % ({fmt(r['cpu_ms_per_tick'], '.3f')} ms/tick), "
+            f"world {r['world_cpu']} %, RSS/agent {fmt(r['rss_median_mb'])} MB, {r['view_bytes']} B/agent/s "
+            f"({time.monotonic() - t0:.0f} s)")
+    return r
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agents", type=int, nargs="+", default=[20, 50, 100, 200])
@@ -65,6 +91,9 @@ def main() -> int:
     parser.add_argument("--reruns", type=int, default=2, help="at most this many reruns per N (default 2)")
     parser.add_argument("--sweep", type=int, nargs="*", default=[20, 50, 100, 200, 500, 1000, 2000],
                         help="N of the view-size table from geometry alone (none: skip it)")
+    parser.add_argument("--no-echo", action="store_true",
+                        help="skip the echo floor (by default each N runs first with echo agents, which "
+                             "answer every view with a brake without deciding, then with real ones)")
     parser.add_argument("--keep", type=Path, help="keep the run directories here")
     parser.add_argument("--no-write", action="store_true", help="print, do not write docs/runtime.md")
     parser.add_argument("--render-from", type=Path, metavar="RESULTS.json",
@@ -93,27 +122,8 @@ def main() -> int:
     try:
         sweep = view_sweep(args.sweep, args.seed) if args.sweep else []
         for n in args.agents:
-            t0 = time.monotonic()
-            r = run_one(n, args, base)
-            tried = [r]
-            while (not r["failed"] and (r.get("others_cpu") or 0) > args.max_others
-                   and len(tried) <= args.reruns):
-                log(f"N={n}: other processes used {r['others_cpu']:.0f} % of a core during the run; "
-                    "running it again")
-                again = run_one(n, args, base, attempt=len(tried) + 1)
-                tried.append(again)
-                if not again["failed"] and (again.get("others_cpu") or 0) < r["others_cpu"]:
-                    r = again
-            r["others_by_attempt"] = [None if t["failed"] else t.get("others_cpu") for t in tried]
-            results.append(r)
-            if r["failed"]:
-                log(f"N={n}: FAILED (launch status {r['launch_status']}) after {time.monotonic() - t0:.0f} s")
-            else:
-                log(f"N={n}: p50 {r['p50']} ms, p99 {r['p99']} ms, max {r['max']} ms, "
-                    f"{r['deadline_misses']} misses, {r['late_actions']} late, {r['world_overruns']} overruns, "
-                    f"CPU/agent {fmt(r['cpu_mean'], '.2f')} %, world {r['world_cpu']} %, "
-                    f"RSS/agent {fmt(r['rss_median_mb'])} MB, {r['view_bytes']} B/agent/s "
-                    f"({time.monotonic() - t0:.0f} s)")
+            for echo in ((False,) if args.no_echo else (True, False)):
+                results.append(measure(n, args, base, echo))
     except KeyboardInterrupt:
         log("interrupted; every process of the run has been stopped")
         return 130

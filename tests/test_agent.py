@@ -189,3 +189,20 @@ def test_the_roll_forward_applies_the_sent_actions_at_the_ticks_they_are_meant_f
     monkeypatch.setattr(bicycle, "step", spy)
     assert agent.answer([_view(7, age=0.07)[0]], out.append)
     assert seen == [pytest.approx(newer, abs=0)] * 2
+
+
+def test_an_echo_agent_answers_each_new_view_with_a_brake_and_decides_nothing():
+    """The benchmark's floor (swarm agent --echo): the view is decoded and checked as ever, the
+    answer is the brake of the view's own state (0.8 m/s: -0.8 / 0.05 s = -16, clipped to the
+    bicycle's deceleration), meant for the view's tick; an old view is not answered twice and
+    a malformed one is still counted."""
+    config = _agent("realtime")[0].config
+    agent, out = Agent(None, config, 2, wall_clock=lambda: NOW, echo=True), []
+    payload, v = _view(5, age=0.1)
+    assert agent.answer([payload], out.append)
+    sent = _sent(out)
+    assert sent["action"] == pytest.approx([0.0, -config.bike.max_accel], abs=0)
+    assert (sent["tick"], sent["lead"], sent["status"], sent["compute_us"]) == (5, 0, int(Status.BRAKED), 0.0)
+    assert agent.recovery is None  # no decision's state was made
+    assert not agent.answer([payload], out.append) and len(out) == 1
+    assert not agent.answer([b"\x93garbage"], out.append) and agent.invalid.count == 1

@@ -158,27 +158,59 @@ def attempts(r: dict[str, Any]) -> str:
         "failed" if o is None else f"{o:.0f} %" for o in tried) + ")"
 
 
-def verdicts(results: list[dict[str, Any]]) -> list[str]:
+CPU_RATIO = 1.3  # an agent's CPU per tick over the echo agent's, at most
+P99_RATIO = 1.3  # the 100-agent run's p99 over the echo floor's, at most
+STALE_RATIO = 1.2  # answer() to a view 100 ms old over a fresh one's, at most
+BYTES_RATIO = 1.2  # view bytes per agent, the largest N over the smallest, at most
+
+
+def verdicts(results: list[dict[str, Any]], floors: dict[int, dict[str, Any]] | None = None,
+             sweep: list[dict[str, Any]] | None = None) -> list[str]:
+    """The targets of docs/runtime.md, met or not, from the real runs ``results``, the echo
+    floor of each N (``floors``) and the geometry sweep."""
+    floors, sweep = floors or {}, sweep or []
     by_n = {r["n"]: r for r in results}
     out = []
-    for n, label in ((100, "Target"), (200, "Stretch")):
-        r = by_n.get(n)
-        if r is None:
-            out.append(f"- {label} ({n} agent processes, p99 under 25 ms, no deadline misses or late actions): not measured.")
-        elif r["failed"]:
-            out.append(f"- {label} ({n} agent processes, p99 under 25 ms, no deadline misses or late actions): **not met**, the run failed.")
-        else:
-            met = r["p99"] is not None and r["p99"] < 25 and r["deadline_misses"] == 0 and r["late_actions"] == 0
-            out.append(f"- {label} ({n} agent processes, p99 under 25 ms, no deadline misses or late actions): "
-                       f"{'**met**' if met else '**not met**'}: p99 {fmt(r['p99'], '.2f')} ms, "
-                       f"{r['deadline_misses']} deadline misses in {r['ticks']} ticks"
-                       f"{', ' + str(r['late_actions']) + ' late actions' if r['late_actions'] else ''}"
-                       f"{', ' + str(r['world_overruns']) + ' world overruns' if r['world_overruns'] else ''}.")
+    r, e = by_n.get(100), floors.get(100)
+    label = (f"- 100 agent processes in real time, no deadline miss, no late action, p99 at most "
+             f"{P99_RATIO:g} x the echo floor's")
+    if r is None or r["failed"] or e is None or e["failed"]:
+        out.append(f"{label}: not measured{' (a run failed)' if r is not None or e is not None else ''}.")
+    else:
+        met = (r["deadline_misses"] == 0 and r["late_actions"] == 0 and r["p99"] is not None
+               and e["p99"] and r["p99"] <= P99_RATIO * e["p99"] and r["ticks"] * 0.05 / r["wall_time"] >= 0.995)
+        out.append(f"{label}: {'**met**' if met else '**not met**'}: p99 {fmt(r['p99'], '.2f')} ms against "
+                   f"{fmt(e['p99'], '.2f')} ms (x{r['p99'] / e['p99']:.2f}), {r['deadline_misses']} deadline "
+                   f"misses and {r['late_actions']} late actions in {r['ticks']} ticks (echo: "
+                   f"{e['deadline_misses']} and {e['late_actions']}).")
+    r = by_n.get(150)
+    label = "- 150 agent processes at a real-time factor of 1.00"
+    if r is None or r["failed"]:
+        out.append(f"{label}: {'not measured' if r is None else '**not met**, the run failed'}.")
+    else:
+        factor = r["ticks"] * 0.05 / r["wall_time"]
+        out.append(f"{label}: {'**met**' if factor >= 0.995 else '**not met**'}: {factor:.2f} "
+                   f"({r['deadline_misses']} deadline misses, {r['world_overruns']} world overruns).")
+    ratios = [(n, r["cpu_ms_per_tick"] / floors[n]["cpu_ms_per_tick"]) for n, r in by_n.items()
+              if not r["failed"] and n in floors and not floors[n]["failed"]
+              and r["cpu_ms_per_tick"] and floors[n]["cpu_ms_per_tick"]]
+    if ratios:
+        met = all(x <= CPU_RATIO for _, x in ratios)
+        out.append(f"- An agent's CPU per tick at most {CPU_RATIO:g} x the echo agent's: "
+                   f"{'**met**' if met else '**not met**'}: "
+                   + ", ".join(f"x{x:.2f} at {n}" for n, x in ratios) + ".")
+    if sweep:
+        worst = max(sweep, key=lambda s: s["answer_old_us"] / s["answer_us"])
+        x = worst["answer_old_us"] / worst["answer_us"]
+        out.append(f"- A view 100 ms old answered in at most {STALE_RATIO:g} x a fresh one's time: "
+                   f"{'**met**' if x <= STALE_RATIO else '**not met**'}: at worst x{x:.2f} "
+                   f"({worst['answer_old_us']:.0f} against {worst['answer_us']:.0f} us at N = {worst['n']}).")
     ok = [r for r in results if not r["failed"] and r["view_bytes"]]
     if len(ok) >= 2:
         lo, hi = ok[0], ok[-1]
-        out.append(f"- View bytes per agent per second from N = {lo['n']} to {hi['n']}: "
-                   f"{lo['view_bytes']:,.0f} to {hi['view_bytes']:,.0f} "
-                   f"(x{hi['view_bytes'] / lo['view_bytes']:.2f} for x{hi['n'] / lo['n']:g} agents); "
-                   "see the geometry table below for why small swarms send less.")
+        x = hi["view_bytes"] / lo["view_bytes"]
+        out.append(f"- View bytes per agent flat in N (at most x{BYTES_RATIO:g} from N = {lo['n']} to "
+                   f"{hi['n']}): {'**met**' if x <= BYTES_RATIO else '**not met**'}: "
+                   f"{lo['view_bytes']:,.0f} to {hi['view_bytes']:,.0f} B/agent/s (x{x:.2f}); the "
+                   "geometry table below gives the same from the start positions alone.")
     return out

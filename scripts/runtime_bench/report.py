@@ -43,6 +43,8 @@ def fill(section: str, values: dict[str, Any]) -> str:
 
 def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: argparse.Namespace,
            facts: dict[str, str], started: str, code: tuple[dict[str, Any], dict[str, Any]]) -> str:
+    floors = {r["n"]: r for r in results if r.get("echo")}  # the echo floor of each N
+    results = [r for r in results if not r.get("echo")]
     ok = [r for r in results if not r["failed"]]
     cores = int(facts["cores"])
     parts = sections(TEMPLATE.read_text())
@@ -60,9 +62,13 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         "old_view_ms": f"{OLD_VIEW * 1e3:.0f}",
         "latency_table": latency_table(results), "cpu_table": cpu_table(ok, view_overhead()),
         "machine_table": machine_table(ok), "startup_table": startup_table(results),
-        "verdicts": "\n".join(verdicts(results)),
+        "verdicts": "\n".join(verdicts(results, floors, sweep)),
     }
     text = [fill(parts["head"], values)]
+    paired = [(r, floors[r["n"]]) for r in ok if r["n"] in floors and not floors[r["n"]]["failed"]]
+    if paired:
+        text.append(fill(parts["echo"], {**values, "echo_table": echo_table(paired),
+                                         "thread_table": thread_table(paired)}))
     burst = [r for r in ok if r["cpu_ms_per_tick"] is not None]
     if burst:
         text.append(fill(parts["burst"], {**values, "estimates": estimates(burst, cores)}))
@@ -91,6 +97,43 @@ def latency_table(results: list[dict[str, Any]]) -> str:
                  f"{fmt(r['max'], '.2f')} | {r['deadline_misses']} | {fmt(r['miss_rate'], '.2%')} | "
                  f"{r['late_actions']} ({fmt(late_share, '.2%')}) | {r['world_overruns']} | {fmt(d.get('p50'), '.0f')} / "
                  f"{fmt(d.get('p99'), '.0f')} | {r['arrived']}/{r['n']} | {r['collisions']} |")
+    return "\n".join(L)
+
+
+def _ratio(a: float | None, b: float | None) -> str:
+    return "-" if a is None or b is None or not b > 0 else f"{a / b:.2f}"
+
+
+def echo_table(paired: list[tuple[dict[str, Any], dict[str, Any]]]) -> str:
+    """Each figure of the real run beside the echo floor's of the same N, and their ratio."""
+    L = ["| agents | CPU/agent/tick: real / echo [ms] (ratio) | p50: real / echo [ms] | p99: real / echo [ms] (ratio) | deadline misses: real / echo | late actions: real / echo | real-time factor: real / echo | world overruns: real / echo | view bytes/agent/s: real / echo |",
+         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r, e in paired:
+        L.append(f"| {r['n']} | {fmt(r['cpu_ms_per_tick'], '.3f')} / {fmt(e['cpu_ms_per_tick'], '.3f')} "
+                 f"({_ratio(r['cpu_ms_per_tick'], e['cpu_ms_per_tick'])}) | {fmt(r['p50'], '.2f')} / "
+                 f"{fmt(e['p50'], '.2f')} | {fmt(r['p99'], '.2f')} / {fmt(e['p99'], '.2f')} "
+                 f"({_ratio(r['p99'], e['p99'])}) | {r['deadline_misses']} / {e['deadline_misses']} | "
+                 f"{r['late_actions']} / {e['late_actions']} | {r['ticks'] * PERIOD / r['wall_time']:.2f} / "
+                 f"{e['ticks'] * PERIOD / e['wall_time']:.2f} | {r['world_overruns']} / {e['world_overruns']} | "
+                 f"{fmt(r['view_bytes'], ',.0f')} / {fmt(e['view_bytes'], ',.0f')} |")
+    return "\n".join(L)
+
+
+def thread_table(paired: list[tuple[dict[str, Any], dict[str, Any]]]) -> str:
+    """An agent process's CPU per tick by thread, real and echo."""
+    kinds: list[str] = []
+    for r, e in paired:
+        for split in (r.get("threads_ms_per_tick"), e.get("threads_ms_per_tick")):
+            for kind in split or {}:
+                if kind not in kinds:
+                    kinds.append(kind)
+    L = ["| agents | agents run | " + " | ".join(f"{k} [ms]" for k in kinds) + " | all threads [ms] |",
+         "| ---: | --- |" + " ---: |" * (len(kinds) + 1)]
+    for r, e in paired:
+        for label, x in (("real", r), ("echo", e)):
+            split = x.get("threads_ms_per_tick") or {}
+            L.append(f"| {r['n']} | {label} | " + " | ".join(fmt(split.get(k), '.3f') for k in kinds)
+                     + f" | {fmt(sum(split.values()) if split else None, '.3f')} |")
     return "\n".join(L)
 
 

@@ -32,6 +32,8 @@ from runtime_bench.sampler import (
     read_stat,
     role_of,
     tcp_bytes,
+    thread_cpu,
+    thread_split,
     wait_for_quiet,
 )
 
@@ -85,22 +87,27 @@ def stop_everything(launch: subprocess.Popen, port: int, known: set[int]) -> lis
     return killed
 
 
-def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1) -> dict[str, Any]:
+def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1,
+            echo: bool = False) -> dict[str, Any]:
+    """One launch of ``n`` agents, sampled; ``echo``: with echo agents (``--echo-agents``,
+    answering every view with a brake without deciding), the floor the real run is
+    compared with."""
     from swarm.runtime.launcher import free_port, port_open
 
     quiet = wait_for_quiet(args.max_load, args.load_wait, args.max_busy, args.busy_wait)
-    log(f"N={n}: load average {quiet['load1']:.2f}, machine {quiet['busy_before_pct']:.0f} % "
+    what = f"N={n}{' echo' if echo else ''}"
+    log(f"{what}: load average {quiet['load1']:.2f}, machine {quiet['busy_before_pct']:.0f} % "
         f"of a core busy before the run; starting")
-    out = base / f"n{n}-{attempt}"
+    out = base / f"n{n}{'-echo' if echo else ''}-{attempt}"
     port = free_port()
     cmd = [sys.executable, "-m", "swarm", "launch", "--scenario", args.scenario, "--agents", str(n),
            "--seed", str(args.seed), "--method", args.method, "--clock", "realtime", "--headless",
            "--max-time", f"{args.seconds:g}", "--join-timeout", f"{args.join_timeout:g}",
-           "--out", str(out), "--port", str(port)]
+           "--out", str(out), "--port", str(port), *(["--echo-agents"] if echo else [])]
     shown = ("swarm launch " + " ".join(cmd[4:])).replace(str(out), "DIR").replace(f"--port {port}", "--port P")
-    stderr_path = base / f"n{n}-{attempt}.launch.stderr"
+    stderr_path = base / f"{out.name}.launch.stderr"
     parts: dict[int, Part] = {}
-    result: dict[str, Any] = {"n": n, "command": shown, "attempt": attempt, **quiet}
+    result: dict[str, Any] = {"n": n, "echo": echo, "command": shown, "attempt": attempt, **quiet}
     t_launch = now()
     launch = subprocess.Popen(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                               stderr=open(stderr_path, "wb"), start_new_session=True)
@@ -113,6 +120,7 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1) -> d
     pss_done = False
     timed_out = False
     tcp: list[tuple[float, dict[int, tuple[int, int]]]] = []  # two ss samples while stepping
+    threads: list[tuple[float, dict[int, dict[str, float]]]] = []  # two per-thread CPU readings
     try:
         deadline = time.monotonic() + args.join_timeout + 4 * args.seconds + 120
         while time.monotonic() < deadline and not port_open("127.0.0.1", port):
@@ -122,7 +130,7 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1) -> d
         try:
             live = Liveliness(f"tcp/127.0.0.1:{port}")
         except Exception as exc:  # start-up times are then missing, the rest stands
-            log(f"N={n}: no liveliness subscriber ({exc}); start-up times will be missing")
+            log(f"{what}: no liveliness subscriber ({exc}); start-up times will be missing")
         last_note = 0.0
         while launch.poll() is None and time.monotonic() < deadline:
             t = now()
@@ -144,6 +152,7 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1) -> d
             start = reader.stepping_start
             if start is not None and len(tcp) < 2 and t >= start + (1.0 if not tcp else args.seconds - 1.5):
                 tcp.append((now(), tcp_bytes(port)))
+                threads.append((now(), {p.pid: thread_cpu(p.pid) for p in parts.values() if p.role == "agent"}))
             if (not pss_done and start is not None and t > start + min(args.seconds / 2, 5.0)):
                 for p in parts.values():
                     p.pss_kb = read_pss_kb(p.pid)
@@ -153,14 +162,14 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1) -> d
                 snap = reader.latest
                 if start is None:
                     alive = len(live.first_seen) if live is not None else snap.get("live", 0)
-                    log(f"N={n}: joining, {alive}/{n} agents alive, {t - t_launch:.0f} s since launch")
+                    log(f"{what}: joining, {alive}/{n} agents alive, {t - t_launch:.0f} s since launch")
                 else:
-                    log(f"N={n}: stepping, tick {snap.get('tick', 0)}/{round(args.seconds / PERIOD)}, "
+                    log(f"{what}: stepping, tick {snap.get('tick', 0)}/{round(args.seconds / PERIOD)}, "
                         f"{t - start:.0f} s stepping ({t - t_launch:.0f} s since launch)")
             time.sleep(args.sample_interval)
         timed_out = launch.poll() is None
         if timed_out:
-            log(f"N={n}: launch still running after the time allowed; stopping it")
+            log(f"{what}: launch still running after the time allowed; stopping it")
     finally:
         known = {p.pid for p in parts.values()} | {launch.pid}
         killed = stop_everything(launch, port, known)
@@ -191,6 +200,7 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1) -> d
     start = reader.stepping_start
     end = start + float(summary["wall_time"])
     result.update(analyse(n, summary, parts, launch_part, machine, bench_cpu, start, end, t_launch, live, tcp))
+    result["threads_ms_per_tick"] = thread_split(threads, result["ticks"] / float(summary["wall_time"]))
     return result
 
 

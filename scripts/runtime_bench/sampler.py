@@ -246,3 +246,49 @@ def wait_for_quiet(max_load: float, load_wait: float, max_busy: float, busy_wait
         log(f"machine {busy:.0f} % of a core busy (> {max_busy:g} %): waiting ({waited:.0f}/{busy_wait:.0f} s)")
     return {"load1": round(load_at, 2), "waited_s": round(time.monotonic() - t0 - 2.0, 1),
             "busy_before_pct": round(busy, 1)}
+
+
+# -- where an agent process's CPU goes, thread by thread -----------------------------------
+def thread_cpu(pid: int) -> dict[str, float]:
+    """CPU seconds (utime+stime) of each thread of ``pid`` so far, summed by what the thread
+    is: "main" (the Python main thread: the loop, decoding, the decision), and the others by
+    their name (``/proc/PID/task/TID/comm``, trailing digits dropped: Zenoh's runtime
+    threads, the agent's waker)."""
+    out: dict[str, float] = {}
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return out
+    for tid in tids:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat", "rb") as f:
+                raw = f.read().decode(errors="replace")
+            with open(f"/proc/{pid}/task/{tid}/comm") as f:
+                name = f.read().strip()
+        except OSError:
+            continue
+        rest = raw[raw.rfind(")") + 2:].split()
+        cpu = (int(rest[11]) + int(rest[12])) / CLK_TCK
+        kind = "main" if tid == str(pid) else name.rstrip("0123456789-_") or name
+        out[kind] = out.get(kind, 0.0) + cpu
+    return out
+
+
+def thread_split(readings: list[tuple[float, dict[int, dict[str, float]]]],
+                 ticks_per_s: float) -> dict[str, float] | None:
+    """[ms of CPU per agent per tick] by thread kind, mean over the agents read both times,
+    between the two ``readings`` (time, {pid: thread_cpu(pid)}); None without two."""
+    if len(readings) != 2 or not ticks_per_s > 0:
+        return None
+    (ta, a), (tb, b) = readings
+    if tb <= ta:
+        return None
+    pids = [pid for pid in a if pid in b]
+    if not pids:
+        return None
+    total: dict[str, float] = {}
+    for pid in pids:
+        for kind, cpu in b[pid].items():
+            total[kind] = total.get(kind, 0.0) + cpu - a[pid].get(kind, 0.0)
+    ticks = (tb - ta) * ticks_per_s
+    return {kind: 1e3 * cpu / len(pids) / ticks for kind, cpu in sorted(total.items(), key=lambda kv: -kv[1])}

@@ -36,6 +36,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="exit after the world has been gone this long (default 60)")
     parser.add_argument("--seed", type=int, default=0, metavar="S",
                         help="seeds this agent's fault injection with the run's seed (default 0)")
+    parser.add_argument("--echo", action="store_true",
+                        help="answer every view with a brake at once, deciding nothing: the floor of "
+                             "what an agent process costs (scripts/bench_runtime.py, docs/runtime.md)")
     add_fault_options(parser, with_schedule=False)
     add_zenoh_options(parser, role="client")
 
@@ -75,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
             except Stopped:
                 return stop.exit_status
             agent = Agent(session, config, args.id, stop=stop, world_timeout=args.world_timeout,
-                          parent_gone=parent_gone, faults=faults, seed=args.seed)
+                          parent_gone=parent_gone, faults=faults, seed=args.seed, echo=args.echo)
             why = agent.run()
     if why == "world gone":
         print(f"swarm agent {args.id}: the world of run {run_id} has been gone for "
@@ -133,7 +136,7 @@ def _run_many(args: argparse.Namespace) -> int:
                              f"(first: {missing[0]}); write {{id}} where the id goes, e.g. agent-{{id}}.json5")
     # Each child is `swarm agent --id I` with this command's own options.
     common = ["--wait", str(args.wait), "--world-timeout", str(args.world_timeout), "--seed", str(args.seed),
-              *(["--run", args.run] if args.run else [])]
+              *(["--run", args.run] if args.run else []), *(["--echo"] if args.echo else [])]
     for flag in ("latency", "jitter", "drop"):
         if getattr(args, flag) is not None:
             common += [f"--{flag}", str(getattr(args, flag))]

@@ -43,6 +43,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--secure", action="store_true",
                         help="fresh credentials for every part in <run dir>/secure/; the router "
                              "admits only them and lets each do only its own job (deploy/README.md)")
+    parser.add_argument("--echo-agents", action="store_true",
+                        help="agents that answer every view with a brake without deciding (swarm agent "
+                             "--echo): the floor the runtime benchmark measures against")
     add_foxglove_option(parser)
 
 
@@ -84,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         launcher.start("world", ["world", "--run-dir", str(run_dir), *world_argv])
         # The world injects the faults on both directions; the agents need no fault options.
         agent_argv = {f"agent-{i}": ["agent", "--run", run_id, "--id", str(i), "--connect", endpoint,
-                                     *secure.argv(f"agent-{i}")]
+                                     *secure.argv(f"agent-{i}"), *(["--echo"] if args.echo_agents else [])]
                       for i in range(n)}
         for name, argv in agent_argv.items():
             launcher.start(name, argv)

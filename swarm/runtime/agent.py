@@ -177,7 +177,7 @@ class Agent:
                  clock: Callable[[], float] = time.monotonic, world_timeout: float = 60.0,
                  parent_gone: Callable[[], bool] = lambda: False, log_stream: TextIO | None = None,
                  faults: LinkFaults = LinkFaults(), seed: int = 0, predict: bool = True,
-                 wall_clock: Callable[[], float] = time.time) -> None:
+                 wall_clock: Callable[[], float] = time.time, echo: bool = False) -> None:
         if not 0 <= agent_id < config.agents:
             raise RunError(f"agent id {agent_id} is not in this run of {config.agents} agents "
                            f"(ids 0 to {config.agents - 1})")
@@ -201,6 +201,9 @@ class Agent:
         self.answered = 0
         self.recovery = None
         self.predict = predict
+        #: answer every view at once with a brake, without deciding: the floor of an agent
+        #: process's cost (session, wake-up, decoding and checking the view, the reply)
+        self.echo = echo
         self._wall_clock = wall_clock
         self._sent: dict[int, np.ndarray] = {}  # tick it is meant for -> the action sent
         self._ages: collections.deque = collections.deque(maxlen=LEAD_WINDOW)  # [s] one way
@@ -308,6 +311,8 @@ class Agent:
                 view = candidate
         if view is None:
             return False
+        if self.echo:
+            return self._echo(view, put)
         digest = _digest(view)
         if view.tick <= self.last_tick:
             # A view answered before: a resumed world replays the ticks its dead
@@ -353,6 +358,21 @@ class Agent:
         self._answers[view.tick] = (digest, payload)
         _forget_before(self._answers, view.tick - ANSWER_MEMORY)
         put(payload)
+        self.last_tick = view.tick
+        self.answered += 1
+        return True
+
+    def _echo(self, view: View, put: Callable[[bytes], None]) -> bool:
+        """The echo floor's answer to a new ``view``: a brake (a vehicle at rest stays so),
+        meant for the view's own tick, no decision made."""
+        if view.tick <= self.last_tick:
+            return False
+        from rlorca.dynamics.bicycle import brake
+        from rlorca.safety import Status
+
+        action = brake(view.state, self.config.bike, self.config.dt)
+        put(pack_action(self.id, view.tick, action, action, Status.BRAKED, False, 0.0,
+                        self.invalid.count, self.link.dropped, 0))
         self.last_tick = view.tick
         self.answered += 1
         return True
