@@ -106,15 +106,19 @@ def run(args: argparse.Namespace) -> int:
                            f"{launcher.children['router'].tail()}")
         summary = read_summary(run_dir)
         agents_gone = summary is not None and every_agent_gone(summary)
-        if world.returncode not in (0, 130, 143, None) and not stop.requested and not agents_gone:
+        if outcome == "world exited" and _resumable(world, run_dir) and not stop.requested:
+            raise RunError(f"the world exited with status {world.returncode} and no world was resumed "
+                           f"within the agents' {AGENT_WORLD_TIMEOUT:g} s; `swarm world --resume {run_dir}` "
+                           f"needs a router and the agents: run the parts by hand (docs/protocol.md)")
+        if (world.returncode not in (0, 130, 143, None) and not stop.requested and not agents_gone
+                and outcome != "resumed by hand"):
             raise RunError(f"the world failed (see {run_dir / 'logs'}):\n{world.tail()}")
         if outcome.startswith("agent failed"):
             raise RunError(f"{outcome}; see {run_dir / 'logs'}")
         if summary is not None and viewer is not None:
             viewer.end(summary)
-    if summary is None and stop.requested:  # stopped before the world had begun the run
-        print(f"swarm launch: interrupted before the run began; nothing was run (see {run_dir})",
-              file=sys.stderr)
+    if summary is None and stop.requested:  # stopped before the world began, or while none was up
+        print(f"swarm launch: interrupted; no world wrote a summary (see {run_dir})", file=sys.stderr)
         return stop.exit_status
     if summary is None:
         raise RunError(f"the run ended without a summary; see {run_dir / 'logs'}")
@@ -197,17 +201,47 @@ class _ProcessFaults:
                 self.launcher.signal("world", self.signal.SIGKILL)
 
 
+AGENT_WORLD_TIMEOUT = 60.0  # [s] `swarm agent --world-timeout`'s default, which launch keeps
+
+
+def _resumable(world: Any, run_dir: Any) -> bool:
+    """Whether the world died mid-run (killed or crashed: no summary written), so that
+    `swarm world --resume` can continue it."""
+    from swarm.rundir import SUMMARY_FILE
+
+    return world.returncode not in (0, 130, 143) and not (run_dir / SUMMARY_FILE).exists()
+
+
+def _wait_for_a_resume(world: Any, run_dir: Any, endpoint: str, config_file: Any) -> float:
+    """Without --restart, a world that died leaves the router and the agents up and says how
+    to resume it (docs/protocol.md, "Resume and restart"); when the waiting began."""
+    import time
+
+    secure = f" --zenoh-config {config_file.parent / 'world.json5'}" if config_file is not None else ""
+    print(f"swarm launch: the world exited with status {world.returncode} (see {world.log_path}); "
+          f"the router and the agents stay up. Resume the run from another terminal within "
+          f"{AGENT_WORLD_TIMEOUT:g} s (the agents' --world-timeout) with\n"
+          f"    swarm world --resume {run_dir} --connect {endpoint}{secure}\n"
+          "or press Ctrl-C to end the launch.", file=sys.stderr, flush=True)
+    return time.monotonic()
+
+
 def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, stop: Any,
            display: Any, restarter: _Restarter | None = None, faults: _ProcessFaults | None = None,
            config_file: Any = None, viewer: Any = None) -> str:
     """Show the run until it ends (``config_file``: the observer's json5 of a secure run;
     ``viewer``: the Foxglove viewer, if any); returns "world exited", "stopped", "router
-    failed" or "agent failed: ..."."""
+    failed", "agent failed: ..." or "resumed by hand" (the world died without --restart and
+    was resumed from another terminal, which ended the run)."""
     from swarm.net.config import ZenohOptions, build_config, open_session
     from swarm.runtime.observer import RunFeed
 
+    from swarm.rundir import SUMMARY_FILE
+
     conf = build_config(ZenohOptions(connect=(endpoint,), config_file=config_file), role="client")
     started_stepping = False
+    run_dir = launcher.log_dir.parent
+    waiting = None  # [s] since when a dead world waits for `swarm world --resume`
     with open_session(conf, "swarm launch") as session, \
             RunFeed(session, run_id, ticks=viewer is not None) as feed:
         summary_seen = False
@@ -223,11 +257,21 @@ def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, 
                 faults.step(None if update.snapshot is None else update.snapshot.get("sim_time"))
             if stop.requested:
                 return "stopped"
-            if launcher.children["world"].returncode is not None:
-                if restarter is None or not restarter.world_resumed():
+            world = launcher.children["world"]
+            if world.returncode is not None and waiting is None:
+                if restarter is not None and restarter.world_resumed():
+                    pass
+                elif restarter is None and _resumable(world, run_dir):
+                    waiting = _wait_for_a_resume(world, run_dir, endpoint, config_file)
+                else:
                     if viewer is not None and not summary_seen:
                         viewer.drain(feed)
                     return "world exited"
+            if waiting is not None:
+                if (run_dir / SUMMARY_FILE).exists():
+                    return "resumed by hand"  # the world resumed by hand has ended the run
+                if len(launcher.exited("agent-")) == sum(n.startswith("agent-") for n in launcher.children):
+                    return "world exited"  # no world came back within the agents' --world-timeout
             if launcher.children["router"].returncode is not None:
                 return "router failed"
             if restarter is not None and started_stepping:
