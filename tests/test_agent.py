@@ -185,13 +185,13 @@ def test_the_roll_forward_applies_the_sent_actions_at_the_ticks_they_are_meant_f
     newer = _sent(out)["action"]
     assert newer != msgpack.unpackb(out[0], raw=False)["action"]
     seen = []
-    real_step = bicycle.step
+    real_step = bicycle.step_one  # what BicycleParams.step_one calls: the roll-forward's step
 
     def spy(state, action, bike, dt):
-        seen.append(list(np.asarray(action)[0]))
+        seen.append(list(np.asarray(action)))
         return real_step(state, action, bike, dt)
 
-    monkeypatch.setattr(bicycle, "step", spy)
+    monkeypatch.setattr(bicycle, "step_one", spy)
     assert agent.answer([_view(7, age=0.07)[0]], out.append)
     assert seen == [pytest.approx(newer, abs=0)] * 2
 

@@ -258,3 +258,23 @@ def test_brake_stops_soonest_without_reversing():
     # 1 m/s needs -20 m/s^2 to stop in one 0.05 s step: limited to -2; 0.05 m/s stops in one.
     assert brake(states, params, 0.05).tolist() == [[0, -2.0], [0, -1.0], [0, 2.0], [0, 0.0]]
     assert brake(states[0], params, 0.05).shape == (2,)
+
+
+def test_one_vehicle_in_floats_steps_as_the_array_step_does():
+    """bicycle.step_one (an agent's roll-forward) against bicycle.step, on random robots,
+    states and actions: speeds beyond the bounds, actions clipped, ramps that reach top speed
+    or a standstill within the step, straight wheels (the sinc's limit)."""
+    rng = np.random.default_rng(19)
+    for _ in range(400):
+        params = BicycleParams(l_f=rng.uniform(0.05, 0.5), l_r=rng.uniform(0.05, 0.5),
+                               max_speed=rng.uniform(0.3, 3.0), min_speed=rng.choice([0.0, -rng.uniform(0.1, 1.0)]),
+                               max_steer=rng.uniform(0.1, 0.9), max_accel=rng.uniform(0.5, 5.0))
+        state = np.array([*rng.uniform(-50, 50, 2), rng.uniform(-4, 4), rng.uniform(-1.5, 1.5) * params.max_speed])
+        action = rng.uniform(-1.5, 1.5, 2) * [params.max_steer, params.max_accel]
+        if rng.random() < 0.2:
+            action[0] = 0.0
+        dt = rng.choice([DT, rng.uniform(0.01, 0.2)])
+        want_state, want_vel = bicycle.step(state, action, params, dt)
+        got_state, got_vel = params.step_one(tuple(state), tuple(action), dt)
+        np.testing.assert_allclose(got_state, want_state, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(got_vel, want_vel, rtol=1e-12, atol=1e-11)

@@ -31,6 +31,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
+import math
+
 import numpy as np
 
 DT = 0.05  # [s] the paper's discretisation time step (20 Hz)
@@ -113,6 +115,11 @@ class BicycleParams:
     def step(self, states: np.ndarray, actions: np.ndarray, dt: float):
         """:func:`step` of this robot."""
         return step(states, actions, self, dt)
+
+    def step_one(self, state: tuple[float, float, float, float], action: tuple[float, float],
+                 dt: float) -> tuple[tuple[float, float, float, float], tuple[float, float]]:
+        """:func:`step_one` of this robot."""
+        return step_one(state, action, self, dt)
 
     def park(self, states: np.ndarray, decel: float, lo: np.ndarray, hi: np.ndarray, dt: float) -> np.ndarray:
         """Physical actions ``(N, 2)`` that brake towards standing still at ``decel`` [m/s^2]
@@ -199,6 +206,37 @@ def step(
     )
     velocities = np.stack([dx, dy], axis=-1) / dt
     return next_states, velocities
+
+
+def step_one(state: tuple[float, float, float, float], action: tuple[float, float],
+             params: BicycleParams, dt: float = DT) -> tuple[tuple[float, float, float, float], tuple[float, float]]:
+    """:func:`step` of one vehicle in Python floats: ``(next state, mean velocity)``.
+
+    The same formulas, in the same order, without numpy's cost per call on arrays of one
+    (an agent rolls itself forward over a few ticks before answering a stale view: about a
+    tenth of :func:`step`'s time). Equal to :func:`step` to rounding (tests/test_bicycle.py
+    compares them on random states, actions and parameters, clipped ones included)."""
+    x, y, psi, v = state
+    max_steer, max_accel, v_min, v_max = params.max_steer, params.max_accel, params.min_speed, params.max_speed
+    steer, accel = float(action[STEER]), float(action[ACCEL])
+    steer = -max_steer if steer < -max_steer else max_steer if steer > max_steer else steer
+    accel = -max_accel if accel < -max_accel else max_accel if accel > max_accel else accel
+    speed = v_min if v < v_min else v_max if v > v_max else float(v)
+    l_r = params.l_r
+    beta = math.atan(l_r / (params.l_f + l_r) * math.tan(steer))
+    ramp_end = speed + accel * dt
+    if ramp_end > v_max or ramp_end < v_min:  # reaches a bound at t*, then holds it
+        end_speed = bound = v_max if ramp_end > v_max else v_min
+        t_star = (bound - speed) / accel
+        dist = 0.5 * (speed + bound) * t_star + bound * (dt - t_star)
+    else:
+        end_speed = ramp_end
+        dist = speed * dt + 0.5 * accel * dt * dt
+    half_turn = 0.5 * dist * math.sin(beta) / l_r
+    chord = dist * (math.sin(half_turn) / half_turn if half_turn != 0.0 else 1.0)
+    theta = psi + beta + half_turn
+    dx, dy = chord * math.cos(theta), chord * math.sin(theta)
+    return (x + dx, y + dy, psi + 2.0 * half_turn, end_speed), (dx / dt, dy / dt)
 
 
 def brake(states: np.ndarray, params: BicycleParams, dt: float = DT) -> np.ndarray:

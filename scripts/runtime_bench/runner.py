@@ -242,12 +242,13 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
         a = int(np.argsort(counts)[n // 2])
         cfg = RunConfig("bench", n, "rl-orca", PERIOD, "realtime", BicycleParams(), DecisionParams(),
                         RecoveryParams(), Policy.load(default_policy_path()))
-        answer: dict[float, list[float]] = {}
+        # fresh and old views answered in turn by two agents, so that a change in the
+        # machine's load meanwhile weighs on both alike
+        answer: dict[float, list[float]] = {0.0: [], OLD_VIEW: []}
+        agents = {age: (Agent(None, cfg, a), []) for age in answer}  # (agent, what it sent)
         unpack: list[float] = []
-        for age in (0.0, OLD_VIEW):  # [s] how old the view is when it arrives (its "sent")
-            agent, sent = Agent(None, cfg, a), []
-            answer[age] = []
-            for k in range(400):
+        for k in range(400):
+            for age, (agent, sent) in agents.items():  # age [s]: the view's "sent" that long ago
                 v = pack_view(k, a, sc.starts[a], np.zeros(2), sc.goals[a], False, *blocks[a],
                               time.time() - age)
                 t0 = time.perf_counter()

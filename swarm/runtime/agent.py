@@ -207,10 +207,11 @@ class Agent:
         self.echo = echo
         self._wall_clock = wall_clock
         self._timer = timer  # [s] measures the decision's own time (compute_us), which plans the lead
-        self._sent: dict[int, np.ndarray] = {}  # tick it is meant for -> the action sent
+        self._sent: dict[int, tuple[float, float]] = {}  # tick it is meant for -> the action sent
         self._ages: collections.deque = collections.deque(maxlen=LEAD_WINDOW)  # [s] one way
         self._computes: collections.deque = collections.deque(maxlen=LEAD_WINDOW)  # [s]
         self.stale_views = 0  # views too old to decide on: answered by braking
+        self._lead_params: dict[int, Any] = {}  # lead -> the decision's parameters for it
         self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
         from rlorca.decision import decide
         from rlorca.recovery import Recovery
@@ -332,7 +333,7 @@ class Agent:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
         backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived,
                                            view.goal, float(view.state[2]), cfg.bike.min_turn_radius)
-        state, velocity, nbr, params, lead = self._predict(view)
+        state, velocity, nbr_pos, nbr_vel, params, lead = self._predict(view)
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
             # trusting. Brake (straight wheels, the deceleration that stops soonest).
@@ -347,12 +348,12 @@ class Agent:
             put(payload)
             return True
         goal = self.recovery.policy_goal(view.goal)  # an orbit's escape waypoint, or the goal
-        decision = self._decide(state, velocity, goal, nbr[:, :2], nbr[:, 2:],
+        decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=cfg.bike, params=params, dt=cfg.dt)
         compute_us = (self._timer() - started) * 1e6
         self._computes.append(compute_us * 1e-6)
-        self._sent[view.tick + lead] = np.asarray(decision.action, dtype=float)
+        self._sent[view.tick + lead] = (float(decision.action[0]), float(decision.action[1]))
         if len(self._sent) > 2 * MAX_LEAD:
             self._sent = {t: a for t, a in self._sent.items() if t >= view.tick - MAX_LEAD}
         payload = pack_action(self.id, view.tick, decision.action, decision.combined, int(decision.status),
@@ -397,7 +398,7 @@ class Agent:
         """
         cfg = self.config
         if cfg.clock != "realtime" or not self.predict:
-            return view.state, view.velocity, view.nbr, cfg.decision, 0
+            return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, 0
         age = max(0.0, self._wall_clock() - view.sent)  # [s] this view's way here
         self._ages.append(age)
         # The answer's way back is planned on a slow one of the recent ways here (the two
@@ -411,24 +412,41 @@ class Agent:
         late = age + _slow(self._ages) + _slow(self._computes) + LEAD_SLACK - cfg.dt
         lead = 0 if late <= 0 else math.ceil(late / cfg.dt)
         if lead > MAX_LEAD:  # too stale to predict: answer() brakes instead
-            return view.state, view.velocity, view.nbr, cfg.decision, lead
+            return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, lead
         if lead == 0:
-            return view.state, view.velocity, view.nbr, cfg.decision, 0
-        from dataclasses import replace
-
-        from rlorca.dynamics import bicycle
-
-        state, velocity = view.state[None], view.velocity[None]
+            return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, 0
+        robot = cfg.bike
         before = [t for t in self._sent if t <= view.tick]
-        applied = self._sent[max(before)] if before else np.zeros(2)
-        for tick in range(view.tick, view.tick + lead):
-            applied = self._sent.get(tick, applied)
-            state, velocity = bicycle.step(state, applied[None], cfg.bike, cfg.dt)
+        applied = self._sent[max(before)] if before else (0.0, 0.0)
+        step_one = getattr(robot, "step_one", None)  # the model's step in floats, if it has one
+        if step_one is not None:
+            state, velocity = tuple(view.state.tolist()), tuple(view.velocity.tolist())
+            for tick in range(view.tick, view.tick + lead):
+                applied = self._sent.get(tick, applied)
+                state, velocity = step_one(state, applied, cfg.dt)
+            state, velocity = np.array(state), np.array(velocity)
+        else:
+            state, velocity = view.state[None], view.velocity[None]
+            for tick in range(view.tick, view.tick + lead):
+                applied = self._sent.get(tick, applied)
+                state, velocity = robot.step(state, np.array(applied)[None], cfg.dt)
+            state, velocity = state[0], velocity[0]
         horizon = lead * cfg.dt  # [s]
-        nbr = view.nbr.copy()
-        nbr[:, :2] += nbr[:, 2:] * horizon
-        margin = cfg.decision.safety_margin + 0.5 * cfg.bike.max_accel * horizon**2
-        return state[0], velocity[0], nbr, replace(cfg.decision, safety_margin=margin), lead
+        nbr_vel = view.nbr[:, 2:]
+        return state, velocity, view.nbr[:, :2] + nbr_vel * horizon, nbr_vel, self._params_for(lead), lead
+
+    def _params_for(self, lead: int):
+        """The decision's parameters for an answer ``lead`` ticks ahead: the safety margin
+        grown by ``max_accel * horizon^2 / 2`` (made once per lead, then kept)."""
+        params = self._lead_params.get(lead)
+        if params is None:
+            from dataclasses import replace
+
+            cfg = self.config
+            horizon = lead * cfg.dt  # [s]
+            margin = cfg.decision.safety_margin + 0.5 * cfg.bike.max_accel * horizon**2
+            params = self._lead_params[lead] = replace(cfg.decision, safety_margin=margin)
+        return params
 
 
 def _slow(samples: collections.deque) -> float:
