@@ -50,7 +50,7 @@ class Run:
 
         s = self.setup
         return Simulator(self.scenario, policy=self.policy.policy, method=s.method, bike=s.scenario.robot,
-                         params=s.decision, recovery=s.recovery, per_agent=True)
+                         params=s.decision, recovery=s.recovery)
 
 
 def start_run(setup: RunSetup, policy: PolicyChoice, out: Path | None, adopt: bool = False) -> Run:

@@ -28,7 +28,7 @@ applied when), :class:`~swarm.runtime.roster.Roster` (who is alive; the runtime 
 ``runtime``).
 
 With every agent alive and in lockstep, the decisions are those of
-``Simulator(per_agent=True)``, so ``swarm launch --clock lockstep`` and ``swarm eval`` end
+the in-process :class:`rlorca.simulator.Simulator`'s, so ``swarm launch --clock lockstep`` and ``swarm eval`` end
 in the same states to the last bit. The clock is injected (``clock``, ``wait``), so tests
 drive time by hand.
 """
