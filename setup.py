@@ -6,4 +6,5 @@ optional: where it does not compile, rlorca decides with the numpy reference ins
 
 from setuptools import Extension, setup
 
-setup(ext_modules=[Extension("rlorca._kernel", ["rlorca/_kernel.c"], extra_compile_args=["-O2"], optional=True)])
+setup(ext_modules=[Extension("rlorca._kernel", ["rlorca/_kernel.c"], depends=["rlorca/_obstacles.h"],
+                            extra_compile_args=["-O2"], optional=True)])

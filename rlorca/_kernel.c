@@ -22,29 +22,35 @@
 #include <Python.h>
 #include <math.h>
 #include <stdint.h>
+#include <stdlib.h>
 #include <string.h>
+
+#include "_obstacles.h"
 
 /* ---- names shared with Python --------------------------------------------------------- */
 
 /* rlorca.decision.DecisionParams, then rlorca.dynamics.bicycle.BicycleParams, then the run. */
 #define PARAMS(X)                                                                                       \
-    X(sensing_range) X(max_neighbours) X(time_horizon) X(standing_time_horizon) X(standing_speed)       \
+    X(sensing_range) X(max_neighbours) X(time_horizon) X(standing_time_horizon) X(time_horizon_obst)    \
+    X(standing_speed)                                                                                   \
     X(standing_responsibility) X(safety_margin) X(alpha) X(beta) X(goal_gain) X(park_decel)             \
     X(approach_decel) X(reverse_speed) X(steer_weight) X(steer_weight_range)                            \
     X(l_f) X(l_r) X(radius) X(max_speed) X(min_speed) X(max_steer) X(max_accel)                         \
     X(goal_clip) X(dt) X(method)
 #define STATUSES(X) X(FREE) X(SOLVED) X(RELAXED) X(FALLBACK) X(ARRIVED) X(UNFILTERED) X(BRAKED)
 #define METHODS(X) X(RL_ORCA, "rl-orca") X(RL, "rl") X(ORCA, "orca")
-/* Buffers per agent: name, C type, Python struct code, width = fixed + per_k * K. */
+/* Buffers per agent: name, C type, Python struct code, width = fixed + per_k * K + per_line * L,
+ * L = V + K line slots (V the static obstacle map's edges: their lines come first). */
 #define INPUTS(X)                                                                                       \
-    X(states, double, "d", 4, 0) X(velocities, double, "d", 2, 0) X(goals, double, "d", 2, 0)          \
-    X(arrived, uint8_t, "?", 1, 0) X(backing, uint8_t, "?", 1, 0)
+    X(states, double, "d", 4, 0, 0) X(velocities, double, "d", 2, 0, 0) X(goals, double, "d", 2, 0, 0) \
+    X(arrived, uint8_t, "?", 1, 0, 0) X(backing, uint8_t, "?", 1, 0, 0)
 #define OUTPUTS(X)                                                                                      \
-    X(actions, double, "d", 2, 0) X(combined, double, "d", 2, 0) X(aim, double, "d", 2, 0)             \
-    X(lo, double, "d", 2, 0) X(hi, double, "d", 2, 0) X(status, int8_t, "b", 1, 0)                     \
-    X(violation, double, "d", 1, 0) X(weight, double, "d", 1, 0) X(backed, uint8_t, "?", 1, 0)         \
-    X(soft_qp, uint8_t, "?", 1, 0) X(count, int64_t, "q", 1, 0) X(neighbours, int64_t, "q", 0, 1)      \
-    X(lines, double, "d", 0, 4) X(rows, double, "d", 0, 2) X(rhs, double, "d", 0, 1)
+    X(actions, double, "d", 2, 0, 0) X(combined, double, "d", 2, 0, 0) X(aim, double, "d", 2, 0, 0)    \
+    X(lo, double, "d", 2, 0, 0) X(hi, double, "d", 2, 0, 0) X(status, int8_t, "b", 1, 0, 0)            \
+    X(violation, double, "d", 1, 0, 0) X(weight, double, "d", 1, 0, 0) X(backed, uint8_t, "?", 1, 0, 0) \
+    X(soft_qp, uint8_t, "?", 1, 0, 0) X(count, int64_t, "q", 1, 0, 0)                                  \
+    X(obstacle_count, int64_t, "q", 1, 0, 0) X(neighbours, int64_t, "q", 0, 1, 0)                      \
+    X(lines, double, "d", 0, 0, 4) X(rows, double, "d", 0, 0, 2) X(rhs, double, "d", 0, 0, 1)
 
 #define AS_FIELD(name) double name;
 typedef struct { PARAMS(AS_FIELD) } Params;
@@ -55,7 +61,7 @@ typedef struct { STATUSES(AS_STATUS_FIELD) } Statuses;
 #define AS_ENUM(name, text) METHOD_##name,
 enum { METHODS(AS_ENUM) METHOD_COUNT };
 #undef AS_ENUM
-#define AS_POINTER(name, ctype, code, fixed, per_k) ctype *name;
+#define AS_POINTER(name, ctype, code, fixed, per_k, per_line) ctype *name;
 typedef struct { INPUTS(AS_POINTER) } Inputs;
 typedef struct { OUTPUTS(AS_POINTER) } Outputs;
 #undef AS_POINTER
@@ -335,8 +341,8 @@ static double qp_steer_weight(const Params *p, const double *state, const double
  * taken as rlorca.safety does: the plain problem in (sqrt(w) u_steer, u_accel). Returns 0
  * when no candidate is feasible: then the constraints are, and piqp's soft QP decides. */
 static int qp_enumerate(const double *G, const double *h, int k, const double lo[2], const double hi[2],
-                        const double aim_in[2], double weight, double best[2]) {
-    double g0[MAX_K + 4], g1[MAX_K + 4], hh[MAX_K + 4];
+                        const double aim_in[2], double weight, double best[2], double *scratch) {
+    double *g0 = scratch, *g1 = scratch + (k + 4), *hh = scratch + 2 * (k + 4); /* 3 (k + 4) doubles */
     double kw = weight != 1.0 ? sqrt(weight) : 1.0, aim_d = aim_in[0] * kw, aim_a = aim_in[1];
     int n = 0;
     for (int j = 0; j < k; ++j, ++n) {
@@ -443,14 +449,17 @@ static int lp_incremental(const double *lines, int k, double radius, const doubl
     return k;
 }
 
-static void lp_least_violation(const double *lines, int k, int begin, double radius, double result[2]) {
-    double distance = 0.0, projected[4 * MAX_K];
+/* The first `hard` lines (the static obstacles') are kept whole (RVO2's numObstLines). */
+static void lp_least_violation(const double *lines, int k, int hard, int begin, double radius, double result[2],
+                               double *projected) {
+    double distance = 0.0;
     for (int i = begin; i < k; ++i) {
         const double *l = lines + 4 * i;
         double px = l[0], py = l[1], dx = l[2], dy = l[3];
         if (det2(dx, dy, px - result[0], py - result[1]) <= distance) continue;
-        int n = 0;
-        for (int j = 0; j < i; ++j) {
+        memcpy(projected, lines, 4 * (size_t)hard * sizeof(double));
+        int n = hard;
+        for (int j = hard; j < i; ++j) {
             const double *q = lines + 4 * j;
             double ex = q[2], ey = q[3], determinant = det2(dx, dy, ex, ey), pt_x, pt_y;
             if (fabs(determinant) <= LP_EPS) {
@@ -478,11 +487,12 @@ static void lp_least_violation(const double *lines, int k, int begin, double rad
     }
 }
 
-/* rlorca.linear_program.solve_velocity: returns 1 when feasible */
-static int solve_velocity(const double *lines, int k, const double preferred[2], double max_speed, double result[2]) {
+/* rlorca.linear_program.solve_velocity: returns 1 when feasible; `projected` scratch for 4 k doubles */
+static int solve_velocity(const double *lines, int k, int hard, const double preferred[2], double max_speed,
+                          double result[2], double *projected) {
     int failed = lp_incremental(lines, k, max_speed, preferred, 0, result);
     if (failed == k) return 1;
-    lp_least_violation(lines, k, failed, max_speed, result);
+    lp_least_violation(lines, k, hard, failed, max_speed, result, projected);
     return 0;
 }
 
@@ -608,17 +618,25 @@ static int select_neighbours(const Params *p, const Others *o, double x, double 
 
 /* ---- one agent's decision: the steps of rlorca.decision.decide_batch ----------------------- */
 
+/* Scratch memory of one decision: the obstacle edges in range, the LP's projected lines and the
+ * QP's candidates, for L line slots. */
+typedef struct {
+    EdgeNear *edges; /* V */
+    double *projected; /* 4 L */
+    double *qp; /* 3 (L + 4) */
+} Scratch;
+
 static void decide_agent(const Params *p, const Statuses *st, const Model *m, const Policy *pol, int method,
                          const Inputs *in, Py_ssize_t i, const Others *others, int64_t skip, int k_max, Near *near,
-                         const Outputs *out) {
+                         const ObstacleMap *om, int slots, const Scratch *scratch, const Outputs *out) {
     const double *state = in->states + m->state_size * i, *vel = in->velocities + 2 * i, *goal = in->goals + 2 * i;
     int arrived = in->arrived[i] != 0;
     int backing = in->backing[i] != 0 && !arrived && method == METHOD_RL_ORCA;
     double *action = out->actions + 2 * i, *combined = out->combined + 2 * i, *aim = out->aim + 2 * i;
     double *lo = out->lo + 2 * i, *hi = out->hi + 2 * i;
     int64_t *chosen = out->neighbours + (Py_ssize_t)k_max * i;
-    double *lines = out->lines + 4 * (Py_ssize_t)k_max * i, *G = out->rows + 2 * (Py_ssize_t)k_max * i;
-    double *h = out->rhs + (Py_ssize_t)k_max * i;
+    double *lines = out->lines + 4 * (Py_ssize_t)slots * i, *G = out->rows + 2 * (Py_ssize_t)slots * i;
+    double *h = out->rhs + (Py_ssize_t)slots * i;
     double scale[2], nbr_p[2 * MAX_K], nbr_v[2 * MAX_K];
     m->action_scale(p, scale);
     out->backed[i] = (uint8_t)backing;
@@ -630,6 +648,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     /* 1. the K nearest neighbours in range */
     int k = select_neighbours(p, others, state[0], state[1], skip, k_max, near, chosen);
     out->count[i] = k;
+    out->obstacle_count[i] = 0;
     for (int j = k; j < k_max; ++j) chosen[j] = -1;
     for (int j = 0; j < k; ++j) {
         nbr_p[2 * j] = others->pos[2 * chosen[j]];
@@ -645,21 +664,29 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     double floor_speed = backing ? -fmin(p->reverse_speed, -p->min_speed) : 0.0;
     m->action_box(p, state, floor_speed, top, lo, hi);
 
-    /* 3. ORCA half-planes in velocity space, one per neighbour */
+    /* 3. ORCA half-planes in velocity space: the static obstacles' first (3b,
+     * rlorca/_obstacles.h), then one per neighbour */
     int with_lines = method != METHOD_RL;
     double radius = p->radius + p->safety_margin, standing_sq = p->standing_speed * p->standing_speed;
-    memset(lines, 0, 4 * (size_t)k_max * sizeof(double));
-    memset(G, 0, 2 * (size_t)k_max * sizeof(double));
-    memset(h, 0, (size_t)k_max * sizeof(double));
+    memset(lines, 0, 4 * (size_t)slots * sizeof(double));
+    memset(G, 0, 2 * (size_t)slots * sizeof(double));
+    memset(h, 0, (size_t)slots * sizeof(double));
+    int obst = 0;
+    if (with_lines && om->count > 0)
+        obst = obstacle_lines(om, state[0], state[1], vel[0], vel[1], radius, p->time_horizon_obst,
+                              p->time_horizon_obst * p->max_speed + radius, scratch->edges, lines);
+    out->obstacle_count[i] = obst;
+    out->count[i] = obst + k;
     if (with_lines) {
         for (int j = 0; j < k; ++j) {
             double qvx = nbr_v[2 * j], qvy = nbr_v[2 * j + 1];
             int standing = qvx * qvx + qvy * qvy < standing_sq;
             orca_line(state[0], state[1], vel[0], vel[1], 2.0 * radius, nbr_p[2 * j], nbr_p[2 * j + 1], qvx, qvy,
                       standing ? p->standing_time_horizon : p->time_horizon, p->dt,
-                      standing ? p->standing_responsibility : 0.5, lines + 4 * j);
+                      standing ? p->standing_responsibility : 0.5, lines + 4 * (obst + j));
         }
     }
+    int total = obst + k; /* the lines: obstacles' then neighbours' */
 
     /* 4. an arrived agent parks */
     if (arrived) {
@@ -678,15 +705,15 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
         double preferred[2] = {dx * kk, dy * kk}, velocity[2] = {preferred[0], preferred[1]};
         out->status[i] = st->FREE;
         int violated = 0;
-        for (int j = 0; j < k; ++j) {
+        for (int j = 0; j < total; ++j) {
             const double *l = lines + 4 * j;
             if (det2(l[2], l[3], preferred[0] - l[0], preferred[1] - l[1]) < -FEASIBILITY_TOL) violated = 1;
         }
         if (violated) {
-            int feasible = solve_velocity(lines, k, preferred, p->max_speed, velocity);
+            int feasible = solve_velocity(lines, total, obst, preferred, p->max_speed, velocity, scratch->projected);
             out->status[i] = feasible ? st->SOLVED : st->RELAXED;
             double worst = 0.0;
-            for (int j = 0; j < k; ++j) {
+            for (int j = 0; j < total; ++j) {
                 const double *l = lines + 4 * j;
                 worst = fmax(worst, -det2(l[2], l[3], velocity[0] - l[0], velocity[1] - l[1]));
             }
@@ -726,7 +753,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     m->velocity_jacobian(p, state, action, a, b);
     double a11 = a[0] * scale[0], a21 = a[2] * scale[0], a12 = a[1] * scale[1], a22 = a[3] * scale[1];
     int unsafe = 0;
-    for (int j = 0; j < k; ++j) {
+    for (int j = 0; j < total; ++j) {
         const double *ln = lines + 4 * j;
         double nx = -ln[3], ny = ln[2];
         G[2 * j] = nx * a11 + ny * a21;
@@ -740,7 +767,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     /* 8. the nearest safe action (paper eq. (mca)) */
     double weight = qp_steer_weight(p, state, nbr_p, nbr_v, k, backing), best[2] = {0.0, 0.0};
     out->weight[i] = weight;
-    if (qp_enumerate(G, h, k, lo, hi, aim, weight, best)) {
+    if (qp_enumerate(G, h, total, lo, hi, aim, weight, best, scratch->qp)) {
         action[0] = best[0] * scale[0];
         action[1] = best[1] * scale[1];
         out->status[i] = st->SOLVED;
@@ -802,29 +829,31 @@ static int check_buffer(const Py_buffer *b, const char *name, Py_ssize_t itemsiz
 }
 
 static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
-    static char *kwlist[] = {"params", "policy", "others_pos", "others_vel", "self_neighbours",
-#define AS_NAME(name, ctype, code, fixed, per_k) #name,
+    static char *kwlist[] = {"params", "policy", "others_pos", "others_vel", "self_neighbours", "obst_points",
+                             "obst_dirs", "obst_next", "obst_prev", "obst_convex",
+#define AS_NAME(name, ctype, code, fixed, per_k, per_line) #name,
                              INPUTS(AS_NAME) OUTPUTS(AS_NAME)
 #undef AS_NAME
                              NULL};
     PyObject *params_dict, *policy_obj;
     int self_neighbours;
-    Py_buffer b_opos, b_ovel;
-#define AS_BUFFER(name, ctype, code, fixed, per_k) Py_buffer b_##name;
+    Py_buffer b_opos, b_ovel, b_opts, b_odirs, b_onext, b_oprev, b_oconvex;
+#define AS_BUFFER(name, ctype, code, fixed, per_k, per_line) Py_buffer b_##name;
     INPUTS(AS_BUFFER)
     OUTPUTS(AS_BUFFER)
 #undef AS_BUFFER
     if (!PyArg_ParseTupleAndKeywords(args, kwargs,
-                                     "OOy*y*p"
-#define AS_IN_FMT(name, ctype, code, fixed, per_k) "y*"
+                                     "OOy*y*py*y*y*y*y*"
+#define AS_IN_FMT(name, ctype, code, fixed, per_k, per_line) "y*"
                                      INPUTS(AS_IN_FMT)
 #undef AS_IN_FMT
-#define AS_OUT_FMT(name, ctype, code, fixed, per_k) "w*"
+#define AS_OUT_FMT(name, ctype, code, fixed, per_k, per_line) "w*"
                                      OUTPUTS(AS_OUT_FMT)
 #undef AS_OUT_FMT
                                      ":decide",
-                                     kwlist, &params_dict, &policy_obj, &b_opos, &b_ovel, &self_neighbours
-#define AS_ADDR(name, ctype, code, fixed, per_k) , &b_##name
+                                     kwlist, &params_dict, &policy_obj, &b_opos, &b_ovel, &self_neighbours, &b_opts,
+                                     &b_odirs, &b_onext, &b_oprev, &b_oconvex
+#define AS_ADDR(name, ctype, code, fixed, per_k, per_line) , &b_##name
                                      INPUTS(AS_ADDR) OUTPUTS(AS_ADDR)
 #undef AS_ADDR
                                      ))
@@ -834,6 +863,7 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
     int have_policy = 0;
     Near *near = NULL;
     Others others = {0};
+    Scratch scratch = {0};
     Params p;
     Statuses st;
     int method;
@@ -848,8 +878,21 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
         PyErr_SetString(PyExc_ValueError, "decide: others_pos and others_vel differ, or do not match the agents");
         goto done;
     }
-#define CHECK(name, ctype, code, fixed, per_k) \
-    if (check_buffer(&b_##name, #name, sizeof(ctype), n, (fixed) + (per_k) * k_max) < 0) goto done;
+    ObstacleMap om = {b_opts.buf, b_odirs.buf, b_onext.buf, b_oprev.buf, b_oconvex.buf,
+                      b_opts.len / (Py_ssize_t)(2 * sizeof(double))};
+    if (b_odirs.len != b_opts.len || b_onext.len != om.count * (Py_ssize_t)sizeof(int64_t) ||
+        b_oprev.len != b_onext.len || b_oconvex.len != om.count) {
+        PyErr_SetString(PyExc_ValueError, "decide: the obst_* buffers do not describe one map of V vertices");
+        goto done;
+    }
+    for (Py_ssize_t v = 0; v < om.count; ++v)
+        if (om.next[v] < 0 || om.next[v] >= om.count || om.prev[v] < 0 || om.prev[v] >= om.count) {
+            PyErr_SetString(PyExc_ValueError, "decide: obst_next or obst_prev points outside the map");
+            goto done;
+        }
+    int slots = k_max + (int)om.count;
+#define CHECK(name, ctype, code, fixed, per_k, per_line) \
+    if (check_buffer(&b_##name, #name, sizeof(ctype), n, (fixed) + (per_k) * k_max + (per_line) * slots) < 0) goto done;
     INPUTS(CHECK)
     OUTPUTS(CHECK)
 #undef CHECK
@@ -877,25 +920,32 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
     }
     Inputs in;
     Outputs out;
-#define TAKE(name, ctype, code, fixed, per_k) in.name = b_##name.buf;
+#define TAKE(name, ctype, code, fixed, per_k, per_line) in.name = b_##name.buf;
     INPUTS(TAKE)
 #undef TAKE
-#define TAKE(name, ctype, code, fixed, per_k) out.name = b_##name.buf;
+#define TAKE(name, ctype, code, fixed, per_k, per_line) out.name = b_##name.buf;
     OUTPUTS(TAKE)
 #undef TAKE
     near = PyMem_Malloc((others.m > 0 ? others.m : 1) * sizeof(Near));
-    if (!near || grid_build(&others, p.sensing_range) < 0) {
+    scratch.edges = PyMem_Malloc((om.count > 0 ? om.count : 1) * sizeof(EdgeNear));
+    scratch.projected = PyMem_Malloc(4 * (size_t)slots * sizeof(double));
+    scratch.qp = PyMem_Malloc(3 * ((size_t)slots + 4) * sizeof(double));
+    if (!near || !scratch.edges || !scratch.projected || !scratch.qp || grid_build(&others, p.sensing_range) < 0) {
         PyErr_NoMemory();
         goto done;
     }
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n; ++i)
-        decide_agent(&p, &st, model, &pol, method, &in, i, &others, self_neighbours ? i : -1, k_max, near, &out);
+        decide_agent(&p, &st, model, &pol, method, &in, i, &others, self_neighbours ? i : -1, k_max, near, &om, slots,
+                     &scratch, &out);
     Py_END_ALLOW_THREADS
     result = Py_None;
     Py_INCREF(result);
 done:
     PyMem_Free(near);
+    PyMem_Free(scratch.edges);
+    PyMem_Free(scratch.projected);
+    PyMem_Free(scratch.qp);
     PyMem_Free(others.cells);
     if (have_policy) {
         PyBuffer_Release(&b_widths);
@@ -904,7 +954,12 @@ done:
     }
     PyBuffer_Release(&b_opos);
     PyBuffer_Release(&b_ovel);
-#define RELEASE(name, ctype, code, fixed, per_k) PyBuffer_Release(&b_##name);
+    PyBuffer_Release(&b_opts);
+    PyBuffer_Release(&b_odirs);
+    PyBuffer_Release(&b_onext);
+    PyBuffer_Release(&b_oprev);
+    PyBuffer_Release(&b_oconvex);
+#define RELEASE(name, ctype, code, fixed, per_k, per_line) PyBuffer_Release(&b_##name);
     INPUTS(RELEASE)
     OUTPUTS(RELEASE)
 #undef RELEASE
@@ -939,9 +994,9 @@ PyMODINIT_FUNC PyInit__kernel(void) {
     for (int j = 0; j < METHOD_COUNT; ++j) PyTuple_SET_ITEM(t_methods, j, PyUnicode_FromString(method_names[j]));
     PyObject *t_out = PyList_New(0);
     PyObject *t_in = PyList_New(0);
-#define AS_SPEC(name, ctype, code, fixed, per_k)                          \
+#define AS_SPEC(name, ctype, code, fixed, per_k, per_line)                          \
     {                                                                     \
-        PyObject *spec = Py_BuildValue("(ssii)", #name, code, fixed, per_k); \
+        PyObject *spec = Py_BuildValue("(ssiii)", #name, code, fixed, per_k, per_line); \
         PyList_Append(list, spec);                                        \
         Py_XDECREF(spec);                                                 \
     }

@@ -55,6 +55,7 @@ from rlorca.dynamics.bicycle import DT, BicycleParams
 from rlorca.linear_program import solve_velocity
 from rlorca.neighbours import nearest_within, neighbour_table
 from rlorca.observation import absent_neighbour, observe
+from rlorca.obstacles import ObstacleMap, default_obstacle_range, obstacle_lines
 from rlorca.orca import Lines, orca_lines
 from rlorca.policy import Policy
 from rlorca.recovery import back_off_target
@@ -94,6 +95,10 @@ class DecisionParams:
     standing_time_horizon: float = 0.5
     """[s] tau against neighbours slower than ``standing_speed`` (parked, waiting): like
     RVO2's separate horizon for static obstacles, shorter lets an agent pass close by."""
+    time_horizon_obst: float = 2.0
+    """[s] RVO2's timeHorizonObst: collisions with static obstacles within this window are
+    avoided (:mod:`rlorca.obstacles`); edges farther than ``time_horizon_obst * max_speed``
+    plus the radius are not considered."""
     standing_speed: float = 0.05
     """[m/s] below this a neighbour counts as standing."""
     standing_responsibility: float = 1.0
@@ -134,8 +139,8 @@ class DecisionParams:
     """[m] centre distance within which a standing neighbour turns ``steer_weight`` off."""
 
     def __post_init__(self) -> None:
-        for name in ("sensing_range", "time_horizon", "standing_time_horizon", "goal_gain", "reverse_speed",
-                     "park_decel"):
+        for name in ("sensing_range", "time_horizon", "standing_time_horizon", "time_horizon_obst", "goal_gain",
+                     "reverse_speed", "park_decel"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"DecisionParams.{name} must be positive, got {getattr(self, name)!r}")
         for name in ("safety_margin", "alpha", "beta", "standing_speed", "approach_decel", "steer_weight_range"):
@@ -162,6 +167,10 @@ class DecisionBatch(NamedTuple):
     rows: np.ndarray  #: (N, K, 2) the half-planes in normalised action space, ``rows u >= rhs`` (``rl-orca``)
     rhs: np.ndarray  #: (N, K) [m/s]
     neighbours: np.ndarray | None = None  #: (N, K) indices of the neighbours used, -1 in empty slots
+    obstacle_lines: np.ndarray | None = None
+    """(N,) how many of each agent's lines, the first ones, are the static obstacles'; the
+    line slots are then ``V + K`` wide (V the obstacle map's edges), the agents' lines right
+    after the obstacles'."""
 
 
 class Decision(NamedTuple):
@@ -171,11 +180,12 @@ class Decision(NamedTuple):
     combined: np.ndarray  #: (2,) physical action before the safety layer
     status: Status
     violation: float  #: [m/s]
-    lines: Lines  #: (k, 2) the half-planes that were applied
+    lines: Lines  #: (m + k, 2) the half-planes that were applied: m static obstacles', then k neighbours'
     neighbours: np.ndarray  #: (k,) indices into the observed neighbours, nearest first
     backing: bool = False  #: the agent was backing off (its target was reverse)
-    rows: np.ndarray | None = None  #: (k, 2) the half-planes in normalised action space (``rl-orca``)
-    rhs: np.ndarray | None = None  #: (k,) [m/s]
+    rows: np.ndarray | None = None  #: (m + k, 2) the half-planes in normalised action space (``rl-orca``)
+    rhs: np.ndarray | None = None  #: (m + k,) [m/s]
+    obstacle_lines: int = 0  #: m, how many of the lines are the static obstacles'
 
 
 # -- the reference, step by step --------------------------------------------------------------
@@ -216,6 +226,33 @@ def orca_constraints(states, velocities, nbr_positions, nbr_velocities, bike: Ro
         np.where(standing, params.standing_time_horizon, params.time_horizon), dt,
         np.where(standing, params.standing_responsibility, 0.5),
     )
+
+
+def obstacle_constraints(states, velocities, obstacles: ObstacleMap, bike: RobotModel,
+                         params: DecisionParams) -> list[Lines]:
+    """Step 3b: each agent's ORCA half-planes of the static obstacle edges in its range
+    (:func:`rlorca.obstacles.obstacle_lines`, RVO2's), its radius enlarged by
+    ``safety_margin`` as against its neighbours, over ``time_horizon_obst``; the agent takes
+    all of the avoidance (an obstacle does not move)."""
+    radius = bike.radius + params.safety_margin
+    reach = default_obstacle_range(params.time_horizon_obst, bike.max_speed, radius)
+    return [obstacle_lines(state[POSITION], velocity, radius, obstacles, params.time_horizon_obst, reach)
+            for state, velocity in zip(states, velocities)]
+
+
+def stack_lines(obstacle: list[Lines], agents: Lines, agent_mask: np.ndarray, obstacle_slots: int):
+    """Each agent's obstacle lines first, then its neighbours' (slots ``obstacle_slots + K``):
+    ``(Lines (N, V + K, 2), mask (N, V + K), obstacle line counts (N,))``."""
+    n, k = agent_mask.shape
+    width = obstacle_slots + k
+    points, directions = np.zeros((n, width, 2)), np.zeros((n, width, 2))
+    mask = np.zeros((n, width), dtype=bool)
+    counts = np.array([len(o.points) for o in obstacle], dtype=np.int64).reshape(n)
+    for i, (own, m) in enumerate(zip(obstacle, counts)):
+        points[i, :m], directions[i, :m], mask[i, :m] = own.points, own.directions, True
+        points[i, m:m + k], directions[i, m:m + k] = agents.points[i], agents.directions[i]
+        mask[i, m:m + k] = agent_mask[i]
+    return Lines(points, directions), mask, counts
 
 
 def policy_action(states, velocities, goals, nbr_pos, nbr_vel, nbr_mask, policy: Policy,
@@ -273,10 +310,12 @@ def safe_action(aim, start, rows, rhs, mask, lo, hi, weight):
     return actions, status, violation
 
 
-def orca_action(states, goals, lines: Lines, line_mask, bike: RobotModel, params: DecisionParams, dt: float):
+def orca_action(states, goals, lines: Lines, line_mask, bike: RobotModel, params: DecisionParams, dt: float,
+                hard: np.ndarray | None = None):
     """``orca``: the preferred velocity straight at the goal (``goal_gain``), ORCA's LP when
-    it breaks a half-plane, tracked by the robot's controller. Returns ``(actions, combined
-    (tracking the preferred velocity), status, violation)``."""
+    it breaks a half-plane (keeping each agent's first ``hard (N,)`` lines, the static
+    obstacles', whole as RVO2 does), tracked by the robot's controller. Returns ``(actions,
+    combined (tracking the preferred velocity), status, violation)``."""
     to_goal = goals - states[:, POSITION]
     dist = np.sqrt(to_goal[:, 0] * to_goal[:, 0] + to_goal[:, 1] * to_goal[:, 1])
     pref_speed = np.minimum(bike.max_speed, params.goal_gain * dist)
@@ -288,7 +327,7 @@ def orca_action(states, goals, lines: Lines, line_mask, bike: RobotModel, params
         sub = Lines(lines.points[i][line_mask[i]], lines.directions[i][line_mask[i]])
         if len(sub.points) == 0 or np.all(sub.slack(preferred[i]) >= -FEASIBILITY_TOL):
             continue
-        chosen[i], feasible = solve_velocity(sub, preferred[i], bike.max_speed)
+        chosen[i], feasible = solve_velocity(sub, preferred[i], bike.max_speed, 0 if hard is None else int(hard[i]))
         status[i] = Status.SOLVED if feasible else Status.RELAXED
         violation[i] = max(0.0, float(-np.min(sub.slack(chosen[i]))))
     return bike.track(states, chosen, dt), bike.track(states, preferred, dt), status, violation
@@ -314,6 +353,7 @@ def decide_batch(
     bike: RobotModel = BicycleParams(),
     params: DecisionParams = DecisionParams(),
     dt: float = DT,
+    obstacles: ObstacleMap | None = None,
 ) -> DecisionBatch:
     """The reference decision of N agents from one frozen snapshot.
 
@@ -321,7 +361,8 @@ def decide_batch(
     neighbour slots ``nbr_positions, nbr_velocities (N, K, 2)`` (nearest first) with
     ``nbr_mask (N, K)`` telling which slots hold a neighbour; ``arrived (N,)`` agents park;
     ``backing (N,)`` agents back off (:mod:`rlorca.recovery`; ``rl-orca`` only). ``policy``
-    may be None for ``orca``.
+    may be None for ``orca``. ``obstacles``: the static map, whose half-planes come before
+    the neighbours' (:func:`stack_lines`).
     """
     method = Method.parse(method)
     states, velocities, goals = (np.asarray(a, dtype=float) for a in (states, velocities, goals))
@@ -342,10 +383,16 @@ def decide_batch(
     else:
         lines = orca_constraints(states, velocities, nbr_positions, nbr_velocities, bike, params, dt)  # step 3
         line_mask = nbr_mask
+    obstacle_count = np.zeros(n, dtype=np.int64)
+    if obstacles:
+        mine = (obstacle_constraints(states, velocities, obstacles, bike, params) if method is not Method.RL
+                else [Lines(np.zeros((0, 2)), np.zeros((0, 2)))] * n)  # step 3b
+        lines, line_mask, obstacle_count = stack_lines(mine, lines, line_mask, obstacles.edge_count)
+        rows, rhs = np.zeros(lines.points.shape), np.zeros(line_mask.shape)
 
     if method is Method.ORCA:
         actions, combined, status, violation = orca_action(states, goals, lines, line_mask & ~arrived[:, None],
-                                                           bike, params, dt)
+                                                           bike, params, dt, obstacle_count)
     else:
         aim = policy_action(states, velocities, goals, nbr_positions, nbr_velocities, nbr_mask, policy, params)
         combined = aim * scale  # step 4
@@ -369,7 +416,8 @@ def decide_batch(
         combined = np.where(arrived[:, None], brake, combined)
         status = np.where(arrived, np.int8(Status.ARRIVED), status).astype(np.int8)
         violation = np.where(arrived, 0.0, violation)
-    return DecisionBatch(actions, combined, status, violation, lines, line_mask, backing, rows, rhs)
+    return DecisionBatch(actions, combined, status, violation, lines, line_mask, backing, rows, rhs,
+                         obstacle_lines=obstacle_count)
 
 
 # -- the entry points: compiled where built, the reference otherwise ---------------------------
@@ -415,32 +463,46 @@ def _kernel_params(params: DecisionParams, bike: BicycleParams, goal_clip: float
     return values
 
 
+def _obstacle_buffers(obstacles: ObstacleMap | None) -> dict:
+    """The static map as the kernel's ``obst_*`` buffers (empty for none)."""
+    if not obstacles:
+        return {"obst_points": np.zeros((0, 2)), "obst_dirs": np.zeros((0, 2)), "obst_next": np.zeros(0, np.int64),
+                "obst_prev": np.zeros(0, np.int64), "obst_convex": np.zeros(0, bool)}
+    return {"obst_points": np.ascontiguousarray(obstacles.points), "obst_dirs": np.ascontiguousarray(obstacles.directions),
+            "obst_next": np.ascontiguousarray(obstacles.next_, dtype=np.int64),
+            "obst_prev": np.ascontiguousarray(obstacles.prev, dtype=np.int64),
+            "obst_convex": np.ascontiguousarray(obstacles.convex, dtype=bool)}
+
+
 def _decide_compiled(states, velocities, goals, arrived, backing, others_pos, others_vel, self_neighbours: bool, *,
                      policy: Policy | None, method: Method, bike: BicycleParams, params: DecisionParams,
-                     dt: float) -> DecisionBatch:
+                     dt: float, obstacles: ObstacleMap | None = None) -> DecisionBatch:
     n, k = len(states), int(params.max_neighbours)
-    out = {name: np.empty((n, fixed + per_k * k), dtype=np.dtype(code)) for name, code, fixed, per_k in _kernel.OUTPUTS}
+    slots = k + (obstacles.edge_count if obstacles else 0)  # line slots: the obstacles' first
+    out = {name: np.empty((n, fixed + per_k * k + per_line * slots), dtype=np.dtype(code))
+           for name, code, fixed, per_k, per_line in _kernel.OUTPUTS}
     goal_clip = policy.goal_clip if policy is not None else 1.0
     net = None if method is Method.ORCA else (policy._widths, policy._theta, policy.inv_scale)
     _kernel.decide(
         params=_kernel_params(params, bike, float(goal_clip), float(dt), method), policy=net,
         others_pos=np.ascontiguousarray(others_pos, dtype=float), others_vel=np.ascontiguousarray(others_vel, dtype=float),
-        self_neighbours=self_neighbours, states=np.ascontiguousarray(states, dtype=float),
+        self_neighbours=self_neighbours, **_obstacle_buffers(obstacles), states=np.ascontiguousarray(states, dtype=float),
         velocities=np.ascontiguousarray(velocities, dtype=float), goals=np.ascontiguousarray(goals, dtype=float),
         arrived=np.ascontiguousarray(arrived, dtype=bool), backing=np.ascontiguousarray(backing, dtype=bool), **out,
     )
     status, violation, actions = out["status"][:, 0], out["violation"][:, 0], out["actions"]
-    rows, rhs = out["rows"].reshape(n, k, 2), out["rhs"]
+    rows, rhs = out["rows"].reshape(n, slots, 2), out["rhs"]
     count = out["count"][:, 0]
     for i in np.flatnonzero(out["soft_qp"][:, 0]):  # infeasible constraints: piqp's soft QP
         c = int(count[i])
         result = filter_action(out["aim"][i], rows[i, :c], rhs[i, :c], out["lo"][i], out["hi"][i], out["weight"][i, 0])
         actions[i] = result.action * bike.action_scale
         status[i], violation[i] = result.status, result.violation
-    table = out["lines"].reshape(n, k, 4)
-    line_mask = (np.arange(k) < count[:, None]) & (method is not Method.RL)
+    table = out["lines"].reshape(n, slots, 4)
+    line_mask = (np.arange(slots) < count[:, None]) & (method is not Method.RL)
     return DecisionBatch(actions, out["combined"], status, violation, Lines(table[..., :2], table[..., 2:]),
-                         line_mask, out["backed"][:, 0], rows, rhs, out["neighbours"])
+                         line_mask, out["backed"][:, 0], rows, rhs, out["neighbours"],
+                         obstacle_lines=out["obstacle_count"][:, 0])
 
 
 def decide_crowd(
@@ -455,6 +517,7 @@ def decide_crowd(
     bike: RobotModel = BicycleParams(),
     params: DecisionParams = DecisionParams(),
     dt: float = DT,
+    obstacles: ObstacleMap | None = None,
 ) -> DecisionBatch:
     """Every agent's decision, the N agents of ``states (N, 4)`` seeing each other (each its
     K nearest others in range); arguments as :func:`decide_batch`'s."""
@@ -466,10 +529,10 @@ def decide_crowd(
     backing = np.zeros(n, dtype=bool) if backing is None else np.asarray(backing, dtype=bool)
     if _use_kernel(bike):
         return _decide_compiled(states, velocities, goals, arrived, backing, states[:, POSITION], velocities, True,
-                                policy=policy, method=method, bike=bike, params=params, dt=dt)
+                                policy=policy, method=method, bike=bike, params=params, dt=dt, obstacles=obstacles)
     idx, mask = neighbour_table(states[:, POSITION], params.max_neighbours, params.sensing_range)
     batch = decide_batch(states, velocities, goals, states[idx, :2], velocities[idx], mask, arrived, backing,
-                         policy=policy, method=method, bike=bike, params=params, dt=dt)
+                         policy=policy, method=method, bike=bike, params=params, dt=dt, obstacles=obstacles)
     return batch._replace(neighbours=np.where(mask, idx, -1))
 
 
@@ -487,11 +550,12 @@ def decide(
     bike: RobotModel = BicycleParams(),
     params: DecisionParams = DecisionParams(),
     dt: float = DT,
+    obstacles: ObstacleMap | None = None,
 ) -> Decision:
     """One agent's decision from its own ``state (4,)``, ``velocity (2,)``, ``goal (2,)`` and
     every neighbour it observed, ``nbr_positions, nbr_velocities (M, 2)`` in any order and
-    range (the K nearest within sensing range are chosen, ties by the order given): what an
-    agent process runs every tick."""
+    range (the K nearest within sensing range are chosen, ties by the order given), and the
+    static map ``obstacles``: what an agent process runs every tick."""
     method = Method.parse(method)
     states = np.asarray(state, dtype=float).reshape(1, -1)
     velocities = np.asarray(velocity, dtype=float).reshape(1, 2)
@@ -501,7 +565,7 @@ def decide(
     flags = np.array([bool(arrived)]), np.array([bool(backing)])
     if _use_kernel(bike):
         batch = _decide_compiled(states, velocities, goals, *flags, nbr_positions, nbr_velocities, False,
-                                 policy=policy, method=method, bike=bike, params=params, dt=dt)
+                                 policy=policy, method=method, bike=bike, params=params, dt=dt, obstacles=obstacles)
         chosen = batch.neighbours[0][: int(np.count_nonzero(batch.neighbours[0] >= 0))]
     else:
         chosen = nearest_within(states[0, :2], nbr_positions, params.max_neighbours, params.sensing_range)
@@ -512,10 +576,10 @@ def decide(
         pos = nbr_positions[slots][None] if len(nbr_positions) else np.zeros((1, k, 2))
         vel = nbr_velocities[slots][None] if len(nbr_velocities) else np.zeros((1, k, 2))
         batch = decide_batch(states, velocities, goals, pos, vel, mask, *flags,
-                             policy=policy, method=method, bike=bike, params=params, dt=dt)
-    c = len(chosen)
-    used = c if method is not Method.RL else 0
+                             policy=policy, method=method, bike=bike, params=params, dt=dt, obstacles=obstacles)
+    m = int(batch.obstacle_lines[0])
+    used = m + len(chosen) if method is not Method.RL else 0
     lines = Lines(batch.lines.points[0, :used].copy(), batch.lines.directions[0, :used].copy())
     return Decision(batch.actions[0].copy(), batch.combined[0].copy(), Status(int(batch.status[0])),
                     float(batch.violation[0]), lines, chosen, bool(batch.backing[0]),
-                    batch.rows[0, :used].copy(), batch.rhs[0, :used].copy())
+                    batch.rows[0, :used].copy(), batch.rhs[0, :used].copy(), m)

@@ -212,3 +212,42 @@ def advance(obstacles: ObstacleMap, route: np.ndarray, index: int, position: np.
                 break
         index += 1
     return index
+
+
+class RouteFollower:
+    """Each agent's route and the waypoint it aims at now: what the policy (or ``orca``'s
+    preferred velocity) steers to instead of the goal. The route is planned the first time
+    an agent is seen, from where it is then (its start), and again only if its goal
+    changes; :func:`advance` moves it on. Without obstacles the target is the goal."""
+
+    def __init__(self, obstacles: ObstacleMap, radius: float, params: RouteParams = RouteParams()) -> None:
+        self.obstacles = obstacles
+        self.radius = float(radius)
+        self.params = params
+        self.planner = RoutePlanner(obstacles, params)
+        self.routes: list[np.ndarray] = []
+        self.index = np.zeros(0, dtype=np.int64)
+        self.goals = np.zeros((0, 2))
+
+    def targets(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """``(N, 2)`` [m] the waypoint each agent at ``positions (N, 2)`` bound for ``goals
+        (N, 2)`` aims at."""
+        goals = np.asarray(goals, dtype=float)
+        if not self.obstacles:
+            return goals
+        positions = np.asarray(positions, dtype=float)[:, :2]
+        if len(self.routes) != len(goals):
+            self.routes, self.index, self.goals = [goals[i, None].copy() for i in range(len(goals))], \
+                np.zeros(len(goals), dtype=np.int64), np.full_like(goals, np.nan)
+        out = goals.copy()
+        for i in range(len(goals)):
+            if not np.array_equal(goals[i], self.goals[i]):
+                try:
+                    self.routes[i] = self.planner.route(positions[i], goals[i], self.radius)
+                except NoRoute:  # pushed where no route leads: steer at the goal
+                    self.routes[i] = goals[i, None].copy()
+                self.index[i], self.goals[i] = 0, goals[i]
+            self.index[i] = advance(self.obstacles, self.routes[i], int(self.index[i]), positions[i], self.radius,
+                                    self.params)
+            out[i] = self.routes[i][self.index[i]]
+        return out

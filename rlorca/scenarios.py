@@ -39,9 +39,7 @@ from rlorca.dynamics.bicycle import BicycleParams
 from rlorca.obstacles import ObstacleMap, Polygon
 from rlorca.routes import route_length
 
-SCENARIOS = ("swap", "circle", "flower", "random")
-# Built here, offered on the command line once the simulator and the world take obstacles.
-BUILT_IN = SCENARIOS + obstacle_scenarios.OBSTACLE_SCENARIOS
+SCENARIOS = ("swap", "circle", "flower", "random") + obstacle_scenarios.OBSTACLE_SCENARIOS
 DEFAULT_AGENTS = {"swap": 8, "circle": 42, "flower": 20, "random": 20, **obstacle_scenarios.DEFAULT_AGENTS}
 DEFAULT_SPACING = {"swap": 4.0, "circle": 3.0, "flower": 4.0, "random": 4.0,  # [diameters]
                    **obstacle_scenarios.DEFAULT_SPACING}
@@ -158,8 +156,8 @@ def make_scenario(
 ) -> Scenario:
     """Build scenario ``name`` with ``agents`` agents, ``spacing`` diameters between
     neighbours (defaults per scenario), ``seed`` for anything random and a time limit."""
-    if name not in BUILT_IN:
-        raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(BUILT_IN)}")
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
     n = DEFAULT_AGENTS[name] if agents is None else int(agents)
     if n < MIN_AGENTS[name]:
         raise ValueError(f"scenario {name!r} needs at least {MIN_AGENTS[name]} agents, got {n}")

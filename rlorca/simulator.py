@@ -28,6 +28,7 @@ from rlorca.decision import DecisionBatch, DecisionParams, Method, decide_crowd
 from rlorca.metrics import Event, MetricParams, RunMetrics
 from rlorca.policy import Policy
 from rlorca.recovery import Recovery, RecoveryParams
+from rlorca.routes import RouteFollower
 from rlorca.scenarios import Scenario
 
 
@@ -72,9 +73,11 @@ class Simulator:
         self.states = np.array(scenario.starts, dtype=float)
         self.goals = np.array(scenario.goals, dtype=float)
         self.velocities = bicycle.heading_velocity(self.states)  # before the first step
+        self.obstacles = scenario.obstacle_map  #: the static map (empty for none)
+        self.routes = RouteFollower(self.obstacles, bike.radius)
         self.metrics = RunMetrics(
             self.states, self.goals, bike.radius, bike.max_speed, dt, metric_params,
-            obstacles=scenario.obstacle_map if scenario.obstacles else None,
+            obstacles=self.obstacles or None,
         )
         self.recovery = Recovery(self.states[:, :2], recovery)
         self.tick = 0
@@ -102,11 +105,13 @@ class Simulator:
     def decide(self) -> DecisionBatch:
         """Every agent's decision from the current snapshot (the first phase of a tick)."""
         positions = self.states[:, :2]
-        backing = self.recovery.update(self.time, positions, self.metrics.arrived, self.goals, self.states[:, 2],
+        targets = self.routes.targets(positions, self.goals)  # the route's waypoint, or the goal
+        backing = self.recovery.update(self.time, positions, self.metrics.arrived, targets, self.states[:, 2],
                                        self.bike.min_turn_radius)
-        goals = self.recovery.policy_goals(self.goals)  # an orbit's escape waypoint, or the goal
+        goals = self.recovery.policy_goals(targets)  # an orbit's escape waypoint, or the target
         return decide_crowd(self.states, self.velocities, goals, self.metrics.arrived, backing, policy=self.policy,
-                            method=self.method, bike=self.bike, params=self.params, dt=self.dt)
+                            method=self.method, bike=self.bike, params=self.params, dt=self.dt,
+                            obstacles=self.obstacles or None)
 
     def advance(
         self,

@@ -26,7 +26,8 @@ if TYPE_CHECKING:
 
     from swarm.runsetup import PolicyRef, RunSetup, ScenarioSetup
 
-SCENARIO_NAMES = ("swap", "circle", "flower", "random")  # the contract's scenario names
+SCENARIO_NAMES = ("swap", "circle", "flower", "random",  # the contract's scenario names
+                  "corridor", "doorway", "crossing", "blocks")  # with static obstacles (docs/obstacles.md)
 METHOD_NAMES = ("rl-orca", "rl", "orca")  # the contract's methods; rlorca.decision.Method
 CLOCK_NAMES = ("lockstep", "realtime")
 
@@ -46,7 +47,7 @@ def add_run_options(parser: argparse.ArgumentParser, *, clock_help: str) -> None
                              "policy, parameter, timing and fault options: the same run again")
     parser.add_argument("--agents", type=int, metavar="N",
                         help="number of agents (default per scenario: swap 8, circle 42, "
-                             "flower 20, random 20)")
+                             "flower 20, random 20, corridor 12, doorway 12, crossing 16, blocks 100)")
     parser.add_argument("--spacing", type=float, metavar="S",
                         help="distance between neighbouring starts, in agent diameters "
                              "(default per scenario)")

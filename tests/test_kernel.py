@@ -18,6 +18,7 @@ from rlorca.decision import DecisionParams, Method, decide, decide_batch, decide
 from rlorca.dynamics import bicycle
 from rlorca.dynamics.bicycle import BicycleParams
 from rlorca.neighbours import neighbour_table
+from rlorca.obstacles import ObstacleMap, Polygon
 from rlorca.recovery import RecoveryParams
 from rlorca.safety import Status
 from rlorca.scenarios import Scenario
@@ -72,19 +73,41 @@ def random_run(seed: int, policy):
                                                 "escape_end": escape_distance * float(rng.uniform(0.3, 0.8))})
     method = [Method.RL_ORCA] * 6 + [Method.RL, Method.ORCA]
     method = method[int(rng.integers(len(method)))]
-    scenario = Scenario("random", starts, goals, max_time=60.0, spacing=1.0, seed=seed)
+    obstacles = random_obstacles(rng, side) if rng.uniform() < 0.5 else ()
+    if obstacles:  # agents that start inside an obstacle, or its contact band, are left out
+        gap = ObstacleMap(obstacles).signed_distances(starts[:, :2])
+        keep = gap > rng.uniform(-0.05, 0.3)
+        keep[:2] = True  # and a few start touching or overlapping it: contact lines
+        starts, goals = starts[keep], goals[keep]
+    scenario = Scenario("random", starts, goals, max_time=60.0, spacing=1.0, seed=seed, obstacles=obstacles)
     return Simulator(scenario, policy=policy, method=method, bike=bike, params=params, recovery=recovery), rng
+
+
+def random_obstacles(rng, side):
+    """1-3 polygons in the square, convex or not (star-shaped around a random centre)."""
+    polygons = []
+    for _ in range(int(rng.integers(1, 4))):
+        centre, size, n = rng.uniform(0, side, 2), rng.uniform(0.3, 1.5), int(rng.integers(3, 8))
+        angles = np.sort(rng.uniform(0, 2 * np.pi, n))
+        gaps = np.diff(np.r_[angles, angles[0] + 2 * np.pi])
+        if gaps.min() < 0.3 or gaps.max() >= np.pi:
+            angles = np.linspace(0, 2 * np.pi, n, endpoint=False) + rng.uniform(0, 1)
+        radii = size * rng.uniform(0.4, 1.0, n)
+        polygons.append(Polygon(centre + radii[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])))
+    return tuple(polygons)
 
 
 def reference(sim, goals, arrived, backing):
     idx, mask = neighbour_table(sim.states[:, :2], sim.params.max_neighbours, sim.params.sensing_range)
     return decide_batch(sim.states, sim.velocities, goals, sim.states[idx, :2], sim.velocities[idx], mask, arrived,
-                        backing, policy=sim.policy, method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt), \
+                        backing, policy=sim.policy, method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt,
+                        obstacles=sim.obstacles or None), \
         np.where(mask, idx, -1)
 
 
 def assert_same(fast, ref, ref_nbrs, method, arrived):
     np.testing.assert_array_equal(fast.neighbours, ref_nbrs)
+    np.testing.assert_array_equal(fast.obstacle_lines, ref.obstacle_lines)
     np.testing.assert_array_equal(fast.status, ref.status)
     np.testing.assert_array_equal(fast.backing, ref.backing)
     np.testing.assert_allclose(fast.actions, ref.actions, rtol=0, atol=1e-9)
@@ -102,7 +125,7 @@ def assert_same(fast, ref, ref_nbrs, method, arrived):
 
 def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy):
     seen = {s: 0 for s in Status if s not in (Status.BRAKED, Status.FALLBACK)}  # piqp failing; the runtime's brake
-    backed = 0
+    backed = obstacle_lines = contact_lines = 0
     for seed in range(CROWDS):
         sim, rng = random_run(seed, make_policy(seed % 7) if seed % 3 else load_policy())
         for _ in range(TICKS):
@@ -112,7 +135,8 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
             arrived = sim.metrics.arrived | (rng.uniform(size=len(goals)) < 0.05)  # and a few more
             backing = backing | (rng.uniform(size=len(goals)) < 0.1)
             fast = decide_crowd(sim.states, sim.velocities, goals, arrived, backing, policy=sim.policy,
-                                method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt)
+                                method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt,
+                                obstacles=sim.obstacles or None)
             ref, ref_nbrs = reference(sim, goals, arrived, backing)
             try:
                 assert_same(fast, ref, ref_nbrs, sim.method, arrived)
@@ -121,9 +145,13 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
             for s in fast.status:
                 seen[Status(int(s))] += 1
             backed += int(fast.backing.sum())
+            obstacle_lines += int(fast.obstacle_lines.sum())
+            contact_lines += int(np.sum(np.all(fast.lines.points == 0, axis=-1) & fast.line_mask
+                                        & (np.arange(fast.line_mask.shape[1]) < fast.obstacle_lines[:, None])))
             sim.advance(fast.actions, fast.combined, fast.status, fast.backing)
     assert all(count > 0 for count in seen.values()), seen  # every status, incl. relaxed QPs
     assert backed > 0
+    assert obstacle_lines > 100 and contact_lines > 0, (obstacle_lines, contact_lines)
 
 
 @pytest.mark.parametrize("method", list(Method))
@@ -136,13 +164,14 @@ def test_one_agent_alone_gets_the_bits_of_the_crowd(make_policy, method):
         sim.method = method
         arrived = rng.uniform(size=len(sim.states)) < 0.2
         backing = rng.uniform(size=len(sim.states)) < 0.3
+        obstacles = sim.obstacles or None
         crowd = decide_crowd(sim.states, sim.velocities, sim.goals, arrived, backing, policy=policy, method=method,
-                             bike=sim.bike, params=sim.params, dt=sim.dt)
+                             bike=sim.bike, params=sim.params, dt=sim.dt, obstacles=obstacles)
         for i in range(len(sim.states)):
             others = np.delete(np.arange(len(sim.states)), i)  # the view: everybody else, by id
             one = decide(sim.states[i], sim.velocities[i], sim.goals[i], sim.states[others, :2],
                          sim.velocities[others], bool(arrived[i]), bool(backing[i]), policy=policy, method=method,
-                         bike=sim.bike, params=sim.params, dt=sim.dt)
+                         bike=sim.bike, params=sim.params, dt=sim.dt, obstacles=obstacles)
             assert np.array_equal(one.action, crowd.actions[i]) and int(one.status) == crowd.status[i]
             assert np.array_equal(one.combined, crowd.combined[i])
             np.testing.assert_array_equal(others[one.neighbours], crowd.neighbours[i][crowd.neighbours[i] >= 0])
@@ -171,10 +200,12 @@ def test_the_kernel_rejects_what_it_does_not_know(make_policy):
 
     params = dict(decision._kernel_params(DecisionParams(), BicycleParams(), 5.0, 0.05, Method.RL_ORCA))
     state = np.zeros((1, 4))
-    out = {name: np.empty((1, fixed + per_k * 10), dtype=np.dtype(code)) for name, code, fixed, per_k in _kernel.OUTPUTS}
+    out = {name: np.empty((1, fixed + (per_k + per_line) * 10), dtype=np.dtype(code))
+           for name, code, fixed, per_k, per_line in _kernel.OUTPUTS}
     policy = make_policy(0)
     net = (policy._widths, policy._theta, policy.inv_scale)
     args = dict(policy=net, others_pos=np.zeros((0, 2)), others_vel=np.zeros((0, 2)), self_neighbours=False,
+                **decision._obstacle_buffers(None),
                 states=state, velocities=np.zeros((1, 2)), goals=np.ones((1, 2)), arrived=np.zeros(1, bool),
                 backing=np.zeros(1, bool), **out)
     _kernel.decide(params=params, **args)  # as it should be
@@ -190,3 +221,11 @@ def test_the_kernel_rejects_what_it_does_not_know(make_policy):
         _kernel.decide(params=params, **{**args, "policy": (policy._widths, policy._theta[:-1], policy.inv_scale)})
     with pytest.raises(TypeError):
         _kernel.decide(params=params, **{k: v for k, v in args.items() if k != "rhs"})
+    square = ObstacleMap.of([[[-1, -1], [1, -1], [1, 1], [-1, 1]]])
+    with pytest.raises(ValueError, match="lines holds"):  # line slots sized without the map's 4 edges
+        _kernel.decide(params=params, **{**args, **decision._obstacle_buffers(square)})
+    with pytest.raises(ValueError, match="do not describe one map"):
+        _kernel.decide(params=params, **{**args, **decision._obstacle_buffers(square), "obst_convex": np.ones(3, bool)})
+    bent = {**decision._obstacle_buffers(square), "obst_next": np.array([1, 2, 3, 7])}
+    with pytest.raises(ValueError, match="outside the map"):
+        _kernel.decide(params=params, **{**args, **bent})

@@ -209,8 +209,11 @@ class Agent:
         self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
         from rlorca.decision import decide
         from rlorca.recovery import Recovery
+        from rlorca.routes import RouteFollower
 
         self._decide, self._Recovery = decide, Recovery
+        # Its route round the static map, planned on its first view (docs/obstacles.md).
+        self.route = RouteFollower(config.obstacles, config.bike.radius) if config.obstacles else None
 
     # Zenoh callbacks (rare messages): store, nothing else; the main loop looks every wake.
     def _on_summary(self, sample: Any) -> None:
@@ -323,8 +326,9 @@ class Agent:
         position = view.state[None, :2]
         if self.recovery is None:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
+        target = view.goal if self.route is None else self.route.targets(position, view.goal[None])[0]
         backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived,
-                                           view.goal, float(view.state[2]), cfg.bike.min_turn_radius)
+                                           target, float(view.state[2]), cfg.bike.min_turn_radius)
         state, velocity, nbr, params, lead = self._predict(view)
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
@@ -339,10 +343,10 @@ class Agent:
             self.last_tick = view.tick
             put(payload)
             return True
-        goal = self.recovery.policy_goal(view.goal)  # an orbit's escape waypoint, or the goal
+        goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
         decision = self._decide(state, velocity, goal, nbr[:, :2], nbr[:, 2:],
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
-                                bike=cfg.bike, params=params, dt=cfg.dt)
+                                bike=cfg.bike, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None)
         compute_us = (time.perf_counter() - started) * 1e6
         self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = np.asarray(decision.action, dtype=float)
