@@ -32,6 +32,7 @@
 /* rlorca.decision.DecisionParams, then rlorca.dynamics.bicycle.BicycleParams, then the run. */
 #define PARAMS(X)                                                                                       \
     X(sensing_range) X(max_neighbours) X(time_horizon) X(standing_time_horizon) X(time_horizon_obst)    \
+    X(obstacle_push)                                                                                    \
     X(standing_speed)                                                                                   \
     X(standing_responsibility) X(safety_margin) X(alpha) X(beta) X(goal_gain) X(park_decel)             \
     X(approach_decel) X(reverse_speed) X(steer_weight) X(steer_weight_range)                            \
@@ -674,7 +675,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     int obst = 0;
     if (with_lines && om->count > 0)
         obst = obstacle_lines(om, state[0], state[1], vel[0], vel[1], radius, p->time_horizon_obst,
-                              p->time_horizon_obst * p->max_speed + radius, scratch->edges, lines);
+                              p->time_horizon_obst * p->max_speed + radius, p->obstacle_push, scratch->edges, lines);
     out->obstacle_count[i] = obst;
     out->count[i] = obst + k;
     if (with_lines) {

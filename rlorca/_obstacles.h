@@ -89,7 +89,7 @@ static int obst_push(double *lines, int k, double px, double py, double dx, doub
 
 /* The half-plane of one edge (first vertex v1) given the lines so far; returns the new count. */
 static int obst_edge_line(const ObstacleMap *m, double px, double py, double vx, double vy, double radius,
-                          double inv_tau, Py_ssize_t v1, double *lines, int k) {
+                          double inv_tau, double push_rate, Py_ssize_t v1, double *lines, int k) {
     const double *pts = m->points, *dirs = m->directions;
     Py_ssize_t v2 = m->next[v1];
     double r1x = pts[2 * v1] - px, r1y = pts[2 * v1 + 1] - py;
@@ -105,20 +105,22 @@ static int obst_edge_line(const ObstacleMap *m, double px, double py, double vx,
     /* Already touching: a vertex or the edge itself. Only moving away is permitted. */
     if (s < 0.0 && dist_sq1 <= radius_sq) {
         if (m->convex[v1]) {
-            double n = sqrt(dist_sq1);
-            k = obst_push(lines, k, 0.0, 0.0, -r1y / n, r1x / n);
+            double n = sqrt(dist_sq1), push = push_rate * (radius - n) / n;
+            k = obst_push(lines, k, -r1x * push, -r1y * push, -r1y / n, r1x / n);
         }
         return k;
     }
     if (s > 1.0 && dist_sq2 <= radius_sq) {
         if (m->convex[v2] && obst_cross(r2x, r2y, dirs[2 * v2], dirs[2 * v2 + 1]) >= 0.0) {
-            double n = sqrt(dist_sq2);
-            k = obst_push(lines, k, 0.0, 0.0, -r2y / n, r2x / n);
+            double n = sqrt(dist_sq2), push = push_rate * (radius - n) / n;
+            k = obst_push(lines, k, -r2x * push, -r2y * push, -r2y / n, r2x / n);
         }
         return k;
     }
-    if (s >= 0.0 && s <= 1.0 && dist_sq_line <= radius_sq)
-        return obst_push(lines, k, 0.0, 0.0, -dirs[2 * v1], -dirs[2 * v1 + 1]);
+    if (s >= 0.0 && s <= 1.0 && dist_sq_line <= radius_sq) {
+        double push = push_rate * (radius - sqrt(dist_sq_line));
+        return obst_push(lines, k, dirs[2 * v1 + 1] * push, -dirs[2 * v1] * push, -dirs[2 * v1], -dirs[2 * v1 + 1]);
+    }
 
     /* No contact: the legs. Seen obliquely, both come from one vertex; at a non-convex
      * vertex, a leg extends the cut-off line. */
@@ -189,12 +191,12 @@ static int obst_edge_line(const ObstacleMap *m, double px, double py, double vx,
 /* All the obstacle half-planes of one agent into lines[] (room for 4 * V doubles), near[]
  * scratch for V edges; returns how many. */
 static int obstacle_lines(const ObstacleMap *m, double px, double py, double vx, double vy, double radius,
-                          double time_horizon_obst, double range, EdgeNear *near, double *lines) {
+                          double time_horizon_obst, double range, double push_rate, EdgeNear *near, double *lines) {
     int edges = obst_edges_in_range(m, px, py, range, near);
     double inv_tau = 1.0 / time_horizon_obst;
     int k = 0;
     for (int e = 0; e < edges; e++)
-        k = obst_edge_line(m, px, py, vx, vy, radius, inv_tau, near[e].vertex, lines, k);
+        k = obst_edge_line(m, px, py, vx, vy, radius, inv_tau, push_rate, near[e].vertex, lines, k);
     return k;
 }
 

@@ -99,6 +99,12 @@ class DecisionParams:
     """[s] RVO2's timeHorizonObst: collisions with static obstacles within this window are
     avoided (:mod:`rlorca.obstacles`); edges farther than ``time_horizon_obst * max_speed``
     plus the radius are not considered."""
+    obstacle_push: float = 10.0
+    """[1/s] an agent closer to an obstacle than its radius plus ``safety_margin`` must move
+    away at least this times how far inside it is (RVO2: 0, only not closer). The
+    linearised decision lets an agent pressed against a wall by its neighbours creep in by
+    up to a millimetre a tick; with RVO2's 0, it crept through the 0.03 m margin into
+    contact (crossing and doorway: 20 and 4 contacts), with 10 none did."""
     standing_speed: float = 0.05
     """[m/s] below this a neighbour counts as standing."""
     standing_responsibility: float = 1.0
@@ -143,7 +149,8 @@ class DecisionParams:
                      "reverse_speed", "park_decel"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"DecisionParams.{name} must be positive, got {getattr(self, name)!r}")
-        for name in ("safety_margin", "alpha", "beta", "standing_speed", "approach_decel", "steer_weight_range"):
+        for name in ("safety_margin", "alpha", "beta", "standing_speed", "approach_decel", "steer_weight_range",
+                     "obstacle_push"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"DecisionParams.{name} must be >= 0, got {getattr(self, name)!r}")
         if not (self.steer_weight > 0 and math.isfinite(self.steer_weight)):
@@ -232,12 +239,13 @@ def obstacle_constraints(states, velocities, obstacles: ObstacleMap, bike: Robot
                          params: DecisionParams) -> list[Lines]:
     """Step 3b: each agent's ORCA half-planes of the static obstacle edges in its range
     (:func:`rlorca.obstacles.obstacle_lines`, RVO2's), its radius enlarged by
-    ``safety_margin`` as against its neighbours, over ``time_horizon_obst``; the agent takes
-    all of the avoidance (an obstacle does not move)."""
+    ``safety_margin`` as against its neighbours, over ``time_horizon_obst``, pushed out at
+    ``obstacle_push`` inside the margin; the agent takes all of the avoidance (an obstacle
+    does not move)."""
     radius = bike.radius + params.safety_margin
     reach = default_obstacle_range(params.time_horizon_obst, bike.max_speed, radius)
-    return [obstacle_lines(state[POSITION], velocity, radius, obstacles, params.time_horizon_obst, reach)
-            for state, velocity in zip(states, velocities)]
+    return [obstacle_lines(state[POSITION], velocity, radius, obstacles, params.time_horizon_obst, reach,
+                           push_rate=params.obstacle_push) for state, velocity in zip(states, velocities)]
 
 
 def stack_lines(obstacle: list[Lines], agents: Lines, agent_mask: np.ndarray, obstacle_slots: int):

@@ -265,6 +265,7 @@ def obstacle_lines(
     time_horizon_obst: float,
     range_: float,
     edges: Sequence[int] | None = None,
+    push_rate: float = 0.0,
 ) -> Lines:
     """The ORCA half-planes ``(K, 2)`` of the obstacle edges within ``range_`` [m] of an
     agent at ``position`` [m] moving at ``velocity`` [m/s], with disc ``radius`` [m], as
@@ -273,7 +274,9 @@ def obstacle_lines(
     Collisions within ``time_horizon_obst`` [s] are avoided. An edge whose velocity obstacle
     the lines so far already exclude adds none, nor do edges hidden behind a non-convex
     vertex; an agent already touching an edge or a vertex gets a half-plane through zero
-    velocity that lets it only move away. ``edges``: the edges (by first vertex) to take,
+    velocity that lets it only move away; with ``push_rate`` [1/s] above RVO2's 0, away at
+    least ``push_rate`` times its depth inside the disc (so an agent that the linearised
+    decision lets creep inwards is pushed back out). ``edges``: the edges (by first vertex) to take,
     in this order, instead of :meth:`ObstacleMap.edges_in_range` (whose order among equally
     near edges is by index, RVO2's by its k-d tree)."""
     px, py = float(position[0]), float(position[1])
@@ -318,16 +321,19 @@ def obstacle_lines(
         if s < 0.0 and dist_sq1 <= radius_sq:
             if convex[v1]:
                 n = math.sqrt(dist_sq1)
-                lines.append((0.0, 0.0, -r1y / n, r1x / n))
+                push = push_rate * (radius - n) / n  # along -r1, away from the vertex
+                lines.append((-r1x * push, -r1y * push, -r1y / n, r1x / n))
             continue
         if s > 1.0 and dist_sq2 <= radius_sq:
             # The next edge handles it unless the agent is in front of that edge.
             if convex[v2] and _cross(r2x, r2y, dirs[v2, 0], dirs[v2, 1]) >= 0.0:
                 n = math.sqrt(dist_sq2)
-                lines.append((0.0, 0.0, -r2y / n, r2x / n))
+                push = push_rate * (radius - n) / n
+                lines.append((-r2x * push, -r2y * push, -r2y / n, r2x / n))
             continue
         if 0.0 <= s <= 1.0 and dist_sq_line <= radius_sq:
-            lines.append((0.0, 0.0, -dirs[v1, 0], -dirs[v1, 1]))
+            push = push_rate * (radius - math.sqrt(dist_sq_line))  # along the edge's outward normal
+            lines.append((dirs[v1, 1] * push, -dirs[v1, 0] * push, -dirs[v1, 0], -dirs[v1, 1]))
             continue
 
         # No contact: the legs of the velocity obstacle. Seen obliquely, both legs come

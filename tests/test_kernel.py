@@ -146,8 +146,9 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
                 seen[Status(int(s))] += 1
             backed += int(fast.backing.sum())
             obstacle_lines += int(fast.obstacle_lines.sum())
-            contact_lines += int(np.sum(np.all(fast.lines.points == 0, axis=-1) & fast.line_mask
-                                        & (np.arange(fast.line_mask.shape[1]) < fast.obstacle_lines[:, None])))
+            if sim.obstacles:  # agents inside their margin of a wall: contact lines, pushed out
+                inside = sim.obstacles.signed_distances(sim.states[:, :2]) < sim.bike.radius + sim.params.safety_margin
+                contact_lines += int(np.sum(inside & (fast.obstacle_lines > 0)))
             sim.advance(fast.actions, fast.combined, fast.status, fast.backing)
     assert all(count > 0 for count in seen.values()), seen  # every status, incl. relaxed QPs
     assert backed > 0

@@ -93,6 +93,14 @@ def test_touching_a_wall_allows_only_moving_away():
     lines = obstacle_lines([-1.2, 0.0], [1.0, 0.0], 0.25, ObstacleMap.of([SQUARE]), TAU_OBST, 10.0)
     np.testing.assert_allclose(lines.points[0], [0.0, 0.0])
     assert lines.slack(np.array([-0.1, 0.3]))[0] > 0 > lines.slack(np.array([0.1, 0.3]))[0]
+    # With a push rate of 10 / s, 0.05 m inside the disc: away at 0.5 m/s at least.
+    pushed = obstacle_lines([-1.2, 0.0], [1.0, 0.0], 0.25, ObstacleMap.of([SQUARE]), TAU_OBST, 10.0, push_rate=10.0)
+    np.testing.assert_allclose(pushed.points[0], [-0.5, 0.0], atol=1e-12)
+    assert pushed.slack(np.array([-0.49, 0.3]))[0] < 0 < pushed.slack(np.array([-0.51, 0.3]))[0]
+    # Off a corner (vertex contact), along the line from the corner: 0.15 m inside at 10 / s.
+    corner = obstacle_lines([-1.0 - 0.1 / math.sqrt(2)] * 2, [0.0, 0.0], 0.25, ObstacleMap.of([SQUARE]), TAU_OBST,
+                            10.0, push_rate=10.0)
+    np.testing.assert_allclose(corner.points[0], [-1.5 / math.sqrt(2)] * 2, atol=1e-12)
 
 
 def test_out_of_range_and_behind_edges_give_nothing():
