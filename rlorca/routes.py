@@ -220,9 +220,9 @@ class RouteFollower:
     an agent is seen, from where it is then (its start), and again only if its goal
     changes; :func:`advance` moves it on. Without obstacles the target is the goal."""
 
-    def __init__(self, obstacles: ObstacleMap, radius: float, params: RouteParams = RouteParams()) -> None:
+    def __init__(self, obstacles: ObstacleMap, radii: np.ndarray | float, params: RouteParams = RouteParams()) -> None:
         self.obstacles = obstacles
-        self.radius = float(radius)
+        self.radii = np.asarray(radii, dtype=float).reshape(-1)  #: [m] one per agent, or one for all
         self.params = params
         self.planner = RoutePlanner(obstacles, params)
         self.routes: list[np.ndarray] = []
@@ -241,13 +241,14 @@ class RouteFollower:
                 np.zeros(len(goals), dtype=np.int64), np.full_like(goals, np.nan)
         out = goals.copy()
         for i in range(len(goals)):
+            radius = float(self.radii[i if len(self.radii) > 1 else 0])
             if not np.array_equal(goals[i], self.goals[i]):
                 try:
-                    self.routes[i] = self.planner.route(positions[i], goals[i], self.radius)
+                    self.routes[i] = self.planner.route(positions[i], goals[i], radius)
                 except NoRoute:  # pushed where no route leads: steer at the goal
                     self.routes[i] = goals[i, None].copy()
                 self.index[i], self.goals[i] = 0, goals[i]
-            self.index[i] = advance(self.obstacles, self.routes[i], int(self.index[i]), positions[i], self.radius,
+            self.index[i] = advance(self.obstacles, self.routes[i], int(self.index[i]), positions[i], radius,
                                     self.params)
             out[i] = self.routes[i][self.index[i]]
         return out
