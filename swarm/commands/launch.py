@@ -43,6 +43,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--secure", action="store_true",
                         help="fresh credentials for every part in <run dir>/secure/; the router "
                              "admits only them and lets each do only its own job (deploy/README.md)")
+    parser.add_argument("--echo-agents", action="store_true",
+                        help="agents that answer every view with a brake without deciding (swarm agent "
+                             "--echo): the floor the runtime benchmark measures against")
     add_foxglove_option(parser)
 
 
@@ -84,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         launcher.start("world", ["world", "--run-dir", str(run_dir), *world_argv])
         # The world injects the faults on both directions; the agents need no fault options.
         agent_argv = {f"agent-{i}": ["agent", "--run", run_id, "--id", str(i), "--connect", endpoint,
-                                     *secure.argv(f"agent-{i}")]
+                                     *secure.argv(f"agent-{i}"), *(["--echo"] if args.echo_agents else [])]
                       for i in range(n)}
         for name, argv in agent_argv.items():
             launcher.start(name, argv)
@@ -109,6 +112,10 @@ def run(args: argparse.Namespace) -> int:
             raise RunError(f"{outcome}; see {run_dir / 'logs'}")
         if summary is not None and viewer is not None:
             viewer.end(summary)
+    if summary is None and stop.requested:  # stopped before the world had begun the run
+        print(f"swarm launch: interrupted before the run began; nothing was run (see {run_dir})",
+              file=sys.stderr)
+        return stop.exit_status
     if summary is None:
         raise RunError(f"the run ended without a summary; see {run_dir / 'logs'}")
     display.end(summary, run_dir)
