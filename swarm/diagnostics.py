@@ -60,11 +60,12 @@ class AgentWhy:
 
 def why_of(level: str, tick: int, lead: int, *, state, velocity, goal, arrived: bool, backing: bool,
            safety_margin: float, neighbour_ids, nbr_positions, nbr_velocities, action, combined,
-           violation: float, rows, rhs, action_scale) -> AgentWhy | None:
+           violation: float, rows, rhs, action_scale, obstacle_lines: int = 0) -> AgentWhy | None:
     """The record of one decision (None at level ``off``). ``neighbour_ids (c,)`` and
     ``nbr_positions, nbr_velocities (c, 2)``: the neighbours the decision used, in its order;
-    ``rows (c, 2)``, ``rhs (c,)``: their half-planes in normalised action space (none for
-    ``rl``); ``action``, ``combined`` physical [rad, m/s^2]; ``action_scale`` (2,)."""
+    ``rows (m + c, 2)``, ``rhs (m + c,)``: the half-planes in normalised action space, the
+    ``obstacle_lines`` (m) static obstacles' first, then the neighbours' (none but for
+    ``rl-orca``); ``action``, ``combined`` physical [rad, m/s^2]; ``action_scale`` (2,)."""
     if level == "off":
         return None
     rows = np.asarray(rows, dtype=float).reshape(-1, 2)
@@ -79,7 +80,7 @@ def why_of(level: str, tick: int, lead: int, *, state, velocity, goal, arrived: 
             "arrived": bool(arrived), "backing": bool(backing), "safety_margin": float(safety_margin),
             "neighbours": [int(i) for i in np.asarray(neighbour_ids).reshape(-1)],
             "nbr_positions": _pairs(nbr_positions), "nbr_velocities": _pairs(nbr_velocities),
-            "rows": _pairs(rows), "rhs": _floats(rhs),
+            "rows": _pairs(rows), "rhs": _floats(rhs), "obstacle_lines": int(obstacle_lines) if len(rows) else 0,
             "action": _floats(action), "combined": _floats(combined),
         }
     return AgentWhy(int(tick), int(lead), float(violation), used, binding, detail)
@@ -107,7 +108,8 @@ def pack_why(agent: int, why: AgentWhy) -> bytes:
 
 _DETAIL_SHAPES = {"state": 4, "velocity": 2, "goal": 2, "action": 2, "combined": 2}
 _DETAIL_KEYS = frozenset(("state", "velocity", "goal", "arrived", "backing", "safety_margin", "neighbours",
-                          "nbr_positions", "nbr_velocities", "rows", "rhs", "action", "combined"))
+                          "nbr_positions", "nbr_velocities", "rows", "rhs", "obstacle_lines", "action", "combined"))
+MAX_OBSTACLE_LINES = 4096  # a map's edges a record may carry
 
 
 def unpack_why(payload: bytes, key_agent: int | None, agents: int, max_neighbours: int) -> tuple[int, AgentWhy]:
@@ -160,9 +162,12 @@ def _check_detail(detail: Any, used: int) -> None:
             raise InvalidMessage(f"detail.{name} must be {used} pairs")
         for pair in detail[name]:
             numbers(pair, 2, name)
+    m = detail["obstacle_lines"]
+    if type(m) is not int or not 0 <= m <= MAX_OBSTACLE_LINES:
+        raise InvalidMessage(f"detail.obstacle_lines must be a count up to {MAX_OBSTACLE_LINES}")
     rows = detail["rows"]
-    if type(rows) is not list or len(rows) not in (0, used):
-        raise InvalidMessage(f"detail.rows must be 0 or {used} pairs")
+    if type(rows) is not list or len(rows) not in (0, m + used):
+        raise InvalidMessage(f"detail.rows must be 0 or {m + used} pairs (obstacle_lines + used)")
     for pair in rows:
         numbers(pair, 2, "rows")
     numbers(detail["rhs"], len(rows), "rhs")
@@ -222,11 +227,13 @@ def crowd_whys(level: str, tick: int, batch: Any, states, velocities, goals, arr
     for i in range(len(states)):
         ids = batch.neighbours[i]
         ids = ids[ids >= 0]
-        count = len(ids) if method == "rl-orca" else 0
+        m = 0 if batch.obstacle_lines is None else int(batch.obstacle_lines[i])
+        count = m + len(ids) if method == "rl-orca" else 0
         out.append(why_of(
             level, tick, 0, state=states[i], velocity=velocities[i], goal=goals[i], arrived=bool(arrived[i]),
             backing=bool(batch.backing[i]), safety_margin=safety_margin, neighbour_ids=ids,
             nbr_positions=states[ids, :2], nbr_velocities=velocities[ids], action=batch.actions[i],
             combined=batch.combined[i], violation=float(batch.violation[i]),
-            rows=batch.rows[i, :count], rhs=batch.rhs[i, :count], action_scale=action_scale))
+            rows=batch.rows[i, :count], rhs=batch.rhs[i, :count], action_scale=action_scale,
+            obstacle_lines=m))
     return out

@@ -108,15 +108,19 @@ class Setting:
     params: Any
     policy: Any
     dt: float
+    obstacles: Any = None  #: rlorca.obstacles.ObstacleMap, or None for none
 
 
 def setting_of(run_dir: Path) -> Setting:
     from swarm.options import load_policy
     from swarm.runsetup import read_setup
 
+    from rlorca.obstacles import ObstacleMap, Polygon
+
     setup = read_setup(run_dir)
     policy = load_policy(setup.method, setup.policy).policy
-    return Setting(setup.method, setup.scenario.robot, setup.decision, policy, setup.timing.period)
+    obstacles = ObstacleMap(tuple(Polygon(v) for v in setup.scenario.obstacles)) if setup.scenario.obstacles else None
+    return Setting(setup.method, setup.scenario.robot, setup.decision, policy, setup.timing.period, obstacles)
 
 
 def recompute(detail: dict[str, Any], setting: Setting) -> Any:
@@ -127,7 +131,7 @@ def recompute(detail: dict[str, Any], setting: Setting) -> Any:
     return decide(np.array(detail["state"]), np.array(detail["velocity"]), np.array(detail["goal"]),
                   np.array(detail["nbr_positions"]).reshape(-1, 2), np.array(detail["nbr_velocities"]).reshape(-1, 2),
                   bool(detail["arrived"]), bool(detail["backing"]), policy=setting.policy, method=setting.method,
-                  bike=setting.bike, params=params, dt=setting.dt)
+                  bike=setting.bike, params=params, dt=setting.dt, obstacles=setting.obstacles)
 
 
 def action_box(detail: dict[str, Any], setting: Setting) -> tuple[np.ndarray, np.ndarray]:
@@ -148,7 +152,10 @@ def constraint_table(detail: dict[str, Any], setting: Setting) -> list[dict[str,
     scale = setting.bike.action_scale
     u = np.array(detail["action"]) / scale
     rows, rhs = np.array(detail["rows"]).reshape(-1, 2), np.array(detail["rhs"])
-    out = []
+    m = int(detail.get("obstacle_lines", 0))
+    out = [{"id": f"edge {e}", "distance": None, "clearance": None, "closing": None,
+            "slack": float(rows[e] @ u - rhs[e])} for e in range(m)]
+    rows, rhs = rows[m:], rhs[m:]
     for j, ident in enumerate(detail["neighbours"]):
         offset = np.array(detail["nbr_positions"][j]) - state[:2]
         distance = float(np.hypot(*offset))
@@ -209,6 +216,9 @@ def explain_text(moment: Moment, setting: Setting | None) -> str:
         slack = "      -" if row["slack"] is None else f"{row['slack']:+8.4f}"
         flag = "  binding" if row["slack"] is not None and abs(row["slack"]) <= BINDING_TOL else (
             "  violated" if row["slack"] is not None and row["slack"] < -BINDING_TOL else "")
+        if row["distance"] is None:  # a static obstacle's edge
+            lines.append(f"  {row['id']:>9}  {'':>8}  {'':>9}  {'':>8} {slack}{flag}")
+            continue
         lines.append(f"  {row['id']:9d}  {row['distance']:6.3f} m  {row['clearance']:+7.3f} m  "
                      f"{row['closing']:+5.2f} m/s {slack}{flag}")
     again = recompute(d, setting)
@@ -239,7 +249,8 @@ def draw_decision(moment: Moment, setting: Setting, out: Path) -> None:
                               label="action box"))
     gx, gy = np.meshgrid(np.linspace(x0, x1, 300), np.linspace(y0, y1, 300))
     palette = [c for i, c in enumerate(plt.cm.tab10.colors) if i != 2]  # green is the agent's own
-    colours = [palette[j % len(palette)] for j in range(max(len(d["neighbours"]), 1))]
+    m_lines = int(d.get("obstacle_lines", 0))
+    colours = [palette[j % len(palette)] for j in range(max(len(rows), len(d["neighbours"]) + m_lines, 1))]
     clear = 0
     for j in range(len(rows)):
         # rows u >= rhs, u = a / scale: the physical half-plane (rows / scale) . a >= rhs
@@ -252,8 +263,9 @@ def draw_decision(moment: Moment, setting: Setting, out: Path) -> None:
         if not (~inside).all():
             plane.contour(gx, gy, n[0] * gx + n[1] * gy - rhs[j], levels=[0.0], colors=[colours[j]], linewidths=1.5)
         whole = " (unsafe everywhere)" if (~inside).all() else ""
-        plane.plot([], [], color=colours[j], lw=6, alpha=0.4,
-                   label=f"unsafe for agent {d['neighbours'][j]}{whole}")
+        m = int(d.get("obstacle_lines", 0))
+        who = f"obstacle edge {j}" if j < m else f"agent {d['neighbours'][j - m]}"
+        plane.plot([], [], color=colours[j], lw=6, alpha=0.4, label=f"unsafe for {who}{whole}")
     if clear:
         plane.plot([], [], " ", label=f"{clear} more half-plane{'s' if clear > 1 else ''}: safe everywhere here")
     combined, decided = np.array(d["combined"]), np.array(d["action"])
@@ -281,7 +293,7 @@ def draw_decision(moment: Moment, setting: Setting, out: Path) -> None:
     scene.annotate(str(moment.agent), state[:2], ha="center", va="center", fontsize=9, weight="bold")
     for j, ident in enumerate(d["neighbours"]):
         p, v = np.array(d["nbr_positions"][j]), np.array(d["nbr_velocities"][j])
-        colour = colours[j]
+        colour = colours[j + m_lines]
         scene.add_patch(Circle(p, radius, color=colour, alpha=0.45))
         scene.arrow(*p, *(v * 0.5), width=0.02, color=colour, length_includes_head=True)
         scene.annotate(str(ident), p, ha="center", va="center", fontsize=9)
