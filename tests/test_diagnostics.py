@@ -161,3 +161,21 @@ def test_diagnostics_off_logs_no_decisions(tmp_path):
     assert _decisions(tmp_path / "off") == []
     ran = run_swarm("explain", tmp_path / "off", "--agent", "1", "--at", "1", cwd=tmp_path)
     assert ran.returncode == 1 and "--diagnostics off" in ran.stderr
+
+
+def test_with_obstacles_the_records_carry_their_lines_and_still_recompute(tmp_path):
+    from cli_support import REPO
+
+    out = tmp_path / "door"
+    ran = run_swarm("eval", "--scenario", REPO / "scenarios" / "doorway.toml", "--diagnostics", "full",
+                    "--max-time", "6", "--headless", "--out", out, cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    setting = setting_of(out)
+    decisions = _decisions(out)
+    with_edges = 0
+    for message in decisions[::10]:
+        for detail in message["detail"]:
+            assert len(detail["rows"]) == detail["obstacle_lines"] + len(detail["neighbours"])
+            with_edges += detail["obstacle_lines"] > 0
+            assert np.array_equal(recompute(detail, setting).action, detail["action"])
+    assert with_edges > 0
