@@ -75,6 +75,7 @@ class Simulator:
         self.dt = dt
         self.states = np.array(scenario.starts, dtype=float)
         self.goals = np.array(scenario.goals, dtype=float)
+        self.policy_goals = self.goals  #: the goals the policy aimed at in the last decide()
         self.fleet = Fleet.of(bike, len(self.states))
         self.velocities = heading_velocity(self.states)  # before the first step
         self.obstacles = scenario.obstacle_map  #: the static map (empty for none)
@@ -113,6 +114,7 @@ class Simulator:
         backing = self.recovery.update(self.time, positions, self.metrics.arrived, targets, self.states[:, 2],
                                        self.fleet.min_turn_radii)
         goals = self.recovery.policy_goals(targets)  # an orbit's escape waypoint, or the target
+        self.policy_goals = goals
         return decide_crowd(self.states, self.velocities, goals, self.metrics.arrived, backing, policy=self.policy,
                             method=self.method, bike=self.bike, params=self.params, dt=self.dt,
                             obstacles=self.obstacles or None)

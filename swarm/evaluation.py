@@ -168,9 +168,8 @@ def _step(sim: Any, log: RunLogWriter, diagnostics: str) -> Any:
 
     states, velocities, arrived = sim.states, sim.velocities, sim.metrics.arrived.copy()
     batch = sim.decide()
-    goals = sim.recovery.policy_goals(sim.goals)  # what the policy aimed at, as decide() saw it
-    whys = crowd_whys(diagnostics, sim.tick, batch, states, velocities, goals, arrived, sim.params.safety_margin,
-                      sim.bike.action_scale, sim.method.value)
+    whys = crowd_whys(diagnostics, sim.tick, batch, states, velocities, sim.policy_goals, arrived,
+                      sim.params.safety_margin, sim.bike.action_scale, sim.method.value)
     record = sim.advance(batch.actions, batch.combined, batch.status, batch.backing)
     log.write_decisions(decisions_message(record.tick, record.time, diagnostics, whys))
     return record

@@ -174,8 +174,10 @@ def explain_text(moment: Moment, setting: Setting | None) -> str:
 
     status = STATUS_NAMES[moment.status] if 0 <= moment.status < len(STATUS_NAMES) else str(moment.status)
     dt = setting.dt if setting else 0.05
-    view = "" if moment.view_tick is None else f"; decided on the view of tick {moment.view_tick}, {moment.view_tick * dt:.2f} s"
-    lines = [f"agent {moment.agent}, tick {moment.tick} (applied from {moment.time - dt:.2f} to {moment.time:.2f} s{view})"]
+    view = ("" if moment.view_tick is None else
+            f"; decided on the view of tick {moment.view_tick}, {moment.view_tick * dt:.2f} s")
+    lines = [f"agent {moment.agent}, tick {moment.tick} "
+             f"(applied from {moment.time - dt:.2f} to {moment.time:.2f} s{view})"]
     lines.append(f"  applied   steer {moment.applied[0]:+.4f} rad, accel {moment.applied[1]:+.4f} m/s^2 "
                  f"(safety status {status}{', backing off' if moment.backing else ''})")
     lines.append(f"  preferred steer {moment.applied_combined[0]:+.4f} rad, accel {moment.applied_combined[1]:+.4f} "
@@ -203,8 +205,8 @@ def explain_text(moment: Moment, setting: Setting | None) -> str:
             lines.append(f"  applied {held} tick{'s' if held > 1 else ''} later than meant: the world held it, "
                          "no newer action had come")
     state = d["state"]
-    lines.append(f"  state x {state[0]:+.3f} m, y {state[1]:+.3f} m, heading {state[2]:+.3f} rad, speed {state[3]:+.3f} "
-                 f"m/s; aiming at ({d['goal'][0]:+.3f}, {d['goal'][1]:+.3f}){'; arrived' if d['arrived'] else ''}"
+    lines.append(f"  state x {state[0]:+.3f} m, y {state[1]:+.3f} m, heading {state[2]:+.3f} rad, "
+                 f"speed {state[3]:+.3f} m/s; aiming at ({d['goal'][0]:+.3f}, {d['goal'][1]:+.3f}){'; arrived' if d['arrived'] else ''}"
                  f"; safety margin {d['safety_margin']:.3f} m")
     actual = moment.actual_state
     off = float(np.hypot(actual[0] - state[0], actual[1] - state[1]))

@@ -1,6 +1,6 @@
 """``swarm explain RUN_DIR --agent I --at T [-o FILE.png]``: why agent I did what it did at
-simulated time T [s] (the action applied from T to T + dt): the neighbours it used, the ORCA half-planes it faced in action
-space, the preferred and the chosen action, the QP's slack and its recovery state, from the
+simulated time T [s] (the action applied from T to T + dt): the neighbours it used, the ORCA
+half-planes it faced in action space, the preferred and the chosen action, the QP's slack and its recovery state, from the
 log's ``/decisions`` (``--diagnostics summary`` gives the figures, ``full`` everything and
 the drawing; docs/diagnostics.md).
 """
