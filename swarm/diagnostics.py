@@ -34,6 +34,7 @@ DEFAULT_LEVEL = "summary"
 BINDING_TOL = 1e-6  # [m/s] a constraint whose slack at the chosen action is below this binds
 MAX_WHY_BYTES = 64 * 1024  # [bytes] a full record with 100 neighbours is ~9 KB
 TOPIC_DECISIONS = "/decisions"
+MAX_OBSTACLE_LINES = 4096  # a map's edges a record may carry
 
 
 def check_level(level: str) -> str:
@@ -50,7 +51,7 @@ class AgentWhy:
     lead: int
     violation: float  #: [m/s]
     used: int  #: neighbours the decision used
-    binding: int  #: of their constraints, those binding at the chosen action
+    binding: int  #: of its constraints (the neighbours' and the obstacles'), those binding at the chosen action
     detail: dict[str, Any] | None = None  #: ``full`` only: see the module docstring
 
     @property
@@ -109,7 +110,6 @@ def pack_why(agent: int, why: AgentWhy) -> bytes:
 _DETAIL_SHAPES = {"state": 4, "velocity": 2, "goal": 2, "action": 2, "combined": 2}
 _DETAIL_KEYS = frozenset(("state", "velocity", "goal", "arrived", "backing", "safety_margin", "neighbours",
                           "nbr_positions", "nbr_velocities", "rows", "rhs", "obstacle_lines", "action", "combined"))
-MAX_OBSTACLE_LINES = 4096  # a map's edges a record may carry
 
 
 def unpack_why(payload: bytes, key_agent: int | None, agents: int, max_neighbours: int) -> tuple[int, AgentWhy]:
@@ -127,8 +127,9 @@ def unpack_why(payload: bytes, key_agent: int | None, agents: int, max_neighbour
         raise InvalidMessage(f"id {agent!r} is not the key's agent {key_agent}")
     tick, lead, used, binding = (m.get(k) for k in ("tick", "lead", "used", "binding"))
     if not all(type(v) is int and v >= 0 for v in (tick, lead, used, binding)) or used > max_neighbours \
-            or binding > used:
-        raise InvalidMessage("tick, lead, used and binding must be counts, used <= max_neighbours, binding <= used")
+            or binding > used + MAX_OBSTACLE_LINES:
+        raise InvalidMessage("tick, lead, used and binding must be counts, used <= max_neighbours, binding <= "
+                             "used + the obstacle lines")
     violation = m.get("violation")
     if type(violation) is not float or not (violation >= 0.0 and math.isfinite(violation)):
         raise InvalidMessage("violation must be a finite float >= 0")
