@@ -143,6 +143,44 @@ def wait_gone(pids: set[int], timeout: float) -> set[int]:
     return alive(pids)
 
 
+def _established_to(port: int) -> set[int]:
+    """Socket inodes of the established TCP connections (IPv4 and IPv6) to ``port``."""
+    out = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            with open(table) as f:
+                rows = f.read().splitlines()[1:]
+        except OSError:
+            continue
+        for row in rows:
+            fields = row.split()
+            # local address, remote address (hex host:port), state (01: ESTABLISHED), ..., inode
+            if int(fields[2].rsplit(":", 1)[1], 16) == port and fields[3] == "01":
+                out.add(int(fields[9]))
+    return out
+
+
+def wait_connected(pid: int, port: int, timeout: float = TIMEOUT) -> None:
+    """Wait until process ``pid`` holds an established TCP connection to ``port`` on this
+    host (a part that has reached its router: it is past its start-up); TimeoutError if it
+    does not within ``timeout`` [s] or ends first."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if not alive({pid}):
+            raise TimeoutError(f"process {pid} ended before it connected to port {port}")
+        sockets = set()
+        with contextlib.suppress(OSError):
+            for fd in os.listdir(f"/proc/{pid}/fd"):
+                with contextlib.suppress(OSError):
+                    target = os.readlink(f"/proc/{pid}/fd/{fd}")
+                    if target.startswith("socket:["):
+                        sockets.add(int(target[8:-1]))
+        if sockets & _established_to(port):
+            return
+        time.sleep(0.05)
+    raise TimeoutError(f"process {pid} did not connect to port {port} within {timeout} s")
+
+
 def zenoh_client(port: int, timeout: float = 20.0):
     """A Zenoh client session to the router on ``port`` (use it with ``with``), once the
     router listens."""

@@ -16,7 +16,7 @@ import termios
 import time
 
 from cli_support import swarm_command, swarm_env
-from runtime_support import alive, descendants, free_port, launched, wait_gone
+from runtime_support import alive, descendants, free_port, launched, processes_with, wait_gone
 
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]|\x1b\][^\x07]*\x07|\x1b[()][A-Z0-9]|\r")
 
@@ -154,18 +154,26 @@ def test_watch_survives_the_world_restarting_and_ends_with_the_summary(tmp_path)
     import json
 
     port = free_port()
-    faults = tmp_path / "faults.toml"
-    faults.write_text("[[fault]]\nat = 1.5\nkill_world = true\n")
-    with launched("launch", "--scenario", "flower", "--agents", "6", "--restart", "--faults", faults,
-                  "--port", str(port), "--headless", "--out", tmp_path / "run", cwd=tmp_path) as (launch, lines):
+    out = tmp_path / "run"
+    with launched("launch", "--scenario", "flower", "--agents", "6", "--restart", "--port", str(port),
+                  "--headless", "--out", out, cwd=tmp_path) as (launch, lines):
         lines.wait_for(lambda m: m.get("type") == "metrics")
         with launched("watch", "--connect", f"tcp/127.0.0.1:{port}", "--headless", cwd=tmp_path) as (watch, seen):
+            # The watcher shows the first world (past its first log flush, a simulated
+            # second) before that world is killed, as a kill_world fault kills it.
+            seen.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 30)
+            (world,) = processes_with(f"world --run-dir {out.resolve()} ")
+            os.kill(world, signal.SIGKILL)
             end = seen.wait_for(lambda m: m.get("type") == "summary", timeout=90)
             assert watch.wait(timeout=10) == 0
         assert launch.wait(timeout=20) == 0
     records = [json.loads(line) for line in seen.all if line.startswith("{")]
-    ticks = [r["tick"] for r in records if r["type"] == "metrics"]
-    assert end["runtime"]["resumed_at_tick"] is not None
-    # Watched across the restart: the resumed world went back to its last logged tick and on.
-    assert any(b < a for a, b in zip(ticks, ticks[1:]))
-    assert max(ticks) > end["runtime"]["resumed_at_tick"]
+    resumed_at = end["runtime"]["resumed_at_tick"]
+    assert resumed_at is not None
+    # Watched across the restart: the first world's metrics, then the resumed world's
+    # (which went back to its last logged tick and on), and nothing of the first after.
+    worlds = [r["resumed_at_tick"] for r in records if r["type"] == "metrics"]
+    assert worlds[0] is None and worlds[-1] == resumed_at
+    assert worlds == sorted(worlds, key=lambda w: w is not None)
+    assert max(r["tick"] for r in records if r["type"] == "metrics" and r["resumed_at_tick"] == resumed_at) \
+        > resumed_at

@@ -17,6 +17,7 @@ from runtime_support import (
     free_port,
     launched,
     processes_with,
+    wait_connected,
     wait_gone,
     zenoh_client,
 )
@@ -351,8 +352,10 @@ def test_with_restart_killed_agents_and_world_come_back_and_the_run_ends_well(tm
                   cwd=tmp_path) as (proc, lines):
         first = lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 20)
         run_id = first["run_id"]
-        for i in (2, 5):
-            (pid,) = processes_with(f"--run {run_id} --id {i} ")
+        # Both found first, then killed back to back: a scan of /proc takes long on a busy
+        # machine, and agent 2 could be restarted and back before agent 5 died.
+        victims = [processes_with(f"--run {run_id} --id {i} ") for i in (2, 5)]
+        for (pid,) in victims:
             os.kill(pid, signal.SIGKILL)
         lines.wait_for(lambda m: m.get("type") == "metrics" and m["dead"] == 2, timeout=10)
         back = lines.wait_for(lambda m: m.get("type") == "metrics" and m["dead"] == 0 and m["live"] == 8,
@@ -451,13 +454,16 @@ def test_a_flood_of_hostile_messages_is_counted_and_changes_nothing(tmp_path):
 
 
 def test_an_agent_still_looking_for_its_run_stops_at_the_first_ctrl_c(tmp_path):
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
     with launched("router", "--listen", endpoint, cwd=tmp_path):
-        time.sleep(0.5)
         with launched("agent", "--id", "0", "--connect", endpoint, "--wait", "60", cwd=tmp_path) as (agent, _):
-            time.sleep(1.5)  # connected, polling for a live world that never comes
+            # Connected to its router (so past its start-up, its Ctrl-C handler in place),
+            # polling for a live world that never comes.
+            wait_connected(agent.pid, port)
             agent.send_signal(signal.SIGINT)
-            assert agent.wait(timeout=5) == 130
+            # Ignored, it would look on for its 60 s --wait and then exit 1.
+            assert agent.wait(timeout=30) == 130
 
 
 def test_resume_refuses_what_it_cannot_continue(tmp_path):

@@ -108,3 +108,30 @@ drop = 0.05
     # Whether the swarm stays out of contact through all of this is measured, not promised,
     # here: see scripts/robustness.py (docs/robustness.md).
     assert summary["ticks"] > 60 and summary["min_clearance"] is not None
+
+
+def test_launch_carries_out_the_process_faults_when_their_time_comes(tmp_path):
+    import signal
+
+    from swarm.commands.launch import _ProcessFaults
+
+    class Launcher:
+        def __init__(self):
+            self.sent = []
+
+        def signal(self, name, signum):
+            self.sent.append((name, signum))
+
+    path = _write(tmp_path, "[[fault]]\nat = 1.0\nkill = [1]\npause = [2]\nfor = 60\n\n"
+                            "[[fault]]\nat = 1.5\nkill_world = true\n")
+    launcher = Launcher()
+    faults = _ProcessFaults(launcher, load_schedule(path, agents=4))
+    faults.step(None)
+    faults.step(0.9)
+    assert launcher.sent == []
+    faults.step(1.2)
+    assert launcher.sent == [("agent-1", signal.SIGKILL), ("agent-2", signal.SIGSTOP)]
+    faults.step(1.5)
+    assert launcher.sent[2:] == [("world", signal.SIGKILL)]
+    faults.step(5.0)
+    assert len(launcher.sent) == 3  # each once; the pause lasts its 60 s

@@ -332,7 +332,8 @@ class World:
         """The metrics message (docs/protocol.md, docs/dashboard.md)."""
         d = self.described
         header = {"run_id": self.run_id, "scenario": d["scenario"], "method": d["method"],
-                  "clock": self.timing.clock, "agents": self.n, "max_time": d["max_time"]}
+                  "clock": self.timing.clock, "agents": self.n, "max_time": d["max_time"],
+                  "resumed_at_tick": self.resumed_at}
         wall = 0.0 if self.started is None else self.clock() - self.started
         return self.figures.snapshot(header, self.sim, self.roster, self.book, wall=wall,
                                      invalid_messages=self.invalid_messages,

@@ -42,7 +42,7 @@ class WorldFigures:
     def snapshot(self, header: dict[str, Any], sim: Any, roster: Any, book: Any, *, wall: float,
                  invalid_messages: int, drops_injected: int, stop_reason: str | None) -> dict[str, Any]:
         """The metrics message: ``header`` (run_id, scenario, method, clock, agents,
-        max_time), the simulator's metrics, each agent's row, and the network's figures."""
+        max_time, resumed_at_tick), the simulator's metrics, each agent's row, and the network's figures."""
         m = sim.metrics
         positions = sim.states[:, :2]
         dist = np.linalg.norm(sim.goals - positions, axis=1)
