@@ -357,9 +357,11 @@ def test_with_restart_killed_agents_and_world_come_back_and_the_run_ends_well(tm
         victims = [processes_with(f"--run {run_id} --id {i} ") for i in (2, 5)]
         for (pid,) in victims:
             os.kill(pid, signal.SIGKILL)
-        lines.wait_for(lambda m: m.get("type") == "metrics" and m["dead"] == 2, timeout=10)
+        lines.wait_for(lambda m: m.get("type") == "metrics" and m["dead"] == 2, timeout=30)
+        # Two fresh agent processes start, connect and fetch the configuration: on a busy
+        # machine that takes a while (the limit only guards against a hang).
         back = lines.wait_for(lambda m: m.get("type") == "metrics" and m["dead"] == 0 and m["live"] == 8,
-                              timeout=20)
+                              timeout=90)
         # The log is flushed every simulated second: let the rejoins reach the disk.
         lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= back["tick"] + 30)
         (world,) = processes_with(f"world --run-dir {out.resolve()} ")

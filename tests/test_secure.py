@@ -174,7 +174,12 @@ def test_the_router_keeps_each_part_to_its_own_keys(tmp_path):
                       three.declare_queryable(keys.config("forged"), lambda q: q.reply(q.key_expr, FORGED)),
                       observer.liveliness().declare_token(keys.alive_world("forged-too")),
                       observer.declare_queryable(keys.config("forged"), lambda q: q.reply(q.key_expr, FORGED))]
-            time.sleep(0.5)  # the declarations reach the router
+            # The declarations reach the router: the spy's once it hears every real agent;
+            # the denied ones give no sign, so they get a moment more.
+            deadline = time.monotonic() + 60
+            while len({k for k, _ in heard}) < 4 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            time.sleep(0.5)
             for _ in range(5):
                 three.put(keys.action(run_id, 4), FORGED)
                 three.put(keys.world(run_id, "summary"), FORGED)
