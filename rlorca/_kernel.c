@@ -30,7 +30,7 @@
 #define PARAMS(X)                                                                                       \
     X(sensing_range) X(max_neighbours) X(time_horizon) X(standing_time_horizon) X(standing_speed)       \
     X(standing_responsibility) X(safety_margin) X(alpha) X(beta) X(goal_gain) X(park_decel)             \
-    X(approach_decel) X(reverse_speed) X(steer_weight) X(steer_weight_range)                            \
+    X(approach_decel) X(reverse_speed) X(steer_weight) X(steer_weight_range) X(nudge)                   \
     X(l_f) X(l_r) X(radius) X(max_speed) X(min_speed) X(max_steer) X(max_accel)                         \
     X(goal_clip) X(dt) X(method)
 #define STATUSES(X) X(FREE) X(SOLVED) X(RELAXED) X(FALLBACK) X(ARRIVED) X(UNFILTERED) X(BRAKED)
@@ -38,7 +38,7 @@
 /* Buffers per agent: name, C type, Python struct code, width = fixed + per_k * K. */
 #define INPUTS(X)                                                                                       \
     X(states, double, "d", 4, 0) X(velocities, double, "d", 2, 0) X(goals, double, "d", 2, 0)          \
-    X(arrived, uint8_t, "?", 1, 0) X(backing, uint8_t, "?", 1, 0)
+    X(arrived, uint8_t, "?", 1, 0) X(backing, uint8_t, "?", 1, 0) X(nudges, double, "d", 1, 0)
 #define OUTPUTS(X)                                                                                      \
     X(actions, double, "d", 2, 0) X(combined, double, "d", 2, 0) X(aim, double, "d", 2, 0)             \
     X(lo, double, "d", 2, 0) X(hi, double, "d", 2, 0) X(status, int8_t, "b", 1, 0)                     \
@@ -700,6 +700,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     /* 5. the policy over each neighbour, combined (paper eq. (combine)) */
     double u[2];
     policy_action(p, m, pol, state, vel, goal, nbr_p, nbr_v, k, u);
+    u[0] = clampd(u[0] + p->nudge * in->nudges[i], -1.0, 1.0); /* rlorca.nudge: break symmetry */
     combined[0] = u[0] * scale[0];
     combined[1] = u[1] * scale[1];
 

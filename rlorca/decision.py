@@ -132,15 +132,24 @@ class DecisionParams:
     of it only stalls; there the plain distance steers round it."""
     steer_weight_range: float = 1.0
     """[m] centre distance within which a standing neighbour turns ``steer_weight`` off."""
+    nudge: float = 0.1
+    """Amplitude, in normalised steering, of the perturbation that breaks symmetry
+    (:mod:`rlorca.nudge`): each agent adds this times its own number in [-1, 1), a pure
+    function of the run's seed, its id and the tick, to its combined steering before the
+    safety filter. An exactly symmetric crowd otherwise stays symmetric under a rule every
+    agent shares, and deadlocks as one (a ring of agents all braking together); 0: none."""
 
     def __post_init__(self) -> None:
         for name in ("sensing_range", "time_horizon", "standing_time_horizon", "goal_gain", "reverse_speed",
                      "park_decel"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"DecisionParams.{name} must be positive, got {getattr(self, name)!r}")
-        for name in ("safety_margin", "alpha", "beta", "standing_speed", "approach_decel", "steer_weight_range"):
+        for name in ("safety_margin", "alpha", "beta", "standing_speed", "approach_decel", "steer_weight_range",
+                     "nudge"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"DecisionParams.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not (self.nudge <= 1.0 and math.isfinite(self.nudge)):
+            raise ValueError(f"DecisionParams.nudge must be in [0, 1], got {self.nudge!r}")
         if not (self.steer_weight > 0 and math.isfinite(self.steer_weight)):
             raise ValueError(f"DecisionParams.steer_weight must be positive and finite, got {self.steer_weight!r}")
         if not 0.0 < self.standing_responsibility <= 1.0:
@@ -219,9 +228,11 @@ def orca_constraints(states, velocities, nbr_positions, nbr_velocities, bike: Ro
 
 
 def policy_action(states, velocities, goals, nbr_pos, nbr_vel, nbr_mask, policy: Policy,
-                  params: DecisionParams) -> np.ndarray:
+                  params: DecisionParams, nudges: np.ndarray | None = None) -> np.ndarray:
     """Step 4: the combined normalised action ``(N, 2)`` of the policy over each agent's
-    neighbours (the absent neighbour for an agent with none)."""
+    neighbours (the absent neighbour for an agent with none), its steering moved by
+    ``params.nudge`` times ``nudges (N,)`` (:mod:`rlorca.nudge`; None: zeros) and kept in
+    [-1, 1]."""
     lonely = ~np.any(nbr_mask, axis=-1)
     if np.any(lonely):
         ghost_pos, ghost_vel = absent_neighbour(states, params.sensing_range)
@@ -231,7 +242,10 @@ def policy_action(states, velocities, goals, nbr_pos, nbr_vel, nbr_mask, policy:
         nbr_mask[lonely, 0] = True
     per_nbr = policy(observe(states, velocities, goals, nbr_pos, nbr_vel))
     dist = pseudo_distance(states[:, None, POSITION] - nbr_pos, nbr_vel, params.beta)
-    return combine_actions(per_nbr, combination_weights(dist, params.alpha, nbr_mask))
+    combined = combine_actions(per_nbr, combination_weights(dist, params.alpha, nbr_mask))
+    if nudges is not None:
+        combined[:, 0] = np.clip(combined[:, 0] + params.nudge * np.asarray(nudges, dtype=float), -1.0, 1.0)
+    return combined
 
 
 def action_rows(states, start, lines: Lines, bike: RobotModel, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -314,14 +328,16 @@ def decide_batch(
     bike: RobotModel = BicycleParams(),
     params: DecisionParams = DecisionParams(),
     dt: float = DT,
+    nudges: np.ndarray | None = None,
 ) -> DecisionBatch:
     """The reference decision of N agents from one frozen snapshot.
 
     ``states (N, 4)``, ``velocities (N, 2)`` (mean over the last step), ``goals (N, 2)``;
     neighbour slots ``nbr_positions, nbr_velocities (N, K, 2)`` (nearest first) with
     ``nbr_mask (N, K)`` telling which slots hold a neighbour; ``arrived (N,)`` agents park;
-    ``backing (N,)`` agents back off (:mod:`rlorca.recovery`; ``rl-orca`` only). ``policy``
-    may be None for ``orca``.
+    ``backing (N,)`` agents back off (:mod:`rlorca.recovery`; ``rl-orca`` only);
+    ``nudges (N,)``, each agent's symmetry-breaking number in [-1, 1) (:mod:`rlorca.nudge`;
+    None: no perturbation). ``policy`` may be None for ``orca``.
     """
     method = Method.parse(method)
     states, velocities, goals = (np.asarray(a, dtype=float) for a in (states, velocities, goals))
@@ -347,7 +363,8 @@ def decide_batch(
         actions, combined, status, violation = orca_action(states, goals, lines, line_mask & ~arrived[:, None],
                                                            bike, params, dt)
     else:
-        aim = policy_action(states, velocities, goals, nbr_positions, nbr_velocities, nbr_mask, policy, params)
+        aim = policy_action(states, velocities, goals, nbr_positions, nbr_velocities, nbr_mask, policy, params,
+                            nudges)
         combined = aim * scale  # step 4
         if np.any(backing):  # the QP starts from full reverse instead of the policy's action
             aim = np.where(backing[:, None], back_off_target(states[:, HEADING], goals - states[:, POSITION]), aim)
@@ -415,9 +432,9 @@ def _kernel_params(params: DecisionParams, bike: BicycleParams, goal_clip: float
     return values
 
 
-def _decide_compiled(states, velocities, goals, arrived, backing, others_pos, others_vel, self_neighbours: bool, *,
-                     policy: Policy | None, method: Method, bike: BicycleParams, params: DecisionParams,
-                     dt: float) -> DecisionBatch:
+def _decide_compiled(states, velocities, goals, arrived, backing, nudges, others_pos, others_vel,
+                     self_neighbours: bool, *, policy: Policy | None, method: Method, bike: BicycleParams,
+                     params: DecisionParams, dt: float) -> DecisionBatch:
     n, k = len(states), int(params.max_neighbours)
     out = {name: np.empty((n, fixed + per_k * k), dtype=np.dtype(code)) for name, code, fixed, per_k in _kernel.OUTPUTS}
     goal_clip = policy.goal_clip if policy is not None else 1.0
@@ -427,7 +444,8 @@ def _decide_compiled(states, velocities, goals, arrived, backing, others_pos, ot
         others_pos=np.ascontiguousarray(others_pos, dtype=float), others_vel=np.ascontiguousarray(others_vel, dtype=float),
         self_neighbours=self_neighbours, states=np.ascontiguousarray(states, dtype=float),
         velocities=np.ascontiguousarray(velocities, dtype=float), goals=np.ascontiguousarray(goals, dtype=float),
-        arrived=np.ascontiguousarray(arrived, dtype=bool), backing=np.ascontiguousarray(backing, dtype=bool), **out,
+        arrived=np.ascontiguousarray(arrived, dtype=bool), backing=np.ascontiguousarray(backing, dtype=bool),
+        nudges=np.ascontiguousarray(nudges, dtype=float), **out,
     )
     status, violation, actions = out["status"][:, 0], out["violation"][:, 0], out["actions"]
     rows, rhs = out["rows"].reshape(n, k, 2), out["rhs"]
@@ -455,6 +473,7 @@ def decide_crowd(
     bike: RobotModel = BicycleParams(),
     params: DecisionParams = DecisionParams(),
     dt: float = DT,
+    nudges: np.ndarray | None = None,
 ) -> DecisionBatch:
     """Every agent's decision, the N agents of ``states (N, 4)`` seeing each other (each its
     K nearest others in range); arguments as :func:`decide_batch`'s."""
@@ -464,12 +483,13 @@ def decide_crowd(
     n = len(states)
     arrived = np.zeros(n, dtype=bool) if arrived is None else np.asarray(arrived, dtype=bool)
     backing = np.zeros(n, dtype=bool) if backing is None else np.asarray(backing, dtype=bool)
+    nudges = np.zeros(n) if nudges is None else np.asarray(nudges, dtype=float).reshape(n)
     if _use_kernel(bike):
-        return _decide_compiled(states, velocities, goals, arrived, backing, states[:, POSITION], velocities, True,
-                                policy=policy, method=method, bike=bike, params=params, dt=dt)
+        return _decide_compiled(states, velocities, goals, arrived, backing, nudges, states[:, POSITION], velocities,
+                                True, policy=policy, method=method, bike=bike, params=params, dt=dt)
     idx, mask = neighbour_table(states[:, POSITION], params.max_neighbours, params.sensing_range)
     batch = decide_batch(states, velocities, goals, states[idx, :2], velocities[idx], mask, arrived, backing,
-                         policy=policy, method=method, bike=bike, params=params, dt=dt)
+                         policy=policy, method=method, bike=bike, params=params, dt=dt, nudges=nudges)
     return batch._replace(neighbours=np.where(mask, idx, -1))
 
 
@@ -487,18 +507,20 @@ def decide(
     bike: RobotModel = BicycleParams(),
     params: DecisionParams = DecisionParams(),
     dt: float = DT,
+    nudge: float = 0.0,
 ) -> Decision:
     """One agent's decision from its own ``state (4,)``, ``velocity (2,)``, ``goal (2,)`` and
     every neighbour it observed, ``nbr_positions, nbr_velocities (M, 2)`` in any order and
-    range (the K nearest within sensing range are chosen, ties by the order given): what an
-    agent process runs every tick."""
+    range (the K nearest within sensing range are chosen, ties by the order given), with its
+    symmetry-breaking number ``nudge`` (:func:`rlorca.nudge.nudge`): what an agent process
+    runs every tick."""
     method = Method.parse(method)
     states = np.asarray(state, dtype=float).reshape(1, -1)
     velocities = np.asarray(velocity, dtype=float).reshape(1, 2)
     goals = np.asarray(goal, dtype=float).reshape(1, 2)
     nbr_positions = np.asarray(nbr_positions, dtype=float).reshape(-1, 2)
     nbr_velocities = np.asarray(nbr_velocities, dtype=float).reshape(-1, 2)
-    flags = np.array([bool(arrived)]), np.array([bool(backing)])
+    flags = np.array([bool(arrived)]), np.array([bool(backing)]), np.array([float(nudge)])
     if _use_kernel(bike):
         batch = _decide_compiled(states, velocities, goals, *flags, nbr_positions, nbr_velocities, False,
                                  policy=policy, method=method, bike=bike, params=params, dt=dt)
@@ -511,8 +533,8 @@ def decide(
         mask = (np.arange(k) < len(chosen))[None]
         pos = nbr_positions[slots][None] if len(nbr_positions) else np.zeros((1, k, 2))
         vel = nbr_velocities[slots][None] if len(nbr_velocities) else np.zeros((1, k, 2))
-        batch = decide_batch(states, velocities, goals, pos, vel, mask, *flags,
-                             policy=policy, method=method, bike=bike, params=params, dt=dt)
+        batch = decide_batch(states, velocities, goals, pos, vel, mask, *flags[:2],
+                             policy=policy, method=method, bike=bike, params=params, dt=dt, nudges=flags[2])
     c = len(chosen)
     used = c if method is not Method.RL else 0
     lines = Lines(batch.lines.points[0, :used].copy(), batch.lines.directions[0, :used].copy())

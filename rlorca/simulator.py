@@ -26,6 +26,7 @@ from rlorca.dynamics import bicycle
 from rlorca.dynamics.bicycle import DT, BicycleParams
 from rlorca.decision import DecisionBatch, DecisionParams, Method, decide_crowd
 from rlorca.metrics import Event, MetricParams, RunMetrics
+from rlorca.nudge import nudges
 from rlorca.policy import Policy
 from rlorca.recovery import Recovery, RecoveryParams
 from rlorca.scenarios import Scenario
@@ -77,6 +78,7 @@ class Simulator:
             obstacles=scenario.obstacle_map if scenario.obstacles else None,
         )
         self.recovery = Recovery(self.states[:, :2], recovery)
+        self.ids = np.arange(len(self.states))  #: (N,) agent ids, as the networked run numbers them
         self.tick = 0
         self.max_ticks = int(round(scenario.max_time / dt))
 
@@ -105,8 +107,10 @@ class Simulator:
         backing = self.recovery.update(self.time, positions, self.metrics.arrived, self.goals, self.states[:, 2],
                                        self.bike.min_turn_radius)
         goals = self.recovery.policy_goals(self.goals)  # an orbit's escape waypoint, or the goal
+        # Each agent's symmetry breaker, as its agent process computes it (rlorca.nudge).
+        perturbation = nudges(self.scenario.seed, self.ids, self.tick) if self.params.nudge else None
         return decide_crowd(self.states, self.velocities, goals, self.metrics.arrived, backing, policy=self.policy,
-                            method=self.method, bike=self.bike, params=self.params, dt=self.dt)
+                            method=self.method, bike=self.bike, params=self.params, dt=self.dt, nudges=perturbation)
 
     def advance(
         self,

@@ -4,8 +4,8 @@
 Circles of 4 to 64 agents at 2, 2.5, 3 and 4 diameters of start spacing, flowers of 12 to
 60 at 2.5, 3 and 4, random crowds of 20, 40 and 80 at 2.5, 3 and 4 on 10 seeds each
 (``--set report``, what docs/density.md shows), each with rl-orca as ``swarm eval`` runs it
-(:class:`rlorca.simulator.Simulator` with ``per_agent=True``, so any run can be redone by
-the ``swarm eval`` command its row names) and with RVO2 itself (``scripts/rvo2_reference.py``,
+(:class:`rlorca.simulator.Simulator`, so any run can be redone by the ``swarm eval`` command
+its row names) and with RVO2 itself (``scripts/rvo2_reference.py``,
 holonomic discs) on the same geometry. Per run: agents home, contacts, the smallest
 clearance, how the run stopped.
 
@@ -21,8 +21,7 @@ Finished runs are kept in ``--cache`` (one JSON file a run) and reused only when
 code made them: the key hashes the run's description with the rlorca sources, the built
 kernel, the policy file, scripts/rvo2_reference.py, the function here that makes a run, and
 the numpy, pyrvo and Python versions. ``--variant`` runs rl-orca with named parameter changes
-(:data:`VARIANTS`, the ablation of docs/density.md); ``--path batch`` decides with
-:func:`rlorca.decision.decide_batch` instead of per agent. ``--plot-worst K`` redoes the K
+(:data:`VARIANTS`, the ablation of docs/density.md). ``--plot-worst K`` redoes the K
 worst rl-orca runs through ``swarm eval`` (a run directory with trajectory.mcap) and draws
 each with ``swarm plot``'s drawing.
 
@@ -93,6 +92,11 @@ SETS: dict[str, tuple[Family, ...]] = {
 
 VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "defaults": ({}, {}),
+    "no-nudge": ({"nudge": 0.0}, {}),
+    "no-orbit-watch": ({}, {"escape": False}),
+    "no-back-off": ({}, {"enabled": False}),
+    "steer-weight-everywhere": ({"steer_weight_range": 0.0}, {}),
+    "fast-arrival": ({"approach_decel": 0.0, "park_decel": 2.0}, {}),
 }
 """rl-orca variants by name: (DecisionParams changes, RecoveryParams changes)."""
 
@@ -107,12 +111,10 @@ class Run:
     spacing: float  #: [diameters]
     seed: int
     variant: str = "defaults"  #: a key of VARIANTS (rl-orca only)
-    path: str = "eval"  #: "eval": per agent, as swarm eval; "batch": decide_batch (rl-orca only)
 
     @property
     def name(self) -> str:
         tag = "" if self.method == "rvo2" or self.variant == "defaults" else f"-{self.variant}"
-        tag += "-batch" if self.path == "batch" else ""
         return f"{self.method}{tag}-{self.scenario}{self.agents}-sp{self.spacing:g}-s{self.seed}"
 
     @property
@@ -127,8 +129,8 @@ class Run:
         return self.agents * self.agents ** 0.5 * (3.0 if self.method == "rl-orca" else 1.0)
 
 
-def plan(set_name: str, methods: Sequence[str], variant: str = "defaults", path: str = "eval") -> list[Run]:
-    return [Run(m, f.scenario, n, sp, seed, *((variant, path) if m == "rl-orca" else ("defaults", "eval")))
+def plan(set_name: str, methods: Sequence[str], variant: str = "defaults") -> list[Run]:
+    return [Run(m, f.scenario, n, sp, seed, variant if m == "rl-orca" else "defaults")
             for f in SETS[set_name] for n in f.sizes for sp in f.spacings for seed in f.seeds for m in methods]
 
 
@@ -183,7 +185,7 @@ def execute(run: Run, policy_path: str) -> dict[str, Any]:
 
         decision, recovery = VARIANTS[run.variant]
         sim = Simulator(scenario, policy=load_policy(policy_path), params=replace(DecisionParams(), **decision),
-                        recovery=replace(RecoveryParams(), **recovery), per_agent=run.path == "eval")
+                        recovery=replace(RecoveryParams(), **recovery))
     while not sim.finished:
         sim.step()
     s = sim.summary()
@@ -267,7 +269,7 @@ def floor_misses(results: dict[Run, dict[str, Any]], variant: str) -> list[Run]:
     for run, row in results.items():
         if run.method != "rl-orca" or run.variant != variant:
             continue
-        twin = results.get(replace(run, method="rvo2", variant="defaults", path="eval"))
+        twin = results.get(replace(run, method="rvo2", variant="defaults"))
         if twin is not None and twin["arrived"] == twin["agents"] and row["arrived"] < row["agents"]:
             misses.append(run)
     return misses
@@ -390,8 +392,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
     parser.add_argument("--variant", choices=tuple(VARIANTS), default="defaults",
                         help="rl-orca with these parameter changes (default: the shipped parameters)")
-    parser.add_argument("--path", choices=("eval", "batch"), default="eval",
-                        help="rl-orca per agent as swarm eval runs it (default), or decide_batch")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--policy", type=Path, default=None, help="policy .npz (default the shipped one)")
     parser.add_argument("--cache", type=Path, default=ROOT / "runs" / "density-cache",
@@ -417,7 +417,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         if not available():
             parser.error("--methods rvo2 needs pyrvo (RVO2's Python wrapper): pip install pyrvo")
-    runs = plan(args.set_name, args.methods, args.variant, args.path)
+    runs = plan(args.set_name, args.methods, args.variant)
     began = time.monotonic()
     results = run_all(runs, policy_path, None if args.no_cache else args.cache, args.jobs,
                       log=lambda m: print(m, flush=True))

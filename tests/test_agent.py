@@ -12,6 +12,7 @@ from rlorca import make_scenario
 from rlorca.dynamics import bicycle
 from rlorca.dynamics.bicycle import BicycleParams
 from rlorca.decision import DecisionParams, decide
+from rlorca.nudge import nudge
 from rlorca.policy import load_policy
 from rlorca.recovery import RecoveryParams
 from rlorca.safety import Status
@@ -48,7 +49,8 @@ def test_in_lockstep_the_answer_is_the_decision_on_the_snapshot_itself():
     agent, out = _agent("lockstep")
     payload, v = _view(5, age=0.3)  # however old: lockstep waits for the answer
     assert agent.answer([payload], out.append)
-    ref = decide(v["state"], v["vel"], v["goal"], v["pos"], v["nvel"], policy=agent.config.policy)
+    ref = decide(v["state"], v["vel"], v["goal"], v["pos"], v["nvel"], policy=agent.config.policy,
+                 nudge=nudge(agent.config.seed, 2, 5))  # agent 2's number at tick 5
     assert _sent(out)["action"] == pytest.approx(list(ref.action), abs=0)
     assert _sent(out)["lead"] == 0
 

@@ -76,10 +76,11 @@ def random_run(seed: int, policy):
     return Simulator(scenario, policy=policy, method=method, bike=bike, params=params, recovery=recovery), rng
 
 
-def reference(sim, goals, arrived, backing):
+def reference(sim, goals, arrived, backing, nudges=None):
     idx, mask = neighbour_table(sim.states[:, :2], sim.params.max_neighbours, sim.params.sensing_range)
     return decide_batch(sim.states, sim.velocities, goals, sim.states[idx, :2], sim.velocities[idx], mask, arrived,
-                        backing, policy=sim.policy, method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt), \
+                        backing, policy=sim.policy, method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt,
+                        nudges=nudges), \
         np.where(mask, idx, -1)
 
 
@@ -111,9 +112,10 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
             goals = sim.recovery.policy_goals(sim.goals)
             arrived = sim.metrics.arrived | (rng.uniform(size=len(goals)) < 0.05)  # and a few more
             backing = backing | (rng.uniform(size=len(goals)) < 0.1)
+            nudges = rng.uniform(-1.0, 1.0, len(goals)) if rng.uniform() < 0.7 else None  # rlorca.nudge's numbers
             fast = decide_crowd(sim.states, sim.velocities, goals, arrived, backing, policy=sim.policy,
-                                method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt)
-            ref, ref_nbrs = reference(sim, goals, arrived, backing)
+                                method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt, nudges=nudges)
+            ref, ref_nbrs = reference(sim, goals, arrived, backing, nudges)
             try:
                 assert_same(fast, ref, ref_nbrs, sim.method, arrived)
             except AssertionError as exc:
@@ -136,13 +138,14 @@ def test_one_agent_alone_gets_the_bits_of_the_crowd(make_policy, method):
         sim.method = method
         arrived = rng.uniform(size=len(sim.states)) < 0.2
         backing = rng.uniform(size=len(sim.states)) < 0.3
+        nudges = rng.uniform(-1.0, 1.0, len(sim.states))
         crowd = decide_crowd(sim.states, sim.velocities, sim.goals, arrived, backing, policy=policy, method=method,
-                             bike=sim.bike, params=sim.params, dt=sim.dt)
+                             bike=sim.bike, params=sim.params, dt=sim.dt, nudges=nudges)
         for i in range(len(sim.states)):
             others = np.delete(np.arange(len(sim.states)), i)  # the view: everybody else, by id
             one = decide(sim.states[i], sim.velocities[i], sim.goals[i], sim.states[others, :2],
                          sim.velocities[others], bool(arrived[i]), bool(backing[i]), policy=policy, method=method,
-                         bike=sim.bike, params=sim.params, dt=sim.dt)
+                         bike=sim.bike, params=sim.params, dt=sim.dt, nudge=float(nudges[i]))
             assert np.array_equal(one.action, crowd.actions[i]) and int(one.status) == crowd.status[i]
             assert np.array_equal(one.combined, crowd.combined[i])
             np.testing.assert_array_equal(others[one.neighbours], crowd.neighbours[i][crowd.neighbours[i] >= 0])
@@ -176,7 +179,7 @@ def test_the_kernel_rejects_what_it_does_not_know(make_policy):
     net = (policy._widths, policy._theta, policy.inv_scale)
     args = dict(policy=net, others_pos=np.zeros((0, 2)), others_vel=np.zeros((0, 2)), self_neighbours=False,
                 states=state, velocities=np.zeros((1, 2)), goals=np.ones((1, 2)), arrived=np.zeros(1, bool),
-                backing=np.zeros(1, bool), **out)
+                backing=np.zeros(1, bool), nudges=np.zeros(1), **out)
     _kernel.decide(params=params, **args)  # as it should be
     with pytest.raises(KeyError, match="does not know"):
         _kernel.decide(params={**params, "typo_range": 1.0}, **args)

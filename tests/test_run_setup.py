@@ -98,6 +98,7 @@ def test_the_world_serves_the_setups_parameters_to_the_agents(tmp_path):
     assert config.decision == setup.decision and config.recovery == setup.recovery
     assert config.bike == setup.scenario.robot and config.agents == 5
     assert msgpack.unpackb(world.config_payload())["seed"] == 3
+    assert config.seed == 3  # the agents' nudges follow the run's seed (rlorca.nudge)
 
 
 def test_the_map_reads_back_and_travels_once_in_the_agents_configuration(tmp_path):

@@ -7,6 +7,7 @@ import pytest
 
 from rlorca.dynamics import bicycle
 from rlorca.decision import decide_crowd
+from rlorca.nudge import nudges
 from rlorca.safety import Status
 from rlorca.scenarios import make_scenario
 from rlorca.simulator import Simulator
@@ -54,9 +55,9 @@ def test_tick_decides_from_one_snapshot_then_moves_everybody(goal_seeker):
     sim = Simulator(scenario, policy=goal_seeker, method="rl-orca")
     states = scenario.starts.copy()
     velocities = bicycle.heading_velocity(states)  # before the first step: straight wheels
-    for _ in range(5):
+    for tick in range(5):
         decision = decide_crowd(states, velocities, scenario.goals, sim.metrics.arrived.copy(), policy=goal_seeker,
-                                method="rl-orca")
+                                method="rl-orca", nudges=nudges(scenario.seed, np.arange(6), tick))
         states, velocities = bicycle.step(states, decision.actions, sim.bike)
         record = sim.step()
         np.testing.assert_array_equal(record.actions, decision.actions)

@@ -72,6 +72,7 @@ class RunConfig:
     recovery: Any  #: rlorca.recovery.RecoveryParams
     policy: Any  #: rlorca.policy.Policy or None (orca)
     obstacles: Any = None  #: rlorca.obstacles.ObstacleMap, the static map (empty for none)
+    seed: int = 0  #: the run's seed: with the agent's id and the tick, it sets the agent's nudge (rlorca.nudge)
 
 
 def parse_config(payload: bytes) -> RunConfig:
@@ -101,9 +102,12 @@ def parse_config(payload: bytes) -> RunConfig:
                 raise ValueError("the policy's bytes do not match its sha256")
             policy = Policy.load(io.BytesIO(data))
         obstacles = ObstacleMap(tuple(Polygon(vertices) for vertices in m.get("obstacles", [])))
+        if not isinstance(m["seed"], int) or isinstance(m["seed"], bool):
+            raise ValueError(f"seed {m['seed']!r} is not an integer")
+        seed = int(m["seed"])
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidMessage(f"bad run configuration: {exc}") from None
-    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles)
+    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles, seed)
 
 
 class Stopped(Exception):
@@ -208,9 +212,10 @@ class Agent:
         self.stale_views = 0  # views too old to decide on: answered by braking
         self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
         from rlorca.decision import decide
+        from rlorca.nudge import nudge
         from rlorca.recovery import Recovery
 
-        self._decide, self._Recovery = decide, Recovery
+        self._decide, self._Recovery, self._nudge = decide, Recovery, nudge
 
     # Zenoh callbacks (rare messages): store, nothing else; the main loop looks every wake.
     def _on_summary(self, sample: Any) -> None:
@@ -340,9 +345,10 @@ class Agent:
             put(payload)
             return True
         goal = self.recovery.policy_goal(view.goal)  # an orbit's escape waypoint, or the goal
+        nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
         decision = self._decide(state, velocity, goal, nbr[:, :2], nbr[:, 2:],
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
-                                bike=cfg.bike, params=params, dt=cfg.dt)
+                                bike=cfg.bike, params=params, dt=cfg.dt, nudge=nudge)
         compute_us = (time.perf_counter() - started) * 1e6
         self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = np.asarray(decision.action, dtype=float)

@@ -1,0 +1,53 @@
+"""rlorca.nudge: a pure function of (seed, id, tick), the same in every implementation, and
+what it is for: an exactly symmetric ring no longer deadlocks as one."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from rlorca.decision import DecisionParams
+from rlorca.nudge import _mix, nudge, nudges
+from rlorca.policy import load_policy
+from rlorca.scenarios import make_scenario
+from rlorca.simulator import Simulator
+
+
+def test_the_mixer_is_splitmix64():
+    # SplitMix64 from state 0: its first two outputs (Steele, Lea, Flood 2014; Vigna's splitmix64.c).
+    assert _mix(0) == 0xE220A8397B1DCDAF
+    assert _mix(0x9E3779B97F4A7C15) == 0x6E789E6AA1B965F4
+
+
+def test_the_vectorised_numbers_are_the_scalar_ones_to_the_bit():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        seed, tick = int(rng.integers(0, 2**62)), int(rng.integers(0, 10**7))
+        ids = rng.integers(0, 10**6, size=40)
+        assert np.array_equal(nudges(seed, ids, tick), [nudge(seed, int(i), tick) for i in ids])
+
+
+def test_numbers_are_in_range_and_differ_by_seed_id_and_tick():
+    values = np.array([nudge(3, i, t) for i in range(40) for t in range(250)])
+    assert values.min() >= -1.0 and values.max() < 1.0
+    assert abs(values.mean()) < 0.03 and values.std() == pytest.approx(3 ** -0.5, abs=0.02)  # uniform
+    assert len({nudge(0, 1, 2), nudge(1, 1, 2), nudge(0, 2, 2), nudge(0, 1, 3)}) == 4
+    assert nudge(7, 5, 11) == nudge(7, 5, 11)  # no state anywhere
+
+
+def test_a_symmetric_ring_deadlocks_without_and_clears_with_it():
+    """Six agents on a ring two diameters apart, goals antipodal: exactly symmetric, so without
+    the nudge all of them brake together and none gets home."""
+    policy = load_policy()
+    outcomes = {}
+    for amplitude in (0.0, DecisionParams().nudge):
+        sim = Simulator(make_scenario("circle", 6, spacing=2.0), policy=policy,
+                        params=replace(DecisionParams(), nudge=amplitude))
+        while not sim.finished:
+            sim.step()
+        outcomes[amplitude] = sim.summary()
+    assert outcomes[0.0]["arrived"] == 0 and outcomes[0.0]["stop_reason"] == "deadlock"
+    clear = outcomes[DecisionParams().nudge]
+    assert clear["arrived"] == 6 and clear["collisions"] == 0
