@@ -15,6 +15,8 @@ The sets are fixed up front, so that what is tuned on is not what is reported:
   of 30 and 60 on seeds 100-104, at the same spacings as the report: sizes and seeds the
   report never uses. Mechanisms and their numbers are chosen on these runs only.
 * ``report``: the sizes and seeds above (random seeds 0-9), held out from tuning.
+* ``ablation``: the tuning set without its largest crowds (flowers of 40, random crowds of
+  60), a third of its cost: what the ablation of docs/density.md runs, one variant at a time.
 * ``quick``: a few runs of the tuning set (seconds), to try a change.
 
 Finished runs are kept in ``--cache`` (one JSON file a run) and reused only when the same
@@ -83,6 +85,11 @@ SETS: dict[str, tuple[Family, ...]] = {
         Family("flower", (14, 22, 40), CROWD_SPACINGS),
         Family("random", (30, 60), CROWD_SPACINGS, tuple(range(100, 105))),
     ),
+    "ablation": (
+        Family("circle", (6, 10, 20, 36), CIRCLE_SPACINGS),
+        Family("flower", (14, 22), CROWD_SPACINGS),
+        Family("random", (30,), CROWD_SPACINGS, tuple(range(100, 105))),
+    ),
     "quick": (
         Family("circle", (10,), (2.0, 3.0)),
         Family("flower", (22,), (3.0,)),
@@ -97,6 +104,9 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "no-back-off": ({}, {"enabled": False}),
     "steer-weight-everywhere": ({"steer_weight_range": 0.0}, {}),
     "fast-arrival": ({"approach_decel": 0.0, "park_decel": 2.0}, {}),
+    "nudge-0.05": ({"nudge": 0.05}, {}),
+    "nudge-0.2": ({"nudge": 0.2}, {}),
+    "nudge-0.3": ({"nudge": 0.3}, {}),
 }
 """rl-orca variants by name: (DecisionParams changes, RecoveryParams changes)."""
 

@@ -36,7 +36,7 @@ def test_tuning_shares_no_size_or_seed_with_the_report():
         assert not set(family.sizes) & set(held_out.sizes)
         if family.scenario == "random":
             assert not set(family.seeds) & set(held_out.seeds)
-    assert members("quick") <= tuning  # trying a change never looks at the report
+    assert members("quick") <= tuning and members("ablation") <= tuning  # never the report
 
 
 def test_finished_runs_are_reused_only_when_the_same_code_made_them(tmp_path, monkeypatch):
