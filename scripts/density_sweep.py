@@ -4,8 +4,8 @@
 Circles of 4 to 64 agents at 2, 2.5, 3 and 4 diameters of start spacing, flowers of 12 to
 60 at 2.5, 3 and 4, random crowds of 20, 40 and 80 at 2.5, 3 and 4 on 10 seeds each
 (``--set report``, what docs/density.md shows), each with rl-orca as ``swarm eval`` runs it
-(:class:`rlorca.simulator.Simulator`, so any run can be redone by the ``swarm eval`` command
-its row names) and with RVO2 itself (``scripts/rvo2_reference.py``,
+(:class:`rlorca.simulator.Simulator`, the same decisions, so any run can be redone by
+the ``swarm eval`` command its row names) and with RVO2 itself (``scripts/rvo2_reference.py``,
 holonomic discs) on the same geometry. Per run: agents home, contacts, the smallest
 clearance, how the run stopped.
 
@@ -23,7 +23,9 @@ Finished runs are kept in ``--cache`` (one JSON file a run) and reused only when
 code made them: the key hashes the run's description with the rlorca sources, the built
 kernel, the policy file, scripts/rvo2_reference.py, the function here that makes a run, and
 the numpy, pyrvo and Python versions. ``--variant`` runs rl-orca with named parameter changes
-(:data:`VARIANTS`, the ablation of docs/density.md). ``--plot-worst K`` redoes the K
+(:data:`VARIANTS`, the ablation of docs/density.md); ``--path batch`` decides with the
+numpy reference :func:`rlorca.decision.decide_batch` instead of the compiled decision that
+``swarm eval`` runs (the two agree to 1e-9 per decision, tests/test_kernel.py). ``--plot-worst K`` redoes the K
 worst rl-orca runs through ``swarm eval`` (a run directory with trajectory.mcap) and draws
 each with ``swarm plot``'s drawing.
 
@@ -37,6 +39,7 @@ a run failed.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import inspect
 import json
@@ -121,10 +124,12 @@ class Run:
     spacing: float  #: [diameters]
     seed: int
     variant: str = "defaults"  #: a key of VARIANTS (rl-orca only)
+    path: str = "eval"  #: "eval": the compiled decision, as swarm eval; "batch": the numpy reference (rl-orca only)
 
     @property
     def name(self) -> str:
         tag = "" if self.method == "rvo2" or self.variant == "defaults" else f"-{self.variant}"
+        tag += "-batch" if self.path == "batch" else ""
         return f"{self.method}{tag}-{self.scenario}{self.agents}-sp{self.spacing:g}-s{self.seed}"
 
     @property
@@ -139,8 +144,8 @@ class Run:
         return self.agents * self.agents ** 0.5 * (3.0 if self.method == "rl-orca" else 1.0)
 
 
-def plan(set_name: str, methods: Sequence[str], variant: str = "defaults") -> list[Run]:
-    return [Run(m, f.scenario, n, sp, seed, variant if m == "rl-orca" else "defaults")
+def plan(set_name: str, methods: Sequence[str], variant: str = "defaults", path: str = "eval") -> list[Run]:
+    return [Run(m, f.scenario, n, sp, seed, *((variant, path) if m == "rl-orca" else ("defaults", "eval")))
             for f in SETS[set_name] for n in f.sizes for sp in f.spacings for seed in f.seeds for m in methods]
 
 
@@ -196,8 +201,11 @@ def execute(run: Run, policy_path: str) -> dict[str, Any]:
         decision, recovery = VARIANTS[run.variant]
         sim = Simulator(scenario, policy=load_policy(policy_path), params=replace(DecisionParams(), **decision),
                         recovery=replace(RecoveryParams(), **recovery))
-    while not sim.finished:
-        sim.step()
+    from rlorca.decision import reference_decision
+
+    with reference_decision() if run.path == "batch" else contextlib.nullcontext():
+        while not sim.finished:
+            sim.step()
     s = sim.summary()
     return {"run": asdict(run), "arrived": s["arrived"], "agents": run.agents, "collisions": s["collisions"],
             "min_clearance": s["min_clearance"], "stop_reason": s["stop_reason"], "sim_time": s["sim_time"],
@@ -279,7 +287,7 @@ def floor_misses(results: dict[Run, dict[str, Any]], variant: str) -> list[Run]:
     for run, row in results.items():
         if run.method != "rl-orca" or run.variant != variant:
             continue
-        twin = results.get(replace(run, method="rvo2", variant="defaults"))
+        twin = results.get(replace(run, method="rvo2", variant="defaults", path="eval"))
         if twin is not None and twin["arrived"] == twin["agents"] and row["arrived"] < row["agents"]:
             misses.append(run)
     return misses
@@ -360,10 +368,8 @@ def render(results: dict[Run, dict[str, Any]], set_name: str, variant: str, head
 def plot_runs(runs: Sequence[Run], policy_path: Path, out_dir: Path) -> list[tuple[Run, str]]:
     """Redo ``runs`` through ``swarm eval`` (default parameters) and draw each with ``swarm
     plot`` into ``out_dir``; returns (run, png path relative to docs/)."""
-    from datetime import datetime, timezone
-
     from rlorca.scenarios import make_scenario
-    from swarm.evaluation import EvalSetup, run_eval
+    from swarm.evaluation import eval_run, run_eval
     from swarm.options import resolve_policy
     from swarm.rundir import read_summary
     from swarm.runlog import LOG_FILE, read_run_log
@@ -375,9 +381,7 @@ def plot_runs(runs: Sequence[Run], policy_path: Path, out_dir: Path) -> list[tup
         scenario = make_scenario(run.scenario, run.agents, run.spacing, run.seed)
         with tempfile.TemporaryDirectory() as tmp:
             run_dir = Path(tmp) / run.name
-            started = datetime.now(timezone.utc).isoformat(timespec="seconds")
-            run_eval(EvalSetup(run.name, run_dir, scenario, run.method, resolve_policy(run.method, policy_path),
-                               started))
+            run_eval(eval_run(run.name, run_dir, scenario, run.method, resolve_policy(run.method, policy_path)))
             png = out_dir / f"{run.name}.png"
             draw_trajectories(read_run_log(run_dir / LOG_FILE), png, read_summary(run_dir))
         drawn.append((run, os.path.relpath(png, ROOT / "docs")))
@@ -402,6 +406,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
     parser.add_argument("--variant", choices=tuple(VARIANTS), default="defaults",
                         help="rl-orca with these parameter changes (default: the shipped parameters)")
+    parser.add_argument("--path", choices=("eval", "batch"), default="eval",
+                        help="rl-orca with the compiled decision as swarm eval runs it (default), or the numpy reference")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--policy", type=Path, default=None, help="policy .npz (default the shipped one)")
     parser.add_argument("--cache", type=Path, default=ROOT / "runs" / "density-cache",
@@ -427,7 +433,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         if not available():
             parser.error("--methods rvo2 needs pyrvo (RVO2's Python wrapper): pip install pyrvo")
-    runs = plan(args.set_name, args.methods, args.variant)
+    runs = plan(args.set_name, args.methods, args.variant, args.path)
     began = time.monotonic()
     results = run_all(runs, policy_path, None if args.no_cache else args.cache, args.jobs,
                       log=lambda m: print(m, flush=True))

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from swarm import __version__
+from swarm.conditions import simulator_flags
 from swarm.options import PolicyChoice
 from swarm.runsetup import RunSetup
 from swarm.rundir import build_summary, write_summary
@@ -24,6 +25,7 @@ from swarm.runlog import LOG_FILE, FlushPolicy, RunLogWriter
 from swarm.signals import StopRequest
 
 EVAL_CLOCK = "lockstep"
+METRICS_EVERY = 5  # [ticks] between the log's /metrics messages: 4 per simulated second
 
 
 @dataclass(frozen=True)
@@ -78,6 +80,27 @@ def start_run(setup: RunSetup, policy: PolicyChoice, out: Path | None, adopt: bo
     except OSError as exc:
         raise RunError(f"cannot create the run directory: {exc}") from None
     return Run(setup, run_dir, policy)
+
+
+def eval_run(run_id: str, run_dir: Path, scenario: Any, method: str, policy: PolicyChoice, *,
+             decision: Any = None, recovery: Any = None) -> Run:
+    """``scenario`` (a built :class:`rlorca.scenarios.Scenario`) as ``swarm eval`` runs it,
+    recorded in ``run_dir`` (made if missing, its setup.json written): for the scripts that
+    build their own scenarios (scripts/eval_table.py, ...). ``decision``, ``recovery``:
+    the parameters, the defaults when None."""
+    from datetime import datetime, timezone
+
+    from rlorca.decision import DecisionParams
+    from rlorca.recovery import RecoveryParams
+
+    from swarm.runsetup import PolicyRef, ScenarioSetup, Timing
+
+    setup = RunSetup(run_id, datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                     ScenarioSetup.from_scenario(scenario), method,
+                     PolicyRef(None if policy.path is None else str(policy.path), policy.sha256),
+                     decision or DecisionParams(), recovery or RecoveryParams(), Timing(clock=EVAL_CLOCK),
+                     seed=int(scenario.seed))
+    return start_run(setup, policy, Path(run_dir), adopt=True)
 
 
 def describe_setup(run: Run, sim: Any, clock: str = EVAL_CLOCK) -> dict[str, Any]:
@@ -164,8 +187,11 @@ def run_eval(
             record = sim.step()
             log.write_tick(record.tick, record.time, record.states, record.velocities,
                            record.actions, record.combined, record.status, record.events,
-                           record.backing)
-            on_tick(live_snapshot(described, sim, clock() - start, None))
+                           record.backing, simulator_flags(sim, record.backing))
+            snapshot = live_snapshot(described, sim, clock() - start, None)
+            if record.tick % METRICS_EVERY == 0:
+                log.write_metrics(record.tick, record.time, snapshot)
+            on_tick(snapshot)
     except KeyboardInterrupt:
         stop_reason = "interrupted"
         raise

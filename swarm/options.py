@@ -68,6 +68,9 @@ def add_run_options(parser: argparse.ArgumentParser, *, clock_help: str) -> None
                         help="run directory (default runs/<run-id>/)")
     parser.add_argument("--headless", action="store_true",
                         help="no live view: one JSON object of metrics per line on stdout")
+    parser.add_argument("--force", action="store_true",
+                        help="run even with more agents than this machine can take (the ceiling "
+                             "from its memory and process limits: swarm.limits, docs/runtime.md)")
 
 
 def add_fault_options(parser: argparse.ArgumentParser, with_schedule: bool = True) -> None:
@@ -159,12 +162,14 @@ def setup_from_args(args: argparse.Namespace, run_id: str | None = None, *, cloc
         run_id = run_id or make_run_id(setup.scenario.name, setup.method, setup.seed, now)
         timing = setup.timing if clock is None else replace(setup.timing, clock=clock)
         setup = replace(setup, run_id=run_id, started_at=started_at, timing=timing)
+        _check_agents(args, setup.agents)
         return setup, load_policy(setup.method, setup.policy)
     if args.scenario is None:
         raise UsageError("pass --scenario NAME (or --setup FILE)")
     method = args.method or "rl-orca"
     seed = 0 if args.seed is None else args.seed
     scenario_setup = build_scenario_setup(args)
+    _check_agents(args, len(scenario_setup.agents))  # a scenario file sets its own count
     policy = resolve_policy(method, args.policy)
     decision, recovery = load_params(args.params)
     if networked:
@@ -186,6 +191,13 @@ def _schedule(args: argparse.Namespace, agents: int) -> tuple:
     from swarm.runtime.schedule import load_schedule
 
     return tuple(load_schedule(args.faults, agents).faults)
+
+
+def _check_agents(args: argparse.Namespace, agents: int | None) -> None:
+    """The ceiling on --agents of the command (swarm.limits): UsageError above it, unless --force."""
+    from swarm.limits import check_agents
+
+    check_agents(getattr(args, "command", None), agents, getattr(args, "force", False))
 
 
 def is_scenario_file(scenario: str) -> bool:
@@ -247,6 +259,7 @@ def build_scenario(args: argparse.Namespace) -> "Scenario":
                          f"{args.max_time}; try --max-time 60")
     if seed < 0:
         raise UsageError(f"--seed must be 0 or more, got {seed}")
+    _check_agents(args, args.agents)  # before a scenario of a million agents is built
     try:
         return make_scenario(name, args.agents, args.spacing, seed, args.max_time)
     except ValueError as exc:
@@ -285,14 +298,13 @@ def resolve_policy(method: str, path: Path | None) -> PolicyChoice:
                 "or run --method orca, which needs none"
             )
     elif not path.is_file():
-        raise UsageError(f"policy file {path} does not exist; pass the .npz that "
-                         "`swarm train` wrote")
+        raise UsageError(f"--policy {path}: {'not a file' if path.exists() else 'no such file'}; "
+                         "pass the .npz that `swarm train` wrote")
     try:
         data = path.read_bytes()
         policy = Policy.load(path)
     except (OSError, ValueError) as exc:
-        raise UsageError(f"cannot read policy {path}: {exc}; pass a .npz written by "
-                         "`swarm train`") from None
+        raise UsageError(f"--policy: {exc}") from None
     return PolicyChoice(policy, path.resolve(), hashlib.sha256(data).hexdigest())
 
 

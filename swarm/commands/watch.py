@@ -3,6 +3,7 @@
     swarm watch                                   # the newest run `swarm launch` serves here
     swarm watch --run RUN_ID --connect tcp/10.0.0.5:7447
     swarm watch --headless                        # JSON lines instead of the dashboard
+    swarm watch --foxglove 8765                   # and serve it to Foxglove (docs/foxglove.md)
 
 Without --connect, --listen, --mode or --zenoh-config it looks in this machine's registry
 of launched runs (swarm.runtime.run_registry): the newest live one, or the one --run names,
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 
 from swarm.net.config import add_zenoh_options
+from swarm.viewer.live import add_foxglove_option
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -29,6 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--run", metavar="ID", help="run id (default: the only live run)")
     parser.add_argument("--headless", action="store_true",
                         help="no dashboard: one JSON object of metrics per line on stdout")
+    add_foxglove_option(parser)
     add_zenoh_options(parser, role="client")
 
 
@@ -44,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
     from swarm.runtime.observer import Display, RunFeed
     from swarm.runtime.terminal_keys import KeyReader
     from swarm.signals import StopRequest
+    from swarm.viewer.live import closing, open_viewer
 
     if args.run is not None:
         try:
@@ -61,8 +65,9 @@ def run(args: argparse.Namespace) -> int:
                               config_file=registered.zenoh_config)
     conf = build_config(options, role="client")
     display = Display(args.headless)
+    viewer = open_viewer(args.foxglove, "swarm watch")
     with StopRequest() as stop, open_session(conf, "swarm watch", args.connect_wait) as session, \
-            KeyReader(enabled=not display.headless) as keys_pressed:
+            KeyReader(enabled=not display.headless) as keys_pressed, closing(viewer):
         with display:
             run_id = args.run or (registered.run_id if registered is not None else None)
             run_id = _find_run(session, run_id, args.connect_wait, _endpoints(conf),
@@ -71,10 +76,12 @@ def run(args: argparse.Namespace) -> int:
                 return 0
             # A summary is the end once the world has gone (a client could publish one).
             end = EndWatch(session, run_id, time.monotonic)
-            with RunFeed(session, run_id) as feed:
+            with RunFeed(session, run_id, ticks=viewer is not None) as feed:
                 while True:
                     update = feed.poll(0.25)
                     display.show(update.snapshot)
+                    if viewer is not None:
+                        viewer.show(update)
                     if update.world_alive is False and not display.headless:
                         print("swarm watch: the world went away; waiting for it to come back",
                               file=sys.stderr)
@@ -84,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
                         break
                     if stop.requested or "q" in keys_pressed.read():
                         return 0
+        if viewer is not None:
+            viewer.end(end.pending)
         display.end(end.pending)
     return 0
 

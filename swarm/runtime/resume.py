@@ -18,18 +18,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from swarm.errors import RunError, UsageError
+
+if TYPE_CHECKING:
+    from swarm.evaluation import Run
 
 RUNTIME_EVENTS = ("agent_joined", "agent_died", "agent_braking", "fault")
 
 
 @dataclass(frozen=True)
 class Resume:
-    run: Any  #: swarm.evaluation.Run, from the run directory's setup.json
+    run: Run  #: from the run directory's setup.json
     log: Any  #: swarm.runlog.RunLog
     old_log: Path  #: where the previous log was moved
 
@@ -68,6 +71,8 @@ def load_resume(run_dir: Path) -> Resume:
 def replay(world: Any, resume: Resume, log_writer: Any) -> None:
     """Bring ``world``'s simulator to the last logged tick by replaying the logged actions,
     writing each tick to ``log_writer``; RunError if a state differs from the log."""
+    from swarm.conditions import simulator_flags
+
     sim, log = world.sim, resume.log
     runtime = {}
     for e in log.events:
@@ -81,5 +86,6 @@ def replay(world: Any, resume: Resume, log_writer: Any) -> None:
         events = list(record.events) + [dict(e, tick=int(tick), time=float(record.time))
                                         for e in runtime.get(int(tick), [])]
         log_writer.write_tick(record.tick, record.time, record.states, record.velocities, record.actions,
-                              record.combined, record.status, events, record.backing)
+                              record.combined, record.status, events, record.backing,
+                              simulator_flags(sim, record.backing))
     world.resumed_at = int(sim.tick)
