@@ -72,6 +72,7 @@ class RunConfig:
     recovery: Any  #: rlorca.recovery.RecoveryParams
     policy: Any  #: rlorca.policy.Policy or None (orca)
     obstacles: Any = None  #: rlorca.obstacles.ObstacleMap, the static map (empty for none)
+    seed: int = 0  #: the run's seed: with the agent's id and the tick, it sets the agent's nudge (rlorca.nudge)
 
 
 def parse_config(payload: bytes) -> RunConfig:
@@ -101,9 +102,12 @@ def parse_config(payload: bytes) -> RunConfig:
                 raise ValueError("the policy's bytes do not match its sha256")
             policy = Policy.load(io.BytesIO(data))
         obstacles = ObstacleMap(tuple(Polygon(vertices) for vertices in m.get("obstacles", [])))
+        if not isinstance(m["seed"], int) or isinstance(m["seed"], bool):
+            raise ValueError(f"seed {m['seed']!r} is not an integer")
+        seed = int(m["seed"])
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidMessage(f"bad run configuration: {exc}") from None
-    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles)
+    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles, seed)
 
 
 class Stopped(Exception):
@@ -177,7 +181,8 @@ class Agent:
                  clock: Callable[[], float] = time.monotonic, world_timeout: float = 60.0,
                  parent_gone: Callable[[], bool] = lambda: False, log_stream: TextIO | None = None,
                  faults: LinkFaults = LinkFaults(), seed: int = 0, predict: bool = True,
-                 wall_clock: Callable[[], float] = time.time) -> None:
+                 wall_clock: Callable[[], float] = time.time,
+                 timer: Callable[[], float] = time.perf_counter, echo: bool = False) -> None:
         if not 0 <= agent_id < config.agents:
             raise RunError(f"agent id {agent_id} is not in this run of {config.agents} agents "
                            f"(ids 0 to {config.agents - 1})")
@@ -201,16 +206,25 @@ class Agent:
         self.answered = 0
         self.recovery = None
         self.predict = predict
+        #: answer every view at once with a brake, without deciding: the floor of an agent
+        #: process's cost (session, wake-up, decoding and checking the view, the reply)
+        self.echo = echo
         self._wall_clock = wall_clock
-        self._sent: dict[int, np.ndarray] = {}  # tick it is meant for -> the action sent
+        self._timer = timer  # [s] measures the decision's own time (compute_us), which plans the lead
+        self._sent: dict[int, tuple[float, float]] = {}  # tick it is meant for -> the action sent
         self._ages: collections.deque = collections.deque(maxlen=LEAD_WINDOW)  # [s] one way
         self._computes: collections.deque = collections.deque(maxlen=LEAD_WINDOW)  # [s]
         self.stale_views = 0  # views too old to decide on: answered by braking
+        self._lead_params: dict[int, Any] = {}  # lead -> the decision's parameters for it
         self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
         from rlorca.decision import decide
+        from rlorca.nudge import nudge
         from rlorca.recovery import Recovery
+        from rlorca.routes import RouteFollower
 
-        self._decide, self._Recovery = decide, Recovery
+        self._decide, self._Recovery, self._nudge = decide, Recovery, nudge
+        # Its route round the static map, planned on its first view (docs/obstacles.md).
+        self.route = RouteFollower(config.obstacles, config.bike.radius) if config.obstacles else None
 
     # Zenoh callbacks (rare messages): store, nothing else; the main loop looks every wake.
     def _on_summary(self, sample: Any) -> None:
@@ -308,6 +322,8 @@ class Agent:
                 view = candidate
         if view is None:
             return False
+        if self.echo:
+            return self._echo(view, put)
         digest = _digest(view)
         if view.tick <= self.last_tick:
             # A view answered before: a resumed world replays the ticks its dead
@@ -318,14 +334,15 @@ class Agent:
                 put(cached[1])
                 return True
             return False
-        started = time.perf_counter()
+        started = self._timer()
         now = view.tick * cfg.dt  # [s] simulated
         position = view.state[None, :2]
         if self.recovery is None:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
+        target = view.goal if self.route is None else self.route.targets(position, view.goal[None])[0]
         backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived,
-                                           view.goal, float(view.state[2]), cfg.bike.min_turn_radius)
-        state, velocity, nbr, params, lead = self._predict(view)
+                                           target, float(view.state[2]), cfg.bike.min_turn_radius)
+        state, velocity, nbr_pos, nbr_vel, params, lead = self._predict(view)
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
             # trusting. Brake (straight wheels, the deceleration that stops soonest).
@@ -339,13 +356,15 @@ class Agent:
             self.last_tick = view.tick
             put(payload)
             return True
-        goal = self.recovery.policy_goal(view.goal)  # an orbit's escape waypoint, or the goal
-        decision = self._decide(state, velocity, goal, nbr[:, :2], nbr[:, 2:],
+        goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
+        nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
+        decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
-                                bike=cfg.bike, params=params, dt=cfg.dt)
-        compute_us = (time.perf_counter() - started) * 1e6
+                                bike=cfg.bike, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
+                                nudge=nudge)
+        compute_us = (self._timer() - started) * 1e6
         self._computes.append(compute_us * 1e-6)
-        self._sent[view.tick + lead] = np.asarray(decision.action, dtype=float)
+        self._sent[view.tick + lead] = (float(decision.action[0]), float(decision.action[1]))
         if len(self._sent) > 2 * MAX_LEAD:
             self._sent = {t: a for t, a in self._sent.items() if t >= view.tick - MAX_LEAD}
         payload = pack_action(self.id, view.tick, decision.action, decision.combined, int(decision.status),
@@ -353,6 +372,21 @@ class Agent:
         self._answers[view.tick] = (digest, payload)
         _forget_before(self._answers, view.tick - ANSWER_MEMORY)
         put(payload)
+        self.last_tick = view.tick
+        self.answered += 1
+        return True
+
+    def _echo(self, view: View, put: Callable[[bytes], None]) -> bool:
+        """The echo floor's answer to a new ``view``: a brake (a vehicle at rest stays so),
+        meant for the view's own tick, no decision made."""
+        if view.tick <= self.last_tick:
+            return False
+        from rlorca.dynamics.bicycle import brake
+        from rlorca.safety import Status
+
+        action = brake(view.state, self.config.bike, self.config.dt)
+        put(pack_action(self.id, view.tick, action, action, Status.BRAKED, False, 0.0,
+                        self.invalid.count, self.link.dropped, 0))
         self.last_tick = view.tick
         self.answered += 1
         return True
@@ -375,7 +409,7 @@ class Agent:
         """
         cfg = self.config
         if cfg.clock != "realtime" or not self.predict:
-            return view.state, view.velocity, view.nbr, cfg.decision, 0
+            return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, 0
         age = max(0.0, self._wall_clock() - view.sent)  # [s] this view's way here
         self._ages.append(age)
         # The answer's way back is planned on a slow one of the recent ways here (the two
@@ -389,24 +423,41 @@ class Agent:
         late = age + _slow(self._ages) + _slow(self._computes) + LEAD_SLACK - cfg.dt
         lead = 0 if late <= 0 else math.ceil(late / cfg.dt)
         if lead > MAX_LEAD:  # too stale to predict: answer() brakes instead
-            return view.state, view.velocity, view.nbr, cfg.decision, lead
+            return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, lead
         if lead == 0:
-            return view.state, view.velocity, view.nbr, cfg.decision, 0
-        from dataclasses import replace
-
-        from rlorca.dynamics import bicycle
-
-        state, velocity = view.state[None], view.velocity[None]
+            return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, 0
+        robot = cfg.bike
         before = [t for t in self._sent if t <= view.tick]
-        applied = self._sent[max(before)] if before else np.zeros(2)
-        for tick in range(view.tick, view.tick + lead):
-            applied = self._sent.get(tick, applied)
-            state, velocity = bicycle.step(state, applied[None], cfg.bike, cfg.dt)
+        applied = self._sent[max(before)] if before else (0.0, 0.0)
+        step_one = getattr(robot, "step_one", None)  # the model's step in floats, if it has one
+        if step_one is not None:
+            state, velocity = tuple(view.state.tolist()), tuple(view.velocity.tolist())
+            for tick in range(view.tick, view.tick + lead):
+                applied = self._sent.get(tick, applied)
+                state, velocity = step_one(state, applied, cfg.dt)
+            state, velocity = np.array(state), np.array(velocity)
+        else:
+            state, velocity = view.state[None], view.velocity[None]
+            for tick in range(view.tick, view.tick + lead):
+                applied = self._sent.get(tick, applied)
+                state, velocity = robot.step(state, np.array(applied)[None], cfg.dt)
+            state, velocity = state[0], velocity[0]
         horizon = lead * cfg.dt  # [s]
-        nbr = view.nbr.copy()
-        nbr[:, :2] += nbr[:, 2:] * horizon
-        margin = cfg.decision.safety_margin + 0.5 * cfg.bike.max_accel * horizon**2
-        return state[0], velocity[0], nbr, replace(cfg.decision, safety_margin=margin), lead
+        nbr_vel = view.nbr[:, 2:]
+        return state, velocity, view.nbr[:, :2] + nbr_vel * horizon, nbr_vel, self._params_for(lead), lead
+
+    def _params_for(self, lead: int):
+        """The decision's parameters for an answer ``lead`` ticks ahead: the safety margin
+        grown by ``max_accel * horizon^2 / 2`` (made once per lead, then kept)."""
+        params = self._lead_params.get(lead)
+        if params is None:
+            from dataclasses import replace
+
+            cfg = self.config
+            horizon = lead * cfg.dt  # [s]
+            margin = cfg.decision.safety_margin + 0.5 * cfg.bike.max_accel * horizon**2
+            params = self._lead_params[lead] = replace(cfg.decision, safety_margin=margin)
+        return params
 
 
 def _slow(samples: collections.deque) -> float:
