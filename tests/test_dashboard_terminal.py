@@ -155,17 +155,19 @@ def test_watch_survives_the_world_restarting_and_ends_with_the_summary(tmp_path)
 
     port = free_port()
     out = tmp_path / "run"
-    with launched("launch", "--scenario", "flower", "--agents", "6", "--restart", "--port", str(port),
-                  "--headless", "--out", out, cwd=tmp_path) as (launch, lines):
-        lines.wait_for(lambda m: m.get("type") == "metrics")
-        with launched("watch", "--connect", f"tcp/127.0.0.1:{port}", "--headless", cwd=tmp_path) as (watch, seen):
-            # The watcher shows the first world (past its first log flush, a simulated
-            # second) before that world is killed, as a kill_world fault kills it.
-            seen.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 30)
-            (world,) = processes_with(f"world --run-dir {out.resolve()} ")
-            os.kill(world, signal.SIGKILL)
-            end = seen.wait_for(lambda m: m.get("type") == "summary", timeout=90)
-            assert watch.wait(timeout=10) == 0
+    # The watcher first (it waits for the router and then for the run), so that it is
+    # attached long before the first world could end.
+    with launched("watch", "--connect", f"tcp/127.0.0.1:{port}", "--connect-wait", "120", "--headless",
+                  cwd=tmp_path) as (watch, seen), \
+            launched("launch", "--scenario", "flower", "--agents", "6", "--restart", "--port", str(port),
+                     "--headless", "--out", out, cwd=tmp_path) as (launch, lines):
+        # The watcher shows the first world (past its first log flush, a simulated second)
+        # before that world is killed, as a kill_world fault kills it.
+        seen.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 30, timeout=120)
+        (world,) = processes_with(f"world --run-dir {out.resolve()} ")
+        os.kill(world, signal.SIGKILL)
+        end = seen.wait_for(lambda m: m.get("type") == "summary", timeout=120)
+        assert watch.wait(timeout=10) == 0
         assert launch.wait(timeout=20) == 0
     records = [json.loads(line) for line in seen.all if line.startswith("{")]
     resumed_at = end["runtime"]["resumed_at_tick"]

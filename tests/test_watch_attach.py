@@ -55,14 +55,16 @@ class Tmux:
         subprocess.run(["tmux", "-L", self.name, "kill-server"], env=self.env, capture_output=True, timeout=30)
 
 
-def _wait(predicate, timeout: float, what: str):
+def _wait(predicate, timeout: float, what):
+    """``predicate()`` once it is true; TimeoutError after ``timeout`` [s] saying ``what``
+    (a string, or a function that describes what is seen then)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         found = predicate()
         if found:
             return found
         time.sleep(0.2)
-    raise TimeoutError(what)
+    raise TimeoutError(what if isinstance(what, str) else what())
 
 
 def _ticks(text: str) -> tuple[int, int]:
@@ -84,7 +86,10 @@ def test_plain_watch_in_another_pane_finds_the_launch_and_shows_the_same_tick(tm
                                            "lockstep", "--max-rate", "5", "--out", str(out)))
         _wait(lambda: list(registry.glob("*.json")), 60, "launch registered no run")
         watch = tmux.window(swarm_command("watch"))
-        _wait(lambda: tmux.status(launch)[0] and tmux.status(watch)[0], 120, "the panes did not end")
+        _wait(lambda: tmux.status(launch)[0] and tmux.status(watch)[0], 120,
+              lambda: "the panes did not end: " + "\n\n".join(
+                  f"{name} {tmux.status(pane)}:\n{tmux.text(pane)[-3000:]}"
+                  for name, pane in (("launch", launch), ("watch", watch))))
         assert tmux.status(launch) == (True, 0), tmux.text(launch)
         assert tmux.status(watch) == (True, 0), tmux.text(watch)
         launched_text, watched_text = tmux.text(launch), tmux.text(watch)
