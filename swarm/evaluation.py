@@ -51,7 +51,7 @@ class Run:
         from rlorca.simulator import Simulator
 
         s = self.setup
-        return Simulator(self.scenario, policy=self.policy.policy, method=s.method, bike=s.scenario.robot,
+        return Simulator(self.scenario, policy=self.policy.policy, method=s.method, bike=s.scenario.fleet(),
                          params=s.decision, recovery=s.recovery)
 
 
@@ -121,10 +121,14 @@ def describe_setup(run: Run, sim: Any, clock: str = EVAL_CLOCK) -> dict[str, Any
         "spacing": setup.scenario.spacing,
         "max_time": setup.scenario.max_time,
         "dt": sim.dt,
-        "radius": sim.bike.radius,
+        "radius": sim.fleet.radius,
+        "dynamics": list(sim.fleet.names),
+        "radii": sim.fleet.radii.tolist(),
         **run.policy.describe(),
         "params": {
-            "bicycle": asdict(sim.bike),
+            "bicycle": asdict(setup.scenario.robot),
+            **{name.replace("-", "_"): asdict(setup.scenario.model_params(name))
+               for name in sorted(set(sim.fleet.names) - {"bicycle"})},
             "decision": asdict(sim.params),
             "recovery": asdict(setup.recovery),
             "metrics": asdict(sim.metrics.params),
@@ -139,7 +143,7 @@ def describe_setup(run: Run, sim: Any, clock: str = EVAL_CLOCK) -> dict[str, Any
 
 def scenario_message(described: dict[str, Any], sim: Any) -> dict[str, Any]:
     """The ``/scenario`` message of the log."""
-    keys = ("run_id", "scenario", "method", "agents", "seed", "dt", "radius", "max_time")
+    keys = ("run_id", "scenario", "method", "agents", "seed", "dt", "radius", "dynamics", "radii", "max_time")
     message = {key: described[key] for key in keys}
     message["starts"] = sim.scenario.starts.tolist()
     message["goals"] = sim.scenario.goals.tolist()
@@ -151,8 +155,11 @@ def scenario_message(described: dict[str, Any], sim: Any) -> dict[str, Any]:
 def live_snapshot(described: dict[str, Any], sim: Any, wall_time: float,
                   stop_reason: str | None) -> dict[str, Any]:
     """The plain dict the live view and the headless lines show."""
+    from swarm.fleet_label import fleet_label
+
     snap = {"run_id": described["run_id"], "scenario": described["scenario"],
-            "method": described["method"], "max_time": described["max_time"]}
+            "method": described["method"], "max_time": described["max_time"],
+            "fleet": fleet_label(described["dynamics"], described["radii"])}
     snap.update(sim.metrics.snapshot())
     snap["sim_time"] = round(sim.time, 6)
     snap["wall_time"] = round(wall_time, 3)

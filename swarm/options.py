@@ -29,8 +29,10 @@ if TYPE_CHECKING:
 SCENARIO_NAMES = ("swap", "circle", "flower", "random")  # the contract's scenario names
 METHOD_NAMES = ("rl-orca", "rl", "orca")  # the contract's methods; rlorca.decision.Method
 CLOCK_NAMES = ("lockstep", "realtime")
+DYNAMICS_NAMES = ("bicycle", "unicycle", "double-integrator", "mix")  # rlorca.dynamics.MODELS and mix
 
-SETUP_FLAGS = ("scenario", "agents", "spacing", "seed", "method", "max_time", "policy", "params")
+SETUP_FLAGS = ("scenario", "agents", "spacing", "seed", "method", "max_time", "policy", "params", "dynamics",
+               "radius")
 """The options a ``--setup FILE`` stands for (with the timing and fault options)."""
 TIMING_FLAGS = ("clock", "lockstep_deadline", "hold_ticks", "join_timeout", "max_rate")
 FAULT_FLAGS = ("latency", "jitter", "drop", "faults")
@@ -56,6 +58,12 @@ def add_run_options(parser: argparse.ArgumentParser, *, clock_help: str) -> None
                         help="rl-orca (the paper, default), rl (policy only) or orca "
                              "(no policy)")
     parser.add_argument("--clock", choices=CLOCK_NAMES, metavar="CLOCK", help=clock_help)
+    parser.add_argument("--dynamics", metavar="NAME",
+                        help="the robot model: bicycle (default), unicycle (differential drive), "
+                             "double-integrator, or mix (the three in turn by agent id)")
+    parser.add_argument("--radius", metavar="R|LO:HI",
+                        help="every agent's disc radius in metres, or radii drawn from the seed in "
+                             "[LO, HI] (default: the model's, 0.25)")
     parser.add_argument("--max-time", type=float, metavar="T",
                         help="simulated seconds before the run stops (default per scenario)")
     parser.add_argument("--policy", type=Path, metavar="PATH",
@@ -210,34 +218,74 @@ def build_scenario_setup(args: argparse.Namespace) -> "ScenarioSetup":
     scenario file (:mod:`swarm.scenario_file`)."""
     from swarm.runsetup import ScenarioSetup
 
+    dynamics, radius = fleet_options(args)
     if not is_scenario_file(args.scenario):
-        return ScenarioSetup.from_scenario(build_scenario(args))
+        scenario = build_scenario(args, dynamics, radius)
+        models = fleet_models(len(scenario.starts), dynamics, radius, scenario.seed)
+        return ScenarioSetup.from_scenario(scenario, models=models)
     from dataclasses import replace
 
-    from rlorca.dynamics.bicycle import BicycleParams
+    from rlorca.dynamics import make_model
 
     from swarm.scenario_file import read_scenario_file
 
-    given = given_flags(args, ("agents", "spacing"))
+    given = given_flags(args, ("agents", "spacing", "dynamics", "radius"))
     if given:
         raise UsageError(f"{', '.join(given)} do not apply to a scenario file ({args.scenario} lists its "
-                         "agents); drop them")
-    robot = BicycleParams()
-    read = read_scenario_file(Path(args.scenario), default_radius=robot.radius)
-    models, radii = sorted(set(read.dynamics)), sorted(set(read.radii))
-    if models != ["bicycle"] or len(radii) != 1:
-        raise UsageError(f"{args.scenario}: every agent must be a bicycle of one radius for now "
-                         f"(the file has {', '.join(models)} and radii {', '.join(f'{r:g}' for r in radii)})")
+                         "agents, with their dynamics and radius); drop them")
+    read = read_scenario_file(Path(args.scenario))
+    models = [make_model(name, radius=r) for name, r in zip(read.dynamics, read.radii)]
     scenario = read.scenario
     if args.max_time is not None:
         if not (args.max_time > 0 and math.isfinite(args.max_time)):
             raise UsageError(f"--max-time must be a positive number of simulated seconds, got {args.max_time}")
         scenario = replace(scenario, max_time=float(args.max_time))
-    return ScenarioSetup.from_scenario(scenario, replace(robot, radius=radii[0]))
+    return ScenarioSetup.from_scenario(scenario, models=models)
 
 
-def build_scenario(args: argparse.Namespace) -> "Scenario":
-    """The scenario the arguments ask for; :class:`UsageError` naming the flag otherwise."""
+def fleet_options(args: argparse.Namespace) -> tuple[str, tuple[float, float] | None]:
+    """``--dynamics`` and ``--radius`` checked: the model's name (or ``mix``) and the radius
+    range [m] (None: the models' own); :class:`UsageError` naming the flag otherwise."""
+    from rlorca.dynamics.fleet import parse_dynamics, parse_radius
+
+    dynamics = getattr(args, "dynamics", None) or "bicycle"
+    try:
+        parse_dynamics(dynamics)
+    except ValueError as exc:
+        raise UsageError(f"--dynamics: {exc}") from None
+    text = getattr(args, "radius", None)
+    if text is None:
+        return dynamics, None
+    try:
+        return dynamics, parse_radius(text)
+    except ValueError as exc:
+        raise UsageError(f"--radius: {exc}") from None
+
+
+def fleet_models(n: int, dynamics: str, radius: tuple[float, float] | None, seed: int) -> list:
+    """The robot models of ``n`` agents (:func:`rlorca.dynamics.fleet.fleet_models`)."""
+    from rlorca.dynamics.fleet import fleet_models as models
+
+    return models(n, dynamics, radius, seed)
+
+
+def fleet_scale(dynamics: str, radius: tuple[float, float] | None) -> Any:
+    """What a built-in scenario is laid out by: the largest radius [m] (spacing is counted in
+    its diameters) and the fastest top speed [m/s] (the time limit) of the fleet."""
+    from types import SimpleNamespace
+
+    from rlorca.dynamics import MODELS
+
+    kinds = list(MODELS.values()) if dynamics == "mix" else [MODELS[dynamics]]
+    robots = [cls() for cls in kinds]
+    largest = max(r.radius for r in robots) if radius is None else radius[1]
+    return SimpleNamespace(radius=float(largest), max_speed=max(r.max_speed for r in robots))
+
+
+def build_scenario(args: argparse.Namespace, dynamics: str = "bicycle",
+                   radius: tuple[float, float] | None = None) -> "Scenario":
+    """The scenario the arguments ask for, laid out for the fleet of ``dynamics`` and
+    ``radius`` (:func:`fleet_scale`); :class:`UsageError` naming the flag otherwise."""
     from rlorca.scenarios import MIN_AGENTS, make_scenario
 
     name = args.scenario
@@ -261,7 +309,7 @@ def build_scenario(args: argparse.Namespace) -> "Scenario":
         raise UsageError(f"--seed must be 0 or more, got {seed}")
     _check_agents(args, args.agents)  # before a scenario of a million agents is built
     try:
-        return make_scenario(name, args.agents, args.spacing, seed, args.max_time)
+        return make_scenario(name, args.agents, args.spacing, seed, args.max_time, fleet_scale(dynamics, radius))
     except ValueError as exc:
         raise UsageError(f"cannot build scenario {name!r}: {exc}") from None
 

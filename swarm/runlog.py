@@ -83,7 +83,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "agents": {"type": "integer"},
         "seed": {"type": "integer"},
         "dt": {"type": "number", "description": "[s] simulated time per tick"},
-        "radius": {"type": "number", "description": "[m] agent disc radius"},
+        "radius": {"type": "number", "description": "[m] the largest agent disc radius"},
+        "radii": {"type": "array", "items": {"type": "number"}, "description": "[m] each agent's disc radius"},
+        "dynamics": {"type": "array", "items": {"type": "string"},
+                     "description": "each agent's robot model: bicycle, unicycle or double-integrator"},
         "max_time": {"type": "number", "description": "[s] simulated time limit"},
         "starts": {"type": "array", "items": {"type": "array", "items": {"type": "number"}},
                    "description": "[x m, y m, heading rad, speed m/s] per agent"},
@@ -93,7 +96,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                       "items": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
                       "description": "static polygons, each its [x m, y m] vertices counter-clockwise"},
         "params": {"type": "object", "description": "everything else the run was set up with"},
-    }, optional=("obstacles",)),
+    }, optional=("obstacles", "radii", "dynamics")),
     TOPIC_STATES: _schema("swarm.States", "Every agent's state after a tick.", {
         "tick": _TICK, "time": _SIM_TIME,
         "x": _per_agent("[m]"), "y": _per_agent("[m]"),
@@ -304,8 +307,19 @@ class RunLog:
 
     @property
     def radius(self) -> float:
-        """[m] agent disc radius."""
+        """[m] the largest agent disc radius (every agent's, in a fleet of one radius)."""
         return float(self.scenario["radius"])
+
+    @property
+    def radii(self) -> np.ndarray:
+        """(N,) [m] each agent's disc radius (older logs: ``radius`` for all)."""
+        radii = self.scenario.get("radii")
+        return np.full(self.agents, self.radius) if radii is None else np.asarray(radii, dtype=float)
+
+    @property
+    def dynamics(self) -> list[str]:
+        """Each agent's robot model (older logs: all bicycles)."""
+        return list(self.scenario.get("dynamics") or ["bicycle"] * self.agents)
 
     @property
     def obstacles(self) -> list[np.ndarray]:

@@ -32,7 +32,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from rlorca.dynamics import MODELS
 from rlorca.dynamics.bicycle import BicycleParams
+from rlorca.dynamics.double_integrator import DoubleIntegratorParams
+from rlorca.dynamics.unicycle import UnicycleParams
 from rlorca.decision import DecisionParams
 from rlorca.recovery import RecoveryParams
 
@@ -56,6 +59,12 @@ class AgentSetup:
     """[m, m, rad, m/s] x, y, heading and speed before the first tick."""
     goal: tuple[float, float]
     """[m] where it drives to."""
+    dynamics: str = "bicycle"
+    """Its robot model (:data:`rlorca.dynamics.MODELS`): ``bicycle``, ``unicycle`` or
+    ``double-integrator``; the model's parameters are the scenario's (``robot``,
+    ``unicycle``, ``double_integrator``)."""
+    radius: float | None = None
+    """[m] its disc; None: its model's radius in the scenario."""
 
 
 @dataclass(frozen=True)
@@ -68,16 +77,27 @@ class ScenarioSetup:
     """[s] simulated time before the run stops."""
     agents: tuple[AgentSetup, ...]
     robot: BicycleParams = BicycleParams()
-    """The robot every agent is."""
+    """The bicycle's parameters, for the agents that are bicycles (the name stays from when
+    every agent was one)."""
     spacing: float | None = None
     """[agent diameters] a built-in scenario's spacing as built; None where none applies."""
     obstacles: tuple[tuple[tuple[float, float], ...], ...] = ()
     """[m] the static map: closed polygons, each its vertices counter-clockwise
     (:class:`rlorca.obstacles.Polygon`); sent once, with the run's configuration."""
+    unicycle: UnicycleParams = UnicycleParams()
+    """The unicycle's parameters, for the agents that are unicycles."""
+    double_integrator: DoubleIntegratorParams = DoubleIntegratorParams()
+    """The double integrator's parameters, for the agents that are double integrators."""
 
     def __post_init__(self) -> None:
         if not self.agents:
             raise ValueError("a scenario needs at least one agent")
+        for i, agent in enumerate(self.agents):
+            if agent.dynamics not in MODELS:
+                raise ValueError(f"agent {i}: unknown robot model {agent.dynamics!r}; choose one of "
+                                 f"{', '.join(MODELS)}")
+            if agent.radius is not None and not (agent.radius > 0 and math.isfinite(agent.radius)):
+                raise ValueError(f"agent {i}: radius must be a positive number of metres, got {agent.radius!r}")
         if self.obstacles:
             from rlorca.obstacles import Polygon
 
@@ -93,13 +113,42 @@ class ScenarioSetup:
                 raise ValueError(f"agent {i}: start and goal must be finite numbers")
 
     @classmethod
-    def from_scenario(cls, scenario: Any, robot: BicycleParams = BicycleParams()) -> ScenarioSetup:
-        """The setup of a built :class:`rlorca.scenarios.Scenario` (starts and goals as built)."""
-        agents = tuple(AgentSetup(tuple(float(v) for v in s), tuple(float(v) for v in g))
-                       for s, g in zip(scenario.starts, scenario.goals))
+    def from_scenario(cls, scenario: Any, robot: BicycleParams = BicycleParams(),
+                      models: Any = None) -> ScenarioSetup:
+        """The setup of a built :class:`rlorca.scenarios.Scenario` (starts and goals as built);
+        ``models``: one robot model per agent (its name and radius recorded per agent, each
+        kind's other parameters from the first of its kind), None: every agent ``robot``."""
+        if models is None:
+            models, kinds = [robot] * len(scenario.starts), {"bicycle": robot}
+        else:
+            kinds = {m.name: dataclasses.replace(m, radius=MODELS[m.name]().radius) for m in reversed(list(models))}
+        defaults = {"bicycle": robot, **kinds}
+        agents = tuple(AgentSetup(tuple(float(v) for v in s), tuple(float(v) for v in g), m.name,
+                                  None if m.radius == defaults[m.name].radius else float(m.radius))
+                       for s, g, m in zip(scenario.starts, scenario.goals, models))
         spacing = None if math.isnan(scenario.spacing) else float(scenario.spacing)
         obstacles = tuple(tuple((float(x), float(y)) for x, y in p.vertices) for p in scenario.obstacles)
-        return cls(scenario.name, float(scenario.max_time), agents, robot, spacing, obstacles)
+        return cls(scenario.name, float(scenario.max_time), agents, defaults["bicycle"], spacing, obstacles,
+                   kinds.get("unicycle", UnicycleParams()), kinds.get("double-integrator", DoubleIntegratorParams()))
+
+    def model_params(self, name: str) -> Any:
+        """The parameters of the robot model ``name`` in this scenario."""
+        return {"bicycle": self.robot, "unicycle": self.unicycle, "double-integrator": self.double_integrator}[name]
+
+    def models(self) -> list[Any]:
+        """Every agent's robot model, with its radius."""
+        out = []
+        for agent in self.agents:
+            model = self.model_params(agent.dynamics)
+            out.append(model if agent.radius is None or agent.radius == model.radius
+                       else dataclasses.replace(model, radius=float(agent.radius)))
+        return out
+
+    def fleet(self) -> Any:
+        """The agents' :class:`rlorca.dynamics.fleet.Fleet`."""
+        from rlorca.dynamics.fleet import Fleet
+
+        return Fleet(self.models())
 
     def build(self, seed: int) -> Any:
         """The :class:`rlorca.scenarios.Scenario` the simulator runs."""

@@ -2,7 +2,8 @@
 
 One colour per agent; along each path, discs of the agent's true radius every
 ``disc_interval`` seconds, fading from light (early) to solid (late); the start drawn as an
-outlined disc with a heading tick, the goal as a cross, contacts as red stars; static
+outlined disc with a heading tick (its outline solid for a bicycle, dashed for a unicycle,
+dotted for a double integrator), the goal as a cross, contacts as red stars; static
 obstacles as grey polygons, agent-obstacle contacts as orange stars; equal aspect.
 matplotlib is imported inside :func:`draw_trajectories` and drawn without pyplot on the Agg
 canvas, so no display is needed and nothing global changes.
@@ -17,6 +18,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from swarm.fleet_label import fleet_label
 from swarm.runlog import RunLog
 
 
@@ -67,8 +69,10 @@ def _title(log: RunLog, summary: Mapping[str, Any] | None) -> str:
         if hits is None:
             hits = sum(1 for e in log.events if e["kind"] == "obstacle_contact")
         walls = f" · {hits} obstacle contacts"
+    fleet = fleet_label(log.dynamics, log.radii)
     return (f"{sc['scenario']} · {sc['method']} · {n} agents · arrived {arrived}/{n} · "
-            f"{collisions} collisions{walls}\n{end}")
+            f"{collisions} collisions{walls}\n{fleet + ' · ' if fleet else ''}{end}")
+
 
 
 def draw_trajectories(log: RunLog, out: Path, summary: Mapping[str, Any] | None = None,
@@ -79,6 +83,7 @@ def draw_trajectories(log: RunLog, out: Path, summary: Mapping[str, Any] | None 
     from matplotlib.figure import Figure
 
     n, r = log.agents, log.radius
+    radii, dynamics = log.radii, log.dynamics
     dt = float(log.scenario["dt"])
     fig = Figure(figsize=(style.size, style.size), dpi=style.dpi)
     FigureCanvasAgg(fig)
@@ -99,12 +104,13 @@ def draw_trajectories(log: RunLog, out: Path, summary: Mapping[str, Any] | None 
         fade = rows / t_end
         face = np.tile(colours[i], (len(rows), 1))
         face[:, 3] = style.alpha_oldest + (style.alpha_newest - style.alpha_oldest) * fade
+        ri = float(radii[i])
         ax.add_collection(EllipseCollection(
-            2 * r, 2 * r, 0.0, units="xy", offsets=paths[rows, i],
+            2 * ri, 2 * ri, 0.0, units="xy", offsets=paths[rows, i],
             offset_transform=ax.transData, facecolors=face, edgecolors="none", zorder=1))
         x, y, psi = starts[i, 0], starts[i, 1], starts[i, 2]
-        ax.add_patch(_circle(x, y, r, colours[i]))
-        ax.plot([x, x + r * math.cos(psi)], [y, y + r * math.sin(psi)], color=colours[i],
+        ax.add_patch(_circle(x, y, ri, colours[i], OUTLINES.get(dynamics[i], "solid")))
+        ax.plot([x, x + ri * math.cos(psi)], [y, y + ri * math.sin(psi)], color=colours[i],
                 lw=1.2, zorder=3)
         ax.plot(goals[i, 0], goals[i, 1], marker="x", ms=7, mew=1.6, color=colours[i], zorder=4)
     for polygon in log.obstacles:
@@ -129,18 +135,24 @@ def draw_trajectories(log: RunLog, out: Path, summary: Mapping[str, Any] | None 
     ax.set_ylabel("y [m]")
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.set_title(_title(log, summary), fontsize=10)
+    kinds = sorted(set(dynamics), key=list(OUTLINES).index)
     fig.text(0.01, 0.005, f"discs every {step * dt:.2f} s, lighter = earlier; "
              "outlined disc = start, x = goal, red star = contact"
+             + ("\nstart outline: " + ", ".join(f"{OUTLINES[k]} {k}" for k in kinds) if kinds != ["bicycle"] else "")
              + (", grey = obstacle, orange star = obstacle contact" if log.obstacles else ""),
              fontsize=7, alpha=0.7)
     fig.savefig(out, format="png")
     return Path(out)
 
 
-def _circle(x: float, y: float, r: float, colour: np.ndarray):
+OUTLINES = {"bicycle": "solid", "unicycle": "dashed", "double-integrator": "dotted"}
+"""The start disc's outline by robot model."""
+
+
+def _circle(x: float, y: float, r: float, colour: np.ndarray, linestyle: str = "solid"):
     from matplotlib.patches import Circle
 
-    return Circle((x, y), r, fill=False, edgecolor=colour, lw=1.2, zorder=3)
+    return Circle((x, y), r, fill=False, edgecolor=colour, lw=1.2, zorder=3, linestyle=linestyle)
 
 
 def _polygon(vertices: np.ndarray):

@@ -120,6 +120,11 @@ def test_out_refuses_a_directory_that_holds_a_run(tmp_path):
     (("--agents", "4",), "--scenario"),
     (("--scenario", "swap", "--agents", "four"), "--agents"),
     (("--scenario", "swap", "--policy", "no-such.npz"), "--policy no-such.npz: no such file"),
+    (("--scenario", "swap", "--dynamics", "tank"), "--dynamics: unknown robot model 'tank'; choose one of bicycle"),
+    (("--scenario", "swap", "--radius", "0"), "--radius: radius '0' must be a positive number of metres"),
+    (("--scenario", "swap", "--radius", "-0.3"), "--radius: radius '-0.3' must be a positive number"),
+    (("--scenario", "swap", "--radius", "big"), "--radius: radius 'big' must be a positive number"),
+    (("--scenario", "swap", "--radius", "0.4:0.2"), "LO must not exceed HI"),
 ])
 def test_bad_arguments_exit_2_with_a_helpful_message(tmp_path, args, hint):
     result = run_swarm("eval", *args, cwd=tmp_path)
@@ -303,3 +308,26 @@ def test_a_missing_params_file_exits_2(tmp_path):
     result = run_swarm(*SWAP4, "--params", tmp_path / "nope.json", cwd=tmp_path)
     assert result.returncode == 2
     assert "cannot read" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_a_mixed_fleet_with_radii_from_the_seed_is_recorded_per_agent(tmp_path):
+    """--dynamics mix takes the models in turn by id; --radius LO:HI draws from the seed, the
+    same radii again from the same seed; setup.json, summary.json and the log carry them."""
+    from swarm.runlog import read_run_log
+    from swarm.runsetup import read_setup
+
+    args = ("eval", "--scenario", "swap", "--agents", "5", "--dynamics", "mix", "--radius", "0.2:0.4", "--seed", "4")
+    runs = []
+    for name in ("a", "b"):
+        result = run_swarm(*args, "--headless", "--out", tmp_path / name, cwd=tmp_path)
+        assert result.returncode == 0, result.stderr
+        runs.append(json.loads((tmp_path / name / SUMMARY_FILE).read_text()))
+    summary = runs[0]
+    assert summary["dynamics"] == ["bicycle", "unicycle", "double-integrator", "bicycle", "unicycle"]
+    assert all(0.2 <= r <= 0.4 for r in summary["radii"]) and len(set(summary["radii"])) == 5
+    assert runs[1]["radii"] == summary["radii"] and runs[1]["final_states"] == summary["final_states"]
+    setup = read_setup(tmp_path / "a")
+    assert [a.dynamics for a in setup.scenario.agents] == summary["dynamics"]
+    assert [m.radius for m in setup.scenario.models()] == summary["radii"]
+    log = read_run_log(tmp_path / "a" / "trajectory.mcap")
+    assert log.scenario["dynamics"] == summary["dynamics"] and log.scenario["radii"] == summary["radii"]

@@ -352,3 +352,16 @@ if __name__ == "__main__" and "--regenerate" in sys.argv:
     for name in SNAPSHOTS:
         (DATA / f"{name}.txt").write_text(screen(name), encoding="utf-8")
         print(f"wrote {DATA / name}.txt")
+
+
+def test_a_mixed_fleet_shows_what_it_is_made_of_under_the_header():
+    from swarm.dashboard.render import header
+    from swarm.fleet_label import fleet_label
+
+    fleet = fleet_label(["bicycle", "unicycle", "double-integrator", "bicycle"], [0.2, 0.31, 0.4, 0.25])
+    assert fleet == "2 bicycle, 1 double-integrator, 1 unicycle, r 0.20-0.40 m"
+    text = text_of(header({**collision_snapshot(), "fleet": fleet}, 0.0, WIDTH))
+    assert "robots: 2 bicycle, 1 double-integrator, 1 unicycle, r 0.20-0.40 m" in text
+    assert "robots" not in text_of(header(collision_snapshot(), 0.0, WIDTH))  # bicycles of 0.25 m: as before
+    assert fleet_label(["bicycle"] * 3, [0.25] * 3) == ""
+    assert fleet_label(["unicycle"] * 3, [0.25] * 3) == "3 unicycle, r 0.25 m"

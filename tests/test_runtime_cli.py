@@ -31,6 +31,7 @@ def _summary(run_dir):
 @pytest.mark.parametrize("scenario, from_setup", [
     (("--scenario", "swap", "--agents", "4"), False),
     (("--scenario", "random", "--agents", "6", "--seed", "2"), True),
+    (("--scenario", "flower", "--agents", "12", "--dynamics", "mix", "--radius", "0.2:0.4", "--seed", "3"), False),
 ])
 def test_lockstep_launch_is_exact_against_eval(tmp_path, scenario, from_setup):
     """And each reproduces the other from its setup.json: `swarm launch --setup` from the
@@ -48,6 +49,7 @@ def test_lockstep_launch_is_exact_against_eval(tmp_path, scenario, from_setup):
     np.testing.assert_allclose([t or 0 for t in net["arrival_times"]],
                                [t or 0 for t in ref["arrival_times"]], rtol=0, atol=1e-9)
     assert net["collisions"] == ref["collisions"]
+    assert net["dynamics"] == ref["dynamics"] and net["radii"] == ref["radii"]  # each agent its model and radius
     assert net["deadline_misses"] == 0 and net["invalid_messages"] == 0
     # The last stdout line is the summary; the log is complete and the parts logged.
     assert json.loads(ran.stdout.strip().splitlines()[-1])["type"] == "summary"

@@ -69,7 +69,9 @@ def header(snapshot: Mapping[str, Any], now: float, width: int) -> RenderableTyp
     second.append(f" {MISSING if sim_time is None else f'{sim_time:.2f}'}"
                   f" / {MISSING if max_time is None else f'{max_time:.1f}'} s simulated · ")
     second.append_text(_age(snapshot, now))
-    return Panel(Group(first, second), title=f"swarm · {snapshot.get('run_id', MISSING)}",
+    fleet = snapshot.get("fleet")
+    lines = (first, Text(f"robots: {fleet}"), second) if isinstance(fleet, str) and fleet else (first, second)
+    return Panel(Group(*lines), title=f"swarm · {snapshot.get('run_id', MISSING)}",
                  title_align="left", subtitle=run_state(snapshot.get("stop_reason")),
                  subtitle_align="right", width=width)
 

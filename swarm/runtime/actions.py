@@ -13,7 +13,6 @@ from __future__ import annotations
 from typing import Any, Callable
 
 import numpy as np
-from rlorca.dynamics import bicycle
 from rlorca.safety import Status
 
 from swarm.net import keys
@@ -23,11 +22,16 @@ COMPUTE_SAMPLES = 100_000  # decision times kept for the percentiles; the older 
 
 
 class ActionBook:
-    """The actions of ``n`` agents of a robot ``bike`` (its action box bounds them);
-    ``invalid`` logs and counts what is rejected."""
+    """The actions of ``n`` agents of the robots ``bike`` (a model, or a
+    :class:`rlorca.dynamics.fleet.Fleet` of one per agent: each agent's action box bounds
+    its actions); ``invalid`` logs and counts what is rejected."""
 
     def __init__(self, n: int, hold_ticks: int, bike: Any, invalid: InvalidLog) -> None:
-        self.n, self.hold_ticks, self.bike, self.invalid = n, hold_ticks, bike, invalid
+        from rlorca.dynamics.fleet import Fleet
+
+        self.n, self.hold_ticks, self.invalid = n, hold_ticks, invalid
+        self.fleet = Fleet.of(bike, n)
+        self.bounds = [tuple(float(b) for b in m.action_scale) for m in self.fleet.models]  #: per agent
         # Each agent's valid actions by the tick they are meant for (view tick + lead), the
         # newest view's for each; those before the tick applied last are forgotten.
         self.pending: list[dict[int, Any]] = [{} for _ in range(n)]
@@ -49,8 +53,9 @@ class ActionBook:
         the first view); keep it unless the agent has sent one from a newer view for the same
         tick. Returns the agent's id when it now has an action meant for ``tick``."""
         try:
-            action = unpack_action(payload, keys.agent_of(key), self.n, max(tick, 0),
-                                   (self.bike.max_steer, self.bike.max_accel))
+            who = keys.agent_of(key)
+            bounds = self.bounds[who] if who is not None and 0 <= who < self.n else self.bounds[0]
+            action = unpack_action(payload, who, self.n, max(tick, 0), bounds)
             if tick < 0:
                 raise InvalidMessage("an action before the world published any view")
         except InvalidMessage as exc:
@@ -109,7 +114,7 @@ class ActionBook:
         apply |= parking
         brake = ~apply
         if brake.any():
-            actions[brake] = bicycle.brake(states[brake], self.bike, dt)
+            actions[brake] = self.fleet.brake(states, dt)[brake]
             combined[brake] = actions[brake]
             status[brake], backing[brake] = int(Status.BRAKED), False
         self.newly_braking = np.flatnonzero(brake & ~self.braking & alive)

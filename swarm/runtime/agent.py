@@ -67,17 +67,30 @@ class RunConfig:
     method: str
     dt: float
     clock: str
-    bike: Any  #: rlorca.dynamics.bicycle.BicycleParams
+    bike: Any  #: rlorca.dynamics.bicycle.BicycleParams, the bicycles' parameters
     decision: Any  #: rlorca.decision.DecisionParams
     recovery: Any  #: rlorca.recovery.RecoveryParams
-    policy: Any  #: rlorca.policy.Policy or None (orca)
+    policy: Any  #: rlorca.policy.Policy, or a dict of them by model name, or None (orca)
     obstacles: Any = None  #: rlorca.obstacles.ObstacleMap, the static map (empty for none)
+    fleet: Any = None  #: rlorca.dynamics.fleet.Fleet: every agent's model and radius (None: all ``bike``)
+
+    def robot(self, i: int) -> Any:
+        """Agent ``i``'s robot model, with its radius."""
+        return self.bike if self.fleet is None else self.fleet.models[i]
+
+    def radii(self):
+        """``(N,)`` [m] every agent's radius."""
+        import numpy as np
+
+        return np.full(self.agents, float(self.bike.radius)) if self.fleet is None else self.fleet.radii
 
 
 def parse_config(payload: bytes) -> RunConfig:
     """Decode and check the config message; :class:`InvalidMessage` says what is wrong."""
     from rlorca._config import from_mapping
+    from rlorca.dynamics import MODELS
     from rlorca.dynamics.bicycle import BicycleParams
+    from rlorca.dynamics.fleet import Fleet
     from rlorca.decision import DecisionParams, Method
     from rlorca.obstacles import ObstacleMap, Polygon
     from rlorca.policy import Policy
@@ -92,6 +105,15 @@ def parse_config(payload: bytes) -> RunConfig:
         if not (agents >= 1 and dt > 0):
             raise ValueError(f"agents {agents}, dt {dt}")
         bike = from_mapping(BicycleParams, m["bike"])
+        fleet = None
+        if m.get("robots") is not None:  # one [model, radius] per agent, each model's parameters in "models"
+            kinds = {name: from_mapping(MODELS[name], values) for name, values in dict(m["models"]).items()}
+            robots = list(m["robots"])
+            if len(robots) != agents:
+                raise ValueError(f"{len(robots)} robots for {agents} agents")
+            from dataclasses import replace
+
+            fleet = Fleet([replace(kinds[str(name)], radius=float(radius)) for name, radius in robots])
         decision = from_mapping(DecisionParams, m["decision"])
         recovery = from_mapping(RecoveryParams, m["recovery"])
         policy = None
@@ -103,7 +125,7 @@ def parse_config(payload: bytes) -> RunConfig:
         obstacles = ObstacleMap(tuple(Polygon(vertices) for vertices in m.get("obstacles", [])))
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidMessage(f"bad run configuration: {exc}") from None
-    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles)
+    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles, fleet)
 
 
 class Stopped(Exception):
@@ -184,6 +206,10 @@ class Agent:
         self.session = session
         self.config = config
         self.id = agent_id
+        self.robot = config.robot(agent_id)  #: its own robot model: its step, its linearisation
+        self.radii = config.radii()  #: (N,) [m] everyone's radius, looked up by the view's ids
+        #: [m/s^2] the hardest any robot of the run accelerates: how far a neighbour may deviate
+        self.nbr_max_accel = max(float(m.max_accel) for m in (config.fleet.models if config.fleet else [config.bike]))
         self.stop = stop
         self.clock = clock
         self.world_timeout = world_timeout
@@ -324,15 +350,14 @@ class Agent:
         if self.recovery is None:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
         backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived,
-                                           view.goal, float(view.state[2]), cfg.bike.min_turn_radius)
+                                           view.goal, float(view.state[2]), self.robot.min_turn_radius)
         state, velocity, nbr, params, lead = self._predict(view)
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
             # trusting. Brake (straight wheels, the deceleration that stops soonest).
-            from rlorca.dynamics.bicycle import brake
             from rlorca.safety import Status
 
-            action = brake(view.state, cfg.bike, cfg.dt)
+            action = self.robot.brake(view.state, cfg.dt)
             payload = pack_action(self.id, view.tick, action, action, Status.BRAKED, False,
                                   0.0, self.invalid.count, self.link.dropped, 0)
             self.stale_views += 1
@@ -342,7 +367,7 @@ class Agent:
         goal = self.recovery.policy_goal(view.goal)  # an orbit's escape waypoint, or the goal
         decision = self._decide(state, velocity, goal, nbr[:, :2], nbr[:, 2:],
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
-                                bike=cfg.bike, params=params, dt=cfg.dt)
+                                bike=self.robot, params=params, dt=cfg.dt, nbr_radii=self.radii[view.nbr_ids])
         compute_us = (time.perf_counter() - started) * 1e6
         self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = np.asarray(decision.action, dtype=float)
@@ -368,7 +393,7 @@ class Agent:
         wall clock") ends ``lead`` periods after that is applied at tick ``t + lead``:
         the agent then decides for its own state rolled forward under the actions it has
         already sent for ticks ``t`` to ``t + lead - 1``, as the world applies them (at each
-        tick the one meant for it, or for the latest tick before; the bicycle model), for
+        tick the one meant for it, or for the latest tick before; its own robot model), for
         its neighbours moved on at
         their velocity (``p + v * age``), and with the safety margin grown by the distance
         a neighbour could deviate from that in the meantime, ``max_accel * age^2 / 2``.
@@ -394,18 +419,16 @@ class Agent:
             return view.state, view.velocity, view.nbr, cfg.decision, 0
         from dataclasses import replace
 
-        from rlorca.dynamics import bicycle
-
         state, velocity = view.state[None], view.velocity[None]
         before = [t for t in self._sent if t <= view.tick]
         applied = self._sent[max(before)] if before else np.zeros(2)
         for tick in range(view.tick, view.tick + lead):
             applied = self._sent.get(tick, applied)
-            state, velocity = bicycle.step(state, applied[None], cfg.bike, cfg.dt)
+            state, velocity = self.robot.step(state, applied[None], cfg.dt)
         horizon = lead * cfg.dt  # [s]
         nbr = view.nbr.copy()
         nbr[:, :2] += nbr[:, 2:] * horizon
-        margin = cfg.decision.safety_margin + 0.5 * cfg.bike.max_accel * horizon**2
+        margin = cfg.decision.safety_margin + 0.5 * self.nbr_max_accel * horizon**2
         return state[0], velocity[0], nbr, replace(cfg.decision, safety_margin=margin), lead
 
 

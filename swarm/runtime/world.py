@@ -101,9 +101,12 @@ class World:
         self.inbox = ActionInbox(capacity=64 * self.n + 8192, clock=clock)
         self.presence = Presence()
         self.invalid = InvalidLog("swarm world", self.log_stream, clock=clock)
-        self.book = ActionBook(self.n, self.timing.hold_ticks, self.sim.bike, self.invalid)
+        self.book = ActionBook(self.n, self.timing.hold_ticks, self.sim.fleet, self.invalid)
         self.roster = Roster(self.n, self.timing.hold_ticks)
-        self.figures = WorldFigures(self.n, np.concatenate([self.sim.states[:, :2], self.sim.goals]))
+        from swarm.fleet_label import fleet_label
+
+        self.figures = WorldFigures(self.n, np.concatenate([self.sim.states[:, :2], self.sim.goals]),
+                                    fleet_label(self.sim.fleet.names, self.sim.fleet.radii))
         self.bus: WorldBus | None = None
         self.started: float | None = None
         self._last_metrics = -float("inf")
@@ -304,7 +307,7 @@ class World:
 
         sim, empty = self.sim, np.zeros((0, 2))
         return decide(sim.states[i], sim.velocities[i], sim.goals[i], empty, empty, True, False,
-                      policy=sim.policy, method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt)
+                      policy=sim.policy, method=sim.method, bike=sim.fleet.models[i], params=sim.params, dt=sim.dt)
 
     # -- step 4: publish ----------------------------------------------------------------
     def _flags(self, backing: np.ndarray | None) -> np.ndarray:
@@ -358,12 +361,16 @@ class World:
 
     def config_payload(self) -> bytes:
         if not hasattr(self, "_config_payload"):
+            from rlorca.dynamics import MODELS
+
             setup, policy = self.context.setup, self.context.policy
             self._config_payload = pack({
                 "v": SCHEMA_VERSION, "run_id": self.run_id, "agents": self.n,
                 "method": setup.method, "dt": self.sim.dt, "clock": self.timing.clock,
                 "scenario": setup.scenario.name, "seed": setup.seed,
                 "bike": asdict(setup.scenario.robot), "decision": asdict(setup.decision),
+                "models": {name: asdict(setup.scenario.model_params(name)) for name in MODELS},
+                "robots": [[m.name, float(m.radius)] for m in self.sim.fleet.models],
                 "recovery": asdict(setup.recovery),
                 "obstacles": [list(map(list, polygon)) for polygon in setup.scenario.obstacles],
                 "policy": None if policy.path is None else policy.path.read_bytes(),

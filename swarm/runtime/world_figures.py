@@ -24,8 +24,9 @@ class WorldFigures:
     """The world's running figures for a run of ``n`` agents whose starts and goals lie in
     ``points (M, 2)`` [m] (the arena is their box with a metre round it)."""
 
-    def __init__(self, n: int, points: np.ndarray) -> None:
+    def __init__(self, n: int, points: np.ndarray, fleet: str = "") -> None:
         self.n = n
+        self.fleet = fleet  #: what the fleet is made of (swarm.fleet_label), "" for default bicycles
         self.tick_latency = LatencyWindow(LATENCY_WINDOW)  #: [s] publication -> last action, recent
         self.all_latencies: list[float] = []  #: [s] the same, every tick of the run
         self.view_bytes = 0  #: view payload bytes sent
@@ -63,7 +64,8 @@ class WorldFigures:
             "deadline_misses": book.deadline_misses, "invalid_messages": invalid_messages,
             "drops_injected": drops_injected,
             "latency_ms": {"p50": _ms(p50), "p99": _ms(p99)},
-            "radius": sim.bike.radius,
+            "radius": sim.fleet.radius,
+            "fleet": self.fleet,
             "arena": self.arena,
             "agent_table": {
                 "x": positions[:, 0].round(4).tolist(), "y": positions[:, 1].round(4).tolist(),
