@@ -362,13 +362,8 @@ class Agent:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
         target = view.goal if self.route is None else self.route.targets(position, view.goal[None])[0]
         backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived,
-<<<<<<< HEAD
-                                           view.goal, float(view.state[2]), self.robot.min_turn_radius)
-        state, velocity, nbr, params, lead = self._predict(view)
-=======
-                                           target, float(view.state[2]), cfg.bike.min_turn_radius)
+                                           target, float(view.state[2]), self.robot.min_turn_radius)
         state, velocity, nbr_pos, nbr_vel, params, lead = self._predict(view)
->>>>>>> main
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
             # trusting. Brake (straight wheels, the deceleration that stops soonest).
@@ -384,11 +379,8 @@ class Agent:
         goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
         decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
-<<<<<<< HEAD
-                                bike=self.robot, params=params, dt=cfg.dt, nbr_radii=self.radii[view.nbr_ids])
-=======
-                                bike=cfg.bike, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None)
->>>>>>> main
+                                bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
+                                nbr_radii=self.radii[view.nbr_ids])
         compute_us = (self._timer() - started) * 1e6
         self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = (float(decision.action[0]), float(decision.action[1]))
@@ -452,24 +444,8 @@ class Agent:
         if lead > MAX_LEAD:  # too stale to predict: answer() brakes instead
             return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, lead
         if lead == 0:
-<<<<<<< HEAD
-            return view.state, view.velocity, view.nbr, cfg.decision, 0
-        from dataclasses import replace
-
-        state, velocity = view.state[None], view.velocity[None]
-        before = [t for t in self._sent if t <= view.tick]
-        applied = self._sent[max(before)] if before else np.zeros(2)
-        for tick in range(view.tick, view.tick + lead):
-            applied = self._sent.get(tick, applied)
-            state, velocity = self.robot.step(state, applied[None], cfg.dt)
-        horizon = lead * cfg.dt  # [s]
-        nbr = view.nbr.copy()
-        nbr[:, :2] += nbr[:, 2:] * horizon
-        margin = cfg.decision.safety_margin + 0.5 * self.nbr_max_accel * horizon**2
-        return state[0], velocity[0], nbr, replace(cfg.decision, safety_margin=margin), lead
-=======
             return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, 0
-        robot = cfg.bike
+        robot = self.robot
         before = [t for t in self._sent if t <= view.tick]
         applied = self._sent[max(before)] if before else (0.0, 0.0)
         step_one = getattr(robot, "step_one", None)  # the model's step in floats, if it has one
@@ -498,10 +474,9 @@ class Agent:
 
             cfg = self.config
             horizon = lead * cfg.dt  # [s]
-            margin = cfg.decision.safety_margin + 0.5 * cfg.bike.max_accel * horizon**2
+            margin = cfg.decision.safety_margin + 0.5 * self.nbr_max_accel * horizon**2
             params = self._lead_params[lead] = replace(cfg.decision, safety_margin=margin)
         return params
->>>>>>> main
 
 
 def _slow(samples: collections.deque) -> float:
