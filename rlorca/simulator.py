@@ -110,7 +110,7 @@ class Simulator:
                                        self.fleet.min_turn_radii)
         goals = self.recovery.policy_goals(self.goals)  # an orbit's escape waypoint, or the goal
         return decide_crowd(self.states, self.velocities, goals, self.metrics.arrived, backing, policy=self.policy,
-                            method=self.method, bike=self.bike, params=self.params, dt=self.dt)
+                            method=self.method, bike=self.fleet, params=self.params, dt=self.dt)
 
     def advance(
         self,

@@ -106,14 +106,16 @@ def _timed_rvo2_step(ref) -> tuple[float, float]:
     return spent[0]
 
 
-def render(rows: list[dict], args, rvo2: bool) -> str:
+def render(rows: list[dict], args, rvo2: bool, load: tuple[float, float]) -> str:
     agents = " ".join(str(n) for n in args.agents)
     lines = [
         f"Command: `python scripts/bench_simulator.py --agents {agents} --ticks {args.ticks} --warmup {args.warmup} "
         f"--method {args.method}`",
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}, numpy {np.__version__}; one thread"
-        + ("" if KERNEL_PROBLEM is None else f"; the numpy reference decided ({KERNEL_PROBLEM})") + ".",
+        + ("" if KERNEL_PROBLEM is None else f"; the numpy reference decided ({KERNEL_PROBLEM})")
+        + f"; load average {load[0]:.1f} at the start, {load[1]:.1f} at the end (a shared machine: more than the "
+        f"{os.cpu_count()} cores means every time here is inflated, the wall times most).",
         "",
         "`random` crowd, 4 diameters of spacing per agent (constant density), seed 1; "
         f"{args.warmup} warm-up ticks, then {args.ticks} timed ticks, rl-orca and RVO2 taking turns tick by tick. "
@@ -164,6 +166,7 @@ def main() -> int:
 
     rvo2 = available() and not args.no_rvo2
     policy = load_policy(args.policy) if args.method != "orca" else None
+    load_start = os.getloadavg()[0]
     rows = []
     for n in args.agents:
         row = measure(n, args.ticks, args.warmup, policy, args.method, rvo2)
@@ -172,7 +175,7 @@ def main() -> int:
                                               f" (CPU {row['cpu']:.2f} / {row['rvo2_cpu']:.2f} ms)")
         print(f"N={n:5d}  median {row['median']:7.2f} ms (decide {row['decide']:.2f}, advance {row['advance']:.2f})"
               f"  p99 {row['p99']:7.2f} ms{rvo}", flush=True)
-    text = render(rows, args, rvo2)
+    text = render(rows, args, rvo2, (load_start, os.getloadavg()[0]))
     print(text)
     if not args.no_write:
         update_section(ROOT / "docs" / "benchmarks.md", f"simulator-{args.method}",

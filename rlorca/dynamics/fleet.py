@@ -12,6 +12,7 @@ own radius.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -33,22 +34,28 @@ class Fleet:
 
     def __init__(self, models: Sequence[RobotModel]) -> None:
         self.models = tuple(models)
-        for m in self.models:
+        # Per distinct model object, not per agent: a uniform fleet of 10,000 is one model.
+        distinct = {id(m): m for m in self.models}
+        for m in distinct.values():
             model_name(m)  # one of the known models
+        turn = {key: m.min_turn_radius for key, m in distinct.items()}
+        group = {key: group_key(m) for key, m in distinct.items()}
         self.radii = np.array([m.radius for m in self.models], dtype=float)
         self.max_speeds = np.array([m.max_speed for m in self.models], dtype=float)
-        self.min_turn_radii = np.array([m.min_turn_radius for m in self.models], dtype=float)
+        self.min_turn_radii = np.array([turn[id(m)] for m in self.models], dtype=float)
         self.names = tuple(m.name for m in self.models)
+        for array in (self.radii, self.max_speeds, self.min_turn_radii):
+            array.flags.writeable = False  # fleets are shared (Fleet.uniform caches them)
         keys: dict[RobotModel, list[int]] = {}
         for i, m in enumerate(self.models):
-            keys.setdefault(group_key(m), []).append(i)
+            keys.setdefault(group[id(m)], []).append(i)
         #: (model, indices) for each model up to the radius, in order of first appearance;
         #: the model is the first agent's (its radius that agent's)
         self.groups = tuple((self.models[idx[0]], np.array(idx, dtype=np.int64)) for idx in keys.values())
 
     @classmethod
     def uniform(cls, model: RobotModel, n: int) -> "Fleet":
-        return cls([model] * n)
+        return _uniform(cls, model, n)
 
     @classmethod
     def of(cls, robots: "RobotModel | Fleet", n: int) -> "Fleet":
@@ -142,3 +149,10 @@ def fleet_models(n: int, dynamics: str = "bicycle", radius: tuple[float, float] 
         rng = np.random.default_rng([int(seed), 0x7AD1])  # its own stream: the scenario's draws stay as they were
         radii = rng.uniform(radius[0], radius[1], n).round(6).tolist()
     return [make_model(names[i % len(names)], **({} if r is None else {"radius": r})) for i, r in zip(range(n), radii)]
+
+
+@functools.lru_cache(maxsize=32)
+def _uniform(cls: type, model: RobotModel, n: int) -> Fleet:
+    """:meth:`Fleet.uniform`, built once per model and size (a decision of N agents of one
+    model asks for it every tick; the fleet is never changed once built)."""
+    return cls([model] * n)
