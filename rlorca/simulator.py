@@ -27,8 +27,10 @@ from rlorca.dynamics.bicycle import DT, BicycleParams
 from rlorca.dynamics.fleet import Fleet
 from rlorca.decision import DecisionBatch, DecisionParams, Method, decide_crowd
 from rlorca.metrics import Event, MetricParams, RunMetrics
+from rlorca.nudge import nudges
 from rlorca.policy import Policy
 from rlorca.recovery import Recovery, RecoveryParams
+from rlorca.routes import RouteFollower
 from rlorca.scenarios import Scenario
 
 
@@ -76,11 +78,14 @@ class Simulator:
         self.goals = np.array(scenario.goals, dtype=float)
         self.fleet = Fleet.of(bike, len(self.states))
         self.velocities = heading_velocity(self.states)  # before the first step
+        self.obstacles = scenario.obstacle_map  #: the static map (empty for none)
+        self.routes = RouteFollower(self.obstacles, self.fleet.radii)
         self.metrics = RunMetrics(
             self.states, self.goals, self.fleet.radii, self.fleet.max_speeds, dt, metric_params,
-            obstacles=scenario.obstacle_map if scenario.obstacles else None,
+            obstacles=self.obstacles or None,
         )
         self.recovery = Recovery(self.states[:, :2], recovery)
+        self.ids = np.arange(len(self.states))  #: (N,) agent ids, as the networked run numbers them
         self.tick = 0
         self.max_ticks = int(round(scenario.max_time / dt))
 
@@ -106,11 +111,15 @@ class Simulator:
     def decide(self) -> DecisionBatch:
         """Every agent's decision from the current snapshot (the first phase of a tick)."""
         positions = self.states[:, :2]
-        backing = self.recovery.update(self.time, positions, self.metrics.arrived, self.goals, self.states[:, 2],
+        targets = self.routes.targets(positions, self.goals)  # the route's waypoint, or the goal
+        backing = self.recovery.update(self.time, positions, self.metrics.arrived, targets, self.states[:, 2],
                                        self.fleet.min_turn_radii)
-        goals = self.recovery.policy_goals(self.goals)  # an orbit's escape waypoint, or the goal
+        goals = self.recovery.policy_goals(targets)  # an orbit's escape waypoint, or the target
+        # Each agent's symmetry breaker, as its agent process computes it (rlorca.nudge).
+        perturbation = nudges(self.scenario.seed, self.ids, self.tick) if self.params.nudge else None
         return decide_crowd(self.states, self.velocities, goals, self.metrics.arrived, backing, policy=self.policy,
-                            method=self.method, bike=self.fleet, params=self.params, dt=self.dt)
+                            method=self.method, bike=self.fleet, params=self.params, dt=self.dt,
+                            obstacles=self.obstacles or None, nudges=perturbation)
 
     def advance(
         self,

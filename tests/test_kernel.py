@@ -20,6 +20,7 @@ from rlorca.dynamics import MODELS
 from rlorca.dynamics.bicycle import BicycleParams
 from rlorca.dynamics.fleet import Fleet
 from rlorca.neighbours import neighbour_table
+from rlorca.obstacles import ObstacleMap, Polygon
 from rlorca.recovery import RecoveryParams
 from rlorca.safety import Status
 from rlorca.scenarios import Scenario
@@ -80,6 +81,13 @@ def random_run(seed: int, policy, model: str = "bicycle"):
     goals = rng.uniform(0, side, (n, 2))
     home = rng.uniform(size=n) < 0.15  # some start on their goal: they arrive at once and stand
     goals[home] = starts[home, :2]
+    obstacles = random_obstacles(rng, side) if rng.uniform() < 0.5 else ()
+    if obstacles:  # agents that start inside an obstacle, or its contact band, are left out
+        gap = ObstacleMap(obstacles).signed_distances(starts[:, :2])
+        keep = gap > rng.uniform(-0.05, 0.3)
+        keep[:2] = True  # and a few start touching or overlapping it: contact lines
+        starts, goals = starts[keep], goals[keep]
+        n = len(starts)
     bike = _fleet(model, n, rng)
     params = _perturbed(DecisionParams, rng, {"steer_weight": float(rng.choice([1.0, rng.uniform(2, 12)])),
                                               "standing_responsibility": float(rng.uniform(0.3, 1.0)),
@@ -91,33 +99,52 @@ def random_run(seed: int, policy, model: str = "bicycle"):
                                                 "escape_end": escape_distance * float(rng.uniform(0.3, 0.8))})
     method = [Method.RL_ORCA] * 6 + [Method.RL, Method.ORCA]
     method = method[int(rng.integers(len(method)))]
-    scenario = Scenario("random", starts, goals, max_time=60.0, spacing=1.0, seed=seed)
+    scenario = Scenario("random", starts, goals, max_time=60.0, spacing=1.0, seed=seed, obstacles=obstacles)
     return Simulator(scenario, policy=policy, method=method, bike=bike, params=params, recovery=recovery), rng
 
 
-def reference(sim, goals, arrived, backing):
+def random_obstacles(rng, side):
+    """1-3 polygons in the square, convex or not (star-shaped around a random centre)."""
+    polygons = []
+    for _ in range(int(rng.integers(1, 4))):
+        centre, size, n = rng.uniform(0, side, 2), rng.uniform(0.3, 1.5), int(rng.integers(3, 8))
+        angles = np.sort(rng.uniform(0, 2 * np.pi, n))
+        gaps = np.diff(np.r_[angles, angles[0] + 2 * np.pi])
+        if gaps.min() < 0.3 or gaps.max() >= np.pi:
+            angles = np.linspace(0, 2 * np.pi, n, endpoint=False) + rng.uniform(0, 1)
+        radii = size * rng.uniform(0.4, 1.0, n)
+        polygons.append(Polygon(centre + radii[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])))
+    return tuple(polygons)
+
+
+def reference(sim, goals, arrived, backing, nudges=None):
     """decide_batch, model by model, each agent seeing everybody with their radii."""
     idx, mask = neighbour_table(sim.states[:, :2], sim.params.max_neighbours, sim.params.sensing_range)
     radii = sim.fleet.radii
     n, k = mask.shape
+    width = k + (sim.obstacles.edge_count if sim.obstacles else 0)  # line slots: the obstacles' first
     actions, combined, status = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n, dtype=np.int8)
-    violation, backed, line_mask = np.zeros(n), np.zeros(n, dtype=bool), np.zeros((n, k), dtype=bool)
-    points, directions, rows, rhs = np.zeros((n, k, 2)), np.zeros((n, k, 2)), np.zeros((n, k, 2)), np.zeros((n, k))
+    violation, backed, line_mask = np.zeros(n), np.zeros(n, dtype=bool), np.zeros((n, width), dtype=bool)
+    points, directions = np.zeros((n, width, 2)), np.zeros((n, width, 2))
+    rows, rhs, obstacle_lines = np.zeros((n, width, 2)), np.zeros((n, width)), np.zeros(n, dtype=np.int64)
     for model, g in sim.fleet.groups:
         b = decide_batch(sim.states[g], sim.velocities[g], goals[g], sim.states[idx[g], :2], sim.velocities[idx[g]],
                          mask[g], arrived[g], backing[g], policy=sim.policy, method=sim.method, bike=model,
-                         params=sim.params, dt=sim.dt, radii=radii[g], nbr_radii=radii[idx[g]])
+                         params=sim.params, dt=sim.dt, radii=radii[g], nbr_radii=radii[idx[g]],
+                         obstacles=sim.obstacles or None, nudges=None if nudges is None else nudges[g])
         actions[g], combined[g], status[g], violation[g], backed[g] = b.actions, b.combined, b.status, b.violation, \
             b.backing
         line_mask[g], points[g], directions[g], rows[g], rhs[g] = b.line_mask, b.lines.points, b.lines.directions, \
             b.rows, b.rhs
+        obstacle_lines[g] = b.obstacle_lines
     batch = decision.DecisionBatch(actions, combined, status, violation, decision.Lines(points, directions),
-                                   line_mask, backed, rows, rhs)
+                                   line_mask, backed, rows, rhs, obstacle_lines=obstacle_lines)
     return batch, np.where(mask, idx, -1)
 
 
 def assert_same(fast, ref, ref_nbrs, method, arrived):
     np.testing.assert_array_equal(fast.neighbours, ref_nbrs)
+    np.testing.assert_array_equal(fast.obstacle_lines, ref.obstacle_lines)
     np.testing.assert_array_equal(fast.status, ref.status)
     np.testing.assert_array_equal(fast.backing, ref.backing)
     np.testing.assert_allclose(fast.actions, ref.actions, rtol=0, atol=1e-9)
@@ -136,7 +163,7 @@ def assert_same(fast, ref, ref_nbrs, method, arrived):
 @pytest.mark.parametrize("model", list(CROWDS))
 def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy, model):
     seen = {s: 0 for s in Status if s not in (Status.BRAKED, Status.FALLBACK)}  # piqp failing; the runtime's brake
-    backed = 0
+    backed = obstacle_lines = contact_lines = 0
     for seed in range(CROWDS[model]):
         sim, rng = random_run(seed, make_policy(seed % 7) if seed % 3 else load_policy(), model)
         for _ in range(TICKS):
@@ -145,9 +172,11 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
             goals = sim.recovery.policy_goals(sim.goals)
             arrived = sim.metrics.arrived | (rng.uniform(size=len(goals)) < 0.05)  # and a few more
             backing = backing | (rng.uniform(size=len(goals)) < 0.1)
+            nudges = rng.uniform(-1.0, 1.0, len(goals)) if rng.uniform() < 0.7 else None  # rlorca.nudge's numbers
             fast = decide_crowd(sim.states, sim.velocities, goals, arrived, backing, policy=sim.policy,
-                                method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt)
-            ref, ref_nbrs = reference(sim, goals, arrived, backing)
+                                method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt,
+                                obstacles=sim.obstacles or None, nudges=nudges)
+            ref, ref_nbrs = reference(sim, goals, arrived, backing, nudges)
             try:
                 assert_same(fast, ref, ref_nbrs, sim.method, arrived)
             except AssertionError as exc:
@@ -155,9 +184,14 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
             for s in fast.status:
                 seen[Status(int(s))] += 1
             backed += int(fast.backing.sum())
+            obstacle_lines += int(fast.obstacle_lines.sum())
+            if sim.obstacles:  # agents inside their margin of a wall: contact lines, pushed out
+                inside = sim.obstacles.signed_distances(sim.states[:, :2]) < sim.fleet.radii + sim.params.safety_margin
+                contact_lines += int(np.sum(inside & (fast.obstacle_lines > 0)))
             sim.advance(fast.actions, fast.combined, fast.status, fast.backing)
     assert all(count > 0 for count in seen.values()), seen  # every status, incl. relaxed QPs
     assert backed > 0
+    assert obstacle_lines > 100 and contact_lines > 0, (obstacle_lines, contact_lines)
 
 
 @pytest.mark.parametrize("model", ["bicycle", "mix"])
@@ -172,13 +206,16 @@ def test_one_agent_alone_gets_the_bits_of_the_crowd(make_policy, method, model):
         sim.method = method
         arrived = rng.uniform(size=len(sim.states)) < 0.2
         backing = rng.uniform(size=len(sim.states)) < 0.3
+        nudges = rng.uniform(-1.0, 1.0, len(sim.states))
+        obstacles = sim.obstacles or None
         crowd = decide_crowd(sim.states, sim.velocities, sim.goals, arrived, backing, policy=policy, method=method,
-                             bike=sim.bike, params=sim.params, dt=sim.dt)
+                             bike=sim.bike, params=sim.params, dt=sim.dt, obstacles=obstacles, nudges=nudges)
         for i in range(len(sim.states)):
             others = np.delete(np.arange(len(sim.states)), i)  # the view: everybody else, by id
             one = decide(sim.states[i], sim.velocities[i], sim.goals[i], sim.states[others, :2],
                          sim.velocities[others], bool(arrived[i]), bool(backing[i]), policy=policy, method=method,
-                         bike=sim.fleet.models[i], params=sim.params, dt=sim.dt, nbr_radii=sim.fleet.radii[others])
+                         bike=sim.fleet.models[i], params=sim.params, dt=sim.dt, nbr_radii=sim.fleet.radii[others],
+                         obstacles=obstacles, nudge=float(nudges[i]))
             assert np.array_equal(one.action, crowd.actions[i]) and int(one.status) == crowd.status[i]
             assert np.array_equal(one.combined, crowd.combined[i])
             np.testing.assert_array_equal(others[one.neighbours], crowd.neighbours[i][crowd.neighbours[i] >= 0])
@@ -207,12 +244,14 @@ def test_the_kernel_rejects_what_it_does_not_know(make_policy):
 
     params = dict(decision._kernel_params(DecisionParams(), BicycleParams(), 5.0, 0.05, Method.RL_ORCA))
     state = np.zeros((1, 4))
-    out = {name: np.empty((1, fixed + per_k * 10), dtype=np.dtype(code)) for name, code, fixed, per_k in _kernel.OUTPUTS}
+    out = {name: np.empty((1, fixed + (per_k + per_line) * 10), dtype=np.dtype(code))
+           for name, code, fixed, per_k, per_line in _kernel.OUTPUTS}
     policy = make_policy(0)
     net = (policy._widths, policy._theta, policy.inv_scale)
     args = dict(policy=net, others_pos=np.zeros((0, 2)), others_vel=np.zeros((0, 2)), others_radius=np.zeros(0),
+                **decision._obstacle_buffers(None),
                 states=state, velocities=np.zeros((1, 2)), goals=np.ones((1, 2)), arrived=np.zeros(1, bool),
-                backing=np.zeros(1, bool), radius=np.full(1, 0.25), skip=np.full(1, -1), **out)
+                backing=np.zeros(1, bool), nudges=np.zeros(1), radius=np.full(1, 0.25), skip=np.full(1, -1), **out)
     _kernel.decide(params=params, **args)  # as it should be
     with pytest.raises(KeyError, match="does not know"):
         _kernel.decide(params={**params, "typo_range": 1.0}, **args)
@@ -230,3 +269,11 @@ def test_the_kernel_rejects_what_it_does_not_know(make_policy):
         _kernel.decide(params=params, **{**args, "policy": (policy._widths, policy._theta[:-1], policy.inv_scale)})
     with pytest.raises(TypeError):
         _kernel.decide(params=params, **{k: v for k, v in args.items() if k != "rhs"})
+    square = ObstacleMap.of([[[-1, -1], [1, -1], [1, 1], [-1, 1]]])
+    with pytest.raises(ValueError, match="lines holds"):  # line slots sized without the map's 4 edges
+        _kernel.decide(params=params, **{**args, **decision._obstacle_buffers(square)})
+    with pytest.raises(ValueError, match="do not describe one map"):
+        _kernel.decide(params=params, **{**args, **decision._obstacle_buffers(square), "obst_convex": np.ones(3, bool)})
+    bent = {**decision._obstacle_buffers(square), "obst_next": np.array([1, 2, 3, 7])}
+    with pytest.raises(ValueError, match="outside the map"):
+        _kernel.decide(params=params, **{**args, **bent})
