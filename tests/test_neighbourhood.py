@@ -1,34 +1,87 @@
-"""Who an agent is told about: every agent within sensing range, nobody far away."""
+"""Who an agent is told about: everyone its decision can pick, before or after any
+roll-forward an agent may make, and about K agents however large the swarm."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from rlorca.neighbours import nearest_within
 from swarm.runtime.neighbourhood import Neighbourhoods
 
 
-def test_everyone_within_range_is_in_the_block_and_nobody_beyond_two_cells():
-    rng = np.random.default_rng(0)
-    positions = rng.uniform(-30, 30, (300, 2))
-    hood = Neighbourhoods(5.0)
-    members = hood.members(positions)
-    for i, ids in enumerate(members):
-        dist = np.linalg.norm(positions - positions[i], axis=1)
-        assert set(np.flatnonzero(dist < 5.0)) <= set(ids.tolist())
-        assert np.all(dist[ids] < 2 * np.sqrt(2) * 5.0)
-        assert np.all(np.diff(ids) > 0) and i in ids
+def _crowd(rng, n, side):
+    positions = rng.uniform(0, side, (n, 2))
+    velocities = rng.normal(0, 0.6, (n, 2))
+    return positions, np.concatenate([positions, velocities], axis=1)
 
 
-def test_agents_of_one_cell_share_the_packed_bytes():
+def test_in_lockstep_an_agent_is_told_of_its_k_nearest_within_range_and_no_one_else():
+    """4 agents on a line, 1 m apart, K = 2, range 2.5 m: agent 0 hears of 1 and 2 (3 m is
+    out of range), agent 1 of 0 and 2 (both 1 m: a tie, both kept) but not 3 (2 m)."""
+    positions = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])
+    public = np.concatenate([positions, np.zeros((4, 2))], axis=1)
+    told = Neighbourhoods(2.5, 2).told(positions, public)
+    assert [t.tolist() for t in told] == [[1, 2], [0, 2], [1, 3], [1, 2]]
+
+
+def test_ties_at_the_kth_distance_are_all_told():
+    """Four agents 1 m from agent 0 and K = 2: the decision picks the two lowest ids; the
+    world sends all four (it does not know the order the agent breaks ties in)."""
+    positions = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    public = np.concatenate([positions, np.zeros((5, 2))], axis=1)
+    assert Neighbourhoods(5.0, 2).told(positions, public)[0].tolist() == [1, 2, 3, 4]
+
+
+def test_the_decision_picks_the_same_neighbours_from_the_view_as_from_everyone():
+    """Random crowds, ranges, K and horizons: for each agent, rolled forward as an agent
+    does (itself anywhere within max_speed x h, every neighbour along its velocity for h,
+    h up to the horizon), the K nearest within range of the view's agents are those of the
+    whole swarm, in the same order."""
+    rng = np.random.default_rng(19)
+    for trial in range(60):
+        n = int(rng.integers(2, 120))
+        positions, public = _crowd(rng, n, rng.uniform(2, 40))
+        sensing, k = rng.uniform(1, 8), int(rng.integers(1, 12))
+        horizon, top = (0.0, 0.0) if trial % 4 == 0 else (rng.uniform(0, 0.6), rng.uniform(0.2, 2.0))
+        speeds = np.hypot(public[:, 2], public[:, 3])
+        public[:, 2:] *= np.minimum(1.0, top / np.maximum(speeds, 1e-12))[:, None]  # |v| <= top
+        told = Neighbourhoods(sensing, k, horizon, top).told(positions, public)
+        for i in range(n):
+            for _ in range(3):
+                h = rng.uniform(0, horizon) if horizon else 0.0
+                own = positions[i] + rng.uniform(-1, 1, 2) / np.sqrt(2) * top * h
+                rolled = positions + public[:, 2:] * h
+                others = np.delete(np.arange(n), i)
+                everyone = others[nearest_within(own, rolled[others], k, sensing)]
+                view = told[i]
+                assert i not in view and np.all(np.diff(view) > 0)
+                from_view = view[nearest_within(own, rolled[view], k, sensing)]
+                assert from_view.tolist() == everyone.tolist(), (trial, i)
+
+
+def test_a_view_holds_about_k_agents_however_large_the_swarm():
+    """At one agent per 4 m^2, a 5 m range and K = 10, agents at rest: the views of a swarm
+    of 2000 hold no more agents than those of a swarm of 200 (the block of cells held ~50)."""
+    rng = np.random.default_rng(1)
+    sizes = {}
+    for n in (200, 2000):
+        positions, public = _crowd(rng, n, np.sqrt(4.0 * n))
+        public[:, 2:] = 0.0
+        told = Neighbourhoods(5.0, 10, 0.5, 1.0).told(positions, public)
+        sizes[n] = np.mean([len(t) for t in told])
+    assert 10 <= sizes[2000] <= 1.1 * sizes[200] and sizes[2000] < 30
+
+
+def test_views_pack_ids_and_rows_little_endian():
     positions = np.array([[0.5, 0.5], [1.0, 1.0], [12.0, 0.0]])
     public = np.arange(12.0).reshape(3, 4)
-    blocks = Neighbourhoods(5.0).blocks(positions, public)
-    assert blocks[0] is blocks[1]
-    ids = np.frombuffer(blocks[2][0], dtype="<i4")
-    assert ids.tolist() == [2]
-    assert np.array_equal(np.frombuffer(blocks[0][1]).reshape(-1, 4), public[:2])
+    public[:, :2] = positions
+    views = Neighbourhoods(5.0, 10).views(positions, public)
+    assert np.frombuffer(views[0][0], dtype="<i4").tolist() == [1]
+    assert np.array_equal(np.frombuffer(views[0][1], dtype="<f8").reshape(-1, 4), public[1:2])
+    assert views[2] == (b"", b"")
 
 
-def test_cells_are_one_range_wide_on_both_sides_of_zero():
-    hood = Neighbourhoods(2.0)
-    assert hood.cells(np.array([[-0.1, 0.1], [3.9, -2.1]])).tolist() == [[-1, 0], [1, -2]]
+def test_cells_hold_the_range_and_the_reach_of_a_roll_forward():
+    hood = Neighbourhoods(2.0, 10, 0.5, 1.0)  # 2 m + 2 x 1 m/s x 0.5 s = 3 m
+    assert hood.cells(np.array([[-0.1, 0.1], [5.9, -3.1]])).tolist() == [[-1, 0], [1, -2]]

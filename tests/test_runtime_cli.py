@@ -159,8 +159,9 @@ def test_malformed_messages_are_counted_and_change_nothing(tmp_path):
 
 
 def test_an_agent_hears_only_of_its_neighbourhood(tmp_path):
-    """Eavesdrop on every view of a wide circle: nobody is told about an agent farther
-    than the 3 x 3 block of sensing-range cells around it, though such agents exist."""
+    """Eavesdrop on every view of a wide circle: in lockstep nobody is told about an agent
+    out of its sensing range (its K nearest within it; swarm.runtime.neighbourhood), though
+    such agents exist."""
     port = free_port()
     views = []
     with launched("launch", "--scenario", "circle", "--agents", "16", "--spacing", "8", "--max-time", "2",
@@ -179,7 +180,7 @@ def test_an_agent_hears_only_of_its_neighbourhood(tmp_path):
         m = msgpack.unpackb(payload, raw=False)
         me = np.array(m["state"][:2])
         nbr = np.frombuffer(m["nbr"], dtype="<f8").reshape(-1, 4)
-        assert np.all(np.linalg.norm(nbr[:, :2] - me, axis=1) < 2 * np.sqrt(2) * sensing_range)
+        assert np.all(np.linalg.norm(nbr[:, :2] - me, axis=1) < sensing_range + 1e-6)
         far = max(far, 16 - len(nbr))
     assert far >= 8  # most of the circle is out of every agent's view
 

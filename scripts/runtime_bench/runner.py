@@ -212,27 +212,27 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
     from rlorca import make_scenario
     from rlorca.decision import DecisionParams
     from swarm.net.messages import pack_view
-    from swarm.runtime.neighbourhood import Neighbourhoods
 
     from rlorca.dynamics.bicycle import BicycleParams
     from rlorca.policy import Policy, default_policy_path
     from rlorca.recovery import RecoveryParams
     from swarm.net.messages import unpack_view
     from swarm.runtime.agent import Agent, RunConfig
+    from swarm.runtime.world import _neighbourhoods
 
     rows = []
-    hood = Neighbourhoods(DecisionParams().sensing_range)
+    hood = _neighbourhoods(DecisionParams(), [BicycleParams()], "realtime", PERIOD)  # as the world's
     for n in sizes:
         sc = make_scenario("random", agents=n, seed=seed)
         pos = sc.starts[:, :2]
         public = np.concatenate([pos, np.zeros((n, 2))], axis=1)
-        blocks = hood.blocks(pos, public)
+        blocks = hood.views(pos, public)
         sizes_b = [len(pack_view(0, i, sc.starts[i], np.zeros(2), sc.goals[i], False, *blocks[i], 0.0))
                    for i in range(n)]
         costs = []  # [ms] the world's packing of one tick's views (World._publish_views less the puts)
         for _ in range(max(5, 2000 // n)):
             t0 = time.perf_counter()
-            bl = hood.blocks(pos, public)
+            bl = hood.views(pos, public)
             for i in range(n):
                 pack_view(0, i, sc.starts[i], public[i, 2:], sc.goals[i], False, *bl[i], 0.0)
             costs.append((time.perf_counter() - t0) * 1e3)
@@ -260,7 +260,7 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
                     unpack.append((t1 - t0) * 1e6)
                     answer[age].append((t2 - t1) * 1e6)
         rows.append({"n": n, "side": float(np.ptp(np.concatenate([sc.starts[:, :2], sc.goals]), axis=0).max()),
-                     "neighbours": float(np.mean([len(b[0]) // 4 - 1 for b in blocks])),
+                     "neighbours": float(np.mean([len(b[0]) // 4 for b in blocks])),
                      "bytes_per_s": float(np.mean(sizes_b)) / PERIOD,
                      "pack_ms": float(np.median(costs)),
                      "answer_us": float(np.median(answer[0.0])),

@@ -166,8 +166,8 @@ def _array(message: dict[str, Any], key: str, dtype: str, shape: tuple[int, ...]
 @dataclass(frozen=True)
 class View:
     """What agent ``id`` is told at ``tick``: its own full state and goal, and the public
-    output (position, velocity) of every agent in the 3 x 3 block of sensing-range cells
-    around it, by id."""
+    output (position, velocity) of the agents its decision can use, by id
+    (:mod:`swarm.runtime.neighbourhood`)."""
 
     tick: int
     id: int
@@ -189,8 +189,8 @@ def _float_list(values) -> list[float]:
 
 def pack_view(tick: int, agent: int, state: np.ndarray, velocity: np.ndarray, goal: np.ndarray,
               arrived: bool, nbr_ids: bytes, nbr: bytes, sent: float) -> bytes:
-    """``nbr_ids`` (int32 LE) and ``nbr`` (float64 LE, 4 per neighbour) already packed,
-    since a whole cell shares them."""
+    """``nbr_ids`` (int32 LE) and ``nbr`` (float64 LE, 4 per neighbour) already packed
+    (:meth:`swarm.runtime.neighbourhood.Neighbourhoods.views`)."""
     return pack({
         "v": SCHEMA_VERSION, "tick": int(tick), "id": int(agent),
         "state": _float_list(state), "vel": _float_list(velocity),
@@ -258,7 +258,7 @@ def _fast_view(m: dict[str, Any], agent: int, agents: int) -> View | None:
         if b"\x7f" in tops or b"\xff" in tops:
             return None
         at = bisect.bisect_left(ids, agent)
-        if at < count and ids[at] == agent:  # the recipient itself is in its block
+        if at < count and ids[at] == agent:  # the recipient itself is among them
             raw_ids = raw_ids[: 4 * at] + raw_ids[4 * at + 4:]
             raw_nbr = raw_nbr[: 32 * at] + raw_nbr[32 * at + 32:]
             count -= 1
@@ -306,7 +306,7 @@ def _unpack_view_checked(payload: bytes, agent: int, agents: int) -> View:
             raise InvalidMessage("nbr holds a NaN or an infinity")
     sent = _number(m["sent"], "sent")
     at = int(np.searchsorted(ids, agent))
-    if at < count and ids[at] == agent:  # the recipient itself is in its block
+    if at < count and ids[at] == agent:  # the recipient itself is among them
         ids, nbr = np.concatenate((ids[:at], ids[at + 1:])), np.concatenate((nbr[:at], nbr[at + 1:]))
     return View(tick, agent, state, velocity, goal, arrived, ids, nbr, sent)
 

@@ -5,9 +5,10 @@ One tick of the world (``k`` is :attr:`rlorca.simulator.Simulator.tick`):
 
 1. publish, to each agent ``i`` on ``swarm/<run>/agents/<i>/view``, its own state, velocity,
    goal and arrival flag, and the public output (position and velocity, the paper's
-   ``y = [p, v]``) of every agent in the 3 x 3 block of grid cells one sensing range wide
-   around it: one message per agent per tick, holding nothing of agents far outside its
-   range (:mod:`swarm.runtime.neighbourhood`);
+   ``y = [p, v]``) of the agents its decision can use: its K nearest within sensing range,
+   and in realtime whoever could be among them after its roll-forward; one message per
+   agent per tick, about K neighbours however large the swarm
+   (:mod:`swarm.runtime.neighbourhood`);
 2. collect the actions for tick ``k`` (:class:`swarm.runtime.inbox.ActionInbox`, checked and
    kept by :class:`swarm.runtime.actions.ActionBook`): in ``lockstep`` until every
    live agent has answered or ``lockstep_deadline`` passed, in ``realtime`` until the
@@ -62,6 +63,17 @@ if TYPE_CHECKING:
 __all__ = ["ActionInbox", "Presence", "World"]
 
 
+def _neighbourhoods(decision: Any, robots: Any, clock: str, dt: float) -> Neighbourhoods:
+    """Who each agent is told about (:mod:`swarm.runtime.neighbourhood`): the ``decision``'s
+    K nearest within sensing range, and in realtime whoever could be among them after an
+    agent's roll-forward (at most MAX_LEAD ticks, at the top speed of any of ``robots``)."""
+    from swarm.runtime.agent import MAX_LEAD
+
+    horizon = MAX_LEAD * dt if clock == "realtime" else 0.0  # [s] the agent rolls lead x dt
+    top = max(max(float(m.max_speed), -float(getattr(m, "min_speed", 0.0))) for m in robots)  # [m/s]
+    return Neighbourhoods(decision.sensing_range, decision.max_neighbours, horizon, top)
+
+
 class World:
     """One run of the world on an open Zenoh ``session``; :meth:`run` to its end.
 
@@ -94,7 +106,7 @@ class World:
         self.sim = run.simulator()
         self.n = setup.agents
         self.run_id = setup.run_id
-        self.hood = Neighbourhoods(setup.decision.sensing_range)
+        self.hood = _neighbourhoods(setup.decision, self.sim.fleet.models, self.timing.clock, self.sim.dt)
         self.resume = resume  #: swarm.runtime.resume.Resume, or None for a fresh run
         self.resumed_at: int | None = None
         self.faults = WorldFaults(setup.faults, self.n, setup.seed, clock)
@@ -261,7 +273,7 @@ class World:
         sim, faults, views = self.sim, self.faults, self.bus.views
         positions = sim.states[:, :2]
         public = np.concatenate([positions, sim.velocities], axis=1)
-        blocks = self.hood.blocks(positions, public)
+        blocks = self.hood.views(positions, public)
         sent = self.wall_clock()
         arrived = sim.metrics.arrived
         cut = sim.time < faults.cut_until
