@@ -117,7 +117,7 @@ def random_obstacles(rng, side):
     return tuple(polygons)
 
 
-def reference(sim, goals, arrived, backing):
+def reference(sim, goals, arrived, backing, nudges=None):
     """decide_batch, model by model, each agent seeing everybody with their radii."""
     idx, mask = neighbour_table(sim.states[:, :2], sim.params.max_neighbours, sim.params.sensing_range)
     radii = sim.fleet.radii
@@ -131,7 +131,7 @@ def reference(sim, goals, arrived, backing):
         b = decide_batch(sim.states[g], sim.velocities[g], goals[g], sim.states[idx[g], :2], sim.velocities[idx[g]],
                          mask[g], arrived[g], backing[g], policy=sim.policy, method=sim.method, bike=model,
                          params=sim.params, dt=sim.dt, radii=radii[g], nbr_radii=radii[idx[g]],
-                         obstacles=sim.obstacles or None)
+                         obstacles=sim.obstacles or None, nudges=None if nudges is None else nudges[g])
         actions[g], combined[g], status[g], violation[g], backed[g] = b.actions, b.combined, b.status, b.violation, \
             b.backing
         line_mask[g], points[g], directions[g], rows[g], rhs[g] = b.line_mask, b.lines.points, b.lines.directions, \
@@ -172,10 +172,11 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
             goals = sim.recovery.policy_goals(sim.goals)
             arrived = sim.metrics.arrived | (rng.uniform(size=len(goals)) < 0.05)  # and a few more
             backing = backing | (rng.uniform(size=len(goals)) < 0.1)
+            nudges = rng.uniform(-1.0, 1.0, len(goals)) if rng.uniform() < 0.7 else None  # rlorca.nudge's numbers
             fast = decide_crowd(sim.states, sim.velocities, goals, arrived, backing, policy=sim.policy,
                                 method=sim.method, bike=sim.bike, params=sim.params, dt=sim.dt,
-                                obstacles=sim.obstacles or None)
-            ref, ref_nbrs = reference(sim, goals, arrived, backing)
+                                obstacles=sim.obstacles or None, nudges=nudges)
+            ref, ref_nbrs = reference(sim, goals, arrived, backing, nudges)
             try:
                 assert_same(fast, ref, ref_nbrs, sim.method, arrived)
             except AssertionError as exc:
@@ -205,15 +206,16 @@ def test_one_agent_alone_gets_the_bits_of_the_crowd(make_policy, method, model):
         sim.method = method
         arrived = rng.uniform(size=len(sim.states)) < 0.2
         backing = rng.uniform(size=len(sim.states)) < 0.3
+        nudges = rng.uniform(-1.0, 1.0, len(sim.states))
         obstacles = sim.obstacles or None
         crowd = decide_crowd(sim.states, sim.velocities, sim.goals, arrived, backing, policy=policy, method=method,
-                             bike=sim.bike, params=sim.params, dt=sim.dt, obstacles=obstacles)
+                             bike=sim.bike, params=sim.params, dt=sim.dt, obstacles=obstacles, nudges=nudges)
         for i in range(len(sim.states)):
             others = np.delete(np.arange(len(sim.states)), i)  # the view: everybody else, by id
             one = decide(sim.states[i], sim.velocities[i], sim.goals[i], sim.states[others, :2],
                          sim.velocities[others], bool(arrived[i]), bool(backing[i]), policy=policy, method=method,
                          bike=sim.fleet.models[i], params=sim.params, dt=sim.dt, nbr_radii=sim.fleet.radii[others],
-                         obstacles=obstacles)
+                         obstacles=obstacles, nudge=float(nudges[i]))
             assert np.array_equal(one.action, crowd.actions[i]) and int(one.status) == crowd.status[i]
             assert np.array_equal(one.combined, crowd.combined[i])
             np.testing.assert_array_equal(others[one.neighbours], crowd.neighbours[i][crowd.neighbours[i] >= 0])
@@ -249,7 +251,7 @@ def test_the_kernel_rejects_what_it_does_not_know(make_policy):
     args = dict(policy=net, others_pos=np.zeros((0, 2)), others_vel=np.zeros((0, 2)), others_radius=np.zeros(0),
                 **decision._obstacle_buffers(None),
                 states=state, velocities=np.zeros((1, 2)), goals=np.ones((1, 2)), arrived=np.zeros(1, bool),
-                backing=np.zeros(1, bool), radius=np.full(1, 0.25), skip=np.full(1, -1), **out)
+                backing=np.zeros(1, bool), nudges=np.zeros(1), radius=np.full(1, 0.25), skip=np.full(1, -1), **out)
     _kernel.decide(params=params, **args)  # as it should be
     with pytest.raises(KeyError, match="does not know"):
         _kernel.decide(params={**params, "typo_range": 1.0}, **args)
