@@ -72,6 +72,7 @@ class RunConfig:
     recovery: Any  #: rlorca.recovery.RecoveryParams
     policy: Any  #: rlorca.policy.Policy, or a dict of them by model name, or None (orca)
     obstacles: Any = None  #: rlorca.obstacles.ObstacleMap, the static map (empty for none)
+    seed: int = 0  #: the run's seed: with the agent's id and the tick, it sets the agent's nudge (rlorca.nudge)
     fleet: Any = None  #: rlorca.dynamics.fleet.Fleet: every agent's model and radius (None: all ``bike``)
 
     def robot(self, i: int) -> Any:
@@ -123,9 +124,13 @@ def parse_config(payload: bytes) -> RunConfig:
                 raise ValueError("the policy's bytes do not match its sha256")
             policy = Policy.load(io.BytesIO(data))
         obstacles = ObstacleMap(tuple(Polygon(vertices) for vertices in m.get("obstacles", [])))
+        if not isinstance(m["seed"], int) or isinstance(m["seed"], bool):
+            raise ValueError(f"seed {m['seed']!r} is not an integer")
+        seed = int(m["seed"])
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidMessage(f"bad run configuration: {exc}") from None
-    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles, fleet)
+    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles, seed=seed,
+                     fleet=fleet)
 
 
 class Stopped(Exception):
@@ -240,10 +245,11 @@ class Agent:
         self._lead_params: dict[int, Any] = {}  # lead -> the decision's parameters for it
         self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
         from rlorca.decision import decide
+        from rlorca.nudge import nudge
         from rlorca.recovery import Recovery
         from rlorca.routes import RouteFollower
 
-        self._decide, self._Recovery = decide, Recovery
+        self._decide, self._Recovery, self._nudge = decide, Recovery, nudge
         # Its route round the static map, planned on its first view (docs/obstacles.md).
         self.route = RouteFollower(config.obstacles, config.bike.radius) if config.obstacles else None
 
@@ -377,10 +383,11 @@ class Agent:
             put(payload)
             return True
         goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
+        nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
         decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
-                                nbr_radii=self.radii[view.nbr_ids])
+                                nudge=nudge, nbr_radii=self.radii[view.nbr_ids])
         compute_us = (self._timer() - started) * 1e6
         self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = (float(decision.action[0]), float(decision.action[1]))
