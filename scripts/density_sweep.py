@@ -365,9 +365,11 @@ def render(results: dict[Run, dict[str, Any]], set_name: str, variant: str, head
     return "\n".join(lines) + "\n"
 
 
-def plot_runs(runs: Sequence[Run], policy_path: Path, out_dir: Path) -> list[tuple[Run, str]]:
+def plot_runs(runs: Sequence[Run], policy_path: Path, out_dir: Path, page_dir: Path = ROOT / "docs"
+              ) -> list[tuple[Run, str]]:
     """Redo ``runs`` through ``swarm eval`` (default parameters) and draw each with ``swarm
-    plot`` into ``out_dir``; returns (run, png path relative to docs/)."""
+    plot`` into ``out_dir``; returns (run, png path relative to ``page_dir``, where the page
+    that shows them lives)."""
     from rlorca.scenarios import make_scenario
     from swarm.evaluation import eval_run, run_eval
     from swarm.options import resolve_policy
@@ -384,7 +386,7 @@ def plot_runs(runs: Sequence[Run], policy_path: Path, out_dir: Path) -> list[tup
             run_eval(eval_run(run.name, run_dir, scenario, run.method, resolve_policy(run.method, policy_path)))
             png = out_dir / f"{run.name}.png"
             draw_trajectories(read_run_log(run_dir / LOG_FILE), png, read_summary(run_dir))
-        drawn.append((run, os.path.relpath(png, ROOT / "docs")))
+        drawn.append((run, os.path.relpath(png, page_dir)))
     return drawn
 
 
@@ -438,7 +440,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     results = run_all(runs, policy_path, None if args.no_cache else args.cache, args.jobs,
                       log=lambda m: print(m, flush=True))
     wall = time.monotonic() - began
-    figures = plot_runs(worst(results, args.variant, args.plot_worst), policy_path, args.figures) \
+    page_dir = (args.out.parent if args.out else ROOT / "docs").resolve()
+    figures = plot_runs(worst(results, args.variant, args.plot_worst), policy_path, args.figures, page_dir) \
         if args.plot_worst else []
     command = "python scripts/density_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
     header = [f"`{command}` at {git_describe()}, {len(runs)} runs ({wall:.0f} s of wall time here, runs reused "
