@@ -118,7 +118,7 @@ class Simulator:
         # Each agent's symmetry breaker, as its agent process computes it (rlorca.nudge).
         perturbation = nudges(self.scenario.seed, self.ids, self.tick) if self.params.nudge else None
         return decide_crowd(self.states, self.velocities, goals, self.metrics.arrived, backing, policy=self.policy,
-                            method=self.method, bike=self.bike, params=self.params, dt=self.dt,
+                            method=self.method, bike=self.fleet, params=self.params, dt=self.dt,
                             obstacles=self.obstacles or None, nudges=perturbation)
 
     def advance(
