@@ -32,6 +32,7 @@ def _summary(run_dir):
 @pytest.mark.parametrize("scenario, from_setup", [
     (("--scenario", "swap", "--agents", "4"), False),
     (("--scenario", "random", "--agents", "6", "--seed", "2"), True),
+    (("--scenario", "flower", "--agents", "12", "--dynamics", "mix", "--radius", "0.2:0.4", "--seed", "3"), False),
     (("--scenario", "corridor", "--agents", "4", "--max-time", "12"), False),  # the map and the routes too
 ])
 def test_lockstep_launch_is_exact_against_eval(tmp_path, scenario, from_setup):
@@ -50,6 +51,7 @@ def test_lockstep_launch_is_exact_against_eval(tmp_path, scenario, from_setup):
     np.testing.assert_allclose([t or 0 for t in net["arrival_times"]],
                                [t or 0 for t in ref["arrival_times"]], rtol=0, atol=1e-9)
     assert net["collisions"] == ref["collisions"]
+    assert net["dynamics"] == ref["dynamics"] and net["radii"] == ref["radii"]  # each agent its model and radius
     assert net.get("obstacle_collisions") == ref.get("obstacle_collisions")
     assert net.get("min_obstacle_clearance") == pytest.approx(ref.get("min_obstacle_clearance"), abs=1e-9)
     assert net["deadline_misses"] == 0 and net["invalid_messages"] == 0
@@ -160,8 +162,9 @@ def test_malformed_messages_are_counted_and_change_nothing(tmp_path):
 
 
 def test_an_agent_hears_only_of_its_neighbourhood(tmp_path):
-    """Eavesdrop on every view of a wide circle: nobody is told about an agent farther
-    than the 3 x 3 block of sensing-range cells around it, though such agents exist."""
+    """Eavesdrop on every view of a wide circle: in lockstep nobody is told about an agent
+    out of its sensing range (its K nearest within it; swarm.runtime.neighbourhood), though
+    such agents exist."""
     port = free_port()
     views = []
     with launched("launch", "--scenario", "circle", "--agents", "16", "--spacing", "8", "--max-time", "2",
@@ -180,7 +183,7 @@ def test_an_agent_hears_only_of_its_neighbourhood(tmp_path):
         m = msgpack.unpackb(payload, raw=False)
         me = np.array(m["state"][:2])
         nbr = np.frombuffer(m["nbr"], dtype="<f8").reshape(-1, 4)
-        assert np.all(np.linalg.norm(nbr[:, :2] - me, axis=1) < 2 * np.sqrt(2) * sensing_range)
+        assert np.all(np.linalg.norm(nbr[:, :2] - me, axis=1) < sensing_range + 1e-6)
         far = max(far, 16 - len(nbr))
     assert far >= 8  # most of the circle is out of every agent's view
 
