@@ -4,7 +4,9 @@
 Scenarios (``--scenarios`` picks some): swap with 3, 4 and 8 agents (paper Fig. 3), circle
 42 (Fig. 4), flower 20 (Fig. 5), flower 24 (Fig. 6's 24 agents), random 20 on seeds 0-9, and
 a dense circle, 42 agents at 2.5 diameters of start spacing, and a small circle of 12
-(beyond the paper, where rl-orca is known to jam). Methods (``--methods``):
+(beyond the paper, where rl-orca is known to jam). With ``--scenarios obstacles``, the four
+scenarios with static obstacles instead (corridor, doorway, crossing, blocks: a table of
+their own, docs/obstacles-results.md). Methods (``--methods``):
 ``rl-orca``, ``rl``, ``orca`` (run by :func:`swarm.evaluation.run_eval`, as ``swarm eval``
 runs them) and ``rvo2``, RVO2 itself on holonomic discs (``scripts/rvo2_reference.py``).
 
@@ -62,7 +64,16 @@ CASES = (
     Case("circle12", "circle 12", "small circle, 12 agents", "circle", 12,
          note="Beyond the paper: the circle at the default spacing with few agents, a known weak spot"),
 )
+OBSTACLE_CASES = (  # static obstacles (docs/obstacles.md): their own table, --scenarios obstacles
+    Case("corridor", "corridor 12", "corridor, 12 agents", "corridor", 12,
+         note="Two groups swap ends through a corridor 3 diameters wide"),
+    Case("doorway", "doorway 12", "doorway, 12 agents", "doorway", 12, note="A crowd passes a gap 2 diameters wide"),
+    Case("crossing", "crossing 16", "crossing, 16 agents", "crossing", 16, note="Four flows meet at a crossroads"),
+    Case("blocks", "blocks 100", "blocks, 100 agents", "blocks", 100,
+         note="RVO2's Blocks example scaled to the radius: four groups cross between four blocks"),
+)
 CASE_KEYS = tuple(c.key for c in CASES)
+OBSTACLE_KEYS = tuple(c.key for c in OBSTACLE_CASES)
 
 
 @dataclass(frozen=True)
@@ -234,8 +245,11 @@ def build_parser() -> argparse.ArgumentParser:
                         default=list(METHODS), metavar="M",
                         help=f"some of {', '.join(METHODS + EXTRA_METHODS)} "
                              f"(default: {' '.join(METHODS)})")
-    parser.add_argument("--scenarios", nargs="+", choices=CASE_KEYS, default=list(CASE_KEYS),
-                        metavar="S", help=f"some of {', '.join(CASE_KEYS)} (default: all)")
+    parser.add_argument("--scenarios", nargs="+", choices=CASE_KEYS + OBSTACLE_KEYS + ("obstacles",),
+                        default=list(CASE_KEYS),
+                        metavar="S", help=f"some of {', '.join(CASE_KEYS)} (default: all of those), or of the "
+                                          f"scenarios with static obstacles, {', '.join(OBSTACLE_KEYS)} "
+                                          "('obstacles': all four)")
     parser.add_argument("--seeds", type=int, nargs="+", metavar="S",
                         help="seeds of the random scenario (default 0 to 9)")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results.md",
@@ -287,7 +301,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CommandError as exc:
         print(f"eval_table.py: error: {exc}", file=sys.stderr)
         return exc.exit_status
-    cases = [c for c in CASES if c.key in args.scenarios]
+    wanted = set(args.scenarios) | (set(OBSTACLE_KEYS) if "obstacles" in args.scenarios else set())
+    cases = [c for c in CASES + OBSTACLE_CASES if c.key in wanted]
     if args.seeds is not None:
         cases = [Case(**{**asdict(c), "seeds": tuple(args.seeds)}) if len(c.seeds) > 1 else c
                  for c in cases]

@@ -79,6 +79,9 @@ def outcome(summary: Mapping[str, Any]) -> str:
         reach = f"**{summary['stop_reason']}: {arrived}/{n} arrived"
         reach += f", {stuck} stuck**" if stuck else "**"
     touch = "no contact" if contacts == 0 else f"**{_plural(contacts, 'contact')}**"
+    walls = summary.get("obstacle_collisions")
+    if walls is not None:  # a run with static obstacles
+        touch += ", no obstacle contact" if walls == 0 else f", **{_plural(walls, 'obstacle contact')}**"
     return f"{reach}, {touch}"
 
 

@@ -75,6 +75,7 @@ class RunFeed:
         self.clock = clock
         self._session = session
         self._obstacles: list | None = None
+        self._config: bytes | None = None  #: the world's configuration, once it answered
         self._map_tries = 0
         self._metrics: bytes | None = None
         self._summary: bytes | None = None
@@ -116,19 +117,27 @@ class RunFeed:
         self._wake.set()
 
     def _map(self) -> list:
-        """The run's obstacles (polygons as vertex lists), asked of the world once it is
-        publishing; [] until it answers (or for a run without any)."""
-        if self._obstacles is None and self._map_tries < MAP_TRIES:
+        """The run's obstacles (polygons as vertex lists), asked of the world without waiting
+        once it is publishing (the answer lands in :meth:`_on_config`); [] until it answers,
+        or for a run without any."""
+        if self._obstacles is None and self._config is not None:
+            try:
+                obstacles = unpack_map(self._config).get("obstacles", [])
+                self._obstacles = obstacles if isinstance(obstacles, list) else []
+            except InvalidMessage:
+                self._config = None
+        if self._obstacles is None and self._config is None and self._map_tries < MAP_TRIES:
             self._map_tries += 1
             try:
-                for reply in self._session.get(keys.config(self.run_id), timeout=0.5):
-                    if reply.ok:
-                        obstacles = unpack_map(reply.ok.payload.to_bytes()).get("obstacles", [])
-                        if isinstance(obstacles, list):
-                            self._obstacles = obstacles
-            except Exception:  # a world that cannot answer yet: ask again with the next metrics
+                self._session.get(keys.config(self.run_id), self._on_config, timeout=2.0)
+            except Exception:  # a session that cannot ask now: ask again with the next metrics
                 pass
         return self._obstacles or []
+
+    def _on_config(self, reply: Any) -> None:
+        ok = getattr(reply, "ok", None)
+        if ok is not None:
+            self._config = ok.payload.to_bytes()
 
     def poll(self, timeout: float) -> Update:
         """Wait up to ``timeout`` [s] for news; what arrived (fields None when nothing)."""

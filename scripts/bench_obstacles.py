@@ -1,0 +1,130 @@
+#!/usr/bin/env python3
+"""Micro-benchmark: one agent's decision with static obstacles in range, against the same
+decision without them.
+
+The inputs are real ones: the script runs RVO2's ``blocks`` (100 agents, four blocks) with
+the shipped policy in the in-process simulator and, every few ticks, takes the agents that
+have at least one obstacle edge in range (:meth:`rlorca.obstacles.ObstacleMap.edges_in_range`,
+RVO2's obstacle neighbours). Each is decided twice by :func:`rlorca.decision.decide`, as an
+agent process decides: once with the map (its obstacle half-planes first, then its
+neighbours') and once without; with the map, the agent's route step (which waypoint to
+aim at, :class:`rlorca.routes.RouteFollower`) is timed with it, since an agent process pays
+it every tick. Timed with ``time.perf_counter_ns``; writes docs/benchmarks.md (section
+"decision-obstacles").
+
+    python scripts/bench_obstacles.py [--samples 3000] [--no-write]
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from rlorca import DecisionParams, Simulator, decide, load_policy, make_scenario  # noqa: E402
+from rlorca.obstacles import default_obstacle_range  # noqa: E402
+from rlorca.routes import RouteFollower  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchdoc import update_section  # noqa: E402
+
+
+def collect(policy, samples: int, every: int = 5) -> tuple[list[tuple], object]:
+    """Decision inputs of agents with an obstacle edge in range, from the blocks crowd."""
+    sim = Simulator(make_scenario("blocks"), policy=policy)
+    params, radius = sim.params, float(sim.fleet.radii[0]) + sim.params.safety_margin
+    reach = default_obstacle_range(params.time_horizon_obst, float(sim.fleet.max_speeds[0]), radius)
+    cases: list[tuple] = []
+    while len(cases) < samples and not sim.finished:
+        if sim.tick % every == 0:
+            pos = sim.states[:, :2]
+            dist = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+            for i in np.flatnonzero(~sim.metrics.arrived):
+                if not sim.obstacles.edges_in_range(pos[i], reach):
+                    continue
+                others = np.flatnonzero((dist[i] < params.sensing_range) & (np.arange(len(pos)) != i))
+                cases.append((sim.states[i].copy(), sim.velocities[i].copy(), sim.goals[i].copy(),
+                              pos[others].copy(), sim.velocities[others].copy(), sim.scenario.starts[i].copy()))
+        sim.step()
+    return cases[:samples], sim.obstacles
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=3000)
+    parser.add_argument("--no-write", action="store_true", help="print only; leave docs/ alone")
+    args = parser.parse_args()
+    policy = load_policy()
+    params = DecisionParams()
+    cases, obstacles = collect(policy, args.samples)
+    followers = []
+    for state, _, goal, _, _, start in cases:  # each agent's route, planned once as it would be
+        follower = RouteFollower(obstacles, 0.25)
+        follower.targets(start[None, :2], goal[None])
+        followers.append(follower)
+
+    def with_map(k):
+        state, velocity, goal, nbr_p, nbr_v, _ = cases[k]
+        target = followers[k].targets(state[None, :2], goal[None])[0]
+        return decide(state, velocity, target, nbr_p, nbr_v, policy=policy, params=params, obstacles=obstacles)
+
+    def without(k):
+        state, velocity, goal, nbr_p, nbr_v, _ = cases[k]
+        return decide(state, velocity, goal, nbr_p, nbr_v, policy=policy, params=params)
+
+    for k in range(min(200, len(cases))):  # warm up caches and the allocator
+        with_map(k), without(k)
+    timed = {"with": [], "without": []}
+    lines_in = []
+    gc.disable()
+    for k in range(len(cases)):  # interleaved, so a busy spell on the machine hits both alike
+        t0 = time.perf_counter_ns()
+        d = with_map(k)
+        t1 = time.perf_counter_ns()
+        without(k)
+        t2 = time.perf_counter_ns()
+        timed["with"].append((t1 - t0) / 1000.0)
+        timed["without"].append((t2 - t1) / 1000.0)
+        lines_in.append(d.obstacle_lines)
+    gc.enable()
+    with_us, without_us = np.array(timed["with"]), np.array(timed["without"])
+    ratio = float(np.median(with_us) / np.median(without_us))
+    lines = [
+        f"Command: `python scripts/bench_obstacles.py --samples {args.samples}`",
+        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}, numpy {np.__version__}; one thread.",
+        "",
+        f"Samples: {len(cases)} decisions of `blocks` agents (rl-orca, shipped policy) with an obstacle edge in "
+        f"range, every 5th tick; each decided with the map (its route step included) and without. Obstacle "
+        f"half-planes per decision: median {np.median(lines_in):.0f}, max {np.max(lines_in)}.",
+        "",
+        "| decision | median [us] | p99 [us] |",
+        "| --- | ---: | ---: |",
+        f"| without the map | {np.median(without_us):.0f} | {np.percentile(without_us, 99):.0f} |",
+        f"| with the map and the route step | {np.median(with_us):.0f} | {np.percentile(with_us, 99):.0f} |",
+        "",
+        f"Target: with obstacles in range, within 1.5 times the cost without. Median ratio {ratio:.2f}: "
+        + ("met." if ratio <= 1.5 else f"missed ({ratio / 1.5:.2f}x over)."),
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if not args.no_write:
+        update_section(ROOT / "docs" / "benchmarks.md", "decision-obstacles",
+                       "One agent's decision with static obstacles in range", text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
