@@ -136,3 +136,17 @@ def test_a_stale_record_of_a_dead_launcher_is_not_a_live_run(tmp_path, monkeypat
     assert run_registry.find("old") is None and run_registry.find().endpoint == "tcp/127.0.0.1:2"
     run_registry.unregister(newer)
     assert run_registry.find() is None
+
+
+def test_a_watcher_that_missed_the_summary_message_takes_the_run_directorys(tmp_path):
+    from swarm.commands.watch import _summary_on_disk
+
+    run_dir = tmp_path / "r"
+    run_dir.mkdir()
+    assert _summary_on_disk(str(run_dir), "mine") is None  # still running
+    (run_dir / "summary.json").write_text('{"run_id": "mi')
+    assert _summary_on_disk(str(run_dir), "mine") is None  # being written
+    (run_dir / "summary.json").write_text(json.dumps({"run_id": "other", "ticks": 3}))
+    assert _summary_on_disk(str(run_dir), "mine") is None
+    (run_dir / "summary.json").write_text(json.dumps({"run_id": "mine", "ticks": 3}))
+    assert _summary_on_disk(str(run_dir), "mine") == {"run_id": "mine", "ticks": 3}

@@ -12,7 +12,8 @@ router at tcp/127.0.0.1:7447 and the only live run there. It attaches read-only 
 subscribes, it never publishes), waits up to --connect-wait seconds for the run's world to
 be seen (then exit 1, saying which runs are live there), keeps waiting when the world goes
 away later (a world restarted with the same run id is picked up again), and when the run
-ends shows the summary and exits 0. ``q`` or Ctrl-C leave the watcher without touching the
+ends shows the summary and exits 0 (for a run of this machine's registry also when the run
+ended just as it attached, before its summary message could reach it: from summary.json). ``q`` or Ctrl-C leave the watcher without touching the
 run."""
 
 from __future__ import annotations
@@ -76,9 +77,21 @@ def run(args: argparse.Namespace) -> int:
                 return 0
             # A summary is the end once the world has gone (a client could publish one).
             end = EndWatch(session, run_id, time.monotonic)
+            # A run of this machine: its summary.json says it ended even when its summary
+            # message came before this watcher's subscription did (attached at the very end).
+            run_dir = registered.run_dir if registered is not None and registered.run_id == run_id else None
+            world_seen, looked = False, -float("inf")
             with RunFeed(session, run_id, ticks=viewer is not None) as feed:
                 while True:
                     update = feed.poll(0.25)
+                    if update.world_alive is not None:
+                        world_seen = update.world_alive
+                    if (run_dir is not None and end.pending is None and not world_seen
+                            and time.monotonic() - looked >= 1.0):
+                        looked = time.monotonic()
+                        ended = _summary_on_disk(run_dir, run_id)
+                        if ended is not None:
+                            end.summary_came(ended)
                     display.show(update.snapshot)
                     if viewer is not None:
                         viewer.show(update)
@@ -95,6 +108,17 @@ def run(args: argparse.Namespace) -> int:
             viewer.end(end.pending)
         display.end(end.pending)
     return 0
+
+
+def _summary_on_disk(run_dir: str, run_id: str) -> dict | None:
+    """The summary.json of run ``run_id`` in ``run_dir``, once the run has written it."""
+    from swarm.rundir import read_summary
+
+    try:
+        summary = read_summary(run_dir)
+    except (OSError, ValueError):  # being written, or not a summary: look again later
+        return None
+    return summary if isinstance(summary, dict) and summary.get("run_id") == run_id else None
 
 
 def _endpoints(conf) -> list[str]:
