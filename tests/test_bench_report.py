@@ -47,3 +47,22 @@ def test_the_runtime_benchmark_runs_echo_and_real_agents_on_a_tiny_size():
     assert len(echo_row.split("|")) == 11  # agents and the eight figures, real / echo
     assert "An agent's CPU per tick at most 1.3 x the echo agent's" in ran.stdout
     assert "- A view 100 ms old answered" in ran.stdout
+
+
+def test_the_agent_profile_sorts_main_thread_samples_into_the_parts_of_an_answer(tmp_path):
+    """scripts/profile_agent.py on py-spy's collapsed stacks: Zenoh's threads are left
+    out, a stack inside the view's decoding counts there though answer() is above it."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import profile_agent
+
+    top = "0x1 (libc.so.6);_run_module_as_main (<frozen runpy>:198)"
+    main = f"{top};Agent._loop (swarm/runtime/agent.py:289)"
+    raw = tmp_path / "raw.txt"
+    raw.write_text(f"{main};Agent.answer (a.py:1);unpack_view (m.py:2);unpackb (c:3) 5\n"
+                   f"{main};Agent.answer (a.py:1);decide (rlorca/decision.py:9) 3\n"
+                   f"{top};Agent._loop (swarm/runtime/agent.py:274);recv (zenoh) 7\n"
+                   "Thread._bootstrap (threading.py:1002);Thread.run (threading.py:982) 11\n")
+    total, parts = profile_agent.summarise(raw)
+    assert total == 15
+    assert parts == {"decoding and checking the view": 5, "the decision (rlorca.decision.decide)": 3,
+                     "waiting for a view (blocked in Zenoh's channel)": 7}

@@ -119,8 +119,10 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1,
     launch_part = Part(launch.pid, "launch", None, t_launch)
     pss_done = False
     timed_out = False
-    tcp: list[tuple[float, dict[int, tuple[int, int]]]] = []  # two ss samples while stepping
-    threads: list[tuple[float, dict[int, dict[str, float]]]] = []  # two per-thread CPU readings
+    # ss and per-thread CPU, read every sample from 1 s after stepping started (the run may
+    # end before --seconds: an echo run's vehicles stand still, so it ends in a deadlock)
+    tcp: list[tuple[float, dict[int, tuple[int, int]]]] = []
+    threads: list[tuple[float, dict[int, dict[str, float]]]] = []
     try:
         deadline = time.monotonic() + args.join_timeout + 4 * args.seconds + 120
         while time.monotonic() < deadline and not port_open("127.0.0.1", port):
@@ -150,7 +152,7 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1,
             ot = os.times()
             bench_cpu.append((t, ot.user + ot.system))
             start = reader.stepping_start
-            if start is not None and len(tcp) < 2 and t >= start + (1.0 if not tcp else args.seconds - 1.5):
+            if start is not None and t >= start + 1.0:
                 tcp.append((now(), tcp_bytes(port)))
                 threads.append((now(), {p.pid: thread_cpu(p.pid) for p in parts.values() if p.role == "agent"}))
             if (not pss_done and start is not None and t > start + min(args.seconds / 2, 5.0)):
@@ -199,9 +201,17 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1,
     result["failed"] = False
     start = reader.stepping_start
     end = start + float(summary["wall_time"])
+    tcp, threads = _stepping(tcp, end), _stepping(threads, end)
     result.update(analyse(n, summary, parts, launch_part, machine, bench_cpu, start, end, t_launch, live, tcp))
     result["threads_ms_per_tick"] = thread_split(threads, result["ticks"] / float(summary["wall_time"]))
     return result
+
+
+def _stepping(readings: list, end: float, margin: float = 1.5) -> list:
+    """The first and the last of ``readings`` (time, ...) taken ``margin`` s or more before
+    stepping ended at ``end``, when there are two."""
+    inside = [r for r in readings if r[0] <= end - margin]
+    return [inside[0], inside[-1]] if len(inside) >= 2 else []
 
 
 def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
