@@ -145,6 +145,14 @@ class DecisionParams:
     of it only stalls; there the plain distance steers round it."""
     steer_weight_range: float = 1.0
     """[m] centre distance within which a standing neighbour turns ``steer_weight`` off."""
+    nudge: float = 0.1
+    """Amplitude, in the normalised turning command (steering for the bicycle), of the
+    perturbation that breaks symmetry (:mod:`rlorca.nudge`): each agent adds this times its
+    own number in [-1, 1), a pure function of the run's seed, its id and the tick, to its
+    combined turning command before the safety filter. An exactly symmetric crowd otherwise
+    stays symmetric under a rule every agent shares, and deadlocks as one (a ring of agents
+    all braking together); 0: none. Chosen on the density sweep's tuning set (0.05, 0.1,
+    0.3: docs/density.md)."""
 
     def __post_init__(self) -> None:
         for name in ("sensing_range", "time_horizon", "standing_time_horizon", "time_horizon_obst", "goal_gain",
@@ -152,9 +160,11 @@ class DecisionParams:
             if not getattr(self, name) > 0:
                 raise ValueError(f"DecisionParams.{name} must be positive, got {getattr(self, name)!r}")
         for name in ("safety_margin", "alpha", "beta", "standing_speed", "approach_decel", "steer_weight_range",
-                     "obstacle_push"):
+                     "obstacle_push", "nudge"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"DecisionParams.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not (self.nudge <= 1.0 and math.isfinite(self.nudge)):
+            raise ValueError(f"DecisionParams.nudge must be in [0, 1], got {self.nudge!r}")
         if not (self.steer_weight > 0 and math.isfinite(self.steer_weight)):
             raise ValueError(f"DecisionParams.steer_weight must be positive and finite, got {self.steer_weight!r}")
         if not 0.0 < self.standing_responsibility <= 1.0:
@@ -270,9 +280,11 @@ def stack_lines(obstacle: list[Lines], agents: Lines, agent_mask: np.ndarray, ob
 
 
 def policy_action(states, velocities, goals, nbr_pos, nbr_vel, nbr_mask, policy: Policy,
-                  params: DecisionParams) -> np.ndarray:
+                  params: DecisionParams, nudges: np.ndarray | None = None) -> np.ndarray:
     """Step 4: the combined normalised action ``(N, 2)`` of the policy over each agent's
-    neighbours (the absent neighbour for an agent with none)."""
+    neighbours (the absent neighbour for an agent with none), its turning command moved by
+    ``params.nudge`` times ``nudges (N,)`` (:mod:`rlorca.nudge`; None: not moved) and kept
+    in [-1, 1]."""
     lonely = ~np.any(nbr_mask, axis=-1)
     if np.any(lonely):
         ghost_pos, ghost_vel = absent_neighbour(states, params.sensing_range)
@@ -282,7 +294,10 @@ def policy_action(states, velocities, goals, nbr_pos, nbr_vel, nbr_mask, policy:
         nbr_mask[lonely, 0] = True
     per_nbr = policy(observe(states, velocities, goals, nbr_pos, nbr_vel))
     dist = pseudo_distance(states[:, None, POSITION] - nbr_pos, nbr_vel, params.beta)
-    return combine_actions(per_nbr, combination_weights(dist, params.alpha, nbr_mask))
+    combined = combine_actions(per_nbr, combination_weights(dist, params.alpha, nbr_mask))
+    if nudges is not None:
+        combined[:, 0] = np.clip(combined[:, 0] + params.nudge * np.asarray(nudges, dtype=float), -1.0, 1.0)
+    return combined
 
 
 def action_rows(states, start, lines: Lines, bike: RobotModel, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -370,6 +385,7 @@ def decide_batch(
     radii: np.ndarray | None = None,
     nbr_radii: np.ndarray | None = None,
     obstacles: ObstacleMap | None = None,
+    nudges: np.ndarray | None = None,
 ) -> DecisionBatch:
     """The reference decision of N agents of one robot model ``bike`` from one frozen snapshot.
 
@@ -379,7 +395,8 @@ def decide_batch(
     ``backing (N,)`` agents back off (:mod:`rlorca.recovery`; ``rl-orca`` only). ``policy``
     may be None for ``orca``. ``radii (N,)`` and ``nbr_radii (N, K)`` [m] are the discs'
     (default: ``bike.radius`` for everyone). ``obstacles``: the static map, whose
-    half-planes come before the neighbours' (:func:`stack_lines`).
+    half-planes come before the neighbours' (:func:`stack_lines`). ``nudges (N,)``: each
+    agent's symmetry-breaking number in [-1, 1) (:mod:`rlorca.nudge`; None: no perturbation).
     """
     method = Method.parse(method)
     states, velocities, goals = (np.asarray(a, dtype=float) for a in (states, velocities, goals))
@@ -414,7 +431,8 @@ def decide_batch(
         actions, combined, status, violation = orca_action(states, goals, lines, line_mask & ~arrived[:, None],
                                                            bike, params, dt, obstacle_count)
     else:
-        aim = policy_action(states, velocities, goals, nbr_positions, nbr_velocities, nbr_mask, policy, params)
+        aim = policy_action(states, velocities, goals, nbr_positions, nbr_velocities, nbr_mask, policy, params,
+                            nudges)
         combined = aim * scale  # step 4
         if np.any(backing):  # the QP starts from full reverse instead of the policy's action
             aim = np.where(backing[:, None], back_off_target(states[:, HEADING], goals - states[:, POSITION]), aim)
@@ -518,9 +536,9 @@ def _obstacle_buffers(obstacles: ObstacleMap | None) -> dict:
             "obst_convex": np.ascontiguousarray(obstacles.convex, dtype=bool)}
 
 
-def _decide_compiled(states, velocities, goals, arrived, backing, radii, skip, others_pos, others_vel, others_radius,
-                     *, policy: Policy | None, method: Method, bike: RobotModel, params: DecisionParams,
-                     dt: float, obstacles: ObstacleMap | None = None) -> DecisionBatch:
+def _decide_compiled(states, velocities, goals, arrived, backing, nudges, radii, skip, others_pos, others_vel,
+                     others_radius, *, policy: Policy | None, method: Method, bike: RobotModel,
+                     params: DecisionParams, dt: float, obstacles: ObstacleMap | None = None) -> DecisionBatch:
     n, k = len(states), int(params.max_neighbours)
     slots = k + (obstacles.edge_count if obstacles else 0)  # line slots: the obstacles' first
     out = {name: np.empty((n, fixed + per_k * k + per_line * slots), dtype=np.dtype(code))
@@ -534,7 +552,8 @@ def _decide_compiled(states, velocities, goals, arrived, backing, radii, skip, o
         states=np.ascontiguousarray(states, dtype=float),
         radius=np.ascontiguousarray(radii, dtype=float), skip=np.ascontiguousarray(skip, dtype=np.int64),
         velocities=np.ascontiguousarray(velocities, dtype=float), goals=np.ascontiguousarray(goals, dtype=float),
-        arrived=np.ascontiguousarray(arrived, dtype=bool), backing=np.ascontiguousarray(backing, dtype=bool), **out,
+        arrived=np.ascontiguousarray(arrived, dtype=bool), backing=np.ascontiguousarray(backing, dtype=bool),
+        nudges=np.ascontiguousarray(nudges, dtype=float), **out,
     )
     status, violation, actions = out["status"][:, 0], out["violation"][:, 0], out["actions"]
     rows, rhs = out["rows"].reshape(n, slots, 2), out["rhs"]
@@ -592,6 +611,7 @@ def decide_crowd(
     params: DecisionParams = DecisionParams(),
     dt: float = DT,
     obstacles: ObstacleMap | None = None,
+    nudges: np.ndarray | None = None,
 ) -> DecisionBatch:
     """Every agent's decision, the N agents of ``states (N, 4)`` seeing each other (each its
     K nearest others in range); arguments as :func:`decide_batch`'s. ``bike`` may be a
@@ -604,6 +624,7 @@ def decide_crowd(
     n, k = len(states), int(params.max_neighbours)
     arrived = np.zeros(n, dtype=bool) if arrived is None else np.asarray(arrived, dtype=bool)
     backing = np.zeros(n, dtype=bool) if backing is None else np.asarray(backing, dtype=bool)
+    nudges = np.zeros(n) if nudges is None else np.asarray(nudges, dtype=float).reshape(n)
     fleet = Fleet.of(bike, n)
     radii = fleet.radii
     parts = []
@@ -611,7 +632,7 @@ def decide_crowd(
     for model, g in fleet.groups:
         pol = policy_for(policy, model)
         if _use_kernel(model):
-            batch = _decide_compiled(states[g], velocities[g], goals[g], arrived[g], backing[g], radii[g], g,
+            batch = _decide_compiled(states[g], velocities[g], goals[g], arrived[g], backing[g], nudges[g], radii[g], g,
                                      states[:, POSITION], velocities, radii, policy=pol, method=method, bike=model,
                                      params=params, dt=dt, obstacles=obstacles)
         else:
@@ -620,7 +641,7 @@ def decide_crowd(
             idx, mask = table[0][g], table[1][g]
             batch = decide_batch(states[g], velocities[g], goals[g], states[idx, :2], velocities[idx], mask,
                                  arrived[g], backing[g], policy=pol, method=method, bike=model, params=params, dt=dt,
-                                 radii=radii[g], nbr_radii=radii[idx], obstacles=obstacles)
+                                 radii=radii[g], nbr_radii=radii[idx], obstacles=obstacles, nudges=nudges[g])
             batch = batch._replace(neighbours=np.where(mask, idx, -1))
         parts.append((g, batch))
     if not parts:
@@ -647,12 +668,14 @@ def decide(
     dt: float = DT,
     nbr_radii: np.ndarray | None = None,
     obstacles: ObstacleMap | None = None,
+    nudge: float = 0.0,
 ) -> Decision:
     """One agent's decision from its own ``state (4,)``, ``velocity (2,)``, ``goal (2,)`` and
     every neighbour it observed, ``nbr_positions, nbr_velocities (M, 2)`` and ``nbr_radii
     (M,)`` [m] (default: the agent's own radius, ``bike.radius``) in any order and range
-    (the K nearest within sensing range are chosen, ties by the order given), and the static
-    map ``obstacles``: what an agent process runs every tick."""
+    (the K nearest within sensing range are chosen, ties by the order given), the static
+    map ``obstacles`` and its symmetry-breaking number ``nudge`` (:func:`rlorca.nudge.nudge`):
+    what an agent process runs every tick."""
     method = Method.parse(method)
     policy = policy_for(policy, bike)
     states = np.asarray(state, dtype=float).reshape(1, -1)
@@ -664,10 +687,11 @@ def decide(
     nbr_radii = (np.full(len(nbr_positions), radius) if nbr_radii is None
                  else np.asarray(nbr_radii, dtype=float).reshape(len(nbr_positions)))
     flags = np.array([bool(arrived)]), np.array([bool(backing)])
+    nudges = np.array([float(nudge)])
     if _use_kernel(bike):
-        batch = _decide_compiled(states, velocities, goals, *flags, np.array([radius]), np.array([-1]), nbr_positions,
-                                 nbr_velocities, nbr_radii, policy=policy, method=method, bike=bike, params=params,
-                                 dt=dt, obstacles=obstacles)
+        batch = _decide_compiled(states, velocities, goals, *flags, nudges, np.array([radius]), np.array([-1]),
+                                 nbr_positions, nbr_velocities, nbr_radii, policy=policy, method=method, bike=bike,
+                                 params=params, dt=dt, obstacles=obstacles)
         chosen = batch.neighbours[0][: int(np.count_nonzero(batch.neighbours[0] >= 0))]
     else:
         chosen = nearest_within(states[0, :2], nbr_positions, params.max_neighbours, params.sensing_range)
@@ -680,7 +704,7 @@ def decide(
         rad = nbr_radii[slots][None] if len(nbr_radii) else np.full((1, k), radius)
         batch = decide_batch(states, velocities, goals, pos, vel, mask, *flags, policy=policy, method=method,
                              bike=bike, params=params, dt=dt, radii=np.array([radius]), nbr_radii=rad,
-                             obstacles=obstacles)
+                             obstacles=obstacles, nudges=nudges)
     m = int(batch.obstacle_lines[0])
     used = m + len(chosen) if method is not Method.RL else 0
     lines = Lines(batch.lines.points[0, :used].copy(), batch.lines.directions[0, :used].copy())

@@ -27,6 +27,7 @@ from rlorca.dynamics.bicycle import DT, BicycleParams
 from rlorca.dynamics.fleet import Fleet
 from rlorca.decision import DecisionBatch, DecisionParams, Method, decide_crowd
 from rlorca.metrics import Event, MetricParams, RunMetrics
+from rlorca.nudge import nudges
 from rlorca.policy import Policy
 from rlorca.recovery import Recovery, RecoveryParams
 from rlorca.routes import RouteFollower
@@ -76,6 +77,7 @@ class Simulator:
         self.states = np.array(scenario.starts, dtype=float)
         self.goals = np.array(scenario.goals, dtype=float)
         self.policy_goals = self.goals  #: the goals the policy aimed at in the last decide()
+        self.nudges: np.ndarray | None = None  #: the agents' nudges in the last decide() (None: off)
         self.fleet = Fleet.of(bike, len(self.states))
         self.velocities = heading_velocity(self.states)  # before the first step
         self.obstacles = scenario.obstacle_map  #: the static map (empty for none)
@@ -85,6 +87,7 @@ class Simulator:
             obstacles=self.obstacles or None,
         )
         self.recovery = Recovery(self.states[:, :2], recovery)
+        self.ids = np.arange(len(self.states))  #: (N,) agent ids, as the networked run numbers them
         self.tick = 0
         self.max_ticks = int(round(scenario.max_time / dt))
 
@@ -115,9 +118,12 @@ class Simulator:
                                        self.fleet.min_turn_radii)
         goals = self.recovery.policy_goals(targets)  # an orbit's escape waypoint, or the target
         self.policy_goals = goals
+        # Each agent's symmetry breaker, as its agent process computes it (rlorca.nudge).
+        perturbation = nudges(self.scenario.seed, self.ids, self.tick) if self.params.nudge else None
+        self.nudges = perturbation
         return decide_crowd(self.states, self.velocities, goals, self.metrics.arrived, backing, policy=self.policy,
-                            method=self.method, bike=self.bike, params=self.params, dt=self.dt,
-                            obstacles=self.obstacles or None)
+                            method=self.method, bike=self.fleet, params=self.params, dt=self.dt,
+                            obstacles=self.obstacles or None, nudges=perturbation)
 
     def advance(
         self,

@@ -61,12 +61,14 @@ class AgentWhy:
 
 def why_of(level: str, tick: int, lead: int, *, state, velocity, goal, arrived: bool, backing: bool,
            safety_margin: float, neighbour_ids, nbr_positions, nbr_velocities, action, combined,
-           violation: float, rows, rhs, action_scale, obstacle_lines: int = 0) -> AgentWhy | None:
+           violation: float, rows, rhs, action_scale, obstacle_lines: int = 0, nudge: float = 0.0,
+           nbr_radii=None) -> AgentWhy | None:
     """The record of one decision (None at level ``off``). ``neighbour_ids (c,)`` and
     ``nbr_positions, nbr_velocities (c, 2)``: the neighbours the decision used, in its order;
     ``rows (m + c, 2)``, ``rhs (m + c,)``: the half-planes in normalised action space, the
     ``obstacle_lines`` (m) static obstacles' first, then the neighbours' (none but for
-    ``rl-orca``); ``action``, ``combined`` physical [rad, m/s^2]; ``action_scale`` (2,)."""
+    ``rl-orca``); ``action``, ``combined`` physical [rad, m/s^2]; ``action_scale`` (2,);
+    ``nudge``: its symmetry breaker (rlorca.nudge); ``nbr_radii (c,)`` [m] the neighbours'."""
     if level == "off":
         return None
     rows = np.asarray(rows, dtype=float).reshape(-1, 2)
@@ -82,6 +84,8 @@ def why_of(level: str, tick: int, lead: int, *, state, velocity, goal, arrived: 
             "neighbours": [int(i) for i in np.asarray(neighbour_ids).reshape(-1)],
             "nbr_positions": _pairs(nbr_positions), "nbr_velocities": _pairs(nbr_velocities),
             "rows": _pairs(rows), "rhs": _floats(rhs), "obstacle_lines": int(obstacle_lines) if len(rows) else 0,
+            "nudge": float(nudge),
+            "nbr_radii": [] if nbr_radii is None else _floats(nbr_radii),
             "action": _floats(action), "combined": _floats(combined),
         }
     return AgentWhy(int(tick), int(lead), float(violation), used, binding, detail)
@@ -109,7 +113,8 @@ def pack_why(agent: int, why: AgentWhy) -> bytes:
 
 _DETAIL_SHAPES = {"state": 4, "velocity": 2, "goal": 2, "action": 2, "combined": 2}
 _DETAIL_KEYS = frozenset(("state", "velocity", "goal", "arrived", "backing", "safety_margin", "neighbours",
-                          "nbr_positions", "nbr_velocities", "rows", "rhs", "obstacle_lines", "action", "combined"))
+                          "nbr_positions", "nbr_velocities", "rows", "rhs", "obstacle_lines", "action", "combined",
+                          "nudge", "nbr_radii"))
 
 
 def unpack_why(payload: bytes, key_agent: int | None, agents: int, max_neighbours: int) -> tuple[int, AgentWhy]:
@@ -155,6 +160,9 @@ def _check_detail(detail: Any, used: int) -> None:
     if type(detail["arrived"]) is not bool or type(detail["backing"]) is not bool:
         raise InvalidMessage("detail.arrived and detail.backing must be booleans")
     numbers([detail["safety_margin"]], 1, "safety_margin")
+    numbers([detail["nudge"]], 1, "nudge")
+    if detail["nbr_radii"]:
+        numbers(detail["nbr_radii"], used, "nbr_radii")
     ids = detail["neighbours"]
     if type(ids) is not list or len(ids) != used or not all(type(i) is int and i >= 0 for i in ids):
         raise InvalidMessage(f"detail.neighbours must be {used} agent ids")
@@ -218,10 +226,11 @@ def decisions_message(tick: int, time: float, level: str, whys: list[AgentWhy | 
 
 
 def crowd_whys(level: str, tick: int, batch: Any, states, velocities, goals, arrived, safety_margin: float,
-               action_scale, method: str) -> list[AgentWhy | None]:
+               action_scale, method: str, nudges=None, radii=None) -> list[AgentWhy | None]:
     """Every agent's record from a :class:`rlorca.decision.DecisionBatch` of ``decide_crowd``
     on ``states, velocities (N, ...)``, the policy's ``goals (N, 2)`` and ``arrived (N,)``;
-    ``method``: only ``rl-orca`` has half-planes in action space."""
+    ``method``: only ``rl-orca`` has half-planes in action space; ``nudges (N,)`` (None: off)
+    and ``radii (N,)`` [m] as the decision had them; ``action_scale`` one (2,) or (N, 2)."""
     if level == "off":
         return [None] * len(states)
     out = []
@@ -235,6 +244,8 @@ def crowd_whys(level: str, tick: int, batch: Any, states, velocities, goals, arr
             backing=bool(batch.backing[i]), safety_margin=safety_margin, neighbour_ids=ids,
             nbr_positions=states[ids, :2], nbr_velocities=velocities[ids], action=batch.actions[i],
             combined=batch.combined[i], violation=float(batch.violation[i]),
-            rows=batch.rows[i, :count], rhs=batch.rhs[i, :count], action_scale=action_scale,
-            obstacle_lines=m))
+            rows=batch.rows[i, :count], rhs=batch.rhs[i, :count],
+            action_scale=np.asarray(action_scale).reshape(-1, 2)[i % len(np.asarray(action_scale).reshape(-1, 2))],
+            obstacle_lines=m, nudge=0.0 if nudges is None else float(nudges[i]),
+            nbr_radii=None if radii is None else np.asarray(radii)[ids]))
     return out

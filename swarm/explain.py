@@ -109,6 +109,10 @@ class Setting:
     policy: Any
     dt: float
     obstacles: Any = None  #: rlorca.obstacles.ObstacleMap, or None for none
+    fleet: Any = None  #: rlorca.dynamics.fleet.Fleet: each agent's robot model (None: all ``bike``)
+
+    def robot(self, agent: int) -> Any:
+        return self.bike if self.fleet is None else self.fleet.models[agent]
 
 
 def setting_of(run_dir: Path) -> Setting:
@@ -120,37 +124,43 @@ def setting_of(run_dir: Path) -> Setting:
     setup = read_setup(run_dir)
     policy = load_policy(setup.method, setup.policy).policy
     obstacles = ObstacleMap(tuple(Polygon(v) for v in setup.scenario.obstacles)) if setup.scenario.obstacles else None
-    return Setting(setup.method, setup.scenario.robot, setup.decision, policy, setup.timing.period, obstacles)
+    return Setting(setup.method, setup.scenario.robot, setup.decision, policy, setup.timing.period, obstacles,
+                   setup.scenario.fleet())
 
 
-def recompute(detail: dict[str, Any], setting: Setting) -> Any:
-    """The decision again, from a full record's inputs: :class:`rlorca.decision.Decision`."""
+def recompute(detail: dict[str, Any], setting: Setting, agent: int) -> Any:
+    """Agent ``agent``'s decision again, from a full record's inputs:
+    :class:`rlorca.decision.Decision`."""
     from rlorca.decision import decide
 
     params = replace(setting.params, safety_margin=float(detail["safety_margin"]))
     return decide(np.array(detail["state"]), np.array(detail["velocity"]), np.array(detail["goal"]),
                   np.array(detail["nbr_positions"]).reshape(-1, 2), np.array(detail["nbr_velocities"]).reshape(-1, 2),
                   bool(detail["arrived"]), bool(detail["backing"]), policy=setting.policy, method=setting.method,
-                  bike=setting.bike, params=params, dt=setting.dt, obstacles=setting.obstacles)
+                  bike=setting.robot(agent), params=params, dt=setting.dt, obstacles=setting.obstacles,
+                  nudge=float(detail.get("nudge", 0.0)),
+                  nbr_radii=np.array(detail["nbr_radii"]) if detail.get("nbr_radii") else None)
 
 
-def action_box(detail: dict[str, Any], setting: Setting) -> tuple[np.ndarray, np.ndarray]:
+def action_box(detail: dict[str, Any], setting: Setting, agent: int) -> tuple[np.ndarray, np.ndarray]:
     """[rad, m/s^2] the physical action box ``(lo, hi)`` the decision chose in."""
     from rlorca.decision import action_box as normalised_box
 
     params = replace(setting.params, safety_margin=float(detail["safety_margin"]))
     lo, hi = normalised_box(np.array([detail["state"]]), np.array([detail["goal"]]), np.array([detail["arrived"]]),
-                            np.array([detail["backing"]]), setting.bike, params, setting.dt)
-    scale = setting.bike.action_scale
+                            np.array([detail["backing"]]), setting.robot(agent), params, setting.dt)
+    scale = setting.robot(agent).action_scale
     return lo[0] * scale, hi[0] * scale
 
 
-def constraint_table(detail: dict[str, Any], setting: Setting) -> list[dict[str, Any]]:
+def constraint_table(detail: dict[str, Any], setting: Setting, agent: int) -> list[dict[str, Any]]:
     """Per neighbour used: its id, distance [m], closing speed [m/s] and the slack [m/s] of
     its half-plane at the chosen action (negative: violated; about 0: binding)."""
     state = np.array(detail["state"])
-    scale = setting.bike.action_scale
+    robot = setting.robot(agent)
+    scale = robot.action_scale
     u = np.array(detail["action"]) / scale
+    radii = detail.get("nbr_radii") or [robot.radius] * len(detail["neighbours"])
     rows, rhs = np.array(detail["rows"]).reshape(-1, 2), np.array(detail["rhs"])
     m = int(detail.get("obstacle_lines", 0))
     out = [{"id": f"edge {e}", "distance": None, "clearance": None, "closing": None,
@@ -162,7 +172,7 @@ def constraint_table(detail: dict[str, Any], setting: Setting) -> list[dict[str,
         relative = np.array(detail["velocity"]) - np.array(detail["nbr_velocities"][j])
         closing = float(relative @ offset / max(distance, 1e-12))
         slack = float(rows[j] @ u - rhs[j]) if j < len(rows) else None
-        out.append({"id": ident, "distance": distance, "clearance": distance - 2 * setting.bike.radius,
+        out.append({"id": ident, "distance": distance, "clearance": distance - robot.radius - radii[j],
                     "closing": closing, "slack": slack})
     return out
 
@@ -214,7 +224,7 @@ def explain_text(moment: Moment, setting: Setting | None) -> str:
         lines.append(f"  when the action was applied it was at x {actual[0]:+.3f} m, y {actual[1]:+.3f} m, speed "
                      f"{actual[3]:+.3f} m/s: {off:.3f} m and {actual[3] - state[3]:+.3f} m/s off what it decided on")
     lines.append("  neighbour  distance  clearance  closing    slack")
-    for row in constraint_table(d, setting):
+    for row in constraint_table(d, setting, moment.agent):
         slack = "      -" if row["slack"] is None else f"{row['slack']:+8.4f}"
         flag = "  binding" if row["slack"] is not None and abs(row["slack"]) <= BINDING_TOL else (
             "  violated" if row["slack"] is not None and row["slack"] < -BINDING_TOL else "")
@@ -223,7 +233,7 @@ def explain_text(moment: Moment, setting: Setting | None) -> str:
             continue
         lines.append(f"  {row['id']:9d}  {row['distance']:6.3f} m  {row['clearance']:+7.3f} m  "
                      f"{row['closing']:+5.2f} m/s {slack}{flag}")
-    again = recompute(d, setting)
+    again = recompute(d, setting, moment.agent)
     same = np.array_equal(again.action, decided)
     lines.append("  recomputed from these inputs: " + ("the same action, to the bit" if same else
                  f"steer {again.action[0]:+.6f}, accel {again.action[1]:+.6f} (differs: another build or setup)"))
@@ -240,8 +250,9 @@ def draw_decision(moment: Moment, setting: Setting, out: Path) -> None:
 
     d = moment.detail
     assert d is not None
-    scale = setting.bike.action_scale
-    lo, hi = action_box(d, setting)
+    robot = setting.robot(moment.agent)
+    scale = robot.action_scale
+    lo, hi = action_box(d, setting, moment.agent)
     rows, rhs = np.array(d["rows"]).reshape(-1, 2), np.array(d["rhs"])
     fig, (plane, scene) = plt.subplots(1, 2, figsize=(12, 5.6))
     pad = 0.15 * (scale[0] + scale[1]) / 2
@@ -282,7 +293,8 @@ def draw_decision(moment: Moment, setting: Setting, out: Path) -> None:
     plane.grid(alpha=0.3)
 
     state = np.array(d["state"])
-    radius = setting.bike.radius
+    radius = robot.radius
+    nbr_radii = d.get("nbr_radii") or [radius] * len(d["neighbours"])
     scene.add_patch(Circle(state[:2], radius, color="tab:green", alpha=0.6))
     actual = moment.actual_state
     if float(np.hypot(*(actual[:2] - state[:2]))) > 1e-9 or abs(actual[3] - state[3]) > 1e-9:
@@ -296,7 +308,7 @@ def draw_decision(moment: Moment, setting: Setting, out: Path) -> None:
     for j, ident in enumerate(d["neighbours"]):
         p, v = np.array(d["nbr_positions"][j]), np.array(d["nbr_velocities"][j])
         colour = colours[j + m_lines]
-        scene.add_patch(Circle(p, radius, color=colour, alpha=0.45))
+        scene.add_patch(Circle(p, nbr_radii[j], color=colour, alpha=0.45))
         scene.arrow(*p, *(v * 0.5), width=0.02, color=colour, length_includes_head=True)
         scene.annotate(str(ident), p, ha="center", va="center", fontsize=9)
     scene.plot(*d["goal"], "x", ms=10, color="tab:green")

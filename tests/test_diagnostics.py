@@ -116,7 +116,7 @@ def test_deciding_again_from_the_logged_inputs_gives_the_logged_action(runs, nam
         for agent, detail in enumerate(message["detail"]):
             assert np.array_equal(detail["action"], log.actions[row, agent])  # the world applied it
             if row % 7 == 0 or message["binding"][agent]:
-                again = recompute(detail, setting)
+                again = recompute(detail, setting, agent)
                 assert np.array_equal(again.action, detail["action"]), (name, message["tick"], agent)
                 assert np.array_equal(again.combined, detail["combined"])
                 checked += 1
@@ -174,8 +174,8 @@ def test_with_obstacles_the_records_carry_their_lines_and_still_recompute(tmp_pa
     decisions = _decisions(out)
     with_edges = 0
     for message in decisions[::10]:
-        for detail in message["detail"]:
+        for agent, detail in enumerate(message["detail"]):
             assert len(detail["rows"]) == detail["obstacle_lines"] + len(detail["neighbours"])
             with_edges += detail["obstacle_lines"] > 0
-            assert np.array_equal(recompute(detail, setting).action, detail["action"])
+            assert np.array_equal(recompute(detail, setting, agent).action, detail["action"])
     assert with_edges > 0

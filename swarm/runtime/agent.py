@@ -67,18 +67,32 @@ class RunConfig:
     method: str
     dt: float
     clock: str
-    bike: Any  #: rlorca.dynamics.bicycle.BicycleParams
+    bike: Any  #: rlorca.dynamics.bicycle.BicycleParams, the bicycles' parameters
     decision: Any  #: rlorca.decision.DecisionParams
     recovery: Any  #: rlorca.recovery.RecoveryParams
-    policy: Any  #: rlorca.policy.Policy or None (orca)
+    policy: Any  #: rlorca.policy.Policy, or a dict of them by model name, or None (orca)
     obstacles: Any = None  #: rlorca.obstacles.ObstacleMap, the static map (empty for none)
+    seed: int = 0  #: the run's seed: with the agent's id and the tick, it sets the agent's nudge (rlorca.nudge)
+    fleet: Any = None  #: rlorca.dynamics.fleet.Fleet: every agent's model and radius (None: all ``bike``)
     diagnostics: str = "off"  #: how much of each decision to report on the why key (swarm.diagnostics)
+
+    def robot(self, i: int) -> Any:
+        """Agent ``i``'s robot model, with its radius."""
+        return self.bike if self.fleet is None else self.fleet.models[i]
+
+    def radii(self):
+        """``(N,)`` [m] every agent's radius."""
+        import numpy as np
+
+        return np.full(self.agents, float(self.bike.radius)) if self.fleet is None else self.fleet.radii
 
 
 def parse_config(payload: bytes) -> RunConfig:
     """Decode and check the config message; :class:`InvalidMessage` says what is wrong."""
     from rlorca._config import from_mapping
+    from rlorca.dynamics import MODELS
     from rlorca.dynamics.bicycle import BicycleParams
+    from rlorca.dynamics.fleet import Fleet
     from rlorca.decision import DecisionParams, Method
     from rlorca.obstacles import ObstacleMap, Polygon
     from rlorca.policy import Policy
@@ -95,6 +109,15 @@ def parse_config(payload: bytes) -> RunConfig:
         if not (agents >= 1 and dt > 0):
             raise ValueError(f"agents {agents}, dt {dt}")
         bike = from_mapping(BicycleParams, m["bike"])
+        fleet = None
+        if m.get("robots") is not None:  # one [model, radius] per agent, each model's parameters in "models"
+            kinds = {name: from_mapping(MODELS[name], values) for name, values in dict(m["models"]).items()}
+            robots = list(m["robots"])
+            if len(robots) != agents:
+                raise ValueError(f"{len(robots)} robots for {agents} agents")
+            from dataclasses import replace
+
+            fleet = Fleet([replace(kinds[str(name)], radius=float(radius)) for name, radius in robots])
         decision = from_mapping(DecisionParams, m["decision"])
         recovery = from_mapping(RecoveryParams, m["recovery"])
         policy = None
@@ -104,11 +127,14 @@ def parse_config(payload: bytes) -> RunConfig:
                 raise ValueError("the policy's bytes do not match its sha256")
             policy = Policy.load(io.BytesIO(data))
         obstacles = ObstacleMap(tuple(Polygon(vertices) for vertices in m.get("obstacles", [])))
+        if not isinstance(m["seed"], int) or isinstance(m["seed"], bool):
+            raise ValueError(f"seed {m['seed']!r} is not an integer")
+        seed = int(m["seed"])
         diagnostics = check_level(m.get("diagnostics", "off"))  # a world older than it asks for none
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidMessage(f"bad run configuration: {exc}") from None
-    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles,
-                     diagnostics)
+    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles, seed=seed,
+                     fleet=fleet, diagnostics=diagnostics)
 
 
 class Stopped(Exception):
@@ -190,6 +216,10 @@ class Agent:
         self.session = session
         self.config = config
         self.id = agent_id
+        self.robot = config.robot(agent_id)  #: its own robot model: its step, its linearisation
+        self.radii = config.radii()  #: (N,) [m] everyone's radius, looked up by the view's ids
+        #: [m/s^2] the hardest any robot of the run accelerates: how far a neighbour may deviate
+        self.nbr_max_accel = max(float(m.max_accel) for m in (config.fleet.models if config.fleet else [config.bike]))
         self.stop = stop
         self.clock = clock
         self.world_timeout = world_timeout
@@ -220,10 +250,11 @@ class Agent:
         self._lead_params: dict[int, Any] = {}  # lead -> the decision's parameters for it
         self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
         from rlorca.decision import decide
+        from rlorca.nudge import nudge
         from rlorca.recovery import Recovery
         from rlorca.routes import RouteFollower
 
-        self._decide, self._Recovery = decide, Recovery
+        self._decide, self._Recovery, self._nudge = decide, Recovery, nudge
         # Its route round the static map, planned on its first view (docs/obstacles.md).
         self.route = RouteFollower(config.obstacles, config.bike.radius) if config.obstacles else None
 
@@ -347,15 +378,14 @@ class Agent:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
         target = view.goal if self.route is None else self.route.targets(position, view.goal[None])[0]
         backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived,
-                                           target, float(view.state[2]), cfg.bike.min_turn_radius)
+                                           target, float(view.state[2]), self.robot.min_turn_radius)
         state, velocity, nbr_pos, nbr_vel, params, lead = self._predict(view)
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
             # trusting. Brake (straight wheels, the deceleration that stops soonest).
-            from rlorca.dynamics.bicycle import brake
             from rlorca.safety import Status
 
-            action = brake(view.state, cfg.bike, cfg.dt)
+            action = self.robot.brake(view.state, cfg.dt)
             payload = pack_action(self.id, view.tick, action, action, Status.BRAKED, False,
                                   0.0, self.invalid.count, self.link.dropped, 0)
             self.stale_views += 1
@@ -363,12 +393,14 @@ class Agent:
             put(payload)
             return True
         goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
+        nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
         decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
-                                bike=cfg.bike, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None)
+                                bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
+                                nudge=nudge, nbr_radii=self.radii[view.nbr_ids])
         compute_us = (self._timer() - started) * 1e6
         if self._why_put is not None:  # before the action: the world has it when the action comes
-            self._report(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision)
+            self._report(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision, nudge)
         self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = (float(decision.action[0]), float(decision.action[1]))
         if len(self._sent) > 2 * MAX_LEAD:
@@ -382,7 +414,8 @@ class Agent:
         self.answered += 1
         return True
 
-    def _report(self, view: View, lead: int, state, velocity, goal, nbr_pos, nbr_vel, params, decision) -> None:
+    def _report(self, view: View, lead: int, state, velocity, goal, nbr_pos, nbr_vel, params, decision,
+                nudge: float) -> None:
         """Put the decision's record on the why key (swarm.diagnostics; docs/protocol.md)."""
         from swarm.diagnostics import pack_why, why_of
 
@@ -395,7 +428,8 @@ class Agent:
                         violation=decision.violation,
                         rows=decision.rows if cfg.method == "rl-orca" else np.zeros((0, 2)),
                         rhs=decision.rhs if cfg.method == "rl-orca" else np.zeros(0),
-                        action_scale=cfg.bike.action_scale, obstacle_lines=decision.obstacle_lines)
+                        action_scale=self.robot.action_scale, obstacle_lines=decision.obstacle_lines,
+                        nudge=nudge, nbr_radii=self.radii[view.nbr_ids[used]])
         try:
             self._why_put(pack_why(self.id, record))
         except Exception:  # noqa: BLE001 - diagnostics are best effort; the action matters
@@ -427,7 +461,7 @@ class Agent:
         wall clock") ends ``lead`` periods after that is applied at tick ``t + lead``:
         the agent then decides for its own state rolled forward under the actions it has
         already sent for ticks ``t`` to ``t + lead - 1``, as the world applies them (at each
-        tick the one meant for it, or for the latest tick before; the bicycle model), for
+        tick the one meant for it, or for the latest tick before; its own robot model), for
         its neighbours moved on at
         their velocity (``p + v * age``), and with the safety margin grown by the distance
         a neighbour could deviate from that in the meantime, ``max_accel * age^2 / 2``.
@@ -451,7 +485,7 @@ class Agent:
             return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, lead
         if lead == 0:
             return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, 0
-        robot = cfg.bike
+        robot = self.robot
         before = [t for t in self._sent if t <= view.tick]
         applied = self._sent[max(before)] if before else (0.0, 0.0)
         step_one = getattr(robot, "step_one", None)  # the model's step in floats, if it has one
@@ -480,7 +514,7 @@ class Agent:
 
             cfg = self.config
             horizon = lead * cfg.dt  # [s]
-            margin = cfg.decision.safety_margin + 0.5 * cfg.bike.max_accel * horizon**2
+            margin = cfg.decision.safety_margin + 0.5 * self.nbr_max_accel * horizon**2
             params = self._lead_params[lead] = replace(cfg.decision, safety_margin=margin)
         return params
 
