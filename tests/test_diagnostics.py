@@ -179,3 +179,19 @@ def test_with_obstacles_the_records_carry_their_lines_and_still_recompute(tmp_pa
             with_edges += detail["obstacle_lines"] > 0
             assert np.array_equal(recompute(detail, setting, agent).action, detail["action"])
     assert with_edges > 0
+
+
+def test_a_mixed_fleet_recomputes_with_each_agents_own_model_and_radius(tmp_path):
+    out = tmp_path / "mix"
+    ran = run_swarm("eval", "--scenario", "swap", "--agents", "6", "--dynamics", "mix", "--radius", "0.2:0.3",
+                    "--diagnostics", "full", "--headless", "--out", out, cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    setting = setting_of(out)
+    for message in _decisions(out)[::9]:
+        for agent, detail in enumerate(message["detail"]):
+            assert np.array_equal(recompute(detail, setting, agent).action, detail["action"])
+    with open(out / LOG_FILE, "rb") as f:  # and the scene draws each agent its own size
+        _, _, first = next(make_reader(f).iter_messages(topics=["/scene"]))
+    radii = json.loads((out / "summary.json").read_text())["radii"]
+    sizes = [e["cylinders"][0]["size"]["x"] for e in json.loads(first.data)["entities"]]
+    np.testing.assert_allclose(sizes, 2 * np.array(radii), atol=1e-3)

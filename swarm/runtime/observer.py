@@ -75,6 +75,7 @@ class RunFeed:
         self.clock = clock
         self._session = session
         self._obstacles: list | None = None
+        self._robots: list | None = None  # [model name, radius [m]] per agent, from the configuration
         self._config: bytes | None = None  #: the world's configuration, once it answered
         self._map_tries = 0
         self._metrics: bytes | None = None
@@ -122,8 +123,10 @@ class RunFeed:
         or for a run without any."""
         if self._obstacles is None and self._config is not None:
             try:
-                obstacles = unpack_map(self._config).get("obstacles", [])
+                config = unpack_map(self._config)
+                obstacles, robots = config.get("obstacles", []), config.get("robots")
                 self._obstacles = obstacles if isinstance(obstacles, list) else []
+                self._robots = robots if isinstance(robots, list) else None
             except InvalidMessage:
                 self._config = None
         if self._obstacles is None and self._config is None and self._map_tries < MAP_TRIES:
@@ -151,6 +154,8 @@ class RunFeed:
                 snapshot.pop("v", None)
                 snapshot["received_at"] = self.clock()
                 snapshot["obstacles"] = self._map()
+                if self._robots is not None:
+                    snapshot["robots"] = self._robots  # each agent's model and radius
                 update.snapshot = snapshot
             except InvalidMessage:
                 pass

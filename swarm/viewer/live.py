@@ -94,6 +94,7 @@ class FoxgloveViewer:
         self._metrics = channel(scene.METRICS_TOPIC, scene.METRICS_SCHEMA)
         self._log = channel(scene.LOG_TOPIC, scene.LOG_SCHEMA)
         self._builder: Any = None  # scene.SceneBuilder, once a snapshot told the goals
+        self._fleet_known = False  # the builder has each agent's model and radius
         self._pending: list[Any] = []  # ticks that came before it
         self._time = 0.0  # [s] simulated, the latest seen
         self.scenes = 0  # scene messages sent
@@ -105,8 +106,12 @@ class FoxgloveViewer:
         from swarm.viewer.scene import log_message, metrics_message
 
         if update.snapshot is not None:
-            if self._builder is None:
-                self._builder = _builder_of_snapshot(update.snapshot)
+            fleet_known = "robots" in update.snapshot
+            if self._builder is None or (fleet_known and not self._fleet_known):
+                # (again once the world's configuration told each agent's model and radius)
+                trails = None if self._builder is None else self._builder.trails
+                self._builder = _builder_of_snapshot(update.snapshot, trails)
+                self._fleet_known = fleet_known
             self._metrics.log(metrics_message(update.snapshot),
                               log_time=_ns(update.snapshot.get("sim_time", self._time)))
         ticks = self._pending + list(update.ticks)
@@ -178,18 +183,24 @@ def closing(viewer: FoxgloveViewer | None) -> Any:
     return contextlib.nullcontext() if viewer is None else viewer
 
 
-def _builder_of_snapshot(snapshot: dict[str, Any]) -> Any:
-    """The scene of the run a metrics snapshot describes: goals and radius from it (per agent
-    where its ``agent_table`` has ``radius`` or ``model`` columns)."""
+def _builder_of_snapshot(snapshot: dict[str, Any], trails: Any = None) -> Any:
+    """The scene of the run a metrics snapshot describes: goals from it, each agent's model
+    and radius from its ``robots`` (the world's configuration, which the feed adds) or the
+    one ``radius``, the obstacles the feed added; ``trails`` to keep."""
     import numpy as np
 
     from swarm.viewer.scene import SceneBuilder
 
     table = snapshot["agent_table"]
     goals = np.column_stack([table["goal_x"], table["goal_y"]])
-    radii = table.get("radius", snapshot.get("radius", 0.25))
-    models = table.get("model", snapshot.get("model", "bicycle"))
-    return SceneBuilder(goals, radii, models, snapshot.get("obstacles") or ())
+    radii, models = snapshot.get("radius", 0.25), "bicycle"
+    robots = snapshot.get("robots")
+    if isinstance(robots, list) and len(robots) == len(goals):
+        try:
+            models, radii = [str(m) for m, _ in robots], [float(r) for _, r in robots]
+        except (TypeError, ValueError):
+            radii, models = snapshot.get("radius", 0.25), "bicycle"
+    return SceneBuilder(goals, radii, models, snapshot.get("obstacles") or (), trails)
 
 
 def _ns(time: float) -> int:
