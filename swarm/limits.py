@@ -12,6 +12,7 @@ machine (AMD EPYC, 2 cores, Python 3.11, zenoh 1.10.2; docs/runtime.md, "How man
   ``RLIMIT_NPROC`` have left / AGENT_THREADS; the router's ``RLIMIT_NOFILE`` less
   FILE_RESERVE; and the protocol's own limit, METRICS_AGENT_LIMIT (a metrics snapshot
   carries every agent's row and must stay under the 1 MiB its receivers accept).
+* ``swarm agent --ids A-B``: launch's memory and thread limits (one process per id).
 * ``swarm world``: the protocol's limit, and available memory / WORLD_BYTES_PER_AGENT.
 * ``swarm eval``: one process; available memory / EVAL_BYTES_PER_AGENT.
 
@@ -60,8 +61,9 @@ def ceiling(command: str, machine: Machine | None = None) -> Ceiling | None:
     machine = Machine.now() if machine is None else machine
     limits: list[Ceiling] = []
     memory = None if machine.available_bytes is None else machine.available_bytes * MEMORY_SHARE
-    if command == "launch":
-        limits.append(Ceiling(METRICS_AGENT_LIMIT, _protocol_reason()))
+    if command in ("launch", "agent"):  # agent: `swarm agent --ids A-B`, one process per id
+        if command == "launch":
+            limits.append(Ceiling(METRICS_AGENT_LIMIT, _protocol_reason()))
         if memory is not None:
             limits.append(Ceiling(int(memory // (AGENT_PROCESS_MB * 1e6)),
                                   f"one agent process takes about {AGENT_PROCESS_MB:g} MB and half of the "
@@ -71,7 +73,7 @@ def ceiling(command: str, machine: Machine | None = None) -> Ceiling | None:
             limits.append(Ceiling(machine.threads_left // AGENT_THREADS,
                                   f"one agent process runs up to {AGENT_THREADS} threads and the "
                                   f"kernel and this user's limits leave {machine.threads_left:,}"))
-        if machine.open_files is not None:
+        if machine.open_files is not None and command == "launch":
             limits.append(Ceiling(max(machine.open_files - FILE_RESERVE, 0),
                                   f"the router holds one connection per agent and may open "
                                   f"{machine.open_files:,} files (ulimit -n)"))
@@ -92,7 +94,7 @@ def ceiling(command: str, machine: Machine | None = None) -> Ceiling | None:
 
 
 def check_agents(command: str | None, agents: int | None, force: bool = False,
-                 machine: Machine | None = None) -> None:
+                 machine: Machine | None = None, what: str = "--agents") -> None:
     """:class:`UsageError` (exit 2) when ``agents`` is above ``command``'s ceiling, unless
     ``force``."""
     from swarm.errors import UsageError
@@ -101,7 +103,7 @@ def check_agents(command: str | None, agents: int | None, force: bool = False,
         return
     limit = ceiling(command, machine)
     if limit is not None and agents > limit.agents:
-        raise UsageError(f"--agents {agents:,} is more than `swarm {command}` can run on this machine: "
+        raise UsageError(f"{what} {agents:,} is more than `swarm {command}` can run on this machine: "
                          f"at most {limit.agents:,}, since {limit.reason}; pass fewer, or --force "
                          "to try anyway")
 

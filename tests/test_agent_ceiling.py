@@ -33,6 +33,7 @@ def test_each_command_s_ceiling_is_its_tightest_resource():
     files = ceiling("launch", Machine(64 * GB, 10**6, 1024))
     assert files.agents == 1024 - FILE_RESERVE and "ulimit -n" in files.reason
     assert ceiling("launch", Machine(None, None, None)).agents == METRICS_AGENT_LIMIT
+    assert ceiling("agent", Machine(24 * GB, 10**6, 1024)).agents == 400  # no router here
     assert ceiling("plot") is None
 
 
@@ -53,6 +54,11 @@ def test_a_million_agents_is_refused_at_once_with_the_reason(tmp_path, command):
     assert f"--agents {agents:,} is more than `swarm {command}` can run on this machine" in ran.stderr
     assert "--force" in ran.stderr and "Traceback" not in ran.stderr
     assert not list(tmp_path.iterdir())  # nothing was started or written
+
+
+def test_agent_ids_beyond_the_ceiling_start_nothing(tmp_path):
+    ran = run_swarm("agent", "--ids", "0-999999", cwd=tmp_path, timeout=60)
+    assert ran.returncode == 2 and "--ids 0-999999: agents 1,000,000 is more than `swarm agent` can run" in ran.stderr
 
 
 def test_force_is_an_option_of_the_run_commands(tmp_path):

@@ -30,6 +30,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     which.add_argument("--ids", metavar="A-B", help="agents A to B, one process each (a host's share "
                                                     "of the run); {id} in --zenoh-config is each id")
     parser.add_argument("--run", metavar="ID", help="run id (default: the only live run)")
+    parser.add_argument("--force", action="store_true",
+                        help="with --ids: start more agent processes than this machine can take "
+                             "(the ceiling from its memory and process limits: docs/runtime.md)")
     parser.add_argument("--wait", type=float, default=30.0, metavar="S",
                         help="seconds to wait for the world to answer (default 30)")
     parser.add_argument("--world-timeout", type=float, default=60.0, metavar="S",
@@ -128,6 +131,9 @@ def _run_many(args: argparse.Namespace) -> int:
     from swarm.errors import UsageError
 
     ids = _id_range(args.ids)
+    from swarm.limits import check_agents
+
+    check_agents("agent", len(ids), args.force, what=f"--ids {args.ids}: agents")  # one process each
     if args.zenoh_config is not None:
         files = [Path(str(args.zenoh_config).replace("{id}", str(i))) for i in ids]
         missing = [f for f in files if not f.is_file()]
