@@ -213,6 +213,8 @@ class Agent:
         self.config = config
         self.id = agent_id
         self.robot = config.robot(agent_id)  #: its own robot model: its step, its linearisation
+        self._min_turn_radius = float(self.robot.min_turn_radius)  # [m] recovery's, every view
+        self._summary_key = keys.world(config.run_id, "summary")
         self.radii = config.radii()  #: (N,) [m] everyone's radius, looked up by the view's ids
         #: [m/s^2] the hardest any robot of the run accelerates: how far a neighbour may deviate
         self.nbr_max_accel = max(float(m.max_accel) for m in (config.fleet.models if config.fleet else [config.bike]))
@@ -319,7 +321,7 @@ class Agent:
         """Whether the run has ended: a summary of this run came and the world has gone
         since (swarm.net.world_session.EndWatch). Anything else on the summary key, and a
         summary the world outlives, is counted as invalid and dropped."""
-        key = keys.world(self.config.run_id, "summary")
+        key = self._summary_key
         while self._summaries:
             try:
                 summary = unpack_map(self._summaries.popleft())
@@ -368,7 +370,7 @@ class Agent:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
         target = view.goal if self.route is None else self.route.targets(position, view.goal[None])[0]
         backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived,
-                                           target, float(view.state[2]), self.robot.min_turn_radius)
+                                           target, float(view.state[2]), self._min_turn_radius)
         state, velocity, nbr_pos, nbr_vel, params, lead = self._predict(view)
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
@@ -407,10 +409,9 @@ class Agent:
         meant for the view's own tick, no decision made."""
         if view.tick <= self.last_tick:
             return False
-        from rlorca.dynamics.bicycle import brake
         from rlorca.safety import Status
 
-        action = brake(view.state, self.config.bike, self.config.dt)
+        action = self.robot.brake(view.state, self.config.dt)
         put(pack_action(self.id, view.tick, action, action, Status.BRAKED, False, 0.0,
                         self.invalid.count, self.link.dropped, 0))
         self.last_tick = view.tick

@@ -8,6 +8,7 @@ change and stops by itself, so no process is left behind.
 
 from __future__ import annotations
 
+import functools
 import os
 
 ENV = "SWARM_PARENT_PID"
@@ -21,6 +22,15 @@ def child_environment(env: dict[str, str] | None = None) -> dict[str, str]:
 
 
 def parent_gone() -> bool:
-    """True when this process was started by a launcher that is no longer its parent."""
-    expected = os.environ.get(ENV)
-    return expected is not None and str(os.getppid()) != expected
+    """True when this process was started by a launcher that is no longer its parent (an
+    agent asks every time it wakes: the launcher's pid is read from the environment once)."""
+    expected = _expected_parent()
+    return expected is not None and os.getppid() != expected
+
+
+@functools.cache
+def _expected_parent() -> int | None:
+    value = os.environ.get(ENV)
+    if value is None:
+        return None
+    return int(value) if value.isascii() and value.isdigit() else -1  # no such parent: gone
