@@ -27,6 +27,7 @@ from rlorca.dynamics.bicycle import DT, BicycleParams
 from rlorca.dynamics.fleet import Fleet
 from rlorca.decision import DecisionBatch, DecisionParams, Method, decide_crowd
 from rlorca.metrics import Event, MetricParams, RunMetrics
+from rlorca.nudge import nudges
 from rlorca.policy import Policy
 from rlorca.recovery import Recovery, RecoveryParams
 from rlorca.routes import RouteFollower
@@ -84,6 +85,7 @@ class Simulator:
             obstacles=self.obstacles or None,
         )
         self.recovery = Recovery(self.states[:, :2], recovery)
+        self.ids = np.arange(len(self.states))  #: (N,) agent ids, as the networked run numbers them
         self.tick = 0
         self.max_ticks = int(round(scenario.max_time / dt))
 
@@ -113,9 +115,11 @@ class Simulator:
         backing = self.recovery.update(self.time, positions, self.metrics.arrived, targets, self.states[:, 2],
                                        self.fleet.min_turn_radii)
         goals = self.recovery.policy_goals(targets)  # an orbit's escape waypoint, or the target
+        # Each agent's symmetry breaker, as its agent process computes it (rlorca.nudge).
+        perturbation = nudges(self.scenario.seed, self.ids, self.tick) if self.params.nudge else None
         return decide_crowd(self.states, self.velocities, goals, self.metrics.arrived, backing, policy=self.policy,
-                            method=self.method, bike=self.bike, params=self.params, dt=self.dt,
-                            obstacles=self.obstacles or None)
+                            method=self.method, bike=self.fleet, params=self.params, dt=self.dt,
+                            obstacles=self.obstacles or None, nudges=perturbation)
 
     def advance(
         self,

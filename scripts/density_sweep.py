@@ -15,6 +15,8 @@ The sets are fixed up front, so that what is tuned on is not what is reported:
   of 30 and 60 on seeds 100-104, at the same spacings as the report: sizes and seeds the
   report never uses. Mechanisms and their numbers are chosen on these runs only.
 * ``report``: the sizes and seeds above (random seeds 0-9), held out from tuning.
+* ``ablation``: the tuning set without its largest crowds (flowers of 40, random crowds of
+  60), a third of its cost: what the ablation of docs/density.md runs, one variant at a time.
 * ``quick``: a few runs of the tuning set (seconds), to try a change.
 
 Finished runs are kept in ``--cache`` (one JSON file a run) and reused only when the same
@@ -86,6 +88,11 @@ SETS: dict[str, tuple[Family, ...]] = {
         Family("flower", (14, 22, 40), CROWD_SPACINGS),
         Family("random", (30, 60), CROWD_SPACINGS, tuple(range(100, 105))),
     ),
+    "ablation": (
+        Family("circle", (6, 10, 20, 36), CIRCLE_SPACINGS),
+        Family("flower", (14, 22), CROWD_SPACINGS),
+        Family("random", (30,), CROWD_SPACINGS, tuple(range(100, 105))),
+    ),
     "quick": (
         Family("circle", (10,), (2.0, 3.0)),
         Family("flower", (22,), (3.0,)),
@@ -95,6 +102,14 @@ SETS: dict[str, tuple[Family, ...]] = {
 
 VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "defaults": ({}, {}),
+    "no-nudge": ({"nudge": 0.0}, {}),
+    "no-orbit-watch": ({}, {"escape": False}),
+    "no-back-off": ({}, {"enabled": False}),
+    "steer-weight-everywhere": ({"steer_weight_range": 0.0}, {}),
+    "fast-arrival": ({"approach_decel": 0.0, "park_decel": 2.0}, {}),
+    "nudge-0.05": ({"nudge": 0.05}, {}),
+    "nudge-0.2": ({"nudge": 0.2}, {}),
+    "nudge-0.3": ({"nudge": 0.3}, {}),
 }
 """rl-orca variants by name: (DecisionParams changes, RecoveryParams changes)."""
 
@@ -350,9 +365,11 @@ def render(results: dict[Run, dict[str, Any]], set_name: str, variant: str, head
     return "\n".join(lines) + "\n"
 
 
-def plot_runs(runs: Sequence[Run], policy_path: Path, out_dir: Path) -> list[tuple[Run, str]]:
+def plot_runs(runs: Sequence[Run], policy_path: Path, out_dir: Path, page_dir: Path = ROOT / "docs"
+              ) -> list[tuple[Run, str]]:
     """Redo ``runs`` through ``swarm eval`` (default parameters) and draw each with ``swarm
-    plot`` into ``out_dir``; returns (run, png path relative to docs/)."""
+    plot`` into ``out_dir``; returns (run, png path relative to ``page_dir``, where the page
+    that shows them lives)."""
     from rlorca.scenarios import make_scenario
     from swarm.evaluation import eval_run, run_eval
     from swarm.options import resolve_policy
@@ -369,7 +386,7 @@ def plot_runs(runs: Sequence[Run], policy_path: Path, out_dir: Path) -> list[tup
             run_eval(eval_run(run.name, run_dir, scenario, run.method, resolve_policy(run.method, policy_path)))
             png = out_dir / f"{run.name}.png"
             draw_trajectories(read_run_log(run_dir / LOG_FILE), png, read_summary(run_dir))
-        drawn.append((run, os.path.relpath(png, ROOT / "docs")))
+        drawn.append((run, os.path.relpath(png, page_dir)))
     return drawn
 
 
@@ -423,7 +440,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     results = run_all(runs, policy_path, None if args.no_cache else args.cache, args.jobs,
                       log=lambda m: print(m, flush=True))
     wall = time.monotonic() - began
-    figures = plot_runs(worst(results, args.variant, args.plot_worst), policy_path, args.figures) \
+    page_dir = (args.out.parent if args.out else ROOT / "docs").resolve()
+    figures = plot_runs(worst(results, args.variant, args.plot_worst), policy_path, args.figures, page_dir) \
         if args.plot_worst else []
     command = "python scripts/density_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
     header = [f"`{command}` at {git_describe()}, {len(runs)} runs ({wall:.0f} s of wall time here, runs reused "

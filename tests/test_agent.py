@@ -14,6 +14,7 @@ from rlorca import make_scenario
 from rlorca.dynamics import bicycle
 from rlorca.dynamics.bicycle import BicycleParams
 from rlorca.decision import DecisionParams, decide
+from rlorca.nudge import nudge
 from rlorca.policy import load_policy
 from rlorca.recovery import RecoveryParams
 from rlorca.safety import Status
@@ -39,7 +40,7 @@ def _view(tick: int, age: float) -> tuple[bytes, dict]:
     states[:, 3] = 0.8  # moving
     vel = bicycle.heading_velocity(states)
     pos = states[:, :2]
-    block = Neighbourhoods(5.0).blocks(pos, np.concatenate([pos, vel], 1))[2]
+    block = Neighbourhoods(5.0, 10).views(pos, np.concatenate([pos, vel], 1))[2]  # all 7 others
     payload = pack_view(tick, 2, states[2], vel[2], sc.goals[2], False, *block, NOW - age)
     return payload, {"state": states[2], "vel": vel[2], "goal": sc.goals[2], "pos": np.delete(pos, 2, 0),
                      "nvel": np.delete(vel, 2, 0)}
@@ -53,7 +54,8 @@ def test_in_lockstep_the_answer_is_the_decision_on_the_snapshot_itself():
     agent, out = _agent("lockstep")
     payload, v = _view(5, age=0.3)  # however old: lockstep waits for the answer
     assert agent.answer([payload], out.append)
-    ref = decide(v["state"], v["vel"], v["goal"], v["pos"], v["nvel"], policy=agent.config.policy)
+    ref = decide(v["state"], v["vel"], v["goal"], v["pos"], v["nvel"], policy=agent.config.policy,
+                 nudge=nudge(agent.config.seed, 2, 5))  # agent 2's number at tick 5
     assert _sent(out)["action"] == pytest.approx(list(ref.action), abs=0)
     assert _sent(out)["lead"] == 0
 

@@ -119,8 +119,10 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1,
     launch_part = Part(launch.pid, "launch", None, t_launch)
     pss_done = False
     timed_out = False
-    tcp: list[tuple[float, dict[int, tuple[int, int]]]] = []  # two ss samples while stepping
-    threads: list[tuple[float, dict[int, dict[str, float]]]] = []  # two per-thread CPU readings
+    # ss and per-thread CPU, read every sample from 1 s after stepping started (the run may
+    # end before --seconds: an echo run's vehicles stand still, so it ends in a deadlock)
+    tcp: list[tuple[float, dict[int, tuple[int, int]]]] = []
+    threads: list[tuple[float, dict[int, dict[str, float]]]] = []
     try:
         deadline = time.monotonic() + args.join_timeout + 4 * args.seconds + 120
         while time.monotonic() < deadline and not port_open("127.0.0.1", port):
@@ -150,7 +152,7 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1,
             ot = os.times()
             bench_cpu.append((t, ot.user + ot.system))
             start = reader.stepping_start
-            if start is not None and len(tcp) < 2 and t >= start + (1.0 if not tcp else args.seconds - 1.5):
+            if start is not None and t >= start + 1.0:
                 tcp.append((now(), tcp_bytes(port)))
                 threads.append((now(), {p.pid: thread_cpu(p.pid) for p in parts.values() if p.role == "agent"}))
             if (not pss_done and start is not None and t > start + min(args.seconds / 2, 5.0)):
@@ -199,9 +201,17 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1,
     result["failed"] = False
     start = reader.stepping_start
     end = start + float(summary["wall_time"])
+    tcp, threads = _stepping(tcp, end), _stepping(threads, end)
     result.update(analyse(n, summary, parts, launch_part, machine, bench_cpu, start, end, t_launch, live, tcp))
     result["threads_ms_per_tick"] = thread_split(threads, result["ticks"] / float(summary["wall_time"]))
     return result
+
+
+def _stepping(readings: list, end: float, margin: float = 1.5) -> list:
+    """The first and the last of ``readings`` (time, ...) taken ``margin`` s or more before
+    stepping ended at ``end``, when there are two."""
+    inside = [r for r in readings if r[0] <= end - margin]
+    return [inside[0], inside[-1]] if len(inside) >= 2 else []
 
 
 def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
@@ -212,27 +222,27 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
     from rlorca import make_scenario
     from rlorca.decision import DecisionParams
     from swarm.net.messages import pack_view
-    from swarm.runtime.neighbourhood import Neighbourhoods
 
     from rlorca.dynamics.bicycle import BicycleParams
     from rlorca.policy import Policy, default_policy_path
     from rlorca.recovery import RecoveryParams
     from swarm.net.messages import unpack_view
     from swarm.runtime.agent import Agent, RunConfig
+    from swarm.runtime.world import _neighbourhoods
 
     rows = []
-    hood = Neighbourhoods(DecisionParams().sensing_range)
+    hood = _neighbourhoods(DecisionParams(), [BicycleParams()], "realtime", PERIOD)  # as the world's
     for n in sizes:
         sc = make_scenario("random", agents=n, seed=seed)
         pos = sc.starts[:, :2]
         public = np.concatenate([pos, np.zeros((n, 2))], axis=1)
-        blocks = hood.blocks(pos, public)
+        blocks = hood.views(pos, public)
         sizes_b = [len(pack_view(0, i, sc.starts[i], np.zeros(2), sc.goals[i], False, *blocks[i], 0.0))
                    for i in range(n)]
         costs = []  # [ms] the world's packing of one tick's views (World._publish_views less the puts)
         for _ in range(max(5, 2000 // n)):
             t0 = time.perf_counter()
-            bl = hood.blocks(pos, public)
+            bl = hood.views(pos, public)
             for i in range(n):
                 pack_view(0, i, sc.starts[i], public[i, 2:], sc.goals[i], False, *bl[i], 0.0)
             costs.append((time.perf_counter() - t0) * 1e3)
@@ -260,7 +270,7 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
                     unpack.append((t1 - t0) * 1e6)
                     answer[age].append((t2 - t1) * 1e6)
         rows.append({"n": n, "side": float(np.ptp(np.concatenate([sc.starts[:, :2], sc.goals]), axis=0).max()),
-                     "neighbours": float(np.mean([len(b[0]) // 4 - 1 for b in blocks])),
+                     "neighbours": float(np.mean([len(b[0]) // 4 for b in blocks])),
                      "bytes_per_s": float(np.mean(sizes_b)) / PERIOD,
                      "pack_ms": float(np.median(costs)),
                      "answer_us": float(np.median(answer[0.0])),
