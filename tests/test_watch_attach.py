@@ -97,7 +97,13 @@ def test_plain_watch_in_another_pane_finds_the_launch_and_shows_the_same_tick(tm
         tmux.kill()
     assert "watch with: swarm watch --run " in launched_text
     summary = json.loads((out / "summary.json").read_text())
-    assert _ticks(launched_text) == _ticks(watched_text) == (summary["ticks"], summary["ticks"])
+    # Both end on the run's own tick count in their summary table. The dashboard's last
+    # header is the last metrics message each received: the world's final one may be lost
+    # to congestion on a loaded machine (metrics are published with DROP), so it may be
+    # a snapshot earlier, never later.
+    (launch_header, launch_ticks), (watch_header, watch_ticks) = _ticks(launched_text), _ticks(watched_text)
+    assert launch_ticks == watch_ticks == summary["ticks"]
+    assert 0 < launch_header <= summary["ticks"] and 0 < watch_header <= summary["ticks"]
     assert "swap · rl-orca · 3 agents" in watched_text
     record = json.loads((out / "endpoint.json").read_text())
     assert record["run_id"] == summary["run_id"] and record["endpoint"].startswith("tcp/127.0.0.1:")
