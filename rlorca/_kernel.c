@@ -57,7 +57,8 @@
     X(violation, double, "d", 1, 0, 0) X(weight, double, "d", 1, 0, 0) X(backed, uint8_t, "?", 1, 0, 0) \
     X(soft_qp, uint8_t, "?", 1, 0, 0) X(count, int64_t, "q", 1, 0, 0)                                  \
     X(obstacle_count, int64_t, "q", 1, 0, 0) X(neighbours, int64_t, "q", 0, 1, 0)                      \
-    X(lines, double, "d", 0, 0, 4) X(rows, double, "d", 0, 0, 2) X(rhs, double, "d", 0, 0, 1)
+    X(lines, double, "d", 0, 0, 4) X(rows, double, "d", 0, 0, 2) X(rhs, double, "d", 0, 0, 1)                 \
+    X(preferred, double, "d", 2, 0, 0) X(velocity, double, "d", 2, 0, 0)
 
 #define AS_FIELD(name) double name;
 typedef struct { PARAMS(AS_FIELD) } Params;
@@ -854,9 +855,9 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
 
     /* orca: ORCA's LP on the preferred velocity, then the tracking controller */
     if (method == METHOD_ORCA) {
-        double dx = goal[0] - state[0], dy = goal[1] - state[1];
-        double pref_speed = fmin(p->max_speed, p->goal_gain * goal_dist);
-        double kk = pref_speed / fmax(goal_dist, 1e-12);
+        double dx = goal[0] - state[0], dy = goal[1] - state[1], dist = hypot(dx, dy);
+        double pref_speed = fmin(p->max_speed, p->goal_gain * dist);
+        double kk = pref_speed / fmax(dist, 1e-12);
         double preferred[2] = {dx * kk, dy * kk}, velocity[2] = {preferred[0], preferred[1]};
         out->status[i] = st->FREE;
         int violated = 0;
@@ -874,8 +875,13 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
             }
             out->violation[i] = worst;
         }
-        m->track(p, state, preferred, combined);
-        m->track(p, state, velocity, action);
+        /* the tracking controller runs in Python, the robot model's `track` (numpy's tan and
+         * atan differ from libm's in the last bit, and swarm eval has always used numpy's) */
+        out->preferred[2 * i] = preferred[0];
+        out->preferred[2 * i + 1] = preferred[1];
+        out->velocity[2 * i] = velocity[0];
+        out->velocity[2 * i + 1] = velocity[1];
+        combined[0] = combined[1] = action[0] = action[1] = 0.0;
         return;
     }
 
@@ -914,7 +920,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
         double nx = -ln[3], ny = ln[2];
         G[2 * j] = nx * a11 + ny * a21;
         G[2 * j + 1] = nx * a12 + ny * a22;
-        h[j] = nx * ln[0] + ny * ln[1] - (nx * b[0] + ny * b[1]);
+        h[j] = nx * (ln[0] - b[0]) + ny * (ln[1] - b[1]); /* this order: the bits swarm eval always had */
         if (G[2 * j] * start[0] + G[2 * j + 1] * start[1] - h[j] < -FEASIBILITY_TOL) unsafe = 1;
     }
     out->status[i] = st->FREE;

@@ -556,6 +556,11 @@ def _decide_compiled(states, velocities, goals, arrived, backing, nudges, radii,
         nudges=np.ascontiguousarray(nudges, dtype=float), **out,
     )
     status, violation, actions = out["status"][:, 0], out["violation"][:, 0], out["actions"]
+    if method is Method.ORCA:  # the kernel chose the velocities; the robot's controller tracks them
+        moving = np.flatnonzero(status != Status.ARRIVED)
+        if len(moving):
+            actions[moving] = bike.track(states[moving], out["velocity"][moving], dt)
+            out["combined"][moving] = bike.track(states[moving], out["preferred"][moving], dt)
     rows, rhs = out["rows"].reshape(n, slots, 2), out["rhs"]
     count = out["count"][:, 0]
     for i in np.flatnonzero(out["soft_qp"][:, 0]):  # infeasible constraints: piqp's soft QP
