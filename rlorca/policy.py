@@ -199,9 +199,12 @@ POLICY_FILE = ("a .npz archive (numpy.savez) holding layer0, layer1, ... (the ML
 """What :meth:`Policy.load` expects, for its messages."""
 
 
-def default_policy_path() -> Path:
-    """The policy shipped in the package (rlorca/policies/default.npz)."""
-    return Path(str(resources.files("rlorca") / "policies" / DEFAULT_POLICY))
+def default_policy_path(dynamics: str = "bicycle") -> Path:
+    """The policy shipped in the package for the robot model ``dynamics``: the bicycle's is
+    rlorca/policies/default.npz (the paper's robot), another model's
+    rlorca/policies/<model>.npz (``swarm train --dynamics``; it may be missing)."""
+    name = DEFAULT_POLICY if dynamics == "bicycle" else f"{dynamics}.npz"
+    return Path(str(resources.files("rlorca") / "policies" / name))
 
 
 def load_policy(path: str | Path | None = None) -> Policy:

@@ -16,6 +16,11 @@ is built from those summary.json files alone (``scripts/results_table.py``). Run
     python scripts/eval_table.py [--policy FILE.npz] [--jobs 2] [--out docs/results.md]
         [--methods rl-orca rl orca rvo2] [--scenarios swap3 circle42 ...]
         [--runs-dir DIR] [--params FILE.json] [--max-time T]
+        [--dynamics bicycle|unicycle|double-integrator|mix] [--radius R|LO:HI]
+
+``--dynamics`` and ``--radius`` run every case with that fleet, as ``swarm eval`` does
+(docs/results-models.md holds those tables); ``rvo2`` stays RVO2's holonomic discs, each
+agent with the fleet's radius.
 
 Exit status 0 when the table was written, 2 for bad options, 1 when a run failed.
 """
@@ -76,6 +81,8 @@ class RunSpec:
     seed: int
     method: str
     max_time: float | None  #: [s] None for the scenario's own limit
+    dynamics: str = "bicycle"  #: the fleet (``--dynamics``)
+    radius: tuple[float, float] | None = None  #: [m] ``--radius`` (None: the models')
 
     @property
     def name(self) -> str:
@@ -89,8 +96,9 @@ class RunSpec:
         return self.agents * per_agent
 
 
-def plan(cases: Sequence[Case], methods: Sequence[str], max_time: float | None) -> list[RunSpec]:
-    return [RunSpec(c.key, c.scenario, c.agents, c.spacing, seed, m, max_time)
+def plan(cases: Sequence[Case], methods: Sequence[str], max_time: float | None, dynamics: str = "bicycle",
+         radius: tuple[float, float] | None = None) -> list[RunSpec]:
+    return [RunSpec(c.key, c.scenario, c.agents, c.spacing, seed, m, max_time, dynamics, radius)
             for c in cases for seed in c.seeds for m in methods]
 
 
@@ -103,21 +111,27 @@ def execute(spec: RunSpec, run_dir: str, policy_path: str | None,
     from rlorca.recovery import RecoveryParams
     from rlorca.scenarios import make_scenario
 
-    scenario = make_scenario(spec.scenario, spec.agents, spec.spacing, spec.seed, spec.max_time)
+    from swarm.options import fleet_models, fleet_scale
+
+    scenario = make_scenario(spec.scenario, spec.agents, spec.spacing, spec.seed, spec.max_time,
+                             fleet_scale(spec.dynamics, spec.radius))
+    models = fleet_models(len(scenario.starts), spec.dynamics, spec.radius, spec.seed)
     decision = from_mapping(DecisionParams, params["decision"])
     recovery = from_mapping(RecoveryParams, params["recovery"])
     Path(run_dir).mkdir(parents=True, exist_ok=False)
     if spec.method.startswith("rvo2"):
         from rvo2_reference import run_rvo2
 
-        run_rvo2(scenario, Path(run_dir), run_id=spec.name, method=spec.method, params=decision)
+        run_rvo2(scenario, Path(run_dir), run_id=spec.name, method=spec.method, params=decision,
+                 radii=[m.radius for m in models])
     else:
         from swarm.evaluation import eval_run, run_eval
         from swarm.options import resolve_policy
 
-        policy = resolve_policy(spec.method, None if policy_path is None else Path(policy_path))
+        policy = resolve_policy(spec.method, None if policy_path is None else Path(policy_path),
+                                spec.dynamics if spec.dynamics != "mix" else "bicycle")
         run_eval(eval_run(spec.name, Path(run_dir), scenario, spec.method, policy,
-                          decision=decision, recovery=recovery))
+                          decision=decision, recovery=recovery, models=models))
     return run_dir
 
 
@@ -246,6 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--params", type=Path, metavar="FILE.json",
                         help="JSON object overriding rlorca.decision.DecisionParams fields "
                              "for every method (as `swarm eval --params`)")
+    parser.add_argument("--dynamics", default="bicycle", metavar="NAME",
+                        help="the fleet: bicycle (default), unicycle, double-integrator or mix")
+    parser.add_argument("--radius", metavar="R|LO:HI", help="the agents' radii (default: the models')")
     parser.add_argument("--max-time", type=float, metavar="T",
                         help="cut every run at T simulated seconds (quick looks; default: "
                              "each scenario's own limit)")
@@ -281,9 +298,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(f"--out {args.out}: directory {args.out.parent} does not exist")
     try:
         params, recovery = load_params(args.params)
+        from swarm.options import fleet_options
+
+        dynamics, radius = fleet_options(args)
         methods = [m for m in METHODS + EXTRA_METHODS if m in args.methods]
         needs_policy = [m for m in methods if m in POLICY_METHODS]
-        choice = resolve_policy(needs_policy[0], args.policy) if needs_policy else None
+        choice = resolve_policy(needs_policy[0], args.policy,
+                                dynamics if dynamics != "mix" else "bicycle") if needs_policy else None
     except CommandError as exc:
         print(f"eval_table.py: error: {exc}", file=sys.stderr)
         return exc.exit_status
@@ -291,7 +312,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.seeds is not None:
         cases = [Case(**{**asdict(c), "seeds": tuple(args.seeds)}) if len(c.seeds) > 1 else c
                  for c in cases]
-    specs = plan(cases, methods, args.max_time)
+    specs = plan(cases, methods, args.max_time, dynamics, radius)
     policy_path = None if choice is None else str(choice.path)
     params_dict = asdict(params)  # the decision parameters, as the report lists them
     run_params = {"decision": params_dict, "recovery": asdict(recovery)}

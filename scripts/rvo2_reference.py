@@ -118,7 +118,9 @@ class Rvo2Run:
         metric_params: MetricParams = MetricParams(),
         dt: float = DT,
         perturbation: float = 0.0,
+        radii=None,
     ) -> None:
+        """``radii (N,)`` [m]: each agent's disc (None: ``bike.radius`` for all)."""
         import pyrvo
 
         self.scenario = scenario
@@ -138,13 +140,16 @@ class Rvo2Run:
         for polygon in scenario.obstacles:
             self.sim.add_obstacle([(float(x), float(y)) for x, y in polygon.vertices])
         self.sim.process_obstacles()
-        for (x, y), (vx, vy) in zip(self.states[:, :2], self.velocities):
+        self.radii = np.full(len(self.states), float(r.radius)) if radii is None else np.asarray(radii, dtype=float)
+        for (x, y), (vx, vy), radius in zip(self.states[:, :2], self.velocities, self.radii):
             i = self.sim.add_agent((float(x), float(y)))
             self.sim.set_agent_velocity(i, (float(vx), float(vy)))
+            if radii is not None:
+                self.sim.set_agent_radius(i, float(radius))
         self.map = scenario.obstacle_map
         self.routes = plan_routes(self.map, self.states, self.goals, bike.radius)
         self.waypoint = np.zeros(len(self.goals), dtype=int)
-        self.metrics = RunMetrics(self.states, self.goals, bike.radius, bike.max_speed, dt,
+        self.metrics = RunMetrics(self.states, self.goals, self.radii, bike.max_speed, dt,
                                   metric_params, obstacles=self.map)
         self.tick = 0
         self.max_ticks = int(round(scenario.max_time / dt))
@@ -218,7 +223,7 @@ class Rvo2Run:
 
 
 def run_rvo2(scenario: Scenario, run_dir: Path, *, run_id: str, method: str = "rvo2",
-             params: DecisionParams = DecisionParams()) -> dict[str, Any]:
+             params: DecisionParams = DecisionParams(), radii=None) -> dict[str, Any]:
     """Run ``scenario`` with RVO2 (``method`` one of :data:`METHODS`) to its end, writing a
     swarm run directory (summary.json and trajectory.mcap, so ``swarm plot`` draws it);
     returns the summary."""
@@ -233,13 +238,13 @@ def run_rvo2(scenario: Scenario, run_dir: Path, *, run_id: str, method: str = "r
         raise ValueError(f"unknown RVO2 method {method!r}; choose one of {', '.join(METHODS)}")
     start = time.monotonic()
     perturbation = BLOCKS_PERTURBATION if method == "rvo2-perturbed" else 0.0
-    run = Rvo2Run(scenario, params=params, perturbation=perturbation)
+    run = Rvo2Run(scenario, params=params, perturbation=perturbation, radii=radii)
     described = {
         "run_id": run_id, "scenario": scenario.name, "method": method,
         "agents": scenario.agents, "seed": scenario.seed, "clock": EVAL_CLOCK,
         "started_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "spacing": scenario.spacing, "max_time": scenario.max_time, "dt": run.dt,
-        "radius": run.bike.radius, "policy": None, "policy_sha256": None,
+        "radius": float(run.radii.max()), "radii": run.radii.tolist(), "policy": None, "policy_sha256": None,
         "params": {"rvo2": asdict(run.rvo), "decision": asdict(run.params),
                    "metrics": asdict(run.metrics.params)},
         "versions": {"swarm": swarm_version, "rlorca": rlorca.__version__,

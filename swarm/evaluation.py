@@ -83,11 +83,12 @@ def start_run(setup: RunSetup, policy: PolicyChoice, out: Path | None, adopt: bo
 
 
 def eval_run(run_id: str, run_dir: Path, scenario: Any, method: str, policy: PolicyChoice, *,
-             decision: Any = None, recovery: Any = None) -> Run:
+             decision: Any = None, recovery: Any = None, models: Any = None) -> Run:
     """``scenario`` (a built :class:`rlorca.scenarios.Scenario`) as ``swarm eval`` runs it,
     recorded in ``run_dir`` (made if missing, its setup.json written): for the scripts that
     build their own scenarios (scripts/eval_table.py, ...). ``decision``, ``recovery``:
-    the parameters, the defaults when None."""
+    the parameters, the defaults when None; ``models``: one robot model per agent (None:
+    every agent the default bicycle)."""
     from datetime import datetime, timezone
 
     from rlorca.decision import DecisionParams
@@ -96,7 +97,7 @@ def eval_run(run_id: str, run_dir: Path, scenario: Any, method: str, policy: Pol
     from swarm.runsetup import PolicyRef, ScenarioSetup, Timing
 
     setup = RunSetup(run_id, datetime.now(timezone.utc).isoformat(timespec="seconds"),
-                     ScenarioSetup.from_scenario(scenario), method,
+                     ScenarioSetup.from_scenario(scenario, models=models), method,
                      PolicyRef(None if policy.path is None else str(policy.path), policy.sha256),
                      decision or DecisionParams(), recovery or RecoveryParams(), Timing(clock=EVAL_CLOCK),
                      seed=int(scenario.seed))

@@ -172,14 +172,18 @@ def setup_from_args(args: argparse.Namespace, run_id: str | None = None, *, cloc
         timing = setup.timing if clock is None else replace(setup.timing, clock=clock)
         setup = replace(setup, run_id=run_id, started_at=started_at, timing=timing)
         _check_agents(args, setup.agents)
-        return setup, load_policy(setup.method, setup.policy)
+        policy = load_policy(setup.method, setup.policy)
+        check_policy_model(policy, [a.dynamics for a in setup.scenario.agents])
+        return setup, policy
     if args.scenario is None:
         raise UsageError("pass --scenario NAME (or --setup FILE)")
     method = args.method or "rl-orca"
     seed = 0 if args.seed is None else args.seed
     scenario_setup = build_scenario_setup(args)
     _check_agents(args, len(scenario_setup.agents))  # a scenario file sets its own count
-    policy = resolve_policy(method, args.policy)
+    models = sorted({a.dynamics for a in scenario_setup.agents})
+    policy = resolve_policy(method, args.policy, models[0] if len(models) == 1 else "bicycle")
+    check_policy_model(policy, [a.dynamics for a in scenario_setup.agents])
     decision, recovery = load_params(args.params)
     if networked:
         timing = timing_from_args(args, clock)
@@ -328,8 +332,10 @@ class PolicyChoice:
                 "policy_sha256": self.sha256}
 
 
-def resolve_policy(method: str, path: Path | None) -> PolicyChoice:
-    """Load the policy ``method`` needs: ``path``, or the shipped one when ``path`` is None.
+def resolve_policy(method: str, path: Path | None, dynamics: str = "bicycle") -> PolicyChoice:
+    """Load the policy ``method`` needs: ``path``, or the one shipped for the robot model
+    ``dynamics`` when ``path`` is None (the bicycle's where that model has none shipped: a
+    mixed fleet's agents all decide with the bicycle's, docs/results.md says how well).
 
     ``orca`` needs none (``path`` is then ignored). A missing or damaged ``path`` is a
     :class:`UsageError`; a missing shipped policy is a :class:`RunError`.
@@ -339,7 +345,9 @@ def resolve_policy(method: str, path: Path | None) -> PolicyChoice:
     if method == "orca":
         return PolicyChoice(None, None, None)
     if path is None:
-        path = default_policy_path()
+        path = default_policy_path(dynamics)
+        if not path.exists():
+            path = default_policy_path()
         if not path.exists():
             raise RunError(
                 f"method {method!r} needs a policy and none is shipped yet ({path} is missing); "
@@ -355,6 +363,23 @@ def resolve_policy(method: str, path: Path | None) -> PolicyChoice:
     except (OSError, ValueError) as exc:
         raise UsageError(f"--policy: {exc}") from None
     return PolicyChoice(policy, path.resolve(), hashlib.sha256(data).hexdigest())
+
+
+def check_policy_model(choice: PolicyChoice, dynamics: list[str]) -> None:
+    """A policy file that records the robot model it was trained for (``swarm train
+    --dynamics``, its ``dynamics`` metadata) drives only agents of that model:
+    :class:`UsageError` naming the file and both models otherwise. A file that records none
+    (the shipped bicycle policy, files from before robot models) drives any."""
+    if choice.policy is None:
+        return
+    made_for = choice.policy.metadata.get("dynamics")
+    if made_for is None:
+        return
+    others = sorted(set(dynamics) - {made_for})
+    if others:
+        raise UsageError(f"--policy {choice.path}: the policy was trained for {made_for} robots, and this run "
+                         f"has {', '.join(others)} agents; pass --dynamics {made_for}, or a policy trained "
+                         f"for {others[0]} (swarm train --dynamics {others[0]})")
 
 
 def load_policy(method: str, ref: "PolicyRef") -> PolicyChoice:

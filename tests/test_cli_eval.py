@@ -331,3 +331,20 @@ def test_a_mixed_fleet_with_radii_from_the_seed_is_recorded_per_agent(tmp_path):
     assert [m.radius for m in setup.scenario.models()] == summary["radii"]
     log = read_run_log(tmp_path / "a" / "trajectory.mcap")
     assert log.scenario["dynamics"] == summary["dynamics"] and log.scenario["radii"] == summary["radii"]
+
+
+def test_a_policy_trained_for_another_robot_model_is_refused(tmp_path):
+    """The policy file records the model `swarm train --dynamics` trained it for; a run with
+    agents of another model refuses it (exit 2, naming the file and both models)."""
+    from rlorca.policy import load_policy
+
+    policy = load_policy()
+    unicycle = tmp_path / "unicycle.npz"
+    type(policy)(policy.layers, policy.obs_scale, policy.goal_clip, {"dynamics": "unicycle"}).save(unicycle)
+    for fleet in (("--dynamics", "bicycle"), ("--dynamics", "mix")):
+        result = run_swarm("eval", "--scenario", "swap", "--agents", "3", *fleet, "--policy", unicycle, cwd=tmp_path)
+        assert result.returncode == 2, result.stderr
+        assert "trained for unicycle robots" in result.stderr and "Traceback" not in result.stderr
+    ok = run_swarm("eval", "--scenario", "swap", "--agents", "3", "--dynamics", "unicycle", "--policy", unicycle,
+                   "--headless", "--out", tmp_path / "ok", cwd=tmp_path)
+    assert ok.returncode == 0, ok.stderr

@@ -71,9 +71,15 @@ def random_policies(rng, n, scale=0.5):
     return rng.normal(size=(n, num_params())) * scale
 
 
-def test_rollout_matches_reference_episodes():
+@pytest.mark.parametrize("dynamics, seconds", [("bicycle", 6.0), ("unicycle", 6.0), ("double-integrator", 2.0)])
+def test_rollout_matches_reference_episodes(dynamics, seconds):
+    """The batched rollout and the numpy episode, for every robot model (the bicycle through
+    its torch twin, the others through their own numpy step on the rollout's memory). The
+    double integrator over 2 s: its heading, the direction of motion, is ill-conditioned near
+    standstill (a random policy stops and turns often), and the last-bit differences of the
+    batched network grow past 1e-9 after about 50 steps, in the two implementations alike."""
     rng = np.random.default_rng(0)
-    problem = ProblemParams(episode_time=6.0)
+    problem = ProblemParams(episode_time=seconds, dynamics=dynamics)
     drawn = sample_episodes(rng, 16)
     # plus one episode where agent 0 arrives whatever it does: 0.3 m short, driving at it
     close = Episodes(np.array([[[0.0, 0.0, 0.0, 1.0], [0.0, 3.0, 0.0, 0.0]]]), np.array([[[0.3, 0.0], [3.0, 3.0]]]),

@@ -45,6 +45,17 @@ def test_same_seed_same_parameters():
     assert not np.array_equal(a.theta, c.theta)
 
 
+def test_training_another_robot_model_is_deterministic_and_the_policy_records_it():
+    config = dataclasses.replace(SMALL, iterations=2, problem=ProblemParams(episode_time=2.0, dynamics="unicycle"))
+    a, b = run(Trainer(config), 2), run(Trainer(config), 2)
+    np.testing.assert_array_equal(a.theta, b.theta)
+    assert not np.array_equal(a.theta, run(Trainer(SMALL), 2).theta)  # the bicycle's differs
+    assert a.metadata()["dynamics"] == "unicycle"
+    assert TrainConfig.from_dict(config.to_dict()) == config
+    with pytest.raises(ValueError, match="hovercraft"):
+        ProblemParams(dynamics="hovercraft")
+
+
 def test_resumed_run_continues_identically(tmp_path):
     straight = run(Trainer(SMALL), 4)
     first = run(Trainer(SMALL), 2)

@@ -82,6 +82,10 @@ class ProblemParams:
     reacted to neighbours beyond 2 m too late for crowds: the 20-agent flower and the dense
     42-agent circle jammed (docs/training.md)."""
     bike: BicycleParams = field(default_factory=BicycleParams)
+    """The bicycle's parameters (when ``dynamics`` is ``bicycle``)."""
+    dynamics: str = "bicycle"
+    """The robot model both agents are (:data:`rlorca.dynamics.MODELS`); a model other than
+    the bicycle has its default parameters."""
     sensing_range: float = DecisionParams().sensing_range
     """[m] beyond this the other agent is replaced by the absent neighbour, as at deployment."""
     arrival_radius: float = MetricParams().arrival_radius
@@ -96,6 +100,18 @@ class ProblemParams:
                 raise ValueError(f"ProblemParams.{name} must be positive, got {getattr(self, name)!r}")
         if self.episode_time < self.dt:
             raise ValueError(f"ProblemParams.episode_time must be at least one step ({self.dt} s)")
+        from rlorca.dynamics import MODELS
+
+        if self.dynamics not in MODELS:
+            raise ValueError(f"ProblemParams.dynamics: unknown robot model {self.dynamics!r}; choose one of "
+                             f"{', '.join(MODELS)}")
+
+    @property
+    def robot(self):
+        """The robot model both agents are."""
+        from rlorca.dynamics import MODELS
+
+        return self.bike if self.dynamics == "bicycle" else MODELS[self.dynamics]()
 
     @property
     def steps(self) -> int:
@@ -105,14 +121,14 @@ class ProblemParams:
     @property
     def contact_distance(self) -> float:
         """[m] centre distance below which the two discs overlap, 2 r."""
-        return 2.0 * self.bike.radius
+        return 2.0 * self.robot.radius
 
     @property
     def obs_scale(self) -> np.ndarray:
         """The policy's input divisors (``Policy.obs_scale``): goal by ``goal_clip`` [m],
         velocities by ``max_speed`` [m/s], the neighbour's position by ``neighbour_scale``
         [m]."""
-        v, g, s = self.bike.max_speed, self.goal_clip, self.neighbour_scale
+        v, g, s = self.robot.max_speed, self.goal_clip, self.neighbour_scale
         return np.array([g, g, v, v, s, s, v, v])
 
 
@@ -129,6 +145,17 @@ def pair_observations(
     nbr_pos = np.where(seen[..., None], other_pos, ghost_pos)
     nbr_vel = np.where(seen[..., None], other_vel, ghost_vel)
     return observe(states, velocities, goals, nbr_pos[..., None, :], nbr_vel[..., None, :])[..., 0, :]
+
+
+def robot_actions(robot, states: np.ndarray, normalised: np.ndarray, arrived: np.ndarray, dt: float) -> np.ndarray:
+    """Any robot model's physical actions ``(..., 2)`` from the policy's ``normalised``: clipped
+    to its action box (forward only, as at deployment), scaled; an ``arrived`` agent parks,
+    braking as hard as its model may (the bicycle's own path, :meth:`PairEpisode.physical_actions`,
+    is the same for it)."""
+    lo, hi = robot.action_box(states, dt)
+    u = np.clip(np.clip(np.asarray(normalised, dtype=float), -1.0, 1.0), lo, hi) * robot.action_scale
+    park = robot.park(states, float(robot.max_accel), lo, hi, dt)
+    return np.where(np.asarray(arrived)[..., None], park, u)
 
 
 class PairEpisode:
@@ -171,6 +198,8 @@ class PairEpisode:
     def physical_actions(self, normalised: np.ndarray) -> np.ndarray:
         """[rad, m/s^2] ``(2, 2)``: the policy's normalised actions clipped as at deployment,
         or braking for an agent that has arrived."""
+        if self.problem.dynamics != "bicycle":
+            return robot_actions(self.problem.robot, self.states, normalised, self.arrived, self.problem.dt)
         bike = self.problem.bike
         u = np.clip(np.asarray(normalised, dtype=float).reshape(2, 2), -1.0, 1.0)
         lo, hi = bicycle.accel_bounds(self.states, bike, self.problem.dt)
@@ -185,7 +214,7 @@ class PairEpisode:
         if self.time_up:
             raise RuntimeError("the episode is over; start a new PairEpisode")
         p = self.problem
-        moved, velocities = bicycle.step(self.states, self.physical_actions(normalised), p.bike, p.dt)
+        moved, velocities = p.robot.step(self.states, self.physical_actions(normalised), p.dt)
         self.states = np.where(self.frozen[:, None], self.states, moved)
         self.velocities = np.where(self.frozen[:, None], 0.0, velocities)
         self.tick += 1

@@ -19,7 +19,7 @@ import torch
 from rlorca.policy import Policy
 from rlorca.training import torch_bicycle, torch_observation
 from rlorca.training.episodes import Episodes
-from rlorca.training.problem import SETTLED_SPEED, ProblemParams
+from rlorca.training.problem import SETTLED_SPEED, ProblemParams, robot_actions
 from rlorca.training.torch_policy import PolicyBatch
 
 SETTLE_CHECK_EVERY = 10  # steps between checks whether the whole batch has settled
@@ -77,6 +77,19 @@ def _parts(array: np.ndarray, members: int, dtype) -> list[torch.Tensor]:
 
 
 @torch.inference_mode()
+def _model_step(robot, x, y, psi, v, u, arrived, dt: float):
+    """Any robot model's step on the rollout's tensors, by the model's own numpy functions
+    (:func:`rlorca.training.problem.robot_actions`, ``robot.step``), on the same memory
+    (float64 tensors are shared with numpy, not copied): no twin to keep in line with it."""
+    dtype = x.dtype
+    states = torch.stack([x, y, psi, v], dim=-1).double().numpy()
+    actions = robot_actions(robot, states, u.double().numpy(), arrived.numpy(), dt)
+    nxt, vel = robot.step(states, actions, dt)
+    parts = [torch.from_numpy(np.ascontiguousarray(a)).to(dtype) for a in
+             (nxt[..., 0], nxt[..., 1], nxt[..., 2], nxt[..., 3], vel[..., 0], vel[..., 1])]
+    return tuple(parts)
+
+
 def rollout(
     thetas: torch.Tensor | np.ndarray,
     episodes: Episodes,
@@ -140,11 +153,14 @@ def rollout(
         obs = pair_observation_parts(x, y, psi, vx, vy, gx, gy, reach, dim=1)
         net_in = torch.stack(policy.preprocess_parts(obs), dim=-1)  # (P, 2, E, 8)
         u = policy.network(net_in.reshape(n_p, -1, 8)).reshape(net_in.shape[:-1] + (2,))  # (P, 2, E, 2)
-        lo, hi = torch_bicycle.accel_bounds_parts(v, bike, dt)
-        accel = torch.minimum(torch.maximum(u[..., 1], lo / bike.max_accel), hi / bike.max_accel)
-        steer = torch.where(arrived, zero, u[..., 0] * bike.max_steer)
-        accel = torch.where(arrived, lo, accel * bike.max_accel)
-        nx, ny, npsi, nv, nvx, nvy = torch_bicycle.step_parts(x, y, psi, v, steer, accel, bike, dt)
+        if problem.dynamics == "bicycle":
+            lo, hi = torch_bicycle.accel_bounds_parts(v, bike, dt)
+            accel = torch.minimum(torch.maximum(u[..., 1], lo / bike.max_accel), hi / bike.max_accel)
+            steer = torch.where(arrived, zero, u[..., 0] * bike.max_steer)
+            accel = torch.where(arrived, lo, accel * bike.max_accel)
+            nx, ny, npsi, nv, nvx, nvy = torch_bicycle.step_parts(x, y, psi, v, steer, accel, bike, dt)
+        else:
+            nx, ny, npsi, nv, nvx, nvy = _model_step(problem.robot, x, y, psi, v, u, arrived, dt)
         x, y = torch.where(frozen, x, nx), torch.where(frozen, y, ny)
         psi, v = torch.where(frozen, psi, npsi), torch.where(frozen, v, nv)
         vx, vy = torch.where(frozen, zero, nvx), torch.where(frozen, zero, nvy)

@@ -315,6 +315,7 @@ class Trainer:
         """Provenance for the exported policy: command, seed, iterations, time, machine, results."""
         return {
             "command": command,
+            "dynamics": self.config.problem.dynamics,
             "seed": self.config.seed,
             "iterations": self.iteration,
             "wall_time": round(self.elapsed, 3),

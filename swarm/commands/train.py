@@ -35,7 +35,9 @@ CONFIG_OPTIONS = {
     "validation_episodes": "validation_episodes",
     "validate_every": "validate_every",
     "episode_time": "problem.episode_time",
+    "dynamics": "problem.dynamics",
 }
+DYNAMICS = ("bicycle", "unicycle", "double-integrator")  # rlorca.dynamics.MODELS (a test says so)
 
 
 def _integer(minimum: int, words: str) -> Callable[[str], int]:
@@ -99,6 +101,9 @@ def register(subparsers) -> argparse.ArgumentParser:
                    help=f"sigma at the last iteration as a fraction of --sigma (default {d.sigma_final})")
     p.add_argument("--weight-decay", type=_number(0.0, False), default=None,
                    help=f"L2 coefficient (default {d.weight_decay})")
+    p.add_argument("--dynamics", choices=DYNAMICS, default=None, metavar="NAME",
+                   help="the robot model both agents are: bicycle (default), unicycle or double-integrator; "
+                        "the policy file records it, and a run of another model refuses it")
     p.add_argument("--episode-time", type=_number(0.0, True), default=None, metavar="SECONDS",
                    help=f"length of an episode [s] (default {d.problem.episode_time})")
     p.add_argument("--validation-episodes", type=_positive_int, default=None, metavar="N",
