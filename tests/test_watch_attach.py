@@ -55,14 +55,16 @@ class Tmux:
         subprocess.run(["tmux", "-L", self.name, "kill-server"], env=self.env, capture_output=True, timeout=30)
 
 
-def _wait(predicate, timeout: float, what: str):
+def _wait(predicate, timeout: float, what):
+    """``predicate()`` once it is true; TimeoutError after ``timeout`` [s] saying ``what``
+    (a string, or a function that describes what is seen then)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         found = predicate()
         if found:
             return found
         time.sleep(0.2)
-    raise TimeoutError(what)
+    raise TimeoutError(what if isinstance(what, str) else what())
 
 
 def _ticks(text: str) -> tuple[int, int]:
@@ -84,7 +86,10 @@ def test_plain_watch_in_another_pane_finds_the_launch_and_shows_the_same_tick(tm
                                            "lockstep", "--max-rate", "5", "--out", str(out)))
         _wait(lambda: list(registry.glob("*.json")), 60, "launch registered no run")
         watch = tmux.window(swarm_command("watch"))
-        _wait(lambda: tmux.status(launch)[0] and tmux.status(watch)[0], 120, "the panes did not end")
+        _wait(lambda: tmux.status(launch)[0] and tmux.status(watch)[0], 120,
+              lambda: "the panes did not end: " + "\n\n".join(
+                  f"{name} {tmux.status(pane)}:\n{tmux.text(pane)[-3000:]}"
+                  for name, pane in (("launch", launch), ("watch", watch))))
         assert tmux.status(launch) == (True, 0), tmux.text(launch)
         assert tmux.status(watch) == (True, 0), tmux.text(watch)
         launched_text, watched_text = tmux.text(launch), tmux.text(watch)
@@ -131,3 +136,17 @@ def test_a_stale_record_of_a_dead_launcher_is_not_a_live_run(tmp_path, monkeypat
     assert run_registry.find("old") is None and run_registry.find().endpoint == "tcp/127.0.0.1:2"
     run_registry.unregister(newer)
     assert run_registry.find() is None
+
+
+def test_a_watcher_that_missed_the_summary_message_takes_the_run_directorys(tmp_path):
+    from swarm.commands.watch import _summary_on_disk
+
+    run_dir = tmp_path / "r"
+    run_dir.mkdir()
+    assert _summary_on_disk(str(run_dir), "mine") is None  # still running
+    (run_dir / "summary.json").write_text('{"run_id": "mi')
+    assert _summary_on_disk(str(run_dir), "mine") is None  # being written
+    (run_dir / "summary.json").write_text(json.dumps({"run_id": "other", "ticks": 3}))
+    assert _summary_on_disk(str(run_dir), "mine") is None
+    (run_dir / "summary.json").write_text(json.dumps({"run_id": "mine", "ticks": 3}))
+    assert _summary_on_disk(str(run_dir), "mine") == {"run_id": "mine", "ticks": 3}
