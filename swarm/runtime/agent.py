@@ -67,18 +67,31 @@ class RunConfig:
     method: str
     dt: float
     clock: str
-    bike: Any  #: rlorca.dynamics.bicycle.BicycleParams
+    bike: Any  #: rlorca.dynamics.bicycle.BicycleParams, the bicycles' parameters
     decision: Any  #: rlorca.decision.DecisionParams
     recovery: Any  #: rlorca.recovery.RecoveryParams
-    policy: Any  #: rlorca.policy.Policy or None (orca)
+    policy: Any  #: rlorca.policy.Policy, or a dict of them by model name, or None (orca)
     obstacles: Any = None  #: rlorca.obstacles.ObstacleMap, the static map (empty for none)
     seed: int = 0  #: the run's seed: with the agent's id and the tick, it sets the agent's nudge (rlorca.nudge)
+    fleet: Any = None  #: rlorca.dynamics.fleet.Fleet: every agent's model and radius (None: all ``bike``)
+
+    def robot(self, i: int) -> Any:
+        """Agent ``i``'s robot model, with its radius."""
+        return self.bike if self.fleet is None else self.fleet.models[i]
+
+    def radii(self):
+        """``(N,)`` [m] every agent's radius."""
+        import numpy as np
+
+        return np.full(self.agents, float(self.bike.radius)) if self.fleet is None else self.fleet.radii
 
 
 def parse_config(payload: bytes) -> RunConfig:
     """Decode and check the config message; :class:`InvalidMessage` says what is wrong."""
     from rlorca._config import from_mapping
+    from rlorca.dynamics import MODELS
     from rlorca.dynamics.bicycle import BicycleParams
+    from rlorca.dynamics.fleet import Fleet
     from rlorca.decision import DecisionParams, Method
     from rlorca.obstacles import ObstacleMap, Polygon
     from rlorca.policy import Policy
@@ -93,6 +106,15 @@ def parse_config(payload: bytes) -> RunConfig:
         if not (agents >= 1 and dt > 0):
             raise ValueError(f"agents {agents}, dt {dt}")
         bike = from_mapping(BicycleParams, m["bike"])
+        fleet = None
+        if m.get("robots") is not None:  # one [model, radius] per agent, each model's parameters in "models"
+            kinds = {name: from_mapping(MODELS[name], values) for name, values in dict(m["models"]).items()}
+            robots = list(m["robots"])
+            if len(robots) != agents:
+                raise ValueError(f"{len(robots)} robots for {agents} agents")
+            from dataclasses import replace
+
+            fleet = Fleet([replace(kinds[str(name)], radius=float(radius)) for name, radius in robots])
         decision = from_mapping(DecisionParams, m["decision"])
         recovery = from_mapping(RecoveryParams, m["recovery"])
         policy = None
@@ -107,7 +129,8 @@ def parse_config(payload: bytes) -> RunConfig:
         seed = int(m["seed"])
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidMessage(f"bad run configuration: {exc}") from None
-    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles, seed)
+    return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles, seed=seed,
+                     fleet=fleet)
 
 
 class Stopped(Exception):
@@ -189,6 +212,12 @@ class Agent:
         self.session = session
         self.config = config
         self.id = agent_id
+        self.robot = config.robot(agent_id)  #: its own robot model: its step, its linearisation
+        self._min_turn_radius = float(self.robot.min_turn_radius)  # [m] recovery's, every view
+        self._summary_key = keys.world(config.run_id, "summary")
+        self.radii = config.radii()  #: (N,) [m] everyone's radius, looked up by the view's ids
+        #: [m/s^2] the hardest any robot of the run accelerates: how far a neighbour may deviate
+        self.nbr_max_accel = max(float(m.max_accel) for m in (config.fleet.models if config.fleet else [config.bike]))
         self.stop = stop
         self.clock = clock
         self.world_timeout = world_timeout
@@ -292,7 +321,7 @@ class Agent:
         """Whether the run has ended: a summary of this run came and the world has gone
         since (swarm.net.world_session.EndWatch). Anything else on the summary key, and a
         summary the world outlives, is counted as invalid and dropped."""
-        key = keys.world(self.config.run_id, "summary")
+        key = self._summary_key
         while self._summaries:
             try:
                 summary = unpack_map(self._summaries.popleft())
@@ -341,15 +370,14 @@ class Agent:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
         target = view.goal if self.route is None else self.route.targets(position, view.goal[None])[0]
         backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived,
-                                           target, float(view.state[2]), cfg.bike.min_turn_radius)
+                                           target, float(view.state[2]), self._min_turn_radius)
         state, velocity, nbr_pos, nbr_vel, params, lead = self._predict(view)
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
             # trusting. Brake (straight wheels, the deceleration that stops soonest).
-            from rlorca.dynamics.bicycle import brake
             from rlorca.safety import Status
 
-            action = brake(view.state, cfg.bike, cfg.dt)
+            action = self.robot.brake(view.state, cfg.dt)
             payload = pack_action(self.id, view.tick, action, action, Status.BRAKED, False,
                                   0.0, self.invalid.count, self.link.dropped, 0)
             self.stale_views += 1
@@ -360,8 +388,8 @@ class Agent:
         nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
         decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
-                                bike=cfg.bike, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
-                                nudge=nudge)
+                                bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
+                                nudge=nudge, nbr_radii=self.radii[view.nbr_ids])
         compute_us = (self._timer() - started) * 1e6
         self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = (float(decision.action[0]), float(decision.action[1]))
@@ -381,10 +409,9 @@ class Agent:
         meant for the view's own tick, no decision made."""
         if view.tick <= self.last_tick:
             return False
-        from rlorca.dynamics.bicycle import brake
         from rlorca.safety import Status
 
-        action = brake(view.state, self.config.bike, self.config.dt)
+        action = self.robot.brake(view.state, self.config.dt)
         put(pack_action(self.id, view.tick, action, action, Status.BRAKED, False, 0.0,
                         self.invalid.count, self.link.dropped, 0))
         self.last_tick = view.tick
@@ -402,7 +429,7 @@ class Agent:
         wall clock") ends ``lead`` periods after that is applied at tick ``t + lead``:
         the agent then decides for its own state rolled forward under the actions it has
         already sent for ticks ``t`` to ``t + lead - 1``, as the world applies them (at each
-        tick the one meant for it, or for the latest tick before; the bicycle model), for
+        tick the one meant for it, or for the latest tick before; its own robot model), for
         its neighbours moved on at
         their velocity (``p + v * age``), and with the safety margin grown by the distance
         a neighbour could deviate from that in the meantime, ``max_accel * age^2 / 2``.
@@ -426,7 +453,7 @@ class Agent:
             return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, lead
         if lead == 0:
             return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, 0
-        robot = cfg.bike
+        robot = self.robot
         before = [t for t in self._sent if t <= view.tick]
         applied = self._sent[max(before)] if before else (0.0, 0.0)
         step_one = getattr(robot, "step_one", None)  # the model's step in floats, if it has one
@@ -455,7 +482,7 @@ class Agent:
 
             cfg = self.config
             horizon = lead * cfg.dt  # [s]
-            margin = cfg.decision.safety_margin + 0.5 * cfg.bike.max_accel * horizon**2
+            margin = cfg.decision.safety_margin + 0.5 * self.nbr_max_accel * horizon**2
             params = self._lead_params[lead] = replace(cfg.decision, safety_margin=margin)
         return params
 
