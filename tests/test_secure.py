@@ -17,6 +17,7 @@ import pytest
 from cli_support import REPO, run_swarm, swarm_command, swarm_env
 from runtime_support import Lines, free_port, launched, processes_with, zenoh_client
 from swarm.net import keys
+from swarm.runlog import read_run_log
 from swarm.net.security import (
     Credential,
     access_control,
@@ -222,16 +223,28 @@ def test_a_secure_launch_runs_to_its_end_and_keeps_its_secrets(tmp_path):
     assert not processes_with(str(out))
 
 
+# Six vehicles on parallel lanes 2 m apart, 4 m each: however long a restart takes, a
+# stopped vehicle is in nobody's way, so every agent arrives (in a flower the stopped vehicle
+# in the middle could leave two agents circling each other until max_time, 1 run in 6).
+LANES = "name = \"lanes\"\nmax_time = 60.0\n" + "".join(
+    f"\n[[agents]]\nstart = [0.0, {2.0 * i}, 0.0]\ngoal = [4.0, {2.0 * i}]\n" for i in range(6))
+
+
 def test_a_restarted_agent_of_a_secure_run_comes_back_with_its_credentials(tmp_path):
     out = tmp_path / "restarted"
-    with launched("launch", "--secure", "--restart", "--scenario", "flower", "--agents", "6", "--headless",
+    lanes = tmp_path / "lanes.toml"
+    lanes.write_text(LANES)
+    with launched("launch", "--secure", "--restart", "--scenario", lanes, "--headless",
                   "--out", out, cwd=tmp_path) as (proc, lines):
         lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 20)
         (victim,) = processes_with(str(out / "secure" / "agent-2.json5"))
         os.kill(victim, signal.SIGKILL)
-        end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=60)
+        end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=120)
         assert proc.wait(timeout=10) == 0
     assert "restart 1 of" in (out / "logs" / "agent-2.log").read_text()
+    events = [(e["kind"], e["detail"]) for e in read_run_log(out / "trajectory.mcap").events
+              if e["kind"] in ("agent_died", "agent_joined") and e["agents"] == [2]]
+    assert [kind for kind, _ in events] == ["agent_died", "agent_joined"] and events[1][1] == "rejoined"
     assert end["arrived"] == 6 and end["collisions"] == 0
     assert not processes_with(str(out))
 

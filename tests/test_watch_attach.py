@@ -15,7 +15,7 @@ import time
 import pytest
 
 from cli_support import run_swarm, swarm_command, swarm_env
-from runtime_support import free_port, launched, processes_with
+from runtime_support import descendants, free_port, launched, processes_with
 
 pytestmark = pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux")
 
@@ -47,6 +47,22 @@ class Tmux:
                                   "#{pane_dead}|#{pane_dead_status}|#{pane_dead_signal}").strip().split("|")
         ended = dead == "1" and bool(code.strip() or signal.strip())
         return ended, int(code) if ended and code.strip() else None
+
+    def processes(self, pane: str) -> str:
+        """The pane's process and every process under it, with their states (for a failure
+        message)."""
+        pid = int(self("display-message", "-p", "-t", pane, "#{pane_pid}").strip())
+        out = []
+        for p in sorted({pid} | descendants(pid)):
+            try:
+                with open(f"/proc/{p}/stat") as f:
+                    state = f.read().rsplit(")", 1)[1].split()[0]
+                with open(f"/proc/{p}/cmdline", "rb") as f:
+                    cmdline = f.read().replace(b"\0", b" ").decode(errors="replace")[:150]
+            except OSError:
+                continue
+            out.append(f"{p} {state} {cmdline}")
+        return "\n".join(out) or f"{pid} gone"
 
     def text(self, pane: str) -> str:
         return self("capture-pane", "-p", "-J", "-S", "-", "-t", pane)
@@ -88,7 +104,7 @@ def test_plain_watch_in_another_pane_finds_the_launch_and_shows_the_same_tick(tm
         watch = tmux.window(swarm_command("watch"))
         _wait(lambda: tmux.status(launch)[0] and tmux.status(watch)[0], 120,
               lambda: "the panes did not end: " + "\n\n".join(
-                  f"{name} {tmux.status(pane)}:\n{tmux.text(pane)[-3000:]}"
+                  f"{name} {tmux.status(pane)}:\n{tmux.processes(pane)}\n{tmux.text(pane)[-3000:]}"
                   for name, pane in (("launch", launch), ("watch", watch))))
         assert tmux.status(launch) == (True, 0), tmux.text(launch)
         assert tmux.status(watch) == (True, 0), tmux.text(watch)

@@ -226,6 +226,25 @@ def _wait_for_a_resume(world: Any, run_dir: Any, endpoint: str, config_file: Any
     return time.monotonic()
 
 
+DRAIN_TIMEOUT = 2.0  # [s] for a world's last messages, once it has exited
+
+
+def _drain(feed: Any, display: Any, viewer: Any = None, timeout: float = DRAIN_TIMEOUT) -> None:
+    """Show what ``feed`` still delivers of a world that exited (its final metrics, the
+    Foxglove viewer's last ticks) until the run's summary, its last message, arrives; at
+    most ``timeout`` [s]."""
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        update = feed.poll(0.05)
+        display.show(update.snapshot)
+        if viewer is not None:
+            viewer.show(update)
+        if update.summary is not None:
+            return
+
+
 def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, stop: Any,
            display: Any, restarter: _Restarter | None = None, faults: _ProcessFaults | None = None,
            config_file: Any = None, viewer: Any = None) -> str:
@@ -264,8 +283,8 @@ def _watch(args: argparse.Namespace, launcher: Any, endpoint: str, run_id: str, 
                 elif restarter is None and _resumable(world, run_dir):
                     waiting = _wait_for_a_resume(world, run_dir, endpoint, config_file)
                 else:
-                    if viewer is not None and not summary_seen:
-                        viewer.drain(feed)
+                    if not summary_seen:
+                        _drain(feed, display, viewer)
                     return "world exited"
             if waiting is not None:
                 if (run_dir / SUMMARY_FILE).exists():

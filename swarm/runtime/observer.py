@@ -144,6 +144,11 @@ class RunFeed:
         self._wake.wait(timeout)
         self._wake.clear()
         update = Update()
+        # The summary is taken before the metrics: the world publishes its final metrics
+        # before its summary, so an update with the summary holds the final metrics too (or
+        # an earlier update did). Taken the other way round, the final metrics could come in
+        # between and be left behind by a caller that stops at the summary.
+        summary_payload, self._summary = self._summary, None
         payload, self._metrics = self._metrics, None
         if payload is not None:
             try:
@@ -154,10 +159,9 @@ class RunFeed:
                 update.snapshot = snapshot
             except InvalidMessage:
                 pass
-        payload, self._summary = self._summary, None
-        if payload is not None:
+        if summary_payload is not None:
             try:
-                summary = unpack_map(payload)
+                summary = unpack_map(summary_payload)
                 summary.pop("v", None)
                 update.summary = summary
             except InvalidMessage:

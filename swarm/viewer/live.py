@@ -141,18 +141,6 @@ class FoxgloveViewer:
                        "message": text, "name": "swarm.summary", "file": "", "line": 0},
                       log_time=_ns(time))
 
-    def drain(self, feed: Any, timeout: float = 2.0) -> None:
-        """Show what ``feed`` still delivers until the run's summary (the world's last
-        message) arrives, at most ``timeout`` [s]: the last ticks of a world that exited."""
-        import time
-
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            update = feed.poll(0.05)
-            self.show(update)
-            if update.summary is not None:
-                return
-
     def close(self) -> None:
         import time
 
