@@ -23,8 +23,9 @@ pytestmark = pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux
 class Tmux:
     """A private tmux server (its own socket) whose panes stay after their command ends."""
 
-    def __init__(self, name: str, env: dict[str, str]) -> None:
-        self.name, self.env = name, env
+    def __init__(self, name: str, env: dict[str, str], directory) -> None:
+        self.name, self.env, self.directory = name, env, directory
+        self._status: dict[str, object] = {}
         self("new-session", "-d", "-s", "t", "-x", "130", "-y", "60", "sleep 600")
         self("set-option", "-g", "remain-on-exit", "on")
 
@@ -33,20 +34,29 @@ class Tmux:
                               capture_output=True, text=True, timeout=30, check=True).stdout
 
     def window(self, argv: list[str]) -> str:
-        """A new window running ``argv`` with this server's environment; its pane id."""
+        """A new window running ``argv`` with this server's environment; its pane id. The
+        pane's shell writes the command's exit status to a file when it ends: tmux's own
+        view of it is not to be trusted (tmux 3.3 marks a pane dead when its terminal
+        closes, before it has reaped the process, and 1 loaded run in 6 left the process a
+        zombie, unreaped and its pane alive, for 2 minutes)."""
         line = " ".join(f"{k}={shlex.quote(v)}" for k, v in self.env.items()
                         if k in ("PYTHONPATH", "PYTHONUNBUFFERED", "SWARM_RUNTIME_DIR", "PATH"))
-        return self("new-window", "-d", "-P", "-F", "#{pane_id}", "-t", "t",
-                    f"env {line} {shlex.join(argv)}").strip()
+        self._count = getattr(self, "_count", 0) + 1
+        status = self.directory / f"status-{self._count}"
+        pane = self("new-window", "-d", "-P", "-F", "#{pane_id}", "-t", "t",
+                    f"env {line} {shlex.join(argv)}; echo $? > {shlex.quote(str(status))}").strip()
+        self._status[pane] = status
+        return pane
 
     def status(self, pane: str) -> tuple[bool, int | None]:
-        """Whether the pane's command has ended, and its exit status (None: a signal ended it).
-        tmux marks a pane dead when its terminal closes, which can come before it has reaped
-        the process: until the status or the signal is known, the pane counts as running."""
-        dead, code, signal = self("display-message", "-p", "-t", pane,
-                                  "#{pane_dead}|#{pane_dead_status}|#{pane_dead_signal}").strip().split("|")
-        ended = dead == "1" and bool(code.strip() or signal.strip())
-        return ended, int(code) if ended and code.strip() else None
+        """Whether the pane's command has ended, and its exit status (128 + N: signal N)."""
+        try:
+            text = self._status[pane].read_text()
+        except FileNotFoundError:
+            return False, None
+        if not text.endswith("\n"):
+            return False, None  # being written
+        return True, int(text)
 
     def processes(self, pane: str) -> str:
         """The pane's process and every process under it, with their states (for a failure
@@ -95,7 +105,7 @@ def test_plain_watch_in_another_pane_finds_the_launch_and_shows_the_same_tick(tm
     registry = tmp_path / "registry"
     env = {**swarm_env(), "SWARM_RUNTIME_DIR": str(registry)}
     out = tmp_path / "run"
-    tmux = Tmux(f"swarm-test-{os.getpid()}", env)
+    tmux = Tmux(f"swarm-test-{os.getpid()}", env, tmp_path)
     try:
         # lockstep at 5 ticks a second: about 50 ticks (10 s), long enough for a watcher to attach
         launch = tmux.window(swarm_command("launch", "--scenario", "swap", "--agents", "3", "--clock",
@@ -113,7 +123,8 @@ def test_plain_watch_in_another_pane_finds_the_launch_and_shows_the_same_tick(tm
         tmux.kill()
     assert "watch with: swarm watch --run " in launched_text
     summary = json.loads((out / "summary.json").read_text())
-    assert _ticks(launched_text) == _ticks(watched_text) == (summary["ticks"], summary["ticks"])
+    assert _ticks(launched_text) == _ticks(watched_text) == (summary["ticks"], summary["ticks"]), \
+        f"launch:\n{launched_text[-6000:]}\n\nwatch:\n{watched_text[-6000:]}"
     assert "swap · rl-orca · 3 agents" in watched_text
     record = json.loads((out / "endpoint.json").read_text())
     assert record["run_id"] == summary["run_id"] and record["endpoint"].startswith("tcp/127.0.0.1:")
