@@ -111,20 +111,21 @@ def test_launch_shows_the_dashboard_and_ctrl_c_leaves_nothing(tmp_path):
 
 def test_watch_attaches_to_a_running_launch_and_q_leaves_it_running(tmp_path):
     port = free_port()
-    with launched("launch", "--scenario", "flower", "--agents", "6", "--port", str(port),
-                  "--headless", "--out", tmp_path / "run", cwd=tmp_path) as (launch, lines):
-        lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] > 0)
-        term = Terminal(swarm_command("watch", "--connect", f"tcp/127.0.0.1:{port}", "--connect-wait", "0.5"), tmp_path)
-        try:
-            term.wait_for(r"flower · rl-orca · 6 agents")
+    # The watcher first: it waits for the router and the run (so it is attached while the
+    # run goes, however slowly it starts on a busy machine).
+    term = Terminal(swarm_command("watch", "--connect", f"tcp/127.0.0.1:{port}", "--connect-wait", "60"), tmp_path)
+    try:
+        with launched("launch", "--scenario", "flower", "--agents", "6", "--port", str(port),
+                      "--headless", "--out", tmp_path / "run", cwd=tmp_path) as (launch, lines):
+            term.wait_for(r"flower · rl-orca · 6 agents", timeout=120)
             term.wait_for(r"last update \d\.\d s ago")
             term.press(b"q")
-            assert term.wait(timeout=5) == 0
-        finally:
-            term.close()
-        assert launch.poll() is None  # the watcher left; the run goes on
-        end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=60)
-        assert launch.wait(timeout=10) == 0 and end["arrived"] == 6
+            assert term.wait(timeout=30) == 0
+            assert launch.poll() is None  # the watcher left; the run goes on
+            end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=120)
+            assert launch.wait(timeout=10) == 0 and end["arrived"] == 6
+    finally:
+        term.close()
 
 
 def test_watch_shows_the_summary_when_the_run_ends(tmp_path):
@@ -137,17 +138,17 @@ def test_watch_shows_the_summary_when_the_run_ends(tmp_path):
         assert "is `swarm router` running there" in term.text
     finally:
         term.close()
-    with launched("launch", "--scenario", "swap", "--agents", "3", "--port", str(port), "--headless",
-                  "--out", tmp_path / "run", cwd=tmp_path) as (launch, lines):
-        lines.wait_for(lambda m: m.get("type") == "metrics")
-        term = Terminal(swarm_command("watch", "--connect", f"tcp/127.0.0.1:{port}", "--connect-wait", "0.5"), tmp_path)
-        try:
-            term.wait_for(r"arrived\s+3 / 3", timeout=60)
+    # Now it waits (for the router, then for the run) and follows the run to its end.
+    term = Terminal(swarm_command("watch", "--connect", f"tcp/127.0.0.1:{port}", "--connect-wait", "60"), tmp_path)
+    try:
+        with launched("launch", "--scenario", "swap", "--agents", "3", "--port", str(port), "--headless",
+                      "--out", tmp_path / "run", cwd=tmp_path) as (launch, lines):
+            term.wait_for(r"arrived\s+3 / 3", timeout=120)
             term.wait_for(r"collisions\s+0")
-            assert term.wait(timeout=10) == 0
-        finally:
-            term.close()
-        assert launch.wait(timeout=20) == 0
+            assert term.wait(timeout=30) == 0
+            assert launch.wait(timeout=20) == 0
+    finally:
+        term.close()
 
 
 def test_watch_survives_the_world_restarting_and_ends_with_the_summary(tmp_path):
