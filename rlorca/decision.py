@@ -525,15 +525,26 @@ def _kernel_params(params: DecisionParams, bike: RobotModel, goal_clip: float, d
     return values
 
 
+_BUFFERS: dict[int, tuple[ObstacleMap, dict]] = {}  # id(map) -> (map, its kernel buffers), the maps in use
+
+
 def _obstacle_buffers(obstacles: ObstacleMap | None) -> dict:
-    """The static map as the kernel's ``obst_*`` buffers (empty for none)."""
+    """The static map as the kernel's ``obst_*`` buffers (empty for none), built once per map."""
     if not obstacles:
         return {"obst_points": np.zeros((0, 2)), "obst_dirs": np.zeros((0, 2)), "obst_next": np.zeros(0, np.int64),
                 "obst_prev": np.zeros(0, np.int64), "obst_convex": np.zeros(0, bool)}
-    return {"obst_points": np.ascontiguousarray(obstacles.points), "obst_dirs": np.ascontiguousarray(obstacles.directions),
-            "obst_next": np.ascontiguousarray(obstacles.next_, dtype=np.int64),
-            "obst_prev": np.ascontiguousarray(obstacles.prev, dtype=np.int64),
-            "obst_convex": np.ascontiguousarray(obstacles.convex, dtype=bool)}
+    cached = _BUFFERS.get(id(obstacles))
+    if cached is not None and cached[0] is obstacles:
+        return cached[1]
+    buffers = {"obst_points": np.ascontiguousarray(obstacles.points),
+               "obst_dirs": np.ascontiguousarray(obstacles.directions),
+               "obst_next": np.ascontiguousarray(obstacles.next_, dtype=np.int64),
+               "obst_prev": np.ascontiguousarray(obstacles.prev, dtype=np.int64),
+               "obst_convex": np.ascontiguousarray(obstacles.convex, dtype=bool)}
+    if len(_BUFFERS) >= 8:
+        _BUFFERS.clear()
+    _BUFFERS[id(obstacles)] = (obstacles, buffers)
+    return buffers
 
 
 def _decide_compiled(states, velocities, goals, arrived, backing, nudges, radii, skip, others_pos, others_vel,

@@ -197,18 +197,20 @@ def advance(obstacles: ObstacleMap, route: np.ndarray, index: int, position: np.
 
     Cost: a few float operations a tick, and a segment test against the obstacle edges only
     once the agent has passed its waypoint."""
-    position = np.asarray(position, float)[:2]
+    px, py = float(position[0]), float(position[1])
     last = len(route) - 1
     while index < last:
-        here, after = route[index], route[index + 1]
-        to_agent = position - here
-        reached = float(np.hypot(to_agent[0], to_agent[1])) <= radius
-        passed = float(np.dot(to_agent, after - here)) > 0.0
+        hx, hy = float(route[index, 0]), float(route[index, 1])
+        ax, ay = float(route[index + 1, 0]), float(route[index + 1, 1])
+        tx, ty = px - hx, py - hy  # from the waypoint to the agent
+        reached = math.sqrt(tx * tx + ty * ty) <= radius
+        passed = tx * (ax - hx) + ty * (ay - hy) > 0.0
         if not (reached or passed):
             break
         if not reached:
-            need = max(radius, min(radius + params.clearance, float(obstacles.signed_distances(position))))
-            if not _visible(obstacles, position, after, need):
+            here = np.array([px, py])
+            need = max(radius, min(radius + params.clearance, float(obstacles.signed_distances(here))))
+            if not _visible(obstacles, here, route[index + 1], need):
                 break
         index += 1
     return index
@@ -235,16 +237,16 @@ class RouteFollower:
         goals = np.asarray(goals, dtype=float)
         if not self.obstacles:
             return goals
-        positions = np.asarray(positions, dtype=float)[:, :2]
+        positions = np.asarray(positions, dtype=float)
         if len(self.routes) != len(goals):
             self.routes, self.index, self.goals = [goals[i, None].copy() for i in range(len(goals))], \
                 np.zeros(len(goals), dtype=np.int64), np.full_like(goals, np.nan)
-        out = goals.copy()
+        out = np.empty_like(goals)
         for i in range(len(goals)):
             radius = float(self.radii[i if len(self.radii) > 1 else 0])
-            if not np.array_equal(goals[i], self.goals[i]):
+            if goals[i, 0] != self.goals[i, 0] or goals[i, 1] != self.goals[i, 1]:  # new (or first) goal
                 try:
-                    self.routes[i] = self.planner.route(positions[i], goals[i], radius)
+                    self.routes[i] = self.planner.route(positions[i, :2], goals[i], radius)
                 except NoRoute:  # pushed where no route leads: steer at the goal
                     self.routes[i] = goals[i, None].copy()
                 self.index[i], self.goals[i] = 0, goals[i]

@@ -6,10 +6,10 @@ The inputs are real ones: the script runs RVO2's ``blocks`` (100 agents, four bl
 the shipped policy in the in-process simulator and, every few ticks, takes the agents that
 have at least one obstacle edge in range (:meth:`rlorca.obstacles.ObstacleMap.edges_in_range`,
 RVO2's obstacle neighbours). Each is decided twice by :func:`rlorca.decision.decide`, as an
-agent process decides: once with the map (its obstacle half-planes first, then its
-neighbours') and once without; with the map, the agent's route step (which waypoint to
-aim at, :class:`rlorca.routes.RouteFollower`) is timed with it, since an agent process pays
-it every tick. Timed with ``time.perf_counter_ns``; writes docs/benchmarks.md (section
+agent process decides, aiming at its route's waypoint: once with the map (its obstacle
+half-planes first, then its neighbours') and once without; the agent's route step (which
+waypoint to aim at, :class:`rlorca.routes.RouteFollower`) is timed apart and counted with
+the map, since an agent process pays it every tick. Timed with ``time.perf_counter_ns``; writes docs/benchmarks.md (section
 "decision-obstacles").
 
     python scripts/bench_obstacles.py [--samples 3000] [--no-write]
@@ -75,45 +75,57 @@ def main() -> int:
         follower.targets(start[None, :2], goal[None])
         followers.append(follower)
 
+    targets = [followers[k].targets(c[0][None, :2], c[2][None])[0] for k, c in enumerate(cases)]
+
+    def route_step(k):
+        state, _, goal, _, _, _ = cases[k]
+        return followers[k].targets(state[None, :2], goal[None])[0]
+
     def with_map(k):
-        state, velocity, goal, nbr_p, nbr_v, _ = cases[k]
-        target = followers[k].targets(state[None, :2], goal[None])[0]
-        return decide(state, velocity, target, nbr_p, nbr_v, policy=policy, params=params, obstacles=obstacles)
+        state, velocity, _, nbr_p, nbr_v, _ = cases[k]
+        return decide(state, velocity, targets[k], nbr_p, nbr_v, policy=policy, params=params, obstacles=obstacles)
 
     def without(k):
-        state, velocity, goal, nbr_p, nbr_v, _ = cases[k]
-        return decide(state, velocity, goal, nbr_p, nbr_v, policy=policy, params=params)
+        state, velocity, _, nbr_p, nbr_v, _ = cases[k]
+        return decide(state, velocity, targets[k], nbr_p, nbr_v, policy=policy, params=params)
 
     for k in range(min(200, len(cases))):  # warm up caches and the allocator
-        with_map(k), without(k)
-    timed = {"with": [], "without": []}
+        route_step(k), with_map(k), without(k)
+    timed = {"with": [], "without": [], "route": []}
     lines_in = []
     gc.disable()
-    for k in range(len(cases)):  # interleaved, so a busy spell on the machine hits both alike
+    for k in range(len(cases)):  # interleaved, so a busy spell on the machine hits all alike
         t0 = time.perf_counter_ns()
-        d = with_map(k)
+        route_step(k)
         t1 = time.perf_counter_ns()
-        without(k)
+        d = with_map(k)
         t2 = time.perf_counter_ns()
-        timed["with"].append((t1 - t0) / 1000.0)
-        timed["without"].append((t2 - t1) / 1000.0)
+        without(k)
+        t3 = time.perf_counter_ns()
+        timed["route"].append((t1 - t0) / 1000.0)
+        timed["with"].append((t2 - t1) / 1000.0)
+        timed["without"].append((t3 - t2) / 1000.0)
         lines_in.append(d.obstacle_lines)
     gc.enable()
-    with_us, without_us = np.array(timed["with"]), np.array(timed["without"])
-    ratio = float(np.median(with_us) / np.median(without_us))
+    with_us, without_us, route_us = np.array(timed["with"]), np.array(timed["without"]), np.array(timed["route"])
+    total = with_us + route_us
+    ratio = float(np.median(total) / np.median(without_us))
     lines = [
         f"Command: `python scripts/bench_obstacles.py --samples {args.samples}`",
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}, numpy {np.__version__}; one thread.",
         "",
         f"Samples: {len(cases)} decisions of `blocks` agents (rl-orca, shipped policy) with an obstacle edge in "
-        f"range, every 5th tick; each decided with the map (its route step included) and without. Obstacle "
-        f"half-planes per decision: median {np.median(lines_in):.0f}, max {np.max(lines_in)}.",
+        f"range, every 5th tick; each aiming at its route's waypoint, decided with the map and without it, and "
+        f"its route step (which waypoint) timed apart. Obstacle half-planes per decision: median "
+        f"{np.median(lines_in):.0f}, max {np.max(lines_in)}.",
         "",
-        "| decision | median [us] | p99 [us] |",
+        "| step | median [us] | p99 [us] |",
         "| --- | ---: | ---: |",
-        f"| without the map | {np.median(without_us):.0f} | {np.percentile(without_us, 99):.0f} |",
-        f"| with the map and the route step | {np.median(with_us):.0f} | {np.percentile(with_us, 99):.0f} |",
+        f"| decision without the map | {np.median(without_us):.0f} | {np.percentile(without_us, 99):.0f} |",
+        f"| decision with the map | {np.median(with_us):.0f} | {np.percentile(with_us, 99):.0f} |",
+        f"| route step | {np.median(route_us):.1f} | {np.percentile(route_us, 99):.0f} |",
+        f"| decision with the map and the route step | {np.median(total):.0f} | {np.percentile(total, 99):.0f} |",
         "",
         f"Target: with obstacles in range, within 1.5 times the cost without. Median ratio {ratio:.2f}: "
         + ("met." if ratio <= 1.5 else f"missed ({ratio / 1.5:.2f}x over)."),
