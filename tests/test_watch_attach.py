@@ -15,7 +15,7 @@ import time
 import pytest
 
 from cli_support import run_swarm, swarm_command, swarm_env
-from runtime_support import free_port, launched, processes_with
+from runtime_support import descendants, free_port, launched, processes_with
 
 pytestmark = pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux")
 
@@ -23,8 +23,9 @@ pytestmark = pytest.mark.skipif(shutil.which("tmux") is None, reason="needs tmux
 class Tmux:
     """A private tmux server (its own socket) whose panes stay after their command ends."""
 
-    def __init__(self, name: str, env: dict[str, str]) -> None:
-        self.name, self.env = name, env
+    def __init__(self, name: str, env: dict[str, str], directory) -> None:
+        self.name, self.env, self.directory = name, env, directory
+        self._status: dict[str, object] = {}
         self("new-session", "-d", "-s", "t", "-x", "130", "-y", "60", "sleep 600")
         self("set-option", "-g", "remain-on-exit", "on")
 
@@ -33,20 +34,45 @@ class Tmux:
                               capture_output=True, text=True, timeout=30, check=True).stdout
 
     def window(self, argv: list[str]) -> str:
-        """A new window running ``argv`` with this server's environment; its pane id."""
+        """A new window running ``argv`` with this server's environment; its pane id. The
+        pane's shell writes the command's exit status to a file when it ends: tmux's own
+        view of it is not to be trusted (tmux 3.3 marks a pane dead when its terminal
+        closes, before it has reaped the process, and 1 loaded run in 6 left the process a
+        zombie, unreaped and its pane alive, for 2 minutes)."""
         line = " ".join(f"{k}={shlex.quote(v)}" for k, v in self.env.items()
                         if k in ("PYTHONPATH", "PYTHONUNBUFFERED", "SWARM_RUNTIME_DIR", "PATH"))
-        return self("new-window", "-d", "-P", "-F", "#{pane_id}", "-t", "t",
-                    f"env {line} {shlex.join(argv)}").strip()
+        self._count = getattr(self, "_count", 0) + 1
+        status = self.directory / f"status-{self._count}"
+        pane = self("new-window", "-d", "-P", "-F", "#{pane_id}", "-t", "t",
+                    f"env {line} {shlex.join(argv)}; echo $? > {shlex.quote(str(status))}").strip()
+        self._status[pane] = status
+        return pane
 
     def status(self, pane: str) -> tuple[bool, int | None]:
-        """Whether the pane's command has ended, and its exit status (None: a signal ended it).
-        tmux marks a pane dead when its terminal closes, which can come before it has reaped
-        the process: until the status or the signal is known, the pane counts as running."""
-        dead, code, signal = self("display-message", "-p", "-t", pane,
-                                  "#{pane_dead}|#{pane_dead_status}|#{pane_dead_signal}").strip().split("|")
-        ended = dead == "1" and bool(code.strip() or signal.strip())
-        return ended, int(code) if ended and code.strip() else None
+        """Whether the pane's command has ended, and its exit status (128 + N: signal N)."""
+        try:
+            text = self._status[pane].read_text()
+        except FileNotFoundError:
+            return False, None
+        if not text.endswith("\n"):
+            return False, None  # being written
+        return True, int(text)
+
+    def processes(self, pane: str) -> str:
+        """The pane's process and every process under it, with their states (for a failure
+        message)."""
+        pid = int(self("display-message", "-p", "-t", pane, "#{pane_pid}").strip())
+        out = []
+        for p in sorted({pid} | descendants(pid)):
+            try:
+                with open(f"/proc/{p}/stat") as f:
+                    state = f.read().rsplit(")", 1)[1].split()[0]
+                with open(f"/proc/{p}/cmdline", "rb") as f:
+                    cmdline = f.read().replace(b"\0", b" ").decode(errors="replace")[:150]
+            except OSError:
+                continue
+            out.append(f"{p} {state} {cmdline}")
+        return "\n".join(out) or f"{pid} gone"
 
     def text(self, pane: str) -> str:
         return self("capture-pane", "-p", "-J", "-S", "-", "-t", pane)
@@ -79,7 +105,7 @@ def test_plain_watch_in_another_pane_finds_the_launch_and_shows_the_same_tick(tm
     registry = tmp_path / "registry"
     env = {**swarm_env(), "SWARM_RUNTIME_DIR": str(registry)}
     out = tmp_path / "run"
-    tmux = Tmux(f"swarm-test-{os.getpid()}", env)
+    tmux = Tmux(f"swarm-test-{os.getpid()}", env, tmp_path)
     try:
         # lockstep at 5 ticks a second: about 50 ticks (10 s), long enough for a watcher to attach
         launch = tmux.window(swarm_command("launch", "--scenario", "swap", "--agents", "3", "--clock",
@@ -88,7 +114,7 @@ def test_plain_watch_in_another_pane_finds_the_launch_and_shows_the_same_tick(tm
         watch = tmux.window(swarm_command("watch"))
         _wait(lambda: tmux.status(launch)[0] and tmux.status(watch)[0], 120,
               lambda: "the panes did not end: " + "\n\n".join(
-                  f"{name} {tmux.status(pane)}:\n{tmux.text(pane)[-3000:]}"
+                  f"{name} {tmux.status(pane)}:\n{tmux.processes(pane)}\n{tmux.text(pane)[-3000:]}"
                   for name, pane in (("launch", launch), ("watch", watch))))
         assert tmux.status(launch) == (True, 0), tmux.text(launch)
         assert tmux.status(watch) == (True, 0), tmux.text(watch)
@@ -97,7 +123,13 @@ def test_plain_watch_in_another_pane_finds_the_launch_and_shows_the_same_tick(tm
         tmux.kill()
     assert "watch with: swarm watch --run " in launched_text
     summary = json.loads((out / "summary.json").read_text())
-    assert _ticks(launched_text) == _ticks(watched_text) == (summary["ticks"], summary["ticks"])
+    # Both end on the run's own tick count in their summary table. The dashboard's last
+    # header is the last metrics message each received: the world's final one may be lost
+    # to congestion on a loaded machine (metrics are published with DROP), so it may be
+    # a snapshot earlier, never later.
+    (launch_header, launch_ticks), (watch_header, watch_ticks) = _ticks(launched_text), _ticks(watched_text)
+    assert launch_ticks == watch_ticks == summary["ticks"]
+    assert 0 < launch_header <= summary["ticks"] and 0 < watch_header <= summary["ticks"]
     assert "swap · rl-orca · 3 agents" in watched_text
     record = json.loads((out / "endpoint.json").read_text())
     assert record["run_id"] == summary["run_id"] and record["endpoint"].startswith("tcp/127.0.0.1:")
