@@ -76,6 +76,8 @@ class Simulator:
         self.dt = dt
         self.states = np.array(scenario.starts, dtype=float)
         self.goals = np.array(scenario.goals, dtype=float)
+        self.policy_goals = self.goals  #: the goals the policy aimed at in the last decide()
+        self.nudges: np.ndarray | None = None  #: the agents' nudges in the last decide() (None: off)
         self.fleet = Fleet.of(bike, len(self.states))
         self.velocities = heading_velocity(self.states)  # before the first step
         self.obstacles = scenario.obstacle_map  #: the static map (empty for none)
@@ -115,8 +117,10 @@ class Simulator:
         backing = self.recovery.update(self.time, positions, self.metrics.arrived, targets, self.states[:, 2],
                                        self.fleet.min_turn_radii)
         goals = self.recovery.policy_goals(targets)  # an orbit's escape waypoint, or the target
+        self.policy_goals = goals
         # Each agent's symmetry breaker, as its agent process computes it (rlorca.nudge).
         perturbation = nudges(self.scenario.seed, self.ids, self.tick) if self.params.nudge else None
+        self.nudges = perturbation
         return decide_crowd(self.states, self.velocities, goals, self.metrics.arrived, backing, policy=self.policy,
                             method=self.method, bike=self.fleet, params=self.params, dt=self.dt,
                             obstacles=self.obstacles or None, nudges=perturbation)
