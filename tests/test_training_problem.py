@@ -109,6 +109,7 @@ def test_early_retirement_changes_nothing():
 def test_rollout_matches_the_simulator_with_method_rl():
     """Until a contact, training plays what `rlorca.simulator` plays for two agents with the
     policy alone (method `rl`): same clipping, same braking after arrival."""
+    from rlorca.decision import DecisionParams
     from rlorca.scenarios import Scenario
     from rlorca.simulator import Simulator
 
@@ -121,7 +122,8 @@ def test_rollout_matches_the_simulator_with_method_rl():
     compared = 0
     for e in np.flatnonzero(~out.collided[0]):
         scenario = Scenario("pair", episodes.starts[e], episodes.goals[e], problem.episode_time, 0.0, 0)
-        sim = Simulator(scenario, policy=policy, method="rl")
+        # Training plays no symmetry-breaking nudge (rlorca.nudge): the simulator without it.
+        sim = Simulator(scenario, policy=policy, method="rl", params=DecisionParams(nudge=0.0))
         while not sim.finished:
             sim.step()
             np.testing.assert_allclose(sim.states, out.trajectory[sim.tick, 0, e], atol=1e-9)
