@@ -4,7 +4,9 @@
 Scenarios (``--scenarios`` picks some): swap with 3, 4 and 8 agents (paper Fig. 3), circle
 42 (Fig. 4), flower 20 (Fig. 5), flower 24 (Fig. 6's 24 agents), random 20 on seeds 0-9, and
 a dense circle, 42 agents at 2.5 diameters of start spacing, and a small circle of 12
-(beyond the paper, where rl-orca is known to jam). Methods (``--methods``):
+(beyond the paper, where rl-orca is known to jam). With ``--scenarios obstacles``, the four
+scenarios with static obstacles instead (corridor, doorway, crossing, blocks: a table of
+their own, docs/obstacles-results.md). Methods (``--methods``):
 ``rl-orca``, ``rl``, ``orca`` (run by :func:`swarm.evaluation.run_eval`, as ``swarm eval``
 runs them) and ``rvo2``, RVO2 itself on holonomic discs (``scripts/rvo2_reference.py``).
 
@@ -16,6 +18,11 @@ is built from those summary.json files alone (``scripts/results_table.py``). Run
     python scripts/eval_table.py [--policy FILE.npz] [--jobs 2] [--out docs/results.md]
         [--methods rl-orca rl orca rvo2] [--scenarios swap3 circle42 ...]
         [--runs-dir DIR] [--params FILE.json] [--max-time T]
+        [--dynamics bicycle|unicycle|double-integrator|mix] [--radius R|LO:HI]
+
+``--dynamics`` and ``--radius`` run every case with that fleet, as ``swarm eval`` does
+(docs/results-models.md holds those tables); ``rvo2`` stays RVO2's holonomic discs, each
+agent with the fleet's radius.
 
 Exit status 0 when the table was written, 2 for bad options, 1 when a run failed.
 """
@@ -62,7 +69,16 @@ CASES = (
     Case("circle12", "circle 12", "small circle, 12 agents", "circle", 12,
          note="Beyond the paper: the circle at the default spacing with few agents, a known weak spot"),
 )
+OBSTACLE_CASES = (  # static obstacles (docs/obstacles.md): their own table, --scenarios obstacles
+    Case("corridor", "corridor 12", "corridor, 12 agents", "corridor", 12,
+         note="Two groups swap ends through a corridor 3 diameters wide"),
+    Case("doorway", "doorway 12", "doorway, 12 agents", "doorway", 12, note="A crowd passes a gap 2 diameters wide"),
+    Case("crossing", "crossing 16", "crossing, 16 agents", "crossing", 16, note="Four flows meet at a crossroads"),
+    Case("blocks", "blocks 100", "blocks, 100 agents", "blocks", 100,
+         note="RVO2's Blocks example scaled to the radius: four groups cross between four blocks"),
+)
 CASE_KEYS = tuple(c.key for c in CASES)
+OBSTACLE_KEYS = tuple(c.key for c in OBSTACLE_CASES)
 
 
 @dataclass(frozen=True)
@@ -76,6 +92,8 @@ class RunSpec:
     seed: int
     method: str
     max_time: float | None  #: [s] None for the scenario's own limit
+    dynamics: str = "bicycle"  #: the fleet (``--dynamics``)
+    radius: tuple[float, float] | None = None  #: [m] ``--radius`` (None: the models')
 
     @property
     def name(self) -> str:
@@ -89,8 +107,9 @@ class RunSpec:
         return self.agents * per_agent
 
 
-def plan(cases: Sequence[Case], methods: Sequence[str], max_time: float | None) -> list[RunSpec]:
-    return [RunSpec(c.key, c.scenario, c.agents, c.spacing, seed, m, max_time)
+def plan(cases: Sequence[Case], methods: Sequence[str], max_time: float | None, dynamics: str = "bicycle",
+         radius: tuple[float, float] | None = None) -> list[RunSpec]:
+    return [RunSpec(c.key, c.scenario, c.agents, c.spacing, seed, m, max_time, dynamics, radius)
             for c in cases for seed in c.seeds for m in methods]
 
 
@@ -103,21 +122,27 @@ def execute(spec: RunSpec, run_dir: str, policy_path: str | None,
     from rlorca.recovery import RecoveryParams
     from rlorca.scenarios import make_scenario
 
-    scenario = make_scenario(spec.scenario, spec.agents, spec.spacing, spec.seed, spec.max_time)
+    from swarm.options import fleet_models, fleet_scale
+
+    scenario = make_scenario(spec.scenario, spec.agents, spec.spacing, spec.seed, spec.max_time,
+                             fleet_scale(spec.dynamics, spec.radius))
+    models = fleet_models(len(scenario.starts), spec.dynamics, spec.radius, spec.seed)
     decision = from_mapping(DecisionParams, params["decision"])
     recovery = from_mapping(RecoveryParams, params["recovery"])
     Path(run_dir).mkdir(parents=True, exist_ok=False)
     if spec.method.startswith("rvo2"):
         from rvo2_reference import run_rvo2
 
-        run_rvo2(scenario, Path(run_dir), run_id=spec.name, method=spec.method, params=decision)
+        run_rvo2(scenario, Path(run_dir), run_id=spec.name, method=spec.method, params=decision,
+                 radii=[m.radius for m in models])
     else:
         from swarm.evaluation import eval_run, run_eval
         from swarm.options import resolve_policy
 
-        policy = resolve_policy(spec.method, None if policy_path is None else Path(policy_path))
+        policy = resolve_policy(spec.method, None if policy_path is None else Path(policy_path),
+                                spec.dynamics if spec.dynamics != "mix" else "bicycle")
         run_eval(eval_run(spec.name, Path(run_dir), scenario, spec.method, policy,
-                          decision=decision, recovery=recovery))
+                          decision=decision, recovery=recovery, models=models))
     return run_dir
 
 
@@ -234,8 +259,11 @@ def build_parser() -> argparse.ArgumentParser:
                         default=list(METHODS), metavar="M",
                         help=f"some of {', '.join(METHODS + EXTRA_METHODS)} "
                              f"(default: {' '.join(METHODS)})")
-    parser.add_argument("--scenarios", nargs="+", choices=CASE_KEYS, default=list(CASE_KEYS),
-                        metavar="S", help=f"some of {', '.join(CASE_KEYS)} (default: all)")
+    parser.add_argument("--scenarios", nargs="+", choices=CASE_KEYS + OBSTACLE_KEYS + ("obstacles",),
+                        default=list(CASE_KEYS),
+                        metavar="S", help=f"some of {', '.join(CASE_KEYS)} (default: all of those), or of the "
+                                          f"scenarios with static obstacles, {', '.join(OBSTACLE_KEYS)} "
+                                          "('obstacles': all four)")
     parser.add_argument("--seeds", type=int, nargs="+", metavar="S",
                         help="seeds of the random scenario (default 0 to 9)")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results.md",
@@ -246,6 +274,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--params", type=Path, metavar="FILE.json",
                         help="JSON object overriding rlorca.decision.DecisionParams fields "
                              "for every method (as `swarm eval --params`)")
+    parser.add_argument("--dynamics", default="bicycle", metavar="NAME",
+                        help="the fleet: bicycle (default), unicycle, double-integrator or mix")
+    parser.add_argument("--radius", metavar="R|LO:HI", help="the agents' radii (default: the models')")
     parser.add_argument("--max-time", type=float, metavar="T",
                         help="cut every run at T simulated seconds (quick looks; default: "
                              "each scenario's own limit)")
@@ -281,17 +312,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(f"--out {args.out}: directory {args.out.parent} does not exist")
     try:
         params, recovery = load_params(args.params)
+        from swarm.options import fleet_options
+
+        dynamics, radius = fleet_options(args)
         methods = [m for m in METHODS + EXTRA_METHODS if m in args.methods]
         needs_policy = [m for m in methods if m in POLICY_METHODS]
-        choice = resolve_policy(needs_policy[0], args.policy) if needs_policy else None
+        choice = resolve_policy(needs_policy[0], args.policy,
+                                dynamics if dynamics != "mix" else "bicycle") if needs_policy else None
     except CommandError as exc:
         print(f"eval_table.py: error: {exc}", file=sys.stderr)
         return exc.exit_status
-    cases = [c for c in CASES if c.key in args.scenarios]
+    wanted = set(args.scenarios) | (set(OBSTACLE_KEYS) if "obstacles" in args.scenarios else set())
+    cases = [c for c in CASES + OBSTACLE_CASES if c.key in wanted]
     if args.seeds is not None:
         cases = [Case(**{**asdict(c), "seeds": tuple(args.seeds)}) if len(c.seeds) > 1 else c
                  for c in cases]
-    specs = plan(cases, methods, args.max_time)
+    specs = plan(cases, methods, args.max_time, dynamics, radius)
     policy_path = None if choice is None else str(choice.path)
     params_dict = asdict(params)  # the decision parameters, as the report lists them
     run_params = {"decision": params_dict, "recovery": asdict(recovery)}
