@@ -36,6 +36,7 @@ drive time by hand.
 
 from __future__ import annotations
 
+import collections
 import sys
 import time
 from dataclasses import asdict
@@ -48,7 +49,11 @@ from swarm.errors import RunError
 from swarm.net import keys
 from swarm.net.messages import SCHEMA_VERSION, InvalidLog, pack, pack_view
 from swarm.runsetup import Timing
+from swarm.diagnostics import decisions_message
 from swarm.runtime.actions import ActionBook
+from swarm.runtime.decision_book import DecisionBook
+
+DECISIONS_DELAY = 2  # [ticks] the decisions of a tick are logged this many ticks after it
 from swarm.runtime.inbox import ActionInbox, Presence
 from swarm.runtime.neighbourhood import Neighbourhoods
 from swarm.runtime.roster import Roster
@@ -123,6 +128,9 @@ class World:
         self.started: float | None = None
         self._last_metrics = -float("inf")
         self._log: Any = None  # the run log (swarm.runlog.RunLogWriter) once it is open
+        self._decisions_due: collections.deque = collections.deque()  # ticks whose decisions are not logged yet
+        self.decisions = (None if self.context.setup.diagnostics == "off" else
+                          DecisionBook(self.n, int(self.sim.params.max_neighbours), self.invalid, 64 * self.n + 1024))
 
     # -- the run ------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
@@ -136,10 +144,13 @@ class World:
         described["timing"] = asdict(self.timing)
         self.described = described
         bus = WorldBus(self.session, self.run_id, self.n, self.timing.clock == "lockstep",
-                       on_config=self._answer_config, on_presence=self.presence, on_action=self._on_action)
+                       on_config=self._answer_config, on_presence=self.presence, on_action=self._on_action,
+                       on_why=self.decisions)
         stop_reason: str | None = None
         log = None
         start = self.clock()
+        cpu_start: float | None = None  # [s] the world process's CPU time when stepping began
+        tick_start = 0
         with bus:
             self.bus = bus
             try:
@@ -154,6 +165,7 @@ class World:
                     self.faults.skip_to(self.sim.time)
                 if self._wait_for_agents():
                     start = self.started = self.clock()
+                    cpu_start, tick_start = time.process_time(), self.sim.tick
                     stop_reason = self._loop(log)
                 else:
                     stop_reason = "interrupted"
@@ -165,6 +177,9 @@ class World:
                 raise
             finally:
                 if log is not None:
+                    if self.decisions is not None:
+                        self._last_decisions()
+                        self._write_decisions(log, keep=0)
                     log.close()
                 metrics = self.sim.summary()
                 if stop_reason is not None:
@@ -173,6 +188,9 @@ class World:
                     self.sim, self.roster, self.book, inbox_overflow=self.inbox.overflow,
                     resumed_at=self.resumed_at,
                     faults={**self.faults.faults.describe(), "drops_injected": self.drops_injected})
+                stepped = self.sim.tick - tick_start if cpu_start is not None else 0
+                metrics["runtime"]["world_cpu_ms_per_tick"] = (
+                    round((time.process_time() - cpu_start) / stepped * 1e3, 3) if stepped > 0 else None)
                 summary = build_summary(described, metrics, wall_time=self.clock() - start,
                                         invalid_messages=self.invalid_messages,
                                         deadline_misses=self.book.deadline_misses)
@@ -250,6 +268,9 @@ class World:
             if answered.any():
                 self.figures.tick_answered(last_arrival - published)
             record = sim.advance(actions, combined, status, backing)
+            if self.decisions is not None:
+                self._decisions_due.append((record.tick, record.time, tick, actions.copy()))
+                self._write_decisions(log, keep=DECISIONS_DELAY)
             self._update_presence()
             runtime_events = self.roster.take_events(record.tick, record.tick * sim.dt, self.book.newly_braking)
             self.book.newly_braking = np.zeros(0, dtype=np.int64)
@@ -322,6 +343,24 @@ class World:
                       policy=sim.policy, method=sim.method, bike=sim.fleet.models[i], params=sim.params, dt=sim.dt)
 
     # -- step 4: publish ----------------------------------------------------------------
+    def _write_decisions(self, log: Any, keep: int) -> None:
+        """Log the decisions of the ticks stepped but the last ``keep``: an agent's record
+        (put before its action, on a key of its own) may come after the world stepped its
+        tick, though before the agent's next action; a few ticks later it is there."""
+        while len(self._decisions_due) > keep:
+            record_tick, record_time, tick, applied = self._decisions_due.popleft()
+            log.write_decisions(decisions_message(record_tick, record_time, self.context.setup.diagnostics,
+                                                  self.decisions.take(tick, applied)))
+
+    def _last_decisions(self, timeout: float = 2.0) -> None:
+        """Wait (at most ``timeout`` [s] of wall time) for the records of the last tick
+        stepped: they were put before the actions that made it, and may still be on their way."""
+        if not self._decisions_due:
+            return
+        tick, end = self._decisions_due[-1][2], time.monotonic() + timeout
+        while not self.decisions.has(tick, self.roster.alive) and time.monotonic() < end:
+            time.sleep(0.005)
+
     def _flags(self, backing: np.ndarray | None) -> np.ndarray:
         """Every agent's condition after the tick just stepped (swarm.conditions)."""
         roster = self.roster
@@ -387,7 +426,7 @@ class World:
                 "recovery": asdict(setup.recovery),
                 "obstacles": [list(map(list, polygon)) for polygon in setup.scenario.obstacles],
                 "policy": None if policy.path is None else policy.path.read_bytes(),
-                "policy_sha256": policy.sha256,
+                "policy_sha256": policy.sha256, "diagnostics": setup.diagnostics,
                 # Who the world is: an agent believes a configuration only from the session
                 # it names, and a summary only once that session has gone (swarm.net.world_session).
                 "world_session": None if self.session is None else str(self.session.zid()),
