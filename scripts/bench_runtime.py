@@ -2,7 +2,9 @@
 """Benchmark: the networked realtime runtime (``swarm launch``) with N agent processes.
 
 For each N, ``swarm launch --scenario random --agents N --clock realtime --headless`` runs
-for ``--seconds`` simulated seconds (20 Hz wall clock). The ``random`` scenario's square has
+for ``--seconds`` simulated seconds (20 Hz wall clock), first with ``--echo-agents`` (agents
+that answer every view with a brake without deciding: the floor every figure is compared
+with; ``--no-echo`` skips it), then with the real agents. The ``random`` scenario's square has
 side ``spacing * 2 r * sqrt(N)`` (4 diameters per agent by default), so density is the same
 at every N. While it runs, every part's CPU time, RSS and bytes read are sampled from
 ``/proc`` (``stat`` utime+stime, ``status`` VmRSS; ``smaps_rollup`` Pss once mid-run), and
