@@ -32,21 +32,25 @@ class Tmux:
         return subprocess.run(["tmux", "-L", self.name, "-f", "/dev/null", *args], env=self.env,
                               capture_output=True, text=True, timeout=30, check=True).stdout
 
-    def window(self, argv: list[str]) -> str:
-        """A new window running ``argv`` with this server's environment; its pane id."""
+    def window(self, argv: list[str], status_file) -> str:
+        """A new window running ``argv`` with this server's environment, whose shell writes
+        the command's exit status to ``status_file`` when it ends; its pane id. (tmux's own
+        pane_dead_status is not reliable: tmux 3.3 can mark a pane dead when its terminal
+        closes and then never learn the status, which left a finished launch "running".)"""
         line = " ".join(f"{k}={shlex.quote(v)}" for k, v in self.env.items()
                         if k in ("PYTHONPATH", "PYTHONUNBUFFERED", "SWARM_RUNTIME_DIR", "PATH"))
+        script = f"env {line} {shlex.join(argv)}; echo $? > {shlex.quote(str(status_file))}"
         return self("new-window", "-d", "-P", "-F", "#{pane_id}", "-t", "t",
-                    f"env {line} {shlex.join(argv)}").strip()
+                    f"sh -c {shlex.quote(script)}").strip()
 
-    def status(self, pane: str) -> tuple[bool, int | None]:
-        """Whether the pane's command has ended, and its exit status (None: a signal ended it).
-        tmux marks a pane dead when its terminal closes, which can come before it has reaped
-        the process: until the status or the signal is known, the pane counts as running."""
-        dead, code, signal = self("display-message", "-p", "-t", pane,
-                                  "#{pane_dead}|#{pane_dead_status}|#{pane_dead_signal}").strip().split("|")
-        ended = dead == "1" and bool(code.strip() or signal.strip())
-        return ended, int(code) if ended and code.strip() else None
+    @staticmethod
+    def status(status_file) -> int | None:
+        """The exit status the pane's command ended with; None while it runs."""
+        try:
+            text = status_file.read_text().strip()
+        except OSError:
+            return None
+        return int(text) if text else None
 
     def text(self, pane: str) -> str:
         return self("capture-pane", "-p", "-J", "-S", "-", "-t", pane)
@@ -82,16 +86,17 @@ def test_plain_watch_in_another_pane_finds_the_launch_and_shows_the_same_tick(tm
     tmux = Tmux(f"swarm-test-{os.getpid()}", env)
     try:
         # lockstep at 5 ticks a second: about 50 ticks (10 s), long enough for a watcher to attach
+        ended = {"launch": tmp_path / "launch.status", "watch": tmp_path / "watch.status"}
         launch = tmux.window(swarm_command("launch", "--scenario", "swap", "--agents", "3", "--clock",
-                                           "lockstep", "--max-rate", "5", "--out", str(out)))
+                                           "lockstep", "--max-rate", "5", "--out", str(out)), ended["launch"])
         _wait(lambda: list(registry.glob("*.json")), 60, "launch registered no run")
-        watch = tmux.window(swarm_command("watch"))
-        _wait(lambda: tmux.status(launch)[0] and tmux.status(watch)[0], 120,
+        watch = tmux.window(swarm_command("watch"), ended["watch"])
+        _wait(lambda: all(tmux.status(f) is not None for f in ended.values()), 120,
               lambda: "the panes did not end: " + "\n\n".join(
-                  f"{name} {tmux.status(pane)}:\n{tmux.text(pane)[-3000:]}"
+                  f"{name} {tmux.status(ended[name])}:\n{tmux.text(pane)[-3000:]}"
                   for name, pane in (("launch", launch), ("watch", watch))))
-        assert tmux.status(launch) == (True, 0), tmux.text(launch)
-        assert tmux.status(watch) == (True, 0), tmux.text(watch)
+        assert tmux.status(ended["launch"]) == 0, tmux.text(launch)
+        assert tmux.status(ended["watch"]) == 0, tmux.text(watch)
         launched_text, watched_text = tmux.text(launch), tmux.text(watch)
     finally:
         tmux.kill()
