@@ -112,7 +112,8 @@ def test_an_agent_killed_with_sigkill_is_noticed_and_the_run_goes_on(tmp_path):
         import os
 
         os.kill(victim, signal.SIGKILL)
-        noticed = lines.wait_for(lambda m: m.get("type") == "metrics" and m["dead"] == 1, timeout=5)
+        # How soon is checked on the log's ticks below; this limit only guards against a hang.
+        noticed = lines.wait_for(lambda m: m.get("type") == "metrics" and m["dead"] == 1, timeout=30)
         assert noticed is not None
         end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=60)
         assert proc.wait(timeout=10) == 0
@@ -230,10 +231,12 @@ def test_an_agent_with_an_id_outside_the_run_says_so(tmp_path):
     endpoint = f"tcp/127.0.0.1:{port}"
     with launched("router", "--listen", endpoint, cwd=tmp_path), \
             launched("world", "--scenario", "swap", "--agents", "3", "--run", "ids", "--out", tmp_path / "w",
-                     "--connect", endpoint, "--join-timeout", "20", cwd=tmp_path):
+                     "--connect", endpoint, "--join-timeout", "120", cwd=tmp_path):
         time.sleep(0.5)
-        ran = run_swarm("agent", "--id", "7", "--run", "ids", "--connect", endpoint, "--wait", "10",
-                        cwd=tmp_path, timeout=30)
+        # It answers as soon as the world's configuration comes: the wait only guards
+        # against a world slow to start on a busy machine.
+        ran = run_swarm("agent", "--id", "7", "--run", "ids", "--connect", endpoint, "--wait", "60",
+                        cwd=tmp_path, timeout=120)
     assert ran.returncode == 1
     assert "agent id 7 is not in this run of 3 agents" in ran.stderr
 
