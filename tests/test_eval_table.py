@@ -71,6 +71,21 @@ def test_a_worker_pool_gives_the_same_runs_as_one_process(tmp_path):
     assert summaries[0] == summaries[1]
 
 
+def test_a_table_of_a_mixed_fleet_runs_every_method_with_the_fleets_models_and_radii(tmp_path):
+    runs, out = tmp_path / "runs", tmp_path / "mix.md"
+    assert eval_table.main(["--scenarios", "swap3", "--methods", *QUICK_METHODS, "--max-time", "1", "--jobs", "1",
+                            "--dynamics", "mix", "--radius", "0.2:0.4", "--runs-dir", str(runs),
+                            "--out", str(out)]) == 0
+    orca = read_summary(runs / "swap3-orca-s0")
+    assert orca["dynamics"] == ["bicycle", "unicycle", "double-integrator"]
+    assert all(0.2 <= r <= 0.4 for r in orca["radii"])
+    if HAVE_PYRVO:
+        rvo2 = read_summary(runs / "swap3-rvo2-s0")
+        assert rvo2["radii"] == orca["radii"]  # RVO2's discs are the fleet's
+    assert "--dynamics mix --radius 0.2:0.4" in out.read_text()
+    assert eval_table.main(["--dynamics", "tank", "--methods", "orca", "--out", str(out)]) == 2
+
+
 def test_bad_options_exit_2_and_write_nothing(tmp_path, capsys):
     params = tmp_path / "params.json"
     params.write_text(json.dumps({"time_horizn": 3}))
