@@ -186,3 +186,21 @@ def test_outcome_says_what_failed():
         "**deadlock: 0/20 arrived, 20 stuck**, **1 contact**"
     assert results_table.number(None, "mean_extra_time") == results_table.NONE
     assert math.isclose(float(results_table.number(-0.01384, "min_clearance")), -0.0138)
+
+
+def test_the_models_page_gathers_each_fleets_overview_rows(tmp_path):
+    import models_table
+
+    for k, (name, _) in enumerate(models_table.FLEETS):
+        (tmp_path / name).write_text(
+            f"# Results\n\n- command: `python scripts/eval_table.py --k {k}`\n\n## Overview\n\n"
+            "| method | what it is | runs | everyone arrived | runs with contacts | contacts | deadlocks | "
+            "stopped at the time limit | smallest clearance [m] |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n"
+            f"| rl-orca | the paper | 18 | {k}/18 | 0 | 0 | 0 | 1 | 0.0340 |\n\n## What this shows\n")
+    out = tmp_path / "models.md"
+    assert models_table.main(["--docs", str(tmp_path), "--out", str(out)]) == 0
+    page = out.read_text()
+    for k, (name, what) in enumerate(models_table.FLEETS):
+        assert f"## {what}" in page and f"--k {k}" in page and f"| rl-orca | 18 | {k}/18 | 0 | 0 | 0 | 1 | 0.0340 |" in page
+    (tmp_path / models_table.FLEETS[1][0]).unlink()
+    assert models_table.main(["--docs", str(tmp_path), "--out", str(out)]) == 2
