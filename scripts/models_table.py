@@ -36,7 +36,7 @@ def overview_rows(page: str) -> list[list[str]]:
 def command_of(page: str) -> str:
     for line in page.splitlines():
         if line.startswith("- command: "):
-            return line[len("- command: "):]
+            return line[len("- command: "):].strip("`")
     return "?"
 
 
