@@ -74,6 +74,7 @@ class RunConfig:
     obstacles: Any = None  #: rlorca.obstacles.ObstacleMap, the static map (empty for none)
     seed: int = 0  #: the run's seed: with the agent's id and the tick, it sets the agent's nudge (rlorca.nudge)
     fleet: Any = None  #: rlorca.dynamics.fleet.Fleet: every agent's model and radius (None: all ``bike``)
+    diagnostics: str = "off"  #: how much of each decision to report on the why key (swarm.diagnostics)
 
     def robot(self, i: int) -> Any:
         """Agent ``i``'s robot model, with its radius."""
@@ -96,6 +97,8 @@ def parse_config(payload: bytes) -> RunConfig:
     from rlorca.obstacles import ObstacleMap, Polygon
     from rlorca.policy import Policy
     from rlorca.recovery import RecoveryParams
+
+    from swarm.diagnostics import check_level
 
     m = unpack_map(payload)
     try:
@@ -127,10 +130,11 @@ def parse_config(payload: bytes) -> RunConfig:
         if not isinstance(m["seed"], int) or isinstance(m["seed"], bool):
             raise ValueError(f"seed {m['seed']!r} is not an integer")
         seed = int(m["seed"])
+        diagnostics = check_level(m.get("diagnostics", "off"))  # a world older than it asks for none
     except (KeyError, TypeError, ValueError) as exc:
         raise InvalidMessage(f"bad run configuration: {exc}") from None
     return RunConfig(run_id, agents, method, dt, clock, bike, decision, recovery, policy, obstacles, seed=seed,
-                     fleet=fleet)
+                     fleet=fleet, diagnostics=diagnostics)
 
 
 class Stopped(Exception):
@@ -234,6 +238,7 @@ class Agent:
         self.last_tick = -1
         self.answered = 0
         self.recovery = None
+        self._why_put: Callable[[bytes], None] | None = None  # the why publisher, with diagnostics
         self.predict = predict
         #: answer every view at once with a brake, without deciding: the floor of an agent
         #: process's cost (session, wake-up, decoding and checking the view, the reply)
@@ -274,6 +279,11 @@ class Agent:
         # In realtime a late answer is worth less than the next one: drop.
         congestion = CongestionControl.BLOCK if self.config.clock == "lockstep" else CongestionControl.DROP
         publisher = s.declare_publisher(keys.action(run, self.id), congestion_control=congestion)
+        # The decision's diagnostics never hold the run up: dropped when the link is congested.
+        why = None
+        if self.config.diagnostics != "off":
+            why = s.declare_publisher(keys.why(run, self.id), congestion_control=CongestionControl.DROP)
+            self._why_put = why.put
         # The views wait in Zenoh's own ring (the oldest pushed out), read by the main loop:
         # no Python runs on Zenoh's threads for a view. The loop blocks on it; a waker
         # thread puts a marked, session-local sample on the same key every WAKE_PERIOD so
@@ -293,7 +303,7 @@ class Agent:
             waker.stop()
             self.link.close()
             token.undeclare()
-            for entity in declared + [views, waker.publisher, publisher]:
+            for entity in declared + [views, waker.publisher, publisher] + ([why] if why is not None else []):
                 entity.undeclare()
 
     def _loop(self, publisher: Any, views: Any, mark: bytes) -> str:
@@ -391,6 +401,8 @@ class Agent:
                                 bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
                                 nudge=nudge, nbr_radii=self.radii[view.nbr_ids])
         compute_us = (self._timer() - started) * 1e6
+        if self._why_put is not None:  # before the action: the world has it when the action comes
+            self._report(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision, nudge)
         self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = (float(decision.action[0]), float(decision.action[1]))
         if len(self._sent) > 2 * MAX_LEAD:
@@ -403,6 +415,27 @@ class Agent:
         self.last_tick = view.tick
         self.answered += 1
         return True
+
+    def _report(self, view: View, lead: int, state, velocity, goal, nbr_pos, nbr_vel, params, decision,
+                nudge: float) -> None:
+        """Put the decision's record on the why key (swarm.diagnostics; docs/protocol.md)."""
+        from swarm.diagnostics import pack_why, why_of
+
+        cfg = self.config
+        used = decision.neighbours
+        record = why_of(cfg.diagnostics, view.tick, lead, state=state, velocity=velocity, goal=goal,
+                        arrived=view.arrived, backing=decision.backing, safety_margin=params.safety_margin,
+                        neighbour_ids=view.nbr_ids[used], nbr_positions=nbr_pos[used],
+                        nbr_velocities=nbr_vel[used], action=decision.action, combined=decision.combined,
+                        violation=decision.violation,
+                        rows=decision.rows if cfg.method == "rl-orca" else np.zeros((0, 2)),
+                        rhs=decision.rhs if cfg.method == "rl-orca" else np.zeros(0),
+                        action_scale=self.robot.action_scale, obstacle_lines=decision.obstacle_lines,
+                        nudge=nudge, nbr_radii=self.radii[view.nbr_ids[used]])
+        try:
+            self._why_put(pack_why(self.id, record))
+        except Exception:  # noqa: BLE001 - diagnostics are best effort; the action matters
+            pass
 
     def _echo(self, view: View, put: Callable[[bytes], None]) -> bool:
         """The echo floor's answer to a new ``view``: a brake (a vehicle at rest stays so),
