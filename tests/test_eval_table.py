@@ -71,6 +71,21 @@ def test_a_worker_pool_gives_the_same_runs_as_one_process(tmp_path):
     assert summaries[0] == summaries[1]
 
 
+def test_a_table_of_a_mixed_fleet_runs_every_method_with_the_fleets_models_and_radii(tmp_path):
+    runs, out = tmp_path / "runs", tmp_path / "mix.md"
+    assert eval_table.main(["--scenarios", "swap3", "--methods", *QUICK_METHODS, "--max-time", "1", "--jobs", "1",
+                            "--dynamics", "mix", "--radius", "0.2:0.4", "--runs-dir", str(runs),
+                            "--out", str(out)]) == 0
+    orca = read_summary(runs / "swap3-orca-s0")
+    assert orca["dynamics"] == ["bicycle", "unicycle", "double-integrator"]
+    assert all(0.2 <= r <= 0.4 for r in orca["radii"])
+    if HAVE_PYRVO:
+        rvo2 = read_summary(runs / "swap3-rvo2-s0")
+        assert rvo2["radii"] == orca["radii"]  # RVO2's discs are the fleet's
+    assert "--dynamics mix --radius 0.2:0.4" in out.read_text()
+    assert eval_table.main(["--dynamics", "tank", "--methods", "orca", "--out", str(out)]) == 2
+
+
 def test_bad_options_exit_2_and_write_nothing(tmp_path, capsys):
     params = tmp_path / "params.json"
     params.write_text(json.dumps({"time_horizn": 3}))
@@ -171,3 +186,21 @@ def test_outcome_says_what_failed():
         "**deadlock: 0/20 arrived, 20 stuck**, **1 contact**"
     assert results_table.number(None, "mean_extra_time") == results_table.NONE
     assert math.isclose(float(results_table.number(-0.01384, "min_clearance")), -0.0138)
+
+
+def test_the_models_page_gathers_each_fleets_overview_rows(tmp_path):
+    import models_table
+
+    for k, (name, _) in enumerate(models_table.FLEETS):
+        (tmp_path / name).write_text(
+            f"# Results\n\n- command: `python scripts/eval_table.py --k {k}`\n\n## Overview\n\n"
+            "| method | what it is | runs | everyone arrived | runs with contacts | contacts | deadlocks | "
+            "stopped at the time limit | smallest clearance [m] |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n"
+            f"| rl-orca | the paper | 18 | {k}/18 | 0 | 0 | 0 | 1 | 0.0340 |\n\n## What this shows\n")
+    out = tmp_path / "models.md"
+    assert models_table.main(["--docs", str(tmp_path), "--out", str(out)]) == 0
+    page = out.read_text()
+    for k, (name, what) in enumerate(models_table.FLEETS):
+        assert f"## {what}" in page and f"--k {k}" in page and f"| rl-orca | 18 | {k}/18 | 0 | 0 | 0 | 1 | 0.0340 |" in page
+    (tmp_path / models_table.FLEETS[1][0]).unlink()
+    assert models_table.main(["--docs", str(tmp_path), "--out", str(out)]) == 2
