@@ -194,3 +194,42 @@ def test_radius_and_dynamics_parse():
     assert parse_dynamics("mix") == "mix"
     with pytest.raises(ValueError, match="mix"):
         parse_dynamics("tank")
+
+
+# -- applying an action to the robot as it is (the realtime world) ---------------------------
+
+
+def test_forward_only_stops_a_robot_that_an_out_of_date_brake_would_reverse():
+    """A full brake (-2 m/s^2) decided for a robot the agent believed moving, applied to one
+    at 0.02 m/s: raised to -0.4 m/s^2, which stops it in the 0.05 s step (0.02 / 0.05), for
+    every model; the robot ends at speed 0, not backwards. A backing-off agent's is kept."""
+    from rlorca.dynamics import BicycleParams
+
+    for model in (BicycleParams(), UNI, DI):
+        fleet = Fleet.uniform(model, 2)
+        states = np.array([[0.0, 0.0, 0.3, 0.02], [2.0, 0.0, 0.3, 0.02]])
+        brake = np.array([[0.0, -2.0], [0.0, -2.0]])
+        applied = fleet.forward_only(states, brake, DT, backing=np.array([False, True]))
+        assert applied[0] == pytest.approx([0.0, -0.4]), model
+        np.testing.assert_array_equal(applied[1], brake[1])  # backing off: reversing is meant
+        after, _ = fleet.step(states, applied, DT)
+        assert after[0, 3] == pytest.approx(0.0, abs=1e-12), model
+        if model.min_speed < 0:  # the double integrator's speed is a norm: it cannot go below 0
+            assert after[1, 3] < 0.0, model
+
+
+def test_forward_only_passes_an_action_inside_its_box_unchanged():
+    """Actions decided for the robot's own state (inside the box with floor 0) come out bit for
+    bit, in a mixed fleet at random states."""
+    from rlorca.dynamics import BicycleParams
+
+    rng = np.random.default_rng(3)
+    models = [BicycleParams(), UNI, DI] * 10
+    fleet = Fleet(models)
+    states = np.column_stack([rng.uniform(-5, 5, (30, 2)), rng.uniform(-3, 3, 30), rng.uniform(0, 1, 30)])
+    actions = np.empty((30, 2))
+    for model, idx in fleet.groups:
+        lo, hi = model.action_box(states[idx], DT, floor=0.0)
+        actions[idx] = rng.uniform(lo, hi) * model.action_scale
+    applied = fleet.forward_only(states, actions, DT, backing=np.zeros(30, dtype=bool))
+    np.testing.assert_array_equal(applied, actions)

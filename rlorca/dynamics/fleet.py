@@ -107,6 +107,23 @@ class Fleet:
             out[idx] = model.brake(states[idx], dt)
         return out
 
+    def forward_only(self, states: np.ndarray, actions: np.ndarray, dt: float, backing: np.ndarray) -> np.ndarray:
+        """``actions (N, 2)`` (physical) as applied to the robots as they are: for every agent
+        not ``backing`` off, an acceleration (the second component, every model's) that would
+        take its speed below 0 through the step is raised to the one that stops it. An action
+        decided for another state than the robot's (a late or held answer, a roll-forward that
+        did not know the world had braked it) then never makes it reverse; one decided for this
+        state is inside its box (floor 0) already and passes unchanged."""
+        out = np.array(actions, dtype=float).reshape(len(self), 2)
+        states = np.asarray(states, dtype=float)
+        forward = ~np.asarray(backing, dtype=bool)
+        for model, idx in self.groups:
+            idx = idx[forward[idx]]
+            if len(idx):
+                lo, _ = model.action_box(states[idx], dt, floor=0.0)
+                out[idx, 1] = np.maximum(out[idx, 1], lo[:, 1] * model.action_scale[1])
+        return out
+
     def action_bounds(self) -> np.ndarray:
         """``(N, 2)`` the physical action's bounds per agent (``action_scale``)."""
         return np.array([m.action_scale for m in self.models]).reshape(len(self), 2)

@@ -267,6 +267,8 @@ class World:
                 tick, answered, self.roster.alive, sim.metrics.arrived, sim.states, sim.dt, self._park)
             if answered.any():
                 self.figures.tick_answered(last_arrival - published)
+            if timing.clock == "realtime":  # in lockstep each action was decided on the vehicle's own state
+                actions = sim.fleet.forward_only(sim.states, actions, sim.dt, backing)
             record = sim.advance(actions, combined, status, backing)
             if self.decisions is not None:
                 self._decisions_due.append((record.tick, record.time, tick, actions.copy()))
