@@ -49,9 +49,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, replace
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -60,6 +58,8 @@ SCRIPTS = Path(__file__).resolve().parent
 for _path in (str(ROOT), str(SCRIPTS)):
     if _path not in sys.path:
         sys.path.insert(0, _path)
+
+from parallel_runs import run_jobs  # noqa: E402
 
 METHODS = ("rl-orca", "rvo2")
 TITLES = {"circle": "Circles", "flower": "Flowers", "random": "Random crowds"}
@@ -241,21 +241,7 @@ def run_all(runs: Sequence[Run], policy_path: Path, cache: Path | None, jobs: in
             f"{row['collisions']} contacts, {row['stop_reason']} ({row['wall_time']:.1f} s)")
 
     order = sorted(todo, key=lambda r: -r.cost)
-    if jobs == 1:
-        for run in order:
-            done(run, execute(run, str(policy_path)))
-        return results
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-        pending = {pool.submit(execute, run, str(policy_path)): run for run in order}
-        try:
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    done(pending.pop(future), future.result())
-        except BaseException:
-            for future in pending:
-                future.cancel()
-            raise
+    run_jobs(execute, [(run, (run, str(policy_path))) for run in order], jobs, done)
     return results
 
 

@@ -36,10 +36,8 @@ import shlex
 import sys
 import tempfile
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -49,6 +47,7 @@ for _path in (str(ROOT), str(SCRIPTS)):
     if _path not in sys.path:
         sys.path.insert(0, _path)
 
+from parallel_runs import run_jobs  # noqa: E402
 from results_table import Case, Report, render  # noqa: E402
 
 METHODS = ("rl-orca", "rl", "orca", "rvo2")
@@ -169,22 +168,8 @@ def run_all(specs: Sequence[RunSpec], runs_root: Path, policy_path: str | None,
         log(f"[{len(summaries)}/{len(specs)}] {spec.name}: "
             f"{outcome(summary).replace('**', '')} ({summary['wall_time']:.1f} s)")
 
-    if jobs == 1:
-        for spec in order:
-            done(spec, execute(spec, str(runs_root / spec.name), policy_path, params))
-        return summaries
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-        pending = {pool.submit(execute, spec, str(runs_root / spec.name), policy_path, params):
-                   spec for spec in order}
-        try:
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    done(pending.pop(future), future.result())
-        except BaseException:
-            for future in pending:
-                future.cancel()
-            raise
+    run_jobs(execute, [(spec, (spec, str(runs_root / spec.name), policy_path, params)) for spec in order],
+             jobs, done)
     return summaries
 
 
