@@ -4,10 +4,10 @@
  * for each agent on its own (so one agent decided alone and the same agent decided among
  * ten thousand give the same bits): neighbour selection (a grid of cells one sensing range
  * wide), the action box, the ORCA half-planes, the park brake of an arrived agent, the
- * policy over each neighbour and the combination, the back-off target, the constraint rows
- * in action space and the QP when it is feasible (exact enumeration, as
- * rlorca.safety.filter_batch); `orca` solves RVO2's velocity LP and tracks the result. An
- * infeasible QP is flagged (`soft_qp`) and rlorca.decision hands it to piqp's soft QP.
+ * policy over each neighbour (its activation rlorca.policy.tanh) and the combination, the
+ * back-off target, the constraint rows in action space and the QP, hard or soft (exact
+ * enumeration, as rlorca.safety.filter_batch); `orca` solves RVO2's velocity LP and tracks
+ * the result.
  *
  * Every name crossing the boundary is declared once, below: PARAMS (read by name from a
  * dict that rlorca.decision builds from the parameter dataclasses), STATUSES (the codes of
@@ -55,7 +55,7 @@
     X(actions, double, "d", 2, 0, 0) X(combined, double, "d", 2, 0, 0) X(aim, double, "d", 2, 0, 0)    \
     X(lo, double, "d", 2, 0, 0) X(hi, double, "d", 2, 0, 0) X(status, int8_t, "b", 1, 0, 0)            \
     X(violation, double, "d", 1, 0, 0) X(weight, double, "d", 1, 0, 0) X(backed, uint8_t, "?", 1, 0, 0) \
-    X(soft_qp, uint8_t, "?", 1, 0, 0) X(count, int64_t, "q", 1, 0, 0)                                  \
+    X(count, int64_t, "q", 1, 0, 0)                                                                    \
     X(obstacle_count, int64_t, "q", 1, 0, 0) X(neighbours, int64_t, "q", 0, 1, 0)                      \
     X(lines, double, "d", 0, 0, 4) X(rows, double, "d", 0, 0, 2) X(rhs, double, "d", 0, 0, 1)                 \
     X(preferred, double, "d", 2, 0, 0) X(velocity, double, "d", 2, 0, 0)
@@ -80,6 +80,8 @@ typedef struct { OUTPUTS(AS_POINTER) } Outputs;
 #define MIN_DISTANCE 1e-3    /* [m] rlorca.combine.MIN_DISTANCE */
 #define MIN_SPEED 1e-9       /* [m/s] rlorca.combine.MIN_SPEED */
 #define FEASIBILITY_TOL 1e-9 /* [m/s] rlorca.safety.FEASIBILITY_TOL */
+#define SOFT_TIE_WEIGHT 1e-3 /* rlorca.safety.SOFT_TIE_WEIGHT */
+#define PARALLEL_TOL 1e-12   /* rlorca.safety.PARALLEL_TOL */
 #define LP_EPS 1e-5          /* [m/s] rlorca.linear_program._EPS */
 #define CRAWL 0.2            /* rlorca.tracking.CRAWL */
 #define MAX_WIDTH 64
@@ -385,9 +387,38 @@ typedef struct {
     const double *inv_scale;
 } Policy;
 
+/* rlorca.policy.tanh, the policy's activation, operation for operation (so the same bits):
+ * sign(x) (P(-r) - 2^k P(r)) / (P(-r) + 2^k P(r)), exp(-2|x|) = 2^k e^r, e^r ~ P(r) / P(-r) the
+ * [6/6] Pade approximant. No branch and no libm call, so the compiler vectorises it. */
+#define TANH_SATURATION 20.0
+#define LOG2E 1.4426950408889634
+#define LN2_HI 6.93145751953125e-1
+#define LN2_LO 1.42860682030941723212e-6
+#define ROUND_MAGIC 6755399441055744.0 /* 1.5 * 2^52 */
+static inline double policy_tanh(double x) {
+    double a = fabs(x);
+    a = a > TANH_SATURATION ? TANH_SATURATION : a; /* NaN stays NaN */
+    double y = -2.0 * a;
+    double shifted = y * LOG2E + ROUND_MAGIC, k = shifted - ROUND_MAGIC; /* k = round(y / ln 2) in [-58, 0] */
+    double r = (y - k * LN2_HI) - k * LN2_LO, z = r * r;
+    double even = ((z + 840.0) * z + 75600.0) * z + 665280.0;
+    double odd = r * ((42.0 * z + 10080.0) * z + 332640.0);
+    /* 2^k from the integer k in the low bits of `shifted` (ldexp, exactly) */
+    uint64_t bits, magic_bits, two_k_bits;
+    double magic = ROUND_MAGIC, two_k;
+    memcpy(&bits, &shifted, sizeof bits);
+    memcpy(&magic_bits, &magic, sizeof magic_bits);
+    two_k_bits = (bits - magic_bits + 1023u) << 52;
+    memcpy(&two_k, &two_k_bits, sizeof two_k);
+    double up = (even + odd) * two_k, down = even - odd;
+    return copysign((down - up) / (down + up), x);
+}
+
 /* The MLP of rlorca.policy.Policy.network on `rows` input rows of 8 (in[rows * 8]) that
  * share their first four entries (the agent's own part, summed once: the sums run in the
- * same order as row by row, so the bits are the same); act[rows * 2] = the outputs. */
+ * same order as row by row, so the bits are the same); act[rows * 2] = the outputs. Each
+ * layer runs over all rows at once, the outputs innermost, then the activation over the
+ * whole block: loops the compiler vectorises. */
 static void policy_network(const Policy *pol, const double *in, int rows, double *act) {
     double a[MAX_K * MAX_WIDTH], b[MAX_K * MAX_WIDTH];
     const double *w = pol->theta;
@@ -408,15 +439,16 @@ static void policy_network(const Policy *pol, const double *in, int rows, double
             memset(out, 0, (size_t)rows * n_out * sizeof(double));
         }
         for (int r = 0; r < rows; ++r) {
-            double *acc = out + r * n_out;
+            double *restrict acc = out + r * n_out;
             const double *xr = x + r * width;
             for (int i = from; i < n_in; ++i) {
                 double xi = xr[i];
-                const double *wi = w + i * n_out;
+                const double *restrict wi = w + i * n_out;
                 for (int o = 0; o < n_out; ++o) acc[o] += xi * wi[o];
             }
-            for (int o = 0; o < n_out; ++o) acc[o] = tanh(acc[o] + bias[o]);
+            for (int o = 0; o < n_out; ++o) acc[o] += bias[o];
         }
+        for (int q = 0; q < rows * n_out; ++q) out[q] = policy_tanh(out[q]);
         x = out;
         width = n_out;
         w = bias + n_out;
@@ -489,13 +521,112 @@ static double qp_steer_weight(const Params *p, const double *state, const double
     return p->steer_weight;
 }
 
-/* The QP of rlorca.safety when it is feasible: with two unknowns its solution is the aim,
- * the aim's projection onto one boundary, or a crossing of two (rows or box edges); the
- * nearest feasible candidate wins (rlorca.safety.filter_batch). The steering weight w is
- * taken as rlorca.safety does: the plain problem in (sqrt(w) u_steer, u_accel). Returns 0
- * when no candidate is feasible: then the constraints are, and piqp's soft QP decides. */
-static int qp_enumerate(const double *G, const double *h, int k, const double lo[2], const double hi[2],
-                        const double aim_in[2], double weight, double best[2], double *scratch) {
+/* rlorca.safety.max_violation: the largest h - g u of k rows, 0 when all are met */
+static double rows_violation(const double *g0, const double *g1, const double *hh, int k, double x, double y) {
+    double worst = 0.0;
+    for (int r = 0; r < k; ++r) {
+        double v = hh[r] - g0[r] * x - g1[r] * y;
+        worst = v > worst ? v : worst;
+    }
+    return worst;
+}
+
+/* rlorca.safety.soft_action: the soft QP min max(0, max_j h_j - g_j u) + eps |u - aim|^2 over
+ * the box of k rows that leave no room in it, by the same candidates in the same order with
+ * the same formulas. g0, g1, hh hold k + 1 entries: the rows, then the zero piece is written
+ * at k. Returns 1 with the minimiser in best, 0 when no candidate is finite. */
+static int qp_soft(double *g0, double *g1, double *hh, int k, const double lo[2], const double hi[2],
+                   const double aim[2], double best[2]) {
+    const double eps = SOFT_TIE_WEIGHT;
+    int n = k + 1;
+    g0[k] = g1[k] = hh[k] = 0.0;
+    double edge_value[4] = {lo[0], hi[0], lo[1], hi[1]};
+    int edge_axis[4] = {0, 0, 1, 1};
+    double best_f = INFINITY;
+    int found = 0;
+#define TRY(cx, cy)                                                                                   \
+    do {                                                                                              \
+        double _x = (cx), _y = (cy);                                                                  \
+        if (_x >= lo[0] && _x <= hi[0] && _y >= lo[1] && _y <= hi[1]) {                               \
+            double _dx = _x - aim[0], _dy = _y - aim[1], _dd = eps * (_dx * _dx + _dy * _dy);          \
+            if (_dd < best_f) { /* the pieces' maximum is >= 0: no better candidate otherwise */      \
+                double _w = hh[0] - _x * g0[0] - _y * g1[0];                                          \
+                for (int _r = 1; _r < n; ++_r) {                                                      \
+                    double _v = hh[_r] - _x * g0[_r] - _y * g1[_r];                                   \
+                    _w = _v > _w ? _v : _w;                                                           \
+                }                                                                                     \
+                double _f = _w + _dd;                                                                 \
+                if (isfinite(_f) && _f < best_f) {                                                    \
+                    best_f = _f;                                                                      \
+                    best[0] = _x;                                                                     \
+                    best[1] = _y;                                                                     \
+                    found = 1;                                                                        \
+                }                                                                                     \
+            }                                                                                         \
+        }                                                                                             \
+    } while (0)
+    /* each piece's own minimiser, alone, then moved onto each box edge */
+    for (int p = 0; p < n; ++p) TRY(aim[0] + g0[p] / (2.0 * eps), aim[1] + g1[p] / (2.0 * eps));
+    for (int e = 0; e < 4; ++e) {
+        if (!isfinite(edge_value[e])) continue;
+        for (int p = 0; p < n; ++p) {
+            double c[2] = {aim[0] + g0[p] / (2.0 * eps), aim[1] + g1[p] / (2.0 * eps)};
+            c[edge_axis[e]] = edge_value[e];
+            TRY(c[0], c[1]);
+        }
+    }
+    /* the corners */
+    for (int cx = 0; cx < 2; ++cx)
+        for (int cy = 0; cy < 2; ++cy)
+            if (isfinite(edge_value[cx]) && isfinite(edge_value[2 + cy])) TRY(edge_value[cx], edge_value[2 + cy]);
+    /* two pieces equal, n . u = c: the first one's minimiser on that line */
+    for (int a = 0; a < n; ++a)
+        for (int b = a + 1; b < n; ++b) {
+            double n0 = g0[a] - g0[b], n1 = g1[a] - g1[b], c = hh[a] - hh[b], nn = n0 * n0 + n1 * n1;
+            if (nn > PARALLEL_TOL) {
+                double m0 = aim[0] + g0[a] / (2.0 * eps), m1 = aim[1] + g1[a] / (2.0 * eps);
+                double st = (c - (n0 * m0 + n1 * m1)) / nn;
+                TRY(m0 + st * n0, m1 + st * n1);
+            }
+        }
+    /* ... and where that line meets a box edge */
+    for (int e = 0; e < 4; ++e) {
+        if (!isfinite(edge_value[e])) continue;
+        int axis = edge_axis[e], other = 1 - axis;
+        for (int a = 0; a < n; ++a)
+            for (int b = a + 1; b < n; ++b) {
+                double nv[2] = {g0[a] - g0[b], g1[a] - g1[b]}, c = hh[a] - hh[b];
+                if (fabs(nv[other]) > PARALLEL_TOL) {
+                    double pt[2];
+                    pt[axis] = edge_value[e];
+                    pt[other] = (c - nv[axis] * edge_value[e]) / nv[other];
+                    TRY(pt[0], pt[1]);
+                }
+            }
+    }
+    /* three pieces equal */
+    for (int p = 0; p < n; ++p)
+        for (int q = p + 1; q < n; ++q)
+            for (int r = q + 1; r < n; ++r) {
+                double n1x = g0[p] - g0[q], n1y = g1[p] - g1[q], c1 = hh[p] - hh[q];
+                double n2x = g0[p] - g0[r], n2y = g1[p] - g1[r], c2 = hh[p] - hh[r];
+                double det = n1x * n2y - n1y * n2x;
+                if (fabs(det) > PARALLEL_TOL) TRY((c1 * n2y - n1y * c2) / det, (n1x * c2 - c1 * n2x) / det);
+            }
+#undef TRY
+    return found;
+}
+
+/* The QP of rlorca.safety.filter_batch: with two unknowns its solution is the aim, the aim's
+ * projection onto one boundary, or a crossing of two (rows or box edges); the nearest
+ * feasible candidate wins. When none is feasible the constraints are not: the soft QP
+ * (qp_soft) minimises the largest violation, and should nothing be finite, the better of
+ * the start and full braking is taken. The steering weight w is taken as rlorca.safety
+ * does: the plain problem in (sqrt(w) u_steer, u_accel). Returns the status (SOLVED, RELAXED
+ * or FALLBACK) with the action in best and the largest violation of the rows. */
+static int8_t qp_solve(const Statuses *st, const double *G, const double *h, int k, const double lo[2],
+                       const double hi[2], const double aim_in[2], double weight, double best[2], double *violation,
+                       double *scratch) {
     double *g0 = scratch, *g1 = scratch + (k + 4), *hh = scratch + 2 * (k + 4); /* 3 (k + 4) doubles */
     double kw = weight != 1.0 ? sqrt(weight) : 1.0, aim_d = aim_in[0] * kw, aim_a = aim_in[1];
     int n = 0;
@@ -530,8 +661,8 @@ static int qp_enumerate(const double *G, const double *h, int k, const double lo
     for (int a = 0; a < n; ++a) {
         double norm = g0[a] * g0[a] + g1[a] * g1[a];
         if (norm > 1e-12) {
-            double st = (hh[a] - g0[a] * aim_d - g1[a] * aim_a) / norm;
-            TRY(aim_d + st * g0[a], aim_a + st * g1[a]);
+            double step = (hh[a] - g0[a] * aim_d - g1[a] * aim_a) / norm;
+            TRY(aim_d + step * g0[a], aim_a + step * g1[a]);
         }
         for (int b = a + 1; b < n; ++b) {
             double det = g0[a] * g1[b] - g1[a] * g0[b];
@@ -539,12 +670,28 @@ static int qp_enumerate(const double *G, const double *h, int k, const double lo
         }
     }
 #undef TRY
-    if (found) {
-        best[0] = clampd(best[0], lo[0] * kw, hi[0] * kw);
-        if (weight != 1.0) best[0] = clampd(best[0] / kw, lo[0], hi[0]);
-        best[1] = clampd(best[1], lo[1], hi[1]);
+    double lo_k[2] = {lo[0] * kw, lo[1]}, hi_k[2] = {hi[0] * kw, hi[1]}, aim_k[2] = {aim_d, aim_a};
+    int8_t status = st->SOLVED;
+    *violation = 0.0;
+    if (!found) {
+        status = st->RELAXED;
+        if (!qp_soft(g0, g1, hh, k, lo_k, hi_k, aim_k, best)) { /* rlorca.safety.soft_action's fallback */
+            double start[2] = {clampd(aim_d, lo_k[0], hi_k[0]), clampd(aim_a, lo_k[1], hi_k[1])};
+            double brake[2] = {lo_k[0] > 0.0 ? lo_k[0] : 0.0, lo_k[1] > -1.0 ? lo_k[1] : -1.0};
+            brake[0] = hi_k[0] < brake[0] ? hi_k[0] : brake[0];
+            brake[1] = hi_k[1] < brake[1] ? hi_k[1] : brake[1];
+            int brake_wins = rows_violation(g0, g1, hh, k, brake[0], brake[1]) <
+                             rows_violation(g0, g1, hh, k, start[0], start[1]);
+            best[0] = brake_wins ? brake[0] : start[0];
+            best[1] = brake_wins ? brake[1] : start[1];
+            status = st->FALLBACK;
+        }
+        *violation = rows_violation(g0, g1, hh, k, best[0], best[1]);
     }
-    return found;
+    best[0] = clampd(best[0], lo_k[0], hi_k[0]);
+    if (weight != 1.0) best[0] = clampd(best[0] / kw, lo[0], hi[0]);
+    best[1] = clampd(best[1], lo[1], hi[1]);
+    return status;
 }
 
 /* ---- ORCA's velocity LP (rlorca.linear_program, RVO2's linearProgram1/2/3) ------------------ */
@@ -793,7 +940,6 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     double scale[2], nbr_p[2 * MAX_K], nbr_v[2 * MAX_K], nbr_r[MAX_K];
     m->action_scale(p, scale);
     out->backed[i] = (uint8_t)backing;
-    out->soft_qp[i] = 0;
     out->violation[i] = 0.0;
     out->weight[i] = 1.0;
     aim[0] = aim[1] = 0.0;
@@ -926,17 +1072,12 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     out->status[i] = st->FREE;
     if (!unsafe) return;
 
-    /* 8. the nearest safe action (paper eq. (mca)) */
+    /* 8. the nearest safe action (paper eq. (mca)), or the least unsafe one */
     double weight = qp_steer_weight(p, state, nbr_p, nbr_v, k, backing), best[2] = {0.0, 0.0};
     out->weight[i] = weight;
-    if (qp_enumerate(G, h, total, lo, hi, aim, weight, best, scratch->qp)) {
-        action[0] = best[0] * scale[0];
-        action[1] = best[1] * scale[1];
-        out->status[i] = st->SOLVED;
-    } else {
-        out->soft_qp[i] = 1; /* infeasible: rlorca.decision runs piqp's soft QP */
-        out->status[i] = st->RELAXED;
-    }
+    out->status[i] = qp_solve(st, G, h, total, lo, hi, u, weight, best, &out->violation[i], scratch->qp);
+    action[0] = best[0] * scale[0];
+    action[1] = best[1] * scale[1];
 }
 
 /* ---- the Python entry point ------------------------------------------------------------------ */

@@ -61,7 +61,7 @@ from rlorca.obstacles import ObstacleMap, default_obstacle_range, obstacle_lines
 from rlorca.orca import Lines, orca_lines
 from rlorca.policy import Policy
 from rlorca.recovery import back_off_target
-from rlorca.safety import FEASIBILITY_TOL, Status, filter_action, filter_batch
+from rlorca.safety import FEASIBILITY_TOL, Status, filter_batch
 
 try:  # the compiled decision (rlorca/_kernel.c), built on install
     from rlorca import _kernel
@@ -574,11 +574,6 @@ def _decide_compiled(states, velocities, goals, arrived, backing, nudges, radii,
             out["combined"][moving] = bike.track(states[moving], out["preferred"][moving], dt)
     rows, rhs = out["rows"].reshape(n, slots, 2), out["rhs"]
     count = out["count"][:, 0]
-    for i in np.flatnonzero(out["soft_qp"][:, 0]):  # infeasible constraints: piqp's soft QP
-        c = int(count[i])
-        result = filter_action(out["aim"][i], rows[i, :c], rhs[i, :c], out["lo"][i], out["hi"][i], out["weight"][i, 0])
-        actions[i] = result.action * bike.action_scale
-        status[i], violation[i] = result.status, result.violation
     table = out["lines"].reshape(n, slots, 4)
     line_mask = (np.arange(slots) < count[:, None]) & (method is not Method.RL)
     return DecisionBatch(actions, out["combined"], status, violation, Lines(table[..., :2], table[..., 2:]),

@@ -4,7 +4,7 @@ Forward pass, for one observation ``o`` (8 numbers, :mod:`rlorca.observation`)::
 
     g  = goal part o[0:2], shortened to at most ``goal_clip`` metres (far goals look alike)
     x  = [g, o[2:8]] / obs_scale                 # elementwise, dimensionless
-    h1 = tanh(x W1 + b1)          (16)
+    h1 = tanh(x W1 + b1)          (16)   tanh: :func:`tanh`, within 4e-16 of the true one
     h2 = tanh(h1 W2 + b2)         (16)
     u  = tanh(h2 W3 + b3)         (2)  normalised action in [-1, 1]^2
 
@@ -31,17 +31,31 @@ ACTION_SIZE = 2
 DEFAULT_POLICY = "default.npz"  # in rlorca/policies/
 
 
-_SMALL_BATCH = 64  # rows below which np.tanh's single call beats the exp form's five
+# The activation, written out so that rlorca/_kernel.c computes it with the same operations
+# in the same order (and so the same bits): tanh(x) = sign(x) (1 - t) / (1 + t) with
+# t = exp(-2|x|) = 2^k e^r (k an integer, |r| <= ln(2) / 2), e^r by its [6/6] Pade
+# approximant P(r) / P(-r), so tanh(|x|) = (P(-r) - 2^k P(r)) / (P(-r) + 2^k P(r)): one
+# division, no branch and no libm call, and within 4e-16 of the true tanh everywhere (a test
+# holds it to math.tanh). torch.tanh, which training uses (rlorca.training.torch_policy), is
+# the same function to that accuracy.
+TANH_SATURATION = 20.0  # |x| beyond which tanh(x) rounds to +-1 in double precision (from 19.06)
+_LOG2E = 1.4426950408889634  # 1 / ln 2
+_LN2_HI, _LN2_LO = 6.93145751953125e-1, 1.42860682030941723212e-6  # ln 2 = hi + lo, k * hi exact
+_ROUND = 6755399441055744.0  # 1.5 * 2^52: (y + this) - this is y rounded to an integer, ties to even
 
 
-def _tanh_inplace(h: np.ndarray) -> None:
-    """tanh(h) = 1 - 2 / (exp(2h) + 1), in place: numpy's own tanh costs four times an exp
-    here, and the policy evaluates it for every neighbour of every agent each tick."""
-    h *= 2.0
-    np.exp(h, out=h)
-    h += 1.0
-    np.divide(2.0, h, out=h)
-    np.subtract(1.0, h, out=h)
+def tanh(x: np.ndarray) -> np.ndarray:
+    """The policy's activation, tanh, as rlorca/_kernel.c computes it (see above)."""
+    a = np.minimum(np.abs(x), TANH_SATURATION)  # NaN stays NaN
+    y = -2.0 * a
+    k = (y * _LOG2E + _ROUND) - _ROUND  # in [-58, 0]
+    r = (y - k * _LN2_HI) - k * _LN2_LO
+    z = r * r
+    even = ((z + 840.0) * z + 75600.0) * z + 665280.0  # 665280 P(r) = even + odd
+    odd = r * ((42.0 * z + 10080.0) * z + 332640.0)
+    up = np.ldexp(even + odd, np.nan_to_num(k).astype(np.int64))  # 2^k P(r), exactly
+    down = even - odd  # P(-r)
+    return np.copysign((down - up) / (down + up), x)
 
 
 def layer_shapes(hidden: tuple[int, ...] = HIDDEN) -> list[tuple[int, ...]]:
@@ -115,15 +129,8 @@ class Policy:
         """The MLP alone, on network inputs ``(..., 8)`` (observations already through
         :meth:`preprocess`); normalised actions ``(..., 2)``."""
         h = x.reshape(-1, x.shape[-1])  # one matrix product per layer, not one per batch entry
-        if h.shape[0] <= _SMALL_BATCH:  # one agent's neighbours: fewest numpy calls wins
-            for w, b in self._pairs:
-                h = np.tanh(h @ w + b)
-        else:
-            with np.errstate(over="ignore"):  # exp(2x) -> inf gives tanh = 1, as it should
-                for w, b in self._pairs:
-                    h = h @ w
-                    h += b
-                    _tanh_inplace(h)
+        for w, b in self._pairs:
+            h = tanh(h @ w + b)
         return h.reshape(x.shape[:-1] + (h.shape[-1],))
 
     def flat(self) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""The safety filter: paper eq. (mca), a QP over the action, solved with piqp.
+"""The safety filter: paper eq. (mca), a QP over the action, solved exactly by enumeration.
 
 In normalised action units ``u`` (``u * action_scale`` is the physical action)::
 
@@ -15,32 +15,35 @@ in the variables ``(sqrt(w) u_steer, u_accel)``, so one code path serves both.
 Each row of ``G u >= h`` is one half-plane ``n . (A_v u + b_v) >= n . point`` with the unit
 normal ``n``, so a row's violation ``h - G u`` is in velocity units [m/s].
 
-When ``u_comb`` already satisfies everything, no solver runs (:attr:`Status.FREE`); nor when
-a single half-plane is active, where the solution is the projection onto its boundary in
-closed form (a test holds it to piqp's answer). When the
-half-planes leave no room inside the box, the filter solves a **soft** version instead: it
+When ``u_comb`` already satisfies everything, nothing is solved (:attr:`Status.FREE`).
+Otherwise, with two unknowns, the QP's solution is the aim itself, its projection onto one
+boundary (a row or a box edge) or a crossing of two: :func:`filter_batch` enumerates them
+all and keeps the nearest feasible one, the exact answer (:attr:`Status.SOLVED`). When the
+half-planes leave no room inside the box, it solves a **soft** version instead: it
 minimises the largest violation ``t >= 0`` (the choice RVO2's ``linearProgram3`` makes in
 velocity space), breaking ties by closeness to ``u_comb``::
 
     minimise    t + eps |u - u_comb|^2
     subject to  G u + t >= h,  t >= 0,  lo <= u <= hi
 
-and reports :attr:`Status.RELAXED`. Should piqp itself fail, the filter returns the better of
-``u_comb`` clipped to the box and full braking (:attr:`Status.FALLBACK`). It never raises and
-never returns NaN.
+and reports :attr:`Status.RELAXED`; it too is solved exactly by enumeration
+(:func:`soft_action`). Should no candidate be finite (broken inputs), the filter returns the
+better of ``u_comb`` clipped to the box and full braking (:attr:`Status.FALLBACK`). It never
+raises and never returns NaN. rlorca/_kernel.c computes the same, step for step; the tests
+hold both to a general QP solver (piqp).
 """
 
 from __future__ import annotations
 
 import enum
-import math
+import itertools
 from typing import NamedTuple
 
 import numpy as np
-import piqp
 
 FEASIBILITY_TOL = 1e-9  # [m/s] a row counts as satisfied when G u >= h - this
 SOFT_TIE_WEIGHT = 1e-3  # eps: weight of |u - u_comb|^2 against the largest violation [m/s]
+PARALLEL_TOL = 1e-12  # |n|^2 or |det| below which a boundary or a crossing counts as absent
 
 
 class Status(enum.IntEnum):
@@ -49,7 +52,7 @@ class Status(enum.IntEnum):
     FREE = 0  #: the combined action already satisfied every constraint; no solve
     SOLVED = 1  #: the QP moved it to the nearest safe action
     RELAXED = 2  #: the constraints were infeasible; the largest violation was minimised
-    FALLBACK = 3  #: the solver failed; a finite best-effort action was taken
+    FALLBACK = 3  #: no candidate was finite (broken inputs); a finite best-effort action was taken
     ARRIVED = 4  #: the agent is at its goal and brakes; no filter ran
     UNFILTERED = 5  #: the method has no safety layer (``rl``)
     BRAKED = 6  #: not the agent's decision: the runtime braked for it (no action in time, or a view too old)
@@ -80,105 +83,86 @@ def max_violation(G, h, u) -> float:
     return worst
 
 
-_HARD_P = np.asfortranarray(2.0 * np.eye(2))
-_SOFT_P = np.asfortranarray(np.diag([2.0 * SOFT_TIE_WEIGHT, 2.0 * SOFT_TIE_WEIGHT, 0.0]))
-
-
-def _solve(P, c, G, h_l, x_l, x_u):
-    """One piqp solve (``h_u`` = +inf); returns x as a list, or None. ``setup`` must succeed
-    before ``solve`` (piqp crashes the process otherwise), so a failing setup returns None."""
-    solver = piqp.DenseSolver()
-    try:
-        solver.setup(P, c, None, None, G, h_l, None, x_l, x_u)
-    except Exception:  # noqa: BLE001 - any setup failure means: do not call solve()
-        return None
-    if solver.solve() != piqp.PIQP_SOLVED:
-        return None
-    x = solver.result.x.tolist()
-    return x if all(math.isfinite(v) for v in x) else None
-
-
-def _clamp(v: float, low: float, high: float) -> float:
-    return min(max(v, low), high)
-
-
 def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0) -> SafetyResult:
     """The action nearest ``target (2,)`` satisfying ``G (K, 2) u >= h (K,)`` and the box
     ``lo <= u <= hi``, nearest in the distance that counts steering ``steer_weight`` times
     (module docstring); see there too for what happens when no action satisfies them.
+    :func:`filter_batch` for one agent."""
+    target = np.asarray(target, dtype=float).reshape(1, 2)
+    G = np.asarray(G, dtype=float).reshape(1, -1, 2)
+    h = np.asarray(h, dtype=float).reshape(1, -1)
+    weight = float(steer_weight)
+    if not (weight > 0.0 and np.isfinite(weight)):
+        raise ValueError(f"steer_weight must be positive and finite, got {steer_weight!r}")
+    actions, status, violation = filter_batch(target, G, h, np.ones(h.shape, dtype=bool),
+                                              np.asarray(lo, dtype=float).reshape(1, 2),
+                                              np.asarray(hi, dtype=float).reshape(1, 2), np.array([weight]))
+    return SafetyResult(actions[0], Status(int(status[0])), float(violation[0]))
 
-    Written in plain floats around the solver calls: with two unknowns and tens of rows,
-    numpy's per-call cost would exceed the solve itself.
-    """
-    if steer_weight != 1.0:
-        if not steer_weight > 0.0 or not math.isfinite(steer_weight):
-            raise ValueError(f"steer_weight must be positive and finite, got {steer_weight!r}")
-        k = math.sqrt(steer_weight)  # w = k u_steer: the plain problem in (w, u_accel)
-        rows, rhs = _as_rows(G, h)
-        inner = filter_action((float(target[0]) * k, float(target[1])), [(g0 / k, g1) for g0, g1 in rows], rhs,
-                              (float(lo[0]) * k, float(lo[1])), (float(hi[0]) * k, float(hi[1])))
-        # Back to u; the clamp (a NaN bound is none) only undoes rounding at the box's edge.
-        action = np.array([_clamp(float(inner.action[0]) / k, float(lo[0]), float(hi[0])), float(inner.action[1])])
-        return SafetyResult(action, inner.status, inner.violation)
-    # A NaN bound is no bound; a non-finite target component counts as 0 for the start.
-    lo0, lo1 = (v if v == v else -math.inf for v in (float(lo[0]), float(lo[1])))
-    hi0, hi1 = (v if v == v else math.inf for v in (float(hi[0]), float(hi[1])))
-    t0, t1 = (float(v) for v in target)
-    s0 = _clamp(t0 if math.isfinite(t0) else 0.0, lo0, hi0)
-    s1 = _clamp(t1 if math.isfinite(t1) else 0.0, lo1, hi1)
-    # The QP measures the distance from the target itself, not from its clipped copy: outside
-    # the box the two give different nearest points (paper eq. (mca) uses a_comb as it is).
-    aim0 = t0 if math.isfinite(t0) else s0
-    aim1 = t1 if math.isfinite(t1) else s1
-    rows, rhs = [], []
-    for (g0, g1), hh in zip(*_as_rows(G, h)):
-        if math.isfinite(g0) and math.isfinite(g1) and math.isfinite(hh):
-            rows.append((g0, g1))
-            rhs.append(hh)
-    miss = max((hh - g0 * s0 - g1 * s1 for (g0, g1), hh in zip(rows, rhs)), default=0.0)
-    start = np.array([s0, s1])
-    if miss <= FEASIBILITY_TOL:
-        return SafetyResult(start, Status.FREE, 0.0)
 
-    # One active constraint: the projection of the aim onto a violated half-plane's boundary,
-    # if it lies in the box and meets every other row, is the QP's solution (the feasible set
-    # lies inside that half-plane), exactly; no solver needed.
-    for (g0, g1), hh in zip(rows, rhs):
-        gap = hh - g0 * aim0 - g1 * aim1
-        norm = g0 * g0 + g1 * g1
-        if gap <= 0.0 or norm < 1e-12:
-            continue
-        c0, c1 = aim0 + gap / norm * g0, aim1 + gap / norm * g1
-        if lo0 <= c0 <= hi0 and lo1 <= c1 <= hi1 and max_violation(rows, rhs, (c0, c1)) <= FEASIBILITY_TOL:
-            return SafetyResult(np.array([c0, c1]), Status.SOLVED, 0.0)
+def soft_action(aim, start, G, h, lo, hi) -> tuple[np.ndarray, Status, float]:
+    """The soft QP of one agent whose finite rows ``G (K, 2) u >= h (K,)`` leave no room in
+    the box ``lo, hi (2,)`` (bounds may be infinite), plain distance: ``(u (2,), status,
+    violation)``, :attr:`Status.RELAXED`, or :attr:`Status.FALLBACK` (the better of
+    ``start`` and full braking) when no candidate is finite.
 
-    G_arr = np.array(rows, order="F")
-    h_arr = np.array(rhs)
-    box_lo = np.array([lo0, lo1])
-    box_hi = np.array([hi0, hi1])
-
-    # Hard QP: min |u - aim|^2  <=>  1/2 u^T (2I) u + (-2 aim)^T u.
-    x = _solve(_HARD_P, np.array([-2.0 * aim0, -2.0 * aim1]), G_arr, h_arr, box_lo, box_hi)
-    if x is not None:
-        u = np.array([_clamp(x[0], lo0, hi0), _clamp(x[1], lo1, hi1)])
-        violation = max_violation(rows, rhs, u)
-        if violation <= 1e-6:
-            return SafetyResult(u, Status.SOLVED, violation)
-
-    # Soft QP over (u, t): min eps |u - aim|^2 + t,  G u + t >= h,  t >= 0.
-    eps2 = 2.0 * SOFT_TIE_WEIGHT
-    G_soft = np.array([(g0, g1, 1.0) for g0, g1 in rows], order="F")
-    x = _solve(
-        _SOFT_P, np.array([-eps2 * aim0, -eps2 * aim1, 1.0]), G_soft, h_arr,
-        np.array([lo0, lo1, 0.0]), np.array([hi0, hi1, miss + 1.0]),
-    )
-    if x is not None:
-        u = np.array([_clamp(x[0], lo0, hi0), _clamp(x[1], lo1, hi1)])
-        return SafetyResult(u, Status.RELAXED, max_violation(rows, rhs, u))
-
-    brake = np.array([_clamp(0.0, lo0, hi0), _clamp(-1.0, lo1, hi1)])
-    u = min((start, brake), key=lambda cand: max_violation(rows, rhs, cand))
-    return SafetyResult(u, Status.FALLBACK, max_violation(rows, rhs, u))
+    Its objective ``max(0, max_j h_j - g_j u) + eps |u - aim|^2`` is the largest of the
+    pieces ``h_j - g_j u`` (and the zero piece), plus a strictly convex term: the minimiser
+    over the box is the stationary point of the pieces and box edges active there. The
+    candidates, each piece's own minimiser ``aim + g / (2 eps)``, alone or moved onto one box
+    edge; the box corners; for two pieces, the minimiser on the line where they are equal,
+    alone or where that line meets a box edge; and for three pieces the point where all
+    three are equal. The in-box candidate of least objective is the exact answer.
+    rlorca/_kernel.c (``qp_soft``) enumerates them in the same order with the same
+    formulas."""
+    eps = SOFT_TIE_WEIGHT
+    g = np.vstack([np.asarray(G, dtype=float).reshape(-1, 2), np.zeros((1, 2))])  # the pieces, then the zero one
+    hp = np.append(np.asarray(h, dtype=float).reshape(-1), 0.0)
+    edges = [(axis, value) for axis, value in ((0, lo[0]), (0, hi[0]), (1, lo[1]), (1, hi[1])) if np.isfinite(value)]
+    centre = aim + g / (2.0 * eps)  # (P, 2)
+    cands = [centre]
+    for axis, value in edges:  # a piece's minimiser, on one box edge
+        moved = centre.copy()
+        moved[:, axis] = value
+        cands.append(moved)
+    cands.append(np.array([[x, y] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                           if np.isfinite(x) and np.isfinite(y)]).reshape(-1, 2))  # the corners
+    ia, ib = np.triu_indices(len(g), 1)  # two pieces equal: n . u = c
+    n, c = g[ia] - g[ib], hp[ia] - hp[ib]
+    nn = n[:, 0] * n[:, 0] + n[:, 1] * n[:, 1]
+    line = nn > PARALLEL_TOL
+    m = centre[ia][line]
+    step = (c[line] - (n[line, 0] * m[:, 0] + n[line, 1] * m[:, 1])) / nn[line]
+    cands.append(m + step[:, None] * n[line])  # the first piece's minimiser on that line
+    for axis, value in edges:  # ... and where that line meets a box edge
+        other = 1 - axis
+        crossing = np.abs(n[:, other]) > PARALLEL_TOL
+        point = np.empty((int(crossing.sum()), 2))
+        point[:, axis] = value
+        point[:, other] = (c[crossing] - n[crossing, axis] * value) / n[crossing, other]
+        cands.append(point)
+    if len(g) >= 3:  # three pieces equal
+        tri = np.array(list(itertools.combinations(range(len(g)), 3)))
+        p, q, r = tri[:, 0], tri[:, 1], tri[:, 2]
+        n1, c1, n2, c2 = g[p] - g[q], hp[p] - hp[q], g[p] - g[r], hp[p] - hp[r]
+        det = n1[:, 0] * n2[:, 1] - n1[:, 1] * n2[:, 0]
+        vertex = np.abs(det) > PARALLEL_TOL
+        n1, c1, n2, c2, det = n1[vertex], c1[vertex], n2[vertex], c2[vertex], det[vertex]
+        cands.append(np.column_stack([(c1 * n2[:, 1] - n1[:, 1] * c2) / det, (n1[:, 0] * c2 - c1 * n2[:, 0]) / det]))
+    cand = np.concatenate(cands)
+    x, y = cand[:, 0:1], cand[:, 1:2]
+    worst = np.max(hp - x * g[:, 0] - y * g[:, 1], axis=1)  # >= 0: the zero piece
+    dx, dy = cand[:, 0] - aim[0], cand[:, 1] - aim[1]
+    objective = worst + eps * (dx * dx + dy * dy)
+    inside = (cand[:, 0] >= lo[0]) & (cand[:, 0] <= hi[0]) & (cand[:, 1] >= lo[1]) & (cand[:, 1] <= hi[1])
+    objective = np.where(inside & np.isfinite(objective), objective, np.inf)
+    best = int(np.argmin(objective)) if len(objective) else 0
+    if len(objective) and np.isfinite(objective[best]):
+        u = cand[best].copy()
+        return u, Status.RELAXED, max_violation(G, h, u)
+    brake = np.array([min(max(0.0, lo[0]), hi[0]), min(max(-1.0, lo[1]), hi[1])])
+    u = min((np.asarray(start, dtype=float), brake), key=lambda cand: max_violation(G, h, cand))
+    return u.copy(), Status.FALLBACK, max_violation(G, h, u)
 
 
 def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -189,8 +173,8 @@ def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None) -> tuple[np.nda
     The QP has two unknowns, so its solution is the aim itself, its projection onto one
     constraint's boundary, or a vertex where two boundaries (rows or box edges) cross: all
     are enumerated at once, in numpy, and the nearest feasible one is the exact answer. An
-    agent with no feasible candidate has infeasible constraints: :func:`filter_action` (piqp,
-    soft QP) decides for it, one by one. A test holds this to ``filter_action`` everywhere.
+    agent with no feasible candidate has infeasible constraints: :func:`soft_action` decides
+    for it, one by one. The reference of rlorca/_kernel.c's ``qp_enumerate`` and ``qp_soft``.
     """
     if steer_weight is not None:
         weight = np.asarray(steer_weight, dtype=float).reshape(-1)
@@ -250,6 +234,5 @@ def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None) -> tuple[np.nda
     violation = np.zeros(b)
     for i in np.flatnonzero(~solved & ~free):
         rows = ok_rows[i]
-        result = filter_action(targets[i], G[i][rows], h[i][rows], lo[i], hi[i])
-        actions[i], status[i], violation[i] = result.action, result.status, result.violation
+        actions[i], status[i], violation[i] = soft_action(aim[i], start[i], G[i][rows], h[i][rows], lo[i], hi[i])
     return actions, status, violation

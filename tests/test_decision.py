@@ -11,7 +11,7 @@ from rlorca.decision import DecisionParams, Method, decide, decide_batch
 from rlorca.neighbours import neighbour_table
 from rlorca.safety import Status
 
-SOLVER_TOL = 1e-5  # [rad, m/s^2] piqp (one agent) against the exact enumeration (a batch)
+SOLVER_TOL = 1e-9  # [rad, m/s^2] one agent (compiled) against a batch (the reference): both solve the QP exactly
 
 BIKE = BicycleParams()
 PARAMS = DecisionParams(sensing_range=3.0, max_neighbours=4, safety_margin=0.05, standing_time_horizon=2.0)  # small, so slots run out; margin pinned so the crowds keep active constraints
@@ -49,8 +49,6 @@ def test_batch_equals_one_agent_at_a_time(method, seed, make_policy):
         one = decide(states[i], velocities[i], goals[i], states[others, :2], velocities[others], bool(arrived[i]),
                      policy=policy, method=method, params=PARAMS)
         np.testing.assert_array_equal(others[one.neighbours], idx[i][mask[i]], err_msg=f"agent {i}")
-        # One agent asks piqp, N agents enumerate the QP exactly (rlorca.safety.filter_batch):
-        # the answers agree to piqp's tolerance.
         np.testing.assert_allclose(one.action, batch.actions[i], rtol=0, atol=SOLVER_TOL, err_msg=f"agent {i}")
         np.testing.assert_allclose(one.combined, batch.combined[i], rtol=0, atol=1e-12, err_msg=f"agent {i}")
         assert one.status == batch.status[i], f"agent {i}"

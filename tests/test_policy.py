@@ -141,3 +141,20 @@ def test_bad_constructions_are_rejected():
         Policy.from_flat(np.zeros(450), -OBS_SCALE, GOAL_CLIP)
     with pytest.raises(ValueError, match="goal_clip"):
         Policy.from_flat(np.zeros(450), OBS_SCALE, 0.0)
+
+
+def test_the_activation_is_tanh_to_the_last_bits():
+    # rlorca.policy.tanh (the activation both the reference and rlorca/_kernel.c compute, a
+    # Pade form) against libm's tanh: within 4e-16 on a dense grid through the whole range,
+    # odd, saturated at +-1, NaN through; so torch.tanh (training) is the same function.
+    from rlorca.policy import tanh
+
+    x = np.concatenate([np.linspace(-25.0, 25.0, 400_001), np.geomspace(1e-300, 30.0, 20_000)])
+    x = np.concatenate([x, -x])
+    expected = np.array([math.tanh(v) for v in x[::7]])
+    assert np.max(np.abs(tanh(x[::7]) - expected)) <= 4e-16
+    assert np.max(np.abs(tanh(x) - np.tanh(x))) <= 4e-16
+    np.testing.assert_array_equal(tanh(-x), -tanh(x))
+    special = tanh(np.array([0.0, -0.0, 19.1, 1e300, np.inf, -np.inf, np.nan]))
+    np.testing.assert_array_equal(special[:-1], [0.0, -0.0, 1.0, 1.0, 1.0, -1.0])
+    assert math.copysign(1.0, special[1]) < 0 and np.isnan(special[-1])

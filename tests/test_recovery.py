@@ -13,7 +13,7 @@ from rlorca.neighbours import neighbour_table
 from rlorca.orca import orca_lines
 from rlorca.recovery import Recovery, RecoveryParams, back_off_target
 
-SOLVER_TOL = 1e-5  # [rad, m/s^2] piqp (one agent) against the exact enumeration (a batch)
+SOLVER_TOL = 1e-9  # [rad, m/s^2] one agent (compiled) against a batch (the reference): both solve the QP exactly
 from rlorca.scenarios import Scenario
 from rlorca.simulator import Simulator
 
@@ -107,7 +107,7 @@ def test_backing_batch_equals_one_agent_at_a_time(make_policy):
         others = np.delete(np.arange(n), i)
         one = decide(states[i], velocities[i], goals[i], states[others, :2], velocities[others], False,
                      bool(backing[i]), policy=policy, params=params)
-        np.testing.assert_allclose(one.action, batch.actions[i], atol=SOLVER_TOL, err_msg=f"agent {i}")  # piqp vs enumeration
+        np.testing.assert_allclose(one.action, batch.actions[i], atol=SOLVER_TOL, err_msg=f"agent {i}")
         assert one.status == batch.status[i] and one.backing == bool(batch.backing[i])
 
 

@@ -1,15 +1,40 @@
-"""The safety QP: hand cases, a brute-force reference, infeasible and broken inputs."""
+"""The safety QP: hand cases, a brute-force reference, a general QP solver (piqp) on random
+problems, infeasible and broken inputs."""
 
 from __future__ import annotations
 
 import itertools
 
 import numpy as np
+import piqp
 import pytest
 
-from rlorca.safety import Status, filter_action, max_violation
+from rlorca.safety import SOFT_TIE_WEIGHT, Status, filter_action, max_violation
 
 BOX_LO, BOX_HI = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+
+
+def piqp_solve(P, c, G, h, lo, hi):
+    """One piqp solve of min 1/2 x'Px + c'x, G x >= h, lo <= x <= hi: x, or None."""
+    solver = piqp.DenseSolver()
+    solver.settings.eps_abs = solver.settings.eps_rel = 1e-11
+    solver.setup(np.asfortranarray(P), c, None, None, np.asfortranarray(G), h, None, lo, hi)
+    return solver.result.x.copy() if solver.solve() == piqp.PIQP_SOLVED else None
+
+
+def piqp_filter(target, G, h, lo, hi, w=1.0):
+    """The QP of rlorca.safety solved by piqp, in the plain variables (sqrt(w) u_steer,
+    u_accel): the hard QP when it is feasible (status SOLVED), else the soft QP (RELAXED)."""
+    k = np.array([np.sqrt(w), 1.0])
+    aim, G, lo, hi = np.asarray(target) * k, np.asarray(G).reshape(-1, 2) / k, np.asarray(lo) * k, np.asarray(hi) * k
+    x = piqp_solve(2.0 * np.eye(2), -2.0 * aim, G, np.asarray(h, dtype=float), lo, hi)
+    if x is not None and max_violation(G, h, x) <= 1e-9:
+        return x / k, Status.SOLVED
+    eps2 = 2.0 * SOFT_TIE_WEIGHT
+    x = piqp_solve(np.diag([eps2, eps2, 0.0]), np.array([-eps2 * aim[0], -eps2 * aim[1], 1.0]),
+                   np.column_stack([G, np.ones(len(G))]), np.asarray(h, dtype=float), np.append(lo, 0.0),
+                   np.append(hi, 10.0))
+    return x[:2] / k, Status.RELAXED
 
 
 def test_already_safe_action_is_returned_unchanged():
@@ -153,14 +178,14 @@ def test_broken_inputs_give_a_finite_action(target, G, h, lo, hi):
 
 
 @pytest.mark.parametrize("weighted", [False, True], ids=["plain", "steer-weights"])
-def test_the_batch_filter_equals_the_one_agent_filter_everywhere(weighted):
-    # filter_batch enumerates the QP exactly; filter_action uses a closed form for one active
-    # row and piqp otherwise. Random problems: free, one active row, vertices, infeasible;
-    # with steering weights of 1, 8 and 0.5 mixed in the batch, or none.
+def test_the_batch_filter_equals_a_general_qp_solver(weighted):
+    # filter_batch enumerates the QP, hard or soft, exactly; piqp solves the same problems as
+    # any QP. Random problems: free, one active row, vertices, infeasible; with steering
+    # weights of 1, 8 and 0.5 mixed in the batch, or none.
     from rlorca.safety import filter_batch
 
     rng = np.random.default_rng(0)
-    b, k = 600, 8
+    b, k = 400, 8
     targets = rng.uniform(-1.5, 1.5, (b, 2))
     G = rng.normal(size=(b, k, 2)) * rng.uniform(0.01, 1.0, (b, k, 1))
     h = rng.normal(size=(b, k)) * 0.3 - 0.4
@@ -172,26 +197,51 @@ def test_the_batch_filter_equals_the_one_agent_filter_everywhere(weighted):
     seen = set()
     for i in range(b):
         one = filter_action(targets[i], G[i][mask[i]], h[i][mask[i]], lo[i], hi[i], steer_weight=weights[i])
-        assert int(one.status) == int(status[i]), i
-        np.testing.assert_allclose(actions[i], one.action, atol=1e-5, err_msg=str(i))
-        assert violation[i] == pytest.approx(one.violation, abs=1e-9)
+        assert np.array_equal(one.action, actions[i]) and int(one.status) == int(status[i]), i  # one agent: the same
         seen.add((Status(int(status[i])), weights[i]))
+        if status[i] == Status.FREE:
+            continue
+        expected, expected_status = piqp_filter(targets[i], G[i][mask[i]], h[i][mask[i]], lo[i], hi[i], weights[i])
+        assert int(expected_status) == int(status[i]), i
+        np.testing.assert_allclose(actions[i], expected, atol=1e-5, err_msg=str(i))  # piqp: interior point
+        assert violation[i] == pytest.approx(max_violation(G[i][mask[i]], h[i][mask[i]], actions[i]), abs=1e-12)
     assert np.all(actions >= lo) and np.all(actions <= hi)
     for w in (1.0, 8.0) if weighted else (1.0,):
         assert {(Status.FREE, w), (Status.SOLVED, w), (Status.RELAXED, w)} <= seen, w
 
 
-def test_one_active_row_is_solved_in_closed_form_as_piqp_would():
-    from rlorca import safety
+def test_the_soft_qp_is_never_worse_than_a_general_solver_s():
+    # The soft QP's objective, max(0, max_j h_j - g_j u) + eps |u - aim|^2, at the
+    # enumeration's answer against piqp's (to 1e-11), on infeasible problems of 1 to 14 rows.
+    rng = np.random.default_rng(3)
+    relaxed = 0
+    for case in range(300):
+        k = int(rng.integers(1, 15))
+        G, h = rng.normal(size=(k, 2)), rng.normal(size=k) * 0.8 + 0.5
+        lo, hi = np.array([-1.0, rng.uniform(-1, 0)]), np.array([1.0, rng.uniform(0, 1)])
+        aim = rng.uniform(-1.5, 1.5, 2)
+        result = filter_action(aim, G, h, lo, hi)
+        if result.status is not Status.RELAXED:
+            continue
+        relaxed += 1
+        expected, _ = piqp_filter(aim, G, h, lo, hi)
 
+        def objective(u):
+            return max(0.0, float(np.max(h - G @ u))) + SOFT_TIE_WEIGHT * float(np.sum((u - aim) ** 2))
+
+        assert objective(result.action) <= objective(expected) + 1e-12, case
+        np.testing.assert_allclose(result.action, expected, atol=1e-5, err_msg=str(case))
+    assert relaxed > 100
+
+
+def test_one_active_row_gives_the_projection_as_a_general_solver_does():
     G, h = np.array([[1.0, 0.5]]), np.array([0.9])
     target = np.array([0.1, 0.2])
-    result = safety.filter_action(target, G, h, BOX_LO, BOX_HI)
+    result = filter_action(target, G, h, BOX_LO, BOX_HI)
     # projection onto 1.0 u0 + 0.5 u1 = 0.9: t + (0.9 - 0.2) / 1.25 * (1, 0.5)
     np.testing.assert_allclose(result.action, [0.1 + 0.56, 0.2 + 0.28], atol=1e-15)
     assert result.status is Status.SOLVED
-    x = safety._solve(safety._HARD_P, -2.0 * target, np.asfortranarray(G), h, BOX_LO, BOX_HI)
-    np.testing.assert_allclose(result.action, x, atol=1e-6)
+    np.testing.assert_allclose(result.action, piqp_filter(target, G, h, BOX_LO, BOX_HI)[0], atol=1e-6)
 
 
 def test_a_steering_weight_gives_the_nearest_action_in_the_weighted_distance():
