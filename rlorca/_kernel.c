@@ -370,14 +370,15 @@ static void orca_line(double px, double py, double vx, double vy, double comb, d
     line[3] = dy;
 }
 
-/* rlorca.combine.pseudo_distance; (px, py) = p_i - p_j, (vx, vy) = v_j */
+/* rlorca.combine.pseudo_distance; (px, py) = p_i - p_j, (vx, vy) = v_j. Lengths as the
+ * reference takes them, sqrt(x^2 + y^2) (not hypot: slower, and other bits). */
 static double pseudo_distance(double px, double py, double vx, double vy, double beta) {
-    double speed = hypot(vx, vy);
-    if (speed <= MIN_SPEED) return hypot(px, py);
+    double speed = sqrt(vx * vx + vy * vy);
+    if (speed <= MIN_SPEED) return sqrt(px * px + py * py);
     double along = (px * vx + py * vy) / speed;
-    if (along < 0.0) return hypot(px, py);
-    double across = (px * vy - py * vx) / speed;
-    return hypot(across, exp(-beta * speed) * along);
+    if (along < 0.0) return sqrt(px * px + py * py);
+    double across = (px * vy - py * vx) / speed, shortened = exp(-beta * speed) * along;
+    return sqrt(across * across + shortened * shortened);
 }
 
 typedef struct {
@@ -468,7 +469,7 @@ static void policy_action(const Params *p, const Model *m, const Policy *pol, co
     double x = state[0], y = state[1], psi = state[m->heading], vx = vel[0], vy = vel[1];
     const double *inv = pol->inv_scale;
     double c = cos(psi), s = sin(psi), gdx = goal[0] - x, gdy = goal[1] - y;
-    double gdist = hypot(gdx, gdy), clip = p->goal_clip;
+    double gdist = sqrt(gdx * gdx + gdy * gdy), clip = p->goal_clip;
     double shrink = clip / (gdist > clip ? gdist : clip);
     double own[4] = {(c * gdx + s * gdy) * shrink * inv[0], (-s * gdx + c * gdy) * shrink * inv[1],
                      (c * vx + s * vy) * inv[2], (-s * vx + c * vy) * inv[3]};
@@ -883,18 +884,16 @@ static int select_neighbours(const Params *p, const Others *o, double x, double 
         for (Py_ssize_t j = 0; j < o->m; ++j) consider(o, j, skip, x, y, limit, near, &inside);
     } else {
         int64_t cx = (int64_t)floor((x - o->x0) / o->cell), cy = (int64_t)floor((y - o->y0) / o->cell);
-        for (int64_t ox = -1; ox <= 1; ++ox) {
-            for (int64_t oy = -1; oy <= 1; ++oy) {
-                int64_t key = (cx + ox) * o->width + (cy + oy);
-                Py_ssize_t lo = 0, hi = o->m; /* first cell with this key */
-                while (lo < hi) {
-                    Py_ssize_t mid = (lo + hi) / 2;
-                    if (o->cells[mid].key < key) lo = mid + 1;
-                    else hi = mid;
-                }
-                for (; lo < o->m && o->cells[lo].key == key; ++lo)
-                    consider(o, o->cells[lo].index, skip, x, y, limit, near, &inside);
+        for (int64_t ox = -1; ox <= 1; ++ox) { /* a column's 3 cells are one run of keys */
+            int64_t first = (cx + ox) * o->width + cy - 1, last = first + 2;
+            Py_ssize_t lo = 0, hi = o->m; /* the first entry of the run */
+            while (lo < hi) {
+                Py_ssize_t mid = (lo + hi) / 2;
+                if (o->cells[mid].key < first) lo = mid + 1;
+                else hi = mid;
             }
+            for (; lo < o->m && o->cells[lo].key <= last; ++lo)
+                consider(o, o->cells[lo].index, skip, x, y, limit, near, &inside);
         }
     }
     int k = inside < k_max ? (int)inside : k_max;

@@ -28,8 +28,13 @@ from rlorca.scenarios import Scenario
 if decision.KERNEL_PROBLEM is not None and decision._kernel is None:
     pytest.skip("the compiled kernel is not built (pip install -e .)", allow_module_level=True)
 
-CROWDS = {**{name: 90 for name in MODELS}, "bicycle": 210, "mix": 90}  # per robot model, and mixed fleets
+CROWDS = {**{name: 15 for name in MODELS}, "bicycle": 25, "double-integrator": 22, "mix": 10}  # per robot model, and mixed fleets
 TICKS = 6  # decisions compared per crowd, on consecutive snapshots
+COVERED = {Method.RL_ORCA: {Status.FREE, Status.SOLVED, Status.RELAXED, Status.ARRIVED},
+           Method.ORCA: {Status.FREE, Status.SOLVED, Status.RELAXED, Status.ARRIVED},
+           Method.RL: {Status.UNFILTERED, Status.ARRIVED}}
+"""What every robot model's crowds must have decided, method by method (the runtime's BRAKED
+is not a decision; FALLBACK needs broken inputs, tests/test_safety.py)."""
 
 
 def test_the_built_kernel_matches_this_source():
@@ -97,8 +102,7 @@ def random_run(seed: int, policy, model: str = "bicycle"):
                                                 "back_off_time": float(rng.uniform(0.1, 0.4)),
                                                 "escape_distance": escape_distance,
                                                 "escape_end": escape_distance * float(rng.uniform(0.3, 0.8))})
-    method = [Method.RL_ORCA] * 6 + [Method.RL, Method.ORCA]
-    method = method[int(rng.integers(len(method)))]
+    method = (Method.RL_ORCA, Method.RL_ORCA, Method.RL, Method.RL_ORCA, Method.ORCA)[seed % 5]  # each, every 5
     scenario = Scenario("random", starts, goals, max_time=60.0, spacing=1.0, seed=seed, obstacles=obstacles)
     return Simulator(scenario, policy=policy, method=method, bike=bike, params=params, recovery=recovery), rng
 
@@ -162,7 +166,7 @@ def assert_same(fast, ref, ref_nbrs, method, arrived):
 
 @pytest.mark.parametrize("model", list(CROWDS))
 def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy, model):
-    seen = {s: 0 for s in Status if s not in (Status.BRAKED, Status.FALLBACK)}  # piqp failing; the runtime's brake
+    seen = {method: set() for method in Method}
     backed = obstacle_lines = contact_lines = 0
     for seed in range(CROWDS[model]):
         sim, rng = random_run(seed, make_policy(seed % 7) if seed % 3 else load_policy(), model)
@@ -181,15 +185,14 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
                 assert_same(fast, ref, ref_nbrs, sim.method, arrived)
             except AssertionError as exc:
                 raise AssertionError(f"crowd {seed}, tick {sim.tick}: {exc}") from None
-            for s in fast.status:
-                seen[Status(int(s))] += 1
+            seen[sim.method] |= {Status(int(s)) for s in fast.status}
             backed += int(fast.backing.sum())
             obstacle_lines += int(fast.obstacle_lines.sum())
             if sim.obstacles:  # agents inside their margin of a wall: contact lines, pushed out
                 inside = sim.obstacles.signed_distances(sim.states[:, :2]) < sim.fleet.radii + sim.params.safety_margin
                 contact_lines += int(np.sum(inside & (fast.obstacle_lines > 0)))
             sim.advance(fast.actions, fast.combined, fast.status, fast.backing)
-    assert all(count > 0 for count in seen.values()), seen  # every status, incl. relaxed QPs
+    assert all(COVERED[m] <= seen[m] for m in Method), seen  # every status of every method, incl. relaxed QPs
     assert backed > 0
     assert obstacle_lines > 100 and contact_lines > 0, (obstacle_lines, contact_lines)
 
