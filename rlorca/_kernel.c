@@ -7,7 +7,8 @@
  * policy over each neighbour and the combination, the back-off target, the constraint rows
  * in action space and the QP when it is feasible (exact enumeration, as
  * rlorca.safety.filter_batch); `orca` solves RVO2's velocity LP and tracks the result. An
- * infeasible QP is flagged (`soft_qp`) and rlorca.decision hands it to piqp's soft QP.
+ * infeasible QP is flagged (`soft_qp`), with the brake action it must not do worse than
+ * (`brake`), and rlorca.decision hands it to rlorca.safety's soft QP, as the reference does.
  *
  * Every name crossing the boundary is declared once, below: PARAMS (read by name from a
  * dict that rlorca.decision builds from the parameter dataclasses), STATUSES (the codes of
@@ -55,7 +56,7 @@
     X(actions, double, "d", 2, 0, 0) X(combined, double, "d", 2, 0, 0) X(aim, double, "d", 2, 0, 0)    \
     X(lo, double, "d", 2, 0, 0) X(hi, double, "d", 2, 0, 0) X(status, int8_t, "b", 1, 0, 0)            \
     X(violation, double, "d", 1, 0, 0) X(weight, double, "d", 1, 0, 0) X(backed, uint8_t, "?", 1, 0, 0) \
-    X(soft_qp, uint8_t, "?", 1, 0, 0) X(count, int64_t, "q", 1, 0, 0)                                  \
+    X(soft_qp, uint8_t, "?", 1, 0, 0) X(brake, double, "d", 2, 0, 0) X(count, int64_t, "q", 1, 0, 0)   \
     X(obstacle_count, int64_t, "q", 1, 0, 0) X(neighbours, int64_t, "q", 0, 1, 0)                      \
     X(lines, double, "d", 0, 0, 4) X(rows, double, "d", 0, 0, 2) X(rhs, double, "d", 0, 0, 1)                 \
     X(preferred, double, "d", 2, 0, 0) X(velocity, double, "d", 2, 0, 0)
@@ -493,7 +494,7 @@ static double qp_steer_weight(const Params *p, const double *state, const double
  * the aim's projection onto one boundary, or a crossing of two (rows or box edges); the
  * nearest feasible candidate wins (rlorca.safety.filter_batch). The steering weight w is
  * taken as rlorca.safety does: the plain problem in (sqrt(w) u_steer, u_accel). Returns 0
- * when no candidate is feasible: then the constraints are, and piqp's soft QP decides. */
+ * when no candidate is feasible: then the constraints are, and rlorca.safety decides. */
 static int qp_enumerate(const double *G, const double *h, int k, const double lo[2], const double hi[2],
                         const double aim_in[2], double weight, double best[2], double *scratch) {
     double *g0 = scratch, *g1 = scratch + (k + 4), *hh = scratch + 2 * (k + 4); /* 3 (k + 4) doubles */
@@ -794,6 +795,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     m->action_scale(p, scale);
     out->backed[i] = (uint8_t)backing;
     out->soft_qp[i] = 0;
+    out->brake[2 * i] = out->brake[2 * i + 1] = 0.0;
     out->violation[i] = 0.0;
     out->weight[i] = 1.0;
     aim[0] = aim[1] = 0.0;
@@ -934,7 +936,13 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
         action[1] = best[1] * scale[1];
         out->status[i] = st->SOLVED;
     } else {
-        out->soft_qp[i] = 1; /* infeasible: rlorca.decision runs piqp's soft QP */
+        /* infeasible: rlorca.decision runs rlorca.safety's least violation, no row worse than braking hard
+         * (rlorca.decision.brake_action: the park brake at max_accel, normalised) */
+        double *br = out->brake + 2 * i;
+        m->park(p, state, p->max_accel, lo, hi, br);
+        br[0] /= scale[0];
+        br[1] /= scale[1];
+        out->soft_qp[i] = 1;
         out->status[i] = st->RELAXED;
     }
 }

@@ -17,7 +17,8 @@
    :mod:`rlorca.dynamics`) (:func:`action_rows`), and the QP of :mod:`rlorca.safety` picks
    the nearest safe action: nearest in a distance that counts steering ``steer_weight``
    times acceleration (the paper's is plain; :class:`DecisionParams` says why and when)
-   (:func:`safe_action`).
+   (:func:`safe_action`); where none is safe, the least violation among the actions no
+   worse than braking hard for any neighbour (:func:`brake_action`).
 
 ``rl`` stops after step 4 (the ablation without constraints). ``orca`` skips the policy: it
 takes the preferred velocity straight at the goal, solves ORCA's own velocity LP
@@ -324,19 +325,28 @@ def qp_steer_weights(positions: np.ndarray, nbr_positions: np.ndarray, standing:
     return np.where(plain, 1.0, float(params.steer_weight))
 
 
-def safe_action(aim, start, rows, rhs, mask, lo, hi, weight):
+def safe_action(aim, start, rows, rhs, mask, lo, hi, weight, brake):
     """Step 5b: the normalised action nearest ``aim (N, 2)`` that meets ``rows u >= rhs``
     (real where ``mask (N, K)``) inside the box (paper eq. (mca), :mod:`rlorca.safety`);
-    ``start`` (the aim clipped to the box) where it already does. Returns ``(actions (N, 2),
-    status (N,), violation (N,))``."""
+    ``start`` (the aim clipped to the box) where it already does; where no action does, the
+    least violation among the actions no worse than ``brake (N, 2)`` for every row
+    (:func:`brake_action`). Returns ``(actions (N, 2), status (N,), violation (N,))``."""
     n = len(aim)
     actions, status, violation = start.copy(), np.full(n, Status.FREE, dtype=np.int8), np.zeros(n)
     slack = np.einsum("nkj,nj->nk", rows, start) - rhs
     unsafe = np.flatnonzero(np.any((slack < -FEASIBILITY_TOL) & mask, axis=-1))
     if len(unsafe):
         actions[unsafe], status[unsafe], violation[unsafe] = filter_batch(
-            aim[unsafe], rows[unsafe], rhs[unsafe], mask[unsafe], lo[unsafe], hi[unsafe], weight[unsafe])
+            aim[unsafe], rows[unsafe], rhs[unsafe], mask[unsafe], lo[unsafe], hi[unsafe], weight[unsafe],
+            brake[unsafe])
     return actions, status, violation
+
+
+def brake_action(states, lo, hi, bike: RobotModel, dt: float) -> np.ndarray:
+    """The normalised action ``(N, 2)`` the safety filter holds admissible when the
+    constraints are infeasible: braking towards standing still as hard as the robot can
+    (``max_accel``), straight wheels, inside the box (:func:`park` at full deceleration)."""
+    return bike.park(states, bike.max_accel, lo, hi, dt) / bike.action_scale
 
 
 def orca_action(states, goals, lines: Lines, line_mask, bike: RobotModel, params: DecisionParams, dt: float,
@@ -445,7 +455,8 @@ def decide_batch(
             rows, rhs = np.where(active[..., None], rows, 0.0), np.where(active, rhs, 0.0)
             weight = qp_steer_weights(states[:, POSITION], nbr_positions, standing_neighbours(nbr_velocities, params),
                                       nbr_mask, backing, params)
-            actions, status, violation = safe_action(aim, start, rows, rhs, active, lo, hi, weight)
+            brake = brake_action(states, lo, hi, bike, dt)
+            actions, status, violation = safe_action(aim, start, rows, rhs, active, lo, hi, weight, brake)
         actions = actions * scale
 
     if np.any(arrived):
@@ -574,9 +585,10 @@ def _decide_compiled(states, velocities, goals, arrived, backing, nudges, radii,
             out["combined"][moving] = bike.track(states[moving], out["preferred"][moving], dt)
     rows, rhs = out["rows"].reshape(n, slots, 2), out["rhs"]
     count = out["count"][:, 0]
-    for i in np.flatnonzero(out["soft_qp"][:, 0]):  # infeasible constraints: piqp's soft QP
+    for i in np.flatnonzero(out["soft_qp"][:, 0]):  # infeasible constraints: rlorca.safety's least violation
         c = int(count[i])
-        result = filter_action(out["aim"][i], rows[i, :c], rhs[i, :c], out["lo"][i], out["hi"][i], out["weight"][i, 0])
+        result = filter_action(out["aim"][i], rows[i, :c], rhs[i, :c], out["lo"][i], out["hi"][i], out["weight"][i, 0],
+                               brake=out["brake"][i])
         actions[i] = result.action * bike.action_scale
         status[i], violation[i] = result.status, result.violation
     table = out["lines"].reshape(n, slots, 4)

@@ -18,16 +18,26 @@ normal ``n``, so a row's violation ``h - G u`` is in velocity units [m/s].
 When ``u_comb`` already satisfies everything, no solver runs (:attr:`Status.FREE`); nor when
 a single half-plane is active, where the solution is the projection onto its boundary in
 closed form (a test holds it to piqp's answer). When the
-half-planes leave no room inside the box, the filter solves a **soft** version instead: it
-minimises the largest violation ``t >= 0`` (the choice RVO2's ``linearProgram3`` makes in
-velocity space), breaking ties by closeness to ``u_comb``::
+half-planes leave no room inside the box, the filter minimises the largest violation ``t``
+instead (the choice RVO2's ``linearProgram3`` makes in velocity space), among the actions
+that violate **no row more than braking does**, and nearest ``u_comb`` among the minimisers::
 
-    minimise    t + eps |u - u_comb|^2
-    subject to  G u + t >= h,  t >= 0,  lo <= u <= hi
+    minimise    t
+    subject to  G u + t >= h,  lo <= u <= hi,
+                G u >= min(h, G b)                       (b: the brake action, in the box)
 
-and reports :attr:`Status.RELAXED`. Should piqp itself fail, the filter returns the better of
-``u_comb`` clipped to the box and full braking (:attr:`Status.FALLBACK`). It never raises and
-never returns NaN.
+and reports :attr:`Status.RELAXED`. The last rows are what makes the fallback safe to state:
+*when the constraints are infeasible, the action chosen is, for every neighbour and every
+obstacle edge, no worse than braking* (its violation of that row is at most braking's), and
+its largest violation is the least of all such actions. Braking meets them all, so the
+problem always has a solution; without them the least largest violation can be bought by
+driving into a neighbour whose row braking met (a packed crowd backing off into the agent
+behind). :func:`least_violation` solves it exactly, by enumeration, so that two
+implementations handing it the same problem to rounding get the same answer to rounding.
+When the set has no corner (an empty box) the filter brakes (``u_comb`` clipped to the box
+instead if that is no worse than braking for any row and violates less)
+(:attr:`Status.FALLBACK`). Without a brake action (``brake=None``) it is RVO2's plain least
+violation. It never raises and never returns NaN.
 """
 
 from __future__ import annotations
@@ -40,7 +50,6 @@ import numpy as np
 import piqp
 
 FEASIBILITY_TOL = 1e-9  # [m/s] a row counts as satisfied when G u >= h - this
-SOFT_TIE_WEIGHT = 1e-3  # eps: weight of |u - u_comb|^2 against the largest violation [m/s]
 
 
 class Status(enum.IntEnum):
@@ -48,8 +57,8 @@ class Status(enum.IntEnum):
 
     FREE = 0  #: the combined action already satisfied every constraint; no solve
     SOLVED = 1  #: the QP moved it to the nearest safe action
-    RELAXED = 2  #: the constraints were infeasible; the largest violation was minimised
-    FALLBACK = 3  #: the solver failed; a finite best-effort action was taken
+    RELAXED = 2  #: the constraints were infeasible; the largest violation was minimised, no row worse than braking
+    FALLBACK = 3  #: the infeasible problem had no corner (an empty box): braking, or u_comb if no worse
     ARRIVED = 4  #: the agent is at its goal and brakes; no filter ran
     UNFILTERED = 5  #: the method has no safety layer (``rl``)
     BRAKED = 6  #: not the agent's decision: the runtime braked for it (no action in time, or a view too old)
@@ -81,7 +90,6 @@ def max_violation(G, h, u) -> float:
 
 
 _HARD_P = np.asfortranarray(2.0 * np.eye(2))
-_SOFT_P = np.asfortranarray(np.diag([2.0 * SOFT_TIE_WEIGHT, 2.0 * SOFT_TIE_WEIGHT, 0.0]))
 
 
 def _solve(P, c, G, h_l, x_l, x_u):
@@ -102,10 +110,38 @@ def _clamp(v: float, low: float, high: float) -> float:
     return min(max(v, low), high)
 
 
-def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0) -> SafetyResult:
+def brake_floors(rows, rhs, brake) -> list:
+    """Per row of ``rows u >= rhs``, ``min(rhs, row . brake)``: an action ``u`` with ``row . u``
+    at least this violates the row no more than ``brake (2,)`` does."""
+    b0, b1 = brake
+    return [min(hh, g0 * b0 + g1 * b1) for (g0, g1), hh in zip(rows, rhs)]
+
+
+def toward_brake(u, brake, rows, floors) -> tuple[float, float]:
+    """``u`` if it meets every ``row . x >= floor`` to ``FEASIBILITY_TOL`` (``floors`` from
+    :func:`brake_floors`), else the point of the segment from ``brake`` (which meets them all)
+    towards ``u`` nearest ``u`` that does: the rows are linear, so those points form an
+    interval of the segment, starting at ``brake``."""
+    b0, b1 = brake
+    d0, d1 = u[0] - b0, u[1] - b1
+    s = 1.0
+    for (g0, g1), floor in zip(rows, floors):
+        if g0 * u[0] + g1 * u[1] >= floor - FEASIBILITY_TOL:
+            continue
+        worse = g0 * d0 + g1 * d1  # < 0: row . x falls from brake towards u
+        room = max(g0 * b0 + g1 * b1 - floor, 0.0)
+        s = min(s, room / -worse)
+    if s >= 1.0:
+        return float(u[0]), float(u[1])
+    return b0 + s * d0, b1 + s * d1
+
+
+def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0, brake=None) -> SafetyResult:
     """The action nearest ``target (2,)`` satisfying ``G (K, 2) u >= h (K,)`` and the box
     ``lo <= u <= hi``, nearest in the distance that counts steering ``steer_weight`` times
-    (module docstring); see there too for what happens when no action satisfies them.
+    (module docstring); see there too for what happens when no action satisfies them, and
+    for ``brake (2,)``, the normalised action that stops the robot (clipped to the box here;
+    None: none, the plain least violation).
 
     Written in plain floats around the solver calls: with two unknowns and tens of rows,
     numpy's per-call cost would exceed the solve itself.
@@ -116,7 +152,8 @@ def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0) -> SafetyResu
         k = math.sqrt(steer_weight)  # w = k u_steer: the plain problem in (w, u_accel)
         rows, rhs = _as_rows(G, h)
         inner = filter_action((float(target[0]) * k, float(target[1])), [(g0 / k, g1) for g0, g1 in rows], rhs,
-                              (float(lo[0]) * k, float(lo[1])), (float(hi[0]) * k, float(hi[1])))
+                              (float(lo[0]) * k, float(lo[1])), (float(hi[0]) * k, float(hi[1])),
+                              brake=None if brake is None else (float(brake[0]) * k, float(brake[1])))
         # Back to u; the clamp (a NaN bound is none) only undoes rounding at the box's edge.
         action = np.array([_clamp(float(inner.action[0]) / k, float(lo[0]), float(hi[0])), float(inner.action[1])])
         return SafetyResult(action, inner.status, inner.violation)
@@ -165,32 +202,95 @@ def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0) -> SafetyResu
         if violation <= 1e-6:
             return SafetyResult(u, Status.SOLVED, violation)
 
-    # Soft QP over (u, t): min eps |u - aim|^2 + t,  G u + t >= h,  t >= 0.
-    eps2 = 2.0 * SOFT_TIE_WEIGHT
-    G_soft = np.array([(g0, g1, 1.0) for g0, g1 in rows], order="F")
-    x = _solve(
-        _SOFT_P, np.array([-eps2 * aim0, -eps2 * aim1, 1.0]), G_soft, h_arr,
-        np.array([lo0, lo1, 0.0]), np.array([hi0, hi1, miss + 1.0]),
-    )
-    if x is not None:
-        u = np.array([_clamp(x[0], lo0, hi0), _clamp(x[1], lo1, hi1)])
+    # No action meets every row: the least largest violation, among the actions no worse than
+    # the brake action b for every row (G u >= min(h, G b)) when there is one.
+    box = [(g, v) for g, v in (((1.0, 0.0), lo0), ((-1.0, 0.0), -hi0), ((0.0, 1.0), lo1), ((0.0, -1.0), -hi1))
+           if math.isfinite(v)]
+    keep = list(box)
+    if brake is not None:
+        b0, b1 = (float(v) for v in brake)
+        b = (_clamp(b0 if math.isfinite(b0) else 0.0, lo0, hi0), _clamp(b1 if math.isfinite(b1) else -1.0, lo1, hi1))
+        floors = brake_floors(rows, rhs, b)
+        keep += list(zip(rows, floors))
+    else:
+        b = (_clamp(0.0, lo0, hi0), _clamp(-1.0, lo1, hi1))
+    u = least_violation(rows, rhs, keep, (aim0, aim1))
+    if u is not None:
+        u = (_clamp(u[0], lo0, hi0), _clamp(u[1], lo1, hi1))
+        if brake is not None:
+            u = toward_brake(u, b, rows, floors)  # only rounding can have left it worse than b
+        u = np.array(u)
         return SafetyResult(u, Status.RELAXED, max_violation(rows, rhs, u))
-
-    brake = np.array([_clamp(0.0, lo0, hi0), _clamp(-1.0, lo1, hi1)])
-    u = min((start, brake), key=lambda cand: max_violation(rows, rhs, cand))
+    # No vertex (an empty box, or no bounded corner): u_comb clipped where it is no worse than
+    # braking for every row and violates less, braking otherwise.
+    candidates = [np.array(b), start]
+    if brake is not None and not all(g0 * s0 + g1 * s1 >= f for (g0, g1), f in zip(rows, floors)):
+        candidates.pop()
+    u = min(candidates, key=lambda cand: max_violation(rows, rhs, cand))
     return SafetyResult(u, Status.FALLBACK, max_violation(rows, rhs, u))
 
 
-def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _crossings(a, b):
+    """The points where line ``a[i] . u = b[i]`` meets ``a[j] . u = b[j]``, for every pair
+    ``i < j`` of ``a (L, 2)``, ``b (L,)`` that are not parallel: ``(P, 2)``."""
+    i, j = np.triu_indices(len(a), 1)
+    det = a[i, 0] * a[j, 1] - a[i, 1] * a[j, 0]
+    ok = np.abs(det) > 1e-12
+    i, j, det = i[ok], j[ok], det[ok]
+    x = (b[i] * a[j, 1] - a[i, 1] * b[j]) / det
+    y = (a[i, 0] * b[j] - b[i] * a[j, 0]) / det
+    return np.stack([x, y], axis=-1)
+
+
+def least_violation(rows, rhs, keep, aim):
+    """The action ``u`` that minimises the largest violation ``max_j (rhs_j - rows_j . u)`` of
+    ``rows u >= rhs`` over the convex set ``keep`` (pairs ``(row, floor)``: ``row . u >= floor``,
+    the box among them), nearest ``aim`` among those that do; None when ``keep`` has no
+    corner. Exact, by enumeration (two unknowns): the minimum of a piecewise-linear convex
+    function over a polygon lies where two of ``keep``'s lines cross, where one of them meets a
+    line on which two violations are equal, or where three violations are equal; the nearest
+    point of the set of minimisers is then ``aim``, its foot on one of their boundaries, or a
+    crossing of two.
+    """
+    g, h = np.array(rows, dtype=float).reshape(-1, 2), np.array(rhs, dtype=float).reshape(-1)
+    kg = np.array([r for r, _ in keep], dtype=float).reshape(-1, 2)
+    kf = np.array([f for _, f in keep], dtype=float).reshape(-1)
+    i, j = np.triu_indices(len(g), 1)
+    eq_g, eq_h = g[i] - g[j], h[i] - h[j]  # violation i = violation j
+    lines_g, lines_h = np.concatenate([kg, eq_g]), np.concatenate([kf, eq_h])
+    cand = _crossings(lines_g, lines_h)  # (keep, keep), (keep, equal), (equal, equal) crossings
+    if not len(cand):
+        return None
+    inside = np.all(cand @ kg.T >= kf - FEASIBILITY_TOL, axis=1)
+    if not np.any(inside):
+        return None
+    cand = cand[inside]
+    worst = np.max(h[None, :] - cand @ g.T, axis=1)
+    best = float(worst.min())
+    # The minimisers: keep, and every row violated by at most the least largest violation.
+    sg, sh = np.concatenate([kg, g]), np.concatenate([kf, h - best])
+    norm = np.einsum("lj,lj->l", sg, sg)
+    real = norm > 1e-12
+    aim = np.array(aim, dtype=float)
+    feet = aim + ((sh[real] - sg[real] @ aim) / norm[real])[:, None] * sg[real]
+    near = np.concatenate([aim[None], feet, _crossings(sg, sh), cand[worst <= best]])
+    ok = np.all(near @ sg.T >= sh - FEASIBILITY_TOL, axis=1)
+    near = near[ok]  # never empty: the minimisers found above are in it
+    off = near - aim
+    return tuple(near[int(np.argmin(off[:, 0] ** 2 + off[:, 1] ** 2))].tolist())
+
+
+def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None, brake=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`filter_action` for B agents at once: ``targets (B, 2)``, rows ``G (B, K, 2)``,
     ``h (B, K)`` of which ``mask (B, K)`` are real, box ``lo, hi (B, 2)``, ``steer_weight
-    (B,)`` (None: 1 for all). Returns ``(actions (B, 2), status (B,), violation (B,))``.
+    (B,)`` (None: 1 for all), brake actions ``brake (B, 2)`` (None: none). Returns
+    ``(actions (B, 2), status (B,), violation (B,))``.
 
     The QP has two unknowns, so its solution is the aim itself, its projection onto one
     constraint's boundary, or a vertex where two boundaries (rows or box edges) cross: all
     are enumerated at once, in numpy, and the nearest feasible one is the exact answer. An
-    agent with no feasible candidate has infeasible constraints: :func:`filter_action` (piqp,
-    soft QP) decides for it, one by one. A test holds this to ``filter_action`` everywhere.
+    agent with no feasible candidate has infeasible constraints: :func:`filter_action` (the
+    least violation no worse than braking) decides for it, one by one. A test holds this to ``filter_action`` everywhere.
     """
     if steer_weight is not None:
         weight = np.asarray(steer_weight, dtype=float).reshape(-1)
@@ -200,7 +300,8 @@ def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None) -> tuple[np.nda
             k = np.stack([np.sqrt(weight), np.ones_like(weight)], axis=1)  # (B, 2)
             lo_k, hi_k = np.asarray(lo, dtype=float) * k, np.asarray(hi, dtype=float) * k
             actions, status, violation = filter_batch(np.asarray(targets, dtype=float) * k,
-                                                      np.asarray(G, dtype=float) / k[:, None, :], h, mask, lo_k, hi_k)
+                                                      np.asarray(G, dtype=float) / k[:, None, :], h, mask, lo_k, hi_k,
+                                                      brake=None if brake is None else np.asarray(brake, float) * k)
             lo_u = np.where(np.isnan(lo), -np.inf, lo)  # the clip only undoes rounding at the box's edge
             hi_u = np.where(np.isnan(hi), np.inf, hi)
             return np.clip(actions / k, lo_u, hi_u), status, violation
@@ -250,6 +351,7 @@ def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None) -> tuple[np.nda
     violation = np.zeros(b)
     for i in np.flatnonzero(~solved & ~free):
         rows = ok_rows[i]
-        result = filter_action(targets[i], G[i][rows], h[i][rows], lo[i], hi[i])
+        result = filter_action(targets[i], G[i][rows], h[i][rows], lo[i], hi[i],
+                               brake=None if brake is None else brake[i])
         actions[i], status[i], violation[i] = result.action, result.status, result.violation
     return actions, status, violation

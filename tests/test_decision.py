@@ -221,3 +221,39 @@ def test_a_heavier_steering_weight_never_gives_up_more_steering(make_policy):
             compared += 1
             kept += off_heavy < off_plain - 1e-3
     assert compared >= 10 and kept >= 3, (compared, kept)
+
+
+@pytest.mark.parametrize("compiled", [False, True], ids=["reference", "compiled"])
+def test_with_no_room_no_agent_does_worse_than_braking_for_any_neighbour(make_policy, compiled):
+    # Packed crowds (0.25 m between centres and more), half of them backing off: wherever
+    # the half-planes leave no room (status relaxed), each neighbour's half-plane in action
+    # space is violated by the action at most as much as by braking hard (brake_action).
+    from contextlib import nullcontext
+
+    from rlorca.decision import brake_action, decide_crowd, reference_decision
+
+    relaxed = 0
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        n = 12
+        states = np.column_stack([rng.uniform(0, 1.2, (n, 2)), rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 1, n)])
+        velocities = bicycle.heading_velocity(states)
+        goals = rng.uniform(-4, 4, (n, 2))
+        backing = rng.uniform(size=n) < 0.5
+        with nullcontext() if compiled else reference_decision():
+            batch = decide_crowd(states, velocities, goals, None, backing, policy=make_policy(seed), params=PARAMS)
+        lo, hi = decision_box(states, goals, backing)
+        brake = brake_action(states, lo, hi, BIKE, DT)
+        for i in np.flatnonzero(batch.status == Status.RELAXED):
+            relaxed += 1
+            rows, rhs = batch.rows[i][batch.line_mask[i]], batch.rhs[i][batch.line_mask[i]]
+            mine = rhs - rows @ (batch.actions[i] / BIKE.action_scale)
+            braking = np.maximum(rhs - rows @ brake[i], 0.0)
+            assert np.all(mine <= braking + 1e-9), f"crowd {seed}, agent {i}"
+    assert relaxed >= 10, relaxed
+
+
+def decision_box(states, goals, backing):
+    from rlorca.decision import action_box
+
+    return action_box(states, goals, np.zeros(len(states), bool), backing, BIKE, PARAMS, DT)

@@ -162,7 +162,7 @@ def assert_same(fast, ref, ref_nbrs, method, arrived):
 
 @pytest.mark.parametrize("model", list(CROWDS))
 def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy, model):
-    seen = {s: 0 for s in Status if s not in (Status.BRAKED, Status.FALLBACK)}  # piqp failing; the runtime's brake
+    seen = {s: 0 for s in Status if s not in (Status.BRAKED, Status.FALLBACK)}  # an empty box; the runtime's brake
     backed = obstacle_lines = contact_lines = 0
     for seed in range(CROWDS[model]):
         sim, rng = random_run(seed, make_policy(seed % 7) if seed % 3 else load_policy(), model)

@@ -239,3 +239,72 @@ def test_weighted_steering_is_given_up_last():
         with pytest.raises(ValueError, match="steer_weight"):
             filter_action([0.0, 0.0], [[1.0, 0.0]], [0.5], BOX_LO, BOX_HI, steer_weight=bad)
 
+
+
+def _infeasible_cases(rng, count, weighted=False):
+    """Random problems whose rows leave no room in the box, each with a brake action in the box."""
+    found = 0
+    while found < count:
+        k = int(rng.integers(2, 7))
+        angles = rng.uniform(-np.pi, np.pi, k)
+        G = np.column_stack([np.cos(angles), np.sin(angles)]) * rng.uniform(0.05, 2.0, (k, 1))
+        h = rng.uniform(-0.5, 1.5, k)
+        lo = np.array([-1.0, rng.uniform(-1.0, 0.0)])
+        hi = np.array([1.0, rng.uniform(lo[1], 1.0)])
+        brake = np.array([rng.choice([0.0, rng.uniform(-1, 1)]), rng.choice([lo[1], rng.uniform(lo[1], hi[1])])])
+        weight = float(rng.choice([1.0, 8.0, 0.5])) if weighted else 1.0
+        result = filter_action(rng.uniform(-1.5, 1.5, 2), G, h, lo, hi, weight, brake=brake)
+        if result.status is Status.RELAXED:
+            found += 1
+            yield G, h, lo, hi, brake, result
+
+
+@pytest.mark.parametrize("weighted", [False, True], ids=["plain", "steer-weights"])
+def test_an_infeasible_filter_is_no_worse_than_braking_for_any_row(weighted):
+    # The property of the fallback: with no action meeting every row, the action chosen
+    # violates each row at most as much as braking does (FEASIBILITY_TOL aside).
+    rng = np.random.default_rng(11)
+    for case, (G, h, lo, hi, brake, result) in enumerate(_infeasible_cases(rng, 300, weighted)):
+        u = result.action
+        assert np.all(u >= lo) and np.all(u <= hi), f"case {case}"
+        mine, braking = h - G @ u, np.maximum(h - G @ brake, 0.0)
+        assert np.all(mine <= braking + 1e-9), f"case {case}: {mine} against braking's {braking}"
+        assert result.violation == pytest.approx(max(0.0, mine.max()), abs=1e-12)
+
+
+def test_among_those_its_largest_violation_is_the_least():
+    # ... and no action that is also no worse than braking for every row violates less: a
+    # grid over the box, keeping the points that meet braking's floors.
+    rng = np.random.default_rng(12)
+    for case, (G, h, lo, hi, brake, result) in enumerate(_infeasible_cases(rng, 40)):
+        xs, ys = np.linspace(lo[0], hi[0], 201), np.linspace(lo[1], hi[1], 201)
+        grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+        floors = np.minimum(h, G @ brake)
+        admissible = grid[np.all(grid @ G.T >= floors - 1e-12, axis=1)]
+        admissible = np.vstack([admissible, brake])
+        best = np.max(h[None] - admissible @ G.T, axis=1).min()
+        assert result.violation <= best + 1e-9, f"case {case}"
+
+
+def test_backing_off_it_does_not_buy_room_ahead_with_the_agent_behind():
+    # u[1] is the acceleration, reversing allowed down to -1; the brake action, -0.3, stops.
+    # Ahead: -u1 >= 1.2 (reverse harder than the box allows; braking misses it by 1.5).
+    # Behind: u1 >= -0.5 (braking meets it). RVO2's least violation (no brake given) evens
+    # the two at u1 = -0.85, 0.35 into the one behind; with the brake it stops at -0.5.
+    G, h = np.array([[0.0, -1.0], [0.0, 1.0]]), np.array([1.2, -0.5])
+    plain = filter_action(np.array([0.0, -1.0]), G, h, BOX_LO, BOX_HI)
+    assert plain.status is Status.RELAXED
+    np.testing.assert_allclose(plain.action, [0.0, -0.85], atol=1e-9)
+    safe = filter_action(np.array([0.0, -1.0]), G, h, BOX_LO, BOX_HI, brake=np.array([0.0, -0.3]))
+    assert safe.status is Status.RELAXED
+    np.testing.assert_allclose(safe.action, [0.0, -0.5], atol=1e-9)
+    assert safe.violation == pytest.approx(0.7)
+    assert max_violation(G[1:], h[1:], safe.action) <= 1e-12  # the one behind: untouched
+
+
+def test_without_a_corner_it_brakes():
+    # An empty box has no vertex: FALLBACK, braking (no worse than itself), finite.
+    G, h = np.array([[1.0, 0.0]]), np.array([0.5])
+    result = filter_action(np.array([0.5, 0.5]), G, h, BOX_HI, BOX_LO, brake=np.array([0.0, -1.0]))
+    assert result.status is Status.FALLBACK
+    assert np.all(np.isfinite(result.action))
