@@ -58,15 +58,21 @@ def test_a_view_round_trips_bit_for_bit_and_drops_the_recipient_itself():
     ({"tick": True}, "tick"),
     ({"id": 2}, "id"),
     ({"state": [1.0, 2.0, float("nan"), 0.0]}, "finite"),
-    ({"state": [1.0, 2.0]}, "4 numbers"),
-    ({"state": "abcd"}, "4 numbers"),
-    ({"goal": [float("inf"), 0.0]}, "finite"),
-    ({"arrived": 1}, "boolean"),
+    ({"state": [1.0, 2.0]}, "length 4.*state"),
+    ({"state": "abcd"}, "array.*state"),
+    ({"state": [1.0, 2.0, True, 0.0]}, "bool.*state"),
+    ({"goal": [float("inf"), 0.0]}, "finite.*goal"),
+    ({"sent": -float("inf")}, "finite.*sent"),
+    ({"sent": "now"}, "sent"),
+    ({"arrived": 1}, "bool.*arrived"),
+    ({"nbr_ids": b"\x00\x00\x00"}, "multiple of 4"),
+    ({"nbr_ids": "abcd"}, "bytes.*nbr_ids"),
     ({"nbr_ids": np.array([0, 9], dtype="<i4").tobytes(), "nbr": np.zeros(8).tobytes()}, "outside"),
     ({"nbr_ids": np.array([3, 1], dtype="<i4").tobytes(), "nbr": np.zeros(8).tobytes()}, "ascending"),
     ({"nbr": np.zeros(11).tobytes()}, "bytes"),
     ({"nbr": np.full(12, np.nan).tobytes()}, "NaN"),
-    ({"nbr": [1.0] * 12}, "raw bytes"),
+    ({"nbr": [1.0] * 12}, "bytes.*nbr"),
+    ({"nbr": msgpack.ExtType(1, b"x")}, "ext.*nbr"),
     ({"extra": 1}, "unknown"),
 ])
 def test_a_bad_view_is_rejected_with_the_reason(changes, reason):
@@ -107,9 +113,15 @@ def test_an_action_round_trips():
     ({"action": [0.6, 0.0]}, 2, "limits"),
     ({"action": [0.0, -2.5]}, 2, "limits"),
     ({"action": [float("nan"), 0.0]}, 2, "finite"),
-    ({"action": [0.0]}, 2, "2 numbers"),
+    ({"action": [0.0]}, 2, "length 2.*action"),
     ({"status": len(Status)}, 2, "status"),
-    ({"backing": "no"}, 2, "boolean"),
+    ({"status": -1}, 2, "status"),
+    ({"backing": "no"}, 2, "bool.*backing"),
+    ({"lead": 65}, 2, "lead"),
+    ({"lead": True}, 2, "lead"),
+    ({"dropped": 2**62 + 1}, 2, "dropped"),
+    ({"v": True}, 2, "schema version"),
+    ({"extra": 1}, 2, "unknown"),
     ({"compute_us": float("inf")}, 2, "finite"),
     ({"rejected": -1}, 2, "rejected"),
 ])
@@ -164,42 +176,65 @@ def _same_view(a, b):
         assert x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y), name
 
 
-@pytest.mark.parametrize("ids", [[], [1], [0], [0, 1, 3], [1, 2, 4], [0, 2, 3, 4], [2, 3]])
-def test_the_quick_checks_give_the_view_the_field_by_field_checks_give(ids):
-    from swarm.net.messages import _fast_view, _unpack_view_checked
-
-    rng = np.random.default_rng(len(ids))
-    nbr = rng.normal(size=(len(ids), 4)) * 1e3
-    payload = pack_view(9, 1, rng.normal(size=4), rng.normal(size=2), rng.normal(size=2), bool(len(ids) % 2),
-                        np.array(ids, dtype="<i4").tobytes(), nbr.tobytes(), 1234.5)
-    assert _fast_view(msgpack.unpackb(payload, raw=False), 1, 5) is not None  # the quick way is taken
-    _same_view(unpack_view(payload, 1, 5), _unpack_view_checked(payload, 1, 5))
+def test_the_schemas_write_the_bytes_msgpack_writes_for_the_same_map():
+    """A view and an action packed from their structs are the msgpack maps of
+    docs/protocol.md, byte for byte what msgpack.packb gives the same fields in the same
+    order (so any msgpack client reads them, and the decoders read what such a client writes)."""
+    view = pack_view(300, 1, np.array([1.0, -2.5, 0.5, 0.3]), np.array([0.2, 0.1]), np.array([5.0, 5.0]), True,
+                     np.array([0, 3], dtype="<i4").tobytes(), np.arange(8, dtype="<f8").tobytes(), 1234.5)
+    assert view == msgpack.packb(msgpack.unpackb(view, raw=False), use_bin_type=True)
+    assert list(msgpack.unpackb(view, raw=False)) == ["v", "tick", "id", "state", "vel", "goal", "arrived",
+                                                      "nbr_ids", "nbr", "sent"]
+    action = pack_action(2, 7, (0.1, -1.0), (0.2, -1.5), 1, False, 55.0, 3, 4, 5)
+    assert action == msgpack.packb({"v": 1, "id": 2, "tick": 7, "action": [0.1, -1.0], "combined": [0.2, -1.5],
+                                    "status": 1, "backing": False, "compute_us": 55.0, "rejected": 3,
+                                    "dropped": 4, "lead": 5}, use_bin_type=True)
 
 
 @pytest.mark.parametrize("changes", [
     {"sent": 7},  # an integer time
     {"state": [1, 2, 0, 0]},  # integer numbers
-    {"nbr": np.full(12, 1e307).tobytes()},  # huge but finite: the quick check is not sure
-    {"state": [1e308, 1e308, 0.0, 0.0]},  # their sum overflows
+    {"state": [2**64 - 1, -(2**63), 0, 0]},  # the largest msgpack integers are numbers too
+    {"nbr": np.full(12, 1e307).tobytes()},  # huge but finite
+    {"nbr": np.full(12, -1.7976931348623157e308).tobytes()},  # the most negative float64
     {"arrived": True, "tick": 0},
 ])
-def test_what_the_quick_checks_are_not_sure_of_is_still_accepted(changes):
-    from swarm.net.messages import _unpack_view_checked
-
+def test_what_a_foreign_world_may_write_is_accepted(changes):
     payload = _view(**changes)
-    _same_view(unpack_view(payload, 1, 5), _unpack_view_checked(payload, 1, 5))
+    message = msgpack.unpackb(payload, raw=False)
+    view = unpack_view(payload, 1, 5)
+    assert view.state.tolist() == [float(x) for x in message["state"]] and view.sent == float(message["sent"])
+    assert view.nbr_ids.tolist() == [0, 3]  # the recipient's own row dropped
+    assert np.array_equal(view.nbr, np.frombuffer(message["nbr"]).reshape(3, 4)[[0, 2]])
 
 
-def test_the_largest_msgpack_integer_is_a_number_both_ways():
-    from swarm.net.messages import _unpack_view_checked
+def test_an_infinity_among_the_neighbours_is_found_wherever_it_is():
+    for row in range(3):
+        for col in range(4):
+            for bad in (np.inf, -np.inf, np.nan):
+                nbr = np.ones((3, 4))
+                nbr[row, col] = bad
+                with pytest.raises(InvalidMessage, match="NaN or an infinity"):
+                    unpack_view(_view(nbr=nbr.tobytes()), 1, 5)
 
-    payload = _view(state=[2**64 - 1, -(2**63), 0, 0])
-    _same_view(unpack_view(payload, 1, 5), _unpack_view_checked(payload, 1, 5))
 
-
-def test_the_quick_action_checks_give_the_action_the_field_by_field_checks_give():
-    from swarm.net.messages import _unpack_action_checked
-
-    for payload in (_action(), _action(compute_us=3), _action(action=[0, 1]), _action(backing=True, lead=3)):
-        assert (unpack_action(payload, 2, 5, 7, BOUNDS)
-                == _unpack_action_checked(payload, 2, 5, 7, BOUNDS))
+def test_cut_or_corrupted_bytes_are_refused_never_a_crash():
+    """Every prefix of a real view and of a real action, and each with one byte changed at
+    every position to random values: a valid message or InvalidMessage, nothing else."""
+    rng = np.random.default_rng(5)
+    for payload, decode in ((_view(), lambda b: unpack_view(b, 1, 5)),
+                            (_action(), lambda b: unpack_action(b, 2, 5, 7, BOUNDS))):
+        decode(payload)
+        for cut in range(len(payload)):
+            with pytest.raises(InvalidMessage):
+                decode(payload[:cut])
+        refused = 0
+        for at in range(len(payload)):
+            for value in rng.integers(0, 256, 4):
+                corrupted = bytearray(payload)
+                corrupted[at] = int(value)
+                try:
+                    decode(bytes(corrupted))
+                except InvalidMessage:
+                    refused += 1
+        assert refused > len(payload)  # most changes break it (a changed number may still be valid)
