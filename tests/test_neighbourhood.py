@@ -85,3 +85,50 @@ def test_views_pack_ids_and_rows_little_endian():
 def test_cells_hold_the_range_and_the_reach_of_a_roll_forward():
     hood = Neighbourhoods(2.0, 10, 0.5, 1.0)  # 2 m + 2 x 1 m/s x 0.5 s = 3 m
     assert hood.cells(np.array([[-0.1, 0.1], [5.9, -3.1]])).tolist() == [[-1, 0], [1, -2]]
+
+
+def _told_one_cell_at_a_time(hood, positions, public):
+    """The definition of swarm.runtime.neighbourhood, written out one occupied cell at a
+    time (what the world ran before it chose for all agents at once)."""
+    x, y = positions[:, 0], positions[:, 1]
+    reach = (hood.max_speed + np.hypot(public[:, 2], public[:, 3])) * hood.horizon
+    by_cell: dict = {}
+    for i, cell in enumerate(map(tuple, hood.cells(positions).tolist())):
+        by_cell.setdefault(cell, []).append(i)
+    out = [None] * len(positions)
+    for (cx, cy), members in by_cell.items():
+        mine = np.array(members)
+        block = np.array(sorted(j for dx in (-1, 0, 1) for dy in (-1, 0, 1) for j in by_cell.get((cx + dx, cy + dy), ())))
+        dist = np.hypot(x[block][None, :] - x[mine][:, None], y[block][None, :] - y[mine][:, None])
+        valid = block[None, :] != mine[:, None]
+        nearest = np.where(valid, dist - reach[block], np.inf)
+        farthest = np.where(valid, dist + reach[block], np.inf)
+        bound = (np.partition(farthest, hood.k - 1, axis=1)[:, hood.k - 1:hood.k] if len(block) > hood.k
+                 else np.full((len(mine), 1), np.inf))
+        keep = (nearest < hood.sensing_range + 1e-6) & (nearest <= bound + 1e-6)
+        for row, i in enumerate(members):
+            out[i] = block[keep[row]]
+    return out
+
+
+def test_choosing_for_all_agents_at_once_equals_the_definition_one_cell_at_a_time():
+    """Random crowds (sparse to packed, anywhere on the plane, agents sharing a position),
+    ranges, K, horizons and speeds: the same ids, in the same order, for every agent; and
+    views() packs exactly those."""
+    rng = np.random.default_rng(7)
+    for trial in range(80):
+        n = int(rng.integers(1, 300))
+        positions, public = _crowd(rng, n, rng.uniform(0.5, 60))
+        positions += rng.uniform(-1e3, 1e3, 2)
+        if trial % 5 == 0:
+            positions[: n // 2] = positions[0]
+        public[:, :2] = positions
+        horizon, top = (0.0, 0.0) if trial % 3 == 0 else (rng.uniform(0, 0.6), rng.uniform(0.2, 2.0))
+        hood = Neighbourhoods(rng.uniform(0.5, 8), int(rng.integers(1, 14)), horizon, top)
+        told = hood.told(positions, public)
+        expected = _told_one_cell_at_a_time(hood, positions, public)
+        assert [t.tolist() for t in told] == [e.tolist() for e in expected], trial
+        views = hood.views(positions, public)
+        for (ids, rows), e in zip(views, expected):
+            assert np.frombuffer(ids, "<i4").tolist() == e.tolist()
+            assert np.array_equal(np.frombuffer(rows, "<f8").reshape(-1, 4), public[e])

@@ -56,36 +56,69 @@ class Neighbourhoods:
     def told(self, positions: np.ndarray, public: np.ndarray) -> list[np.ndarray]:
         """For each agent at ``positions (N, 2)`` [m], whose public rows ``public (N, 4)``
         are ``[x, y, vx, vy]``, the ids ``(M,)`` ascending of the others it is told about."""
-        positions = np.asarray(positions, dtype=float)
-        n = len(positions)
-        x, y = positions[:, 0], positions[:, 1]
-        velocities = np.asarray(public, dtype=float)[:, 2:]
-        reach = (self.max_speed + np.hypot(velocities[:, 0], velocities[:, 1])) * self.horizon  # m_j [m]
-        by_cell: dict[tuple[int, int], list[int]] = {}
-        for i, cell in enumerate(map(tuple, self.cells(positions).tolist())):
-            by_cell.setdefault(cell, []).append(i)
-        out: list[np.ndarray] = [np.zeros(0, dtype=np.int64)] * n
-        for (cx, cy), members in by_cell.items():
-            mine = np.array(members)  # the agents of this cell, (a,)
-            block = np.array(sorted(j for dx in (-1, 0, 1) for dy in (-1, 0, 1)
-                                    for j in by_cell.get((cx + dx, cy + dy), ())))  # (b,) ascending
-            ddx = x[block][None, :] - x[mine][:, None]
-            ddy = y[block][None, :] - y[mine][:, None]
-            dist = np.sqrt(ddx * ddx + ddy * ddy)  # (a, b)
-            valid = block[None, :] != mine[:, None]
-            nearest = np.where(valid, dist - reach[block], np.inf)  # d_j - m_j
-            farthest = np.where(valid, dist + reach[block], np.inf)  # d_j + m_j
-            if len(block) > self.k:
-                bound = np.partition(farthest, self.k - 1, axis=1)[:, self.k - 1:self.k]
-            else:
-                bound = np.full((len(mine), 1), np.inf)
-            keep = (nearest < self.sensing_range + SLACK) & (nearest <= bound + SLACK)
-            for row, i in enumerate(members):
-                out[i] = block[keep[row]]
-        return out
+        ids, starts = self._choose(positions, public)
+        return np.split(ids, starts[1:-1])
 
     def views(self, positions: np.ndarray, public: np.ndarray) -> list[tuple[bytes, bytes]]:
         """For each agent, :meth:`told` packed for the view message: ``(ids as int32 LE,
         their public rows (M, 4) as float64 LE)``."""
-        public = np.asarray(public, dtype="<f8")
-        return [(ids.astype("<i4").tobytes(), public[ids].tobytes()) for ids in self.told(positions, public)]
+        ids, starts = self._choose(positions, public)
+        id_bytes = ids.astype("<i4").tobytes()
+        row_bytes = np.asarray(public, dtype="<f8")[ids].tobytes()
+        bounds = starts.tolist()
+        return [(id_bytes[4 * a:4 * b], row_bytes[32 * a:32 * b]) for a, b in zip(bounds, bounds[1:])]
+
+    def _choose(self, positions: np.ndarray, public: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Who each agent is told about, all agents at once: the ids ``(P,)`` of agent 0's,
+        then agent 1's, ..., each ascending, and where each agent's start, ``(N + 1,)``.
+
+        Every agent's candidates are the others in the 3 x 3 block of cells around it,
+        laid out in one ``(N, C)`` table (C the most any agent has, the rest padded); the
+        K-th smallest farthest possible distance of each row comes from one partition of
+        the table."""
+        positions = np.asarray(positions, dtype=float)
+        n = len(positions)
+        if n == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64)
+        velocities = np.asarray(public, dtype=float)[:, 2:]
+        reach = (self.max_speed + np.hypot(velocities[:, 0], velocities[:, 1])) * self.horizon  # m_j [m]
+        # cells numbered column by column, with a free row and column all round, so that a
+        # neighbouring cell's number is the cell's own plus an offset
+        cells = self.cells(positions)
+        cells -= cells.min(axis=0) - 1
+        rows = int(cells[:, 1].max()) + 2
+        number = cells[:, 0] * rows + cells[:, 1]  # (N,)
+        order = np.argsort(number, kind="stable")  # agents by cell, by id within one
+        sorted_numbers = number[order]
+        offsets = np.array([dx * rows + dy for dx in (-1, 0, 1) for dy in (-1, 0, 1)])
+        around = number[:, None] + offsets[None, :]  # (N, 9) the block's cells
+        first = np.searchsorted(sorted_numbers, around, side="left")
+        count = np.searchsorted(sorted_numbers, around, side="right") - first  # (N, 9) agents in each
+        # the candidate pairs (i, j), flat: agent i's cells in turn, each cell's agents
+        per_cell = count.ravel()
+        total = int(per_cell.sum())
+        pair_i = np.repeat(np.arange(n), count.sum(axis=1))
+        cell_start = np.cumsum(per_cell) - per_cell  # where each (i, cell) begins among the pairs
+        pair_j = order[np.repeat(first.ravel() - cell_start, per_cell) + np.arange(total)]
+        others = pair_j != pair_i
+        pair_i, pair_j = pair_i[others], pair_j[others]  # still agent by agent
+        where = positions[:, 0] + 1j * positions[:, 1]
+        dist = np.abs(where[pair_j] - where[pair_i])
+        nearest = dist - reach[pair_j]  # d_j - m_j
+        farthest = dist + reach[pair_j]  # d_j + m_j
+        # the K-th smallest farthest of each agent (inf with fewer than K candidates)
+        per_agent = np.bincount(pair_i, minlength=n)
+        width = int(per_agent.max()) if len(pair_i) else 0
+        if width > self.k:
+            row_start = np.cumsum(per_agent) - per_agent
+            table = np.full((n, width), np.inf)
+            table[pair_i, np.arange(len(pair_i)) - row_start[pair_i]] = farthest
+            bound = np.partition(table, self.k - 1, axis=1)[:, self.k - 1]
+            keep = (nearest < self.sensing_range + SLACK) & (nearest <= bound[pair_i] + SLACK)
+        else:
+            keep = nearest < self.sensing_range + SLACK
+        told = pair_i[keep] * n + pair_j[keep]
+        told.sort()  # agent by agent, ids ascending
+        starts = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(pair_i[keep], minlength=n), out=starts[1:])
+        return told % n, starts
