@@ -532,102 +532,162 @@ static double rows_violation(const double *g0, const double *g1, const double *h
     return worst;
 }
 
-/* rlorca.safety.soft_action: the soft QP min max(0, max_j h_j - g_j u) + eps |u - aim|^2 over
- * the box of k rows that leave no room in it, by the same candidates in the same order with
- * the same formulas. g0, g1, hh hold k + 1 entries: the rows, then the zero piece is written
- * at k. Returns 1 with the minimiser in best, 0 when no candidate is finite. */
-static int qp_soft(double *g0, double *g1, double *hh, int k, const double lo[2], const double hi[2],
-                   const double aim[2], double best[2]) {
-    const double eps = SOFT_TIE_WEIGHT;
-    int n = k + 1;
-    g0[k] = g1[k] = hh[k] = 0.0;
-    double edge_value[4] = {lo[0], hi[0], lo[1], hi[1]};
-    int edge_axis[4] = {0, 0, 1, 1};
-    double best_f = INFINITY;
-    int found = 0;
-#define TRY(cx, cy)                                                                                   \
+/* The crossing of the lines g . u = f number a and b (rlorca.safety._crossings); 0 when parallel */
+static int crossing(const double *lg0, const double *lg1, const double *lf, int a, int b, double *x, double *y) {
+    double det = lg0[a] * lg1[b] - lg1[a] * lg0[b];
+    if (!(fabs(det) > 1e-12)) return 0;
+    *x = (lf[a] * lg1[b] - lg1[a] * lf[b]) / det;
+    *y = (lg0[a] * lf[b] - lf[a] * lg0[b]) / det;
+    return 1;
+}
+
+/* every g . u >= f - FEASIBILITY_TOL of n lines */
+static int meets(const double *lg0, const double *lg1, const double *lf, int n, double x, double y) {
+    for (int q = 0; q < n; ++q)
+        if (!(x * lg0[q] + y * lg1[q] >= lf[q] - FEASIBILITY_TOL)) return 0;
+    return 1;
+}
+
+/* the largest violation h - g u of k rows (no floor at 0) */
+static double largest_violation(const double *g0, const double *g1, const double *hh, int k, double x, double y) {
+    double worst = -INFINITY;
+    for (int r = 0; r < k; ++r) {
+        double v = hh[r] - (x * g0[r] + y * g1[r]);
+        worst = v > worst ? v : worst;
+    }
+    return worst;
+}
+
+/* rlorca.safety.least_violation, the same candidates in the same order: the u minimising the
+ * largest violation of k rows over the set `keep` (n_keep lines g . u >= f, stored first in
+ * lg0, lg1, lf), nearest `aim` among the minimisers. The lines where two violations are equal
+ * are written after keep's (room for n_keep + k (k - 1) / 2 lines), and the minimisers' set
+ * (keep's lines and the rows within the least violation) to sg0, sg1, sh (n_keep + k). Returns
+ * 0 when keep has no corner. */
+static int least_violation(const double *g0, const double *g1, const double *hh, int k, double *lg0, double *lg1,
+                           double *lf, int n_keep, double *sg0, double *sg1, double *sh, const double aim[2],
+                           double best[2]) {
+    int n = n_keep;
+    for (int i = 0; i < k; ++i)
+        for (int j = i + 1; j < k; ++j, ++n) { /* violation i = violation j */
+            lg0[n] = g0[i] - g0[j];
+            lg1[n] = g1[i] - g1[j];
+            lf[n] = hh[i] - hh[j];
+        }
+    double least = INFINITY, x, y;
+    int any = 0;
+    for (int a = 0; a < n; ++a)
+        for (int b = a + 1; b < n; ++b)
+            if (crossing(lg0, lg1, lf, a, b, &x, &y) && meets(lg0, lg1, lf, n_keep, x, y)) {
+                double worst = largest_violation(g0, g1, hh, k, x, y);
+                if (!any || worst < least) least = worst;
+                any = 1;
+            }
+    if (!any) return 0;
+    /* the minimisers: keep, and every row violated by at most the least largest violation */
+    int m = n_keep + k;
+    memcpy(sg0, lg0, n_keep * sizeof(double));
+    memcpy(sg1, lg1, n_keep * sizeof(double));
+    memcpy(sh, lf, n_keep * sizeof(double));
+    for (int r = 0; r < k; ++r) {
+        sg0[n_keep + r] = g0[r];
+        sg1[n_keep + r] = g1[r];
+        sh[n_keep + r] = hh[r] - least;
+    }
+    double best_d = INFINITY;
+#define NEAR(cx, cy)                                                                                  \
     do {                                                                                              \
-        double _x = (cx), _y = (cy);                                                                  \
-        if (_x >= lo[0] && _x <= hi[0] && _y >= lo[1] && _y <= hi[1]) {                               \
-            double _dx = _x - aim[0], _dy = _y - aim[1], _dd = eps * (_dx * _dx + _dy * _dy);          \
-            if (_dd < best_f) { /* the pieces' maximum is >= 0: no better candidate otherwise */      \
-                double _w = hh[0] - _x * g0[0] - _y * g1[0];                                          \
-                for (int _r = 1; _r < n; ++_r) {                                                      \
-                    double _v = hh[_r] - _x * g0[_r] - _y * g1[_r];                                   \
-                    _w = _v > _w ? _v : _w;                                                           \
-                }                                                                                     \
-                double _f = _w + _dd;                                                                 \
-                if (isfinite(_f) && _f < best_f) {                                                    \
-                    best_f = _f;                                                                      \
-                    best[0] = _x;                                                                     \
-                    best[1] = _y;                                                                     \
-                    found = 1;                                                                        \
-                }                                                                                     \
-            }                                                                                         \
+        double _x = (cx), _y = (cy), _d = (_x - aim[0]) * (_x - aim[0]) + (_y - aim[1]) * (_y - aim[1]); \
+        if (_d < best_d && meets(sg0, sg1, sh, m, _x, _y)) {                                          \
+            best_d = _d;                                                                              \
+            best[0] = _x;                                                                             \
+            best[1] = _y;                                                                             \
         }                                                                                             \
     } while (0)
-    /* each piece's own minimiser, alone, then moved onto each box edge */
-    for (int p = 0; p < n; ++p) TRY(aim[0] + g0[p] / (2.0 * eps), aim[1] + g1[p] / (2.0 * eps));
-    for (int e = 0; e < 4; ++e) {
-        if (!isfinite(edge_value[e])) continue;
-        for (int p = 0; p < n; ++p) {
-            double c[2] = {aim[0] + g0[p] / (2.0 * eps), aim[1] + g1[p] / (2.0 * eps)};
-            c[edge_axis[e]] = edge_value[e];
-            TRY(c[0], c[1]);
+    NEAR(aim[0], aim[1]);
+    for (int l = 0; l < m; ++l) { /* the aim's foot on each boundary */
+        double norm = sg0[l] * sg0[l] + sg1[l] * sg1[l];
+        if (norm > 1e-12) {
+            double t = (sh[l] - (sg0[l] * aim[0] + sg1[l] * aim[1])) / norm;
+            NEAR(aim[0] + t * sg0[l], aim[1] + t * sg1[l]);
         }
     }
-    /* the corners */
-    for (int cx = 0; cx < 2; ++cx)
-        for (int cy = 0; cy < 2; ++cy)
-            if (isfinite(edge_value[cx]) && isfinite(edge_value[2 + cy])) TRY(edge_value[cx], edge_value[2 + cy]);
-    /* two pieces equal, n . u = c: the first one's minimiser on that line */
-    for (int a = 0; a < n; ++a)
-        for (int b = a + 1; b < n; ++b) {
-            double n0 = g0[a] - g0[b], n1 = g1[a] - g1[b], c = hh[a] - hh[b], nn = n0 * n0 + n1 * n1;
-            if (nn > PARALLEL_TOL) {
-                double m0 = aim[0] + g0[a] / (2.0 * eps), m1 = aim[1] + g1[a] / (2.0 * eps);
-                double st = (c - (n0 * m0 + n1 * m1)) / nn;
-                TRY(m0 + st * n0, m1 + st * n1);
-            }
-        }
-    /* ... and where that line meets a box edge */
-    for (int e = 0; e < 4; ++e) {
-        if (!isfinite(edge_value[e])) continue;
-        int axis = edge_axis[e], other = 1 - axis;
-        for (int a = 0; a < n; ++a)
-            for (int b = a + 1; b < n; ++b) {
-                double nv[2] = {g0[a] - g0[b], g1[a] - g1[b]}, c = hh[a] - hh[b];
-                if (fabs(nv[other]) > PARALLEL_TOL) {
-                    double pt[2];
-                    pt[axis] = edge_value[e];
-                    pt[other] = (c - nv[axis] * edge_value[e]) / nv[other];
-                    TRY(pt[0], pt[1]);
-                }
-            }
-    }
-    /* three pieces equal */
-    for (int p = 0; p < n; ++p)
-        for (int q = p + 1; q < n; ++q)
-            for (int r = q + 1; r < n; ++r) {
-                double n1x = g0[p] - g0[q], n1y = g1[p] - g1[q], c1 = hh[p] - hh[q];
-                double n2x = g0[p] - g0[r], n2y = g1[p] - g1[r], c2 = hh[p] - hh[r];
-                double det = n1x * n2y - n1y * n2x;
-                if (fabs(det) > PARALLEL_TOL) TRY((c1 * n2y - n1y * c2) / det, (n1x * c2 - c1 * n2x) / det);
-            }
-#undef TRY
-    return found;
+    for (int a = 0; a < m; ++a)
+        for (int b = a + 1; b < m; ++b)
+            if (crossing(sg0, sg1, sh, a, b, &x, &y)) NEAR(x, y);
+    for (int a = 0; a < n; ++a) /* the minimisers found above */
+        for (int b = a + 1; b < n; ++b)
+            if (crossing(lg0, lg1, lf, a, b, &x, &y) && meets(lg0, lg1, lf, n_keep, x, y) &&
+                largest_violation(g0, g1, hh, k, x, y) <= least)
+                NEAR(x, y);
+#undef NEAR
+    return best_d < INFINITY;
 }
+
+/* rlorca.safety.relaxed_action, plain distance, for k rows that leave no room in the box: the
+ * least largest violation among the actions that violate no row more than `brake` (clipped to
+ * the box) does, then moved towards the brake action should rounding have left it worse
+ * (rlorca.safety.toward_brake); with no corner, the brake action or the start. scratch holds
+ * 3 (4 + 2 k + k (k - 1) / 2) + 3 (4 + 2 k) doubles. Returns the status, the action in best. */
+static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1, const double *hh, int k,
+                         const double lo[2], const double hi[2], const double aim[2], const double start[2],
+                         const double brake_in[2], double best[2], double *scratch) {
+    double b[2] = {clampd(isfinite(brake_in[0]) ? brake_in[0] : 0.0, lo[0], hi[0]),
+                   clampd(isfinite(brake_in[1]) ? brake_in[1] : -1.0, lo[1], hi[1])};
+    size_t lines = 4 + 2 * (size_t)k + (size_t)k * (k - 1) / 2, kept = 4 + 2 * (size_t)k;
+    double *lg0 = scratch, *lg1 = lg0 + lines, *lf = lg1 + lines;
+    double *sg0 = lf + lines, *sg1 = sg0 + kept, *sh = sg1 + kept, *floors = sh + kept;
+    const double box[4][3] = {{1.0, 0.0, lo[0]}, {-1.0, 0.0, -hi[0]}, {0.0, 1.0, lo[1]}, {0.0, -1.0, -hi[1]}};
+    int n_keep = 0;
+    for (int e = 0; e < 4; ++e)
+        if (isfinite(box[e][2])) {
+            lg0[n_keep] = box[e][0];
+            lg1[n_keep] = box[e][1];
+            lf[n_keep++] = box[e][2];
+        }
+    for (int r = 0; r < k; ++r) { /* rlorca.safety.brake_floors: no worse than the brake action */
+        double at_brake = g0[r] * b[0] + g1[r] * b[1];
+        floors[r] = at_brake < hh[r] ? at_brake : hh[r];
+        lg0[n_keep] = g0[r];
+        lg1[n_keep] = g1[r];
+        lf[n_keep++] = floors[r];
+    }
+    if (least_violation(g0, g1, hh, k, lg0, lg1, lf, n_keep, sg0, sg1, sh, aim, best)) {
+        double u[2] = {clampd(best[0], lo[0], hi[0]), clampd(best[1], lo[1], hi[1])};
+        double d0 = u[0] - b[0], d1 = u[1] - b[1], s = 1.0;
+        for (int r = 0; r < k; ++r) { /* rlorca.safety.toward_brake */
+            if (g0[r] * u[0] + g1[r] * u[1] >= floors[r] - FEASIBILITY_TOL) continue;
+            double worse = g0[r] * d0 + g1[r] * d1, room = g0[r] * b[0] + g1[r] * b[1] - floors[r];
+            room = 0.0 > room ? 0.0 : room;
+            double reach = room / -worse;
+            s = reach < s ? reach : s;
+        }
+        best[0] = s >= 1.0 ? u[0] : b[0] + s * d0;
+        best[1] = s >= 1.0 ? u[1] : b[1] + s * d1;
+        return st->RELAXED;
+    }
+    /* no corner: the start where it is no worse than braking for every row and violates less */
+    int start_ok = 1;
+    for (int r = 0; r < k && start_ok; ++r) start_ok = g0[r] * start[0] + g1[r] * start[1] >= floors[r];
+    int start_wins = start_ok && rows_violation(g0, g1, hh, k, start[0], start[1]) < rows_violation(g0, g1, hh, k, b[0], b[1]);
+    best[0] = start_wins ? start[0] : b[0];
+    best[1] = start_wins ? start[1] : b[1];
+    return st->FALLBACK;
+}
+
+/* Doubles of scratch memory qp_solve needs for k rows */
+static size_t qp_scratch_size(size_t k) { return 3 * (k + 4) + 3 * (4 + 2 * k + k * (k - 1) / 2) + 3 * (4 + 2 * k) + k; }
 
 /* The QP of rlorca.safety.filter_batch: with two unknowns its solution is the aim, the aim's
  * projection onto one boundary, or a crossing of two (rows or box edges); the nearest
- * feasible candidate wins. When none is feasible the constraints are not: the soft QP
- * (qp_soft) minimises the largest violation, and should nothing be finite, the better of
- * the start and full braking is taken. The steering weight w is taken as rlorca.safety
- * does: the plain problem in (sqrt(w) u_steer, u_accel). Returns the status (SOLVED, RELAXED
- * or FALLBACK) with the action in best and the largest violation of the rows. */
+ * feasible candidate wins. When none is feasible the constraints are not: qp_relaxed takes
+ * the least largest violation no worse than `brake` for any row (rlorca.safety.relaxed_action).
+ * The steering weight w is taken as rlorca.safety does: the plain problem in (sqrt(w)
+ * u_steer, u_accel). Returns the status (SOLVED, RELAXED or FALLBACK) with the action in best
+ * and the largest violation of the rows; scratch: qp_scratch_size(k) doubles. */
 static int8_t qp_solve(const Statuses *st, const double *G, const double *h, int k, const double lo[2],
-                       const double hi[2], const double aim_in[2], double weight, double best[2], double *violation,
-                       double *scratch) {
+                       const double hi[2], const double aim_in[2], double weight, const double brake[2], double best[2],
+                       double *violation, double *scratch) {
     double *g0 = scratch, *g1 = scratch + (k + 4), *hh = scratch + 2 * (k + 4); /* 3 (k + 4) doubles */
     double kw = weight != 1.0 ? sqrt(weight) : 1.0, aim_d = aim_in[0] * kw, aim_a = aim_in[1];
     int n = 0;
@@ -675,18 +735,9 @@ static int8_t qp_solve(const Statuses *st, const double *G, const double *h, int
     int8_t status = st->SOLVED;
     *violation = 0.0;
     if (!found) {
-        status = st->RELAXED;
-        if (!qp_soft(g0, g1, hh, k, lo_k, hi_k, aim_k, best)) { /* rlorca.safety.soft_action's fallback */
-            double start[2] = {clampd(aim_d, lo_k[0], hi_k[0]), clampd(aim_a, lo_k[1], hi_k[1])};
-            double brake[2] = {lo_k[0] > 0.0 ? lo_k[0] : 0.0, lo_k[1] > -1.0 ? lo_k[1] : -1.0};
-            brake[0] = hi_k[0] < brake[0] ? hi_k[0] : brake[0];
-            brake[1] = hi_k[1] < brake[1] ? hi_k[1] : brake[1];
-            int brake_wins = rows_violation(g0, g1, hh, k, brake[0], brake[1]) <
-                             rows_violation(g0, g1, hh, k, start[0], start[1]);
-            best[0] = brake_wins ? brake[0] : start[0];
-            best[1] = brake_wins ? brake[1] : start[1];
-            status = st->FALLBACK;
-        }
+        double start[2] = {clampd(aim_d, lo_k[0], hi_k[0]), clampd(aim_a, lo_k[1], hi_k[1])};
+        double brake_k[2] = {brake[0] * kw, brake[1]};
+        status = qp_relaxed(st, g0, g1, hh, k, lo_k, hi_k, aim_k, start, brake_k, best, scratch + 3 * (k + 4));
         *violation = rows_violation(g0, g1, hh, k, best[0], best[1]);
     }
     best[0] = clampd(best[0], lo_k[0], hi_k[0]);
@@ -921,7 +972,7 @@ static int select_neighbours(const Params *p, const Others *o, double x, double 
 typedef struct {
     EdgeNear *edges; /* V */
     double *projected; /* 4 L */
-    double *qp; /* 3 (L + 4) */
+    double *qp; /* qp_scratch_size(L) */
 } Scratch;
 
 static void decide_agent(const Params *p, const Statuses *st, const Model *m, const Policy *pol, int method,
@@ -1074,7 +1125,11 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     /* 8. the nearest safe action (paper eq. (mca)), or the least unsafe one */
     double weight = qp_steer_weight(p, state, nbr_p, nbr_v, k, backing), best[2] = {0.0, 0.0};
     out->weight[i] = weight;
-    out->status[i] = qp_solve(st, G, h, total, lo, hi, u, weight, best, &out->violation[i], scratch->qp);
+    double brake[2]; /* rlorca.decision.brake_action: the park brake at max_accel, normalised */
+    m->park(p, state, p->max_accel, lo, hi, brake);
+    brake[0] /= scale[0];
+    brake[1] /= scale[1];
+    out->status[i] = qp_solve(st, G, h, total, lo, hi, u, weight, brake, best, &out->violation[i], scratch->qp);
     action[0] = best[0] * scale[0];
     action[1] = best[1] * scale[1];
 }
@@ -1238,7 +1293,7 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
     near = PyMem_Malloc((others.m > 0 ? others.m : 1) * sizeof(Near));
     scratch.edges = PyMem_Malloc((om.count > 0 ? om.count : 1) * sizeof(EdgeNear));
     scratch.projected = PyMem_Malloc(4 * (size_t)slots * sizeof(double));
-    scratch.qp = PyMem_Malloc(3 * ((size_t)slots + 4) * sizeof(double));
+    scratch.qp = PyMem_Malloc(qp_scratch_size((size_t)slots) * sizeof(double));
     if (!near || !scratch.edges || !scratch.projected || !scratch.qp || grid_build(&others, p.sensing_range) < 0) {
         PyErr_NoMemory();
         goto done;

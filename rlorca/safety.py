@@ -1,4 +1,4 @@
-"""The safety filter: paper eq. (mca), a QP over the action, solved exactly by enumeration.
+"""The safety filter: paper eq. (mca), a QP over the action, solved with piqp.
 
 In normalised action units ``u`` (``u * action_scale`` is the physical action)::
 
@@ -15,35 +15,41 @@ in the variables ``(sqrt(w) u_steer, u_accel)``, so one code path serves both.
 Each row of ``G u >= h`` is one half-plane ``n . (A_v u + b_v) >= n . point`` with the unit
 normal ``n``, so a row's violation ``h - G u`` is in velocity units [m/s].
 
-When ``u_comb`` already satisfies everything, nothing is solved (:attr:`Status.FREE`).
-Otherwise, with two unknowns, the QP's solution is the aim itself, its projection onto one
-boundary (a row or a box edge) or a crossing of two: :func:`filter_batch` enumerates them
-all and keeps the nearest feasible one, the exact answer (:attr:`Status.SOLVED`). When the
-half-planes leave no room inside the box, it solves a **soft** version instead: it
-minimises the largest violation ``t >= 0`` (the choice RVO2's ``linearProgram3`` makes in
-velocity space), breaking ties by closeness to ``u_comb``::
+When ``u_comb`` already satisfies everything, no solver runs (:attr:`Status.FREE`); nor when
+a single half-plane is active, where the solution is the projection onto its boundary in
+closed form (a test holds it to piqp's answer). When the
+half-planes leave no room inside the box, the filter minimises the largest violation ``t``
+instead (the choice RVO2's ``linearProgram3`` makes in velocity space), among the actions
+that violate **no row more than braking does**, and nearest ``u_comb`` among the minimisers::
 
-    minimise    t + eps |u - u_comb|^2
-    subject to  G u + t >= h,  t >= 0,  lo <= u <= hi
+    minimise    t
+    subject to  G u + t >= h,  lo <= u <= hi,
+                G u >= min(h, G b)                       (b: the brake action, in the box)
 
-and reports :attr:`Status.RELAXED`; it too is solved exactly by enumeration
-(:func:`soft_action`). Should no candidate be finite (broken inputs), the filter returns the
-better of ``u_comb`` clipped to the box and full braking (:attr:`Status.FALLBACK`). It never
-raises and never returns NaN. rlorca/_kernel.c computes the same, step for step; the tests
-hold both to a general QP solver (piqp).
+and reports :attr:`Status.RELAXED`. The last rows are what makes the fallback safe to state:
+*when the constraints are infeasible, the action chosen is, for every neighbour and every
+obstacle edge, no worse than braking* (its violation of that row is at most braking's), and
+its largest violation is the least of all such actions. Braking meets them all, so the
+problem always has a solution; without them the least largest violation can be bought by
+driving into a neighbour whose row braking met (a packed crowd backing off into the agent
+behind). :func:`least_violation` solves it exactly, by enumeration, so that two
+implementations handing it the same problem to rounding get the same answer to rounding.
+When the set has no corner (an empty box) the filter brakes (``u_comb`` clipped to the box
+instead if that is no worse than braking for any row and violates less)
+(:attr:`Status.FALLBACK`). Without a brake action (``brake=None``) it is RVO2's plain least
+violation. It never raises and never returns NaN.
 """
 
 from __future__ import annotations
 
 import enum
-import itertools
+import math
 from typing import NamedTuple
 
 import numpy as np
+import piqp
 
 FEASIBILITY_TOL = 1e-9  # [m/s] a row counts as satisfied when G u >= h - this
-SOFT_TIE_WEIGHT = 1e-3  # eps: weight of |u - u_comb|^2 against the largest violation [m/s]
-PARALLEL_TOL = 1e-12  # |n|^2 or |det| below which a boundary or a crossing counts as absent
 
 
 class Status(enum.IntEnum):
@@ -51,8 +57,8 @@ class Status(enum.IntEnum):
 
     FREE = 0  #: the combined action already satisfied every constraint; no solve
     SOLVED = 1  #: the QP moved it to the nearest safe action
-    RELAXED = 2  #: the constraints were infeasible; the largest violation was minimised
-    FALLBACK = 3  #: no candidate was finite (broken inputs); a finite best-effort action was taken
+    RELAXED = 2  #: the constraints were infeasible; the largest violation was minimised, no row worse than braking
+    FALLBACK = 3  #: the infeasible problem had no corner (an empty box): braking, or u_comb if no worse
     ARRIVED = 4  #: the agent is at its goal and brakes; no filter ran
     UNFILTERED = 5  #: the method has no safety layer (``rl``)
     BRAKED = 6  #: not the agent's decision: the runtime braked for it (no action in time, or a view too old)
@@ -83,98 +89,232 @@ def max_violation(G, h, u) -> float:
     return worst
 
 
-def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0) -> SafetyResult:
+_HARD_P = np.asfortranarray(2.0 * np.eye(2))
+
+
+def _solve(P, c, G, h_l, x_l, x_u):
+    """One piqp solve (``h_u`` = +inf); returns x as a list, or None. ``setup`` must succeed
+    before ``solve`` (piqp crashes the process otherwise), so a failing setup returns None."""
+    solver = piqp.DenseSolver()
+    try:
+        solver.setup(P, c, None, None, G, h_l, None, x_l, x_u)
+    except Exception:  # noqa: BLE001 - any setup failure means: do not call solve()
+        return None
+    if solver.solve() != piqp.PIQP_SOLVED:
+        return None
+    x = solver.result.x.tolist()
+    return x if all(math.isfinite(v) for v in x) else None
+
+
+def _clamp(v: float, low: float, high: float) -> float:
+    return min(max(v, low), high)
+
+
+def brake_floors(rows, rhs, brake) -> list:
+    """Per row of ``rows u >= rhs``, ``min(rhs, row . brake)``: an action ``u`` with ``row . u``
+    at least this violates the row no more than ``brake (2,)`` does."""
+    b0, b1 = brake
+    return [min(hh, g0 * b0 + g1 * b1) for (g0, g1), hh in zip(rows, rhs)]
+
+
+def toward_brake(u, brake, rows, floors) -> tuple[float, float]:
+    """``u`` if it meets every ``row . x >= floor`` to ``FEASIBILITY_TOL`` (``floors`` from
+    :func:`brake_floors`), else the point of the segment from ``brake`` (which meets them all)
+    towards ``u`` nearest ``u`` that does: the rows are linear, so those points form an
+    interval of the segment, starting at ``brake``."""
+    b0, b1 = brake
+    d0, d1 = u[0] - b0, u[1] - b1
+    s = 1.0
+    for (g0, g1), floor in zip(rows, floors):
+        if g0 * u[0] + g1 * u[1] >= floor - FEASIBILITY_TOL:
+            continue
+        worse = g0 * d0 + g1 * d1  # < 0: row . x falls from brake towards u
+        room = max(g0 * b0 + g1 * b1 - floor, 0.0)
+        s = min(s, room / -worse)
+    if s >= 1.0:
+        return float(u[0]), float(u[1])
+    return b0 + s * d0, b1 + s * d1
+
+
+def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0, brake=None) -> SafetyResult:
     """The action nearest ``target (2,)`` satisfying ``G (K, 2) u >= h (K,)`` and the box
     ``lo <= u <= hi``, nearest in the distance that counts steering ``steer_weight`` times
-    (module docstring); see there too for what happens when no action satisfies them.
-    :func:`filter_batch` for one agent."""
-    target = np.asarray(target, dtype=float).reshape(1, 2)
-    G = np.asarray(G, dtype=float).reshape(1, -1, 2)
-    h = np.asarray(h, dtype=float).reshape(1, -1)
-    weight = float(steer_weight)
-    if not (weight > 0.0 and np.isfinite(weight)):
-        raise ValueError(f"steer_weight must be positive and finite, got {steer_weight!r}")
-    actions, status, violation = filter_batch(target, G, h, np.ones(h.shape, dtype=bool),
-                                              np.asarray(lo, dtype=float).reshape(1, 2),
-                                              np.asarray(hi, dtype=float).reshape(1, 2), np.array([weight]))
-    return SafetyResult(actions[0], Status(int(status[0])), float(violation[0]))
+    (module docstring); see there too for what happens when no action satisfies them, and
+    for ``brake (2,)``, the normalised action that stops the robot (clipped to the box here;
+    None: none, the plain least violation).
+
+    Written in plain floats around the solver calls: with two unknowns and tens of rows,
+    numpy's per-call cost would exceed the solve itself.
+    """
+    if steer_weight != 1.0:
+        if not steer_weight > 0.0 or not math.isfinite(steer_weight):
+            raise ValueError(f"steer_weight must be positive and finite, got {steer_weight!r}")
+        k = math.sqrt(steer_weight)  # w = k u_steer: the plain problem in (w, u_accel)
+        rows, rhs = _as_rows(G, h)
+        inner = filter_action((float(target[0]) * k, float(target[1])), [(g0 / k, g1) for g0, g1 in rows], rhs,
+                              (float(lo[0]) * k, float(lo[1])), (float(hi[0]) * k, float(hi[1])),
+                              brake=None if brake is None else (float(brake[0]) * k, float(brake[1])))
+        # Back to u; the clamp (a NaN bound is none) only undoes rounding at the box's edge.
+        action = np.array([_clamp(float(inner.action[0]) / k, float(lo[0]), float(hi[0])), float(inner.action[1])])
+        return SafetyResult(action, inner.status, inner.violation)
+    (lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1), rows, rhs = _plain_problem(target, G, h, lo, hi)
+    miss = max((hh - g0 * s0 - g1 * s1 for (g0, g1), hh in zip(rows, rhs)), default=0.0)
+    start = np.array([s0, s1])
+    if miss <= FEASIBILITY_TOL:
+        return SafetyResult(start, Status.FREE, 0.0)
+
+    # One active constraint: the projection of the aim onto a violated half-plane's boundary,
+    # if it lies in the box and meets every other row, is the QP's solution (the feasible set
+    # lies inside that half-plane), exactly; no solver needed.
+    for (g0, g1), hh in zip(rows, rhs):
+        gap = hh - g0 * aim0 - g1 * aim1
+        norm = g0 * g0 + g1 * g1
+        if gap <= 0.0 or norm < 1e-12:
+            continue
+        c0, c1 = aim0 + gap / norm * g0, aim1 + gap / norm * g1
+        if lo0 <= c0 <= hi0 and lo1 <= c1 <= hi1 and max_violation(rows, rhs, (c0, c1)) <= FEASIBILITY_TOL:
+            return SafetyResult(np.array([c0, c1]), Status.SOLVED, 0.0)
+
+    G_arr = np.array(rows, order="F")
+    h_arr = np.array(rhs)
+    box_lo = np.array([lo0, lo1])
+    box_hi = np.array([hi0, hi1])
+
+    # Hard QP: min |u - aim|^2  <=>  1/2 u^T (2I) u + (-2 aim)^T u.
+    x = _solve(_HARD_P, np.array([-2.0 * aim0, -2.0 * aim1]), G_arr, h_arr, box_lo, box_hi)
+    if x is not None:
+        u = np.array([_clamp(x[0], lo0, hi0), _clamp(x[1], lo1, hi1)])
+        violation = max_violation(rows, rhs, u)
+        if violation <= 1e-6:
+            return SafetyResult(u, Status.SOLVED, violation)
+
+    return _relaxed((lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1), rows, rhs, brake)
 
 
-def soft_action(aim, start, G, h, lo, hi) -> tuple[np.ndarray, Status, float]:
-    """The soft QP of one agent whose finite rows ``G (K, 2) u >= h (K,)`` leave no room in
-    the box ``lo, hi (2,)`` (bounds may be infinite), plain distance: ``(u (2,), status,
-    violation)``, :attr:`Status.RELAXED`, or :attr:`Status.FALLBACK` (the better of
-    ``start`` and full braking) when no candidate is finite.
-
-    Its objective ``max(0, max_j h_j - g_j u) + eps |u - aim|^2`` is the largest of the
-    pieces ``h_j - g_j u`` (and the zero piece), plus a strictly convex term: the minimiser
-    over the box is the stationary point of the pieces and box edges active there. The
-    candidates, each piece's own minimiser ``aim + g / (2 eps)``, alone or moved onto one box
-    edge; the box corners; for two pieces, the minimiser on the line where they are equal,
-    alone or where that line meets a box edge; and for three pieces the point where all
-    three are equal. The in-box candidate of least objective is the exact answer.
-    rlorca/_kernel.c (``qp_soft``) enumerates them in the same order with the same
-    formulas."""
-    eps = SOFT_TIE_WEIGHT
-    g = np.vstack([np.asarray(G, dtype=float).reshape(-1, 2), np.zeros((1, 2))])  # the pieces, then the zero one
-    hp = np.append(np.asarray(h, dtype=float).reshape(-1), 0.0)
-    edges = [(axis, value) for axis, value in ((0, lo[0]), (0, hi[0]), (1, lo[1]), (1, hi[1])) if np.isfinite(value)]
-    centre = aim + g / (2.0 * eps)  # (P, 2)
-    cands = [centre]
-    for axis, value in edges:  # a piece's minimiser, on one box edge
-        moved = centre.copy()
-        moved[:, axis] = value
-        cands.append(moved)
-    cands.append(np.array([[x, y] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                           if np.isfinite(x) and np.isfinite(y)]).reshape(-1, 2))  # the corners
-    ia, ib = np.triu_indices(len(g), 1)  # two pieces equal: n . u = c
-    n, c = g[ia] - g[ib], hp[ia] - hp[ib]
-    nn = n[:, 0] * n[:, 0] + n[:, 1] * n[:, 1]
-    line = nn > PARALLEL_TOL
-    m = centre[ia][line]
-    step = (c[line] - (n[line, 0] * m[:, 0] + n[line, 1] * m[:, 1])) / nn[line]
-    cands.append(m + step[:, None] * n[line])  # the first piece's minimiser on that line
-    for axis, value in edges:  # ... and where that line meets a box edge
-        other = 1 - axis
-        crossing = np.abs(n[:, other]) > PARALLEL_TOL
-        point = np.empty((int(crossing.sum()), 2))
-        point[:, axis] = value
-        point[:, other] = (c[crossing] - n[crossing, axis] * value) / n[crossing, other]
-        cands.append(point)
-    if len(g) >= 3:  # three pieces equal
-        tri = np.array(list(itertools.combinations(range(len(g)), 3)))
-        p, q, r = tri[:, 0], tri[:, 1], tri[:, 2]
-        n1, c1, n2, c2 = g[p] - g[q], hp[p] - hp[q], g[p] - g[r], hp[p] - hp[r]
-        det = n1[:, 0] * n2[:, 1] - n1[:, 1] * n2[:, 0]
-        vertex = np.abs(det) > PARALLEL_TOL
-        n1, c1, n2, c2, det = n1[vertex], c1[vertex], n2[vertex], c2[vertex], det[vertex]
-        cands.append(np.column_stack([(c1 * n2[:, 1] - n1[:, 1] * c2) / det, (n1[:, 0] * c2 - c1 * n2[:, 0]) / det]))
-    cand = np.concatenate(cands)
-    x, y = cand[:, 0:1], cand[:, 1:2]
-    worst = np.max(hp - x * g[:, 0] - y * g[:, 1], axis=1)  # >= 0: the zero piece
-    dx, dy = cand[:, 0] - aim[0], cand[:, 1] - aim[1]
-    objective = worst + eps * (dx * dx + dy * dy)
-    inside = (cand[:, 0] >= lo[0]) & (cand[:, 0] <= hi[0]) & (cand[:, 1] >= lo[1]) & (cand[:, 1] <= hi[1])
-    objective = np.where(inside & np.isfinite(objective), objective, np.inf)
-    best = int(np.argmin(objective)) if len(objective) else 0
-    if len(objective) and np.isfinite(objective[best]):
-        u = cand[best].copy()
-        return u, Status.RELAXED, max_violation(G, h, u)
-    brake = np.array([min(max(0.0, lo[0]), hi[0]), min(max(-1.0, lo[1]), hi[1])])
-    u = min((np.asarray(start, dtype=float), brake), key=lambda cand: max_violation(G, h, cand))
-    return u.copy(), Status.FALLBACK, max_violation(G, h, u)
+def _plain_problem(target, G, h, lo, hi):
+    """The problem of :func:`filter_action` in plain floats: the box ``(lo0, lo1, hi0, hi1)``
+    (a NaN bound is none), the start (the target clipped to it, a non-finite component
+    counting as 0), the aim (the target, its non-finite components the start's) and the finite
+    rows with their right-hand sides."""
+    lo0, lo1 = (v if v == v else -math.inf for v in (float(lo[0]), float(lo[1])))
+    hi0, hi1 = (v if v == v else math.inf for v in (float(hi[0]), float(hi[1])))
+    t0, t1 = (float(v) for v in target)
+    s0 = _clamp(t0 if math.isfinite(t0) else 0.0, lo0, hi0)
+    s1 = _clamp(t1 if math.isfinite(t1) else 0.0, lo1, hi1)
+    # The QP measures the distance from the target itself, not from its clipped copy: outside
+    # the box the two give different nearest points (paper eq. (mca) uses a_comb as it is).
+    aim0 = t0 if math.isfinite(t0) else s0
+    aim1 = t1 if math.isfinite(t1) else s1
+    rows, rhs = [], []
+    for (g0, g1), hh in zip(*_as_rows(G, h)):
+        if math.isfinite(g0) and math.isfinite(g1) and math.isfinite(hh):
+            rows.append((g0, g1))
+            rhs.append(hh)
+    return (lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1), rows, rhs
 
 
-def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def relaxed_action(target, G, h, lo, hi, brake=None) -> SafetyResult:
+    """:func:`filter_action`'s answer, plain distance, for a problem already known to leave
+    no room (no action meets every row in the box): the least largest violation no worse than
+    ``brake`` for any row (module docstring), without trying the hard QP first."""
+    box, start, aim, rows, rhs = _plain_problem(target, G, h, lo, hi)
+    return _relaxed(box, start, aim, rows, rhs, brake)
+
+
+def _relaxed(box, start, aim, rows, rhs, brake) -> SafetyResult:
+    """The infeasible case of :func:`filter_action`, on :func:`_plain_problem`'s parts."""
+    (lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1) = box, start, aim
+    start = np.array([s0, s1])
+    # No action meets every row: the least largest violation, among the actions no worse than
+    # the brake action b for every row (G u >= min(h, G b)) when there is one.
+    box = [(g, v) for g, v in (((1.0, 0.0), lo0), ((-1.0, 0.0), -hi0), ((0.0, 1.0), lo1), ((0.0, -1.0), -hi1))
+           if math.isfinite(v)]
+    keep = list(box)
+    if brake is not None:
+        b0, b1 = (float(v) for v in brake)
+        b = (_clamp(b0 if math.isfinite(b0) else 0.0, lo0, hi0), _clamp(b1 if math.isfinite(b1) else -1.0, lo1, hi1))
+        floors = brake_floors(rows, rhs, b)
+        keep += list(zip(rows, floors))
+    else:
+        b = (_clamp(0.0, lo0, hi0), _clamp(-1.0, lo1, hi1))
+    u = least_violation(rows, rhs, keep, (aim0, aim1))
+    if u is not None:
+        u = (_clamp(u[0], lo0, hi0), _clamp(u[1], lo1, hi1))
+        if brake is not None:
+            u = toward_brake(u, b, rows, floors)  # only rounding can have left it worse than b
+        u = np.array(u)
+        return SafetyResult(u, Status.RELAXED, max_violation(rows, rhs, u))
+    # No vertex (an empty box, or no bounded corner): u_comb clipped where it is no worse than
+    # braking for every row and violates less, braking otherwise.
+    candidates = [np.array(b), start]
+    if brake is not None and not all(g0 * s0 + g1 * s1 >= f for (g0, g1), f in zip(rows, floors)):
+        candidates.pop()
+    u = min(candidates, key=lambda cand: max_violation(rows, rhs, cand))
+    return SafetyResult(u, Status.FALLBACK, max_violation(rows, rhs, u))
+
+
+def _crossings(a, b):
+    """The points where line ``a[i] . u = b[i]`` meets ``a[j] . u = b[j]``, for every pair
+    ``i < j`` of ``a (L, 2)``, ``b (L,)`` that are not parallel: ``(P, 2)``."""
+    i, j = np.triu_indices(len(a), 1)
+    det = a[i, 0] * a[j, 1] - a[i, 1] * a[j, 0]
+    ok = np.abs(det) > 1e-12
+    i, j, det = i[ok], j[ok], det[ok]
+    x = (b[i] * a[j, 1] - a[i, 1] * b[j]) / det
+    y = (a[i, 0] * b[j] - b[i] * a[j, 0]) / det
+    return np.stack([x, y], axis=-1)
+
+
+def least_violation(rows, rhs, keep, aim):
+    """The action ``u`` that minimises the largest violation ``max_j (rhs_j - rows_j . u)`` of
+    ``rows u >= rhs`` over the convex set ``keep`` (pairs ``(row, floor)``: ``row . u >= floor``,
+    the box among them), nearest ``aim`` among those that do; None when ``keep`` has no
+    corner. Exact, by enumeration (two unknowns): the minimum of a piecewise-linear convex
+    function over a polygon lies where two of ``keep``'s lines cross, where one of them meets a
+    line on which two violations are equal, or where three violations are equal; the nearest
+    point of the set of minimisers is then ``aim``, its foot on one of their boundaries, or a
+    crossing of two.
+    """
+    g, h = np.array(rows, dtype=float).reshape(-1, 2), np.array(rhs, dtype=float).reshape(-1)
+    kg = np.array([r for r, _ in keep], dtype=float).reshape(-1, 2)
+    kf = np.array([f for _, f in keep], dtype=float).reshape(-1)
+    i, j = np.triu_indices(len(g), 1)
+    eq_g, eq_h = g[i] - g[j], h[i] - h[j]  # violation i = violation j
+    lines_g, lines_h = np.concatenate([kg, eq_g]), np.concatenate([kf, eq_h])
+    cand = _crossings(lines_g, lines_h)  # (keep, keep), (keep, equal), (equal, equal) crossings
+    if not len(cand):
+        return None
+    inside = np.all(cand @ kg.T >= kf - FEASIBILITY_TOL, axis=1)
+    if not np.any(inside):
+        return None
+    cand = cand[inside]
+    worst = np.max(h[None, :] - cand @ g.T, axis=1)
+    best = float(worst.min())
+    # The minimisers: keep, and every row violated by at most the least largest violation.
+    sg, sh = np.concatenate([kg, g]), np.concatenate([kf, h - best])
+    norm = np.einsum("lj,lj->l", sg, sg)
+    real = norm > 1e-12
+    aim = np.array(aim, dtype=float)
+    feet = aim + ((sh[real] - sg[real] @ aim) / norm[real])[:, None] * sg[real]
+    near = np.concatenate([aim[None], feet, _crossings(sg, sh), cand[worst <= best]])
+    ok = np.all(near @ sg.T >= sh - FEASIBILITY_TOL, axis=1)
+    near = near[ok]  # never empty: the minimisers found above are in it
+    off = near - aim
+    return tuple(near[int(np.argmin(off[:, 0] ** 2 + off[:, 1] ** 2))].tolist())
+
+
+def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None, brake=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`filter_action` for B agents at once: ``targets (B, 2)``, rows ``G (B, K, 2)``,
     ``h (B, K)`` of which ``mask (B, K)`` are real, box ``lo, hi (B, 2)``, ``steer_weight
-    (B,)`` (None: 1 for all). Returns ``(actions (B, 2), status (B,), violation (B,))``.
+    (B,)`` (None: 1 for all), brake actions ``brake (B, 2)`` (None: none). Returns
+    ``(actions (B, 2), status (B,), violation (B,))``.
 
     The QP has two unknowns, so its solution is the aim itself, its projection onto one
     constraint's boundary, or a vertex where two boundaries (rows or box edges) cross: all
     are enumerated at once, in numpy, and the nearest feasible one is the exact answer. An
-    agent with no feasible candidate has infeasible constraints: :func:`soft_action` decides
-    for it, one by one. The reference of rlorca/_kernel.c's ``qp_enumerate`` and ``qp_soft``.
+    agent with no feasible candidate has infeasible constraints: :func:`relaxed_action` (the
+    least violation no worse than braking) decides for it, one by one. A test holds this to
+    ``filter_action`` everywhere; rlorca/_kernel.c (``qp_solve``) computes the same.
     """
     if steer_weight is not None:
         weight = np.asarray(steer_weight, dtype=float).reshape(-1)
@@ -184,7 +324,8 @@ def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None) -> tuple[np.nda
             k = np.stack([np.sqrt(weight), np.ones_like(weight)], axis=1)  # (B, 2)
             lo_k, hi_k = np.asarray(lo, dtype=float) * k, np.asarray(hi, dtype=float) * k
             actions, status, violation = filter_batch(np.asarray(targets, dtype=float) * k,
-                                                      np.asarray(G, dtype=float) / k[:, None, :], h, mask, lo_k, hi_k)
+                                                      np.asarray(G, dtype=float) / k[:, None, :], h, mask, lo_k, hi_k,
+                                                      brake=None if brake is None else np.asarray(brake, float) * k)
             lo_u = np.where(np.isnan(lo), -np.inf, lo)  # the clip only undoes rounding at the box's edge
             hi_u = np.where(np.isnan(hi), np.inf, hi)
             return np.clip(actions / k, lo_u, hi_u), status, violation
@@ -234,5 +375,7 @@ def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None) -> tuple[np.nda
     violation = np.zeros(b)
     for i in np.flatnonzero(~solved & ~free):
         rows = ok_rows[i]
-        actions[i], status[i], violation[i] = soft_action(aim[i], start[i], G[i][rows], h[i][rows], lo[i], hi[i])
+        result = relaxed_action(targets[i], G[i][rows], h[i][rows], lo[i], hi[i],
+                                brake=None if brake is None else brake[i])
+        actions[i], status[i], violation[i] = result.action, result.status, result.violation
     return actions, status, violation

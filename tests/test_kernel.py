@@ -34,7 +34,7 @@ COVERED = {Method.RL_ORCA: {Status.FREE, Status.SOLVED, Status.RELAXED, Status.A
            Method.ORCA: {Status.FREE, Status.SOLVED, Status.RELAXED, Status.ARRIVED},
            Method.RL: {Status.UNFILTERED, Status.ARRIVED}}
 """What every robot model's crowds must have decided, method by method (the runtime's BRAKED
-is not a decision; FALLBACK needs broken inputs, tests/test_safety.py)."""
+is not a decision; FALLBACK needs an empty box, tests/test_safety.py)."""
 
 
 def test_the_built_kernel_matches_this_source():
