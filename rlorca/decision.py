@@ -668,6 +668,84 @@ def decide_crowd(
     return _merge(n, k, parts)
 
 
+class _OneAgent:
+    """The compiled decision of one agent at a time, with its buffers kept from call to
+    call: the kernel call of :func:`_decide_compiled` for a batch of one, and what it does
+    after it, with the few numpy calls an agent process can afford every tick (each costs
+    microseconds in a process that wakes with cold caches). :func:`decide` makes one per
+    set of parameters in use (:func:`_one_agent`); tests hold it to the batch's bits."""
+
+    def __init__(self, state_size: int, policy: Policy | None, method: Method, bike: RobotModel,
+                 params: DecisionParams, dt: float, obstacles: ObstacleMap | None) -> None:
+        k = int(params.max_neighbours)
+        self.slots = k + (obstacles.edge_count if obstacles else 0)  # line slots: the obstacles' first
+        self.out = {name: np.empty((1, fixed + per_k * k + per_line * self.slots), dtype=np.dtype(code))
+                    for name, code, fixed, per_k, per_line in _kernel.OUTPUTS}
+        self.states, self.velocities, self.goals = np.empty((1, state_size)), np.empty((1, 2)), np.empty((1, 2))
+        self.arrived, self.backing = np.zeros(1, dtype=bool), np.zeros(1, dtype=bool)
+        self.nudges = np.zeros(1)
+        self.radius = float(bike.radius)
+        self.method, self.bike, self.dt = method, bike, dt
+        goal_clip = policy.goal_clip if policy is not None else 1.0
+        net = None if method is Method.ORCA else (policy._widths, policy._theta, policy.inv_scale)
+        self.args = dict(params=_kernel_params(params, bike, float(goal_clip), float(dt), method), policy=net,
+                         **_obstacle_buffers(obstacles), states=self.states, radius=np.array([self.radius]),
+                         skip=np.array([-1]), velocities=self.velocities, goals=self.goals, arrived=self.arrived,
+                         backing=self.backing, nudges=self.nudges, **self.out)
+
+    def __call__(self, state, velocity, goal, nbr_positions, nbr_velocities, nbr_radii, arrived: bool,
+                 backing: bool, nudge: float) -> Decision:
+        args, out = self.args, self.out
+        self.states[0] = state
+        self.velocities[0] = velocity
+        self.goals[0] = goal
+        self.arrived[0], self.backing[0], self.nudges[0] = arrived, backing, nudge
+        others_pos = np.ascontiguousarray(nbr_positions, dtype=float)
+        args["others_pos"] = others_pos
+        args["others_vel"] = np.ascontiguousarray(nbr_velocities, dtype=float)
+        args["others_radius"] = (np.full(len(others_pos), self.radius) if nbr_radii is None
+                                 else np.ascontiguousarray(nbr_radii, dtype=float))
+        _kernel.decide(**args)
+        # the kernel's outputs, as _decide_compiled turns them into a batch's, for row 0
+        status, violation, count, m, backed, soft_qp, *neighbours = (
+            out["status"][0, 0].item(), out["violation"][0, 0].item(), out["count"][0, 0].item(),
+            out["obstacle_count"][0, 0].item(), bool(out["backed"][0, 0]), bool(out["soft_qp"][0, 0]),
+            *out["neighbours"][0].tolist())
+        action, combined = out["actions"][0].copy(), out["combined"][0].copy()
+        if self.method is Method.ORCA and status != Status.ARRIVED:  # the robot's controller tracks them
+            action = self.bike.track(self.states, out["velocity"], self.dt)[0]
+            combined = self.bike.track(self.states, out["preferred"], self.dt)[0]
+        rows = out["rows"][0].reshape(self.slots, 2)
+        if soft_qp:  # infeasible constraints: piqp's soft QP
+            result = filter_action(out["aim"][0], rows[:count], out["rhs"][0, :count], out["lo"][0], out["hi"][0],
+                                   out["weight"][0, 0])
+            action = result.action * self.bike.action_scale
+            status, violation = result.status, result.violation
+        chosen = np.array([j for j in neighbours if j >= 0], dtype=np.int64)
+        used = m + len(chosen) if self.method is not Method.RL else 0
+        table = out["lines"][0, : 4 * used].reshape(used, 4).copy()  # the buffers are this object's
+        return Decision(action, combined, Status(status), float(violation), Lines(table[:, :2], table[:, 2:]),
+                        chosen, backed, rows[:used].copy(), out["rhs"][0, :used].copy(), m)
+
+
+_ONE_AGENT: dict[tuple, tuple[tuple, _OneAgent]] = {}  # ids of the parameters -> (them, their _OneAgent)
+
+
+def _one_agent(state_size: int, policy, method: Method, bike, params, dt: float, obstacles) -> _OneAgent:
+    """The :class:`_OneAgent` of these parameters, made on first use (looked up by identity:
+    an agent process passes the same objects every tick; the entry keeps them alive)."""
+    key = (state_size, id(policy), method, id(bike), id(params), dt, id(obstacles))
+    entry = _ONE_AGENT.get(key)
+    if entry is not None and entry[0][0] is policy and entry[0][1] is bike and entry[0][2] is params \
+            and entry[0][3] is obstacles:
+        return entry[1]
+    if len(_ONE_AGENT) >= 64:
+        _ONE_AGENT.clear()
+    one = _OneAgent(state_size, policy, method, bike, params, dt, obstacles)
+    _ONE_AGENT[key] = ((policy, bike, params, obstacles), one)
+    return one
+
+
 def decide(
     state: np.ndarray,
     velocity: np.ndarray,
@@ -694,6 +772,10 @@ def decide(
     what an agent process runs every tick."""
     method = Method.parse(method)
     policy = policy_for(policy, bike)
+    if _use_kernel(bike):
+        one = _one_agent(len(state), policy, method, bike, params, float(dt), obstacles)
+        return one(state, velocity, goal, nbr_positions, nbr_velocities, nbr_radii, bool(arrived), bool(backing),
+                   float(nudge))
     states = np.asarray(state, dtype=float).reshape(1, -1)
     velocities = np.asarray(velocity, dtype=float).reshape(1, 2)
     goals = np.asarray(goal, dtype=float).reshape(1, 2)
@@ -704,23 +786,17 @@ def decide(
                  else np.asarray(nbr_radii, dtype=float).reshape(len(nbr_positions)))
     flags = np.array([bool(arrived)]), np.array([bool(backing)])
     nudges = np.array([float(nudge)])
-    if _use_kernel(bike):
-        batch = _decide_compiled(states, velocities, goals, *flags, nudges, np.array([radius]), np.array([-1]),
-                                 nbr_positions, nbr_velocities, nbr_radii, policy=policy, method=method, bike=bike,
-                                 params=params, dt=dt, obstacles=obstacles)
-        chosen = batch.neighbours[0][: int(np.count_nonzero(batch.neighbours[0] >= 0))]
-    else:
-        chosen = nearest_within(states[0, :2], nbr_positions, params.max_neighbours, params.sensing_range)
-        k = int(params.max_neighbours)
-        slots = np.zeros(k, dtype=np.int64)
-        slots[: len(chosen)] = chosen
-        mask = (np.arange(k) < len(chosen))[None]
-        pos = nbr_positions[slots][None] if len(nbr_positions) else np.zeros((1, k, 2))
-        vel = nbr_velocities[slots][None] if len(nbr_velocities) else np.zeros((1, k, 2))
-        rad = nbr_radii[slots][None] if len(nbr_radii) else np.full((1, k), radius)
-        batch = decide_batch(states, velocities, goals, pos, vel, mask, *flags, policy=policy, method=method,
-                             bike=bike, params=params, dt=dt, radii=np.array([radius]), nbr_radii=rad,
-                             obstacles=obstacles, nudges=nudges)
+    chosen = nearest_within(states[0, :2], nbr_positions, params.max_neighbours, params.sensing_range)
+    k = int(params.max_neighbours)
+    slots = np.zeros(k, dtype=np.int64)
+    slots[: len(chosen)] = chosen
+    mask = (np.arange(k) < len(chosen))[None]
+    pos = nbr_positions[slots][None] if len(nbr_positions) else np.zeros((1, k, 2))
+    vel = nbr_velocities[slots][None] if len(nbr_velocities) else np.zeros((1, k, 2))
+    rad = nbr_radii[slots][None] if len(nbr_radii) else np.full((1, k), radius)
+    batch = decide_batch(states, velocities, goals, pos, vel, mask, *flags, policy=policy, method=method,
+                         bike=bike, params=params, dt=dt, radii=np.array([radius]), nbr_radii=rad,
+                         obstacles=obstacles, nudges=nudges)
     m = int(batch.obstacle_lines[0])
     used = m + len(chosen) if method is not Method.RL else 0
     lines = Lines(batch.lines.points[0, :used].copy(), batch.lines.directions[0, :used].copy())

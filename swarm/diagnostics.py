@@ -73,9 +73,10 @@ def why_of(level: str, tick: int, lead: int, *, state, velocity, goal, arrived: 
         return None
     rows = np.asarray(rows, dtype=float).reshape(-1, 2)
     rhs = np.asarray(rhs, dtype=float).reshape(-1)
-    u = np.asarray(action, dtype=float) / np.asarray(action_scale, dtype=float)
-    binding = int(np.count_nonzero(np.abs(rows @ u - rhs) <= BINDING_TOL)) if len(rows) else 0
     used = len(np.asarray(neighbour_ids).reshape(-1))
+    if level == "summary":
+        return summary_of(tick, lead, violation, used, rows, rhs, action, action_scale)
+    binding = binding_count(rows, rhs, action, action_scale)
     detail = None
     if level == "full":
         detail = {
@@ -89,6 +90,24 @@ def why_of(level: str, tick: int, lead: int, *, state, velocity, goal, arrived: 
             "action": _floats(action), "combined": _floats(combined),
         }
     return AgentWhy(int(tick), int(lead), float(violation), used, binding, detail)
+
+
+def summary_of(tick: int, lead: int, violation: float, used: int, rows, rhs, action, action_scale) -> AgentWhy:
+    """The ``summary`` record of a decision (what :func:`why_of` gives at that level), from
+    the few figures it needs: an agent process makes one every tick."""
+    return AgentWhy(int(tick), int(lead), float(violation), int(used), binding_count(rows, rhs, action, action_scale))
+
+
+def binding_count(rows, rhs, action, action_scale) -> int:
+    """How many of the half-planes ``rows (m, 2) u >= rhs (m,)`` in normalised action space
+    bind at the physical ``action`` (its slack within BINDING_TOL), ``u = action / action_scale``."""
+    if not len(rows):
+        return 0
+    u0, u1 = (float(a) / float(s) for a, s in zip(action, action_scale))
+    # in Python floats: a handful of rows, where numpy's calls would cost more than the sums
+    return sum(abs(r0 * u0 + r1 * u1 - b) <= BINDING_TOL
+               for (r0, r1), b in zip(np.asarray(rows, dtype=float).reshape(-1, 2).tolist(),
+                                      np.asarray(rhs, dtype=float).reshape(-1).tolist()))
 
 
 def _floats(values) -> list[float]:

@@ -277,3 +277,57 @@ def test_the_kernel_rejects_what_it_does_not_know(make_policy):
     bent = {**decision._obstacle_buffers(square), "obst_next": np.array([1, 2, 3, 7])}
     with pytest.raises(ValueError, match="outside the map"):
         _kernel.decide(params=params, **{**args, **bent})
+
+
+def _batch_of_one(i, sim, arrived, backing, nudges, method, obstacles):
+    """Agent ``i``'s decision as a batch of one through _decide_compiled, every field as
+    decide() returns it."""
+    others = np.delete(np.arange(len(sim.states)), i)
+    model = sim.fleet.models[i]
+    batch = decision._decide_compiled(
+        sim.states[i:i + 1], sim.velocities[i:i + 1], sim.goals[i:i + 1], arrived[i:i + 1], backing[i:i + 1],
+        nudges[i:i + 1], np.array([model.radius]), np.array([-1]), sim.states[others, :2], sim.velocities[others],
+        sim.fleet.radii[others], policy=decision.policy_for(sim.policy, model), method=method, bike=model,
+        params=sim.params, dt=sim.dt, obstacles=obstacles)
+    chosen = batch.neighbours[0][batch.neighbours[0] >= 0]
+    m = int(batch.obstacle_lines[0])
+    used = m + len(chosen) if method is not Method.RL else 0
+    return (batch.actions[0], batch.combined[0], int(batch.status[0]), float(batch.violation[0]),
+            batch.lines.points[0, :used], batch.lines.directions[0, :used], chosen, bool(batch.backing[0]),
+            batch.rows[0, :used], batch.rhs[0, :used], m)
+
+
+@pytest.mark.parametrize("model", ["bicycle", "mix"])
+def test_the_single_agent_path_gives_every_field_of_a_batch_of_one(make_policy, model):
+    """decide() keeps one agent's buffers from call to call (rlorca.decision._OneAgent):
+    every field equal, bit for bit, to the batch of one of _decide_compiled, for every method,
+    with obstacles and soft QPs among them; and a decision returned earlier is not changed
+    by the calls after it."""
+    relaxed = 0
+    for seed in range(40):
+        sim, rng = random_run(2000 + seed, make_policy(seed % 5) if seed % 2 else load_policy(), model)
+        method = list(Method)[seed % 3]
+        n = len(sim.states)
+        arrived, backing = rng.uniform(size=n) < 0.2, rng.uniform(size=n) < 0.3
+        nudges = rng.uniform(-1.0, 1.0, n)
+        obstacles = sim.obstacles or None
+        kept = []
+        for i in range(n):
+            others = np.delete(np.arange(n), i)
+            one = decide(sim.states[i], sim.velocities[i], sim.goals[i], sim.states[others, :2], sim.velocities[others],
+                         bool(arrived[i]), bool(backing[i]), policy=sim.policy, method=method,
+                         bike=sim.fleet.models[i], params=sim.params, dt=sim.dt, nbr_radii=sim.fleet.radii[others],
+                         obstacles=obstacles, nudge=float(nudges[i]))
+            expected = _batch_of_one(i, sim, arrived, backing, nudges, method, obstacles)
+            got = (one.action, one.combined, int(one.status), one.violation, one.lines.points, one.lines.directions,
+                   one.neighbours, one.backing, one.rows, one.rhs, one.obstacle_lines)
+            for name, a, b in zip(("action", "combined", "status", "violation", "points", "directions",
+                                   "neighbours", "backing", "rows", "rhs", "obstacle_lines"), got, expected):
+                assert np.array_equal(a, b) and np.shape(a) == np.shape(b), (seed, i, name, a, b)
+            relaxed += one.status == Status.RELAXED
+            kept.append((one, [np.copy(x) for x in got]))
+        for one, copies in kept:  # nothing returned was overwritten by a later call
+            for a, b in zip((one.action, one.combined, one.lines.points, one.rows, one.rhs, one.neighbours), 
+                            (copies[0], copies[1], copies[4], copies[8], copies[9], copies[6])):
+                assert np.array_equal(a, b)
+    assert relaxed > 0

@@ -36,6 +36,7 @@ from typing import Any, Callable, TextIO
 
 import numpy as np
 
+from swarm.diagnostics import pack_why, summary_of, why_of
 from swarm.errors import RunError
 from swarm.net import keys
 from swarm.net.faults import FaultyLink, LinkFaults
@@ -250,7 +251,7 @@ class Agent:
         self._computes: collections.deque = collections.deque(maxlen=LEAD_WINDOW)  # [s]
         self.stale_views = 0  # views too old to decide on: answered by braking
         self._lead_params: dict[int, Any] = {}  # lead -> the decision's parameters for it
-        self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
+        self._answers: dict[int, tuple[View, bytes]] = {}  # view tick -> (the view, the payload sent)
         from rlorca.decision import decide
         from rlorca.nudge import nudge
         from rlorca.recovery import Recovery
@@ -363,24 +364,22 @@ class Agent:
             return False
         if self.echo:
             return self._echo(view, put)
-        digest = _digest(view)
         if view.tick <= self.last_tick:
             # A view answered before: a resumed world replays the ticks its dead
             # predecessor published but did not log. The same view gets the same answer
             # (the decision's state, the back-off watch, has moved on since).
             cached = self._answers.get(view.tick)
-            if cached is not None and cached[0] == digest:
+            if cached is not None and _same_content(cached[0], view):
                 put(cached[1])
                 return True
             return False
         started = self._timer()
         now = view.tick * cfg.dt  # [s] simulated
-        position = view.state[None, :2]
         if self.recovery is None:
-            self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
-        target = view.goal if self.route is None else self.route.targets(position, view.goal[None])[0]
-        backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived,
-                                           target, float(view.state[2]), self._min_turn_radius)
+            self.recovery = self._Recovery(view.state[None, :2], cfg.recovery, time=now, ids=np.array([self.id]))
+        target = view.goal if self.route is None else self.route.targets(view.state[None, :2], view.goal[None])[0]
+        x, y, heading = view.state.tolist()[:3]
+        backing = self.recovery.update_one(now, x, y, view.arrived, target, heading, self._min_turn_radius)
         state, velocity, nbr_pos, nbr_vel, params, lead = self._predict(view)
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
@@ -399,17 +398,18 @@ class Agent:
         decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
-                                nudge=nudge, nbr_radii=self.radii[view.nbr_ids])
+                                nudge=nudge, nbr_radii=None if cfg.fleet is None else self.radii[view.nbr_ids])
         compute_us = (self._timer() - started) * 1e6
         if self._why_put is not None:  # before the action: the world has it when the action comes
             self._report(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision, nudge)
         self._computes.append(compute_us * 1e-6)
-        self._sent[view.tick + lead] = (float(decision.action[0]), float(decision.action[1]))
+        action = tuple(decision.action.tolist())
+        self._sent[view.tick + lead] = action
         if len(self._sent) > 2 * MAX_LEAD:
             self._sent = {t: a for t, a in self._sent.items() if t >= view.tick - MAX_LEAD}
-        payload = pack_action(self.id, view.tick, decision.action, decision.combined, int(decision.status),
+        payload = pack_action(self.id, view.tick, action, decision.combined.tolist(), int(decision.status),
                               decision.backing, compute_us, self.invalid.count, self.link.dropped, lead)
-        self._answers[view.tick] = (digest, payload)
+        self._answers[view.tick] = (view, payload)
         _forget_before(self._answers, view.tick - ANSWER_MEMORY)
         put(payload)
         self.last_tick = view.tick
@@ -419,23 +419,33 @@ class Agent:
     def _report(self, view: View, lead: int, state, velocity, goal, nbr_pos, nbr_vel, params, decision,
                 nudge: float) -> None:
         """Put the decision's record on the why key (swarm.diagnostics; docs/protocol.md)."""
-        from swarm.diagnostics import pack_why, why_of
-
         cfg = self.config
         used = decision.neighbours
-        record = why_of(cfg.diagnostics, view.tick, lead, state=state, velocity=velocity, goal=goal,
-                        arrived=view.arrived, backing=decision.backing, safety_margin=params.safety_margin,
-                        neighbour_ids=view.nbr_ids[used], nbr_positions=nbr_pos[used],
-                        nbr_velocities=nbr_vel[used], action=decision.action, combined=decision.combined,
-                        violation=decision.violation,
-                        rows=decision.rows if cfg.method == "rl-orca" else np.zeros((0, 2)),
-                        rhs=decision.rhs if cfg.method == "rl-orca" else np.zeros(0),
-                        action_scale=self.robot.action_scale, obstacle_lines=decision.obstacle_lines,
-                        nudge=nudge, nbr_radii=self.radii[view.nbr_ids[used]])
+        rl_orca = cfg.method == "rl-orca"
+        if cfg.diagnostics == "summary":  # what why_of gives at this level, without the rest
+            record = summary_of(view.tick, lead, decision.violation, len(used),
+                                decision.rows if rl_orca else _NO_ROWS, decision.rhs if rl_orca else _NO_RHS,
+                                decision.action, self.robot.action_scale)
+        else:
+            record = self._full_record(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision, nudge)
         try:
             self._why_put(pack_why(self.id, record))
         except Exception:  # noqa: BLE001 - diagnostics are best effort; the action matters
             pass
+
+    def _full_record(self, view: View, lead: int, state, velocity, goal, nbr_pos, nbr_vel, params, decision,
+                     nudge: float):
+        cfg = self.config
+        used = decision.neighbours
+        return why_of(cfg.diagnostics, view.tick, lead, state=state, velocity=velocity, goal=goal,
+                      arrived=view.arrived, backing=decision.backing, safety_margin=params.safety_margin,
+                      neighbour_ids=view.nbr_ids[used], nbr_positions=nbr_pos[used],
+                      nbr_velocities=nbr_vel[used], action=decision.action, combined=decision.combined,
+                      violation=decision.violation,
+                      rows=decision.rows if cfg.method == "rl-orca" else np.zeros((0, 2)),
+                      rhs=decision.rhs if cfg.method == "rl-orca" else np.zeros(0),
+                      action_scale=self.robot.action_scale, obstacle_lines=decision.obstacle_lines,
+                      nudge=nudge, nbr_radii=self.radii[view.nbr_ids[used]])
 
     def _echo(self, view: View, put: Callable[[bytes], None]) -> bool:
         """The echo floor's answer to a new ``view``: a brake (a vehicle at rest stays so),
@@ -520,6 +530,9 @@ class Agent:
         return params
 
 
+_NO_ROWS, _NO_RHS = np.zeros((0, 2)), np.zeros(0)  # the half-planes of a method without a safety layer
+
+
 def _slow(samples: collections.deque) -> float:
     """The second largest of ``samples`` (the largest while there are fewer than 5; 0 if none)."""
     if len(samples) < 5:
@@ -595,11 +608,8 @@ def _forget_before(by_tick: dict[int, Any], tick: int) -> None:
         del by_tick[first]
 
 
-def _digest(view: View) -> bytes:
-    """What identifies a view's content (not when it was sent)."""
-    h = hashlib.blake2b(digest_size=16)
-    for part in (view.state, view.velocity, view.goal, view.nbr_ids, view.nbr):
-        h.update(np.ascontiguousarray(part).tobytes())
-    h.update(b"\x01" if view.arrived else b"\x00")
-    h.update(int(view.tick).to_bytes(8, "little"))
-    return h.digest()
+def _same_content(a: View, b: View) -> bool:
+    """Whether two views say the same (``sent``, when they were sent, aside)."""
+    return (a.tick == b.tick and a.arrived == b.arrived and np.array_equal(a.state, b.state)
+            and np.array_equal(a.velocity, b.velocity) and np.array_equal(a.goal, b.goal)
+            and np.array_equal(a.nbr_ids, b.nbr_ids) and np.array_equal(a.nbr, b.nbr))
