@@ -79,6 +79,8 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=15.0, help="simulated seconds per run (--max-time)")
     parser.add_argument("--scenario", default="random")
     parser.add_argument("--method", default="rl-orca")
+    parser.add_argument("--diagnostics", choices=("off", "summary", "full"),
+                        help="the launches' --diagnostics (default: launch's own, summary)")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--join-timeout", type=float, default=600.0,
                         help="the world's --join-timeout [s] (default 600: 200 processes start slowly on 2 cores)")

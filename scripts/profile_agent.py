@@ -1,7 +1,16 @@
 #!/usr/bin/env python3
-"""Where an agent process's time goes: py-spy on one agent of a running ``swarm launch``.
+"""Where an agent process's time goes: py-spy on one agent of a running ``swarm launch``,
+or (``--cpu``) the CPU time of each part of every agent's work.
 
     python scripts/profile_agent.py [--agents 20] [--agent 7] [--seconds 4] [--echo]
+    python scripts/profile_agent.py --cpu [--agents 20] [--seconds 10] [--echo]
+
+``--cpu`` runs the launch with ``scripts/runtime_bench/cpu_hook.py`` installed as
+``sitecustomize`` in the agent processes: each part of the main loop's work (taking the
+samples, decoding the view, recovery, the roll-forward, the decision, the diagnostics
+record, packing and putting the action, ...) is timed with the thread's own CPU clock, so
+a part never counts time its thread spent waiting for a core, and a table gives each
+part's CPU per call (median over every agent's calls after its first 10) and per tick.
 
 Starts ``swarm launch --scenario random --agents N --clock realtime --headless`` (with
 ``--echo-agents`` for the echo floor), waits for the world to step, samples agent
@@ -73,9 +82,13 @@ def main() -> int:
     parser.add_argument("--rate", type=int, default=200, help="samples per second (default 200)")
     parser.add_argument("--echo", action="store_true", help="profile an echo agent (the floor)")
     parser.add_argument("--raw", type=Path, help="keep py-spy's raw samples here")
+    parser.add_argument("--cpu", action="store_true",
+                        help="time each part of every agent's work with its thread's CPU clock instead")
     args = parser.parse_args()
     if not 0 <= args.agent < args.agents:
         parser.error(f"--agent must be 0 to {args.agents - 1}")
+    if args.cpu:
+        return cpu_parts(args)
     spy = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
     if not Path(spy).exists():
         print("profile_agent: py-spy is not installed: pip install py-spy", file=sys.stderr)
@@ -117,6 +130,65 @@ def main() -> int:
         print(f"| {name} | {count} | {share} |")
     if args.raw is None:
         shutil.rmtree(out, ignore_errors=True)
+    return 0
+
+
+SKIP = 10  # [calls] an agent's first calls of a part (imports, first use, caches) are left out
+
+
+def cpu_parts(args: argparse.Namespace) -> int:
+    """``--cpu``: the launch to its end, every agent's parts timed; prints the table."""
+    import os
+    import statistics
+
+    out = Path(tempfile.mkdtemp(prefix="profile_agent."))
+    (out / "hook").mkdir()
+    (out / "parts").mkdir()
+    shutil.copy(ROOT / "scripts" / "runtime_bench" / "cpu_hook.py", out / "hook" / "sitecustomize.py")
+    env = dict(os.environ, AGENT_CPU_PARTS=str(out / "parts"),
+               PYTHONPATH=os.pathsep.join([str(out / "hook"), str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    ticks = round(args.seconds / 0.05)
+    cmd = [sys.executable, "-m", "swarm", "launch", "--scenario", "random", "--agents", str(args.agents),
+           "--seed", "1", "--clock", "realtime", "--headless", "--max-time", f"{args.seconds:g}",
+           "--out", str(out / "run"), *(["--echo-agents"] if args.echo else [])]
+    try:
+        subprocess.run(cmd, cwd=ROOT, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL, check=True)
+        summary = json.loads((out / "run" / "summary.json").read_text())
+        ticks = int(summary["ticks"]) or ticks
+        records = [json.loads(f.read_text()) for f in sorted((out / "parts").glob("*.json"))]
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    if not records:
+        print("profile_agent: no agent wrote its parts", file=sys.stderr)
+        return 1
+    for record in records:  # answer()'s own lines: its total less the parts it called
+        parts = record["parts"]
+        if record["echo"]:  # the echo's answer packs and puts inside _echo
+            echo, nested = parts.pop("echo", []), sum(parts.get("pack the action", [])) + sum(parts.get("put the action", []))
+            if echo:
+                parts["echo: the brake"] = [(sum(echo) - nested) // len(echo)] * len(echo)
+            inside = ("decode the view", "echo: the brake", "pack the action", "put the action")
+        else:
+            inside = ("decode the view", "recovery", "roll-forward", "decide", "diagnostics record",
+                      "pack the action", "put the action")
+        total = parts.get("answer()", [])
+        called = sum(sum(parts.get(p, [])) for p in inside)
+        if total:
+            parts["answer(): its own lines"] = [(sum(total) - called) // len(total)] * len(total)
+    names = sorted({p for r in records for p in r["parts"]},
+                   key=lambda p: -sum(sum(r["parts"].get(p, [])[SKIP:]) for r in records))
+    print(f"{len(records)} {'echo' if args.echo else 'real'} agents of {args.agents}, {ticks} ticks; "
+          f"CPU time of each agent's main thread in each part (after each agent's first {SKIP} calls):\n")
+    print("| part | calls per tick | CPU per call, median [us] | CPU per tick, mean over agents [us] |")
+    print("| --- | ---: | ---: | ---: |")
+    for name in names:
+        calls = [x for r in records for x in r["parts"].get(name, [])[SKIP:]]
+        if not calls:
+            continue
+        per_tick = statistics.fmean(sum(r["parts"].get(name, [])[SKIP:]) for r in records) / max(ticks - SKIP, 1)
+        count = statistics.fmean(len(r["parts"].get(name, [])) for r in records) / ticks
+        print(f"| {name} | {count:.2f} | {statistics.median(calls) / 1e3:.1f} | {per_tick / 1e3:.1f} |")
     return 0
 
 

@@ -81,13 +81,14 @@ def test_a_tick_message_has_a_column_per_figure_and_nulls_for_the_unknown():
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """An eval and a lockstep launch of the same swap with full diagnostics, and an eval
-    with the default (summary)."""
+    """An eval and a lockstep launch of the same swap with full diagnostics, and both with
+    the default (summary)."""
     tmp = tmp_path_factory.mktemp("why")
     out = {}
     for name, command, extra in (("eval", "eval", ("--diagnostics", "full")),
                                  ("launch", "launch", ("--diagnostics", "full", "--clock", "lockstep")),
-                                 ("default", "eval", ())):
+                                 ("default", "eval", ()),
+                                 ("launch-default", "launch", ("--clock", "lockstep"))):
         ran = run_swarm(command, *SWAP, *extra, "--headless", "--out", tmp / name, cwd=tmp)
         assert ran.returncode == 0, ran.stderr
         out[name] = tmp / name
@@ -121,6 +122,14 @@ def test_deciding_again_from_the_logged_inputs_gives_the_logged_action(runs, nam
                 assert np.array_equal(again.combined, detail["combined"])
                 checked += 1
     assert checked > 20 and any(max(d["binding"]) > 0 for d in decisions)  # constraints did bind
+
+
+def test_lockstep_logs_the_summaries_eval_logs_from_the_actions_alone(runs):
+    """With the default diagnostics an agent sends no why message: each action carries its
+    decision's summary record, and the log holds what eval's does."""
+    summaries = _decisions(runs["launch-default"])
+    assert summaries == _decisions(runs["default"]) and len(summaries) > 20
+    assert any(max(d["binding"]) > 0 for d in summaries)
 
 
 def test_lockstep_with_full_diagnostics_is_eval_and_logs_the_same_decisions(runs):

@@ -238,3 +238,18 @@ def test_cut_or_corrupted_bytes_are_refused_never_a_crash():
                 except InvalidMessage:
                     refused += 1
         assert refused > len(payload)  # most changes break it (a changed number may still be valid)
+
+
+def test_an_action_may_carry_its_decisions_summary_all_three_figures_or_none():
+    payload = pack_action(2, 7, (0.1, -1.0), (0.2, -1.5), 1, False, 55.0, 0, 0, 1, (0.25, 3, 2))
+    assert msgpack.unpackb(payload)["used"] == 3
+    assert unpack_action(payload, 2, 5, 7, BOUNDS).summary == (0.25, 3, 2)
+    assert unpack_action(_action(), 2, 5, 7, BOUNDS).summary is None
+    assert "used" not in msgpack.unpackb(_action())  # left out, not sent as nil
+    for changes, reason in (({"used": 3}, "together"), ({"violation": 0.1, "used": 2}, "together"),
+                            ({"violation": -0.1, "used": 2, "binding": 1}, "violation"),
+                            ({"violation": float("nan"), "used": 2, "binding": 1}, "violation"),
+                            ({"violation": 0.0, "used": -1, "binding": 0}, "used"),
+                            ({"violation": 0.0, "used": 1, "binding": True}, "binding")):
+        with pytest.raises(InvalidMessage, match=reason):
+            unpack_action(_action(**changes), 2, 5, 7, BOUNDS)

@@ -103,7 +103,8 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1,
     cmd = [sys.executable, "-m", "swarm", "launch", "--scenario", args.scenario, "--agents", str(n),
            "--seed", str(args.seed), "--method", args.method, "--clock", "realtime", "--headless",
            "--max-time", f"{args.seconds:g}", "--join-timeout", f"{args.join_timeout:g}",
-           "--out", str(out), "--port", str(port), *(["--echo-agents"] if echo else [])]
+           "--out", str(out), "--port", str(port), *(["--echo-agents"] if echo else []),
+           *([] if getattr(args, "diagnostics", None) is None else ["--diagnostics", args.diagnostics])]
     shown = ("swarm launch " + " ".join(cmd[4:])).replace(str(out), "DIR").replace(f"--port {port}", "--port P")
     stderr_path = base / f"{out.name}.launch.stderr"
     parts: dict[int, Part] = {}

@@ -115,7 +115,7 @@ class _ViewWire(msgspec.Struct, forbid_unknown_fields=True):
     sent: Finite
 
 
-class _ActionWire(msgspec.Struct, forbid_unknown_fields=True):
+class _ActionWire(msgspec.Struct, forbid_unknown_fields=True, omit_defaults=True):
     v: Literal[1]  # SCHEMA_VERSION
     id: Annotated[int, msgspec.Meta(ge=0)]
     tick: Annotated[int, msgspec.Meta(ge=0)]
@@ -127,6 +127,10 @@ class _ActionWire(msgspec.Struct, forbid_unknown_fields=True):
     rejected: Count
     dropped: Count
     lead: Annotated[int, msgspec.Meta(ge=0)]
+    # the decision's summary record (with --diagnostics summary; swarm.diagnostics), all or none
+    violation: Annotated[float, msgspec.Meta(ge=0.0, le=_MAX_FLOAT)] | None = None
+    used: Count | None = None
+    binding: Count | None = None
 
 
 assert SCHEMA_VERSION == 1, "the schemas' Literal[1] say which version they decode"
@@ -247,17 +251,24 @@ class Action:
     rejected: int  #: views the agent has rejected as invalid so far
     dropped: int = 0  #: its actions dropped by fault injection so far (--drop)
     lead: int = 0  #: ticks ahead the agent predicted: the action is meant for tick + lead
+    #: with ``--diagnostics summary``, the decision's summary record (swarm.diagnostics.AgentWhy's
+    #: figures): ``(violation [m/s], neighbours used, constraints binding)``; None without
+    summary: tuple[float, int, int] | None = None
 
 
 MAX_LEAD = 64  # [ticks] the largest lead an action may claim
 
 
 def pack_action(agent: int, tick: int, action, combined, status: int, backing: bool,
-                compute_us: float, rejected: int, dropped: int = 0, lead: int = 0) -> bytes:
+                compute_us: float, rejected: int, dropped: int = 0, lead: int = 0,
+                summary: tuple[float, int, int] | None = None) -> bytes:
+    """``summary``: the decision's summary record, ``(violation, used, binding)``, or None
+    (the fields are left out)."""
+    violation, used, binding = (None, None, None) if summary is None else summary
     return _ENCODER.encode(_ActionWire(
         SCHEMA_VERSION, int(agent), int(tick), (float(action[0]), float(action[1])),
         (float(combined[0]), float(combined[1])), int(status), bool(backing), float(compute_us),
-        int(rejected), int(dropped), int(lead)))
+        int(rejected), int(dropped), int(lead), violation, used, binding))
 
 
 def unpack_action(payload: bytes, key_agent: int | None, agents: int, max_tick: int,
@@ -282,8 +293,12 @@ def unpack_action(payload: bytes, key_agent: int | None, agents: int, max_tick: 
         raise InvalidMessage(f"status = {m.status} outside [0, {status_count() - 1}]")
     if m.lead > MAX_LEAD:
         raise InvalidMessage(f"lead = {m.lead} outside [0, {MAX_LEAD}]")
+    summary = (m.violation, m.used, m.binding)
+    given = sum(x is not None for x in summary)
+    if given not in (0, 3):
+        raise InvalidMessage("violation, used and binding come together or not at all")
     return Action(key_agent, m.tick, m.action, m.combined, m.status, m.backing, m.compute_us, m.rejected,
-                  m.dropped, m.lead)
+                  m.dropped, m.lead, summary if given else None)
 
 
 # -- everything else: plain maps ----------------------------------------------------------

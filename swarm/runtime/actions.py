@@ -43,6 +43,8 @@ class ActionBook:
         self.agent_rejected = np.zeros(n, dtype=np.int64)  #: views the agents say they rejected
         self.agent_dropped = np.zeros(n, dtype=np.int64)  #: actions the agents' own faults dropped
         self.compute_us: list[float] = []  #: [us] the agents' decision times
+        #: gets ``(key, action)`` for every valid action carrying a decision's summary record
+        self.on_summary: Callable[[str, Any], None] | None = None
 
     def answered(self, tick: int) -> np.ndarray:
         """(N,) bool: who has an action meant for ``tick`` already."""
@@ -62,6 +64,8 @@ class ActionBook:
             self.invalid.reject(keys.sender_of(key, self.n), str(exc))
             return None
         i = action.id
+        if action.summary is not None and self.on_summary is not None:
+            self.on_summary(key, action)
         self.agent_rejected[i] = max(self.agent_rejected[i], action.rejected)
         self.agent_dropped[i] = max(self.agent_dropped[i], action.dropped)
         self.compute_us.append(action.compute_us)

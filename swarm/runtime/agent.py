@@ -282,7 +282,7 @@ class Agent:
         publisher = s.declare_publisher(keys.action(run, self.id), congestion_control=congestion)
         # The decision's diagnostics never hold the run up: dropped when the link is congested.
         why = None
-        if self.config.diagnostics != "off":
+        if self.config.diagnostics == "full":  # a summary record travels in the action
             why = s.declare_publisher(keys.why(run, self.id), congestion_control=CongestionControl.DROP)
             self._why_put = why.put
         # The views wait in Zenoh's own ring (the oldest pushed out), read by the main loop:
@@ -400,7 +400,14 @@ class Agent:
                                 bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
                                 nudge=nudge, nbr_radii=None if cfg.fleet is None else self.radii[view.nbr_ids])
         compute_us = (self._timer() - started) * 1e6
-        if self._why_put is not None:  # before the action: the world has it when the action comes
+        summary = None
+        if cfg.diagnostics == "summary":  # the record rides on the action
+            rows = cfg.method == "rl-orca"
+            summary = summary_of(view.tick, lead, decision.violation, len(decision.neighbours),
+                                 decision.rows if rows else _NO_ROWS, decision.rhs if rows else _NO_RHS,
+                                 decision.action, self.robot.action_scale)
+            summary = (summary.violation, summary.used, summary.binding)
+        elif self._why_put is not None:  # before the action: the world has it when the action comes
             self._report(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision, nudge)
         self._computes.append(compute_us * 1e-6)
         action = tuple(decision.action.tolist())
@@ -408,7 +415,7 @@ class Agent:
         if len(self._sent) > 2 * MAX_LEAD:
             self._sent = {t: a for t, a in self._sent.items() if t >= view.tick - MAX_LEAD}
         payload = pack_action(self.id, view.tick, action, decision.combined.tolist(), int(decision.status),
-                              decision.backing, compute_us, self.invalid.count, self.link.dropped, lead)
+                              decision.backing, compute_us, self.invalid.count, self.link.dropped, lead, summary)
         self._answers[view.tick] = (view, payload)
         _forget_before(self._answers, view.tick - ANSWER_MEMORY)
         put(payload)
@@ -418,34 +425,22 @@ class Agent:
 
     def _report(self, view: View, lead: int, state, velocity, goal, nbr_pos, nbr_vel, params, decision,
                 nudge: float) -> None:
-        """Put the decision's record on the why key (swarm.diagnostics; docs/protocol.md)."""
+        """Put the decision's full record on the why key (swarm.diagnostics; docs/protocol.md)."""
         cfg = self.config
         used = decision.neighbours
-        rl_orca = cfg.method == "rl-orca"
-        if cfg.diagnostics == "summary":  # what why_of gives at this level, without the rest
-            record = summary_of(view.tick, lead, decision.violation, len(used),
-                                decision.rows if rl_orca else _NO_ROWS, decision.rhs if rl_orca else _NO_RHS,
-                                decision.action, self.robot.action_scale)
-        else:
-            record = self._full_record(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision, nudge)
+        record = why_of(cfg.diagnostics, view.tick, lead, state=state, velocity=velocity, goal=goal,
+                        arrived=view.arrived, backing=decision.backing, safety_margin=params.safety_margin,
+                        neighbour_ids=view.nbr_ids[used], nbr_positions=nbr_pos[used],
+                        nbr_velocities=nbr_vel[used], action=decision.action, combined=decision.combined,
+                        violation=decision.violation,
+                        rows=decision.rows if cfg.method == "rl-orca" else np.zeros((0, 2)),
+                        rhs=decision.rhs if cfg.method == "rl-orca" else np.zeros(0),
+                        action_scale=self.robot.action_scale, obstacle_lines=decision.obstacle_lines,
+                        nudge=nudge, nbr_radii=self.radii[view.nbr_ids[used]])
         try:
             self._why_put(pack_why(self.id, record))
         except Exception:  # noqa: BLE001 - diagnostics are best effort; the action matters
             pass
-
-    def _full_record(self, view: View, lead: int, state, velocity, goal, nbr_pos, nbr_vel, params, decision,
-                     nudge: float):
-        cfg = self.config
-        used = decision.neighbours
-        return why_of(cfg.diagnostics, view.tick, lead, state=state, velocity=velocity, goal=goal,
-                      arrived=view.arrived, backing=decision.backing, safety_margin=params.safety_margin,
-                      neighbour_ids=view.nbr_ids[used], nbr_positions=nbr_pos[used],
-                      nbr_velocities=nbr_vel[used], action=decision.action, combined=decision.combined,
-                      violation=decision.violation,
-                      rows=decision.rows if cfg.method == "rl-orca" else np.zeros((0, 2)),
-                      rhs=decision.rhs if cfg.method == "rl-orca" else np.zeros(0),
-                      action_scale=self.robot.action_scale, obstacle_lines=decision.obstacle_lines,
-                      nudge=nudge, nbr_radii=self.radii[view.nbr_ids[used]])
 
     def _echo(self, view: View, put: Callable[[bytes], None]) -> bool:
         """The echo floor's answer to a new ``view``: a brake (a vehicle at rest stays so),

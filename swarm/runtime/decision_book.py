@@ -1,5 +1,7 @@
-"""The agents' decision records (``swarm/<run>/agents/<i>/why``, with ``--diagnostics``),
-filed by the tick each decision was meant for, for the world's ``/decisions`` log.
+"""The agents' decision records, filed by the tick each decision was meant for, for the
+world's ``/decisions`` log: with ``--diagnostics summary`` each action carries its
+decision's summary (:meth:`DecisionBook.file_summary`), with ``full`` the records come on
+``swarm/<run>/agents/<i>/why``.
 
 The Zenoh callback only appends the raw sample (bounded: a flood pushes the oldest out);
 the main loop decodes, checks (:func:`swarm.diagnostics.unpack_why`; a bad one counts as an
@@ -14,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm.diagnostics import AgentWhy, unpack_why
+from swarm.diagnostics import MAX_OBSTACLE_LINES, AgentWhy, unpack_why
 from swarm.net import keys
 from swarm.net.messages import InvalidMessage
 
@@ -36,6 +38,18 @@ class DecisionBook:
     def put(self, key: str, payload: bytes) -> None:
         """As the callback, for tests."""
         self._raw.append((key, payload))
+
+    def file_summary(self, key: str, action: Any) -> None:
+        """File the summary record an action carries (:class:`swarm.net.messages.Action`
+        ``summary``), unless a full record of the same decision came on the why key; one that
+        does not fit the run counts as invalid (the action itself stands)."""
+        violation, used, binding = action.summary
+        if used > self.max_neighbours or binding > used + MAX_OBSTACLE_LINES:
+            self.invalid.reject(key, f"the action's summary: used {used} (at most {self.max_neighbours}), "
+                                     f"binding {binding} (at most used + {MAX_OBSTACLE_LINES})")
+            return
+        self._filed[action.id].setdefault((action.tick + action.lead, action.tick),
+                                          AgentWhy(action.tick, action.lead, violation, used, binding))
 
     def _file(self) -> None:
         while self._raw:

@@ -131,6 +131,8 @@ class World:
         self._decisions_due: collections.deque = collections.deque()  # ticks whose decisions are not logged yet
         self.decisions = (None if self.context.setup.diagnostics == "off" else
                           DecisionBook(self.n, int(self.sim.params.max_neighbours), self.invalid, 64 * self.n + 1024))
+        if self.decisions is not None:  # a summary record comes with each action
+            self.book.on_summary = self.decisions.file_summary
 
     # -- the run ------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:

@@ -1,0 +1,78 @@
+"""Installed as ``sitecustomize`` by ``scripts/profile_agent.py --cpu`` (never imported by
+the project): in every agent process it wraps the parts of the main loop's work with
+``time.thread_time_ns`` (the main thread's own CPU time, so time spent waiting for a core
+does not count, unlike a wall-clock sampler on a loaded machine) and writes, when the
+agent's run ends, each part's CPU time per call as JSON to ``$AGENT_CPU_PARTS/<pid>.json``.
+Each wrapper costs one ``thread_time_ns`` pair (1 to 2 us): the parts include it."""
+
+import importlib.abc
+import importlib.util
+import json
+import os
+import sys
+import time
+
+OUT = os.environ.get("AGENT_CPU_PARTS")
+PARTS: dict[str, list[int]] = {}
+_clock = time.thread_time_ns
+
+
+def _timed(function, part):
+    def timed(*args, **kwargs):
+        started = _clock()
+        try:
+            return function(*args, **kwargs)
+        finally:
+            PARTS.setdefault(part, []).append(_clock() - started)
+    return timed
+
+
+def _install(agent_module) -> None:
+    from rlorca.recovery import Recovery
+    from swarm.net.faults import FaultyLink
+
+    Agent = agent_module.Agent
+    for owner, name, part in ((agent_module, "_take", "take the samples"), (Agent, "_run_ended", "run ended?"),
+                              (agent_module, "unpack_view", "decode the view"),
+                              (Recovery, "update_one", "recovery"), (Agent, "_predict", "roll-forward"),
+                              (Agent, "_report", "diagnostics record"), (agent_module, "pack_action", "pack the action"),
+                              (FaultyLink, "send", "put the action"), (Agent, "_echo", "echo"),
+                              (Agent, "answer", "answer()")):
+        setattr(owner, name, _timed(getattr(owner, name), part))
+    init, run = Agent.__init__, Agent.run
+
+    def __init__(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        self._decide = _timed(self._decide, "decide")
+        self.parent_gone = _timed(self.parent_gone, "launcher gone?")
+
+    def run_and_write(self):
+        try:
+            return run(self)
+        finally:
+            with open(os.path.join(OUT, f"{os.getpid()}.json"), "w") as fh:
+                json.dump({"agent": self.id, "echo": self.echo, "parts": PARTS}, fh)
+
+    Agent.__init__, Agent.run = __init__, run_and_write
+
+
+class _Finder(importlib.abc.MetaPathFinder):
+    """Wraps swarm.runtime.agent as soon as it is imported."""
+
+    def find_spec(self, name, path, target=None):
+        if name != "swarm.runtime.agent":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        execute = spec.loader.exec_module
+
+        def exec_module(module):
+            execute(module)
+            _install(module)
+
+        spec.loader.exec_module = exec_module
+        return spec
+
+
+if OUT:
+    sys.meta_path.insert(0, _Finder())
