@@ -728,9 +728,9 @@ class _OneAgent:
             action = self.bike.track(self.states, out["velocity"], self.dt)[0]
             combined = self.bike.track(self.states, out["preferred"], self.dt)[0]
         rows = out["rows"][0].reshape(self.slots, 2)
-        if soft_qp:  # infeasible constraints: piqp's soft QP
+        if soft_qp:  # infeasible constraints: rlorca.safety's least violation
             result = filter_action(out["aim"][0], rows[:count], out["rhs"][0, :count], out["lo"][0], out["hi"][0],
-                                   out["weight"][0, 0])
+                                   out["weight"][0, 0], brake=out["brake"][0])
             action = result.action * self.bike.action_scale
             status, violation = result.status, result.violation
         chosen = np.array([j for j in neighbours if j >= 0], dtype=np.int64)
