@@ -1209,12 +1209,89 @@ done:
     return result;
 }
 
+/* rlorca.obstacles fast paths. edges[E * 4]: each edge of the map (a vertex to the next on its
+ * polygon) as ax, ay, bx, by; owner[E]: its polygon (int64, 0 .. P - 1, each polygon's edges
+ * together). The same arithmetic as the numpy references (ObstacleMap.segment_clearance and
+ * signed_distances), term for term. */
+static double seg_point_dist(double px, double py, double ax, double ay, double bx, double by) {
+    double ex = bx - ax, ey = by - ay, rx = px - ax, ry = py - ay;
+    double t = (rx * ex + ry * ey) / (ex * ex + ey * ey);
+    t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+    double gx = rx - t * ex, gy = ry - t * ey;
+    return sqrt(gx * gx + gy * gy);
+}
+
+/* segment_clearance(edges, px, py, qx, qy) -> the smallest distance [m] between the segment
+ * p-q and any edge; 0 when it crosses one. */
+static PyObject *segment_clearance(PyObject *self, PyObject *args) {
+    Py_buffer b_e;
+    double px, py, qx, qy;
+    if (!PyArg_ParseTuple(args, "y*dddd:segment_clearance", &b_e, &px, &py, &qx, &qy)) return NULL;
+    const double *e = b_e.buf;
+    Py_ssize_t n = b_e.len / (Py_ssize_t)(4 * sizeof(double));
+    double dx = qx - px, dy = qy - py, best = INFINITY;
+    int crosses = 0, moves = dx != 0.0 || dy != 0.0;
+    for (Py_ssize_t k = 0; k < n && !crosses; ++k) {
+        double rx = e[4 * k], ry = e[4 * k + 1], sx = e[4 * k + 2], sy = e[4 * k + 3];
+        double ex = sx - rx, ey = sy - ry, cross = dx * ey - dy * ex, rpx = rx - px, rpy = ry - py;
+        if (cross != 0.0) {
+            double t = (rpx * ey - rpy * ex) / cross, u = (rpx * dy - rpy * dx) / cross;
+            if (t >= 0.0 && t <= 1.0 && u >= 0.0 && u <= 1.0) crosses = 1;
+        }
+        double d = seg_point_dist(px, py, rx, ry, sx, sy);
+        if (d < best) best = d;
+        d = seg_point_dist(qx, qy, rx, ry, sx, sy);
+        if (d < best) best = d;
+        if (moves) {
+            d = seg_point_dist(rx, ry, px, py, qx, qy);
+            if (d < best) best = d;
+            d = seg_point_dist(sx, sy, px, py, qx, qy);
+            if (d < best) best = d;
+        }
+    }
+    PyBuffer_Release(&b_e);
+    return PyFloat_FromDouble(crosses ? 0.0 : best);
+}
+
+/* signed_distance(edges, owner, x, y) -> the distance [m] from (x, y) to the nearest polygon,
+ * negative inside one (minus the depth): per polygon, the distance to its boundary with the
+ * sign of the crossing-number test; the smallest of them. */
+static PyObject *signed_distance(PyObject *self, PyObject *args) {
+    Py_buffer b_e, b_o;
+    double x, y;
+    if (!PyArg_ParseTuple(args, "y*y*dd:signed_distance", &b_e, &b_o, &x, &y)) return NULL;
+    const double *e = b_e.buf;
+    const int64_t *owner = b_o.buf;
+    Py_ssize_t n = b_e.len / (Py_ssize_t)(4 * sizeof(double));
+    double best = INFINITY;
+    for (Py_ssize_t k = 0; k < n;) {
+        int64_t poly = owner[k];
+        double dist = INFINITY;
+        int inside = 0;
+        for (; k < n && owner[k] == poly; ++k) {
+            double ax = e[4 * k], ay = e[4 * k + 1], bx = e[4 * k + 2], by = e[4 * k + 3];
+            double d = seg_point_dist(x, y, ax, ay, bx, by);
+            if (d < dist) dist = d;
+            if ((ay > y) != (by > y) && x < ax + (y - ay) * (bx - ax) / (by - ay)) inside = !inside;
+        }
+        double signed_d = inside ? -dist : dist;
+        if (signed_d < best) best = signed_d;
+    }
+    PyBuffer_Release(&b_e);
+    PyBuffer_Release(&b_o);
+    return PyFloat_FromDouble(best);
+}
+
 static PyMethodDef methods[] = {
     {"decide", (PyCFunction)(void (*)(void))decide, METH_VARARGS | METH_KEYWORDS,
      "decide(params, policy, others_pos, others_vel, others_radius, <INPUTS>, <OUTPUTS>): the decisions of a "
      "batch of agents, written into the OUTPUTS buffers (see rlorca/_kernel.c)."},
     {"close_pairs", (PyCFunction)(void (*)(void))close_pairs, METH_VARARGS | METH_KEYWORDS,
      "close_pairs(positions, cutoff, i_out, j_out, d_out) -> count: the pairs closer than cutoff."},
+    {"segment_clearance", segment_clearance, METH_VARARGS,
+     "segment_clearance(edges, px, py, qx, qy) -> the distance from the segment p-q to the obstacle edges."},
+    {"signed_distance", signed_distance, METH_VARARGS,
+     "signed_distance(edges, owner, x, y) -> the signed distance from (x, y) to the polygons."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -23,6 +23,12 @@ import numpy as np
 
 from rlorca.orca import Lines
 
+try:  # the compiled distances (rlorca/_kernel.c), built on install
+    from rlorca import _kernel
+except ImportError:  # pragma: no cover - an unbuilt checkout: the numpy references
+    _kernel = None
+_FAST = _kernel is not None and hasattr(_kernel, "segment_clearance") and hasattr(_kernel, "signed_distance")
+
 RVO_EPSILON = 1e-5  # [m/s] RVO2's tolerance in the "already covered" test
 STRAIGHT_TOLERANCE = 1e-6  # sine of a turn below which a vertex counts as straight (convex)
 
@@ -119,6 +125,8 @@ class ObstacleMap:
     directions: np.ndarray = field(init=False, repr=False)
     convex: np.ndarray = field(init=False, repr=False)
     polygon_of: np.ndarray = field(init=False, repr=False)
+    edges: np.ndarray = field(init=False, repr=False)
+    """``(V, 4)`` [m] each edge as its vertex and the next, for the compiled distances."""
 
     def __post_init__(self) -> None:
         polygons = tuple(p if isinstance(p, Polygon) else Polygon(p) for p in self.polygons)
@@ -140,7 +148,8 @@ class ObstacleMap:
         # Straight on (sine of the turn within STRAIGHT_TOLERANCE) counts as convex, as in RVO2.
         straight = STRAIGHT_TOLERANCE * np.linalg.norm(incoming, axis=1) * length if len(pts) else turn
         values = {"points": pts, "next_": nxt_a, "prev": prv_a, "directions": directions,
-                  "convex": turn >= -straight, "polygon_of": np.array(owner, dtype=np.int64)}
+                  "convex": turn >= -straight, "polygon_of": np.array(owner, dtype=np.int64),
+                  "edges": np.ascontiguousarray(np.column_stack([pts, pts[nxt_a]]).reshape(-1, 4))}
         for name, value in values.items():
             value.setflags(write=False)
             object.__setattr__(self, name, value)
@@ -163,6 +172,15 @@ class ObstacleMap:
         if not self.polygons:
             return np.full(positions.shape[:-1], np.inf)
         return np.min(self.polygon_distances(positions), axis=-1)
+
+    def signed_distance(self, position: np.ndarray) -> float:
+        """[m] :meth:`signed_distances` of one point ``(2,)``, compiled where built (the
+        same arithmetic; a test holds them equal)."""
+        if not self.polygons:
+            return math.inf
+        if _FAST:
+            return _kernel.signed_distance(self.edges, self.polygon_of, float(position[0]), float(position[1]))
+        return float(self.signed_distances(np.asarray(position, dtype=float)[:2]))
 
     def polygon_distances(self, positions: np.ndarray) -> np.ndarray:
         """[m] signed distance ``(..., P)`` from each position to each polygon's boundary,
@@ -193,7 +211,16 @@ class ObstacleMap:
 
     def segment_clearance(self, a: np.ndarray, b: np.ndarray) -> float:
         """[m] the smallest distance between the segment ``a``-``b`` and any obstacle edge;
-        0 when it crosses one (a segment from outside that crosses no edge stays outside)."""
+        0 when it crosses one (a segment from outside that crosses no edge stays outside).
+        Compiled where built: :meth:`segment_clearance_reference`, term for term."""
+        if not self.polygons:
+            return math.inf
+        if _FAST:
+            return _kernel.segment_clearance(self.edges, float(a[0]), float(a[1]), float(b[0]), float(b[1]))
+        return self.segment_clearance_reference(a, b)
+
+    def segment_clearance_reference(self, a: np.ndarray, b: np.ndarray) -> float:
+        """:meth:`segment_clearance` in numpy."""
         if not self.polygons:
             return math.inf
         p, q = np.asarray(a, float), np.asarray(b, float)

@@ -102,8 +102,8 @@ class VisibilityGraph:
         """Waypoints ``(W, 2)`` after ``start`` up to and including ``goal``, or None."""
         start, goal = np.asarray(start, float), np.asarray(goal, float)
         m = self.obstacles
-        need_start = min(self.distance, float(m.signed_distances(start)))
-        need_goal = min(self.distance, float(m.signed_distances(goal)))
+        need_start = min(self.distance, m.signed_distance(start))
+        need_goal = min(self.distance, m.signed_distance(goal))
         if _visible(m, start, goal, min(need_start, need_goal)):
             return goal[None].copy()
         c = len(self.corners)
@@ -189,16 +189,19 @@ def route_length(start: np.ndarray, route: np.ndarray) -> float:
 def advance(obstacles: ObstacleMap, route: np.ndarray, index: int, position: np.ndarray, radius: float,
             params: RouteParams = RouteParams()) -> int:
     """The index of the waypoint to aim at next, from ``index``: past each waypoint the
-    agent at ``position`` has reached (come within ``radius`` of), or has passed (it is
-    beyond the line through the waypoint square to the route's next leg) with the next
-    waypoint in sight: the segment to it keeps ``radius + clearance`` from the obstacles
-    (or, for an agent closer to one than that, as much as it keeps now, and at least
-    ``radius``). Never goes back; the last waypoint is the goal.
+    agent at ``position`` has passed (it is beyond the line through the waypoint square to
+    the route's next leg) with the next waypoint in sight: the segment to it keeps
+    ``radius + clearance`` from the obstacles (or, for an agent closer to one than that, as
+    much as it keeps now, and at least ``radius``), or has reached (come within ``radius``
+    of) with the next waypoint in reach: the segment keeps ``radius`` (or what the agent
+    keeps now, if less). Never goes back; the last waypoint is the goal. So a waypoint
+    aimed at is always one the agent can drive straight to, if the one before was.
 
     Cost: a few float operations a tick, and a segment test against the obstacle edges only
-    once the agent has passed its waypoint."""
+    once the agent has reached or passed its waypoint."""
     px, py = float(position[0]), float(position[1])
     last = len(route) - 1
+    distance = None
     while index < last:
         hx, hy = float(route[index, 0]), float(route[index, 1])
         ax, ay = float(route[index + 1, 0]), float(route[index + 1, 1])
@@ -207,20 +210,34 @@ def advance(obstacles: ObstacleMap, route: np.ndarray, index: int, position: np.
         passed = tx * (ax - hx) + ty * (ay - hy) > 0.0
         if not (reached or passed):
             break
-        if not reached:
-            here = np.array([px, py])
-            need = max(radius, min(radius + params.clearance, float(obstacles.signed_distances(here))))
-            if not _visible(obstacles, here, route[index + 1], need):
-                break
+        here = np.array([px, py])
+        if distance is None:
+            distance = obstacles.signed_distance(here)
+        need = max(radius, min(radius + params.clearance, distance)) if passed else min(radius, distance)
+        if not _visible(obstacles, here, route[index + 1], need):
+            break
         index += 1
     return index
+
+
+def remaining_lengths(route: np.ndarray) -> np.ndarray:
+    """``(W,)`` [m] the length of the route from each waypoint on to its last (the goal)."""
+    legs = np.linalg.norm(np.diff(route, axis=0), axis=1)
+    return np.append(np.cumsum(legs[::-1])[::-1], 0.0)
 
 
 class RouteFollower:
     """Each agent's route and the waypoint it aims at now: what the policy (or ``orca``'s
     preferred velocity) steers to instead of the goal. The route is planned the first time
-    an agent is seen, from where it is then (its start), and again only if its goal
-    changes; :func:`advance` moves it on. Without obstacles the target is the goal."""
+    an agent is seen, from where it is then (its start), and again when its goal changes;
+    :func:`advance` moves it on. Without obstacles the target is the goal.
+
+    **Planning again.** An agent that can no longer see the waypoint it aims at (its disc
+    would cross an obstacle on the straight way there: the crowd has pushed it into a
+    corridor its route went round, or round the far side of a wall) plans again from where
+    it is. The test is exact but rarely made: the clearance of the segment to the waypoint
+    changes by no more than the agent moves, so after a test that found ``c`` m the next is
+    due only once the agent has moved ``c - radius`` from where it was tested."""
 
     def __init__(self, obstacles: ObstacleMap, radii: np.ndarray | float, params: RouteParams = RouteParams()) -> None:
         self.obstacles = obstacles
@@ -230,6 +247,18 @@ class RouteFollower:
         self.routes: list[np.ndarray] = []
         self.index = np.zeros(0, dtype=np.int64)
         self.goals = np.zeros((0, 2))
+        self.routable = np.ones(0, dtype=bool)  #: the last plan found a route (if not: steer at the goal)
+        self.replans = 0  #: routes planned again from where an agent had been pushed
+        self._tested = np.zeros((0, 2))  # where the waypoint was last seen from
+        self._margin = np.zeros(0)  # [m] how far the agent may move from there and still see it
+        self._rest: list[np.ndarray] = []  # per agent, the route's length left from each waypoint
+
+    def _resize(self, goals: np.ndarray) -> None:
+        n = len(goals)
+        self.routes = [goals[i, None].copy() for i in range(n)]
+        self.index, self.goals = np.zeros(n, dtype=np.int64), np.full_like(goals, np.nan)
+        self.routable, self._tested, self._margin = np.ones(n, dtype=bool), np.zeros((n, 2)), np.full(n, -1.0)
+        self._rest = [np.zeros(1) for _ in range(n)]
 
     def targets(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """``(N, 2)`` [m] the waypoint each agent at ``positions (N, 2)`` bound for ``goals
@@ -239,18 +268,53 @@ class RouteFollower:
             return goals
         positions = np.asarray(positions, dtype=float)
         if len(self.routes) != len(goals):
-            self.routes, self.index, self.goals = [goals[i, None].copy() for i in range(len(goals))], \
-                np.zeros(len(goals), dtype=np.int64), np.full_like(goals, np.nan)
+            self._resize(goals)
         out = np.empty_like(goals)
         for i in range(len(goals)):
             radius = float(self.radii[i if len(self.radii) > 1 else 0])
+            here = positions[i, :2]
             if goals[i, 0] != self.goals[i, 0] or goals[i, 1] != self.goals[i, 1]:  # new (or first) goal
-                try:
-                    self.routes[i] = self.planner.route(positions[i, :2], goals[i], radius)
-                except NoRoute:  # pushed where no route leads: steer at the goal
-                    self.routes[i] = goals[i, None].copy()
-                self.index[i], self.goals[i] = 0, goals[i]
-            self.index[i] = advance(self.obstacles, self.routes[i], int(self.index[i]), positions[i], radius,
-                                    self.params)
-            out[i] = self.routes[i][self.index[i]]
+                self._plan(i, here, goals[i], radius)
+                self.goals[i] = goals[i]
+            before = int(self.index[i])
+            self.index[i] = advance(self.obstacles, self.routes[i], before, here, radius, self.params)
+            if self.index[i] != before:
+                self._margin[i] = -1.0  # a new waypoint: test it
+            if self.routable[i] and not self._sees(i, here, radius):
+                self.replans += 1
+                self._plan(i, here, goals[i], radius)
+            out[i] = self._aim(i, here)
         return out
+
+    def _aim(self, i: int, here: np.ndarray) -> np.ndarray:
+        """Agent ``i``'s target: its waypoint's direction, at the distance left along the
+        route (the goal itself on the last leg)."""
+        k = int(self.index[i])
+        waypoint = self.routes[i][k]
+        if k == len(self.routes[i]) - 1:
+            return waypoint
+        dx, dy = float(waypoint[0]) - float(here[0]), float(waypoint[1]) - float(here[1])
+        gap = math.sqrt(dx * dx + dy * dy)
+        if gap == 0.0:
+            return waypoint
+        scale = (gap + float(self._rest[i][k])) / gap
+        return np.array([float(here[0]) + dx * scale, float(here[1]) + dy * scale])
+
+    def _sees(self, i: int, here: np.ndarray, radius: float) -> bool:
+        """Whether agent ``i`` at ``here`` can drive straight to its waypoint: the segment
+        keeps ``radius`` from the obstacles (or, closer to one than that, what it keeps)."""
+        tx, ty = float(here[0]) - self._tested[i, 0], float(here[1]) - self._tested[i, 1]
+        if math.sqrt(tx * tx + ty * ty) < self._margin[i]:
+            return True  # still seen: it has not moved far enough to lose sight of it
+        clearance = self.obstacles.segment_clearance(here, self.routes[i][self.index[i]])
+        need = min(radius, self.obstacles.signed_distance(here)) if clearance < radius else radius
+        self._tested[i], self._margin[i] = here, clearance - radius
+        return clearance >= need - _SLACK
+
+    def _plan(self, i: int, here: np.ndarray, goal: np.ndarray, radius: float) -> None:
+        try:
+            self.routes[i], self.routable[i] = self.planner.route(here, goal, radius), True
+        except NoRoute:  # pushed where no route leads: steer at the goal (and stop planning)
+            self.routes[i], self.routable[i] = goal[None].copy(), False
+        self._rest[i] = remaining_lengths(self.routes[i])
+        self.index[i], self._margin[i] = 0, -1.0

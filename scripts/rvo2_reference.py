@@ -12,7 +12,8 @@ The preferred velocity is RVO2's examples' (``Blocks.cpp``, ``Circle.cpp``): str
 goal, at top speed beyond ``slow_radius`` and scaled down linearly inside it. With static
 obstacles, RVO2 gets the same polygons (``add_obstacle``, ``process_obstacles``) and each
 agent the same route as the bicycles (:mod:`rlorca.routes`): the preferred velocity points
-at the route's current waypoint, at top speed until the last one (the goal). An agent that
+at the route's current waypoint, slowing only near the goal, and an agent pushed out of
+sight of its waypoint plans again (:class:`rlorca.routes.RouteFollower`). An agent that
 has arrived (final, as in :class:`rlorca.metrics.RunMetrics`) gets preferred velocity 0 and
 keeps running ORCA, so it still steps aside for the others. Method ``rvo2`` stops there,
 like ``Circle.cpp``; ``rvo2-perturbed`` also adds ``Blocks.cpp``'s "perturb a little to avoid
@@ -43,7 +44,7 @@ import numpy as np
 from rlorca.dynamics.bicycle import DT, BicycleParams, heading_velocity
 from rlorca.decision import DecisionParams
 from rlorca.metrics import Event, MetricParams, RunMetrics
-from rlorca.routes import advance, plan_routes
+from rlorca.routes import RouteFollower
 from rlorca.safety import Status
 from rlorca.scenarios import Scenario
 
@@ -147,8 +148,7 @@ class Rvo2Run:
             if radii is not None:
                 self.sim.set_agent_radius(i, float(radius))
         self.map = scenario.obstacle_map
-        self.routes = plan_routes(self.map, self.states, self.goals, bike.radius)
-        self.waypoint = np.zeros(len(self.goals), dtype=int)
+        self.routes = RouteFollower(self.map, self.radii)  # planned on the first step, as the bicycles'
         self.metrics = RunMetrics(self.states, self.goals, self.radii, bike.max_speed, dt,
                                   metric_params, obstacles=self.map)
         self.tick = 0
@@ -182,13 +182,8 @@ class Rvo2Run:
         """Set every preferred velocity, let RVO2 step, measure; returns the log's status
         codes ``(N,)`` and the step's events."""
         arrived = self.metrics.arrived.copy()
-        targets = self.goals.copy()
+        targets = self.routes.targets(self.states[:, :2], self.goals)  # as far off as the route is long
         slow = np.full(len(targets), self.rvo.slow_radius)
-        for i, route in enumerate(self.routes):
-            self.waypoint[i] = advance(self.map, route, int(self.waypoint[i]), self.states[i, :2], self.rvo.radius)
-            targets[i] = route[self.waypoint[i]]
-            if self.waypoint[i] < len(route) - 1:
-                slow[i] = 1e-9  # on the way: top speed at the corner
         pref = preferred_velocities(self.states[:, :2], targets, arrived, self.rvo.max_speed, slow)
         if self.rvo.perturbation > 0:
             angle = self.rng.uniform(0.0, 2.0 * np.pi, len(pref))

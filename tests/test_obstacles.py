@@ -303,3 +303,21 @@ def test_velocities_with_obstacles_and_agents_match_rvo2():
                 np.testing.assert_allclose(chosen, rvo_velocity, atol=1e-2, err_msg=f"case {case}")
     for name, count in outcomes.items():
         assert count >= 10, f"the random cases hit {name} only {count} times: {outcomes}"
+
+
+@pytest.mark.skipif(not __import__("rlorca.obstacles").obstacles._FAST, reason="the compiled kernel is not built")
+def test_compiled_distances_equal_the_numpy_references_on_random_worlds():
+    # The routes' sight tests run the compiled segment clearance and signed distance; they
+    # are the references' arithmetic term for term (up to the last bit of a sum).
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        polygons, *_ = random_world(rng)
+        m = ObstacleMap.of([Polygon(p) for p in polygons])
+        points = rng.uniform(-4.5, 4.5, (20, 2))
+        points[:3] = m.points[rng.integers(0, len(m.points), 3)]  # on a vertex
+        for p, q in zip(points, np.roll(points, 1, axis=0)):
+            if rng.random() < 0.1:
+                q = p.copy()  # a segment of length 0
+            assert m.segment_clearance(p, q) == pytest.approx(m.segment_clearance_reference(p, q), abs=1e-12)
+            assert (m.segment_clearance(p, q) == 0.0) == (m.segment_clearance_reference(p, q) == 0.0)
+            assert m.signed_distance(p) == pytest.approx(float(m.signed_distances(p)), abs=1e-12)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rlorca.obstacles import ObstacleMap
-from rlorca.routes import NoRoute, RoutePlanner, RouteParams, advance, corner_points, plan_routes
+from rlorca.routes import NoRoute, RouteFollower, RoutePlanner, RouteParams, advance, corner_points, plan_routes
 
 SQUARE = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]
 PARAMS = RouteParams(clearance=0.25)  # with radius 0.25: 0.5 m from the walls
@@ -84,3 +84,48 @@ def test_advance_past_reached_or_passed_waypoints_with_the_next_in_sight():
     # Past the first corner's line but on the square's far side, the second is hidden: stay.
     assert advance(m, route, 0, [-1.4, -0.5], 0.25, PARAMS) == 0
     assert advance(m, route, 2, [-3, 0.5], 0.25, PARAMS) == 2
+
+
+def corridor_walls():
+    """Two walls 0.5 m thick either side of a corridor 1.5 m wide along x in [-4, 4]: the
+    way through it, and the ways round either wall."""
+    return ObstacleMap.of([box(-4, 0.75, 4, 1.25), box(-4, -1.25, 4, -0.75)])
+
+
+def test_an_agent_pushed_out_of_sight_of_its_waypoint_plans_again():
+    m = corridor_walls()
+    follower = RouteFollower(m, 0.25, PARAMS)
+    start, goal = np.array([[-5.0, 1.6]]), np.array([[5.0, 1.6]])
+    first = follower.targets(start, goal)
+    # From above the top wall the route goes over it: the corner first.
+    assert first[0, 1] > 1.25 and follower.replans == 0
+    over = follower.routes[0].copy()
+    # Still in sight of that corner a little way on: no new plan, the same route.
+    follower.targets(np.array([[-4.8, 1.7]]), goal)
+    assert follower.replans == 0 and np.array_equal(follower.routes[0], over)
+    # Pushed into the corridor, where the top wall hides the corner: it plans from there,
+    # straight along the corridor and out to the goal.
+    inside = follower.targets(np.array([[-3.0, 0.0]]), goal)
+    assert follower.replans == 1
+    assert m.segment_clearance(np.array([-3.0, 0.0]), inside[0]) >= 0.25
+    assert np.all(np.abs(follower.routes[0][:-1, 1]) < 0.75)  # its corners are inside the corridor
+    # Then it goes on as planned: no new plan while the waypoint stays in sight.
+    follower.targets(np.array([[-2.0, 0.0]]), goal)
+    assert follower.replans == 1
+
+
+def test_the_sight_test_is_skipped_only_while_the_agent_cannot_have_lost_sight():
+    # The cache: after a test that found the segment c m clear, the next is due once the
+    # agent has moved c - radius. Every answer agrees with testing every time.
+    m = corridor_walls()
+    rng = np.random.default_rng(3)
+    cached, fresh = RouteFollower(m, 0.25, PARAMS), RouteFollower(m, 0.25, PARAMS)
+    goal = np.array([[5.0, 0.0]])
+    position = np.array([[-5.0, 0.0]])
+    for _ in range(400):
+        position = position + rng.normal(0.0, 0.08, (1, 2))
+        if m.signed_distances(position[0]) < 0.26:
+            position = np.array([[-5.0, rng.uniform(-3, 3)]])
+        fresh._margin[:] = -1.0  # forget: test now
+        assert np.array_equal(cached.targets(position, goal), fresh.targets(position, goal))
+        assert cached.replans == fresh.replans
