@@ -713,20 +713,14 @@ class _OneAgent:
                                  else np.ascontiguousarray(nbr_radii, dtype=float))
         _kernel.decide(**args)
         # the kernel's outputs, as _decide_compiled turns them into a batch's, for row 0
-        status, violation, count, m, backed, soft_qp, *neighbours = (
-            out["status"][0, 0].item(), out["violation"][0, 0].item(), out["count"][0, 0].item(),
-            out["obstacle_count"][0, 0].item(), bool(out["backed"][0, 0]), bool(out["soft_qp"][0, 0]),
-            *out["neighbours"][0].tolist())
+        status, violation, m, backed, *neighbours = (
+            out["status"][0, 0].item(), out["violation"][0, 0].item(), out["obstacle_count"][0, 0].item(),
+            bool(out["backed"][0, 0]), *out["neighbours"][0].tolist())
         action, combined = out["actions"][0].copy(), out["combined"][0].copy()
         if self.method is Method.ORCA and status != Status.ARRIVED:  # the robot's controller tracks them
             action = self.bike.track(self.states, out["velocity"], self.dt)[0]
             combined = self.bike.track(self.states, out["preferred"], self.dt)[0]
         rows = out["rows"][0].reshape(self.slots, 2)
-        if soft_qp:  # infeasible constraints: rlorca.safety's least violation
-            result = filter_action(out["aim"][0], rows[:count], out["rhs"][0, :count], out["lo"][0], out["hi"][0],
-                                   out["weight"][0, 0], brake=out["brake"][0])
-            action = result.action * self.bike.action_scale
-            status, violation = result.status, result.violation
         chosen = np.array([j for j in neighbours if j >= 0], dtype=np.int64)
         used = m + len(chosen) if self.method is not Method.RL else 0
         table = out["lines"][0, : 4 * used].reshape(used, 4).copy()  # the buffers are this object's
