@@ -41,7 +41,7 @@ def _view(tick: int, age: float) -> tuple[bytes, dict]:
     vel = bicycle.heading_velocity(states)
     pos = states[:, :2]
     block = Neighbourhoods(5.0, 10).views(pos, np.concatenate([pos, vel], 1))[2]  # all 7 others
-    payload = pack_view(tick, 2, states[2], vel[2], sc.goals[2], False, *block, NOW - age)
+    payload = pack_view(tick, 2, states[2], vel[2], sc.goals[2], False, *block, NOW - age, 10)
     return payload, {"state": states[2], "vel": vel[2], "goal": sc.goals[2], "pos": np.delete(pos, 2, 0),
                      "nvel": np.delete(vel, 2, 0)}
 

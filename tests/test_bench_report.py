@@ -1,7 +1,8 @@
 """scripts/bench_runtime.py's document (scripts/runtime_bench/report.py and template.md):
 rendered from a kept results.json, it is exactly the text the script wrote before its prose
 moved into the template (tests/data/bench_runtime_render.md, written by that version; its
-targets since rewritten for the echo floor's), and the script runs on a tiny size."""
+targets since rewritten for the echo floor's, its view sizes for the view's reach field
+and its sweep table for the views at a short reach), and the script runs on a tiny size."""
 
 from __future__ import annotations
 

@@ -28,7 +28,7 @@ def _view(**changes):
     message = msgpack.unpackb(pack_view(
         7, 1, np.array([1.0, 2.0, 0.5, 0.3]), np.array([0.2, 0.1]), np.array([5.0, 5.0]), False,
         np.array([0, 1, 3], dtype="<i4").tobytes(),
-        np.arange(12, dtype="<f8").tobytes(), 1234.5), raw=False)
+        np.arange(12, dtype="<f8").tobytes(), 1234.5, 4), raw=False)
     message.update(changes)
     return msgpack.packb(message, use_bin_type=True)
 
@@ -43,9 +43,9 @@ def test_a_view_round_trips_bit_for_bit_and_drops_the_recipient_itself():
     state = np.array([1.0 / 3.0, -2.0 / 7.0, math.pi, 0.1 + 0.2])
     nbr = np.array([[1.0, 2.0, 3.0, 4.0], [np.nextafter(1.0, 2.0), -0.0, 1e-300, 5.0]])
     payload = pack_view(3, 1, state, np.array([0.1, 0.2]), np.array([9.0, 8.0]), True,
-                        np.array([1, 4], dtype="<i4").tobytes(), nbr.tobytes(), 10.0)
+                        np.array([1, 4], dtype="<i4").tobytes(), nbr.tobytes(), 10.0, 3)
     view = unpack_view(payload, agent=1, agents=5)
-    assert view.tick == 3 and view.arrived is True
+    assert view.tick == 3 and view.arrived is True and view.reach == 3
     assert np.array_equal(view.state, state)
     assert view.nbr_ids.tolist() == [4]
     assert np.array_equal(view.nbr, nbr[1:])
@@ -74,6 +74,9 @@ def test_a_view_round_trips_bit_for_bit_and_drops_the_recipient_itself():
     ({"nbr": [1.0] * 12}, "bytes.*nbr"),
     ({"nbr": msgpack.ExtType(1, b"x")}, "ext.*nbr"),
     ({"extra": 1}, "unknown"),
+    ({"reach": 65}, "reach"),
+    ({"reach": -1}, "reach"),
+    ({"reach": 2.0}, "reach"),
 ])
 def test_a_bad_view_is_rejected_with_the_reason(changes, reason):
     with pytest.raises(InvalidMessage, match=reason):
@@ -181,10 +184,10 @@ def test_the_schemas_write_the_bytes_msgpack_writes_for_the_same_map():
     docs/protocol.md, byte for byte what msgpack.packb gives the same fields in the same
     order (so any msgpack client reads them, and the decoders read what such a client writes)."""
     view = pack_view(300, 1, np.array([1.0, -2.5, 0.5, 0.3]), np.array([0.2, 0.1]), np.array([5.0, 5.0]), True,
-                     np.array([0, 3], dtype="<i4").tobytes(), np.arange(8, dtype="<f8").tobytes(), 1234.5)
+                     np.array([0, 3], dtype="<i4").tobytes(), np.arange(8, dtype="<f8").tobytes(), 1234.5, 10)
     assert view == msgpack.packb(msgpack.unpackb(view, raw=False), use_bin_type=True)
     assert list(msgpack.unpackb(view, raw=False)) == ["v", "tick", "id", "state", "vel", "goal", "arrived",
-                                                      "nbr_ids", "nbr", "sent"]
+                                                      "nbr_ids", "nbr", "sent", "reach"]
     action = pack_action(2, 7, (0.1, -1.0), (0.2, -1.5), 1, False, 55.0, 3, 4, 5)
     assert action == msgpack.packb({"v": 1, "id": 2, "tick": 7, "action": [0.1, -1.0], "combined": [0.2, -1.5],
                                     "status": 1, "backing": False, "compute_us": 55.0, "rejected": 3,

@@ -59,6 +59,32 @@ def test_the_decision_picks_the_same_neighbours_from_the_view_as_from_everyone()
                 assert from_view.tolist() == everyone.tolist(), (trial, i)
 
 
+def test_each_agent_is_told_of_whoever_its_own_roll_forward_could_bring_among_its_k_nearest():
+    """Per-agent horizons (the view's reach): rolled forward by anything up to its own
+    horizon, each agent's decision picks the same neighbours from its view as from everyone;
+    and a shorter horizon never tells an agent of more."""
+    rng = np.random.default_rng(23)
+    for trial in range(40):
+        n = int(rng.integers(2, 120))
+        positions, public = _crowd(rng, n, rng.uniform(2, 40))
+        sensing, k, horizon, top = rng.uniform(1, 8), int(rng.integers(1, 12)), rng.uniform(0.1, 0.6), rng.uniform(0.2, 2)
+        speeds = np.hypot(public[:, 2], public[:, 3])
+        public[:, 2:] *= np.minimum(1.0, top / np.maximum(speeds, 1e-12))[:, None]
+        hood = Neighbourhoods(sensing, k, horizon, top)
+        horizons = rng.uniform(0, horizon, n)
+        told, widest = hood.told(positions, public, horizons), hood.told(positions, public)
+        for i in range(n):
+            assert set(told[i].tolist()) <= set(widest[i].tolist())
+            for _ in range(3):
+                h = rng.uniform(0, horizons[i])
+                own = positions[i] + rng.uniform(-1, 1, 2) / np.sqrt(2) * top * h
+                rolled = positions + public[:, 2:] * h
+                others = np.delete(np.arange(n), i)
+                everyone = others[nearest_within(own, rolled[others], k, sensing)]
+                view = told[i]
+                assert view[nearest_within(own, rolled[view], k, sensing)].tolist() == everyone.tolist(), (trial, i)
+
+
 def test_a_view_holds_about_k_agents_however_large_the_swarm():
     """At one agent per 4 m^2, a 5 m range and K = 10, agents at rest: the views of a swarm
     of 2000 hold no more agents than those of a swarm of 200 (the block of cells held ~50)."""
@@ -70,6 +96,19 @@ def test_a_view_holds_about_k_agents_however_large_the_swarm():
         told = Neighbourhoods(5.0, 10, 0.5, 1.0).told(positions, public)
         sizes[n] = np.mean([len(t) for t in told])
     assert 10 <= sizes[2000] <= 1.1 * sizes[200] and sizes[2000] < 30
+
+
+def test_quick_answers_get_views_of_little_more_than_the_k_nearest():
+    """Moving agents at one per 4 m^2: a horizon of 2 ticks (0.1 s) tells each agent of far
+    fewer than the 0.5 s of the slowest answers, and of at least K."""
+    rng = np.random.default_rng(3)
+    positions, public = _crowd(rng, 400, 40.0)
+    speeds = np.hypot(public[:, 2], public[:, 3])
+    public[:, 2:] *= (0.9 / np.maximum(speeds, 1e-12))[:, None]  # everyone at 0.9 m/s
+    hood = Neighbourhoods(5.0, 10, 0.5, 1.0)
+    widest = np.mean([len(t) for t in hood.told(positions, public)])
+    quick = np.mean([len(t) for t in hood.told(positions, public, np.full(400, 0.1))])
+    assert 10 <= quick < 0.7 * widest, (quick, widest)
 
 
 def test_views_pack_ids_and_rows_little_endian():
@@ -87,11 +126,13 @@ def test_cells_hold_the_range_and_the_reach_of_a_roll_forward():
     assert hood.cells(np.array([[-0.1, 0.1], [5.9, -3.1]])).tolist() == [[-1, 0], [1, -2]]
 
 
-def _told_one_cell_at_a_time(hood, positions, public):
+def _told_one_cell_at_a_time(hood, positions, public, horizons=None):
     """The definition of swarm.runtime.neighbourhood, written out one occupied cell at a
-    time (what the world ran before it chose for all agents at once)."""
+    time (what the world ran before it chose for all agents at once), each agent for its
+    own horizon."""
     x, y = positions[:, 0], positions[:, 1]
-    reach = (hood.max_speed + np.hypot(public[:, 2], public[:, 3])) * hood.horizon
+    horizons = np.full(len(positions), hood.horizon) if horizons is None else horizons
+    top = hood.max_speed + np.hypot(public[:, 2], public[:, 3])
     by_cell: dict = {}
     for i, cell in enumerate(map(tuple, hood.cells(positions).tolist())):
         by_cell.setdefault(cell, []).append(i)
@@ -101,8 +142,9 @@ def _told_one_cell_at_a_time(hood, positions, public):
         block = np.array(sorted(j for dx in (-1, 0, 1) for dy in (-1, 0, 1) for j in by_cell.get((cx + dx, cy + dy), ())))
         dist = np.hypot(x[block][None, :] - x[mine][:, None], y[block][None, :] - y[mine][:, None])
         valid = block[None, :] != mine[:, None]
-        nearest = np.where(valid, dist - reach[block], np.inf)
-        farthest = np.where(valid, dist + reach[block], np.inf)
+        reach = top[block][None, :] * horizons[mine][:, None]
+        nearest = np.where(valid, dist - reach, np.inf)
+        farthest = np.where(valid, dist + reach, np.inf)
         bound = (np.partition(farthest, hood.k - 1, axis=1)[:, hood.k - 1:hood.k] if len(block) > hood.k
                  else np.full((len(mine), 1), np.inf))
         keep = (nearest < hood.sensing_range + 1e-6) & (nearest <= bound + 1e-6)
@@ -125,10 +167,11 @@ def test_choosing_for_all_agents_at_once_equals_the_definition_one_cell_at_a_tim
         public[:, :2] = positions
         horizon, top = (0.0, 0.0) if trial % 3 == 0 else (rng.uniform(0, 0.6), rng.uniform(0.2, 2.0))
         hood = Neighbourhoods(rng.uniform(0.5, 8), int(rng.integers(1, 14)), horizon, top)
-        told = hood.told(positions, public)
-        expected = _told_one_cell_at_a_time(hood, positions, public)
+        horizons = None if trial % 2 else rng.uniform(0, horizon, n) * (rng.uniform(size=n) < 0.7)
+        told = hood.told(positions, public, horizons)
+        expected = _told_one_cell_at_a_time(hood, positions, public, horizons)
         assert [t.tolist() for t in told] == [e.tolist() for e in expected], trial
-        views = hood.views(positions, public)
+        views = hood.views(positions, public, horizons)
         for (ids, rows), e in zip(views, expected):
             assert np.frombuffer(ids, "<i4").tolist() == e.tolist()
             assert np.array_equal(np.frombuffer(rows, "<f8").reshape(-1, 4), public[e])

@@ -185,10 +185,12 @@ def estimates(burst: list[dict[str, Any]], cores: int) -> str:
 
 
 def sweep_table(sweep: list[dict[str, Any]]) -> str:
-    L = [f"| agents | arena side [m] | neighbours/view (mean) | view bytes/agent/s | world: packing one tick's views [ms] | agent: answer() per fresh view [us] | per view {OLD_VIEW * 1e3:.0f} ms old [us] | of which decoding the view [us] |",
-         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    L = [f"| agents | arena side [m] | neighbours/view (mean), widest reach | view bytes/agent/s | neighbours/view, reach 2 ticks | view bytes/agent/s | world: packing one tick's views [ms] | agent: answer() per fresh view [us] | per view {OLD_VIEW * 1e3:.0f} ms old [us] | of which decoding the view [us] |",
+         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for s in sweep:
-        L.append(f"| {s['n']} | {s['side']:.1f} | {s['neighbours']:.1f} | {s['bytes_per_s']:,.0f} | "
+        quick = (f"{s['quick_neighbours']:.1f} | {s['quick_bytes_per_s']:,.0f}" if "quick_neighbours" in s
+                 else "- | -")
+        L.append(f"| {s['n']} | {s['side']:.1f} | {s['neighbours']:.1f} | {s['bytes_per_s']:,.0f} | {quick} | "
                  f"{s['pack_ms']:.2f} | {s['answer_us']:.0f} | {s['answer_old_us']:.0f} | {s['unpack_us']:.0f} |")
     return "\n".join(L)
 

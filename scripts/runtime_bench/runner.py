@@ -231,21 +231,27 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
     from swarm.runtime.agent import Agent, RunConfig
     from swarm.runtime.world import _neighbourhoods
 
+    from swarm.runtime.actions import REACH_SLACK
+    from swarm.runtime.agent import MAX_LEAD
+
     rows = []
     hood = _neighbourhoods(DecisionParams(), [BicycleParams()], "realtime", PERIOD)  # as the world's
     for n in sizes:
         sc = make_scenario("random", agents=n, seed=seed)
         pos = sc.starts[:, :2]
         public = np.concatenate([pos, np.zeros((n, 2))], axis=1)
-        blocks = hood.views(pos, public)
-        sizes_b = [len(pack_view(0, i, sc.starts[i], np.zeros(2), sc.goals[i], False, *blocks[i], 0.0))
+        blocks = hood.views(pos, public)  # before any answer: the widest reach
+        sizes_b = [len(pack_view(0, i, sc.starts[i], np.zeros(2), sc.goals[i], False, *blocks[i], 0.0, MAX_LEAD))
+                   for i in range(n)]
+        quick = hood.views(pos, public, np.full(n, REACH_SLACK * PERIOD))  # answers on time: lead 0
+        quick_b = [len(pack_view(0, i, sc.starts[i], np.zeros(2), sc.goals[i], False, *quick[i], 0.0, REACH_SLACK))
                    for i in range(n)]
         costs = []  # [ms] the world's packing of one tick's views (World._publish_views less the puts)
         for _ in range(max(5, 2000 // n)):
             t0 = time.perf_counter()
             bl = hood.views(pos, public)
             for i in range(n):
-                pack_view(0, i, sc.starts[i], public[i, 2:], sc.goals[i], False, *bl[i], 0.0)
+                pack_view(0, i, sc.starts[i], public[i, 2:], sc.goals[i], False, *bl[i], 0.0, MAX_LEAD)
             costs.append((time.perf_counter() - t0) * 1e3)
         # one agent process's Python work per view (Agent.answer: decode and check the view,
         # recovery, the decision, pack the action), for the agent with the median neighbours
@@ -261,7 +267,7 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
         for k in range(400):
             for age, (agent, sent) in agents.items():  # age [s]: the view's "sent" that long ago
                 v = pack_view(k, a, sc.starts[a], np.zeros(2), sc.goals[a], False, *blocks[a],
-                              time.time() - age)
+                              time.time() - age, MAX_LEAD)
                 t0 = time.perf_counter()
                 unpack_view(v, a, n)
                 t1 = time.perf_counter()
@@ -273,6 +279,8 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
         rows.append({"n": n, "side": float(np.ptp(np.concatenate([sc.starts[:, :2], sc.goals]), axis=0).max()),
                      "neighbours": float(np.mean([len(b[0]) // 4 for b in blocks])),
                      "bytes_per_s": float(np.mean(sizes_b)) / PERIOD,
+                     "quick_neighbours": float(np.mean([len(b[0]) // 4 for b in quick])),
+                     "quick_bytes_per_s": float(np.mean(quick_b)) / PERIOD,
                      "pack_ms": float(np.median(costs)),
                      "answer_us": float(np.median(answer[0.0])),
                      "answer_old_us": float(np.median(answer[OLD_VIEW])),

@@ -97,6 +97,7 @@ def _unpack(payload: bytes, limit: int) -> dict[str, Any]:
 # limits) is checked after it. msgspec encodes a struct as the map of its fields in their
 # order, the bytes msgpack.packb gives the same dict (a test says so).
 
+MAX_LEAD = 64  # [ticks] the largest lead an action may claim, and a view's reach
 _MAX_FLOAT = sys.float_info.max
 Finite = Annotated[float, msgspec.Meta(ge=-_MAX_FLOAT, le=_MAX_FLOAT)]  # NaN and +-inf fail both
 Count = Annotated[int, msgspec.Meta(ge=0, le=2**62)]
@@ -113,6 +114,7 @@ class _ViewWire(msgspec.Struct, forbid_unknown_fields=True):
     nbr_ids: bytes
     nbr: bytes
     sent: Finite
+    reach: Annotated[int, msgspec.Meta(ge=0, le=MAX_LEAD)]
 
 
 class _ActionWire(msgspec.Struct, forbid_unknown_fields=True, omit_defaults=True):
@@ -174,6 +176,9 @@ class View:
     nbr_ids: np.ndarray  #: (M,) int32, ascending, without ``id``
     nbr: np.ndarray  #: (M, 4) [x m, y m, vx m/s, vy m/s]
     sent: float  #: [s] the world's wall clock (time.time()) when it published the view
+    #: [ticks] the longest roll-forward the view holds everyone for: whoever the agent's
+    #: decision could pick after rolling the snapshot forward this many ticks is among ``nbr``
+    reach: int
 
 
 def _floats(values) -> tuple[float, ...]:
@@ -184,11 +189,12 @@ def _floats(values) -> tuple[float, ...]:
 
 
 def pack_view(tick: int, agent: int, state: np.ndarray, velocity: np.ndarray, goal: np.ndarray,
-              arrived: bool, nbr_ids: bytes, nbr: bytes, sent: float) -> bytes:
+              arrived: bool, nbr_ids: bytes, nbr: bytes, sent: float, reach: int) -> bytes:
     """``nbr_ids`` (int32 LE) and ``nbr`` (float64 LE, 4 per neighbour) already packed
-    (:meth:`swarm.runtime.neighbourhood.Neighbourhoods.views`)."""
+    (:meth:`swarm.runtime.neighbourhood.Neighbourhoods.views`) for a roll-forward of up to
+    ``reach`` ticks."""
     return _ENCODER.encode(_ViewWire(SCHEMA_VERSION, int(tick), int(agent), _floats(state), _floats(velocity),
-                                     _floats(goal), bool(arrived), nbr_ids, nbr, float(sent)))
+                                     _floats(goal), bool(arrived), nbr_ids, nbr, float(sent), int(reach)))
 
 
 def unpack_view(payload: bytes, agent: int, agents: int) -> View:
@@ -225,7 +231,7 @@ def unpack_view(payload: bytes, agent: int, agents: int) -> View:
     view = _new_view(View)  # what View(...) makes, without its frozen __init__'s nine setattrs
     view.__dict__.update(tick=m.tick, id=agent, state=own[:4], velocity=own[4:6], goal=own[6:],
                          arrived=m.arrived, nbr_ids=np.frombuffer(raw_ids, dtype=_I4),
-                         nbr=np.frombuffer(raw_nbr, dtype=_F8).reshape(count, 4), sent=m.sent)
+                         nbr=np.frombuffer(raw_nbr, dtype=_F8).reshape(count, 4), sent=m.sent, reach=m.reach)
     return view
 
 
@@ -256,7 +262,6 @@ class Action:
     summary: tuple[float, int, int] | None = None
 
 
-MAX_LEAD = 64  # [ticks] the largest lead an action may claim
 
 
 def pack_action(agent: int, tick: int, action, combined, status: int, backing: bool,

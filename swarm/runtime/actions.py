@@ -19,6 +19,8 @@ from swarm.net import keys
 from swarm.net.messages import MAX_LEAD, InvalidLog, InvalidMessage, unpack_action
 
 COMPUTE_SAMPLES = 100_000  # decision times kept for the percentiles; the older half goes
+LEAD_MEMORY = 20  # [actions] an agent's recent leads, which size its views' reach
+REACH_SLACK = 2  # [ticks] a view's reach over the largest recent lead of its agent
 
 
 class ActionBook:
@@ -43,6 +45,13 @@ class ActionBook:
         self.agent_rejected = np.zeros(n, dtype=np.int64)  #: views the agents say they rejected
         self.agent_dropped = np.zeros(n, dtype=np.int64)  #: actions the agents' own faults dropped
         self.compute_us: list[float] = []  #: [us] the agents' decision times
+        # each agent's last LEAD_MEMORY leads (a ring; before any action: the most there is)
+        self._leads = np.full((n, LEAD_MEMORY), MAX_LEAD, dtype=np.int64)
+        self._lead_at = np.zeros(n, dtype=np.int64)
+        self.reach_sent: dict[int, np.ndarray] = {}  #: view tick -> (N,) the reach its views had
+        #: valid actions planned further ahead than their view's reach (decided on a view that
+        #: may have left out someone the longer roll-forward would bring among the K nearest)
+        self.beyond_reach = 0
         #: gets ``(key, action)`` for every valid action carrying a decision's summary record
         self.on_summary: Callable[[str, Any], None] | None = None
 
@@ -72,6 +81,11 @@ class ActionBook:
         if len(self.compute_us) > COMPUTE_SAMPLES:
             del self.compute_us[: len(self.compute_us) // 2]
         self.lead_counts[action.lead] += 1
+        self._leads[i, self._lead_at[i] % LEAD_MEMORY] = action.lead
+        self._lead_at[i] += 1
+        reach = self.reach_sent.get(action.tick)
+        if reach is not None and action.lead > reach[i]:
+            self.beyond_reach += 1
         target = action.tick + action.lead
         if target < tick:
             self.late_actions += 1
@@ -82,6 +96,17 @@ class ActionBook:
         if known is None or action.tick >= known.tick:
             pending[target] = action
         return i if target == tick else None
+
+    def reach(self, most: int) -> np.ndarray:
+        """``(N,)`` [ticks] how far each agent's next view must hold everyone for: REACH_SLACK
+        ticks beyond the largest lead of its last LEAD_MEMORY actions, at most ``most`` (the
+        farthest an agent predicts); ``most`` until its actions have come."""
+        return np.minimum(self._leads.max(axis=1) + REACH_SLACK, most)
+
+    def sent_reach(self, tick: int, reach: np.ndarray) -> None:
+        """Note the reach of the views of ``tick`` (the last 4 x LEAD_MEMORY ticks' are kept)."""
+        self.reach_sent[tick] = reach
+        self.reach_sent.pop(tick - 4 * LEAD_MEMORY, None)
 
     def actions_for(self, tick: int, answered: np.ndarray, alive: np.ndarray, arrived: np.ndarray,
                     states: np.ndarray, dt: float, park: Callable[[int], Any]):

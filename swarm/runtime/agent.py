@@ -471,6 +471,9 @@ class Agent:
         its neighbours moved on at
         their velocity (``p + v * age``), and with the safety margin grown by the distance
         a neighbour could deviate from that in the meantime, ``max_accel * age^2 / 2``.
+        The view holds everyone the decision could pick after a roll-forward of up to its
+        ``reach`` ticks; a lead beyond it (a view much later than the recent ones) is used
+        as it is, on the agents the view holds (the world counts those, ``beyond_reach``).
         """
         cfg = self.config
         if cfg.clock != "realtime" or not self.predict:
@@ -496,11 +499,10 @@ class Agent:
         applied = self._sent[max(before)] if before else (0.0, 0.0)
         step_one = getattr(robot, "step_one", None)  # the model's step in floats, if it has one
         if step_one is not None:
-            state, velocity = tuple(view.state.tolist()), tuple(view.velocity.tolist())
+            state, velocity = view.state.tolist(), view.velocity.tolist()
             for tick in range(view.tick, view.tick + lead):
                 applied = self._sent.get(tick, applied)
-                state, velocity = step_one(state, applied, cfg.dt)
-            state, velocity = np.array(state), np.array(velocity)
+                state, velocity = step_one(state, applied, cfg.dt)  # tuples: decide() takes them as they are
         else:
             state, velocity = view.state[None], view.velocity[None]
             for tick in range(view.tick, view.tick + lead):

@@ -16,6 +16,12 @@ nearer than it can be left out). The agent thus decides exactly as it would on e
 around it, and a view holds about K agents and those that could come in range meanwhile,
 however large and dense the swarm.
 
+An agent that answers sooner rolls forward less: the world gives each agent the horizon
+its recent answers needed (``horizons``, each at most ``horizon``; docs/protocol.md, the
+view's ``reach``), and the margins above are those of that horizon, so a view holds little
+more than the K nearest when answers are quick, and the larger margins only when they are
+slow.
+
 The search runs on square cells ``R + 2 max_speed horizon`` wide, so that everyone who could
 count lies in the 3 x 3 block of cells around the agent; the distances are compared with a
 margin of :data:`SLACK` so that rounding never leaves out one the agent would see.
@@ -53,22 +59,25 @@ class Neighbourhoods:
         """``(N, 2)`` integer cell coordinates of ``positions (N, 2)`` [m]."""
         return np.floor(np.asarray(positions, dtype=float) / self.cell_size).astype(np.int64)
 
-    def told(self, positions: np.ndarray, public: np.ndarray) -> list[np.ndarray]:
+    def told(self, positions: np.ndarray, public: np.ndarray, horizons: np.ndarray | None = None) -> list[np.ndarray]:
         """For each agent at ``positions (N, 2)`` [m], whose public rows ``public (N, 4)``
-        are ``[x, y, vx, vy]``, the ids ``(M,)`` ascending of the others it is told about."""
-        ids, starts = self._choose(positions, public)
+        are ``[x, y, vx, vy]``, the ids ``(M,)`` ascending of the others it is told about,
+        for a roll-forward of at most ``horizons (N,)`` [s] each (None: ``horizon``)."""
+        ids, starts = self._choose(positions, public, horizons)
         return np.split(ids, starts[1:-1])
 
-    def views(self, positions: np.ndarray, public: np.ndarray) -> list[tuple[bytes, bytes]]:
+    def views(self, positions: np.ndarray, public: np.ndarray,
+              horizons: np.ndarray | None = None) -> list[tuple[bytes, bytes]]:
         """For each agent, :meth:`told` packed for the view message: ``(ids as int32 LE,
         their public rows (M, 4) as float64 LE)``."""
-        ids, starts = self._choose(positions, public)
+        ids, starts = self._choose(positions, public, horizons)
         id_bytes = ids.astype("<i4").tobytes()
         row_bytes = np.asarray(public, dtype="<f8")[ids].tobytes()
         bounds = starts.tolist()
         return [(id_bytes[4 * a:4 * b], row_bytes[32 * a:32 * b]) for a, b in zip(bounds, bounds[1:])]
 
-    def _choose(self, positions: np.ndarray, public: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _choose(self, positions: np.ndarray, public: np.ndarray,
+                horizons: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """Who each agent is told about, all agents at once: the ids ``(P,)`` of agent 0's,
         then agent 1's, ..., each ascending, and where each agent's start, ``(N + 1,)``.
 
@@ -81,7 +90,13 @@ class Neighbourhoods:
         if n == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64)
         velocities = np.asarray(public, dtype=float)[:, 2:]
-        reach = (self.max_speed + np.hypot(velocities[:, 0], velocities[:, 1])) * self.horizon  # m_j [m]
+        top = self.max_speed + np.hypot(velocities[:, 0], velocities[:, 1])  # [m/s] m_j = top_j h_i
+        if horizons is None:
+            horizons = np.full(n, self.horizon)
+        else:
+            horizons = np.asarray(horizons, dtype=float)
+            if horizons.shape != (n,) or not (np.all(horizons >= 0) and np.all(horizons <= self.horizon)):
+                raise ValueError(f"horizons must be {n} numbers in [0, {self.horizon}] s")
         # cells numbered column by column, with a free row and column all round, so that a
         # neighbouring cell's number is the cell's own plus an offset
         cells = self.cells(positions)
@@ -104,8 +119,9 @@ class Neighbourhoods:
         pair_i, pair_j = pair_i[others], pair_j[others]  # still agent by agent
         where = positions[:, 0] + 1j * positions[:, 1]
         dist = np.abs(where[pair_j] - where[pair_i])
-        nearest = dist - reach[pair_j]  # d_j - m_j
-        farthest = dist + reach[pair_j]  # d_j + m_j
+        margin = top[pair_j] * horizons[pair_i]  # m_j for agent i's roll-forward [m]
+        nearest = dist - margin  # d_j - m_j
+        farthest = dist + margin  # d_j + m_j
         # the K-th smallest farthest of each agent (inf with fewer than K candidates)
         per_agent = np.bincount(pair_i, minlength=n)
         width = int(per_agent.max()) if len(pair_i) else 0

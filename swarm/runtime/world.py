@@ -112,6 +112,9 @@ class World:
         self.n = setup.agents
         self.run_id = setup.run_id
         self.hood = _neighbourhoods(setup.decision, self.sim.fleet.models, self.timing.clock, self.sim.dt)
+        from swarm.runtime.agent import MAX_LEAD
+
+        self.max_lead = MAX_LEAD  # [ticks] the farthest an agent predicts: a view's widest reach
         self.resume = resume  #: swarm.runtime.resume.Resume, or None for a fresh run
         self.resumed_at: int | None = None
         self.faults = WorldFaults(setup.faults, self.n, setup.seed, clock)
@@ -301,17 +304,26 @@ class World:
         sim, faults, views = self.sim, self.faults, self.bus.views
         positions = sim.states[:, :2]
         public = np.concatenate([positions, sim.velocities], axis=1)
-        blocks = self.hood.views(positions, public)
+        # each view holds whoever the agent's roll-forward could bring among its K nearest,
+        # for as far ahead as its recent answers have predicted, and a little more
+        if self.hood.horizon > 0:  # realtime: the agents roll forward lead x dt
+            reach = self.book.reach(self.max_lead)
+            self.book.sent_reach(tick, reach)
+            blocks = self.hood.views(positions, public, reach * sim.dt)
+        else:  # lockstep: every answer is for the view's own tick
+            reach = np.zeros(self.n, dtype=np.int64)
+            blocks = self.hood.views(positions, public)
         sent = self.wall_clock()
         arrived = sim.metrics.arrived
         cut = sim.time < faults.cut_until
+        reach = reach.tolist()
         for i in range(self.n):
             if cut[i]:
                 faults.cut_dropped += 1
                 continue
             ids_bytes, nbr_bytes = blocks[i]
             payload = pack_view(tick, i, sim.states[i], sim.velocities[i], sim.goals[i],
-                                bool(arrived[i]), ids_bytes, nbr_bytes, sent)
+                                bool(arrived[i]), ids_bytes, nbr_bytes, sent, reach[i])
             self.figures.view_bytes += len(payload)
             faults.link.send(views[i].put, payload)
 

@@ -90,6 +90,7 @@ class WorldFigures:
                             "p99": None if c99 is None else round(c99, 1)},
             "late_actions": book.late_actions,
             "lead_ticks": book.lead_figures(),
+            "beyond_reach": book.beyond_reach,
             "inbox_overflow": inbox_overflow,
             "world_overruns": self.world_overruns,
             # per simulated second: the same as per wall second in realtime
