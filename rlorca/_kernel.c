@@ -388,6 +388,16 @@ typedef struct {
     const double *inv_scale;
 } Policy;
 
+/* The loops that vectorise are also compiled for AVX2, chosen at run time where the CPU has it
+ * (GCC's function multi-versioning, x86-64 Linux): with no FMA contraction (setup.py builds
+ * with -ffp-contract=off) and no reassociation the wider vectors compute the same operations on
+ * each element, so the same bits as the baseline SSE2 build. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define VECTOR_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define VECTOR_CLONES
+#endif
+
 /* rlorca.policy.tanh, the policy's activation, operation for operation (so the same bits):
  * sign(x) (P(-r) - 2^k P(r)) / (P(-r) + 2^k P(r)), exp(-2|x|) = 2^k e^r, e^r ~ P(r) / P(-r) the
  * [6/6] Pade approximant. No branch and no libm call, so the compiler vectorises it. */
@@ -420,7 +430,25 @@ static inline double policy_tanh(double x) {
  * same order as row by row, so the bits are the same); act[rows * 2] = the outputs. Each
  * layer runs over all rows at once, the outputs innermost, then the activation over the
  * whole block: loops the compiler vectorises. */
-static void policy_network(const Policy *pol, const double *in, int rows, double *act) {
+/* One layer before its activation: out[r n_out + o] += sum over i in [from, n_in) of
+ * x[r width + i] w[i n_out + o], in that order, then + bias[o] */
+static inline __attribute__((always_inline)) void dense_rows(double *out, const double *x, int width, int from,
+                                                            int n_in, int n_out, const double *w, const double *bias,
+                                                            int rows) {
+    for (int r = 0; r < rows; ++r) {
+        double acc[MAX_WIDTH];
+        memcpy(acc, out + r * n_out, n_out * sizeof(double));
+        const double *xr = x + r * width;
+        for (int i = from; i < n_in; ++i) {
+            double xi = xr[i];
+            const double *wi = w + i * n_out;
+            for (int o = 0; o < n_out; ++o) acc[o] += xi * wi[o];
+        }
+        for (int o = 0; o < n_out; ++o) out[r * n_out + o] = acc[o] + bias[o];
+    }
+}
+
+VECTOR_CLONES static void policy_network(const Policy *pol, const double *in, int rows, double *act) {
     double a[MAX_K * MAX_WIDTH], b[MAX_K * MAX_WIDTH];
     const double *w = pol->theta;
     const double *x = in;
@@ -439,16 +467,10 @@ static void policy_network(const Policy *pol, const double *in, int rows, double
         } else {
             memset(out, 0, (size_t)rows * n_out * sizeof(double));
         }
-        for (int r = 0; r < rows; ++r) {
-            double *restrict acc = out + r * n_out;
-            const double *xr = x + r * width;
-            for (int i = from; i < n_in; ++i) {
-                double xi = xr[i];
-                const double *restrict wi = w + i * n_out;
-                for (int o = 0; o < n_out; ++o) acc[o] += xi * wi[o];
-            }
-            for (int o = 0; o < n_out; ++o) acc[o] += bias[o];
-        }
+        if (n_out == 16) /* the paper's width, compiled for it: the sums stay in registers */
+            dense_rows(out, x, width, from, n_in, 16, w, bias, rows);
+        else
+            dense_rows(out, x, width, from, n_in, n_out, w, bias, rows);
         for (int q = 0; q < rows * n_out; ++q) out[q] = policy_tanh(out[q]);
         x = out;
         width = n_out;
@@ -548,25 +570,30 @@ static int meets(const double *lg0, const double *lg1, const double *lf, int n, 
     return 1;
 }
 
-/* the largest violation h - g u of k rows (no floor at 0) */
-static double largest_violation(const double *g0, const double *g1, const double *hh, int k, double x, double y) {
+/* the largest violation h - g u of k rows (no floor at 0), or more than `bound` once it exceeds it */
+static double violation_above(const double *g0, const double *g1, const double *hh, int k, double x, double y,
+                              double bound) {
     double worst = -INFINITY;
     for (int r = 0; r < k; ++r) {
         double v = hh[r] - (x * g0[r] + y * g1[r]);
         worst = v > worst ? v : worst;
+        if (worst > bound) break;
     }
     return worst;
 }
+
+#define TIES 64 /* minimisers remembered from the first pass; more: found again by a second */
 
 /* rlorca.safety.least_violation, the same candidates in the same order: the u minimising the
  * largest violation of k rows over the set `keep` (n_keep lines g . u >= f, stored first in
  * lg0, lg1, lf), nearest `aim` among the minimisers. The lines where two violations are equal
  * are written after keep's (room for n_keep + k (k - 1) / 2 lines), and the minimisers' set
- * (keep's lines and the rows within the least violation) to sg0, sg1, sh (n_keep + k). Returns
- * 0 when keep has no corner. */
+ * (keep's lines and the rows within the least violation) to sg0, sg1, sh (n_keep + k); ties
+ * holds 2 TIES doubles; `bound` is the largest violation at some point of keep. Returns 0 when
+ * keep has no corner. */
 static int least_violation(const double *g0, const double *g1, const double *hh, int k, double *lg0, double *lg1,
-                           double *lf, int n_keep, double *sg0, double *sg1, double *sh, const double aim[2],
-                           double best[2]) {
+                           double *lf, int n_keep, double *sg0, double *sg1, double *sh, double *ties,
+                           double bound, const double aim[2], double best[2]) {
     int n = n_keep;
     for (int i = 0; i < k; ++i)
         for (int j = i + 1; j < k; ++j, ++n) { /* violation i = violation j */
@@ -574,15 +601,28 @@ static int least_violation(const double *g0, const double *g1, const double *hh,
             lg1[n] = g1[i] - g1[j];
             lf[n] = hh[i] - hh[j];
         }
-    double least = INFINITY, x, y;
-    int any = 0;
+    /* the least largest violation over the crossings inside keep, and the crossings that have it;
+     * `bound` (a point of keep's largest violation, plus more than rounding) rules out a crossing
+     * that violates more before the least so far does */
+    double least = INFINITY, x, y, cut = bound + 1e-9;
+    int any = 0, n_ties = 0;
     for (int a = 0; a < n; ++a)
-        for (int b = a + 1; b < n; ++b)
-            if (crossing(lg0, lg1, lf, a, b, &x, &y) && meets(lg0, lg1, lf, n_keep, x, y)) {
-                double worst = largest_violation(g0, g1, hh, k, x, y);
-                if (!any || worst < least) least = worst;
-                any = 1;
+        for (int b = a + 1; b < n; ++b) {
+            if (!crossing(lg0, lg1, lf, a, b, &x, &y)) continue;
+            if (!meets(lg0, lg1, lf, n_keep, x, y)) continue;
+            double limit = any ? least : cut, worst = violation_above(g0, g1, hh, k, x, y, limit);
+            if (worst > limit) continue; /* no minimiser */
+            if (!any || worst < least) {
+                least = worst;
+                n_ties = 0;
             }
+            any = 1;
+            if (n_ties < TIES) {
+                ties[2 * n_ties] = x;
+                ties[2 * n_ties + 1] = y;
+            }
+            ++n_ties;
+        }
     if (!any) return 0;
     /* the minimisers: keep, and every row violated by at most the least largest violation */
     int m = n_keep + k;
@@ -615,11 +655,15 @@ static int least_violation(const double *g0, const double *g1, const double *hh,
     for (int a = 0; a < m; ++a)
         for (int b = a + 1; b < m; ++b)
             if (crossing(sg0, sg1, sh, a, b, &x, &y)) NEAR(x, y);
-    for (int a = 0; a < n; ++a) /* the minimisers found above */
-        for (int b = a + 1; b < n; ++b)
-            if (crossing(lg0, lg1, lf, a, b, &x, &y) && meets(lg0, lg1, lf, n_keep, x, y) &&
-                largest_violation(g0, g1, hh, k, x, y) <= least)
-                NEAR(x, y);
+    if (n_ties <= TIES) { /* the minimisers found above */
+        for (int t = 0; t < n_ties; ++t) NEAR(ties[2 * t], ties[2 * t + 1]);
+    } else {
+        for (int a = 0; a < n; ++a)
+            for (int b = a + 1; b < n; ++b)
+                if (crossing(lg0, lg1, lf, a, b, &x, &y) && violation_above(g0, g1, hh, k, x, y, least) <= least &&
+                    meets(lg0, lg1, lf, n_keep, x, y))
+                    NEAR(x, y);
+    }
 #undef NEAR
     return best_d < INFINITY;
 }
@@ -628,7 +672,7 @@ static int least_violation(const double *g0, const double *g1, const double *hh,
  * least largest violation among the actions that violate no row more than `brake` (clipped to
  * the box) does, then moved towards the brake action should rounding have left it worse
  * (rlorca.safety.toward_brake); with no corner, the brake action or the start. scratch holds
- * 3 (4 + 2 k + k (k - 1) / 2) + 3 (4 + 2 k) doubles. Returns the status, the action in best. */
+ * 3 (4 + 2 k + k (k - 1) / 2) + 3 (4 + 2 k) + k + 2 TIES doubles. Returns the status, the action in best. */
 static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1, const double *hh, int k,
                          const double lo[2], const double hi[2], const double aim[2], const double start[2],
                          const double brake_in[2], double best[2], double *scratch) {
@@ -636,7 +680,7 @@ static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1,
                    clampd(isfinite(brake_in[1]) ? brake_in[1] : -1.0, lo[1], hi[1])};
     size_t lines = 4 + 2 * (size_t)k + (size_t)k * (k - 1) / 2, kept = 4 + 2 * (size_t)k;
     double *lg0 = scratch, *lg1 = lg0 + lines, *lf = lg1 + lines;
-    double *sg0 = lf + lines, *sg1 = sg0 + kept, *sh = sg1 + kept, *floors = sh + kept;
+    double *sg0 = lf + lines, *sg1 = sg0 + kept, *sh = sg1 + kept, *floors = sh + kept, *ties = floors + k;
     const double box[4][3] = {{1.0, 0.0, lo[0]}, {-1.0, 0.0, -hi[0]}, {0.0, 1.0, lo[1]}, {0.0, -1.0, -hi[1]}};
     int n_keep = 0;
     for (int e = 0; e < 4; ++e)
@@ -652,7 +696,8 @@ static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1,
         lg1[n_keep] = g1[r];
         lf[n_keep++] = floors[r];
     }
-    if (least_violation(g0, g1, hh, k, lg0, lg1, lf, n_keep, sg0, sg1, sh, aim, best)) {
+    double at_brake = violation_above(g0, g1, hh, k, b[0], b[1], INFINITY); /* b is in keep */
+    if (least_violation(g0, g1, hh, k, lg0, lg1, lf, n_keep, sg0, sg1, sh, ties, at_brake, aim, best)) {
         double u[2] = {clampd(best[0], lo[0], hi[0]), clampd(best[1], lo[1], hi[1])};
         double d0 = u[0] - b[0], d1 = u[1] - b[1], s = 1.0;
         for (int r = 0; r < k; ++r) { /* rlorca.safety.toward_brake */
@@ -676,7 +721,9 @@ static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1,
 }
 
 /* Doubles of scratch memory qp_solve needs for k rows */
-static size_t qp_scratch_size(size_t k) { return 3 * (k + 4) + 3 * (4 + 2 * k + k * (k - 1) / 2) + 3 * (4 + 2 * k) + k; }
+static size_t qp_scratch_size(size_t k) {
+    return 3 * (k + 4) + 3 * (4 + 2 * k + k * (k - 1) / 2) + 3 * (4 + 2 * k) + k + 2 * TIES;
+}
 
 /* The QP of rlorca.safety.filter_batch: with two unknowns its solution is the aim, the aim's
  * projection onto one boundary, or a crossing of two (rows or box edges); the nearest
@@ -719,17 +766,23 @@ static int8_t qp_solve(const Statuses *st, const double *G, const double *h, int
         }                                                                                            \
     } while (0)
     TRY(aim_d, aim_a);
+    /* the projections first: one onto a boundary the aim violates that meets every row is the
+     * answer (the feasible set lies on that boundary's side), and no crossing can be nearer */
+    int projected = 0;
     for (int a = 0; a < n; ++a) {
-        double norm = g0[a] * g0[a] + g1[a] * g1[a];
+        double norm = g0[a] * g0[a] + g1[a] * g1[a], gap = hh[a] - g0[a] * aim_d - g1[a] * aim_a;
         if (norm > 1e-12) {
-            double step = (hh[a] - g0[a] * aim_d - g1[a] * aim_a) / norm;
+            int before = found;
+            double step = gap / norm, was[2] = {best[0], best[1]};
             TRY(aim_d + step * g0[a], aim_a + step * g1[a]);
+            if (gap > 0.0 && (found != before || best[0] != was[0] || best[1] != was[1])) projected = 1;
         }
+    }
+    for (int a = 0; a < n && !projected; ++a)
         for (int b = a + 1; b < n; ++b) {
             double det = g0[a] * g1[b] - g1[a] * g0[b];
             if (fabs(det) > 1e-12) TRY((hh[a] * g1[b] - g1[a] * hh[b]) / det, (g0[a] * hh[b] - hh[a] * g0[b]) / det);
         }
-    }
 #undef TRY
     double lo_k[2] = {lo[0] * kw, lo[1]}, hi_k[2] = {hi[0] * kw, hi[1]}, aim_k[2] = {aim_d, aim_a};
     int8_t status = st->SOLVED;
@@ -879,14 +932,16 @@ typedef struct {
     const double *pos, *vel, *radius;
     Py_ssize_t m;
     Cell *cells; /* sorted by key; NULL: search them all */
+    Py_ssize_t *starts; /* where each key's run begins in cells (n_keys + 1); NULL: search for it */
     double cell, x0, y0;
-    int64_t width;
+    int64_t width, n_keys;
 } Others;
 
 #define GRID_FROM 32 /* others below which a brute-force search is as fast */
 
 static int grid_build(Others *o, double sensing_range) {
     o->cells = NULL;
+    o->starts = NULL;
     if (o->m < GRID_FROM) return 0;
     o->cell = sensing_range * (1.0 + 1e-9); /* rounding in floor() never skips a cell */
     double x0 = INFINITY, y0 = INFINITY, x1 = -INFINITY, y1 = -INFINITY;
@@ -902,16 +957,70 @@ static int grid_build(Others *o, double sensing_range) {
     o->x0 = x0 - o->cell;
     o->y0 = y0 - o->cell;
     o->width = (int64_t)span_y + 1;
-    o->cells = PyMem_Malloc(o->m * sizeof(Cell));
-    if (!o->cells) return -1;
+    o->n_keys = ((int64_t)span_x + 1) * o->width;
+    Cell *keyed = PyMem_Malloc(o->m * sizeof(Cell));
+    if (!keyed) return -1;
     for (Py_ssize_t j = 0; j < o->m; ++j) {
         int64_t cx = (int64_t)floor((o->pos[2 * j] - o->x0) / o->cell);
         int64_t cy = (int64_t)floor((o->pos[2 * j + 1] - o->y0) / o->cell);
-        o->cells[j].key = cx * o->width + cy;
-        o->cells[j].index = j;
+        keyed[j].key = cx * o->width + cy;
+        keyed[j].index = j;
     }
-    qsort(o->cells, o->m, sizeof(Cell), cell_cmp);
+    if (o->n_keys > 8 * (int64_t)o->m + 64) { /* sparse: sort, and search each run */
+        qsort(keyed, o->m, sizeof(Cell), cell_cmp);
+        o->cells = keyed;
+        return 0;
+    }
+    /* dense enough: a counting sort (by key, then by index, as cell_cmp orders) and a table of
+     * where each key's run starts */
+    o->starts = PyMem_Calloc((size_t)o->n_keys + 1, sizeof(Py_ssize_t));
+    o->cells = PyMem_Malloc(o->m * sizeof(Cell));
+    if (!o->starts || !o->cells) {
+        PyMem_Free(keyed);
+        return -1;
+    }
+    for (Py_ssize_t j = 0; j < o->m; ++j) ++o->starts[keyed[j].key + 1];
+    for (int64_t c = 0; c < o->n_keys; ++c) o->starts[c + 1] += o->starts[c];
+    Py_ssize_t *fill = PyMem_Malloc((size_t)o->n_keys * sizeof(Py_ssize_t));
+    if (!fill) {
+        PyMem_Free(keyed);
+        return -1;
+    }
+    memcpy(fill, o->starts, (size_t)o->n_keys * sizeof(Py_ssize_t));
+    for (Py_ssize_t j = 0; j < o->m; ++j) o->cells[fill[keyed[j].key]++] = keyed[j];
+    PyMem_Free(fill);
+    PyMem_Free(keyed);
     return 0;
+}
+
+static void grid_free(Others *o) {
+    PyMem_Free(o->cells);
+    PyMem_Free(o->starts);
+    o->cells = NULL;
+    o->starts = NULL;
+}
+
+/* The entries [*from, *to) of cells whose keys lie in [first, last] (one column's cells) */
+static void grid_run(const Others *o, int64_t first, int64_t last, Py_ssize_t *from, Py_ssize_t *to) {
+    if (o->starts) {
+        first = first < 0 ? 0 : first;
+        last = last >= o->n_keys ? o->n_keys - 1 : last;
+        *from = *to = 0;
+        if (first <= last) {
+            *from = o->starts[first];
+            *to = o->starts[last + 1];
+        }
+        return;
+    }
+    Py_ssize_t lo = 0, hi = o->m; /* the first entry of the run */
+    while (lo < hi) {
+        Py_ssize_t mid = (lo + hi) / 2;
+        if (o->cells[mid].key < first) lo = mid + 1;
+        else hi = mid;
+    }
+    *from = lo;
+    while (lo < o->m && o->cells[lo].key <= last) ++lo;
+    *to = lo;
 }
 
 static void consider(const Others *o, Py_ssize_t j, int64_t skip, double x, double y, double limit, Near *near,
@@ -936,15 +1045,10 @@ static int select_neighbours(const Params *p, const Others *o, double x, double 
     } else {
         int64_t cx = (int64_t)floor((x - o->x0) / o->cell), cy = (int64_t)floor((y - o->y0) / o->cell);
         for (int64_t ox = -1; ox <= 1; ++ox) { /* a column's 3 cells are one run of keys */
-            int64_t first = (cx + ox) * o->width + cy - 1, last = first + 2;
-            Py_ssize_t lo = 0, hi = o->m; /* the first entry of the run */
-            while (lo < hi) {
-                Py_ssize_t mid = (lo + hi) / 2;
-                if (o->cells[mid].key < first) lo = mid + 1;
-                else hi = mid;
-            }
-            for (; lo < o->m && o->cells[lo].key <= last; ++lo)
-                consider(o, o->cells[lo].index, skip, x, y, limit, near, &inside);
+            int64_t first = (cx + ox) * o->width + cy - 1;
+            Py_ssize_t from, to;
+            grid_run(o, first, first + 2, &from, &to);
+            for (Py_ssize_t e = from; e < to; ++e) consider(o, o->cells[e].index, skip, x, y, limit, near, &inside);
         }
     }
     int k = inside < k_max ? (int)inside : k_max;
@@ -1309,7 +1413,7 @@ done:
     PyMem_Free(scratch.edges);
     PyMem_Free(scratch.projected);
     PyMem_Free(scratch.qp);
-    PyMem_Free(others.cells);
+    grid_free(&others);
     if (have_policy) {
         PyBuffer_Release(&b_widths);
         PyBuffer_Release(&b_theta);
@@ -1379,24 +1483,18 @@ static PyObject *close_pairs(PyObject *self, PyObject *args, PyObject *kwargs) {
             continue;
         }
         int64_t cx = (int64_t)floor((x - o.x0) / o.cell), cy = (int64_t)floor((y - o.y0) / o.cell);
-        for (int64_t ox = -1; ox <= 1; ++ox) {
-            for (int64_t oy = -1; oy <= 1; ++oy) {
-                int64_t key = (cx + ox) * o.width + (cy + oy);
-                Py_ssize_t lo = 0, hi = o.m;
-                while (lo < hi) {
-                    Py_ssize_t mid = (lo + hi) / 2;
-                    if (o.cells[mid].key < key) lo = mid + 1;
-                    else hi = mid;
-                }
-                for (; lo < o.m && o.cells[lo].key == key; ++lo) PAIR(o.cells[lo].index);
-            }
+        for (int64_t ox = -1; ox <= 1; ++ox) { /* a column's 3 cells are one run of keys */
+            int64_t first = (cx + ox) * o.width + cy - 1;
+            Py_ssize_t from, to;
+            grid_run(&o, first, first + 2, &from, &to);
+            for (Py_ssize_t e = from; e < to; ++e) PAIR(o.cells[e].index);
         }
 #undef PAIR
     }
     Py_END_ALLOW_THREADS
     result = PyLong_FromSsize_t(count);
 done:
-    PyMem_Free(o.cells);
+    grid_free(&o);
     PyBuffer_Release(&b_pos);
     PyBuffer_Release(&b_i);
     PyBuffer_Release(&b_j);

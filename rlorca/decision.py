@@ -601,8 +601,9 @@ def policy_for(policy, model: RobotModel) -> Policy | None:
 
 
 def _merge(n: int, k: int, parts: list[tuple[np.ndarray, DecisionBatch]]) -> DecisionBatch:
-    """One batch of ``n`` agents from batches of groups of them (``parts``: indices, batch)."""
-    if len(parts) == 1 and len(parts[0][0]) == n and np.array_equal(parts[0][0], np.arange(n)):
+    """One batch of ``n`` agents from batches of groups of them (``parts``: indices, batch, the
+    indices of a single part covering them all in order)."""
+    if len(parts) == 1 and len(parts[0][0]) == n:
         return parts[0][1]
     first = parts[0][1]
 
@@ -654,9 +655,10 @@ def decide_crowd(
     for model, g in fleet.groups:
         pol = policy_for(policy, model)
         if _use_kernel(model):
-            batch = _decide_compiled(states[g], velocities[g], goals[g], arrived[g], backing[g], nudges[g], radii[g], g,
-                                     states[:, POSITION], velocities, radii, policy=pol, method=method, bike=model,
-                                     params=params, dt=dt, obstacles=obstacles)
+            mine = slice(None) if fleet.only_group is not None else g  # one model: every agent, no copies
+            batch = _decide_compiled(states[mine], velocities[mine], goals[mine], arrived[mine], backing[mine],
+                                     nudges[mine], radii[mine], g, states[:, POSITION], velocities, radii, policy=pol,
+                                     method=method, bike=model, params=params, dt=dt, obstacles=obstacles)
         else:
             if table is None:
                 table = neighbour_table(states[:, POSITION], params.max_neighbours, params.sensing_range)

@@ -8,10 +8,10 @@ tick counted (the neighbour search, N decisions, the step, the metrics), and RVO
 (pyrvo, ``scripts/rvo2_reference.py``: the same starts, goals, radius, top speed, time
 horizon, neighbour distance and count) of which only ``do_step`` is counted. The two take
 turns tick by tick, so both see the same load on the machine; after ``--warmup`` ticks,
-``--ticks`` are timed one by one. Reports the medians, their ratio, p99, where rl-orca's
-time goes (``decide``: neighbours and decisions; ``advance``: the step and the metrics) and
-the share of agents whose combined action needed the QP, and writes docs/benchmarks.md
-(section "simulator"). Real time is 50 ms per tick.
+``--ticks`` are timed one by one. Reports the medians of wall and CPU time, their ratios,
+p99, where rl-orca's CPU time goes (``decide``: neighbours and decisions; ``advance``: the
+step and the metrics) and the share of agents whose combined action needed the QP, and
+writes docs/benchmarks.md (section "simulator"). Real time is 50 ms per tick.
 
     python scripts/bench_simulator.py [--agents 100 1000 10000] [--ticks 60] [--warmup 20]
 """
@@ -59,15 +59,15 @@ def measure(n: int, ticks: int, warmup: int, policy, method: str, rvo2: bool) ->
     for tick in range(warmup + ticks):
         c0, t0 = time.process_time(), time.perf_counter()
         decision = sim.decide()
-        t1 = time.perf_counter()
+        c1 = time.process_time()
         sim.advance(decision.actions, decision.combined, decision.status, decision.backing)
         t2, c2 = time.perf_counter(), time.process_time()
         rvo_step = _timed_rvo2_step(ref) if ref is not None else None
         if tick >= warmup:
             ours.append(t2 - t0)
             cpu.append(c2 - c0)
-            decide.append(t1 - t0)
-            advance.append(t2 - t1)
+            decide.append(c1 - c0)
+            advance.append(c2 - c1)
             if rvo_step is not None:
                 theirs.append(rvo_step[0])
                 theirs_cpu.append(rvo_step[1])
@@ -119,11 +119,11 @@ def render(rows: list[dict], args, rvo2: bool, load: tuple[float, float]) -> str
         "",
         "`random` crowd, 4 diameters of spacing per agent (constant density), seed 1; "
         f"{args.warmup} warm-up ticks, then {args.ticks} timed ticks, rl-orca and RVO2 taking turns tick by tick. "
-        "rl-orca counts the whole tick (neighbours, decisions, step, metrics; `decide` and `advance` split its wall "
+        "rl-orca counts the whole tick (neighbours, decisions, step, metrics; `decide` and `advance` split its CPU "
         "time); RVO2 counts `do_step` alone. Wall time [ms] first, then the CPU time of the process [ms] (what a "
-        "shared machine's load does not inflate), and rl-orca over RVO2 in each.",
+        "shared machine's load inflates least), and rl-orca over RVO2 in each.",
         "",
-        "| agents | rl-orca wall | p99 | decide | advance | RVO2 wall | wall ratio | rl-orca CPU | RVO2 CPU | CPU ratio "
+        "| agents | rl-orca wall | p99 | RVO2 wall | wall ratio | rl-orca CPU | decide CPU | advance CPU | RVO2 CPU | CPU ratio "
         "| needing the QP | relaxed QPs a tick | real-time factor (wall) |",
         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
@@ -131,20 +131,25 @@ def render(rows: list[dict], args, rvo2: bool, load: tuple[float, float]) -> str
         def num(key, unit=""):
             return "n/a" if r[key] is None else f"{r[key]:.{1 if unit else 2}f}{unit}"
 
-        lines.append(f"| {r['n']} | {r['median']:.2f} | {r['p99']:.2f} | {r['decide']:.2f} | {r['advance']:.2f} | "
-                     f"{num('rvo2')} | {num('ratio', 'x')} | {r['cpu']:.2f} | {num('rvo2_cpu')} | "
+        lines.append(f"| {r['n']} | {r['median']:.2f} | {r['p99']:.2f} | {num('rvo2')} | {num('ratio', 'x')} | "
+                     f"{r['cpu']:.2f} | {r['decide']:.2f} | {r['advance']:.2f} | {num('rvo2_cpu')} | "
                      f"{num('cpu_ratio', 'x')} | {100 * r['qp_share']:.1f} % | {r['relaxed']:.1f} | "
                      f"{REAL_TIME / r['median']:.1f}x |")
-    lines += ["", "Targets: 1000 agents in at most 2 times RVO2's time; 10,000 agents under 100 ms a tick "
-              "(stretch: 50 ms, real time)."]
+    lines += ["", "Targets: 1000 agents in at most 2 times RVO2's time; 10,000 agents under 100 ms a tick on one "
+              "core (stretch: 50 ms, real time). Each verdict below is given for CPU time and for wall time; on a "
+              "machine loaded beyond its cores the wall time also counts the others' work."]
+
+    def verdict(value, limit):
+        return "met" if value <= limit else "missed"
+
     for r in rows:
-        if r["n"] == 1000 and r["ratio"] is not None:
-            cpu = "" if r["cpu_ratio"] is None else f", {r['cpu_ratio']:.1f} times in CPU time"
-            lines.append(f"At 1000: {r['ratio']:.1f} times RVO2's wall time{cpu} "
-                         f"({'met' if max(r['ratio'], r['cpu_ratio'] or 0) <= 2.0 else 'missed'}).")
+        if r["n"] == 1000 and r["cpu_ratio"] is not None:
+            lines.append(f"At 1000: {r['cpu_ratio']:.2f} times RVO2's CPU time ({verdict(r['cpu_ratio'], 2.0)}), "
+                         f"{r['ratio']:.2f} times its wall time ({verdict(r['ratio'], 2.0)}).")
         if r["n"] == 10000:
-            verdict = "met, and real time" if r["median"] < 50 else ("met" if r["median"] < 100 else "missed")
-            lines.append(f"At 10,000: median {r['median']:.1f} ms wall, {r['cpu']:.1f} ms CPU ({verdict}).")
+            lines.append(f"At 10,000: median {r['cpu']:.1f} ms CPU (under 100: {verdict(r['cpu'], 100)}; under 50: "
+                         f"{verdict(r['cpu'], 50)}), {r['median']:.1f} ms wall (under 100: "
+                         f"{verdict(r['median'], 100)}; under 50: {verdict(r['median'], 50)}).")
     if not rvo2:
         lines.append("RVO2 not measured: pyrvo is not installed.")
     return "\n".join(lines)
@@ -173,7 +178,7 @@ def main() -> int:
         rows.append(row)
         rvo = "" if row["rvo2"] is None else (f"  RVO2 {row['rvo2']:7.2f} ms  ratio {row['ratio']:4.1f}"
                                               f" (CPU {row['cpu']:.2f} / {row['rvo2_cpu']:.2f} ms)")
-        print(f"N={n:5d}  median {row['median']:7.2f} ms (decide {row['decide']:.2f}, advance {row['advance']:.2f})"
+        print(f"N={n:5d}  median {row['median']:7.2f} ms (CPU: decide {row['decide']:.2f}, advance {row['advance']:.2f})"
               f"  p99 {row['p99']:7.2f} ms{rvo}", flush=True)
     text = render(rows, args, rvo2, (load_start, os.getloadavg()[0]))
     print(text)

@@ -334,3 +334,16 @@ def test_the_single_agent_path_gives_every_field_of_a_batch_of_one(make_policy, 
                             (copies[0], copies[1], copies[4], copies[8], copies[9], copies[6])):
                 assert np.array_equal(a, b)
     assert relaxed > 0
+
+
+def test_the_kernel_chooses_the_neighbours_of_the_definition_on_dense_and_sparse_crowds():
+    """The kernel's grid is a table of cells where the crowd is dense and a sorted list where
+    it is sparse (clusters far apart): either way the neighbours of rlorca.neighbours."""
+    rng = np.random.default_rng(4)
+    dense = rng.uniform(0.0, 20.0, (300, 2))
+    sparse = np.vstack([c + rng.uniform(-3.0, 3.0, (40, 2)) for c in ([0.0, 0.0], [900.0, 50.0], [-400.0, 1200.0])])
+    for positions in (dense, sparse):
+        states = np.column_stack([positions, rng.uniform(-np.pi, np.pi, len(positions)), np.zeros(len(positions))])
+        batch = decide_crowd(states, np.zeros((len(states), 2)), positions + 1.0, policy=None, method=Method.ORCA)
+        idx, mask = neighbour_table(positions, DecisionParams().max_neighbours, DecisionParams().sensing_range)
+        np.testing.assert_array_equal(batch.neighbours, np.where(mask, idx, -1))

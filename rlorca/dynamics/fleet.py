@@ -52,6 +52,9 @@ class Fleet:
         #: (model, indices) for each model up to the radius, in order of first appearance;
         #: the model is the first agent's (its radius that agent's)
         self.groups = tuple((self.models[idx[0]], np.array(idx, dtype=np.int64)) for idx in keys.values())
+        #: the model of the only group, when every agent decides and moves by one model up to
+        #: the radius (its indices are then 0 .. N-1), else None
+        self.only_group = self.groups[0][0] if len(self.groups) == 1 else None
 
     @classmethod
     def uniform(cls, model: RobotModel, n: int) -> "Fleet":
@@ -94,6 +97,8 @@ class Fleet:
         """Every agent's next state and mean velocity, each by its own model."""
         states = np.asarray(states, dtype=float)
         actions = np.asarray(actions, dtype=float)
+        if self.only_group is not None:  # one model: no gathering
+            return self.only_group.step(states, actions, dt)
         nxt, vel = np.empty_like(states), np.empty((len(states), 2))
         for model, idx in self.groups:
             nxt[idx], vel[idx] = model.step(states[idx], actions[idx], dt)
