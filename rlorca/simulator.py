@@ -25,6 +25,7 @@ import numpy as np
 from rlorca.dynamics import RobotModel, heading_velocity
 from rlorca.dynamics.bicycle import DT, BicycleParams
 from rlorca.dynamics.fleet import Fleet
+from rlorca.detour import detour_goals
 from rlorca.decision import DecisionBatch, DecisionParams, Method, decide_crowd
 from rlorca.metrics import Event, MetricParams, RunMetrics
 from rlorca.nudge import nudges
@@ -114,6 +115,10 @@ class Simulator:
         """Every agent's decision from the current snapshot (the first phase of a tick)."""
         positions = self.states[:, :2]
         targets = self.routes.targets(positions, self.goals)  # the route's waypoint, or the goal
+        if self.recovery.params.detour:  # round the neighbours standing in the way (rlorca.detour)
+            p = self.params
+            targets = detour_goals(positions, targets, self.fleet.radii, self.velocities, ~self.metrics.arrived,
+                                   p.max_neighbours, p.sensing_range, p.standing_speed, p.safety_margin)
         backing = self.recovery.update(self.time, positions, self.metrics.arrived, targets, self.states[:, 2],
                                        self.fleet.min_turn_radii)
         goals = self.recovery.policy_goals(targets)  # an orbit's escape waypoint, or the target

@@ -34,6 +34,7 @@ def _summary(run_dir):
     (("--scenario", "random", "--agents", "6", "--seed", "2"), True),
     (("--scenario", "flower", "--agents", "12", "--dynamics", "mix", "--radius", "0.2:0.4", "--seed", "3"), False),
     (("--scenario", "corridor", "--agents", "4", "--max-time", "12"), False),  # the map and the routes too
+    (("--scenario", "random", "--agents", "6", "--spacing", "2.5", "--seed", "3"), False),  # detours (67 of 208 ticks)
 ])
 def test_lockstep_launch_is_exact_against_eval(tmp_path, scenario, from_setup):
     """And each reproduces the other from its setup.json: `swarm launch --setup` from the

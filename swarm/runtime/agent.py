@@ -379,6 +379,8 @@ class Agent:
         if self.recovery is None:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
         target = view.goal if self.route is None else self.route.targets(position, view.goal[None])[0]
+        if cfg.recovery.detour and not view.arrived:
+            target = self._detour(view, target)  # round the neighbours standing in the way
         backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived,
                                            target, float(view.state[2]), self._min_turn_radius)
         state, velocity, nbr_pos, nbr_vel, params, lead = self._predict(view)
@@ -450,6 +452,19 @@ class Agent:
         self.last_tick = view.tick
         self.answered += 1
         return True
+
+    def _detour(self, view: View, target: np.ndarray) -> np.ndarray:
+        """:func:`rlorca.detour.detour_goal` from the view as it came (not rolled forward):
+        its K nearest neighbours in range, in id order, as the simulator gives them."""
+        from rlorca.detour import detour_goal
+        from rlorca.neighbours import nearest_within
+
+        p = self.config.decision
+        by_id = np.argsort(view.nbr_ids, kind="stable")
+        chosen = by_id[nearest_within(view.state[:2], view.nbr[by_id, :2], p.max_neighbours, p.sensing_range)]
+        seen = chosen[np.argsort(view.nbr_ids[chosen], kind="stable")]
+        return detour_goal(view.state[:2], view.velocity, target, float(self.robot.radius), view.nbr[seen, :2], view.nbr[seen, 2:],
+                           self.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin)
 
     def _predict(self, view: View):
         """What the view's snapshot will have become when this answer is applied.

@@ -1,0 +1,169 @@
+"""Detours round standing agents: what an agent aims at when those that have stopped wall
+its goal off.
+
+An agent that has parked at its goal never moves again, and a bicycle does not step aside
+as RVO2's holonomic discs do, so in a dense crowd the agents that have arrived become
+static obstacles: walls of discs between the agents still driving and their goals. The
+policy reacts to each neighbour alone and steers at the goal; ORCA keeps it off the wall,
+and nothing brings it round, so it stops nose-on to the wall and backs off and comes back
+to the same place (docs/density.md watched it happen). Round a static wall the answer is a
+route (:mod:`rlorca.routes`); here the walls are the neighbours that stand:
+
+*An agent on the move whose straight way to its goal is walled off by the neighbours it
+sees standing aims the policy along the shortest path round them.*
+
+On the move: its own speed is at least ``DecisionParams.standing_speed``. To an agent that
+stands, the neighbours standing too are most likely a jam it is part of, which clears when
+it and they move, not a wall; a crowd that starts at rest (the flowers) would otherwise set
+out round itself (flower 14 at 2.5 diameters: 2 of 14 home with detours for every agent, 11
+without any, 10 with this rule). An agent that stands still nose-on to a wall is backed off
+by the stall watch (:mod:`rlorca.recovery`), and reversing it is on the move again.
+
+Each standing neighbour j (slower than ``DecisionParams.standing_speed``) among the K an
+agent i sees is a disc it must keep its centre out of, of radius ``r_i + r_j + 2 m`` (both
+radii enlarged by the safety margin ``m``, as in the ORCA half-planes). If the segment from
+the agent to its goal clears every such disc, the policy sees the goal. Otherwise the
+shortest path is searched in the visibility graph of the discs, each replaced by the
+regular polygon of :data:`SIDES` sides drawn round it (so a path between two corners of one
+polygon never cuts its disc), and the policy is shown the goal moved to where the path
+says it is: in the direction of the path's first leg, as far as the path is long (so the
+action box still slows it for the real remaining distance, not for a waypoint). Discs that
+hold the agent or its goal are left out (nothing round them helps), and where no path
+exists the goal stays where it is.
+
+It is a pure function of the snapshot the decision sees (own position, velocity and goal, the
+neighbours' positions, velocities and radii), with the neighbours taken in id order, so
+an agent process computes what the in-process simulator computes for it, to the bit.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+
+_SLACK = 1e-9  # [m] rounding allowed in a clearance test
+
+
+SIDES = 8  #: corners of the polygon that stands for each standing neighbour's disc in the search
+
+
+def _segment_clearances(a: np.ndarray, b: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """``(..., M)``: distance from each segment ``a -> b`` (``(..., 2)`` each) to each disc
+    centre, minus the disc's radius."""
+    ab = b - a
+    length_sq = np.einsum("...i,...i->...", ab, ab)[..., None]
+    rel = centres - a[..., None, :]  # (..., M, 2)
+    t = np.einsum("...mi,...i->...m", rel, ab) / np.where(length_sq > 0.0, length_sq, 1.0)
+    t = np.clip(t, 0.0, 1.0)
+    closest = a[..., None, :] + t[..., None] * ab[..., None, :]
+    d = closest - centres
+    return np.sqrt(np.einsum("...mi,...mi->...m", d, d)) - radii
+
+
+def shortest_path(start: np.ndarray, goal: np.ndarray, centres: np.ndarray, radii: np.ndarray,
+                  sides: int = SIDES) -> tuple[np.ndarray, float] | None:
+    """The shortest path from ``start (2,)`` to ``goal (2,)`` [m] keeping out of the discs
+    ``centres (M, 2)``, ``radii (M,)`` (each grown to its circumscribed polygon of ``sides``
+    corners): ``(first, length)``, the point its first leg leads to and its length [m], or
+    None when there is none. ``start`` and ``goal`` must lie outside every disc."""
+    centres = np.asarray(centres, dtype=float).reshape(-1, 2)
+    radii = np.asarray(radii, dtype=float).reshape(-1)
+    start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
+    angles = 2.0 * math.pi * np.arange(sides) / sides
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (S, 2)
+    grown = radii / math.cos(math.pi / sides) * (1.0 + 1e-6)  # the polygon's corners lie this far out
+    corners = (centres[:, None, :] + grown[:, None, None] * ring).reshape(-1, 2)
+    free = np.all(np.linalg.norm(corners[:, None, :] - centres, axis=2) >= radii - _SLACK, axis=1)
+    nodes = np.concatenate([start[None], goal[None], corners[free]])  # 0: start, 1: goal
+    # A* from the start (node 0) to the goal (node 1), the straight distance to the goal as
+    # its heuristic; a node's visible neighbours are found when it is expanded.
+    v = len(nodes)
+    ahead = np.linalg.norm(nodes - goal, axis=1)
+    dist = np.full(v, np.inf)
+    previous = np.full(v, -1)
+    done = np.zeros(v, dtype=bool)
+    dist[0] = 0.0
+    heap = [(float(ahead[0]), 0)]
+    while heap:
+        _, u = heapq.heappop(heap)
+        if done[u]:
+            continue
+        done[u] = True
+        if u == 1:
+            break
+        clear = np.all(_segment_clearances(nodes[u], nodes, centres, radii) >= -_SLACK, axis=1)
+        through = dist[u] + np.linalg.norm(nodes - nodes[u], axis=1)
+        for w in np.flatnonzero(clear & ~done & (through < dist)):
+            dist[w], previous[w] = through[w], u
+            heapq.heappush(heap, (float(through[w] + ahead[w]), int(w)))
+    if not np.isfinite(dist[1]):
+        return None
+    node = 1
+    while previous[node] != 0:
+        node = int(previous[node])
+    return nodes[node].copy(), float(dist[1])
+
+
+def detour_goal(position: np.ndarray, velocity: np.ndarray, goal: np.ndarray, radius: float,
+                nbr_positions: np.ndarray, nbr_velocities: np.ndarray, nbr_radii: np.ndarray, standing_speed: float,
+                safety_margin: float) -> np.ndarray:
+    """The goal ``(2,)`` the policy of an agent at ``position (2,)`` moving at ``velocity
+    (2,)`` [m/s] with its ``goal (2,)`` and ``radius`` [m] is shown, given the neighbours it sees (``nbr_positions``,
+    ``nbr_velocities (M, 2)``, ``nbr_radii (M,)``, in id order): ``goal`` itself when the
+    standing ones leave the straight way free or the agent stands itself, else the goal moved onto the first leg of
+    the shortest path round them, as far as that path is long (the module's docstring)."""
+    goal = np.asarray(goal, dtype=float)
+    vx, vy = float(velocity[0]), float(velocity[1])
+    if len(nbr_positions) == 0 or vx * vx + vy * vy < standing_speed * standing_speed:
+        return goal
+    position = np.asarray(position, dtype=float)
+    nbr_positions = np.asarray(nbr_positions, dtype=float).reshape(-1, 2)
+    nbr_velocities = np.asarray(nbr_velocities, dtype=float).reshape(-1, 2)
+    standing = np.einsum("mi,mi->m", nbr_velocities, nbr_velocities) < standing_speed * standing_speed
+    centres = nbr_positions[standing]
+    keep_out = float(radius) + np.asarray(nbr_radii, dtype=float).reshape(-1)[standing] + 2.0 * safety_margin
+    outside = ((np.linalg.norm(centres - position, axis=1) > keep_out)
+               & (np.linalg.norm(centres - goal, axis=1) > keep_out))
+    centres, keep_out = centres[outside], keep_out[outside]
+    if len(centres) == 0 or np.all(_segment_clearances(position, goal, centres, keep_out) >= -_SLACK):
+        return goal
+    path = shortest_path(position, goal, centres, keep_out)
+    if path is None:
+        return goal
+    first, length = path
+    leg = first - position
+    norm = math.hypot(float(leg[0]), float(leg[1]))
+    if norm < 1e-12:
+        return goal
+    return position + leg * (length / norm)
+
+
+def detour_goals(positions: np.ndarray, goals: np.ndarray, radii: np.ndarray, velocities: np.ndarray,
+                 active: np.ndarray, max_neighbours: int, sensing_range: float, standing_speed: float,
+                 safety_margin: float) -> np.ndarray:
+    """:func:`detour_goal` for N agents that see each other (``positions``, ``goals``,
+    ``velocities (N, 2)``, ``radii (N,)``), each its K = ``max_neighbours`` nearest others
+    within ``sensing_range``, as the decision sees them; ``active (N,)`` says which agents
+    to compute for (the others keep their goal). ``(N, 2)``."""
+    from rlorca.neighbours import neighbour_table
+
+    positions = np.asarray(positions, dtype=float)
+    out = np.array(goals, dtype=float)
+    velocities = np.asarray(velocities, dtype=float)
+    radii = np.asarray(radii, dtype=float)
+    idx, mask = neighbour_table(positions, int(max_neighbours), sensing_range)
+    standing = mask & (np.einsum("nki,nki->nk", velocities[idx], velocities[idx]) < standing_speed * standing_speed)
+    # Only agents whose straight way a standing neighbour may block (to within 1e-6 m;
+    # detour_goal decides the others exactly) need the one-agent function.
+    keep_out = radii[:, None] + radii[idx] + 2.0 * safety_margin
+    clearance = _segment_clearances(positions, out, positions[idx], keep_out)  # (N, K)
+    maybe = standing & (clearance < 1e-6)
+    moving = velocities[:, 0] * velocities[:, 0] + velocities[:, 1] * velocities[:, 1] >= standing_speed * standing_speed
+    candidates = np.flatnonzero(np.asarray(active, dtype=bool) & moving & np.any(maybe, axis=1))
+    for i in candidates:
+        seen = np.sort(idx[i][mask[i]])  # in id order, as an agent process is given them
+        out[i] = detour_goal(positions[i], velocities[i], out[i], float(radii[i]), positions[seen], velocities[seen], radii[seen],
+                             standing_speed, safety_margin)
+    return out

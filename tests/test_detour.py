@@ -1,0 +1,101 @@
+"""Detours round standing agents (rlorca.detour): cases checkable by hand, and the crowd
+version against the one-agent one."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rlorca.detour import SIDES, detour_goal, detour_goals, shortest_path
+from rlorca.neighbours import nearest_within
+
+R = 0.25  # [m] every disc's radius here
+M = 0.03  # [m] safety margin
+KEEP_OUT = 2 * R + 2 * M  # [m]
+STANDING = 0.05  # [m/s]
+
+
+def goal_for(position, goal, nbr_pos, nbr_vel=None):
+    nbr_pos = np.asarray(nbr_pos, dtype=float).reshape(-1, 2)
+    nbr_vel = np.zeros_like(nbr_pos) if nbr_vel is None else np.asarray(nbr_vel, dtype=float)
+    return detour_goal(np.asarray(position, float), np.array([0.5, 0.0]), np.asarray(goal, float), R, nbr_pos, nbr_vel,
+                       np.full(len(nbr_pos), R), STANDING, M)
+
+
+def test_a_free_way_leaves_the_goal_as_it_is():
+    goal = np.array([4.0, 0.0])
+    assert goal_for([0, 0], goal, []) is goal or np.array_equal(goal_for([0, 0], goal, []), goal)
+    # Standing beside the way (farther than the keep-out distance from the segment): no detour.
+    assert np.array_equal(goal_for([0, 0], goal, [[2.0, KEEP_OUT + 0.01], [5.0, 0.0]]), goal)
+
+
+def test_a_moving_neighbour_in_the_way_is_left_to_orca():
+    goal = np.array([4.0, 0.0])
+    assert np.array_equal(goal_for([0, 0], goal, [[2.0, 0.0]], [[0.0, 0.3]]), goal)
+
+
+def test_one_standing_neighbour_on_the_way_is_passed_round_its_polygon():
+    """Agent at the origin, goal 4 m ahead, a parked agent halfway: the path runs through
+    the octagon's top (or bottom) corner, 0.56 / cos(22.5 deg) = 0.606 m above the disc's centre,
+    so it is 2 hypot(2, 0.606) = 4.180 m long, and the policy sees the goal that far along
+    the first leg."""
+    shown = goal_for([0, 0], [4, 0], [[2.0, 0.0]])
+    corner_out = KEEP_OUT / math.cos(math.pi / SIDES) * (1 + 1e-6)
+    length = 2 * math.hypot(2.0, corner_out)
+    assert np.linalg.norm(shown) == pytest.approx(length, rel=1e-9)
+    assert abs(shown[1]) / shown[0] == pytest.approx(corner_out / 2.0, rel=1e-9)  # towards the corner
+
+
+def test_a_wall_with_a_gap_too_narrow_is_gone_round_at_its_end():
+    """Five parked agents 0.9 m apart across the way (gaps narrower than the 1.12 m an
+    agent needs): the path leaves round the wall's nearer end."""
+    wall = [[2.0, y] for y in (-1.6, -0.7, 0.2, 1.1, 2.0)]
+    first, length = shortest_path(np.array([0.0, 0.0]), np.array([4.0, 0.0]), np.array(wall),
+                                  np.full(5, KEEP_OUT))
+    assert first[1] < -1.6 and first[0] < 2.0  # a corner below the lower end, the nearer one
+    shown = goal_for([0, 0], [4, 0], wall)
+    assert np.linalg.norm(shown) == pytest.approx(length)
+    assert length > 2 * math.hypot(2.0, 1.6 + KEEP_OUT) - 1e-9
+
+
+def test_a_goal_walled_in_all_round_is_left_as_it_is():
+    ring = [[4 + 0.9 * math.cos(a), 0.9 * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 7)[:-1]]
+    assert shortest_path(np.array([0.0, 0.0]), np.array([4.0, 0.0]), np.array(ring), np.full(6, KEEP_OUT)) is None
+    assert np.array_equal(goal_for([0, 0], [4, 0], ring), [4, 0])
+
+
+def test_a_neighbour_standing_on_the_goal_or_on_the_agent_is_left_out():
+    assert np.array_equal(goal_for([0, 0], [4, 0], [[3.9, 0.1]]), [4, 0])
+    assert np.array_equal(goal_for([0, 0], [4, 0], [[0.3, 0.0]]), [4, 0])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_crowd_version_is_the_one_agent_version_for_each(seed):
+    """detour_goals (the simulator's) gives each agent, bit for bit, what detour_goal gives
+    it from its own K nearest neighbours in range in id order (what an agent process does)."""
+    rng = np.random.default_rng(seed)
+    n, k, sensing = 40, 10, 5.0
+    positions = rng.uniform(-4, 4, (n, 2))
+    goals = rng.uniform(-4, 4, (n, 2))
+    velocities = np.where(rng.random((n, 1)) < 0.6, 0.0, rng.normal(0, 0.5, (n, 2)))
+    radii = rng.uniform(0.2, 0.3, n)
+    active = rng.random(n) < 0.8
+    out = detour_goals(positions, goals, radii, velocities, active, k, sensing, STANDING, M)
+    moved = 0
+    for i in range(n):
+        others = np.delete(np.arange(n), i)
+        seen = np.sort(others[nearest_within(positions[i], positions[others], k, sensing)])
+        alone = detour_goal(positions[i], velocities[i], goals[i], radii[i], positions[seen], velocities[seen], radii[seen],
+                            STANDING, M) if active[i] else goals[i]
+        assert np.array_equal(out[i], alone), i
+        moved += not np.array_equal(out[i], goals[i])
+    assert moved > 0  # the case is exercised
+
+
+def test_an_agent_that_stands_itself_is_not_sent_round():
+    nbr = np.array([[2.0, 0.0]])
+    shown = detour_goal(np.zeros(2), np.zeros(2), np.array([4.0, 0.0]), R, nbr, np.zeros((1, 2)), np.full(1, R),
+                        STANDING, M)
+    assert np.array_equal(shown, [4.0, 0.0])
