@@ -7,7 +7,8 @@
  * policy over each neighbour and the combination, the back-off target, the constraint rows
  * in action space and the QP when it is feasible (exact enumeration, as
  * rlorca.safety.filter_batch); `orca` solves RVO2's velocity LP and tracks the result. An
- * infeasible QP is flagged (`soft_qp`) and rlorca.decision hands it to piqp's soft QP.
+ * infeasible QP is flagged (`soft_qp`), with the brake action it must not do worse than
+ * (`brake`), and rlorca.decision hands it to rlorca.safety's soft QP, as the reference does.
  *
  * Every name crossing the boundary is declared once, below: PARAMS (read by name from a
  * dict that rlorca.decision builds from the parameter dataclasses), STATUSES (the codes of
@@ -55,7 +56,7 @@
     X(actions, double, "d", 2, 0, 0) X(combined, double, "d", 2, 0, 0) X(aim, double, "d", 2, 0, 0)    \
     X(lo, double, "d", 2, 0, 0) X(hi, double, "d", 2, 0, 0) X(status, int8_t, "b", 1, 0, 0)            \
     X(violation, double, "d", 1, 0, 0) X(weight, double, "d", 1, 0, 0) X(backed, uint8_t, "?", 1, 0, 0) \
-    X(soft_qp, uint8_t, "?", 1, 0, 0) X(count, int64_t, "q", 1, 0, 0)                                  \
+    X(soft_qp, uint8_t, "?", 1, 0, 0) X(brake, double, "d", 2, 0, 0) X(count, int64_t, "q", 1, 0, 0)   \
     X(obstacle_count, int64_t, "q", 1, 0, 0) X(neighbours, int64_t, "q", 0, 1, 0)                      \
     X(lines, double, "d", 0, 0, 4) X(rows, double, "d", 0, 0, 2) X(rhs, double, "d", 0, 0, 1)                 \
     X(preferred, double, "d", 2, 0, 0) X(velocity, double, "d", 2, 0, 0)
@@ -493,7 +494,7 @@ static double qp_steer_weight(const Params *p, const double *state, const double
  * the aim's projection onto one boundary, or a crossing of two (rows or box edges); the
  * nearest feasible candidate wins (rlorca.safety.filter_batch). The steering weight w is
  * taken as rlorca.safety does: the plain problem in (sqrt(w) u_steer, u_accel). Returns 0
- * when no candidate is feasible: then the constraints are, and piqp's soft QP decides. */
+ * when no candidate is feasible: then the constraints are, and rlorca.safety decides. */
 static int qp_enumerate(const double *G, const double *h, int k, const double lo[2], const double hi[2],
                         const double aim_in[2], double weight, double best[2], double *scratch) {
     double *g0 = scratch, *g1 = scratch + (k + 4), *hh = scratch + 2 * (k + 4); /* 3 (k + 4) doubles */
@@ -794,6 +795,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     m->action_scale(p, scale);
     out->backed[i] = (uint8_t)backing;
     out->soft_qp[i] = 0;
+    out->brake[2 * i] = out->brake[2 * i + 1] = 0.0;
     out->violation[i] = 0.0;
     out->weight[i] = 1.0;
     aim[0] = aim[1] = 0.0;
@@ -934,7 +936,13 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
         action[1] = best[1] * scale[1];
         out->status[i] = st->SOLVED;
     } else {
-        out->soft_qp[i] = 1; /* infeasible: rlorca.decision runs piqp's soft QP */
+        /* infeasible: rlorca.decision runs rlorca.safety's least violation, no row worse than braking hard
+         * (rlorca.decision.brake_action: the park brake at max_accel, normalised) */
+        double *br = out->brake + 2 * i;
+        m->park(p, state, p->max_accel, lo, hi, br);
+        br[0] /= scale[0];
+        br[1] /= scale[1];
+        out->soft_qp[i] = 1;
         out->status[i] = st->RELAXED;
     }
 }
@@ -1209,12 +1217,89 @@ done:
     return result;
 }
 
+/* rlorca.obstacles fast paths. edges[E * 4]: each edge of the map (a vertex to the next on its
+ * polygon) as ax, ay, bx, by; owner[E]: its polygon (int64, 0 .. P - 1, each polygon's edges
+ * together). The same arithmetic as the numpy references (ObstacleMap.segment_clearance and
+ * signed_distances), term for term. */
+static double seg_point_dist(double px, double py, double ax, double ay, double bx, double by) {
+    double ex = bx - ax, ey = by - ay, rx = px - ax, ry = py - ay;
+    double t = (rx * ex + ry * ey) / (ex * ex + ey * ey);
+    t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+    double gx = rx - t * ex, gy = ry - t * ey;
+    return sqrt(gx * gx + gy * gy);
+}
+
+/* segment_clearance(edges, px, py, qx, qy) -> the smallest distance [m] between the segment
+ * p-q and any edge; 0 when it crosses one. */
+static PyObject *segment_clearance(PyObject *self, PyObject *args) {
+    Py_buffer b_e;
+    double px, py, qx, qy;
+    if (!PyArg_ParseTuple(args, "y*dddd:segment_clearance", &b_e, &px, &py, &qx, &qy)) return NULL;
+    const double *e = b_e.buf;
+    Py_ssize_t n = b_e.len / (Py_ssize_t)(4 * sizeof(double));
+    double dx = qx - px, dy = qy - py, best = INFINITY;
+    int crosses = 0, moves = dx != 0.0 || dy != 0.0;
+    for (Py_ssize_t k = 0; k < n && !crosses; ++k) {
+        double rx = e[4 * k], ry = e[4 * k + 1], sx = e[4 * k + 2], sy = e[4 * k + 3];
+        double ex = sx - rx, ey = sy - ry, cross = dx * ey - dy * ex, rpx = rx - px, rpy = ry - py;
+        if (cross != 0.0) {
+            double t = (rpx * ey - rpy * ex) / cross, u = (rpx * dy - rpy * dx) / cross;
+            if (t >= 0.0 && t <= 1.0 && u >= 0.0 && u <= 1.0) crosses = 1;
+        }
+        double d = seg_point_dist(px, py, rx, ry, sx, sy);
+        if (d < best) best = d;
+        d = seg_point_dist(qx, qy, rx, ry, sx, sy);
+        if (d < best) best = d;
+        if (moves) {
+            d = seg_point_dist(rx, ry, px, py, qx, qy);
+            if (d < best) best = d;
+            d = seg_point_dist(sx, sy, px, py, qx, qy);
+            if (d < best) best = d;
+        }
+    }
+    PyBuffer_Release(&b_e);
+    return PyFloat_FromDouble(crosses ? 0.0 : best);
+}
+
+/* signed_distance(edges, owner, x, y) -> the distance [m] from (x, y) to the nearest polygon,
+ * negative inside one (minus the depth): per polygon, the distance to its boundary with the
+ * sign of the crossing-number test; the smallest of them. */
+static PyObject *signed_distance(PyObject *self, PyObject *args) {
+    Py_buffer b_e, b_o;
+    double x, y;
+    if (!PyArg_ParseTuple(args, "y*y*dd:signed_distance", &b_e, &b_o, &x, &y)) return NULL;
+    const double *e = b_e.buf;
+    const int64_t *owner = b_o.buf;
+    Py_ssize_t n = b_e.len / (Py_ssize_t)(4 * sizeof(double));
+    double best = INFINITY;
+    for (Py_ssize_t k = 0; k < n;) {
+        int64_t poly = owner[k];
+        double dist = INFINITY;
+        int inside = 0;
+        for (; k < n && owner[k] == poly; ++k) {
+            double ax = e[4 * k], ay = e[4 * k + 1], bx = e[4 * k + 2], by = e[4 * k + 3];
+            double d = seg_point_dist(x, y, ax, ay, bx, by);
+            if (d < dist) dist = d;
+            if ((ay > y) != (by > y) && x < ax + (y - ay) * (bx - ax) / (by - ay)) inside = !inside;
+        }
+        double signed_d = inside ? -dist : dist;
+        if (signed_d < best) best = signed_d;
+    }
+    PyBuffer_Release(&b_e);
+    PyBuffer_Release(&b_o);
+    return PyFloat_FromDouble(best);
+}
+
 static PyMethodDef methods[] = {
     {"decide", (PyCFunction)(void (*)(void))decide, METH_VARARGS | METH_KEYWORDS,
      "decide(params, policy, others_pos, others_vel, others_radius, <INPUTS>, <OUTPUTS>): the decisions of a "
      "batch of agents, written into the OUTPUTS buffers (see rlorca/_kernel.c)."},
     {"close_pairs", (PyCFunction)(void (*)(void))close_pairs, METH_VARARGS | METH_KEYWORDS,
      "close_pairs(positions, cutoff, i_out, j_out, d_out) -> count: the pairs closer than cutoff."},
+    {"segment_clearance", segment_clearance, METH_VARARGS,
+     "segment_clearance(edges, px, py, qx, qy) -> the distance from the segment p-q to the obstacle edges."},
+    {"signed_distance", signed_distance, METH_VARARGS,
+     "signed_distance(edges, owner, x, y) -> the signed distance from (x, y) to the polygons."},
     {NULL, NULL, 0, NULL},
 };
 
