@@ -75,10 +75,12 @@ class RecoveryParams:
     """[s] the longest an escape lasts."""
     escape: bool = True
     """False: no orbit watch (the policy always sees the goal)."""
-    detour: bool = True
-    """An agent whose straight way to its goal is walled off by neighbours standing in it
-    aims its policy along the shortest path round them (:mod:`rlorca.detour`); False: the
-    policy sees the goal (or the route's waypoint) whatever stands in the way."""
+    detour: bool = False
+    """True: an agent on the move whose straight way to its goal is walled off by
+    neighbours standing in it aims its policy along the shortest path round them
+    (:mod:`rlorca.detour`). Off by default: on the density sweep's tuning set it brings
+    more agents home in dense random crowds but jams the 12-agent circle of the results
+    table (docs/density.md, "Detours")."""
 
     def __post_init__(self) -> None:
         for name in ("stall_time", "stall_distance", "back_off_time", "orbit_range", "orbit_time",

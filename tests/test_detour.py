@@ -99,3 +99,20 @@ def test_an_agent_that_stands_itself_is_not_sent_round():
     shown = detour_goal(np.zeros(2), np.zeros(2), np.array([4.0, 0.0]), R, nbr, np.zeros((1, 2)), np.full(1, R),
                         STANDING, M)
     assert np.array_equal(shown, [4.0, 0.0])
+
+
+def test_the_lockstep_case_of_test_runtime_cli_takes_detours():
+    """random 6 at 2.5 diameters, seed 3, with detours on: the run tests/test_runtime_cli.py
+    holds the networked agents to eval on must exercise them."""
+    from rlorca.policy import load_policy
+    from rlorca.recovery import RecoveryParams
+    from rlorca.scenarios import make_scenario
+    from rlorca.simulator import Simulator
+
+    sim = Simulator(make_scenario("random", 6, 2.5, 3), policy=load_policy(), recovery=RecoveryParams(detour=True))
+    detoured = 0
+    while not sim.finished:
+        sim.step()
+        shown = sim.policy_goals[~sim.recovery.escaping]
+        detoured += bool(np.any(shown != sim.goals[~sim.recovery.escaping]))
+    assert detoured >= 10

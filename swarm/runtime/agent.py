@@ -379,8 +379,6 @@ class Agent:
         if self.recovery is None:
             self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
         target = view.goal if self.route is None else self.route.targets(position, view.goal[None])[0]
-        if cfg.recovery.detour and not view.arrived:
-            target = self._detour(view, target)  # round the neighbours standing in the way
         backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived,
                                            target, float(view.state[2]), self._min_turn_radius)
         state, velocity, nbr_pos, nbr_vel, params, lead = self._predict(view)
@@ -397,6 +395,8 @@ class Agent:
             put(payload)
             return True
         goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
+        if cfg.recovery.detour and not (view.arrived or backing):
+            goal = self._detour(view, goal)  # round the neighbours standing in the way (rlorca.detour)
         nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
         decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
