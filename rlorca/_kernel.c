@@ -4,11 +4,10 @@
  * for each agent on its own (so one agent decided alone and the same agent decided among
  * ten thousand give the same bits): neighbour selection (a grid of cells one sensing range
  * wide), the action box, the ORCA half-planes, the park brake of an arrived agent, the
- * policy over each neighbour and the combination, the back-off target, the constraint rows
- * in action space and the QP when it is feasible (exact enumeration, as
- * rlorca.safety.filter_batch); `orca` solves RVO2's velocity LP and tracks the result. An
- * infeasible QP is flagged (`soft_qp`), with the brake action it must not do worse than
- * (`brake`), and rlorca.decision hands it to rlorca.safety's soft QP, as the reference does.
+ * policy over each neighbour (its activation rlorca.policy.tanh) and the combination, the
+ * back-off target, the constraint rows in action space and the QP, hard or soft (exact
+ * enumeration, as rlorca.safety.filter_batch); `orca` solves RVO2's velocity LP and tracks
+ * the result.
  *
  * Every name crossing the boundary is declared once, below: PARAMS (read by name from a
  * dict that rlorca.decision builds from the parameter dataclasses), STATUSES (the codes of
@@ -56,7 +55,7 @@
     X(actions, double, "d", 2, 0, 0) X(combined, double, "d", 2, 0, 0) X(aim, double, "d", 2, 0, 0)    \
     X(lo, double, "d", 2, 0, 0) X(hi, double, "d", 2, 0, 0) X(status, int8_t, "b", 1, 0, 0)            \
     X(violation, double, "d", 1, 0, 0) X(weight, double, "d", 1, 0, 0) X(backed, uint8_t, "?", 1, 0, 0) \
-    X(soft_qp, uint8_t, "?", 1, 0, 0) X(brake, double, "d", 2, 0, 0) X(count, int64_t, "q", 1, 0, 0)   \
+    X(count, int64_t, "q", 1, 0, 0)                                                                    \
     X(obstacle_count, int64_t, "q", 1, 0, 0) X(neighbours, int64_t, "q", 0, 1, 0)                      \
     X(lines, double, "d", 0, 0, 4) X(rows, double, "d", 0, 0, 2) X(rhs, double, "d", 0, 0, 1)                 \
     X(preferred, double, "d", 2, 0, 0) X(velocity, double, "d", 2, 0, 0)
@@ -81,6 +80,8 @@ typedef struct { OUTPUTS(AS_POINTER) } Outputs;
 #define MIN_DISTANCE 1e-3    /* [m] rlorca.combine.MIN_DISTANCE */
 #define MIN_SPEED 1e-9       /* [m/s] rlorca.combine.MIN_SPEED */
 #define FEASIBILITY_TOL 1e-9 /* [m/s] rlorca.safety.FEASIBILITY_TOL */
+#define SOFT_TIE_WEIGHT 1e-3 /* rlorca.safety.SOFT_TIE_WEIGHT */
+#define PARALLEL_TOL 1e-12   /* rlorca.safety.PARALLEL_TOL */
 #define LP_EPS 1e-5          /* [m/s] rlorca.linear_program._EPS */
 #define CRAWL 0.2            /* rlorca.tracking.CRAWL */
 #define MAX_WIDTH 64
@@ -369,14 +370,15 @@ static void orca_line(double px, double py, double vx, double vy, double comb, d
     line[3] = dy;
 }
 
-/* rlorca.combine.pseudo_distance; (px, py) = p_i - p_j, (vx, vy) = v_j */
+/* rlorca.combine.pseudo_distance; (px, py) = p_i - p_j, (vx, vy) = v_j. Lengths as the
+ * reference takes them, sqrt(x^2 + y^2) (not hypot: slower, and other bits). */
 static double pseudo_distance(double px, double py, double vx, double vy, double beta) {
-    double speed = hypot(vx, vy);
-    if (speed <= MIN_SPEED) return hypot(px, py);
+    double speed = sqrt(vx * vx + vy * vy);
+    if (speed <= MIN_SPEED) return sqrt(px * px + py * py);
     double along = (px * vx + py * vy) / speed;
-    if (along < 0.0) return hypot(px, py);
-    double across = (px * vy - py * vx) / speed;
-    return hypot(across, exp(-beta * speed) * along);
+    if (along < 0.0) return sqrt(px * px + py * py);
+    double across = (px * vy - py * vx) / speed, shortened = exp(-beta * speed) * along;
+    return sqrt(across * across + shortened * shortened);
 }
 
 typedef struct {
@@ -386,9 +388,38 @@ typedef struct {
     const double *inv_scale;
 } Policy;
 
+/* rlorca.policy.tanh, the policy's activation, operation for operation (so the same bits):
+ * sign(x) (P(-r) - 2^k P(r)) / (P(-r) + 2^k P(r)), exp(-2|x|) = 2^k e^r, e^r ~ P(r) / P(-r) the
+ * [6/6] Pade approximant. No branch and no libm call, so the compiler vectorises it. */
+#define TANH_SATURATION 20.0
+#define LOG2E 1.4426950408889634
+#define LN2_HI 6.93145751953125e-1
+#define LN2_LO 1.42860682030941723212e-6
+#define ROUND_MAGIC 6755399441055744.0 /* 1.5 * 2^52 */
+static inline double policy_tanh(double x) {
+    double a = fabs(x);
+    a = a > TANH_SATURATION ? TANH_SATURATION : a; /* NaN stays NaN */
+    double y = -2.0 * a;
+    double shifted = y * LOG2E + ROUND_MAGIC, k = shifted - ROUND_MAGIC; /* k = round(y / ln 2) in [-58, 0] */
+    double r = (y - k * LN2_HI) - k * LN2_LO, z = r * r;
+    double even = ((z + 840.0) * z + 75600.0) * z + 665280.0;
+    double odd = r * ((42.0 * z + 10080.0) * z + 332640.0);
+    /* 2^k from the integer k in the low bits of `shifted` (ldexp, exactly) */
+    uint64_t bits, magic_bits, two_k_bits;
+    double magic = ROUND_MAGIC, two_k;
+    memcpy(&bits, &shifted, sizeof bits);
+    memcpy(&magic_bits, &magic, sizeof magic_bits);
+    two_k_bits = (bits - magic_bits + 1023u) << 52;
+    memcpy(&two_k, &two_k_bits, sizeof two_k);
+    double up = (even + odd) * two_k, down = even - odd;
+    return copysign((down - up) / (down + up), x);
+}
+
 /* The MLP of rlorca.policy.Policy.network on `rows` input rows of 8 (in[rows * 8]) that
  * share their first four entries (the agent's own part, summed once: the sums run in the
- * same order as row by row, so the bits are the same); act[rows * 2] = the outputs. */
+ * same order as row by row, so the bits are the same); act[rows * 2] = the outputs. Each
+ * layer runs over all rows at once, the outputs innermost, then the activation over the
+ * whole block: loops the compiler vectorises. */
 static void policy_network(const Policy *pol, const double *in, int rows, double *act) {
     double a[MAX_K * MAX_WIDTH], b[MAX_K * MAX_WIDTH];
     const double *w = pol->theta;
@@ -409,15 +440,16 @@ static void policy_network(const Policy *pol, const double *in, int rows, double
             memset(out, 0, (size_t)rows * n_out * sizeof(double));
         }
         for (int r = 0; r < rows; ++r) {
-            double *acc = out + r * n_out;
+            double *restrict acc = out + r * n_out;
             const double *xr = x + r * width;
             for (int i = from; i < n_in; ++i) {
                 double xi = xr[i];
-                const double *wi = w + i * n_out;
+                const double *restrict wi = w + i * n_out;
                 for (int o = 0; o < n_out; ++o) acc[o] += xi * wi[o];
             }
-            for (int o = 0; o < n_out; ++o) acc[o] = tanh(acc[o] + bias[o]);
+            for (int o = 0; o < n_out; ++o) acc[o] += bias[o];
         }
+        for (int q = 0; q < rows * n_out; ++q) out[q] = policy_tanh(out[q]);
         x = out;
         width = n_out;
         w = bias + n_out;
@@ -437,7 +469,7 @@ static void policy_action(const Params *p, const Model *m, const Policy *pol, co
     double x = state[0], y = state[1], psi = state[m->heading], vx = vel[0], vy = vel[1];
     const double *inv = pol->inv_scale;
     double c = cos(psi), s = sin(psi), gdx = goal[0] - x, gdy = goal[1] - y;
-    double gdist = hypot(gdx, gdy), clip = p->goal_clip;
+    double gdist = sqrt(gdx * gdx + gdy * gdy), clip = p->goal_clip;
     double shrink = clip / (gdist > clip ? gdist : clip);
     double own[4] = {(c * gdx + s * gdy) * shrink * inv[0], (-s * gdx + c * gdy) * shrink * inv[1],
                      (c * vx + s * vy) * inv[2], (-s * vx + c * vy) * inv[3]};
@@ -490,13 +522,172 @@ static double qp_steer_weight(const Params *p, const double *state, const double
     return p->steer_weight;
 }
 
-/* The QP of rlorca.safety when it is feasible: with two unknowns its solution is the aim,
- * the aim's projection onto one boundary, or a crossing of two (rows or box edges); the
- * nearest feasible candidate wins (rlorca.safety.filter_batch). The steering weight w is
- * taken as rlorca.safety does: the plain problem in (sqrt(w) u_steer, u_accel). Returns 0
- * when no candidate is feasible: then the constraints are, and rlorca.safety decides. */
-static int qp_enumerate(const double *G, const double *h, int k, const double lo[2], const double hi[2],
-                        const double aim_in[2], double weight, double best[2], double *scratch) {
+/* rlorca.safety.max_violation: the largest h - g u of k rows, 0 when all are met */
+static double rows_violation(const double *g0, const double *g1, const double *hh, int k, double x, double y) {
+    double worst = 0.0;
+    for (int r = 0; r < k; ++r) {
+        double v = hh[r] - g0[r] * x - g1[r] * y;
+        worst = v > worst ? v : worst;
+    }
+    return worst;
+}
+
+/* The crossing of the lines g . u = f number a and b (rlorca.safety._crossings); 0 when parallel */
+static int crossing(const double *lg0, const double *lg1, const double *lf, int a, int b, double *x, double *y) {
+    double det = lg0[a] * lg1[b] - lg1[a] * lg0[b];
+    if (!(fabs(det) > 1e-12)) return 0;
+    *x = (lf[a] * lg1[b] - lg1[a] * lf[b]) / det;
+    *y = (lg0[a] * lf[b] - lf[a] * lg0[b]) / det;
+    return 1;
+}
+
+/* every g . u >= f - FEASIBILITY_TOL of n lines */
+static int meets(const double *lg0, const double *lg1, const double *lf, int n, double x, double y) {
+    for (int q = 0; q < n; ++q)
+        if (!(x * lg0[q] + y * lg1[q] >= lf[q] - FEASIBILITY_TOL)) return 0;
+    return 1;
+}
+
+/* the largest violation h - g u of k rows (no floor at 0) */
+static double largest_violation(const double *g0, const double *g1, const double *hh, int k, double x, double y) {
+    double worst = -INFINITY;
+    for (int r = 0; r < k; ++r) {
+        double v = hh[r] - (x * g0[r] + y * g1[r]);
+        worst = v > worst ? v : worst;
+    }
+    return worst;
+}
+
+/* rlorca.safety.least_violation, the same candidates in the same order: the u minimising the
+ * largest violation of k rows over the set `keep` (n_keep lines g . u >= f, stored first in
+ * lg0, lg1, lf), nearest `aim` among the minimisers. The lines where two violations are equal
+ * are written after keep's (room for n_keep + k (k - 1) / 2 lines), and the minimisers' set
+ * (keep's lines and the rows within the least violation) to sg0, sg1, sh (n_keep + k). Returns
+ * 0 when keep has no corner. */
+static int least_violation(const double *g0, const double *g1, const double *hh, int k, double *lg0, double *lg1,
+                           double *lf, int n_keep, double *sg0, double *sg1, double *sh, const double aim[2],
+                           double best[2]) {
+    int n = n_keep;
+    for (int i = 0; i < k; ++i)
+        for (int j = i + 1; j < k; ++j, ++n) { /* violation i = violation j */
+            lg0[n] = g0[i] - g0[j];
+            lg1[n] = g1[i] - g1[j];
+            lf[n] = hh[i] - hh[j];
+        }
+    double least = INFINITY, x, y;
+    int any = 0;
+    for (int a = 0; a < n; ++a)
+        for (int b = a + 1; b < n; ++b)
+            if (crossing(lg0, lg1, lf, a, b, &x, &y) && meets(lg0, lg1, lf, n_keep, x, y)) {
+                double worst = largest_violation(g0, g1, hh, k, x, y);
+                if (!any || worst < least) least = worst;
+                any = 1;
+            }
+    if (!any) return 0;
+    /* the minimisers: keep, and every row violated by at most the least largest violation */
+    int m = n_keep + k;
+    memcpy(sg0, lg0, n_keep * sizeof(double));
+    memcpy(sg1, lg1, n_keep * sizeof(double));
+    memcpy(sh, lf, n_keep * sizeof(double));
+    for (int r = 0; r < k; ++r) {
+        sg0[n_keep + r] = g0[r];
+        sg1[n_keep + r] = g1[r];
+        sh[n_keep + r] = hh[r] - least;
+    }
+    double best_d = INFINITY;
+#define NEAR(cx, cy)                                                                                  \
+    do {                                                                                              \
+        double _x = (cx), _y = (cy), _d = (_x - aim[0]) * (_x - aim[0]) + (_y - aim[1]) * (_y - aim[1]); \
+        if (_d < best_d && meets(sg0, sg1, sh, m, _x, _y)) {                                          \
+            best_d = _d;                                                                              \
+            best[0] = _x;                                                                             \
+            best[1] = _y;                                                                             \
+        }                                                                                             \
+    } while (0)
+    NEAR(aim[0], aim[1]);
+    for (int l = 0; l < m; ++l) { /* the aim's foot on each boundary */
+        double norm = sg0[l] * sg0[l] + sg1[l] * sg1[l];
+        if (norm > 1e-12) {
+            double t = (sh[l] - (sg0[l] * aim[0] + sg1[l] * aim[1])) / norm;
+            NEAR(aim[0] + t * sg0[l], aim[1] + t * sg1[l]);
+        }
+    }
+    for (int a = 0; a < m; ++a)
+        for (int b = a + 1; b < m; ++b)
+            if (crossing(sg0, sg1, sh, a, b, &x, &y)) NEAR(x, y);
+    for (int a = 0; a < n; ++a) /* the minimisers found above */
+        for (int b = a + 1; b < n; ++b)
+            if (crossing(lg0, lg1, lf, a, b, &x, &y) && meets(lg0, lg1, lf, n_keep, x, y) &&
+                largest_violation(g0, g1, hh, k, x, y) <= least)
+                NEAR(x, y);
+#undef NEAR
+    return best_d < INFINITY;
+}
+
+/* rlorca.safety.relaxed_action, plain distance, for k rows that leave no room in the box: the
+ * least largest violation among the actions that violate no row more than `brake` (clipped to
+ * the box) does, then moved towards the brake action should rounding have left it worse
+ * (rlorca.safety.toward_brake); with no corner, the brake action or the start. scratch holds
+ * 3 (4 + 2 k + k (k - 1) / 2) + 3 (4 + 2 k) doubles. Returns the status, the action in best. */
+static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1, const double *hh, int k,
+                         const double lo[2], const double hi[2], const double aim[2], const double start[2],
+                         const double brake_in[2], double best[2], double *scratch) {
+    double b[2] = {clampd(isfinite(brake_in[0]) ? brake_in[0] : 0.0, lo[0], hi[0]),
+                   clampd(isfinite(brake_in[1]) ? brake_in[1] : -1.0, lo[1], hi[1])};
+    size_t lines = 4 + 2 * (size_t)k + (size_t)k * (k - 1) / 2, kept = 4 + 2 * (size_t)k;
+    double *lg0 = scratch, *lg1 = lg0 + lines, *lf = lg1 + lines;
+    double *sg0 = lf + lines, *sg1 = sg0 + kept, *sh = sg1 + kept, *floors = sh + kept;
+    const double box[4][3] = {{1.0, 0.0, lo[0]}, {-1.0, 0.0, -hi[0]}, {0.0, 1.0, lo[1]}, {0.0, -1.0, -hi[1]}};
+    int n_keep = 0;
+    for (int e = 0; e < 4; ++e)
+        if (isfinite(box[e][2])) {
+            lg0[n_keep] = box[e][0];
+            lg1[n_keep] = box[e][1];
+            lf[n_keep++] = box[e][2];
+        }
+    for (int r = 0; r < k; ++r) { /* rlorca.safety.brake_floors: no worse than the brake action */
+        double at_brake = g0[r] * b[0] + g1[r] * b[1];
+        floors[r] = at_brake < hh[r] ? at_brake : hh[r];
+        lg0[n_keep] = g0[r];
+        lg1[n_keep] = g1[r];
+        lf[n_keep++] = floors[r];
+    }
+    if (least_violation(g0, g1, hh, k, lg0, lg1, lf, n_keep, sg0, sg1, sh, aim, best)) {
+        double u[2] = {clampd(best[0], lo[0], hi[0]), clampd(best[1], lo[1], hi[1])};
+        double d0 = u[0] - b[0], d1 = u[1] - b[1], s = 1.0;
+        for (int r = 0; r < k; ++r) { /* rlorca.safety.toward_brake */
+            if (g0[r] * u[0] + g1[r] * u[1] >= floors[r] - FEASIBILITY_TOL) continue;
+            double worse = g0[r] * d0 + g1[r] * d1, room = g0[r] * b[0] + g1[r] * b[1] - floors[r];
+            room = 0.0 > room ? 0.0 : room;
+            double reach = room / -worse;
+            s = reach < s ? reach : s;
+        }
+        best[0] = s >= 1.0 ? u[0] : b[0] + s * d0;
+        best[1] = s >= 1.0 ? u[1] : b[1] + s * d1;
+        return st->RELAXED;
+    }
+    /* no corner: the start where it is no worse than braking for every row and violates less */
+    int start_ok = 1;
+    for (int r = 0; r < k && start_ok; ++r) start_ok = g0[r] * start[0] + g1[r] * start[1] >= floors[r];
+    int start_wins = start_ok && rows_violation(g0, g1, hh, k, start[0], start[1]) < rows_violation(g0, g1, hh, k, b[0], b[1]);
+    best[0] = start_wins ? start[0] : b[0];
+    best[1] = start_wins ? start[1] : b[1];
+    return st->FALLBACK;
+}
+
+/* Doubles of scratch memory qp_solve needs for k rows */
+static size_t qp_scratch_size(size_t k) { return 3 * (k + 4) + 3 * (4 + 2 * k + k * (k - 1) / 2) + 3 * (4 + 2 * k) + k; }
+
+/* The QP of rlorca.safety.filter_batch: with two unknowns its solution is the aim, the aim's
+ * projection onto one boundary, or a crossing of two (rows or box edges); the nearest
+ * feasible candidate wins. When none is feasible the constraints are not: qp_relaxed takes
+ * the least largest violation no worse than `brake` for any row (rlorca.safety.relaxed_action).
+ * The steering weight w is taken as rlorca.safety does: the plain problem in (sqrt(w)
+ * u_steer, u_accel). Returns the status (SOLVED, RELAXED or FALLBACK) with the action in best
+ * and the largest violation of the rows; scratch: qp_scratch_size(k) doubles. */
+static int8_t qp_solve(const Statuses *st, const double *G, const double *h, int k, const double lo[2],
+                       const double hi[2], const double aim_in[2], double weight, const double brake[2], double best[2],
+                       double *violation, double *scratch) {
     double *g0 = scratch, *g1 = scratch + (k + 4), *hh = scratch + 2 * (k + 4); /* 3 (k + 4) doubles */
     double kw = weight != 1.0 ? sqrt(weight) : 1.0, aim_d = aim_in[0] * kw, aim_a = aim_in[1];
     int n = 0;
@@ -531,8 +722,8 @@ static int qp_enumerate(const double *G, const double *h, int k, const double lo
     for (int a = 0; a < n; ++a) {
         double norm = g0[a] * g0[a] + g1[a] * g1[a];
         if (norm > 1e-12) {
-            double st = (hh[a] - g0[a] * aim_d - g1[a] * aim_a) / norm;
-            TRY(aim_d + st * g0[a], aim_a + st * g1[a]);
+            double step = (hh[a] - g0[a] * aim_d - g1[a] * aim_a) / norm;
+            TRY(aim_d + step * g0[a], aim_a + step * g1[a]);
         }
         for (int b = a + 1; b < n; ++b) {
             double det = g0[a] * g1[b] - g1[a] * g0[b];
@@ -540,12 +731,19 @@ static int qp_enumerate(const double *G, const double *h, int k, const double lo
         }
     }
 #undef TRY
-    if (found) {
-        best[0] = clampd(best[0], lo[0] * kw, hi[0] * kw);
-        if (weight != 1.0) best[0] = clampd(best[0] / kw, lo[0], hi[0]);
-        best[1] = clampd(best[1], lo[1], hi[1]);
+    double lo_k[2] = {lo[0] * kw, lo[1]}, hi_k[2] = {hi[0] * kw, hi[1]}, aim_k[2] = {aim_d, aim_a};
+    int8_t status = st->SOLVED;
+    *violation = 0.0;
+    if (!found) {
+        double start[2] = {clampd(aim_d, lo_k[0], hi_k[0]), clampd(aim_a, lo_k[1], hi_k[1])};
+        double brake_k[2] = {brake[0] * kw, brake[1]};
+        status = qp_relaxed(st, g0, g1, hh, k, lo_k, hi_k, aim_k, start, brake_k, best, scratch + 3 * (k + 4));
+        *violation = rows_violation(g0, g1, hh, k, best[0], best[1]);
     }
-    return found;
+    best[0] = clampd(best[0], lo_k[0], hi_k[0]);
+    if (weight != 1.0) best[0] = clampd(best[0] / kw, lo[0], hi[0]);
+    best[1] = clampd(best[1], lo[1], hi[1]);
+    return status;
 }
 
 /* ---- ORCA's velocity LP (rlorca.linear_program, RVO2's linearProgram1/2/3) ------------------ */
@@ -737,18 +935,16 @@ static int select_neighbours(const Params *p, const Others *o, double x, double 
         for (Py_ssize_t j = 0; j < o->m; ++j) consider(o, j, skip, x, y, limit, near, &inside);
     } else {
         int64_t cx = (int64_t)floor((x - o->x0) / o->cell), cy = (int64_t)floor((y - o->y0) / o->cell);
-        for (int64_t ox = -1; ox <= 1; ++ox) {
-            for (int64_t oy = -1; oy <= 1; ++oy) {
-                int64_t key = (cx + ox) * o->width + (cy + oy);
-                Py_ssize_t lo = 0, hi = o->m; /* first cell with this key */
-                while (lo < hi) {
-                    Py_ssize_t mid = (lo + hi) / 2;
-                    if (o->cells[mid].key < key) lo = mid + 1;
-                    else hi = mid;
-                }
-                for (; lo < o->m && o->cells[lo].key == key; ++lo)
-                    consider(o, o->cells[lo].index, skip, x, y, limit, near, &inside);
+        for (int64_t ox = -1; ox <= 1; ++ox) { /* a column's 3 cells are one run of keys */
+            int64_t first = (cx + ox) * o->width + cy - 1, last = first + 2;
+            Py_ssize_t lo = 0, hi = o->m; /* the first entry of the run */
+            while (lo < hi) {
+                Py_ssize_t mid = (lo + hi) / 2;
+                if (o->cells[mid].key < first) lo = mid + 1;
+                else hi = mid;
             }
+            for (; lo < o->m && o->cells[lo].key <= last; ++lo)
+                consider(o, o->cells[lo].index, skip, x, y, limit, near, &inside);
         }
     }
     int k = inside < k_max ? (int)inside : k_max;
@@ -776,7 +972,7 @@ static int select_neighbours(const Params *p, const Others *o, double x, double 
 typedef struct {
     EdgeNear *edges; /* V */
     double *projected; /* 4 L */
-    double *qp; /* 3 (L + 4) */
+    double *qp; /* qp_scratch_size(L) */
 } Scratch;
 
 static void decide_agent(const Params *p, const Statuses *st, const Model *m, const Policy *pol, int method,
@@ -794,8 +990,6 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     double scale[2], nbr_p[2 * MAX_K], nbr_v[2 * MAX_K], nbr_r[MAX_K];
     m->action_scale(p, scale);
     out->backed[i] = (uint8_t)backing;
-    out->soft_qp[i] = 0;
-    out->brake[2 * i] = out->brake[2 * i + 1] = 0.0;
     out->violation[i] = 0.0;
     out->weight[i] = 1.0;
     aim[0] = aim[1] = 0.0;
@@ -928,23 +1122,16 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     out->status[i] = st->FREE;
     if (!unsafe) return;
 
-    /* 8. the nearest safe action (paper eq. (mca)) */
+    /* 8. the nearest safe action (paper eq. (mca)), or the least unsafe one */
     double weight = qp_steer_weight(p, state, nbr_p, nbr_v, k, backing), best[2] = {0.0, 0.0};
     out->weight[i] = weight;
-    if (qp_enumerate(G, h, total, lo, hi, aim, weight, best, scratch->qp)) {
-        action[0] = best[0] * scale[0];
-        action[1] = best[1] * scale[1];
-        out->status[i] = st->SOLVED;
-    } else {
-        /* infeasible: rlorca.decision runs rlorca.safety's least violation, no row worse than braking hard
-         * (rlorca.decision.brake_action: the park brake at max_accel, normalised) */
-        double *br = out->brake + 2 * i;
-        m->park(p, state, p->max_accel, lo, hi, br);
-        br[0] /= scale[0];
-        br[1] /= scale[1];
-        out->soft_qp[i] = 1;
-        out->status[i] = st->RELAXED;
-    }
+    double brake[2]; /* rlorca.decision.brake_action: the park brake at max_accel, normalised */
+    m->park(p, state, p->max_accel, lo, hi, brake);
+    brake[0] /= scale[0];
+    brake[1] /= scale[1];
+    out->status[i] = qp_solve(st, G, h, total, lo, hi, u, weight, brake, best, &out->violation[i], scratch->qp);
+    action[0] = best[0] * scale[0];
+    action[1] = best[1] * scale[1];
 }
 
 /* ---- the Python entry point ------------------------------------------------------------------ */
@@ -1106,7 +1293,7 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
     near = PyMem_Malloc((others.m > 0 ? others.m : 1) * sizeof(Near));
     scratch.edges = PyMem_Malloc((om.count > 0 ? om.count : 1) * sizeof(EdgeNear));
     scratch.projected = PyMem_Malloc(4 * (size_t)slots * sizeof(double));
-    scratch.qp = PyMem_Malloc(3 * ((size_t)slots + 4) * sizeof(double));
+    scratch.qp = PyMem_Malloc(qp_scratch_size((size_t)slots) * sizeof(double));
     if (!near || !scratch.edges || !scratch.projected || !scratch.qp || grid_build(&others, p.sensing_range) < 0) {
         PyErr_NoMemory();
         goto done;
