@@ -394,6 +394,8 @@ class Agent:
             put(payload)
             return True
         goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
+        if cfg.recovery.detour and not (view.arrived or backing):
+            goal = self._detour(view, goal)  # round the neighbours standing in the way (rlorca.detour)
         nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
         decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
@@ -455,6 +457,19 @@ class Agent:
         self.last_tick = view.tick
         self.answered += 1
         return True
+
+    def _detour(self, view: View, target: np.ndarray) -> np.ndarray:
+        """:func:`rlorca.detour.detour_goal` from the view as it came (not rolled forward):
+        its K nearest neighbours in range, in id order, as the simulator gives them."""
+        from rlorca.detour import detour_goal
+        from rlorca.neighbours import nearest_within
+
+        p = self.config.decision
+        by_id = np.argsort(view.nbr_ids, kind="stable")
+        chosen = by_id[nearest_within(view.state[:2], view.nbr[by_id, :2], p.max_neighbours, p.sensing_range)]
+        seen = chosen[np.argsort(view.nbr_ids[chosen], kind="stable")]
+        return detour_goal(view.state[:2], view.velocity, target, float(self.robot.radius), view.nbr[seen, :2], view.nbr[seen, 2:],
+                           self.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin)
 
     def _predict(self, view: View):
         """What the view's snapshot will have become when this answer is applied.
