@@ -430,14 +430,14 @@ static inline double policy_tanh(double x) {
  * same order as row by row, so the bits are the same); act[rows * 2] = the outputs. Each
  * layer runs over all rows at once, the outputs innermost, then the activation over the
  * whole block: loops the compiler vectorises. */
-/* One layer before its activation: out[r n_out + o] += sum over i in [from, n_in) of
- * x[r width + i] w[i n_out + o], in that order, then + bias[o] */
-static inline __attribute__((always_inline)) void dense_rows(double *out, const double *x, int width, int from,
-                                                            int n_in, int n_out, const double *w, const double *bias,
-                                                            int rows) {
+/* One layer before its activation: out[r n_out + o] = init[o] + the sum over i in [from, n_in)
+ * of x[r width + i] w[i n_out + o], in that order, + bias[o] */
+static inline __attribute__((always_inline)) void dense_rows(double *out, const double *init, const double *x,
+                                                            int width, int from, int n_in, int n_out,
+                                                            const double *w, const double *bias, int rows) {
     for (int r = 0; r < rows; ++r) {
         double acc[MAX_WIDTH];
-        memcpy(acc, out + r * n_out, n_out * sizeof(double));
+        for (int o = 0; o < n_out; ++o) acc[o] = init[o];
         const double *xr = x + r * width;
         for (int i = from; i < n_in; ++i) {
             double xi = xr[i];
@@ -458,19 +458,16 @@ VECTOR_CLONES static void policy_network(const Policy *pol, const double *in, in
         const double *bias = w + n_in * n_out;
         double *out = l % 2 == 0 ? a : b;
         int from = 0;
+        double init[MAX_WIDTH] = {0.0}; /* where each row's sums start */
         if (l == 0) { /* the own part, once for all rows */
-            double own[MAX_WIDTH] = {0.0};
             for (int i = 0; i < 4; ++i)
-                for (int o = 0; o < n_out; ++o) own[o] += x[i] * w[i * n_out + o];
-            for (int r = 0; r < rows; ++r) memcpy(out + r * n_out, own, n_out * sizeof(double));
+                for (int o = 0; o < n_out; ++o) init[o] += x[i] * w[i * n_out + o];
             from = 4;
-        } else {
-            memset(out, 0, (size_t)rows * n_out * sizeof(double));
         }
         if (n_out == 16) /* the paper's width, compiled for it: the sums stay in registers */
-            dense_rows(out, x, width, from, n_in, 16, w, bias, rows);
+            dense_rows(out, init, x, width, from, n_in, 16, w, bias, rows);
         else
-            dense_rows(out, x, width, from, n_in, n_out, w, bias, rows);
+            dense_rows(out, init, x, width, from, n_in, n_out, w, bias, rows);
         for (int q = 0; q < rows * n_out; ++q) out[q] = policy_tanh(out[q]);
         x = out;
         width = n_out;
@@ -605,10 +602,18 @@ static int least_violation(const double *g0, const double *g1, const double *hh,
      * `bound` (a point of keep's largest violation, plus more than rounding) rules out a crossing
      * that violates more before the least so far does */
     double least = INFINITY, x, y, cut = bound + 1e-9;
-    int any = 0, n_ties = 0;
+    int any = 0, n_ties = 0, n_x = 0;
+    while (n_x < n_keep && lg1[n_x] == 0.0) ++n_x; /* keep's first lines in x alone (the box's) */
     for (int a = 0; a < n; ++a)
         for (int b = a + 1; b < n; ++b) {
-            if (!crossing(lg0, lg1, lf, a, b, &x, &y)) continue;
+            /* crossing(), x first: a crossing outside the lines in x alone is out before its y */
+            double det = lg0[a] * lg1[b] - lg1[a] * lg0[b];
+            if (!(fabs(det) > 1e-12)) continue;
+            x = (lf[a] * lg1[b] - lg1[a] * lf[b]) / det;
+            int out = 0;
+            for (int q = 0; q < n_x && !out; ++q) out = !(x * lg0[q] >= lf[q] - FEASIBILITY_TOL); /* meets(), y * 0 aside */
+            if (out) continue;
+            y = (lg0[a] * lf[b] - lf[a] * lg0[b]) / det;
             if (!meets(lg0, lg1, lf, n_keep, x, y)) continue;
             double limit = any ? least : cut, worst = violation_above(g0, g1, hh, k, x, y, limit);
             if (worst > limit) continue; /* no minimiser */
