@@ -109,7 +109,7 @@ def main() -> int:
                       saved["facts"], saved["started"], tuple(saved["code"]))
         print(text)
         if not args.no_write:
-            DOC.write_text(text)
+            DOC.write_text(with_hand_written(text))
         return 0
 
     def on_term(signum, frame):
@@ -143,9 +143,20 @@ def main() -> int:
     text = render(results, sweep, args, saved["facts"], started, tuple(saved["code"]))
     print(text)
     if not args.no_write:
-        DOC.write_text(text)
+        DOC.write_text(with_hand_written(text))
         log(f"wrote {DOC}")
     return 0
+
+
+HAND_WRITTEN = "<!-- Below: written by hand, kept when scripts/bench_runtime.py rewrites this page. -->"
+
+
+def with_hand_written(text: str) -> str:
+    """``text`` followed by the hand-written part of the page it replaces (from the line
+    HAND_WRITTEN on), if it has one."""
+    old = DOC.read_text() if DOC.exists() else ""
+    at = old.find(HAND_WRITTEN)
+    return text if at < 0 else text.rstrip("\n") + "\n\n" + old[at:]
 
 
 if __name__ == "__main__":

@@ -77,7 +77,7 @@ def summarise(raw: Path) -> tuple[int, collections.Counter]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agents", type=int, default=20)
-    parser.add_argument("--agent", type=int, default=7, help="the agent to sample (default 7)")
+    parser.add_argument("--agent", type=int, default=7, help="the agent to sample (default 7; not with --cpu)")
     parser.add_argument("--seconds", type=float, default=4.0, help="[s] of sampling")
     parser.add_argument("--rate", type=int, default=200, help="samples per second (default 200)")
     parser.add_argument("--echo", action="store_true", help="profile an echo agent (the floor)")
@@ -85,10 +85,10 @@ def main() -> int:
     parser.add_argument("--cpu", action="store_true",
                         help="time each part of every agent's work with its thread's CPU clock instead")
     args = parser.parse_args()
+    if args.cpu:  # every agent
+        return cpu_parts(args)
     if not 0 <= args.agent < args.agents:
         parser.error(f"--agent must be 0 to {args.agents - 1}")
-    if args.cpu:
-        return cpu_parts(args)
     spy = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
     if not Path(spy).exists():
         print("profile_agent: py-spy is not installed: pip install py-spy", file=sys.stderr)

@@ -1,8 +1,8 @@
 """scripts/bench_runtime.py's document (scripts/runtime_bench/report.py and template.md):
 rendered from a kept results.json, it is exactly the text the script wrote before its prose
 moved into the template (tests/data/bench_runtime_render.md, written by that version; its
-targets since rewritten for the echo floor's, its view sizes for the view's reach field
-and its sweep table for the views at a short reach), and the script runs on a tiny size."""
+targets since rewritten for the echo floor's, its view sizes and sweep for the view's
+reach), and the script runs on a tiny size; the page's hand-written part outlives a rerun."""
 
 from __future__ import annotations
 
@@ -67,3 +67,24 @@ def test_the_agent_profile_sorts_main_thread_samples_into_the_parts_of_an_answer
     assert total == 15
     assert parts == {"decoding and checking the view": 5, "the decision (rlorca.decision.decide)": 3,
                      "waiting for a view (blocked in Zenoh's channel)": 7}
+
+
+def test_a_rerun_keeps_the_hand_written_part_of_the_page(tmp_path, monkeypatch):
+    import bench_runtime
+
+    page = tmp_path / "runtime.md"
+    monkeypatch.setattr(bench_runtime, "DOC", page)
+    assert bench_runtime.with_hand_written("# new\n") == "# new\n"  # no page yet
+    page.write_text(f"# old figures\n\n{bench_runtime.HAND_WRITTEN}\n\n## A profile (by hand)\n")
+    assert bench_runtime.with_hand_written("# new figures\n") == (
+        f"# new figures\n\n{bench_runtime.HAND_WRITTEN}\n\n## A profile (by hand)\n")
+
+
+def test_the_agent_cpu_profile_runs_on_a_tiny_size():
+    """scripts/profile_agent.py --cpu: two real agents for 1 s, every part's CPU timed in the
+    agent processes (nothing timed here: the figures may be anything, the table must come)."""
+    ran = subprocess.run([sys.executable, str(ROOT / "scripts" / "profile_agent.py"), "--cpu", "--agents", "2",
+                          "--seconds", "1"], capture_output=True, text=True, cwd=ROOT, timeout=300, check=False)
+    assert ran.returncode == 0, ran.stderr[-3000:]
+    rows = {line.split("|")[1].strip() for line in ran.stdout.splitlines() if line.startswith("| ")}
+    assert {"decide", "decode the view", "answer()", "answer(): its own lines", "put the action"} <= rows, ran.stdout
