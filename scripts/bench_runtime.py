@@ -12,9 +12,11 @@ each agent's TCP bytes to and from the router twice with ``ss``; a Zenoh client 
 measure start-up (exec of the process to its token seen). The world's ``summary.json``
 gives the per-tick latency (the world starting to publish the views -> the last action of
 that tick received), deadline misses, late actions, world overruns and view bytes per agent
-per second. Writes ``docs/runtime.md``.
+per second. Beside the runs, the view sizes from the start positions alone (``--sweep``)
+and over an in-process run of the same scenario (``--run-views``). Writes
+``docs/runtime.md``, keeping its hand-written part (from the line HAND_WRITTEN on).
 
-    python scripts/bench_runtime.py [--agents 20 50 100 200] [--seconds 15]
+    python scripts/bench_runtime.py [--agents 20 50 100 150 200] [--seconds 15]
 
 Before each run it waits (up to ``--load-wait`` s) for the 1-minute load average to drop
 below ``--max-load`` and records the load and the CPU other processes used during the run.
@@ -43,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # runtime_bench
 from runtime_bench import DOC  # noqa: E402
 from runtime_bench.analysis import fmt  # noqa: E402
 from runtime_bench.report import render  # noqa: E402
-from runtime_bench.runner import code_state, machine_facts, run_one, view_sweep  # noqa: E402
+from runtime_bench.runner import code_state, machine_facts, run_one, run_views, view_sweep  # noqa: E402
 from runtime_bench.sampler import log  # noqa: E402
 
 
@@ -75,7 +77,8 @@ def measure(n: int, args: argparse.Namespace, base: Path, echo: bool) -> dict[st
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--agents", type=int, nargs="+", default=[20, 50, 100, 200])
+    parser.add_argument("--agents", type=int, nargs="+", default=[20, 50, 100, 150, 200],
+                        help="N of the runs (default 20 50 100 150 200: every target)")
     parser.add_argument("--seconds", type=float, default=15.0, help="simulated seconds per run (--max-time)")
     parser.add_argument("--scenario", default="random")
     parser.add_argument("--method", default="rl-orca")
@@ -95,6 +98,8 @@ def main() -> int:
     parser.add_argument("--reruns", type=int, default=2, help="at most this many reruns per N (default 2)")
     parser.add_argument("--sweep", type=int, nargs="*", default=[20, 50, 100, 200, 500, 1000, 2000],
                         help="N of the view-size table from geometry alone (none: skip it)")
+    parser.add_argument("--run-views", type=int, nargs="*", default=[20, 50, 100, 200],
+                        help="N of the view-size table over an in-process run (none: skip it)")
     parser.add_argument("--no-echo", action="store_true",
                         help="skip the echo floor (by default each N runs first with echo agents, which "
                              "answer every view with a brake without deciding, then with real ones)")
@@ -106,7 +111,7 @@ def main() -> int:
     if args.render_from is not None:
         saved = json.loads(args.render_from.read_text())
         text = render(saved["results"], saved["sweep"], argparse.Namespace(**saved["args"]),
-                      saved["facts"], saved["started"], tuple(saved["code"]))
+                      saved["facts"], saved["started"], tuple(saved["code"]), saved.get("run_views"))
         print(text)
         if not args.no_write:
             DOC.write_text(with_hand_written(text))
@@ -122,9 +127,11 @@ def main() -> int:
     base.mkdir(parents=True, exist_ok=True)
     results: list[dict[str, Any]] = []
     sweep: list[dict[str, Any]] = []
+    views: list[dict[str, Any]] = []
     code_before = code_state()
     try:
         sweep = view_sweep(args.sweep, args.seed) if args.sweep else []
+        views = run_views(args.run_views, args.seed, args.seconds) if args.run_views else []
         for n in args.agents:
             for echo in ((False,) if args.no_echo else (True, False)):
                 results.append(measure(n, args, base, echo))
@@ -133,14 +140,14 @@ def main() -> int:
         return 130
     finally:
         saved = {"started": started, "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
-                 "facts": machine_facts(), "sweep": sweep, "code": [code_before, code_state()],
+                 "facts": machine_facts(), "sweep": sweep, "run_views": views, "code": [code_before, code_state()],
                  "results": results}
         (base / "results.json").write_text(json.dumps(saved, indent=1, default=str))
         if args.keep is None:
             shutil.rmtree(base, ignore_errors=True)
         else:
             log(f"run directories and results.json kept in {base}")
-    text = render(results, sweep, args, saved["facts"], started, tuple(saved["code"]))
+    text = render(results, sweep, args, saved["facts"], started, tuple(saved["code"]), views)
     print(text)
     if not args.no_write:
         DOC.write_text(with_hand_written(text))

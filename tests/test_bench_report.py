@@ -38,7 +38,7 @@ def test_the_runtime_benchmark_runs_echo_and_real_agents_on_a_tiny_size():
     and the figures may be anything, the document must come out whole)."""
     ran = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "bench_runtime.py"), "--agents", "2", "--seconds", "1",
-         "--sweep", "3", "--no-write", "--max-load", "1000", "--load-wait", "0", "--max-busy", "100000",
+         "--sweep", "3", "--run-views", "3", "--no-write", "--max-load", "1000", "--load-wait", "0", "--max-busy", "100000",
          "--busy-wait", "0", "--reruns", "0", "--sample-interval", "0.2", "--join-timeout", "120"],
         capture_output=True, text=True, cwd=ROOT, timeout=400, check=False)
     assert ran.returncode == 0, ran.stderr[-3000:]
@@ -48,6 +48,7 @@ def test_the_runtime_benchmark_runs_echo_and_real_agents_on_a_tiny_size():
     assert len(echo_row.split("|")) == 11  # agents and the eight figures, real / echo
     assert "An agent's CPU per tick at most 1.3 x the echo agent's" in ran.stdout
     assert "- A view 100 ms old answered" in ran.stdout
+    assert "## View sizes over a run, in process" in ran.stdout
 
 
 def test_the_agent_profile_sorts_main_thread_samples_into_the_parts_of_an_answer(tmp_path):

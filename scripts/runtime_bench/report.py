@@ -42,7 +42,8 @@ def fill(section: str, values: dict[str, Any]) -> str:
 
 
 def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: argparse.Namespace,
-           facts: dict[str, str], started: str, code: tuple[dict[str, Any], dict[str, Any]]) -> str:
+           facts: dict[str, str], started: str, code: tuple[dict[str, Any], dict[str, Any]],
+           run_views: list[dict[str, Any]] | None = None) -> str:
     floors = {r["n"]: r for r in results if r.get("echo")}  # the echo floor of each N
     results = [r for r in results if not r.get("echo")]
     ok = [r for r in results if not r["failed"]]
@@ -74,6 +75,8 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         text.append(fill(parts["burst"], {**values, "estimates": estimates(burst, cores)}))
     if sweep:
         text.append(fill(parts["sweep"], {**values, "sweep_table": sweep_table(sweep)}))
+    if run_views:
+        text.append(fill(parts["run_views"], {**values, "run_views_table": run_views_table(run_views, view_overhead())}))
     failed = [r for r in results if r["failed"]]
     if failed:
         text.append(fill(parts["failed"], {"failures": failures(failed)}))
@@ -192,6 +195,16 @@ def sweep_table(sweep: list[dict[str, Any]]) -> str:
                  else "- | -")
         L.append(f"| {s['n']} | {s['side']:.1f} | {s['neighbours']:.1f} | {s['bytes_per_s']:,.0f} | {quick} | "
                  f"{s['pack_ms']:.2f} | {s['answer_us']:.0f} | {s['answer_old_us']:.0f} | {s['unpack_us']:.0f} |")
+    return "\n".join(L)
+
+
+def run_views_table(rows: list[dict[str, Any]], overhead: int) -> str:
+    L = ["| agents | ticks | on the move | arrived at the end | K nearest within range / view | told, reach 2 ticks | view bytes/agent/s | told, widest reach (10 ticks) | view bytes/agent/s |",
+         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in rows:
+        L.append(f"| {r['n']} | {r['ticks']} | {r['moving']:.0%} | {r['arrived']}/{r['n']} | {r['k_nearest']:.2f} | "
+                 f"{r['short']:.2f} | {(overhead + 36 * r['short']) / PERIOD:,.0f} | {r['widest']:.2f} | "
+                 f"{(overhead + 36 * r['widest']) / PERIOD:,.0f} |")
     return "\n".join(L)
 
 

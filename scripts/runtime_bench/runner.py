@@ -288,6 +288,42 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
     return rows
 
 
+def run_views(sizes: list[int], seed: int, seconds: float, every: int = 5) -> list[dict[str, Any]]:
+    """Neighbours per view over an in-process run of ``random`` (``swarm eval``'s simulator,
+    ``seconds`` simulated, every ``every``-th tick): what the world would tell each agent at
+    the widest reach and at the shortest, against the K nearest within range alone (what a
+    decision uses, and a lockstep view holds), and how many agents are on the move."""
+    import numpy as np
+
+    from rlorca import load_policy, make_scenario
+    from rlorca.decision import DecisionParams
+    from rlorca.dynamics.bicycle import BicycleParams
+    from rlorca.simulator import Simulator
+    from swarm.runtime.actions import REACH_SLACK
+    from swarm.runtime.world import _neighbourhoods
+
+    hood = _neighbourhoods(DecisionParams(), [BicycleParams()], "realtime", PERIOD)
+    nearest = _neighbourhoods(DecisionParams(), [BicycleParams()], "lockstep", PERIOD)
+    policy = load_policy()
+    rows = []
+    for n in sizes:
+        sim = Simulator(make_scenario("random", agents=n, seed=seed, max_time=seconds), policy=policy)
+        widest, short, k_nearest, moving = [], [], [], []
+        while not sim.finished:
+            if sim.tick % every == 0:
+                pos = sim.states[:, :2]
+                public = np.concatenate([pos, sim.velocities], axis=1)
+                widest.append(np.mean([len(t) for t in hood.told(pos, public)]))
+                short.append(np.mean([len(t) for t in hood.told(pos, public, np.full(n, REACH_SLACK * PERIOD))]))
+                k_nearest.append(np.mean([len(t) for t in nearest.told(pos, public)]))
+                moving.append(float(np.mean(np.hypot(sim.velocities[:, 0], sim.velocities[:, 1]) > 0.05)))
+            sim.step()
+        rows.append({"n": n, "ticks": sim.tick, "widest": float(np.mean(widest)), "short": float(np.mean(short)),
+                     "k_nearest": float(np.mean(k_nearest)), "moving": float(np.mean(moving)),
+                     "arrived": int(sim.metrics.arrived.sum())})
+    return rows
+
+
 def code_state() -> dict[str, Any]:
     """The commit, the files of swarm/ and rlorca/ that differ from it, and a fingerprint of
     their contents (others may edit the working tree while the benchmark runs)."""
