@@ -267,9 +267,14 @@ static void double_integrator_action_scale(const Params *p, double scale[2]) {
     scale[1] = p->max_accel;
 }
 
+/* DoubleIntegratorParams.action_box: inside the largest square in the disc |a| <= max_accel */
 static void double_integrator_action_box(const Params *p, const double *state, double floor, double top,
                                          double lo[2], double hi[2]) {
     bicycle_action_box(p, state, fmax(floor, 0.0), top, lo, hi);
+    lo[0] = -M_SQRT1_2;
+    hi[0] = M_SQRT1_2;
+    lo[1] = clampd(lo[1], -M_SQRT1_2, M_SQRT1_2);
+    hi[1] = clampd(hi[1], lo[1], M_SQRT1_2);
 }
 
 /* v scaled onto the disc of radius `bound`, and the derivative of that map (row-major) */
@@ -291,7 +296,8 @@ static void clip_norm(const double v[2], double bound, double out[2], double d[4
     }
 }
 
-/* DoubleIntegratorParams.velocity_jacobian: mean velocity (w + w_end) / 2 */
+/* DoubleIntegratorParams.velocity_jacobian: mean velocity (w + w_end) / 2, with the slope
+ * below the speed limit (the clip's own derivative there is blind to braking: see the Python) */
 static void double_integrator_velocity_jacobian(const Params *p, const double *state, const double action[2],
                                                 double a[4], double b[2]) {
     double dt = p->dt, acc[2], d_acc[4], w_end[2], d_end[4];
@@ -301,9 +307,7 @@ static void double_integrator_velocity_jacobian(const Params *p, const double *s
     double raw[2] = {wx + dt * (acc[1] * ux + acc[0] * -uy), wy + dt * (acc[1] * uy + acc[0] * ux)};
     clip_norm(raw, p->max_speed, w_end, d_end);
     /* frame: column 0 = n (across), column 1 = u (along) */
-    double f[4] = {-uy, ux, ux, uy}, df[4];
-    for (int r = 0; r < 2; ++r)
-        for (int c = 0; c < 2; ++c) df[2 * r + c] = d_end[2 * r] * f[c] + d_end[2 * r + 1] * f[2 + c];
+    double df[4] = {-uy, ux, ux, uy};
     for (int r = 0; r < 2; ++r)
         for (int c = 0; c < 2; ++c)
             a[2 * r + c] = 0.5 * dt * (df[2 * r] * d_acc[c] + df[2 * r + 1] * d_acc[2 + c]);

@@ -53,6 +53,9 @@ from results_table import Case, Report, render  # noqa: E402
 METHODS = ("rl-orca", "rl", "orca", "rvo2")
 EXTRA_METHODS = ("rvo2-perturbed",)  # on request only (--methods)
 POLICY_METHODS = ("rl-orca", "rl")
+ROBOTS = {"bicycle": "bicycles", "unicycle": "unicycles", "double-integrator": "double integrators",
+          "mix": "mixed fleet"}
+"""What the fleet of ``--dynamics`` is, in the page's overview (the orca row: whose tracking controller)."""
 CASES = (
     Case("swap3", "swap 3", "swap, 3 agents", "swap", 3, note="Paper Fig. 3; the classic ORCA deadlock"),
     Case("swap4", "swap 4", "swap, 4 agents", "swap", 4, note="Paper Fig. 3"),
@@ -139,7 +142,7 @@ def execute(spec: RunSpec, run_dir: str, policy_path: str | None,
         from swarm.options import resolve_policy
 
         policy = resolve_policy(spec.method, None if policy_path is None else Path(policy_path),
-                                spec.dynamics if spec.dynamics != "mix" else "bicycle")
+                                [m.name for m in models])
         run_eval(eval_run(spec.name, Path(run_dir), scenario, spec.method, policy,
                           decision=decision, recovery=recovery, models=models))
     return run_dir
@@ -203,13 +206,18 @@ def policy_lines(choice: Any) -> list[str]:
     """The header lines about the policy (a :class:`swarm.options.PolicyChoice`)."""
     from rlorca.policy import default_policy_path
 
+    from rlorca.dynamics import MODELS
+
     if choice is None:
         return ["policy: none (only methods without a policy ran)"]
-    shipped = choice.path == default_policy_path().resolve()
-    lines = [f"policy: `{_display_path(choice.path)}`"
-             + ("" if shipped else " (**not** the shipped rlorca/policies/default.npz)"),
-             f"policy sha256: `{choice.sha256}`",
-             f"policy model card: {model_card(choice.policy.metadata)}"]
+    shipped = {default_policy_path(name).resolve() for name in MODELS}
+    lines = []
+    for name, c in [(None, choice), *choice.by_model.items()]:
+        what = "policy" if name is None else f"policy of the {name} agents"
+        lines += [f"{what}: `{_display_path(c.path)}`"
+                  + ("" if c.path in shipped else " (**not** a shipped rlorca/policies/ policy)"),
+                  f"{what} sha256: `{c.sha256}`",
+                  f"{what} model card: {model_card(c.policy.metadata)}"]
     return lines
 
 
@@ -302,8 +310,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         dynamics, radius = fleet_options(args)
         methods = [m for m in METHODS + EXTRA_METHODS if m in args.methods]
         needs_policy = [m for m in methods if m in POLICY_METHODS]
+        from rlorca.dynamics import MODELS
+
         choice = resolve_policy(needs_policy[0], args.policy,
-                                dynamics if dynamics != "mix" else "bicycle") if needs_policy else None
+                                list(MODELS) if dynamics == "mix" else dynamics) if needs_policy else None
     except CommandError as exc:
         print(f"eval_table.py: error: {exc}", file=sys.stderr)
         return exc.exit_status
@@ -313,7 +323,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cases = [Case(**{**asdict(c), "seeds": tuple(args.seeds)}) if len(c.seeds) > 1 else c
                  for c in cases]
     specs = plan(cases, methods, args.max_time, dynamics, radius)
-    policy_path = None if choice is None else str(choice.path)
+    policy_path = None if choice is None or args.policy is None else str(choice.path)  # None: each model's shipped
     params_dict = asdict(params)  # the decision parameters, as the report lists them
     run_params = {"decision": params_dict, "recovery": asdict(recovery)}
 
@@ -350,7 +360,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         command="python scripts/eval_table.py" + (" " + shlex.join(argv) if argv else ""),
         generated=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         machine=machine(), wall_time=wall, jobs=args.jobs, policy_lines=policy_lines(choice),
-        params=params_dict, max_time=args.max_time, extra_lines=extra)
+        params=params_dict, max_time=args.max_time, extra_lines=extra, robots=ROBOTS.get(dynamics, dynamics))
     args.out.write_text(render(report, cases, methods, results))
     print(f"wrote {args.out} ({len(specs)} runs in {wall:.0f} s)", file=sys.stderr)
     return 0

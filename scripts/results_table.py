@@ -21,7 +21,7 @@ NOT_APPLICABLE = "n/a (holonomic)"  # smoothness of the RVO2 runs
 METHOD_NOTES = {
     "rl-orca": "policy + ORCA-constrained QP (the paper)",
     "rl": "policy only, no constraints (ablation)",
-    "orca": "ORCA velocity + tracking controller, bicycle",
+    "orca": "ORCA velocity + tracking controller",
     "rvo2": "RVO2 library, holonomic discs",
     "rvo2-perturbed": "rvo2 with preferred velocities perturbed below 1e-4 m/s (RVO2's Blocks example)",
 }
@@ -57,6 +57,7 @@ class Report:
     params: Mapping[str, Any]  #: DecisionParams as a plain dict
     max_time: float | None = None  #: [s] the override, if any
     extra_lines: list[str] = field(default_factory=list)
+    robots: str = "bicycles"  #: what the fleet is, in a sentence: "bicycles", "a mixed fleet", ...
 
 
 # -- numbers -------------------------------------------------------------------------------
@@ -238,13 +239,19 @@ def method_totals(cases: Sequence[Case], results: Mapping[str, Mapping[str, Sequ
     }
 
 
-def overview(cases, results, methods) -> str:
+def method_note(method: str, robots: str) -> str:
+    """What ``method`` is, for a fleet of ``robots`` (a plural noun, e.g. "unicycles")."""
+    note = METHOD_NOTES.get(method, "")
+    return f"{note}, {robots}" if method in ("rl-orca", "rl", "orca") else note
+
+
+def overview(cases, results, methods, robots: str = "bicycles") -> str:
     header = ("method", "what it is", "runs", "everyone arrived", "runs with contacts",
               "contacts", "deadlocks", "stopped at the time limit", "smallest clearance [m]")
     rows = []
     for m in methods:
         t = method_totals(cases, results, m)
-        rows.append([m, METHOD_NOTES.get(m, ""), str(t["runs"]),
+        rows.append([m, method_note(m, robots), str(t["runs"]),
                      f"{t['all_arrived']}/{t['runs']}", str(len(t["with_contacts"])),
                      str(t["contacts"]), str(t["stops"].get("deadlock", 0)),
                      str(t["stops"].get("max_time", 0)),
@@ -259,7 +266,7 @@ def _names(items: Sequence[str]) -> str:
     return ", ".join(items[:-1]) + " and " + items[-1]
 
 
-def findings(cases, results, methods) -> list[str]:
+def findings(cases, results, methods, robots: str = "bicycles") -> list[str]:
     """The "what this shows" sentences, each read off the numbers."""
     totals = {m: method_totals(cases, results, m) for m in methods}
     out = []
@@ -297,8 +304,8 @@ def findings(cases, results, methods) -> list[str]:
     rvo2 = [m for m in methods if m.startswith("rvo2")]
     if rvo2:
         out.append(f"{_names(rvo2)}: holonomic discs that change velocity instantly, so the "
-                   "times and path lengths are not a like-for-like comparison with the "
-                   "bicycles; they show what ORCA itself does on the same geometry.")
+                   f"times and path lengths are not a like-for-like comparison with the "
+                   f"{robots}; they show what ORCA itself does on the same geometry.")
     return [line for line in out if line]
 
 
@@ -362,9 +369,9 @@ def render(report: Report, cases: Sequence[Case], methods: Sequence[str],
             "absolute change of steering and acceleration per second before arrival "
             "(docs/run-directory.md). A run stops when everyone arrived, when every agent "
             "still driving made no 0.25 m of progress for 10 s (deadlock), or at its time "
-            "limit.", "", "## Overview", "", overview(cases, results, methods), "",
+            "limit.", "", "## Overview", "", overview(cases, results, methods, report.robots), "",
             "## What this shows", ""]
-    out += [f"- {line}" for line in findings(cases, results, methods)]
+    out += [f"- {line}" for line in findings(cases, results, methods, report.robots)]
     out += ["", "## Per scenario", ""]
     for case in cases:
         out.append(case_section(case, {m: results[case.key][m] for m in methods

@@ -51,7 +51,7 @@ class Run:
         from rlorca.simulator import Simulator
 
         s = self.setup
-        return Simulator(self.scenario, policy=self.policy.policy, method=s.method, bike=s.scenario.fleet(),
+        return Simulator(self.scenario, policy=self.policy.decider, method=s.method, bike=s.scenario.fleet(),
                          params=s.decision, recovery=s.recovery)
 
 
@@ -94,11 +94,11 @@ def eval_run(run_id: str, run_dir: Path, scenario: Any, method: str, policy: Pol
     from rlorca.decision import DecisionParams
     from rlorca.recovery import RecoveryParams
 
-    from swarm.runsetup import PolicyRef, ScenarioSetup, Timing
+    from swarm.runsetup import ScenarioSetup, Timing
 
     setup = RunSetup(run_id, datetime.now(timezone.utc).isoformat(timespec="seconds"),
                      ScenarioSetup.from_scenario(scenario, models=models), method,
-                     PolicyRef(None if policy.path is None else str(policy.path), policy.sha256),
+                     policy.ref(), policy.model_refs(),
                      decision or DecisionParams(), recovery or RecoveryParams(), Timing(clock=EVAL_CLOCK),
                      seed=int(scenario.seed))
     return start_run(setup, policy, Path(run_dir), adopt=True)

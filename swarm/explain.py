@@ -122,7 +122,7 @@ def setting_of(run_dir: Path) -> Setting:
     from rlorca.obstacles import ObstacleMap, Polygon
 
     setup = read_setup(run_dir)
-    policy = load_policy(setup.method, setup.policy).policy
+    policy = load_policy(setup.method, setup.policy, setup.model_policies).decider
     obstacles = ObstacleMap(tuple(Polygon(v) for v in setup.scenario.obstacles)) if setup.scenario.obstacles else None
     return Setting(setup.method, setup.scenario.robot, setup.decision, policy, setup.timing.period, obstacles,
                    setup.scenario.fleet())

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -163,7 +163,7 @@ def setup_from_args(args: argparse.Namespace, run_id: str | None = None, *, cloc
     from datetime import datetime, timezone
 
     from swarm.rundir import make_run_id
-    from swarm.runsetup import FaultSetup, PolicyRef, RunSetup, ScenarioSetup, Timing, load_params, read_setup
+    from swarm.runsetup import FaultSetup, RunSetup, ScenarioSetup, Timing, load_params, read_setup
 
     now = datetime.now(timezone.utc)
     started_at = now.isoformat(timespec="seconds")
@@ -178,7 +178,7 @@ def setup_from_args(args: argparse.Namespace, run_id: str | None = None, *, cloc
         setup = replace(setup, run_id=run_id, started_at=started_at, timing=timing,
                         diagnostics=getattr(args, "diagnostics", None) or setup.diagnostics)
         _check_agents(args, setup.agents)
-        policy = load_policy(setup.method, setup.policy)
+        policy = load_policy(setup.method, setup.policy, setup.model_policies)
         check_policy_model(policy, [a.dynamics for a in setup.scenario.agents])
         return setup, policy
     if args.scenario is None:
@@ -188,7 +188,7 @@ def setup_from_args(args: argparse.Namespace, run_id: str | None = None, *, cloc
     scenario_setup = build_scenario_setup(args)
     _check_agents(args, len(scenario_setup.agents))  # a scenario file sets its own count
     models = sorted({a.dynamics for a in scenario_setup.agents})
-    policy = resolve_policy(method, args.policy, models[0] if len(models) == 1 else "bicycle")
+    policy = resolve_policy(method, args.policy, models)
     check_policy_model(policy, [a.dynamics for a in scenario_setup.agents])
     decision, recovery = load_params(args.params)
     if networked:
@@ -199,7 +199,7 @@ def setup_from_args(args: argparse.Namespace, run_id: str | None = None, *, cloc
     setup = RunSetup(
         run_id=run_id or make_run_id(scenario_setup.name, method, seed, now), started_at=started_at,
         scenario=scenario_setup, method=method,
-        policy=PolicyRef(None if policy.path is None else str(policy.path), policy.sha256),
+        policy=policy.ref(), model_policies=policy.model_refs(),
         decision=decision, recovery=recovery, timing=timing, faults=faults, seed=seed,
         diagnostics=getattr(args, "diagnostics", None) or "summary")
     return setup, policy
@@ -328,83 +328,145 @@ def build_scenario(args: argparse.Namespace, dynamics: str = "bicycle",
 
 @dataclass(frozen=True)
 class PolicyChoice:
-    """The policy a run uses, and where it came from (for summary.json)."""
+    """The policy a run uses, and where it came from (for summary.json); ``by_model``: the
+    policies the agents of some robot models decide with instead (a mixed fleet, each model
+    with the one shipped for it)."""
 
     policy: "Policy | None"
     path: Path | None  #: resolved file, None for ``orca``
     sha256: str | None  #: of the file's bytes
+    by_model: dict[str, "PolicyChoice"] = field(default_factory=dict)
+
+    def for_model(self, name: str) -> "PolicyChoice":
+        """The policy the agents of the robot model ``name`` decide with."""
+        return self.by_model.get(name, self)
+
+    @property
+    def decider(self) -> "Policy | dict[str, Policy] | None":
+        """What the decision takes as its ``policy`` (rlorca.decision.policy_for): the one
+        policy, or one per robot model name."""
+        if not self.by_model:
+            return self.policy
+        from rlorca.dynamics import MODELS
+
+        return {name: self.for_model(name).policy for name in MODELS}
+
+    def ref(self) -> "PolicyRef":
+        from swarm.runsetup import PolicyRef
+
+        return PolicyRef(None if self.path is None else str(self.path), self.sha256)
+
+    def model_refs(self) -> "dict[str, PolicyRef]":
+        return {name: choice.ref() for name, choice in self.by_model.items()}
 
     def describe(self) -> dict[str, Any]:
         return {"policy": None if self.path is None else str(self.path),
-                "policy_sha256": self.sha256}
+                "policy_sha256": self.sha256,
+                "model_policies": {name: {"policy": str(c.path), "policy_sha256": c.sha256}
+                                   for name, c in self.by_model.items()}}
 
 
-def resolve_policy(method: str, path: Path | None, dynamics: str = "bicycle") -> PolicyChoice:
-    """Load the policy ``method`` needs: ``path``, or the one shipped for the robot model
-    ``dynamics`` when ``path`` is None (the bicycle's where that model has none shipped: a
-    mixed fleet's agents all decide with the bicycle's, docs/results.md says how well).
+def shipped_policy_path(dynamics: str) -> Path:
+    """The policy shipped for the robot model ``dynamics``, or the bicycle's where that
+    model has none (a model added without training one)."""
+    from rlorca.policy import default_policy_path
 
-    ``orca`` needs none (``path`` is then ignored). A missing or damaged ``path`` is a
-    :class:`UsageError`; a missing shipped policy is a :class:`RunError`.
-    """
-    from rlorca.policy import Policy, default_policy_path
+    path = default_policy_path(dynamics)
+    return path if path.exists() else default_policy_path()
 
-    if method == "orca":
-        return PolicyChoice(None, None, None)
-    if path is None:
-        path = default_policy_path(dynamics)
-        if not path.exists():
-            path = default_policy_path()
-        if not path.exists():
-            raise RunError(
-                f"method {method!r} needs a policy and none is shipped yet ({path} is missing); "
-                "train one with `swarm train` and pass it with --policy PATH, "
-                "or run --method orca, which needs none"
-            )
-    elif not path.is_file():
-        raise UsageError(f"--policy {path}: {'not a file' if path.exists() else 'no such file'}; "
+
+def read_policy(path: Path, what: str = "--policy") -> PolicyChoice:
+    """The policy in the file ``path``: :class:`UsageError` naming ``what`` when it is not
+    one."""
+    from rlorca.policy import Policy
+
+    if not path.is_file():
+        raise UsageError(f"{what} {path}: {'not a file' if path.exists() else 'no such file'}; "
                          "pass the .npz that `swarm train` wrote")
     try:
         data = path.read_bytes()
         policy = Policy.load(path)
     except (OSError, ValueError) as exc:
-        raise UsageError(f"--policy: {exc}") from None
+        raise UsageError(f"{what}: {exc}") from None
     return PolicyChoice(policy, path.resolve(), hashlib.sha256(data).hexdigest())
+
+
+def resolve_policy(method: str, path: Path | None, dynamics: "str | list[str] | tuple[str, ...]" = "bicycle"
+                   ) -> PolicyChoice:
+    """Load the policy ``method`` needs: ``path`` for every agent, or when ``path`` is None
+    the one shipped for each robot model of ``dynamics`` (a model name, or the fleet's
+    models: each model's agents then decide with their own; a model with none shipped takes
+    the bicycle's).
+
+    ``orca`` needs none (``path`` is then ignored). A missing or damaged ``path`` is a
+    :class:`UsageError`; a missing shipped policy is a :class:`RunError`.
+    """
+    from rlorca.dynamics import MODELS
+
+    if method == "orca":
+        return PolicyChoice(None, None, None)
+    if path is not None:
+        return read_policy(path)
+    wanted = {dynamics} if isinstance(dynamics, str) else set(dynamics)
+    models = [name for name in MODELS if name in wanted] or ["bicycle"]
+    choices = {}
+    for name in models:
+        shipped = shipped_policy_path(name)
+        if not shipped.exists():
+            raise RunError(
+                f"method {method!r} needs a policy and none is shipped yet ({shipped} is missing); "
+                "train one with `swarm train` and pass it with --policy PATH, "
+                "or run --method orca, which needs none"
+            )
+        choices[name] = read_policy(shipped, "the shipped policy")
+    base = choices[models[0]]
+    return replace(base, by_model={name: c for name, c in choices.items() if c.sha256 != base.sha256})
 
 
 def check_policy_model(choice: PolicyChoice, dynamics: list[str]) -> None:
     """A policy file that records the robot model it was trained for (``swarm train
     --dynamics``, its ``dynamics`` metadata) drives only agents of that model:
     :class:`UsageError` naming the file and both models otherwise. A file that records none
-    (the shipped bicycle policy, files from before robot models) drives any."""
+    (policies from before robot models) drives any."""
     if choice.policy is None:
         return
-    made_for = choice.policy.metadata.get("dynamics")
-    if made_for is None:
-        return
-    others = sorted(set(dynamics) - {made_for})
-    if others:
-        raise UsageError(f"--policy {choice.path}: the policy was trained for {made_for} robots, and this run "
-                         f"has {', '.join(others)} agents; pass --dynamics {made_for}, or a policy trained "
-                         f"for {others[0]} (swarm train --dynamics {others[0]})")
+    for name in sorted(set(dynamics)):
+        used = choice.for_model(name)
+        made_for = used.policy.metadata.get("dynamics")
+        if made_for is not None and made_for != name:
+            raise UsageError(f"--policy {used.path}: the policy was trained for {made_for} robots, and this run "
+                             f"has {name} agents; pass --dynamics {made_for}, or a policy trained "
+                             f"for {name} (swarm train --dynamics {name}), or leave --policy out "
+                             "(each model then decides with the policy shipped for it)")
 
 
-def load_policy(method: str, ref: "PolicyRef") -> PolicyChoice:
-    """The policy a setup names, checked against its sha256: a run reproduced from a
-    setup.json refuses a different file at that path (:class:`RunError`)."""
-    if method == "orca":
-        return PolicyChoice(None, None, None)
+def _load_ref(ref: "PolicyRef") -> PolicyChoice:
+    """The policy file a setup names, checked against its sha256: a run reproduced from a
+    setup.json refuses a different file at that path (:class:`RunError`). A path that does
+    not exist here (a setup.json from another checkout or host) is a shipped policy of ours
+    if the bytes are the same."""
+    from rlorca.dynamics import MODELS
+    from rlorca.policy import default_policy_path
+
     path = None if ref.path is None else Path(ref.path)
-    if path is not None and not path.exists() and ref.sha256 is not None:
-        # A setup.json from another checkout or host: its shipped policy is ours if the
-        # bytes are the same.
-        from rlorca.policy import default_policy_path
-
-        shipped = default_policy_path()
-        if shipped.is_file() and hashlib.sha256(shipped.read_bytes()).hexdigest() == ref.sha256:
-            path = shipped
-    choice = resolve_policy(method, path)
+    if path is None:
+        raise UsageError("the setup names no policy file; give policy.path")
+    if not path.exists() and ref.sha256 is not None:
+        for name in MODELS:
+            shipped = default_policy_path(name)
+            if shipped.is_file() and hashlib.sha256(shipped.read_bytes()).hexdigest() == ref.sha256:
+                path = shipped
+                break
+    choice = read_policy(path)
     if ref.sha256 is not None and choice.sha256 != ref.sha256:
         raise RunError(f"the policy at {ref.path} is not the one the setup names (its sha256 "
                        f"differs: {choice.sha256[:12]}... against {ref.sha256[:12]}...)")
     return choice
+
+
+def load_policy(method: str, ref: "PolicyRef", model_refs: "dict[str, PolicyRef] | None" = None) -> PolicyChoice:
+    """The policies a setup names (``policy``, ``model_policies``), each checked against its
+    sha256 (:func:`_load_ref`)."""
+    if method == "orca":
+        return PolicyChoice(None, None, None)
+    return replace(_load_ref(ref), by_model={name: _load_ref(r) for name, r in (model_refs or {}).items()})

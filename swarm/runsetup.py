@@ -28,7 +28,7 @@ import json
 import math
 import types
 import typing
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -234,6 +234,10 @@ class RunSetup:
     method: str = "rl-orca"
     """``rl-orca`` (the paper), ``rl`` (policy only) or ``orca`` (no policy)."""
     policy: PolicyRef = PolicyRef()
+    model_policies: dict[str, PolicyRef] = field(default_factory=dict)
+    """The policy the agents of a robot model decide with, for the models whose agents do not
+    decide with ``policy``: a mixed fleet run without ``--policy`` decides each model's agents
+    with the policy shipped for that model (docs/training.md, "Other robot models")."""
     decision: DecisionParams = DecisionParams()
     recovery: RecoveryParams = RecoveryParams()
     timing: Timing = Timing()
@@ -257,6 +261,11 @@ class RunSetup:
             raise ValueError(f"diagnostics must be off, summary or full, got {self.diagnostics!r}")
         if self.method != "orca" and self.policy.path is None:
             raise ValueError(f"method {self.method!r} needs a policy; give policy.path")
+        for name, ref in self.model_policies.items():
+            if name not in MODELS:
+                raise ValueError(f"model_policies: unknown robot model {name!r}; choose one of {', '.join(MODELS)}")
+            if self.method != "orca" and ref.path is None:
+                raise ValueError(f"model_policies.{name} needs a policy; give its path")
 
     @property
     def agents(self) -> int:

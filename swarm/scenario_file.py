@@ -23,9 +23,10 @@ from pathlib import Path
 
 import msgspec
 
+from rlorca.dynamics import MODELS
 from swarm.errors import UsageError
 
-DYNAMICS = ("bicycle", "unicycle", "double-integrator")
+DYNAMICS = tuple(MODELS)  # the robot models an agent may be
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
 
 

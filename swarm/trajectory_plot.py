@@ -109,7 +109,7 @@ def draw_trajectories(log: RunLog, out: Path, summary: Mapping[str, Any] | None 
             2 * ri, 2 * ri, 0.0, units="xy", offsets=paths[rows, i],
             offset_transform=ax.transData, facecolors=face, edgecolors="none", zorder=1))
         x, y, psi = starts[i, 0], starts[i, 1], starts[i, 2]
-        ax.add_patch(_circle(x, y, ri, colours[i], OUTLINES.get(dynamics[i], "solid")))
+        ax.add_patch(_circle(x, y, ri, colours[i], OUTLINES.get(dynamics[i], "dashdot")))
         ax.plot([x, x + ri * math.cos(psi)], [y, y + ri * math.sin(psi)], color=colours[i],
                 lw=1.2, zorder=3)
         ax.plot(goals[i, 0], goals[i, 1], marker="x", ms=7, mew=1.6, color=colours[i], zorder=4)
@@ -135,10 +135,12 @@ def draw_trajectories(log: RunLog, out: Path, summary: Mapping[str, Any] | None 
     ax.set_ylabel("y [m]")
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.set_title(_title(log, summary), fontsize=10)
-    kinds = sorted(set(dynamics), key=list(OUTLINES).index)
+    from rlorca.dynamics import MODELS
+
+    kinds = sorted(set(dynamics), key=list(MODELS).index)
     fig.text(0.01, 0.005, f"discs every {step * dt:.2f} s, lighter = earlier; "
              "outlined disc = start, x = goal, red star = contact"
-             + ("\nstart outline: " + ", ".join(f"{OUTLINES[k]} {k}" for k in kinds) if kinds != ["bicycle"] else "")
+             + ("\nstart outline: " + ", ".join(f"{OUTLINES.get(k, 'dashdot')} {k}" for k in kinds) if kinds != ["bicycle"] else "")
              + (", grey = obstacle, orange star = obstacle contact" if log.obstacles else ""),
              fontsize=7, alpha=0.7)
     fig.savefig(out, format="png")
@@ -146,7 +148,7 @@ def draw_trajectories(log: RunLog, out: Path, summary: Mapping[str, Any] | None 
 
 
 OUTLINES = {"bicycle": "solid", "unicycle": "dashed", "double-integrator": "dotted"}
-"""The start disc's outline by robot model."""
+"""The start disc's outline by robot model (another model's: dash-dotted)."""
 
 
 def _circle(x: float, y: float, r: float, colour: np.ndarray, linestyle: str = "solid"):

@@ -81,6 +81,44 @@ def test_braking_a_double_integrator_through_standstill_turns_its_heading_round(
     assert nxt[3] == pytest.approx(0.05) and abs(nxt[2]) == pytest.approx(math.pi)
 
 
+def test_the_double_integrators_action_box_is_the_largest_square_inside_its_disc():
+    # Every action the decision may choose is applied as chosen: a corner of the box has norm
+    # max_accel exactly, and the step does not scale it back.
+    states = np.array([[0.0, 0.0, 0.4, v] for v in (0.0, 0.3, 1.0)])
+    lo, hi = DI.action_box(states, DT)
+    np.testing.assert_allclose(hi[:, 0], 1 / math.sqrt(2)) and np.testing.assert_allclose(lo[:, 0], -1 / math.sqrt(2))
+    assert np.all(hi[:, 1] <= 1 / math.sqrt(2) + 1e-15) and np.all(lo[:, 1] >= -1 / math.sqrt(2) - 1e-15)
+    assert hi[2, 1] == 0.0 and lo[0, 1] == 0.0  # at top speed no faster; at rest no braking below 0
+    corner = np.array([hi[1, 0], lo[1, 1]]) * DI.action_scale  # (1.41, -1.41) m/s^2 at 0.3 m/s
+    assert math.hypot(*corner) == pytest.approx(DI.max_accel)
+    _, velocity = DI.step(states[1], corner, DT)
+    psi = states[1, 2]
+    expected = 0.3 * np.array([math.cos(psi), math.sin(psi)]) + 0.5 * DT * (
+        corner[0] * np.array([-math.sin(psi), math.cos(psi)]) + corner[1] * np.array([math.cos(psi), math.sin(psi)]))
+    np.testing.assert_allclose(velocity, expected, atol=1e-15)
+
+
+def test_the_double_integrators_linearisation_at_top_speed_sees_braking():
+    # At 1 m/s, pushing sideways at the box's limit: the speed clip binds, and its own
+    # derivative would say that braking changes nothing. The Jacobian keeps the slope below
+    # the limit: braking by 1.41 m/s^2 slows the mean velocity along the motion by
+    # 0.5 * 0.05 * 1.41 = 0.035 m/s, and the linear prediction is within the clip's sliver,
+    # (dt a_lat)^2 / (4 v_max) = 1.25 mm/s, of the step for every action in the box.
+    state = np.array([0.0, 0.0, 0.0, 1.0])  # moving along +x at top speed
+    lo, hi = DI.action_box(state[None], DT)
+    start = np.array([hi[0, 0], hi[0, 1]]) * DI.action_scale  # sideways 1.41, along 0
+    jac, offset = DI.velocity_jacobian(state, start, DT)
+    np.testing.assert_allclose(jac, 0.5 * DT * np.array([[0.0, 1.0], [1.0, 0.0]]), atol=1e-15)
+    np.testing.assert_allclose(jac @ start + offset, DI.step(state, start, DT)[1], atol=1e-15)
+    grid = np.stack(np.meshgrid(np.linspace(lo[0, 0], hi[0, 0], 21), np.linspace(lo[0, 1], hi[0, 1], 21)),
+                    axis=-1).reshape(-1, 2) * DI.action_scale
+    predicted = grid @ jac.T + offset
+    actual = DI.step(np.broadcast_to(state, (len(grid), 4)), grid, DT)[1]
+    assert np.abs(predicted - actual).max() <= (DT * DI.max_accel / math.sqrt(2)) ** 2 / (4 * DI.max_speed) + 1e-12
+    braking = start + np.array([0.0, lo[0, 1] * DI.action_scale[1]])  # and braking as hard as the box allows
+    assert (jac @ (braking - start))[0] == pytest.approx(-0.5 * DT * DI.max_accel / math.sqrt(2), abs=1e-15)
+
+
 # -- every model -------------------------------------------------------------------------------
 
 
@@ -233,3 +271,14 @@ def test_forward_only_passes_an_action_inside_its_box_unchanged():
         actions[idx] = rng.uniform(lo, hi) * model.action_scale
     applied = fleet.forward_only(states, actions, DT, backing=np.zeros(30, dtype=bool))
     np.testing.assert_array_equal(applied, actions)
+
+
+def test_the_model_names_spelled_out_for_the_argument_parsers_are_the_models():
+    # The parsers register without importing rlorca, so they spell the names out; a new
+    # model in MODELS must be added there too (docs/algorithm.md, "Adding a robot model").
+    from swarm.commands.train import DYNAMICS
+    from swarm.options import DYNAMICS_NAMES
+    from swarm.scenario_file import DYNAMICS as FILE_DYNAMICS
+
+    assert DYNAMICS == FILE_DYNAMICS == tuple(MODELS)
+    assert DYNAMICS_NAMES == (*MODELS, "mix")

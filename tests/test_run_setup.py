@@ -101,6 +101,38 @@ def test_the_world_serves_the_setups_parameters_to_the_agents(tmp_path):
     assert config.seed == 3  # the agents' nudges follow the run's seed (rlorca.nudge)
 
 
+def test_a_mixed_fleet_carries_each_models_policy_to_its_agents(tmp_path):
+    # Without --policy a mixed fleet decides each model's agents with the policy shipped for
+    # that model: setup.json names each file (and reads back equal), the world sends each
+    # one's bytes, and an agent decides with a policy per model name.
+    from rlorca.dynamics import MODELS
+    from rlorca.policy import default_policy_path
+    from swarm.options import load_policy, resolve_policy
+    from swarm.runtime.agent import parse_config
+    from swarm.runtime.world import World
+
+    choice = resolve_policy("rl-orca", None, list(MODELS))
+    setup = _setup(method="rl-orca", policy=choice.ref(), model_policies=choice.model_refs())
+    assert set(setup.model_policies) == set(MODELS) - {"bicycle"}
+    again = decode_setup(encode_setup(setup), "test")
+    assert again == setup
+    loaded = load_policy(again.method, again.policy, again.model_policies)
+    assert {name: c.sha256 for name, c in loaded.by_model.items()} == {
+        name: c.sha256 for name, c in choice.by_model.items()}
+    config = parse_config(World(None, Run(setup, tmp_path, choice)).config_payload())
+    assert set(config.policy) == set(MODELS)
+    for name in MODELS:
+        assert config.policy[name].flat().tobytes() == load_policy_file(default_policy_path(name)).flat().tobytes()
+    with pytest.raises(ValueError, match="model_policies: unknown robot model 'hovercraft'"):
+        _setup(method="rl-orca", policy=choice.ref(), model_policies={"hovercraft": choice.ref()})
+
+
+def load_policy_file(path):
+    from rlorca.policy import load_policy
+
+    return load_policy(path)
+
+
 def test_the_map_reads_back_and_travels_once_in_the_agents_configuration(tmp_path):
     from swarm.runtime.agent import parse_config
     from swarm.runtime.world import World

@@ -136,3 +136,23 @@ def test_sigint_in_a_real_process_saves_and_exits_130(tmp_path):
     assert "continue with --resume" in err
     assert Policy.load(out).metadata["iterations"] >= 1
     assert (tmp_path / "p.ckpt" / "checkpoint.npz").exists()
+
+
+@pytest.mark.parametrize("dynamics", ["unicycle", "double-integrator"])
+def test_the_same_train_command_writes_the_same_parameters_for_every_robot_model(tmp_path, capsys, dynamics):
+    """`swarm train --dynamics NAME`, run twice with the same options: the same parameters to
+    the last byte (only the provenance that records when and how long differs), recorded as
+    made for that model."""
+    written = []
+    for run in ("a", "b"):
+        (tmp_path / run).mkdir()
+        out = tmp_path / run / "p.npz"  # the command names its --out: the same name in each
+        argv = ["train", "--dynamics", dynamics, "--iterations", "2", "--out", str(out), "--headless", *TINY]
+        assert train.run(parse(argv)) == 0
+        written.append(Policy.load(out))
+    capsys.readouterr()
+    a, b = written
+    assert [layer.tobytes() for layer in a.layers] == [layer.tobytes() for layer in b.layers]
+    assert a.obs_scale.tobytes() == b.obs_scale.tobytes() and a.goal_clip == b.goal_clip
+    assert a.metadata["dynamics"] == dynamics and "--dynamics " + dynamics in a.metadata["command"]
+    assert a.metadata["command"].replace("/a/", "/b/") == b.metadata["command"]

@@ -9,7 +9,8 @@ dashboard). At rest the direction of the last motion is kept, so the frame does 
 
 Action, shape ``(..., 2)``: ``[a_lat, a_lon]`` [m/s^2], the acceleration across and along the
 direction of motion (the turning component first, as in every model), with
-``|a| <= max_accel``: the step scales a longer action back onto that disc.
+``|a| <= max_accel``: the step scales a longer action back onto that disc. The decision and the
+policy choose inside the largest square in it (:meth:`DoubleIntegratorParams.action_box`).
 
 Continuous model ``p'' = a``; discrete step under a zero-order hold, with the velocity
 ``w = v (cos psi, sin psi)``::
@@ -19,7 +20,8 @@ Continuous model ``p'' = a``; discrete step under a zero-order hold, with the ve
     p_{k+1} = p_k + dt (w + w_end) / 2          # exact for constant acceleration
 
 so the mean velocity ``(w + w_end) / 2`` is linear in the action inside both limits, and the
-velocity Jacobian there is exact everywhere, not only at the linearisation point.
+velocity Jacobian there is exact everywhere, not only at the linearisation point (at the speed
+limit it keeps that slope: :meth:`DoubleIntegratorParams.velocity_jacobian` says why).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import numpy as np
 from rlorca.dynamics.bicycle import DT, accel_bounds
 
 X, Y, PSI, V = range(4)  # state layout
+SQUARE = 0.5**0.5  # half-width of the largest square inside the unit disc: the normalised action box
 LAT, LON = range(2)  # action layout
 _TINY = 1e-12  # [m/s] below this an end velocity has no direction: the heading is kept
 
@@ -42,9 +45,10 @@ class DoubleIntegratorParams:
 
     Radius 0.25 m and top speed 1 m/s as the bicycle (a Crazyflie-class quadrotor swarm is
     flown indoors at about 1 m/s; its disc with propeller guards is smaller, a DJI Tello's
-    about 0.1 m in radius); 2 m/s^2 in any direction, the bicycle's braking, so that every
-    model stops from 1 m/s within 0.25 m. It cannot "reverse": braking through standstill
-    turns the direction of motion round.
+    about 0.1 m in radius); 2 m/s^2 in any direction, the bicycle's braking (it stops from
+    1 m/s within 0.25 m, as every model does, when it brakes as hard as it can; the decision
+    keeps to 1.41 m/s^2 on each axis, :meth:`action_box`). It cannot "reverse": braking
+    through standstill turns the direction of motion round.
     """
 
     name: ClassVar[str] = "double-integrator"
@@ -78,12 +82,24 @@ class DoubleIntegratorParams:
         return np.array([self.max_accel, self.max_accel])
 
     def action_box(self, states, dt: float, floor=0.0, ceiling=None):
-        """Normalised bounds ``(lo, hi) (N, 2)``: any sideways acceleration, and along the
-        motion those that keep the speed in [``floor``, ``ceiling``] over the step."""
+        """Normalised bounds ``(lo, hi) (N, 2)``, inside the largest square that fits in the
+        disc ``|a| <= max_accel`` (each axis to ``max_accel / sqrt 2``, :data:`SQUARE`):
+        sideways any of it, and along the motion those that keep the speed in [``floor``,
+        ``ceiling``] over the step.
+
+        The square, not the disc's bounding box: the policy and the safety QP choose an action
+        in this box, and the QP counts on the velocity it predicts for that action. A corner of
+        the bounding box, ``(max_accel, max_accel)``, is scaled back by the step to 71 % of
+        itself, so the QP would count on 41 % more velocity change than the robot makes; in
+        crowds, where the QP is infeasible and its soft version pushes to those corners, that
+        was the double integrator's contacts (random 20, seed 0: 6 contacts, 0.22 m deep).
+        Inside the square every action is applied as chosen. The price: the decision brakes
+        and turns at up to 1.41 m/s^2 (of the robot's 2), stopping from 1 m/s in 0.35 m."""
         a_lo, a_hi = accel_bounds(states, self, dt, np.maximum(floor, 0.0), ceiling)
-        ones = np.ones_like(a_lo)
-        return (np.stack([-ones, a_lo / self.max_accel], axis=-1),
-                np.stack([ones, a_hi / self.max_accel], axis=-1))
+        lo = np.clip(a_lo / self.max_accel, -SQUARE, SQUARE)
+        hi = np.clip(a_hi / self.max_accel, lo, SQUARE)
+        side = np.full_like(lo, SQUARE)
+        return np.stack([-side, lo], axis=-1), np.stack([side, hi], axis=-1)
 
     def _clip_accel(self, actions):
         """The action on the disc ``|a| <= max_accel`` and its derivative ``(..., 2, 2)``."""
@@ -133,12 +149,25 @@ class DoubleIntegratorParams:
 
     def velocity_jacobian(self, states, actions, dt: float = DT):
         """``A_v (..., 2, 2)`` [m/s per m/s^2], ``b_v (..., 2)`` [m/s]: the next mean velocity
-        ~= A_v a + b_v around ``actions``; exact inside both limits."""
+        ~= A_v a + b_v around ``actions``; exact at ``actions`` and, inside both limits, everywhere.
+
+        The slope is that of the step **below the speed limit**, also where ``actions`` push
+        the end velocity onto it. There the derivative of the speed clip is the projection
+        across the motion (``_end_velocity``'s), blind to every change of speed: linearised
+        with it, braking looks useless to the safety QP, which then never brakes (twelve
+        double integrators on a circle, all at top speed and pushing sideways, closed in on
+        the centre for 1.8 s under relaxed QPs and touched 0.22 m deep). The action box
+        already keeps the acceleration along the motion from raising the speed
+        (:meth:`action_box`), so the clip only trims the second-order gain of a sideways push
+        at top speed, ``|w + dt a| - max_speed <= (dt a_lat)^2 / (2 max_speed)`` (2.5 mm/s at
+        the defaults and the box's largest sideways push, half of it in the mean velocity): the
+        slope below the limit is the derivative of every action the box allows but that
+        sliver."""
         actions = np.asarray(actions, dtype=float)
         accel, d_accel = self._clip_accel(actions)
-        _, w, w_end, u, n, d_speed = self._end_velocity(states, accel, dt)
+        _, w, w_end, u, n, _ = self._end_velocity(states, accel, dt)
         frame = np.stack([n, u], axis=-1)  # columns: d raw / d a_lat, d raw / d a_lon, per dt
-        jac = 0.5 * dt * np.einsum("...ij,...jk,...kl->...il", d_speed, frame, d_accel)
+        jac = 0.5 * dt * np.einsum("...jk,...kl->...jl", frame, d_accel)
         offset = 0.5 * (w + w_end) - np.einsum("...ij,...j->...i", jac, actions)
         return jac, offset
 

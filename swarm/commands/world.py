@@ -123,7 +123,7 @@ def _the_run(args: argparse.Namespace):
         from swarm.runsetup import read_setup
 
         setup = read_setup(args.run_dir)
-        return Run(setup, args.run_dir, load_policy(setup.method, setup.policy)), None, None
+        return Run(setup, args.run_dir, load_policy(setup.method, setup.policy, setup.model_policies)), None, None
     if args.scenario is None and args.setup is None:
         raise UsageError("pass --scenario NAME or --setup FILE (or --resume RUN_DIR to continue a run)")
     return None, None, setup_from_args(args, run_id=args.run)

@@ -121,12 +121,19 @@ def parse_config(payload: bytes) -> RunConfig:
             fleet = Fleet([replace(kinds[str(name)], radius=float(radius)) for name, radius in robots])
         decision = from_mapping(DecisionParams, m["decision"])
         recovery = from_mapping(RecoveryParams, m["recovery"])
-        policy = None
-        if m["policy"] is not None:
-            data = bytes(m["policy"])
-            if hashlib.sha256(data).hexdigest() != m["policy_sha256"]:
+        def load(data, sha256):
+            if hashlib.sha256(bytes(data)).hexdigest() != sha256:
                 raise ValueError("the policy's bytes do not match its sha256")
-            policy = Policy.load(io.BytesIO(data))
+            return Policy.load(io.BytesIO(bytes(data)))
+
+        policy = None if m["policy"] is None else load(m["policy"], m["policy_sha256"])
+        by_model = dict(m.get("model_policies") or {})  # a world older than it sends none
+        if policy is not None and by_model:  # each model's agents decide with their own
+            unknown = sorted(set(by_model) - set(MODELS))
+            if unknown:
+                raise ValueError(f"model_policies: unknown robot model {unknown[0]!r}")
+            policy = {name: load(by_model[name]["policy"], by_model[name]["policy_sha256"]) if name in by_model
+                      else policy for name in MODELS}
         obstacles = ObstacleMap(tuple(Polygon(vertices) for vertices in m.get("obstacles", [])))
         if not isinstance(m["seed"], int) or isinstance(m["seed"], bool):
             raise ValueError(f"seed {m['seed']!r} is not an integer")

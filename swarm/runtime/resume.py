@@ -60,7 +60,7 @@ def load_resume(run_dir: Path) -> Resume:
         log = read_run_log(path)
     except (OSError, ValueError) as exc:
         raise UsageError(f"--resume {run_dir}: cannot read {LOG_FILE}: {exc}") from None
-    run = Run(setup, run_dir, load_policy(setup.method, setup.policy))
+    run = Run(setup, run_dir, load_policy(setup.method, setup.policy, setup.model_policies))
     if log.scenario.get("run_id") != setup.run_id or not (
             np.array_equal(run.scenario.starts, log.starts) and np.array_equal(run.scenario.goals, log.goals)):
         raise RunError(f"--resume {run_dir}: its {LOG_FILE} is not the log of the run its {SETUP_FILE} sets up")

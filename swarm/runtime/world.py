@@ -443,6 +443,8 @@ class World:
                 "obstacles": [list(map(list, polygon)) for polygon in setup.scenario.obstacles],
                 "policy": None if policy.path is None else policy.path.read_bytes(),
                 "policy_sha256": policy.sha256, "diagnostics": setup.diagnostics,
+                "model_policies": {name: {"policy": c.path.read_bytes(), "policy_sha256": c.sha256}
+                                   for name, c in policy.by_model.items()},
                 # Who the world is: an agent believes a configuration only from the session
                 # it names, and a summary only once that session has gone (swarm.net.world_session).
                 "world_session": None if self.session is None else str(self.session.zid()),
