@@ -4,11 +4,10 @@
  * for each agent on its own (so one agent decided alone and the same agent decided among
  * ten thousand give the same bits): neighbour selection (a grid of cells one sensing range
  * wide), the action box, the ORCA half-planes, the park brake of an arrived agent, the
- * policy over each neighbour and the combination, the back-off target, the constraint rows
- * in action space and the QP when it is feasible (exact enumeration, as
- * rlorca.safety.filter_batch); `orca` solves RVO2's velocity LP and tracks the result. An
- * infeasible QP is flagged (`soft_qp`), with the brake action it must not do worse than
- * (`brake`), and rlorca.decision hands it to rlorca.safety's soft QP, as the reference does.
+ * policy over each neighbour (its activation rlorca.policy.tanh) and the combination, the
+ * back-off target, the constraint rows in action space and the QP, hard or soft (exact
+ * enumeration, as rlorca.safety.filter_batch); `orca` solves RVO2's velocity LP and tracks
+ * the result.
  *
  * Every name crossing the boundary is declared once, below: PARAMS (read by name from a
  * dict that rlorca.decision builds from the parameter dataclasses), STATUSES (the codes of
@@ -56,7 +55,7 @@
     X(actions, double, "d", 2, 0, 0) X(combined, double, "d", 2, 0, 0) X(aim, double, "d", 2, 0, 0)    \
     X(lo, double, "d", 2, 0, 0) X(hi, double, "d", 2, 0, 0) X(status, int8_t, "b", 1, 0, 0)            \
     X(violation, double, "d", 1, 0, 0) X(weight, double, "d", 1, 0, 0) X(backed, uint8_t, "?", 1, 0, 0) \
-    X(soft_qp, uint8_t, "?", 1, 0, 0) X(brake, double, "d", 2, 0, 0) X(count, int64_t, "q", 1, 0, 0)   \
+    X(count, int64_t, "q", 1, 0, 0)                                                                    \
     X(obstacle_count, int64_t, "q", 1, 0, 0) X(neighbours, int64_t, "q", 0, 1, 0)                      \
     X(lines, double, "d", 0, 0, 4) X(rows, double, "d", 0, 0, 2) X(rhs, double, "d", 0, 0, 1)                 \
     X(preferred, double, "d", 2, 0, 0) X(velocity, double, "d", 2, 0, 0)
@@ -81,6 +80,8 @@ typedef struct { OUTPUTS(AS_POINTER) } Outputs;
 #define MIN_DISTANCE 1e-3    /* [m] rlorca.combine.MIN_DISTANCE */
 #define MIN_SPEED 1e-9       /* [m/s] rlorca.combine.MIN_SPEED */
 #define FEASIBILITY_TOL 1e-9 /* [m/s] rlorca.safety.FEASIBILITY_TOL */
+#define SOFT_TIE_WEIGHT 1e-3 /* rlorca.safety.SOFT_TIE_WEIGHT */
+#define PARALLEL_TOL 1e-12   /* rlorca.safety.PARALLEL_TOL */
 #define LP_EPS 1e-5          /* [m/s] rlorca.linear_program._EPS */
 #define CRAWL 0.2            /* rlorca.tracking.CRAWL */
 #define MAX_WIDTH 64
@@ -266,9 +267,14 @@ static void double_integrator_action_scale(const Params *p, double scale[2]) {
     scale[1] = p->max_accel;
 }
 
+/* DoubleIntegratorParams.action_box: inside the largest square in the disc |a| <= max_accel */
 static void double_integrator_action_box(const Params *p, const double *state, double floor, double top,
                                          double lo[2], double hi[2]) {
     bicycle_action_box(p, state, fmax(floor, 0.0), top, lo, hi);
+    lo[0] = -M_SQRT1_2;
+    hi[0] = M_SQRT1_2;
+    lo[1] = clampd(lo[1], -M_SQRT1_2, M_SQRT1_2);
+    hi[1] = clampd(hi[1], lo[1], M_SQRT1_2);
 }
 
 /* v scaled onto the disc of radius `bound`, and the derivative of that map (row-major) */
@@ -290,7 +296,8 @@ static void clip_norm(const double v[2], double bound, double out[2], double d[4
     }
 }
 
-/* DoubleIntegratorParams.velocity_jacobian: mean velocity (w + w_end) / 2 */
+/* DoubleIntegratorParams.velocity_jacobian: mean velocity (w + w_end) / 2, with the slope
+ * below the speed limit (the clip's own derivative there is blind to braking: see the Python) */
 static void double_integrator_velocity_jacobian(const Params *p, const double *state, const double action[2],
                                                 double a[4], double b[2]) {
     double dt = p->dt, acc[2], d_acc[4], w_end[2], d_end[4];
@@ -300,9 +307,7 @@ static void double_integrator_velocity_jacobian(const Params *p, const double *s
     double raw[2] = {wx + dt * (acc[1] * ux + acc[0] * -uy), wy + dt * (acc[1] * uy + acc[0] * ux)};
     clip_norm(raw, p->max_speed, w_end, d_end);
     /* frame: column 0 = n (across), column 1 = u (along) */
-    double f[4] = {-uy, ux, ux, uy}, df[4];
-    for (int r = 0; r < 2; ++r)
-        for (int c = 0; c < 2; ++c) df[2 * r + c] = d_end[2 * r] * f[c] + d_end[2 * r + 1] * f[2 + c];
+    double df[4] = {-uy, ux, ux, uy};
     for (int r = 0; r < 2; ++r)
         for (int c = 0; c < 2; ++c)
             a[2 * r + c] = 0.5 * dt * (df[2 * r] * d_acc[c] + df[2 * r + 1] * d_acc[2 + c]);
@@ -369,14 +374,15 @@ static void orca_line(double px, double py, double vx, double vy, double comb, d
     line[3] = dy;
 }
 
-/* rlorca.combine.pseudo_distance; (px, py) = p_i - p_j, (vx, vy) = v_j */
+/* rlorca.combine.pseudo_distance; (px, py) = p_i - p_j, (vx, vy) = v_j. Lengths as the
+ * reference takes them, sqrt(x^2 + y^2) (not hypot: slower, and other bits). */
 static double pseudo_distance(double px, double py, double vx, double vy, double beta) {
-    double speed = hypot(vx, vy);
-    if (speed <= MIN_SPEED) return hypot(px, py);
+    double speed = sqrt(vx * vx + vy * vy);
+    if (speed <= MIN_SPEED) return sqrt(px * px + py * py);
     double along = (px * vx + py * vy) / speed;
-    if (along < 0.0) return hypot(px, py);
-    double across = (px * vy - py * vx) / speed;
-    return hypot(across, exp(-beta * speed) * along);
+    if (along < 0.0) return sqrt(px * px + py * py);
+    double across = (px * vy - py * vx) / speed, shortened = exp(-beta * speed) * along;
+    return sqrt(across * across + shortened * shortened);
 }
 
 typedef struct {
@@ -386,10 +392,67 @@ typedef struct {
     const double *inv_scale;
 } Policy;
 
+/* The loops that vectorise are also compiled for AVX2, chosen at run time where the CPU has it
+ * (GCC's function multi-versioning, x86-64 Linux): with no FMA contraction (setup.py builds
+ * with -ffp-contract=off) and no reassociation the wider vectors compute the same operations on
+ * each element, so the same bits as the baseline SSE2 build. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define VECTOR_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define VECTOR_CLONES
+#endif
+
+/* rlorca.policy.tanh, the policy's activation, operation for operation (so the same bits):
+ * sign(x) (P(-r) - 2^k P(r)) / (P(-r) + 2^k P(r)), exp(-2|x|) = 2^k e^r, e^r ~ P(r) / P(-r) the
+ * [6/6] Pade approximant. No branch and no libm call, so the compiler vectorises it. */
+#define TANH_SATURATION 20.0
+#define LOG2E 1.4426950408889634
+#define LN2_HI 6.93145751953125e-1
+#define LN2_LO 1.42860682030941723212e-6
+#define ROUND_MAGIC 6755399441055744.0 /* 1.5 * 2^52 */
+static inline double policy_tanh(double x) {
+    double a = fabs(x);
+    a = a > TANH_SATURATION ? TANH_SATURATION : a; /* NaN stays NaN */
+    double y = -2.0 * a;
+    double shifted = y * LOG2E + ROUND_MAGIC, k = shifted - ROUND_MAGIC; /* k = round(y / ln 2) in [-58, 0] */
+    double r = (y - k * LN2_HI) - k * LN2_LO, z = r * r;
+    double even = ((z + 840.0) * z + 75600.0) * z + 665280.0;
+    double odd = r * ((42.0 * z + 10080.0) * z + 332640.0);
+    /* 2^k from the integer k in the low bits of `shifted` (ldexp, exactly) */
+    uint64_t bits, magic_bits, two_k_bits;
+    double magic = ROUND_MAGIC, two_k;
+    memcpy(&bits, &shifted, sizeof bits);
+    memcpy(&magic_bits, &magic, sizeof magic_bits);
+    two_k_bits = (bits - magic_bits + 1023u) << 52;
+    memcpy(&two_k, &two_k_bits, sizeof two_k);
+    double up = (even + odd) * two_k, down = even - odd;
+    return copysign((down - up) / (down + up), x);
+}
+
 /* The MLP of rlorca.policy.Policy.network on `rows` input rows of 8 (in[rows * 8]) that
  * share their first four entries (the agent's own part, summed once: the sums run in the
- * same order as row by row, so the bits are the same); act[rows * 2] = the outputs. */
-static void policy_network(const Policy *pol, const double *in, int rows, double *act) {
+ * same order as row by row, so the bits are the same); act[rows * 2] = the outputs. Each
+ * layer runs over all rows at once, the outputs innermost, then the activation over the
+ * whole block: loops the compiler vectorises. */
+/* One layer before its activation: out[r n_out + o] += sum over i in [from, n_in) of
+ * x[r width + i] w[i n_out + o], in that order, then + bias[o] */
+static inline __attribute__((always_inline)) void dense_rows(double *out, const double *x, int width, int from,
+                                                            int n_in, int n_out, const double *w, const double *bias,
+                                                            int rows) {
+    for (int r = 0; r < rows; ++r) {
+        double acc[MAX_WIDTH];
+        memcpy(acc, out + r * n_out, n_out * sizeof(double));
+        const double *xr = x + r * width;
+        for (int i = from; i < n_in; ++i) {
+            double xi = xr[i];
+            const double *wi = w + i * n_out;
+            for (int o = 0; o < n_out; ++o) acc[o] += xi * wi[o];
+        }
+        for (int o = 0; o < n_out; ++o) out[r * n_out + o] = acc[o] + bias[o];
+    }
+}
+
+VECTOR_CLONES static void policy_network(const Policy *pol, const double *in, int rows, double *act) {
     double a[MAX_K * MAX_WIDTH], b[MAX_K * MAX_WIDTH];
     const double *w = pol->theta;
     const double *x = in;
@@ -408,16 +471,11 @@ static void policy_network(const Policy *pol, const double *in, int rows, double
         } else {
             memset(out, 0, (size_t)rows * n_out * sizeof(double));
         }
-        for (int r = 0; r < rows; ++r) {
-            double *acc = out + r * n_out;
-            const double *xr = x + r * width;
-            for (int i = from; i < n_in; ++i) {
-                double xi = xr[i];
-                const double *wi = w + i * n_out;
-                for (int o = 0; o < n_out; ++o) acc[o] += xi * wi[o];
-            }
-            for (int o = 0; o < n_out; ++o) acc[o] = tanh(acc[o] + bias[o]);
-        }
+        if (n_out == 16) /* the paper's width, compiled for it: the sums stay in registers */
+            dense_rows(out, x, width, from, n_in, 16, w, bias, rows);
+        else
+            dense_rows(out, x, width, from, n_in, n_out, w, bias, rows);
+        for (int q = 0; q < rows * n_out; ++q) out[q] = policy_tanh(out[q]);
         x = out;
         width = n_out;
         w = bias + n_out;
@@ -437,7 +495,7 @@ static void policy_action(const Params *p, const Model *m, const Policy *pol, co
     double x = state[0], y = state[1], psi = state[m->heading], vx = vel[0], vy = vel[1];
     const double *inv = pol->inv_scale;
     double c = cos(psi), s = sin(psi), gdx = goal[0] - x, gdy = goal[1] - y;
-    double gdist = hypot(gdx, gdy), clip = p->goal_clip;
+    double gdist = sqrt(gdx * gdx + gdy * gdy), clip = p->goal_clip;
     double shrink = clip / (gdist > clip ? gdist : clip);
     double own[4] = {(c * gdx + s * gdy) * shrink * inv[0], (-s * gdx + c * gdy) * shrink * inv[1],
                      (c * vx + s * vy) * inv[2], (-s * vx + c * vy) * inv[3]};
@@ -490,13 +548,197 @@ static double qp_steer_weight(const Params *p, const double *state, const double
     return p->steer_weight;
 }
 
-/* The QP of rlorca.safety when it is feasible: with two unknowns its solution is the aim,
- * the aim's projection onto one boundary, or a crossing of two (rows or box edges); the
- * nearest feasible candidate wins (rlorca.safety.filter_batch). The steering weight w is
- * taken as rlorca.safety does: the plain problem in (sqrt(w) u_steer, u_accel). Returns 0
- * when no candidate is feasible: then the constraints are, and rlorca.safety decides. */
-static int qp_enumerate(const double *G, const double *h, int k, const double lo[2], const double hi[2],
-                        const double aim_in[2], double weight, double best[2], double *scratch) {
+/* rlorca.safety.max_violation: the largest h - g u of k rows, 0 when all are met */
+static double rows_violation(const double *g0, const double *g1, const double *hh, int k, double x, double y) {
+    double worst = 0.0;
+    for (int r = 0; r < k; ++r) {
+        double v = hh[r] - g0[r] * x - g1[r] * y;
+        worst = v > worst ? v : worst;
+    }
+    return worst;
+}
+
+/* The crossing of the lines g . u = f number a and b (rlorca.safety._crossings); 0 when parallel */
+static int crossing(const double *lg0, const double *lg1, const double *lf, int a, int b, double *x, double *y) {
+    double det = lg0[a] * lg1[b] - lg1[a] * lg0[b];
+    if (!(fabs(det) > 1e-12)) return 0;
+    *x = (lf[a] * lg1[b] - lg1[a] * lf[b]) / det;
+    *y = (lg0[a] * lf[b] - lf[a] * lg0[b]) / det;
+    return 1;
+}
+
+/* every g . u >= f - FEASIBILITY_TOL of n lines */
+static int meets(const double *lg0, const double *lg1, const double *lf, int n, double x, double y) {
+    for (int q = 0; q < n; ++q)
+        if (!(x * lg0[q] + y * lg1[q] >= lf[q] - FEASIBILITY_TOL)) return 0;
+    return 1;
+}
+
+/* the largest violation h - g u of k rows (no floor at 0), or more than `bound` once it exceeds it */
+static double violation_above(const double *g0, const double *g1, const double *hh, int k, double x, double y,
+                              double bound) {
+    double worst = -INFINITY;
+    for (int r = 0; r < k; ++r) {
+        double v = hh[r] - (x * g0[r] + y * g1[r]);
+        worst = v > worst ? v : worst;
+        if (worst > bound) break;
+    }
+    return worst;
+}
+
+#define TIES 64 /* minimisers remembered from the first pass; more: found again by a second */
+
+/* rlorca.safety.least_violation, the same candidates in the same order: the u minimising the
+ * largest violation of k rows over the set `keep` (n_keep lines g . u >= f, stored first in
+ * lg0, lg1, lf), nearest `aim` among the minimisers. The lines where two violations are equal
+ * are written after keep's (room for n_keep + k (k - 1) / 2 lines), and the minimisers' set
+ * (keep's lines and the rows within the least violation) to sg0, sg1, sh (n_keep + k); ties
+ * holds 2 TIES doubles; `bound` is the largest violation at some point of keep. Returns 0 when
+ * keep has no corner. */
+static int least_violation(const double *g0, const double *g1, const double *hh, int k, double *lg0, double *lg1,
+                           double *lf, int n_keep, double *sg0, double *sg1, double *sh, double *ties,
+                           double bound, const double aim[2], double best[2]) {
+    int n = n_keep;
+    for (int i = 0; i < k; ++i)
+        for (int j = i + 1; j < k; ++j, ++n) { /* violation i = violation j */
+            lg0[n] = g0[i] - g0[j];
+            lg1[n] = g1[i] - g1[j];
+            lf[n] = hh[i] - hh[j];
+        }
+    /* the least largest violation over the crossings inside keep, and the crossings that have it;
+     * `bound` (a point of keep's largest violation, plus more than rounding) rules out a crossing
+     * that violates more before the least so far does */
+    double least = INFINITY, x, y, cut = bound + 1e-9;
+    int any = 0, n_ties = 0;
+    for (int a = 0; a < n; ++a)
+        for (int b = a + 1; b < n; ++b) {
+            if (!crossing(lg0, lg1, lf, a, b, &x, &y)) continue;
+            if (!meets(lg0, lg1, lf, n_keep, x, y)) continue;
+            double limit = any ? least : cut, worst = violation_above(g0, g1, hh, k, x, y, limit);
+            if (worst > limit) continue; /* no minimiser */
+            if (!any || worst < least) {
+                least = worst;
+                n_ties = 0;
+            }
+            any = 1;
+            if (n_ties < TIES) {
+                ties[2 * n_ties] = x;
+                ties[2 * n_ties + 1] = y;
+            }
+            ++n_ties;
+        }
+    if (!any) return 0;
+    /* the minimisers: keep, and every row violated by at most the least largest violation */
+    int m = n_keep + k;
+    memcpy(sg0, lg0, n_keep * sizeof(double));
+    memcpy(sg1, lg1, n_keep * sizeof(double));
+    memcpy(sh, lf, n_keep * sizeof(double));
+    for (int r = 0; r < k; ++r) {
+        sg0[n_keep + r] = g0[r];
+        sg1[n_keep + r] = g1[r];
+        sh[n_keep + r] = hh[r] - least;
+    }
+    double best_d = INFINITY;
+#define NEAR(cx, cy)                                                                                  \
+    do {                                                                                              \
+        double _x = (cx), _y = (cy), _d = (_x - aim[0]) * (_x - aim[0]) + (_y - aim[1]) * (_y - aim[1]); \
+        if (_d < best_d && meets(sg0, sg1, sh, m, _x, _y)) {                                          \
+            best_d = _d;                                                                              \
+            best[0] = _x;                                                                             \
+            best[1] = _y;                                                                             \
+        }                                                                                             \
+    } while (0)
+    NEAR(aim[0], aim[1]);
+    for (int l = 0; l < m; ++l) { /* the aim's foot on each boundary */
+        double norm = sg0[l] * sg0[l] + sg1[l] * sg1[l];
+        if (norm > 1e-12) {
+            double t = (sh[l] - (sg0[l] * aim[0] + sg1[l] * aim[1])) / norm;
+            NEAR(aim[0] + t * sg0[l], aim[1] + t * sg1[l]);
+        }
+    }
+    for (int a = 0; a < m; ++a)
+        for (int b = a + 1; b < m; ++b)
+            if (crossing(sg0, sg1, sh, a, b, &x, &y)) NEAR(x, y);
+    if (n_ties <= TIES) { /* the minimisers found above */
+        for (int t = 0; t < n_ties; ++t) NEAR(ties[2 * t], ties[2 * t + 1]);
+    } else {
+        for (int a = 0; a < n; ++a)
+            for (int b = a + 1; b < n; ++b)
+                if (crossing(lg0, lg1, lf, a, b, &x, &y) && violation_above(g0, g1, hh, k, x, y, least) <= least &&
+                    meets(lg0, lg1, lf, n_keep, x, y))
+                    NEAR(x, y);
+    }
+#undef NEAR
+    return best_d < INFINITY;
+}
+
+/* rlorca.safety.relaxed_action, plain distance, for k rows that leave no room in the box: the
+ * least largest violation among the actions that violate no row more than `brake` (clipped to
+ * the box) does, then moved towards the brake action should rounding have left it worse
+ * (rlorca.safety.toward_brake); with no corner, the brake action or the start. scratch holds
+ * 3 (4 + 2 k + k (k - 1) / 2) + 3 (4 + 2 k) + k + 2 TIES doubles. Returns the status, the action in best. */
+static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1, const double *hh, int k,
+                         const double lo[2], const double hi[2], const double aim[2], const double start[2],
+                         const double brake_in[2], double best[2], double *scratch) {
+    double b[2] = {clampd(isfinite(brake_in[0]) ? brake_in[0] : 0.0, lo[0], hi[0]),
+                   clampd(isfinite(brake_in[1]) ? brake_in[1] : -1.0, lo[1], hi[1])};
+    size_t lines = 4 + 2 * (size_t)k + (size_t)k * (k - 1) / 2, kept = 4 + 2 * (size_t)k;
+    double *lg0 = scratch, *lg1 = lg0 + lines, *lf = lg1 + lines;
+    double *sg0 = lf + lines, *sg1 = sg0 + kept, *sh = sg1 + kept, *floors = sh + kept, *ties = floors + k;
+    const double box[4][3] = {{1.0, 0.0, lo[0]}, {-1.0, 0.0, -hi[0]}, {0.0, 1.0, lo[1]}, {0.0, -1.0, -hi[1]}};
+    int n_keep = 0;
+    for (int e = 0; e < 4; ++e)
+        if (isfinite(box[e][2])) {
+            lg0[n_keep] = box[e][0];
+            lg1[n_keep] = box[e][1];
+            lf[n_keep++] = box[e][2];
+        }
+    for (int r = 0; r < k; ++r) { /* rlorca.safety.brake_floors: no worse than the brake action */
+        double at_brake = g0[r] * b[0] + g1[r] * b[1];
+        floors[r] = at_brake < hh[r] ? at_brake : hh[r];
+        lg0[n_keep] = g0[r];
+        lg1[n_keep] = g1[r];
+        lf[n_keep++] = floors[r];
+    }
+    double at_brake = violation_above(g0, g1, hh, k, b[0], b[1], INFINITY); /* b is in keep */
+    if (least_violation(g0, g1, hh, k, lg0, lg1, lf, n_keep, sg0, sg1, sh, ties, at_brake, aim, best)) {
+        double u[2] = {clampd(best[0], lo[0], hi[0]), clampd(best[1], lo[1], hi[1])};
+        double d0 = u[0] - b[0], d1 = u[1] - b[1], s = 1.0;
+        for (int r = 0; r < k; ++r) { /* rlorca.safety.toward_brake */
+            if (g0[r] * u[0] + g1[r] * u[1] >= floors[r] - FEASIBILITY_TOL) continue;
+            double worse = g0[r] * d0 + g1[r] * d1, room = g0[r] * b[0] + g1[r] * b[1] - floors[r];
+            room = 0.0 > room ? 0.0 : room;
+            double reach = room / -worse;
+            s = reach < s ? reach : s;
+        }
+        best[0] = s >= 1.0 ? u[0] : b[0] + s * d0;
+        best[1] = s >= 1.0 ? u[1] : b[1] + s * d1;
+        return st->RELAXED;
+    }
+    /* no corner: the start where it is no worse than braking for every row and violates less */
+    int start_ok = 1;
+    for (int r = 0; r < k && start_ok; ++r) start_ok = g0[r] * start[0] + g1[r] * start[1] >= floors[r];
+    int start_wins = start_ok && rows_violation(g0, g1, hh, k, start[0], start[1]) < rows_violation(g0, g1, hh, k, b[0], b[1]);
+    best[0] = start_wins ? start[0] : b[0];
+    best[1] = start_wins ? start[1] : b[1];
+    return st->FALLBACK;
+}
+
+/* Doubles of scratch memory qp_solve needs for k rows */
+static size_t qp_scratch_size(size_t k) {
+    return 3 * (k + 4) + 3 * (4 + 2 * k + k * (k - 1) / 2) + 3 * (4 + 2 * k) + k + 2 * TIES;
+}
+
+/* The QP of rlorca.safety.filter_batch: with two unknowns its solution is the aim, the aim's
+ * projection onto one boundary, or a crossing of two (rows or box edges); the nearest
+ * feasible candidate wins. When none is feasible the constraints are not: qp_relaxed takes
+ * the least largest violation no worse than `brake` for any row (rlorca.safety.relaxed_action).
+ * The steering weight w is taken as rlorca.safety does: the plain problem in (sqrt(w)
+ * u_steer, u_accel). Returns the status (SOLVED, RELAXED or FALLBACK) with the action in best
+ * and the largest violation of the rows; scratch: qp_scratch_size(k) doubles. */
+static int8_t qp_solve(const Statuses *st, const double *G, const double *h, int k, const double lo[2],
+                       const double hi[2], const double aim_in[2], double weight, const double brake[2], double best[2],
+                       double *violation, double *scratch) {
     double *g0 = scratch, *g1 = scratch + (k + 4), *hh = scratch + 2 * (k + 4); /* 3 (k + 4) doubles */
     double kw = weight != 1.0 ? sqrt(weight) : 1.0, aim_d = aim_in[0] * kw, aim_a = aim_in[1];
     int n = 0;
@@ -528,24 +770,37 @@ static int qp_enumerate(const double *G, const double *h, int k, const double lo
         }                                                                                            \
     } while (0)
     TRY(aim_d, aim_a);
+    /* the projections first: one onto a boundary the aim violates that meets every row is the
+     * answer (the feasible set lies on that boundary's side), and no crossing can be nearer */
+    int projected = 0;
     for (int a = 0; a < n; ++a) {
-        double norm = g0[a] * g0[a] + g1[a] * g1[a];
+        double norm = g0[a] * g0[a] + g1[a] * g1[a], gap = hh[a] - g0[a] * aim_d - g1[a] * aim_a;
         if (norm > 1e-12) {
-            double st = (hh[a] - g0[a] * aim_d - g1[a] * aim_a) / norm;
-            TRY(aim_d + st * g0[a], aim_a + st * g1[a]);
+            int before = found;
+            double step = gap / norm, was[2] = {best[0], best[1]};
+            TRY(aim_d + step * g0[a], aim_a + step * g1[a]);
+            if (gap > 0.0 && (found != before || best[0] != was[0] || best[1] != was[1])) projected = 1;
         }
+    }
+    for (int a = 0; a < n && !projected; ++a)
         for (int b = a + 1; b < n; ++b) {
             double det = g0[a] * g1[b] - g1[a] * g0[b];
             if (fabs(det) > 1e-12) TRY((hh[a] * g1[b] - g1[a] * hh[b]) / det, (g0[a] * hh[b] - hh[a] * g0[b]) / det);
         }
-    }
 #undef TRY
-    if (found) {
-        best[0] = clampd(best[0], lo[0] * kw, hi[0] * kw);
-        if (weight != 1.0) best[0] = clampd(best[0] / kw, lo[0], hi[0]);
-        best[1] = clampd(best[1], lo[1], hi[1]);
+    double lo_k[2] = {lo[0] * kw, lo[1]}, hi_k[2] = {hi[0] * kw, hi[1]}, aim_k[2] = {aim_d, aim_a};
+    int8_t status = st->SOLVED;
+    *violation = 0.0;
+    if (!found) {
+        double start[2] = {clampd(aim_d, lo_k[0], hi_k[0]), clampd(aim_a, lo_k[1], hi_k[1])};
+        double brake_k[2] = {brake[0] * kw, brake[1]};
+        status = qp_relaxed(st, g0, g1, hh, k, lo_k, hi_k, aim_k, start, brake_k, best, scratch + 3 * (k + 4));
+        *violation = rows_violation(g0, g1, hh, k, best[0], best[1]);
     }
-    return found;
+    best[0] = clampd(best[0], lo_k[0], hi_k[0]);
+    if (weight != 1.0) best[0] = clampd(best[0] / kw, lo[0], hi[0]);
+    best[1] = clampd(best[1], lo[1], hi[1]);
+    return status;
 }
 
 /* ---- ORCA's velocity LP (rlorca.linear_program, RVO2's linearProgram1/2/3) ------------------ */
@@ -681,14 +936,16 @@ typedef struct {
     const double *pos, *vel, *radius;
     Py_ssize_t m;
     Cell *cells; /* sorted by key; NULL: search them all */
+    Py_ssize_t *starts; /* where each key's run begins in cells (n_keys + 1); NULL: search for it */
     double cell, x0, y0;
-    int64_t width;
+    int64_t width, n_keys;
 } Others;
 
 #define GRID_FROM 32 /* others below which a brute-force search is as fast */
 
 static int grid_build(Others *o, double sensing_range) {
     o->cells = NULL;
+    o->starts = NULL;
     if (o->m < GRID_FROM) return 0;
     o->cell = sensing_range * (1.0 + 1e-9); /* rounding in floor() never skips a cell */
     double x0 = INFINITY, y0 = INFINITY, x1 = -INFINITY, y1 = -INFINITY;
@@ -704,16 +961,70 @@ static int grid_build(Others *o, double sensing_range) {
     o->x0 = x0 - o->cell;
     o->y0 = y0 - o->cell;
     o->width = (int64_t)span_y + 1;
-    o->cells = PyMem_Malloc(o->m * sizeof(Cell));
-    if (!o->cells) return -1;
+    o->n_keys = ((int64_t)span_x + 1) * o->width;
+    Cell *keyed = PyMem_Malloc(o->m * sizeof(Cell));
+    if (!keyed) return -1;
     for (Py_ssize_t j = 0; j < o->m; ++j) {
         int64_t cx = (int64_t)floor((o->pos[2 * j] - o->x0) / o->cell);
         int64_t cy = (int64_t)floor((o->pos[2 * j + 1] - o->y0) / o->cell);
-        o->cells[j].key = cx * o->width + cy;
-        o->cells[j].index = j;
+        keyed[j].key = cx * o->width + cy;
+        keyed[j].index = j;
     }
-    qsort(o->cells, o->m, sizeof(Cell), cell_cmp);
+    if (o->n_keys > 8 * (int64_t)o->m + 64) { /* sparse: sort, and search each run */
+        qsort(keyed, o->m, sizeof(Cell), cell_cmp);
+        o->cells = keyed;
+        return 0;
+    }
+    /* dense enough: a counting sort (by key, then by index, as cell_cmp orders) and a table of
+     * where each key's run starts */
+    o->starts = PyMem_Calloc((size_t)o->n_keys + 1, sizeof(Py_ssize_t));
+    o->cells = PyMem_Malloc(o->m * sizeof(Cell));
+    if (!o->starts || !o->cells) {
+        PyMem_Free(keyed);
+        return -1;
+    }
+    for (Py_ssize_t j = 0; j < o->m; ++j) ++o->starts[keyed[j].key + 1];
+    for (int64_t c = 0; c < o->n_keys; ++c) o->starts[c + 1] += o->starts[c];
+    Py_ssize_t *fill = PyMem_Malloc((size_t)o->n_keys * sizeof(Py_ssize_t));
+    if (!fill) {
+        PyMem_Free(keyed);
+        return -1;
+    }
+    memcpy(fill, o->starts, (size_t)o->n_keys * sizeof(Py_ssize_t));
+    for (Py_ssize_t j = 0; j < o->m; ++j) o->cells[fill[keyed[j].key]++] = keyed[j];
+    PyMem_Free(fill);
+    PyMem_Free(keyed);
     return 0;
+}
+
+static void grid_free(Others *o) {
+    PyMem_Free(o->cells);
+    PyMem_Free(o->starts);
+    o->cells = NULL;
+    o->starts = NULL;
+}
+
+/* The entries [*from, *to) of cells whose keys lie in [first, last] (one column's cells) */
+static void grid_run(const Others *o, int64_t first, int64_t last, Py_ssize_t *from, Py_ssize_t *to) {
+    if (o->starts) {
+        first = first < 0 ? 0 : first;
+        last = last >= o->n_keys ? o->n_keys - 1 : last;
+        *from = *to = 0;
+        if (first <= last) {
+            *from = o->starts[first];
+            *to = o->starts[last + 1];
+        }
+        return;
+    }
+    Py_ssize_t lo = 0, hi = o->m; /* the first entry of the run */
+    while (lo < hi) {
+        Py_ssize_t mid = (lo + hi) / 2;
+        if (o->cells[mid].key < first) lo = mid + 1;
+        else hi = mid;
+    }
+    *from = lo;
+    while (lo < o->m && o->cells[lo].key <= last) ++lo;
+    *to = lo;
 }
 
 static void consider(const Others *o, Py_ssize_t j, int64_t skip, double x, double y, double limit, Near *near,
@@ -737,18 +1048,11 @@ static int select_neighbours(const Params *p, const Others *o, double x, double 
         for (Py_ssize_t j = 0; j < o->m; ++j) consider(o, j, skip, x, y, limit, near, &inside);
     } else {
         int64_t cx = (int64_t)floor((x - o->x0) / o->cell), cy = (int64_t)floor((y - o->y0) / o->cell);
-        for (int64_t ox = -1; ox <= 1; ++ox) {
-            for (int64_t oy = -1; oy <= 1; ++oy) {
-                int64_t key = (cx + ox) * o->width + (cy + oy);
-                Py_ssize_t lo = 0, hi = o->m; /* first cell with this key */
-                while (lo < hi) {
-                    Py_ssize_t mid = (lo + hi) / 2;
-                    if (o->cells[mid].key < key) lo = mid + 1;
-                    else hi = mid;
-                }
-                for (; lo < o->m && o->cells[lo].key == key; ++lo)
-                    consider(o, o->cells[lo].index, skip, x, y, limit, near, &inside);
-            }
+        for (int64_t ox = -1; ox <= 1; ++ox) { /* a column's 3 cells are one run of keys */
+            int64_t first = (cx + ox) * o->width + cy - 1;
+            Py_ssize_t from, to;
+            grid_run(o, first, first + 2, &from, &to);
+            for (Py_ssize_t e = from; e < to; ++e) consider(o, o->cells[e].index, skip, x, y, limit, near, &inside);
         }
     }
     int k = inside < k_max ? (int)inside : k_max;
@@ -776,7 +1080,7 @@ static int select_neighbours(const Params *p, const Others *o, double x, double 
 typedef struct {
     EdgeNear *edges; /* V */
     double *projected; /* 4 L */
-    double *qp; /* 3 (L + 4) */
+    double *qp; /* qp_scratch_size(L) */
 } Scratch;
 
 static void decide_agent(const Params *p, const Statuses *st, const Model *m, const Policy *pol, int method,
@@ -794,8 +1098,6 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     double scale[2], nbr_p[2 * MAX_K], nbr_v[2 * MAX_K], nbr_r[MAX_K];
     m->action_scale(p, scale);
     out->backed[i] = (uint8_t)backing;
-    out->soft_qp[i] = 0;
-    out->brake[2 * i] = out->brake[2 * i + 1] = 0.0;
     out->violation[i] = 0.0;
     out->weight[i] = 1.0;
     aim[0] = aim[1] = 0.0;
@@ -928,23 +1230,16 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     out->status[i] = st->FREE;
     if (!unsafe) return;
 
-    /* 8. the nearest safe action (paper eq. (mca)) */
+    /* 8. the nearest safe action (paper eq. (mca)), or the least unsafe one */
     double weight = qp_steer_weight(p, state, nbr_p, nbr_v, k, backing), best[2] = {0.0, 0.0};
     out->weight[i] = weight;
-    if (qp_enumerate(G, h, total, lo, hi, aim, weight, best, scratch->qp)) {
-        action[0] = best[0] * scale[0];
-        action[1] = best[1] * scale[1];
-        out->status[i] = st->SOLVED;
-    } else {
-        /* infeasible: rlorca.decision runs rlorca.safety's least violation, no row worse than braking hard
-         * (rlorca.decision.brake_action: the park brake at max_accel, normalised) */
-        double *br = out->brake + 2 * i;
-        m->park(p, state, p->max_accel, lo, hi, br);
-        br[0] /= scale[0];
-        br[1] /= scale[1];
-        out->soft_qp[i] = 1;
-        out->status[i] = st->RELAXED;
-    }
+    double brake[2]; /* rlorca.decision.brake_action: the park brake at max_accel, normalised */
+    m->park(p, state, p->max_accel, lo, hi, brake);
+    brake[0] /= scale[0];
+    brake[1] /= scale[1];
+    out->status[i] = qp_solve(st, G, h, total, lo, hi, u, weight, brake, best, &out->violation[i], scratch->qp);
+    action[0] = best[0] * scale[0];
+    action[1] = best[1] * scale[1];
 }
 
 /* ---- the Python entry point ------------------------------------------------------------------ */
@@ -1106,7 +1401,7 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
     near = PyMem_Malloc((others.m > 0 ? others.m : 1) * sizeof(Near));
     scratch.edges = PyMem_Malloc((om.count > 0 ? om.count : 1) * sizeof(EdgeNear));
     scratch.projected = PyMem_Malloc(4 * (size_t)slots * sizeof(double));
-    scratch.qp = PyMem_Malloc(3 * ((size_t)slots + 4) * sizeof(double));
+    scratch.qp = PyMem_Malloc(qp_scratch_size((size_t)slots) * sizeof(double));
     if (!near || !scratch.edges || !scratch.projected || !scratch.qp || grid_build(&others, p.sensing_range) < 0) {
         PyErr_NoMemory();
         goto done;
@@ -1122,7 +1417,7 @@ done:
     PyMem_Free(scratch.edges);
     PyMem_Free(scratch.projected);
     PyMem_Free(scratch.qp);
-    PyMem_Free(others.cells);
+    grid_free(&others);
     if (have_policy) {
         PyBuffer_Release(&b_widths);
         PyBuffer_Release(&b_theta);
@@ -1192,24 +1487,18 @@ static PyObject *close_pairs(PyObject *self, PyObject *args, PyObject *kwargs) {
             continue;
         }
         int64_t cx = (int64_t)floor((x - o.x0) / o.cell), cy = (int64_t)floor((y - o.y0) / o.cell);
-        for (int64_t ox = -1; ox <= 1; ++ox) {
-            for (int64_t oy = -1; oy <= 1; ++oy) {
-                int64_t key = (cx + ox) * o.width + (cy + oy);
-                Py_ssize_t lo = 0, hi = o.m;
-                while (lo < hi) {
-                    Py_ssize_t mid = (lo + hi) / 2;
-                    if (o.cells[mid].key < key) lo = mid + 1;
-                    else hi = mid;
-                }
-                for (; lo < o.m && o.cells[lo].key == key; ++lo) PAIR(o.cells[lo].index);
-            }
+        for (int64_t ox = -1; ox <= 1; ++ox) { /* a column's 3 cells are one run of keys */
+            int64_t first = (cx + ox) * o.width + cy - 1;
+            Py_ssize_t from, to;
+            grid_run(&o, first, first + 2, &from, &to);
+            for (Py_ssize_t e = from; e < to; ++e) PAIR(o.cells[e].index);
         }
 #undef PAIR
     }
     Py_END_ALLOW_THREADS
     result = PyLong_FromSsize_t(count);
 done:
-    PyMem_Free(o.cells);
+    grid_free(&o);
     PyBuffer_Release(&b_pos);
     PyBuffer_Release(&b_i);
     PyBuffer_Release(&b_j);

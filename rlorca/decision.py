@@ -62,7 +62,7 @@ from rlorca.obstacles import ObstacleMap, default_obstacle_range, obstacle_lines
 from rlorca.orca import Lines, orca_lines
 from rlorca.policy import Policy
 from rlorca.recovery import back_off_target
-from rlorca.safety import FEASIBILITY_TOL, Status, filter_action, filter_batch
+from rlorca.safety import FEASIBILITY_TOL, Status, filter_batch
 
 try:  # the compiled decision (rlorca/_kernel.c), built on install
     from rlorca import _kernel
@@ -585,12 +585,6 @@ def _decide_compiled(states, velocities, goals, arrived, backing, nudges, radii,
             out["combined"][moving] = bike.track(states[moving], out["preferred"][moving], dt)
     rows, rhs = out["rows"].reshape(n, slots, 2), out["rhs"]
     count = out["count"][:, 0]
-    for i in np.flatnonzero(out["soft_qp"][:, 0]):  # infeasible constraints: rlorca.safety's least violation
-        c = int(count[i])
-        result = filter_action(out["aim"][i], rows[i, :c], rhs[i, :c], out["lo"][i], out["hi"][i], out["weight"][i, 0],
-                               brake=out["brake"][i])
-        actions[i] = result.action * bike.action_scale
-        status[i], violation[i] = result.status, result.violation
     table = out["lines"].reshape(n, slots, 4)
     line_mask = (np.arange(slots) < count[:, None]) & (method is not Method.RL)
     return DecisionBatch(actions, out["combined"], status, violation, Lines(table[..., :2], table[..., 2:]),
@@ -607,8 +601,9 @@ def policy_for(policy, model: RobotModel) -> Policy | None:
 
 
 def _merge(n: int, k: int, parts: list[tuple[np.ndarray, DecisionBatch]]) -> DecisionBatch:
-    """One batch of ``n`` agents from batches of groups of them (``parts``: indices, batch)."""
-    if len(parts) == 1 and len(parts[0][0]) == n and np.array_equal(parts[0][0], np.arange(n)):
+    """One batch of ``n`` agents from batches of groups of them (``parts``: indices, batch, the
+    indices of a single part covering them all in order)."""
+    if len(parts) == 1 and len(parts[0][0]) == n:
         return parts[0][1]
     first = parts[0][1]
 
@@ -660,9 +655,10 @@ def decide_crowd(
     for model, g in fleet.groups:
         pol = policy_for(policy, model)
         if _use_kernel(model):
-            batch = _decide_compiled(states[g], velocities[g], goals[g], arrived[g], backing[g], nudges[g], radii[g], g,
-                                     states[:, POSITION], velocities, radii, policy=pol, method=method, bike=model,
-                                     params=params, dt=dt, obstacles=obstacles)
+            mine = slice(None) if fleet.only_group is not None else g  # one model: every agent, no copies
+            batch = _decide_compiled(states[mine], velocities[mine], goals[mine], arrived[mine], backing[mine],
+                                     nudges[mine], radii[mine], g, states[:, POSITION], velocities, radii, policy=pol,
+                                     method=method, bike=model, params=params, dt=dt, obstacles=obstacles)
         else:
             if table is None:
                 table = neighbour_table(states[:, POSITION], params.max_neighbours, params.sensing_range)
@@ -719,20 +715,14 @@ class _OneAgent:
                                  else np.ascontiguousarray(nbr_radii, dtype=float))
         _kernel.decide(**args)
         # the kernel's outputs, as _decide_compiled turns them into a batch's, for row 0
-        status, violation, count, m, backed, soft_qp, *neighbours = (
-            out["status"][0, 0].item(), out["violation"][0, 0].item(), out["count"][0, 0].item(),
-            out["obstacle_count"][0, 0].item(), bool(out["backed"][0, 0]), bool(out["soft_qp"][0, 0]),
-            *out["neighbours"][0].tolist())
+        status, violation, m, backed, *neighbours = (
+            out["status"][0, 0].item(), out["violation"][0, 0].item(), out["obstacle_count"][0, 0].item(),
+            bool(out["backed"][0, 0]), *out["neighbours"][0].tolist())
         action, combined = out["actions"][0].copy(), out["combined"][0].copy()
         if self.method is Method.ORCA and status != Status.ARRIVED:  # the robot's controller tracks them
             action = self.bike.track(self.states, out["velocity"], self.dt)[0]
             combined = self.bike.track(self.states, out["preferred"], self.dt)[0]
         rows = out["rows"][0].reshape(self.slots, 2)
-        if soft_qp:  # infeasible constraints: rlorca.safety's least violation
-            result = filter_action(out["aim"][0], rows[:count], out["rhs"][0, :count], out["lo"][0], out["hi"][0],
-                                   out["weight"][0, 0], brake=out["brake"][0])
-            action = result.action * self.bike.action_scale
-            status, violation = result.status, result.violation
         chosen = np.array([j for j in neighbours if j >= 0], dtype=np.int64)
         used = m + len(chosen) if self.method is not Method.RL else 0
         table = out["lines"][0, : 4 * used].reshape(used, 4).copy()  # the buffers are this object's
