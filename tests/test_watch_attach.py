@@ -30,8 +30,26 @@ class Tmux:
         self("set-option", "-g", "remain-on-exit", "on")
 
     def __call__(self, *args: str) -> str:
-        return subprocess.run(["tmux", "-L", self.name, "-f", "/dev/null", *args], env=self.env,
-                              capture_output=True, text=True, timeout=30, check=True).stdout
+        done = subprocess.run(["tmux", "-L", self.name, "-f", "/dev/null", *args], env=self.env,
+                              capture_output=True, text=True, timeout=30)
+        if done.returncode != 0:  # say what tmux said: a bare CalledProcessError hides it
+            raise AssertionError(f"tmux {args[0]} exited {done.returncode}: {done.stderr.strip()!r}; "
+                                 f"tmux servers: {self._servers()}")
+        return done.stdout
+
+    def _servers(self) -> str:
+        """The tmux processes alive now and their command lines (what killed ours?)."""
+        found = []
+        for entry in os.listdir("/proc"):
+            if entry.isdigit():
+                try:
+                    with open(f"/proc/{entry}/cmdline", "rb") as f:
+                        cmdline = f.read().replace(b"\0", b" ").decode(errors="replace")
+                except OSError:
+                    continue
+                if cmdline.startswith("tmux"):
+                    found.append(f"{entry}: {cmdline[:80]}")
+        return "; ".join(found) or "none"
 
     def window(self, argv: list[str]) -> str:
         """A new window running ``argv`` with this server's environment; its pane id. The
