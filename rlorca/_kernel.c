@@ -605,18 +605,25 @@ static int least_violation(const double *g0, const double *g1, const double *hh,
     /* the least largest violation over the crossings inside keep, and the crossings that have it;
      * `bound` (a point of keep's largest violation, plus more than rounding) rules out a crossing
      * that violates more before the least so far does */
-    double least = INFINITY, x, y, cut = bound + 1e-9;
+    double least = INFINITY, x, y, cut = bound + 1e-9, far[4];
     int any = 0, n_ties = 0, n_x = 0;
-    while (n_x < n_keep && lg1[n_x] == 0.0) ++n_x; /* keep's first lines in x alone (the box's) */
+    /* keep's first lines in x alone (the box's), c x >= f: a crossing x = num / det with
+     * c num sgn(det) < (f - FEASIBILITY_TOL - margin) |det| fails meets() whatever the rounding of
+     * the division (the margin, 1e-12 (1 + |f|), is far more than it), so it is out before any
+     * division */
+    while (n_x < n_keep && n_x < 4 && lg1[n_x] == 0.0) {
+        far[n_x] = lf[n_x] - FEASIBILITY_TOL - 1e-12 * (1.0 + fabs(lf[n_x]));
+        ++n_x;
+    }
     for (int a = 0; a < n; ++a)
         for (int b = a + 1; b < n; ++b) {
-            /* crossing(), x first: a crossing outside the lines in x alone is out before its y */
             double det = lg0[a] * lg1[b] - lg1[a] * lg0[b];
             if (!(fabs(det) > 1e-12)) continue;
-            x = (lf[a] * lg1[b] - lg1[a] * lf[b]) / det;
+            double num = lf[a] * lg1[b] - lg1[a] * lf[b], size = fabs(det), signed_num = det > 0.0 ? num : -num;
             int out = 0;
-            for (int q = 0; q < n_x && !out; ++q) out = !(x * lg0[q] >= lf[q] - FEASIBILITY_TOL); /* meets(), y * 0 aside */
+            for (int q = 0; q < n_x && !out; ++q) out = lg0[q] * signed_num < far[q] * size;
             if (out) continue;
+            x = num / det; /* crossing(), as it computes them */
             y = (lg0[a] * lf[b] - lf[a] * lg0[b]) / det;
             if (!meets(lg0, lg1, lf, n_keep, x, y)) continue;
             double limit = any ? least : cut, worst = violation_above(g0, g1, hh, k, x, y, limit);
