@@ -164,11 +164,52 @@ def test_eval_runs_a_scenario_file_and_the_log_and_plot_hold_the_map(tmp_path):
     assert json.loads((tmp_path / "again" / "summary.json").read_text())["final_states"] == summary["final_states"]
 
 
+ROOM = """
+[[obstacles]]
+vertices = [[-1.0, 5.0], [1.0, 5.0], [1.0, 5.2], [-1.0, 5.2]]
+
+[[obstacles]]
+vertices = [[-1.0, 6.8], [1.0, 6.8], [1.0, 7.0], [-1.0, 7.0]]
+
+[[obstacles]]
+vertices = [[-1.0, 5.2], [-0.8, 5.2], [-0.8, 6.8], [-1.0, 6.8]]
+
+[[obstacles]]
+vertices = [[0.8, 5.2], [1.0, 5.2], [1.0, 6.8], [0.8, 6.8]]
+
+[[agents]]
+start = [-3.0, 3.0, 0.0]
+goal = [0.0, 6.0]
+"""  # a closed room with a goal inside it, none of its walls in the way of the pillar's agents
+
+
 @pytest.mark.parametrize("text, flags, message", [
     (PILLAR.replace("[0.5, 2.0], [-0.5, 2.0]", "[-0.5, 2.0], [0.5, 2.0]"), (),
      "obstacles[0].vertices (the 1st [[obstacles]]): the polygon intersects itself"),
     (PILLAR.replace("goal = [3.0, 0.0]", "goal = [0.0, 1.5]"), (), "agents[0].goal (the 1st [[agents]]): (0, 1.5) is inside obstacles[0]"),
     (PILLAR, ("--agents", "4"), "--agents do not apply to a scenario file"),
+    # The issue's whole list of bad input, each through the command line.
+    (PILLAR.replace("[[-0.5, 1.0], [0.5, 1.0], [0.5, 2.0], [-0.5, 2.0]]", "[[-0.5, 1.0], [0.5, 1.0]]"), (),
+     "obstacles[0].vertices (the 1st [[obstacles]]): a polygon needs at least 3 vertices, got 2"),
+    (PILLAR.replace("start = [-3.0, 0.0, 0.0]", "start = [0.0, 1.5, 0.0]"), (),
+     "agents[0].start (the 1st [[agents]]): (0, 1.5) is inside obstacles[0]"),
+    (PILLAR.replace("start = [3.0, 0.3, 3.14159]", "start = [-3.0, 0.3, 3.14159]"), (),
+     "agents[1].start (the 2nd [[agents]]): (-3, 0.3) overlaps agents[0].start by 0.2 m"),
+    (PILLAR.replace("goal = [-3.0, 0.3]", "goal = [3.0, 0.2]"), (),
+     "agents[1].goal (the 2nd [[agents]]): (3, 0.2) overlaps agents[0].goal by 0.3 m"),
+    (PILLAR + ROOM, (), "agents[2].goal (the 3rd [[agents]]): no route from (-3, 3) to (0, 6) keeps a disc"),
+    (PILLAR.replace("goal = [3.0, 0.0]", "goal = [3.0, 0.0]\nspeed = 2.0"), (),
+     "agents[0] (the 1st [[agents]]): unknown key 'speed' (valid keys: start, goal, dynamics, radius)"),
+    (PILLAR.replace("max_time = 20.0", "max_time = 20.0\nseed = 3"), (),
+     "bad.toml: unknown key 'seed' (valid keys: name, agents, max_time, defaults, obstacles)"),
+    (PILLAR.replace("goal = [3.0, 0.0]", 'goal = [3.0, 0.0]\nradius = "big"'), (),
+     "agents[0].radius (the 1st [[agents]]): expected a number, got `str`"),
+    (PILLAR.replace("goal = [3.0, 0.0]", "goal = 3.0"), (),
+     "agents[0].goal (the 1st [[agents]]): expected `array`, got `float`"),
+    (PILLAR.replace("goal = [3.0, 0.0]", 'goal = [3.0, 0.0]\ndynamics = "tank"'), (),
+     "agents[0].dynamics (the 1st [[agents]]): unknown robot model 'tank'"),
+    (PILLAR.replace("goal = [3.0, 0.0]", "goal = [3.0, 0.0]\nradius = 0.0"), (),
+     "agents[0].radius (the 1st [[agents]]): must be a positive number of metres, got 0.0"),
 ])
 def test_eval_refuses_a_bad_file_with_exit_2_and_no_traceback(tmp_path, text, flags, message):
     from cli_support import run_swarm
@@ -177,3 +218,54 @@ def test_eval_refuses_a_bad_file_with_exit_2_and_no_traceback(tmp_path, text, fl
     result = run_swarm("eval", "--scenario", path, "--method", "orca", *flags, cwd=tmp_path)
     assert result.returncode == 2
     assert message in result.stderr and "Traceback" not in result.stderr
+
+
+MIXED = """\
+name = "mixed"
+max_time = 12.0
+
+[defaults]
+dynamics = "bicycle"
+
+[[obstacles]]
+vertices = [[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]]
+
+[[agents]]
+start = [-3.0, 0.2, 0.0]
+goal = [3.0, 0.2]
+
+[[agents]]
+start = [3.0, -0.2, 3.14159]
+goal = [-3.0, -0.2]
+dynamics = "unicycle"
+radius = 0.3
+
+[[agents]]
+start = [0.0, -3.0, 1.5708]
+goal = [0.0, 3.0]
+dynamics = "double-integrator"
+radius = 0.2
+"""
+
+
+def test_a_file_gives_each_agent_its_model_and_radius_in_eval_and_in_a_lockstep_launch(tmp_path):
+    import json
+
+    from cli_support import run_swarm
+
+    path = write(tmp_path, MIXED, "mixed.toml")
+    runs = {}
+    for command, extra in (("eval", ()), ("launch", ("--clock", "lockstep"))):
+        out = tmp_path / command
+        result = run_swarm(command, "--scenario", path, *extra, "--headless", "--out", out, cwd=tmp_path)
+        assert result.returncode == 0, result.stderr
+        runs[command] = json.loads((out / "summary.json").read_text())
+        setup = json.loads((out / "setup.json").read_text())
+        assert [a["dynamics"] for a in setup["scenario"]["agents"]] == ["bicycle", "unicycle", "double-integrator"]
+    ref, net = runs["eval"], runs["launch"]
+    for summary in (ref, net):
+        assert summary["dynamics"] == ["bicycle", "unicycle", "double-integrator"]
+        assert summary["radii"] == [0.25, 0.3, 0.2]  # the bicycle's radius where the file gives none
+    assert net["ticks"] == ref["ticks"]
+    np.testing.assert_allclose(net["final_states"], ref["final_states"], rtol=0, atol=1e-9)
+    assert net["obstacle_collisions"] == ref["obstacle_collisions"]

@@ -257,8 +257,8 @@ class Agent:
         from rlorca.routes import RouteFollower
 
         self._decide, self._Recovery, self._nudge = decide, Recovery, nudge
-        # Its route round the static map, planned on its first view (docs/obstacles.md).
-        self.route = RouteFollower(config.obstacles, config.bike.radius) if config.obstacles else None
+        # Its route round the static map for its own radius, planned on its first view (docs/obstacles.md).
+        self.route = RouteFollower(config.obstacles, self.robot.radius) if config.obstacles else None
 
     # Zenoh callbacks (rare messages): store, nothing else; the main loop looks every wake.
     def _on_summary(self, sample: Any) -> None:
