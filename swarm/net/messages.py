@@ -97,6 +97,7 @@ def _unpack(payload: bytes, limit: int) -> dict[str, Any]:
 # limits) is checked after it. msgspec encodes a struct as the map of its fields in their
 # order, the bytes msgpack.packb gives the same dict (a test says so).
 
+MAX_LEAD = 64  # [ticks] the largest lead an action may claim, and a view's reach
 _MAX_FLOAT = sys.float_info.max
 Finite = Annotated[float, msgspec.Meta(ge=-_MAX_FLOAT, le=_MAX_FLOAT)]  # NaN and +-inf fail both
 Count = Annotated[int, msgspec.Meta(ge=0, le=2**62)]
@@ -113,9 +114,10 @@ class _ViewWire(msgspec.Struct, forbid_unknown_fields=True):
     nbr_ids: bytes
     nbr: bytes
     sent: Finite
+    reach: Annotated[int, msgspec.Meta(ge=0, le=MAX_LEAD)]
 
 
-class _ActionWire(msgspec.Struct, forbid_unknown_fields=True):
+class _ActionWire(msgspec.Struct, forbid_unknown_fields=True, omit_defaults=True):
     v: Literal[1]  # SCHEMA_VERSION
     id: Annotated[int, msgspec.Meta(ge=0)]
     tick: Annotated[int, msgspec.Meta(ge=0)]
@@ -127,6 +129,10 @@ class _ActionWire(msgspec.Struct, forbid_unknown_fields=True):
     rejected: Count
     dropped: Count
     lead: Annotated[int, msgspec.Meta(ge=0)]
+    # the decision's summary record (with --diagnostics summary; swarm.diagnostics), all or none
+    violation: Annotated[float, msgspec.Meta(ge=0.0, le=_MAX_FLOAT)] | None = None
+    used: Count | None = None
+    binding: Count | None = None
 
 
 assert SCHEMA_VERSION == 1, "the schemas' Literal[1] say which version they decode"
@@ -170,6 +176,9 @@ class View:
     nbr_ids: np.ndarray  #: (M,) int32, ascending, without ``id``
     nbr: np.ndarray  #: (M, 4) [x m, y m, vx m/s, vy m/s]
     sent: float  #: [s] the world's wall clock (time.time()) when it published the view
+    #: [ticks] the longest roll-forward the view holds everyone for: whoever the agent's
+    #: decision could pick after rolling the snapshot forward this many ticks is among ``nbr``
+    reach: int
 
 
 def _floats(values) -> tuple[float, ...]:
@@ -180,11 +189,12 @@ def _floats(values) -> tuple[float, ...]:
 
 
 def pack_view(tick: int, agent: int, state: np.ndarray, velocity: np.ndarray, goal: np.ndarray,
-              arrived: bool, nbr_ids: bytes, nbr: bytes, sent: float) -> bytes:
+              arrived: bool, nbr_ids: bytes, nbr: bytes, sent: float, reach: int) -> bytes:
     """``nbr_ids`` (int32 LE) and ``nbr`` (float64 LE, 4 per neighbour) already packed
-    (:meth:`swarm.runtime.neighbourhood.Neighbourhoods.views`)."""
+    (:meth:`swarm.runtime.neighbourhood.Neighbourhoods.views`) for a roll-forward of up to
+    ``reach`` ticks."""
     return _ENCODER.encode(_ViewWire(SCHEMA_VERSION, int(tick), int(agent), _floats(state), _floats(velocity),
-                                     _floats(goal), bool(arrived), nbr_ids, nbr, float(sent)))
+                                     _floats(goal), bool(arrived), nbr_ids, nbr, float(sent), int(reach)))
 
 
 def unpack_view(payload: bytes, agent: int, agents: int) -> View:
@@ -221,7 +231,7 @@ def unpack_view(payload: bytes, agent: int, agents: int) -> View:
     view = _new_view(View)  # what View(...) makes, without its frozen __init__'s nine setattrs
     view.__dict__.update(tick=m.tick, id=agent, state=own[:4], velocity=own[4:6], goal=own[6:],
                          arrived=m.arrived, nbr_ids=np.frombuffer(raw_ids, dtype=_I4),
-                         nbr=np.frombuffer(raw_nbr, dtype=_F8).reshape(count, 4), sent=m.sent)
+                         nbr=np.frombuffer(raw_nbr, dtype=_F8).reshape(count, 4), sent=m.sent, reach=m.reach)
     return view
 
 
@@ -247,17 +257,23 @@ class Action:
     rejected: int  #: views the agent has rejected as invalid so far
     dropped: int = 0  #: its actions dropped by fault injection so far (--drop)
     lead: int = 0  #: ticks ahead the agent predicted: the action is meant for tick + lead
+    #: with ``--diagnostics summary``, the decision's summary record (swarm.diagnostics.AgentWhy's
+    #: figures): ``(violation [m/s], neighbours used, constraints binding)``; None without
+    summary: tuple[float, int, int] | None = None
 
 
-MAX_LEAD = 64  # [ticks] the largest lead an action may claim
 
 
 def pack_action(agent: int, tick: int, action, combined, status: int, backing: bool,
-                compute_us: float, rejected: int, dropped: int = 0, lead: int = 0) -> bytes:
+                compute_us: float, rejected: int, dropped: int = 0, lead: int = 0,
+                summary: tuple[float, int, int] | None = None) -> bytes:
+    """``summary``: the decision's summary record, ``(violation, used, binding)``, or None
+    (the fields are left out)."""
+    violation, used, binding = (None, None, None) if summary is None else summary
     return _ENCODER.encode(_ActionWire(
         SCHEMA_VERSION, int(agent), int(tick), (float(action[0]), float(action[1])),
         (float(combined[0]), float(combined[1])), int(status), bool(backing), float(compute_us),
-        int(rejected), int(dropped), int(lead)))
+        int(rejected), int(dropped), int(lead), violation, used, binding))
 
 
 def unpack_action(payload: bytes, key_agent: int | None, agents: int, max_tick: int,
@@ -282,8 +298,12 @@ def unpack_action(payload: bytes, key_agent: int | None, agents: int, max_tick: 
         raise InvalidMessage(f"status = {m.status} outside [0, {status_count() - 1}]")
     if m.lead > MAX_LEAD:
         raise InvalidMessage(f"lead = {m.lead} outside [0, {MAX_LEAD}]")
+    summary = (m.violation, m.used, m.binding)
+    given = sum(x is not None for x in summary)
+    if given not in (0, 3):
+        raise InvalidMessage("violation, used and binding come together or not at all")
     return Action(key_agent, m.tick, m.action, m.combined, m.status, m.backing, m.compute_us, m.rejected,
-                  m.dropped, m.lead)
+                  m.dropped, m.lead, summary if given else None)
 
 
 # -- everything else: plain maps ----------------------------------------------------------

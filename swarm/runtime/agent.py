@@ -36,6 +36,7 @@ from typing import Any, Callable, TextIO
 
 import numpy as np
 
+from swarm.diagnostics import pack_why, summary_of, why_of
 from swarm.errors import RunError
 from swarm.net import keys
 from swarm.net.faults import FaultyLink, LinkFaults
@@ -120,12 +121,19 @@ def parse_config(payload: bytes) -> RunConfig:
             fleet = Fleet([replace(kinds[str(name)], radius=float(radius)) for name, radius in robots])
         decision = from_mapping(DecisionParams, m["decision"])
         recovery = from_mapping(RecoveryParams, m["recovery"])
-        policy = None
-        if m["policy"] is not None:
-            data = bytes(m["policy"])
-            if hashlib.sha256(data).hexdigest() != m["policy_sha256"]:
+        def load(data, sha256):
+            if hashlib.sha256(bytes(data)).hexdigest() != sha256:
                 raise ValueError("the policy's bytes do not match its sha256")
-            policy = Policy.load(io.BytesIO(data))
+            return Policy.load(io.BytesIO(bytes(data)))
+
+        policy = None if m["policy"] is None else load(m["policy"], m["policy_sha256"])
+        by_model = dict(m.get("model_policies") or {})  # a world older than it sends none
+        if policy is not None and by_model:  # each model's agents decide with their own
+            unknown = sorted(set(by_model) - set(MODELS))
+            if unknown:
+                raise ValueError(f"model_policies: unknown robot model {unknown[0]!r}")
+            policy = {name: load(by_model[name]["policy"], by_model[name]["policy_sha256"]) if name in by_model
+                      else policy for name in MODELS}
         obstacles = ObstacleMap(tuple(Polygon(vertices) for vertices in m.get("obstacles", [])))
         if not isinstance(m["seed"], int) or isinstance(m["seed"], bool):
             raise ValueError(f"seed {m['seed']!r} is not an integer")
@@ -250,7 +258,7 @@ class Agent:
         self._computes: collections.deque = collections.deque(maxlen=LEAD_WINDOW)  # [s]
         self.stale_views = 0  # views too old to decide on: answered by braking
         self._lead_params: dict[int, Any] = {}  # lead -> the decision's parameters for it
-        self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
+        self._answers: dict[int, tuple[View, bytes]] = {}  # view tick -> (the view, the payload sent)
         from rlorca.decision import decide
         from rlorca.nudge import nudge
         from rlorca.recovery import Recovery
@@ -281,7 +289,7 @@ class Agent:
         publisher = s.declare_publisher(keys.action(run, self.id), congestion_control=congestion)
         # The decision's diagnostics never hold the run up: dropped when the link is congested.
         why = None
-        if self.config.diagnostics != "off":
+        if self.config.diagnostics == "full":  # a summary record travels in the action
             why = s.declare_publisher(keys.why(run, self.id), congestion_control=CongestionControl.DROP)
             self._why_put = why.put
         # The views wait in Zenoh's own ring (the oldest pushed out), read by the main loop:
@@ -363,24 +371,22 @@ class Agent:
             return False
         if self.echo:
             return self._echo(view, put)
-        digest = _digest(view)
         if view.tick <= self.last_tick:
             # A view answered before: a resumed world replays the ticks its dead
             # predecessor published but did not log. The same view gets the same answer
             # (the decision's state, the back-off watch, has moved on since).
             cached = self._answers.get(view.tick)
-            if cached is not None and cached[0] == digest:
+            if cached is not None and _same_content(cached[0], view):
                 put(cached[1])
                 return True
             return False
         started = self._timer()
         now = view.tick * cfg.dt  # [s] simulated
-        position = view.state[None, :2]
         if self.recovery is None:
-            self.recovery = self._Recovery(position, cfg.recovery, time=now, ids=np.array([self.id]))
-        target = view.goal if self.route is None else self.route.targets(position, view.goal[None])[0]
-        backing = self.recovery.update_one(now, float(view.state[0]), float(view.state[1]), view.arrived,
-                                           target, float(view.state[2]), self._min_turn_radius)
+            self.recovery = self._Recovery(view.state[None, :2], cfg.recovery, time=now, ids=np.array([self.id]))
+        target = view.goal if self.route is None else self.route.targets(view.state[None, :2], view.goal[None])[0]
+        x, y, heading = view.state.tolist()[:3]
+        backing = self.recovery.update_one(now, x, y, view.arrived, target, heading, self._min_turn_radius)
         state, velocity, nbr_pos, nbr_vel, params, lead = self._predict(view)
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
@@ -395,21 +401,31 @@ class Agent:
             put(payload)
             return True
         goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
+        if cfg.recovery.detour and not (view.arrived or backing):
+            goal = self._detour(view, goal)  # round the neighbours standing in the way (rlorca.detour)
         nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
         decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
-                                nudge=nudge, nbr_radii=self.radii[view.nbr_ids])
+                                nudge=nudge, nbr_radii=None if cfg.fleet is None else self.radii[view.nbr_ids])
         compute_us = (self._timer() - started) * 1e6
-        if self._why_put is not None:  # before the action: the world has it when the action comes
+        summary = None
+        if cfg.diagnostics == "summary":  # the record rides on the action
+            rows = cfg.method == "rl-orca"
+            summary = summary_of(view.tick, lead, decision.violation, len(decision.neighbours),
+                                 decision.rows if rows else _NO_ROWS, decision.rhs if rows else _NO_RHS,
+                                 decision.action, self.robot.action_scale)
+            summary = (summary.violation, summary.used, summary.binding)
+        elif self._why_put is not None:  # before the action: the world has it when the action comes
             self._report(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision, nudge)
         self._computes.append(compute_us * 1e-6)
-        self._sent[view.tick + lead] = (float(decision.action[0]), float(decision.action[1]))
+        action = tuple(decision.action.tolist())
+        self._sent[view.tick + lead] = action
         if len(self._sent) > 2 * MAX_LEAD:
             self._sent = {t: a for t, a in self._sent.items() if t >= view.tick - MAX_LEAD}
-        payload = pack_action(self.id, view.tick, decision.action, decision.combined, int(decision.status),
-                              decision.backing, compute_us, self.invalid.count, self.link.dropped, lead)
-        self._answers[view.tick] = (digest, payload)
+        payload = pack_action(self.id, view.tick, action, decision.combined.tolist(), int(decision.status),
+                              decision.backing, compute_us, self.invalid.count, self.link.dropped, lead, summary)
+        self._answers[view.tick] = (view, payload)
         _forget_before(self._answers, view.tick - ANSWER_MEMORY)
         put(payload)
         self.last_tick = view.tick
@@ -418,9 +434,7 @@ class Agent:
 
     def _report(self, view: View, lead: int, state, velocity, goal, nbr_pos, nbr_vel, params, decision,
                 nudge: float) -> None:
-        """Put the decision's record on the why key (swarm.diagnostics; docs/protocol.md)."""
-        from swarm.diagnostics import pack_why, why_of
-
+        """Put the decision's full record on the why key (swarm.diagnostics; docs/protocol.md)."""
         cfg = self.config
         used = decision.neighbours
         record = why_of(cfg.diagnostics, view.tick, lead, state=state, velocity=velocity, goal=goal,
@@ -451,6 +465,19 @@ class Agent:
         self.answered += 1
         return True
 
+    def _detour(self, view: View, target: np.ndarray) -> np.ndarray:
+        """:func:`rlorca.detour.detour_goal` from the view as it came (not rolled forward):
+        its K nearest neighbours in range, in id order, as the simulator gives them."""
+        from rlorca.detour import detour_goal
+        from rlorca.neighbours import nearest_within
+
+        p = self.config.decision
+        by_id = np.argsort(view.nbr_ids, kind="stable")
+        chosen = by_id[nearest_within(view.state[:2], view.nbr[by_id, :2], p.max_neighbours, p.sensing_range)]
+        seen = chosen[np.argsort(view.nbr_ids[chosen], kind="stable")]
+        return detour_goal(view.state[:2], view.velocity, target, float(self.robot.radius), view.nbr[seen, :2], view.nbr[seen, 2:],
+                           self.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin)
+
     def _predict(self, view: View):
         """What the view's snapshot will have become when this answer is applied.
 
@@ -466,6 +493,9 @@ class Agent:
         its neighbours moved on at
         their velocity (``p + v * age``), and with the safety margin grown by the distance
         a neighbour could deviate from that in the meantime, ``max_accel * age^2 / 2``.
+        The view holds everyone the decision could pick after a roll-forward of up to its
+        ``reach`` ticks; a lead beyond it (a view much later than the recent ones) is used
+        as it is, on the agents the view holds (the world counts those, ``beyond_reach``).
         """
         cfg = self.config
         if cfg.clock != "realtime" or not self.predict:
@@ -491,11 +521,10 @@ class Agent:
         applied = self._sent[max(before)] if before else (0.0, 0.0)
         step_one = getattr(robot, "step_one", None)  # the model's step in floats, if it has one
         if step_one is not None:
-            state, velocity = tuple(view.state.tolist()), tuple(view.velocity.tolist())
+            state, velocity = view.state.tolist(), view.velocity.tolist()
             for tick in range(view.tick, view.tick + lead):
                 applied = self._sent.get(tick, applied)
-                state, velocity = step_one(state, applied, cfg.dt)
-            state, velocity = np.array(state), np.array(velocity)
+                state, velocity = step_one(state, applied, cfg.dt)  # tuples: decide() takes them as they are
         else:
             state, velocity = view.state[None], view.velocity[None]
             for tick in range(view.tick, view.tick + lead):
@@ -518,6 +547,9 @@ class Agent:
             margin = cfg.decision.safety_margin + 0.5 * self.nbr_max_accel * horizon**2
             params = self._lead_params[lead] = replace(cfg.decision, safety_margin=margin)
         return params
+
+
+_NO_ROWS, _NO_RHS = np.zeros((0, 2)), np.zeros(0)  # the half-planes of a method without a safety layer
 
 
 def _slow(samples: collections.deque) -> float:
@@ -595,11 +627,8 @@ def _forget_before(by_tick: dict[int, Any], tick: int) -> None:
         del by_tick[first]
 
 
-def _digest(view: View) -> bytes:
-    """What identifies a view's content (not when it was sent)."""
-    h = hashlib.blake2b(digest_size=16)
-    for part in (view.state, view.velocity, view.goal, view.nbr_ids, view.nbr):
-        h.update(np.ascontiguousarray(part).tobytes())
-    h.update(b"\x01" if view.arrived else b"\x00")
-    h.update(int(view.tick).to_bytes(8, "little"))
-    return h.digest()
+def _same_content(a: View, b: View) -> bool:
+    """Whether two views say the same (``sent``, when they were sent, aside)."""
+    return (a.tick == b.tick and a.arrived == b.arrived and np.array_equal(a.state, b.state)
+            and np.array_equal(a.velocity, b.velocity) and np.array_equal(a.goal, b.goal)
+            and np.array_equal(a.nbr_ids, b.nbr_ids) and np.array_equal(a.nbr, b.nbr))
