@@ -396,7 +396,7 @@ typedef struct {
  * (GCC's function multi-versioning, x86-64 Linux): with no FMA contraction (setup.py builds
  * with -ffp-contract=off) and no reassociation the wider vectors compute the same operations on
  * each element, so the same bits as the baseline SSE2 build. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) && defined(__GLIBC__)
 #define VECTOR_CLONES __attribute__((target_clones("avx2", "default")))
 #else
 #define VECTOR_CLONES

@@ -1,4 +1,7 @@
-"""The safety filter: paper eq. (mca), a QP over the action, solved with piqp.
+"""The safety filter: paper eq. (mca), a QP over the action, solved exactly by enumeration.
+
+The decision uses :func:`filter_batch` (the reference of rlorca/_kernel.c); :func:`filter_action`
+solves one agent's QP with piqp, a general solver the tests hold the enumeration to.
 
 In normalised action units ``u`` (``u * action_scale`` is the physical action)::
 
