@@ -87,6 +87,7 @@ def main() -> int:
     args = parser.parse_args()
     policy = load_policy()
     params = DecisionParams()
+    load_before = os.getloadavg()[0]
     cases, obstacles = collect(policy, args.samples)
     followers = [c[5] for c in cases]
     targets = [snapshot(followers[k]).targets(c[0][None, :2], c[2][None])[0] for k, c in enumerate(cases)]
@@ -131,7 +132,8 @@ def main() -> int:
     lines = [
         f"Command: `python scripts/bench_obstacles.py --samples {args.samples}`",
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}, numpy {np.__version__}; one thread.",
+        f"Python {platform.python_version()}, numpy {np.__version__}; one thread. 1-minute load average "
+        f"{load_before:.1f} at the start, {os.getloadavg()[0]:.1f} at the end.",
         "",
         f"Samples: {len(cases)} decisions (each timed {REPEATS} times, the fastest kept) of `blocks` agents (rl-orca, shipped policy) with an obstacle edge in "
         f"range, every 5th tick; each aiming at its route's waypoint, decided with the map and without it, and "

@@ -109,6 +109,13 @@ class RunSpec:
         return self.agents * per_agent
 
 
+def page_title(cases: Sequence[Case], dynamics: str) -> str:
+    """The page's heading: which scenarios (the obstacle ones have a page of their own) and,
+    beyond bicycles, which fleet."""
+    title = "Results with static obstacles" if cases and all(c.key in OBSTACLE_KEYS for c in cases) else "Results"
+    return title + ("" if dynamics == "bicycle" else f", {ROBOTS.get(dynamics, dynamics)}")
+
+
 def plan(cases: Sequence[Case], methods: Sequence[str], max_time: float | None, dynamics: str = "bicycle",
          radius: tuple[float, float] | None = None) -> list[RunSpec]:
     return [RunSpec(c.key, c.scenario, c.agents, c.spacing, seed, m, max_time, dynamics, radius)
@@ -360,7 +367,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         command="python scripts/eval_table.py" + (" " + shlex.join(argv) if argv else ""),
         generated=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         machine=machine(), wall_time=wall, jobs=args.jobs, policy_lines=policy_lines(choice),
-        params=params_dict, max_time=args.max_time, extra_lines=extra, robots=ROBOTS.get(dynamics, dynamics))
+        params=params_dict, max_time=args.max_time, extra_lines=extra, robots=ROBOTS.get(dynamics, dynamics),
+        title=page_title(cases, dynamics))
     args.out.write_text(render(report, cases, methods, results))
     print(f"wrote {args.out} ({len(specs)} runs in {wall:.0f} s)", file=sys.stderr)
     return 0
