@@ -280,6 +280,30 @@ def stack_lines(obstacle: list[Lines], agents: Lines, agent_mask: np.ndarray, ob
     return Lines(points, directions), mask, counts
 
 
+def stale_margins(position, velocity, nbr_positions, nbr_velocities, age: float) -> np.ndarray:
+    """[m] ``(M,)`` how much larger each neighbour's disc is taken when what the agent knows
+    of it is ``age`` [s] old: what that neighbour could take from the gap by stopping before
+    the agent learns of it, ``age * max(0, min(v . e, w . e))`` (``velocity (2,)``, the
+    agent's [m/s]; ``w`` the neighbour's, from ``nbr_velocities (M, 2)``; ``e`` the unit vector
+    from ``position (2,)`` to the neighbour at ``nbr_positions (M, 2)``; 0 for one on top of it).
+
+    Why: a neighbour ahead that drives on away from the agent at ``w . e`` may brake to a stop
+    (at any rate its limits allow) at the moment of the data; the agent learns of it ``age``
+    later and only then answers, so, following at ``v . e``, it ends up to ``age`` times the
+    smaller of the two speeds nearer than it would on fresh data (both braking alike from the
+    same speed: exactly that, a test steps it). A neighbour that stands, comes towards the
+    agent or moves off sideways takes nothing from the gap by stopping. Data of age 0
+    (lockstep) get 0: nothing changes there.
+    """
+    offset = np.asarray(nbr_positions, dtype=float).reshape(-1, 2) - np.asarray(position, dtype=float)[:2]
+    distance = np.sqrt(offset[:, 0] * offset[:, 0] + offset[:, 1] * offset[:, 1])
+    e = offset / np.maximum(distance, 1e-9)[:, None]
+    e[distance <= 1e-9] = 0.0
+    mine = e @ np.asarray(velocity, dtype=float).reshape(2)
+    theirs = np.einsum("mi,mi->m", e, np.asarray(nbr_velocities, dtype=float).reshape(-1, 2))
+    return float(age) * np.maximum(np.minimum(mine, theirs), 0.0)
+
+
 def policy_action(states, velocities, goals, nbr_pos, nbr_vel, nbr_mask, policy: Policy,
                   params: DecisionParams, nudges: np.ndarray | None = None) -> np.ndarray:
     """Step 4: the combined normalised action ``(N, 2)`` of the policy over each agent's

@@ -62,13 +62,15 @@ class AgentWhy:
 def why_of(level: str, tick: int, lead: int, *, state, velocity, goal, arrived: bool, backing: bool,
            safety_margin: float, neighbour_ids, nbr_positions, nbr_velocities, action, combined,
            violation: float, rows, rhs, action_scale, obstacle_lines: int = 0, nudge: float = 0.0,
-           nbr_radii=None) -> AgentWhy | None:
+           nbr_radii=None, nbr_margins=None) -> AgentWhy | None:
     """The record of one decision (None at level ``off``). ``neighbour_ids (c,)`` and
     ``nbr_positions, nbr_velocities (c, 2)``: the neighbours the decision used, in its order;
     ``rows (m + c, 2)``, ``rhs (m + c,)``: the half-planes in normalised action space, the
     ``obstacle_lines`` (m) static obstacles' first, then the neighbours' (none but for
     ``rl-orca``); ``action``, ``combined`` physical [rad, m/s^2]; ``action_scale`` (2,);
-    ``nudge``: its symmetry breaker (rlorca.nudge); ``nbr_radii (c,)`` [m] the neighbours'."""
+    ``nudge``: its symmetry breaker (rlorca.nudge); ``nbr_radii (c,)`` [m] the neighbours';
+    ``nbr_margins (c,)`` [m] how much larger the decision took each of them for the age of its
+    data (rlorca.decision.stale_margins; None: none)."""
     if level == "off":
         return None
     rows = np.asarray(rows, dtype=float).reshape(-1, 2)
@@ -86,6 +88,7 @@ def why_of(level: str, tick: int, lead: int, *, state, velocity, goal, arrived: 
             "rows": _pairs(rows), "rhs": _floats(rhs), "obstacle_lines": int(obstacle_lines) if len(rows) else 0,
             "nudge": float(nudge),
             "nbr_radii": [] if nbr_radii is None else _floats(nbr_radii),
+            "nbr_margins": [] if nbr_margins is None or not np.any(nbr_margins) else _floats(nbr_margins),
             "action": _floats(action), "combined": _floats(combined),
         }
     return AgentWhy(int(tick), int(lead), float(violation), used, binding, detail)
@@ -114,7 +117,7 @@ def pack_why(agent: int, why: AgentWhy) -> bytes:
 _DETAIL_SHAPES = {"state": 4, "velocity": 2, "goal": 2, "action": 2, "combined": 2}
 _DETAIL_KEYS = frozenset(("state", "velocity", "goal", "arrived", "backing", "safety_margin", "neighbours",
                           "nbr_positions", "nbr_velocities", "rows", "rhs", "obstacle_lines", "action", "combined",
-                          "nudge", "nbr_radii"))
+                          "nudge", "nbr_radii", "nbr_margins"))
 
 
 def unpack_why(payload: bytes, key_agent: int | None, agents: int, max_neighbours: int) -> tuple[int, AgentWhy]:
@@ -163,6 +166,10 @@ def _check_detail(detail: Any, used: int) -> None:
     numbers([detail["nudge"]], 1, "nudge")
     if detail["nbr_radii"]:
         numbers(detail["nbr_radii"], used, "nbr_radii")
+    if detail["nbr_margins"]:
+        numbers(detail["nbr_margins"], used, "nbr_margins")
+        if not detail["nbr_radii"] or min(detail["nbr_margins"]) < 0.0:
+            raise InvalidMessage("detail.nbr_margins must be >= 0 and come with detail.nbr_radii")
     ids = detail["neighbours"]
     if type(ids) is not list or len(ids) != used or not all(type(i) is int and i >= 0 for i in ids):
         raise InvalidMessage(f"detail.neighbours must be {used} agent ids")

@@ -139,7 +139,16 @@ def recompute(detail: dict[str, Any], setting: Setting, agent: int) -> Any:
                   bool(detail["arrived"]), bool(detail["backing"]), policy=setting.policy, method=setting.method,
                   bike=setting.robot(agent), params=params, dt=setting.dt, obstacles=setting.obstacles,
                   nudge=float(detail.get("nudge", 0.0)),
-                  nbr_radii=np.array(detail["nbr_radii"]) if detail.get("nbr_radii") else None)
+                  nbr_radii=_decision_radii(detail))
+
+
+def _decision_radii(detail: dict[str, Any]) -> np.ndarray | None:
+    """[m] the neighbours' discs as the decision took them: their radii, grown by the stale-data
+    margins (rlorca.decision.stale_margins) when the record has them; None if it has no radii."""
+    if not detail.get("nbr_radii"):
+        return None
+    radii = np.array(detail["nbr_radii"])
+    return radii + np.array(detail["nbr_margins"]) if detail.get("nbr_margins") else radii
 
 
 def action_box(detail: dict[str, Any], setting: Setting, agent: int) -> tuple[np.ndarray, np.ndarray]:
@@ -217,7 +226,9 @@ def explain_text(moment: Moment, setting: Setting | None) -> str:
     state = d["state"]
     lines.append(f"  state x {state[0]:+.3f} m, y {state[1]:+.3f} m, heading {state[2]:+.3f} rad, "
                  f"speed {state[3]:+.3f} m/s; aiming at ({d['goal'][0]:+.3f}, {d['goal'][1]:+.3f}){'; arrived' if d['arrived'] else ''}"
-                 f"; safety margin {d['safety_margin']:.3f} m")
+                 f"; safety margin {d['safety_margin']:.3f} m"
+                 + (f", neighbours' discs grown by up to {max(d['nbr_margins']):.3f} m for the age of the data"
+                    if d.get("nbr_margins") else ""))
     actual = moment.actual_state
     off = float(np.hypot(actual[0] - state[0], actual[1] - state[1]))
     if off > 1e-9 or abs(actual[3] - state[3]) > 1e-9:

@@ -213,3 +213,28 @@ def test_an_echo_agent_answers_each_new_view_with_a_brake_and_decides_nothing():
     assert agent.recovery is None  # no decision's state was made
     assert not agent.answer([payload], out.append) and len(out) == 1
     assert not agent.answer([b"\x93garbage"], out.append) and agent.invalid.count == 1
+
+
+def test_in_realtime_the_neighbours_discs_grow_by_the_stale_margin():
+    """An answer 4 ticks ahead of its view decides on data 0.2 s old: each neighbour's disc
+    is taken larger by what it could take from the gap by stopping in that time
+    (stale_margins), on top of the deviation margin."""
+    from rlorca.decision import stale_margins
+
+    agent, out = _agent("realtime")
+    payload, v = _view(5, age=0.1)
+    seen = {}
+    real = agent._decide
+
+    def spy(*args, **kwargs):
+        seen.update(kwargs, args=args)
+        return real(*args, **kwargs)
+
+    agent._decide = spy
+    assert agent.answer([payload], out.append)
+    lead = _sent(out)["lead"]
+    assert lead == 4
+    state, velocity, _, nbr_pos, nbr_vel = seen["args"][:5]
+    margins = stale_margins(state[:2], velocity, nbr_pos, nbr_vel, lead * 0.05)
+    assert margins.max() > 0.0  # everyone moving at 0.8 m/s: some ahead, driving away
+    np.testing.assert_array_equal(seen["nbr_radii"], agent.radii[np.arange(8) != 2] + margins)

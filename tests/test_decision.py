@@ -257,3 +257,37 @@ def decision_box(states, goals, backing):
     from rlorca.decision import action_box
 
     return action_box(states, goals, np.zeros(len(states), bool), backing, BIKE, PARAMS, DT)
+
+
+def test_the_stale_margin_is_what_a_neighbour_ahead_could_take_from_the_gap_by_stopping():
+    from rlorca.decision import stale_margins
+
+    v = np.array([0.8, 0.0])
+    nbrs = np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 2.0], [1.0, 1.0], [0.0, 0.0]])
+    w = np.array([[0.8, 0.0], [0.5, 0.0], [1.0, 0.0], [0.0, 0.0], [0.8, 0.0], [0.8, 0.0], [0.8, 0.0], [0.8, 0.0]])
+    # ahead and driving on alike, slower, faster; ahead and standing; behind; beside; at 45°; on top
+    np.testing.assert_allclose(stale_margins([0.0, 0.0], v, nbrs, w, 0.25),
+                               [0.2, 0.125, 0.2, 0.0, 0.0, 0.0, 0.2 / np.sqrt(2.0), 0.0], atol=1e-15)
+    coming = stale_margins([0.0, 0.0], v, [[1.0, 0.0]], [[-0.8, 0.0]], 0.25)  # head on: stopping opens the gap
+    np.testing.assert_array_equal(coming, [0.0])
+    np.testing.assert_array_equal(stale_margins([0.0, 0.0], v, nbrs, w, 0.0), np.zeros(8))  # lockstep: none
+    assert stale_margins([0.0, 0.0], v, np.zeros((0, 2)), np.zeros((0, 2)), 0.3).shape == (0,)
+
+
+@pytest.mark.parametrize("speed, decel, age", [(1.0, 2.0, 0.25), (0.6, 2.0, 0.2), (0.5, 1.0, 0.1), (1.0, 4.0, 0.05)])
+def test_it_is_what_a_leader_braking_to_a_stop_takes_from_the_gap_before_the_follower_knows(speed, decel, age):
+    # The reason for the margin, in one dimension: a leader and its follower both at `speed`;
+    # the leader brakes to a stop at `decel` from t = 0, the follower learns of it `age`
+    # later and brakes alike. Stepped finely, the gap ends smaller than at the start by the
+    # margin the follower's decision adds for data of that age.
+    from rlorca.decision import stale_margins
+
+    dt = 1e-5
+    gap, v_lead, v_follow, t = 0.0, speed, speed, 0.0
+    while v_follow > 0.0:
+        v_lead_next = max(v_lead - decel * dt, 0.0)
+        v_follow_next = max(v_follow - decel * dt, 0.0) if t >= age else v_follow
+        gap += 0.5 * ((v_lead + v_lead_next) - (v_follow + v_follow_next)) * dt
+        v_lead, v_follow, t = v_lead_next, v_follow_next, t + dt
+    margin = stale_margins([0.0, 0.0], [speed, 0.0], [[1.0, 0.0]], [[speed, 0.0]], age)[0]
+    assert -gap == pytest.approx(margin, abs=1e-4)

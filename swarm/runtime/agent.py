@@ -251,12 +251,12 @@ class Agent:
         self.stale_views = 0  # views too old to decide on: answered by braking
         self._lead_params: dict[int, Any] = {}  # lead -> the decision's parameters for it
         self._answers: dict[int, tuple[bytes, bytes]] = {}  # view tick -> (view digest, payload)
-        from rlorca.decision import decide
+        from rlorca.decision import decide, stale_margins
         from rlorca.nudge import nudge
         from rlorca.recovery import Recovery
         from rlorca.routes import RouteFollower
 
-        self._decide, self._Recovery, self._nudge = decide, Recovery, nudge
+        self._decide, self._Recovery, self._nudge, self._stale_margins = decide, Recovery, nudge, stale_margins
         # Its route round the static map, planned on its first view (docs/obstacles.md).
         self.route = RouteFollower(config.obstacles, config.bike.radius) if config.obstacles else None
 
@@ -396,13 +396,18 @@ class Agent:
             return True
         goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
         nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
+        nbr_radii = self.radii[view.nbr_ids]
+        # Data `lead` ticks old: each neighbour's disc grown by what it could take from the gap
+        # by stopping meanwhile (rlorca.decision.stale_margins; none at lead 0: lockstep as ever).
+        margins = (self._stale_margins(state[:2], velocity, nbr_pos, nbr_vel, lead * cfg.dt) if lead
+                   else np.zeros(len(nbr_pos)))
         decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
-                                nudge=nudge, nbr_radii=self.radii[view.nbr_ids])
+                                nudge=nudge, nbr_radii=nbr_radii + margins)
         compute_us = (self._timer() - started) * 1e6
         if self._why_put is not None:  # before the action: the world has it when the action comes
-            self._report(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision, nudge)
+            self._report(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision, nudge, margins)
         self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = (float(decision.action[0]), float(decision.action[1]))
         if len(self._sent) > 2 * MAX_LEAD:
@@ -417,7 +422,7 @@ class Agent:
         return True
 
     def _report(self, view: View, lead: int, state, velocity, goal, nbr_pos, nbr_vel, params, decision,
-                nudge: float) -> None:
+                nudge: float, margins) -> None:
         """Put the decision's record on the why key (swarm.diagnostics; docs/protocol.md)."""
         from swarm.diagnostics import pack_why, why_of
 
@@ -431,7 +436,7 @@ class Agent:
                         rows=decision.rows if cfg.method == "rl-orca" else np.zeros((0, 2)),
                         rhs=decision.rhs if cfg.method == "rl-orca" else np.zeros(0),
                         action_scale=self.robot.action_scale, obstacle_lines=decision.obstacle_lines,
-                        nudge=nudge, nbr_radii=self.radii[view.nbr_ids[used]])
+                        nudge=nudge, nbr_radii=self.radii[view.nbr_ids[used]], nbr_margins=margins[used])
         try:
             self._why_put(pack_why(self.id, record))
         except Exception:  # noqa: BLE001 - diagnostics are best effort; the action matters
