@@ -40,6 +40,7 @@
     X(standing_speed)                                                                                   \
     X(standing_responsibility) X(safety_margin) X(alpha) X(beta) X(goal_gain) X(park_decel)             \
     X(approach_decel) X(reverse_speed) X(steer_weight) X(steer_weight_range) X(nudge)                   \
+    X(no_worse_than_braking)                                                                            \
     X(l_f) X(l_r) X(max_speed) X(min_speed) X(max_steer) X(max_accel) X(max_yaw_rate)                   \
     X(goal_clip) X(dt) X(method) X(model)
 #define STATUSES(X) X(FREE) X(SOLVED) X(RELAXED) X(FALLBACK) X(ARRIVED) X(UNFILTERED) X(BRAKED)
@@ -936,8 +937,9 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
         action[1] = best[1] * scale[1];
         out->status[i] = st->SOLVED;
     } else {
-        /* infeasible: rlorca.decision runs rlorca.safety's least violation, no row worse than braking hard
-         * (rlorca.decision.brake_action: the park brake at max_accel, normalised) */
+        /* infeasible: rlorca.decision runs rlorca.safety's least violation (with
+         * no_worse_than_braking, no row worse than braking hard
+         * (rlorca.decision.brake_action: the park brake at max_accel, normalised)) */
         double *br = out->brake + 2 * i;
         m->park(p, state, p->max_accel, lo, hi, br);
         br[0] /= scale[0];

@@ -17,8 +17,9 @@
    :mod:`rlorca.dynamics`) (:func:`action_rows`), and the QP of :mod:`rlorca.safety` picks
    the nearest safe action: nearest in a distance that counts steering ``steer_weight``
    times acceleration (the paper's is plain; :class:`DecisionParams` says why and when)
-   (:func:`safe_action`); where none is safe, the least violation among the actions no
-   worse than braking hard for any neighbour (:func:`brake_action`).
+   (:func:`safe_action`); where none is safe, the least largest violation (RVO2's choice;
+   with ``no_worse_than_braking``, only among the actions no worse than braking hard for any
+   neighbour, :func:`brake_action`).
 
 ``rl`` stops after step 4 (the ablation without constraints). ``orca`` skips the policy: it
 takes the preferred velocity straight at the goal, solves ORCA's own velocity LP
@@ -154,6 +155,15 @@ class DecisionParams:
     stays symmetric under a rule every agent shares, and deadlocks as one (a ring of agents
     all braking together); 0: none. Chosen on the density sweep's tuning set (0.05, 0.1,
     0.3: docs/density.md)."""
+    no_worse_than_braking: bool = False
+    """Where the half-planes leave no room (status relaxed), choose the least largest
+    violation only among the actions that violate no half-plane more than braking hard does
+    (:func:`brake_action`, :mod:`rlorca.safety`): a stated guarantee against braking for every
+    neighbour and obstacle edge. False: RVO2's plain least largest violation. Off by default
+    on the held-out evidence (docs/density.md, "Safety"): on the density sweep's tuning set it
+    took the contacts from 82 to 3 (all of the flowers' at 2.5 diameters gone) but 87 agents
+    fewer home; on the held-out random crowds it brought contacts into runs that had none
+    and cost a tenth of the agents home at 2.5 diameters."""
 
     def __post_init__(self) -> None:
         for name in ("sensing_range", "time_horizon", "standing_time_horizon", "time_horizon_obst", "goal_gain",
@@ -353,8 +363,9 @@ def safe_action(aim, start, rows, rhs, mask, lo, hi, weight, brake):
     """Step 5b: the normalised action nearest ``aim (N, 2)`` that meets ``rows u >= rhs``
     (real where ``mask (N, K)``) inside the box (paper eq. (mca), :mod:`rlorca.safety`);
     ``start`` (the aim clipped to the box) where it already does; where no action does, the
-    least violation among the actions no worse than ``brake (N, 2)`` for every row
-    (:func:`brake_action`). Returns ``(actions (N, 2), status (N,), violation (N,))``."""
+    least largest violation, among the actions no worse than ``brake (N, 2)`` for every row
+    if given (:func:`brake_action`; None: among all). Returns ``(actions (N, 2), status (N,),
+    violation (N,))``."""
     n = len(aim)
     actions, status, violation = start.copy(), np.full(n, Status.FREE, dtype=np.int8), np.zeros(n)
     slack = np.einsum("nkj,nj->nk", rows, start) - rhs
@@ -362,7 +373,7 @@ def safe_action(aim, start, rows, rhs, mask, lo, hi, weight, brake):
     if len(unsafe):
         actions[unsafe], status[unsafe], violation[unsafe] = filter_batch(
             aim[unsafe], rows[unsafe], rhs[unsafe], mask[unsafe], lo[unsafe], hi[unsafe], weight[unsafe],
-            brake[unsafe])
+            None if brake is None else brake[unsafe])
     return actions, status, violation
 
 
@@ -479,7 +490,7 @@ def decide_batch(
             rows, rhs = np.where(active[..., None], rows, 0.0), np.where(active, rhs, 0.0)
             weight = qp_steer_weights(states[:, POSITION], nbr_positions, standing_neighbours(nbr_velocities, params),
                                       nbr_mask, backing, params)
-            brake = brake_action(states, lo, hi, bike, dt)
+            brake = brake_action(states, lo, hi, bike, dt) if params.no_worse_than_braking else None
             actions, status, violation = safe_action(aim, start, rows, rhs, active, lo, hi, weight, brake)
         actions = actions * scale
 
@@ -612,7 +623,7 @@ def _decide_compiled(states, velocities, goals, arrived, backing, nudges, radii,
     for i in np.flatnonzero(out["soft_qp"][:, 0]):  # infeasible constraints: rlorca.safety's least violation
         c = int(count[i])
         result = filter_action(out["aim"][i], rows[i, :c], rhs[i, :c], out["lo"][i], out["hi"][i], out["weight"][i, 0],
-                               brake=out["brake"][i])
+                               brake=out["brake"][i] if params.no_worse_than_braking else None)
         actions[i] = result.action * bike.action_scale
         status[i], violation[i] = result.status, result.violation
     table = out["lines"].reshape(n, slots, 4)

@@ -26,7 +26,9 @@ that violate **no row more than braking does**, and nearest ``u_comb`` among the
     subject to  G u + t >= h,  lo <= u <= hi,
                 G u >= min(h, G b)                       (b: the brake action, in the box)
 
-and reports :attr:`Status.RELAXED`. The last rows are what makes the fallback safe to state:
+and reports :attr:`Status.RELAXED` (the decision passes ``b`` only with
+:attr:`rlorca.decision.DecisionParams.no_worse_than_braking`, off by default: without ``b``
+it is RVO2's plain least violation). The last rows are what makes the fallback safe to state:
 *when the constraints are infeasible, the action chosen is, for every neighbour and every
 obstacle edge, no worse than braking* (its violation of that row is at most braking's), and
 its largest violation is the least of all such actions. Braking meets them all, so the
@@ -57,7 +59,7 @@ class Status(enum.IntEnum):
 
     FREE = 0  #: the combined action already satisfied every constraint; no solve
     SOLVED = 1  #: the QP moved it to the nearest safe action
-    RELAXED = 2  #: the constraints were infeasible; the largest violation was minimised, no row worse than braking
+    RELAXED = 2  #: the constraints were infeasible; the largest violation was minimised (no row worse than braking, if asked)
     FALLBACK = 3  #: the infeasible problem had no corner (an empty box): braking, or u_comb if no worse
     ARRIVED = 4  #: the agent is at its goal and brakes; no filter ran
     UNFILTERED = 5  #: the method has no safety layer (``rl``)

@@ -103,6 +103,7 @@ SETS: dict[str, tuple[Family, ...]] = {
 VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "defaults": ({}, {}),
     "no-nudge": ({"nudge": 0.0}, {}),
+    "no-worse-than-braking": ({"no_worse_than_braking": True}, {}),
     "no-orbit-watch": ({}, {"escape": False}),
     "no-back-off": ({}, {"enabled": False}),
     "steer-weight-everywhere": ({"steer_weight_range": 0.0}, {}),

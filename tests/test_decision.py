@@ -225,8 +225,9 @@ def test_a_heavier_steering_weight_never_gives_up_more_steering(make_policy):
 
 @pytest.mark.parametrize("compiled", [False, True], ids=["reference", "compiled"])
 def test_with_no_room_no_agent_does_worse_than_braking_for_any_neighbour(make_policy, compiled):
-    # Packed crowds (0.25 m between centres and more), half of them backing off: wherever
-    # the half-planes leave no room (status relaxed), each neighbour's half-plane in action
+    # With no_worse_than_braking: packed crowds (0.25 m between centres and more), half of
+    # them backing off: wherever the half-planes leave no room (status relaxed), each
+    # neighbour's half-plane in action
     # space is violated by the action at most as much as by braking hard (brake_action).
     from contextlib import nullcontext
 
@@ -240,8 +241,9 @@ def test_with_no_room_no_agent_does_worse_than_braking_for_any_neighbour(make_po
         velocities = bicycle.heading_velocity(states)
         goals = rng.uniform(-4, 4, (n, 2))
         backing = rng.uniform(size=n) < 0.5
+        params = DecisionParams(**dict(PARAMS.__dict__, no_worse_than_braking=True))
         with nullcontext() if compiled else reference_decision():
-            batch = decide_crowd(states, velocities, goals, None, backing, policy=make_policy(seed), params=PARAMS)
+            batch = decide_crowd(states, velocities, goals, None, backing, policy=make_policy(seed), params=params)
         lo, hi = decision_box(states, goals, backing)
         brake = brake_action(states, lo, hi, BIKE, DT)
         for i in np.flatnonzero(batch.status == Status.RELAXED):
