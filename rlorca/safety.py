@@ -159,21 +159,7 @@ def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0, brake=None) -
         # Back to u; the clamp (a NaN bound is none) only undoes rounding at the box's edge.
         action = np.array([_clamp(float(inner.action[0]) / k, float(lo[0]), float(hi[0])), float(inner.action[1])])
         return SafetyResult(action, inner.status, inner.violation)
-    # A NaN bound is no bound; a non-finite target component counts as 0 for the start.
-    lo0, lo1 = (v if v == v else -math.inf for v in (float(lo[0]), float(lo[1])))
-    hi0, hi1 = (v if v == v else math.inf for v in (float(hi[0]), float(hi[1])))
-    t0, t1 = (float(v) for v in target)
-    s0 = _clamp(t0 if math.isfinite(t0) else 0.0, lo0, hi0)
-    s1 = _clamp(t1 if math.isfinite(t1) else 0.0, lo1, hi1)
-    # The QP measures the distance from the target itself, not from its clipped copy: outside
-    # the box the two give different nearest points (paper eq. (mca) uses a_comb as it is).
-    aim0 = t0 if math.isfinite(t0) else s0
-    aim1 = t1 if math.isfinite(t1) else s1
-    rows, rhs = [], []
-    for (g0, g1), hh in zip(*_as_rows(G, h)):
-        if math.isfinite(g0) and math.isfinite(g1) and math.isfinite(hh):
-            rows.append((g0, g1))
-            rhs.append(hh)
+    (lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1), rows, rhs = _plain_problem(target, G, h, lo, hi)
     miss = max((hh - g0 * s0 - g1 * s1 for (g0, g1), hh in zip(rows, rhs)), default=0.0)
     start = np.array([s0, s1])
     if miss <= FEASIBILITY_TOL:
@@ -204,6 +190,43 @@ def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0, brake=None) -
         if violation <= 1e-6:
             return SafetyResult(u, Status.SOLVED, violation)
 
+    return _relaxed((lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1), rows, rhs, brake)
+
+
+def _plain_problem(target, G, h, lo, hi):
+    """The problem of :func:`filter_action` in plain floats: the box ``(lo0, lo1, hi0, hi1)``
+    (a NaN bound is none), the start (the target clipped to it, a non-finite component
+    counting as 0), the aim (the target, its non-finite components the start's) and the finite
+    rows with their right-hand sides."""
+    lo0, lo1 = (v if v == v else -math.inf for v in (float(lo[0]), float(lo[1])))
+    hi0, hi1 = (v if v == v else math.inf for v in (float(hi[0]), float(hi[1])))
+    t0, t1 = (float(v) for v in target)
+    s0 = _clamp(t0 if math.isfinite(t0) else 0.0, lo0, hi0)
+    s1 = _clamp(t1 if math.isfinite(t1) else 0.0, lo1, hi1)
+    # The QP measures the distance from the target itself, not from its clipped copy: outside
+    # the box the two give different nearest points (paper eq. (mca) uses a_comb as it is).
+    aim0 = t0 if math.isfinite(t0) else s0
+    aim1 = t1 if math.isfinite(t1) else s1
+    rows, rhs = [], []
+    for (g0, g1), hh in zip(*_as_rows(G, h)):
+        if math.isfinite(g0) and math.isfinite(g1) and math.isfinite(hh):
+            rows.append((g0, g1))
+            rhs.append(hh)
+    return (lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1), rows, rhs
+
+
+def relaxed_action(target, G, h, lo, hi, brake=None) -> SafetyResult:
+    """:func:`filter_action`'s answer, plain distance, for a problem already known to leave
+    no room (no action meets every row in the box): the least largest violation no worse than
+    ``brake`` for any row (module docstring), without trying the hard QP first."""
+    box, start, aim, rows, rhs = _plain_problem(target, G, h, lo, hi)
+    return _relaxed(box, start, aim, rows, rhs, brake)
+
+
+def _relaxed(box, start, aim, rows, rhs, brake) -> SafetyResult:
+    """The infeasible case of :func:`filter_action`, on :func:`_plain_problem`'s parts."""
+    (lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1) = box, start, aim
+    start = np.array([s0, s1])
     # No action meets every row: the least largest violation, among the actions no worse than
     # the brake action b for every row (G u >= min(h, G b)) when there is one.
     box = [(g, v) for g, v in (((1.0, 0.0), lo0), ((-1.0, 0.0), -hi0), ((0.0, 1.0), lo1), ((0.0, -1.0), -hi1))
@@ -291,8 +314,9 @@ def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None, brake=None) -> 
     The QP has two unknowns, so its solution is the aim itself, its projection onto one
     constraint's boundary, or a vertex where two boundaries (rows or box edges) cross: all
     are enumerated at once, in numpy, and the nearest feasible one is the exact answer. An
-    agent with no feasible candidate has infeasible constraints: :func:`filter_action` (the
-    least violation no worse than braking) decides for it, one by one. A test holds this to ``filter_action`` everywhere.
+    agent with no feasible candidate has infeasible constraints: :func:`relaxed_action` (the
+    least violation no worse than braking) decides for it, one by one. A test holds this to
+    ``filter_action`` everywhere; rlorca/_kernel.c (``qp_solve``) computes the same.
     """
     if steer_weight is not None:
         weight = np.asarray(steer_weight, dtype=float).reshape(-1)
@@ -353,7 +377,7 @@ def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None, brake=None) -> 
     violation = np.zeros(b)
     for i in np.flatnonzero(~solved & ~free):
         rows = ok_rows[i]
-        result = filter_action(targets[i], G[i][rows], h[i][rows], lo[i], hi[i],
-                               brake=None if brake is None else brake[i])
+        result = relaxed_action(targets[i], G[i][rows], h[i][rows], lo[i], hi[i],
+                                brake=None if brake is None else brake[i])
         actions[i], status[i], violation[i] = result.action, result.status, result.violation
     return actions, status, violation

@@ -103,7 +103,8 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1,
     cmd = [sys.executable, "-m", "swarm", "launch", "--scenario", args.scenario, "--agents", str(n),
            "--seed", str(args.seed), "--method", args.method, "--clock", "realtime", "--headless",
            "--max-time", f"{args.seconds:g}", "--join-timeout", f"{args.join_timeout:g}",
-           "--out", str(out), "--port", str(port), *(["--echo-agents"] if echo else [])]
+           "--out", str(out), "--port", str(port), *(["--echo-agents"] if echo else []),
+           *([] if getattr(args, "diagnostics", None) is None else ["--diagnostics", args.diagnostics])]
     shown = ("swarm launch " + " ".join(cmd[4:])).replace(str(out), "DIR").replace(f"--port {port}", "--port P")
     stderr_path = base / f"{out.name}.launch.stderr"
     parts: dict[int, Part] = {}
@@ -230,21 +231,27 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
     from swarm.runtime.agent import Agent, RunConfig
     from swarm.runtime.world import _neighbourhoods
 
+    from swarm.runtime.actions import REACH_SLACK
+    from swarm.runtime.agent import MAX_LEAD
+
     rows = []
     hood = _neighbourhoods(DecisionParams(), [BicycleParams()], "realtime", PERIOD)  # as the world's
     for n in sizes:
         sc = make_scenario("random", agents=n, seed=seed)
         pos = sc.starts[:, :2]
         public = np.concatenate([pos, np.zeros((n, 2))], axis=1)
-        blocks = hood.views(pos, public)
-        sizes_b = [len(pack_view(0, i, sc.starts[i], np.zeros(2), sc.goals[i], False, *blocks[i], 0.0))
+        blocks = hood.views(pos, public)  # before any answer: the widest reach
+        sizes_b = [len(pack_view(0, i, sc.starts[i], np.zeros(2), sc.goals[i], False, *blocks[i], 0.0, MAX_LEAD))
+                   for i in range(n)]
+        quick = hood.views(pos, public, np.full(n, REACH_SLACK * PERIOD))  # answers on time: lead 0
+        quick_b = [len(pack_view(0, i, sc.starts[i], np.zeros(2), sc.goals[i], False, *quick[i], 0.0, REACH_SLACK))
                    for i in range(n)]
         costs = []  # [ms] the world's packing of one tick's views (World._publish_views less the puts)
         for _ in range(max(5, 2000 // n)):
             t0 = time.perf_counter()
             bl = hood.views(pos, public)
             for i in range(n):
-                pack_view(0, i, sc.starts[i], public[i, 2:], sc.goals[i], False, *bl[i], 0.0)
+                pack_view(0, i, sc.starts[i], public[i, 2:], sc.goals[i], False, *bl[i], 0.0, MAX_LEAD)
             costs.append((time.perf_counter() - t0) * 1e3)
         # one agent process's Python work per view (Agent.answer: decode and check the view,
         # recovery, the decision, pack the action), for the agent with the median neighbours
@@ -260,7 +267,7 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
         for k in range(400):
             for age, (agent, sent) in agents.items():  # age [s]: the view's "sent" that long ago
                 v = pack_view(k, a, sc.starts[a], np.zeros(2), sc.goals[a], False, *blocks[a],
-                              time.time() - age)
+                              time.time() - age, MAX_LEAD)
                 t0 = time.perf_counter()
                 unpack_view(v, a, n)
                 t1 = time.perf_counter()
@@ -272,10 +279,48 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
         rows.append({"n": n, "side": float(np.ptp(np.concatenate([sc.starts[:, :2], sc.goals]), axis=0).max()),
                      "neighbours": float(np.mean([len(b[0]) // 4 for b in blocks])),
                      "bytes_per_s": float(np.mean(sizes_b)) / PERIOD,
+                     "quick_neighbours": float(np.mean([len(b[0]) // 4 for b in quick])),
+                     "quick_bytes_per_s": float(np.mean(quick_b)) / PERIOD,
                      "pack_ms": float(np.median(costs)),
                      "answer_us": float(np.median(answer[0.0])),
                      "answer_old_us": float(np.median(answer[OLD_VIEW])),
                      "unpack_us": float(np.median(unpack))})
+    return rows
+
+
+def run_views(sizes: list[int], seed: int, seconds: float, every: int = 5) -> list[dict[str, Any]]:
+    """Neighbours per view over an in-process run of ``random`` (``swarm eval``'s simulator,
+    ``seconds`` simulated, every ``every``-th tick): what the world would tell each agent at
+    the widest reach and at the shortest, against the K nearest within range alone (what a
+    decision uses, and a lockstep view holds), and how many agents are on the move."""
+    import numpy as np
+
+    from rlorca import load_policy, make_scenario
+    from rlorca.decision import DecisionParams
+    from rlorca.dynamics.bicycle import BicycleParams
+    from rlorca.simulator import Simulator
+    from swarm.runtime.actions import REACH_SLACK
+    from swarm.runtime.world import _neighbourhoods
+
+    hood = _neighbourhoods(DecisionParams(), [BicycleParams()], "realtime", PERIOD)
+    nearest = _neighbourhoods(DecisionParams(), [BicycleParams()], "lockstep", PERIOD)
+    policy = load_policy()
+    rows = []
+    for n in sizes:
+        sim = Simulator(make_scenario("random", agents=n, seed=seed, max_time=seconds), policy=policy)
+        widest, short, k_nearest, moving = [], [], [], []
+        while not sim.finished:
+            if sim.tick % every == 0:
+                pos = sim.states[:, :2]
+                public = np.concatenate([pos, sim.velocities], axis=1)
+                widest.append(np.mean([len(t) for t in hood.told(pos, public)]))
+                short.append(np.mean([len(t) for t in hood.told(pos, public, np.full(n, REACH_SLACK * PERIOD))]))
+                k_nearest.append(np.mean([len(t) for t in nearest.told(pos, public)]))
+                moving.append(float(np.mean(np.hypot(sim.velocities[:, 0], sim.velocities[:, 1]) > 0.05)))
+            sim.step()
+        rows.append({"n": n, "ticks": sim.tick, "widest": float(np.mean(widest)), "short": float(np.mean(short)),
+                     "k_nearest": float(np.mean(k_nearest)), "moving": float(np.mean(moving)),
+                     "arrived": int(sim.metrics.arrived.sum())})
     return rows
 
 

@@ -112,6 +112,9 @@ class World:
         self.n = setup.agents
         self.run_id = setup.run_id
         self.hood = _neighbourhoods(setup.decision, self.sim.fleet.models, self.timing.clock, self.sim.dt)
+        from swarm.runtime.agent import MAX_LEAD
+
+        self.max_lead = MAX_LEAD  # [ticks] the farthest an agent predicts: a view's widest reach
         self.resume = resume  #: swarm.runtime.resume.Resume, or None for a fresh run
         self.resumed_at: int | None = None
         self.faults = WorldFaults(setup.faults, self.n, setup.seed, clock)
@@ -131,6 +134,8 @@ class World:
         self._decisions_due: collections.deque = collections.deque()  # ticks whose decisions are not logged yet
         self.decisions = (None if self.context.setup.diagnostics == "off" else
                           DecisionBook(self.n, int(self.sim.params.max_neighbours), self.invalid, 64 * self.n + 1024))
+        if self.decisions is not None:  # a summary record comes with each action
+            self.book.on_summary = self.decisions.file_summary
 
     # -- the run ------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
@@ -299,17 +304,26 @@ class World:
         sim, faults, views = self.sim, self.faults, self.bus.views
         positions = sim.states[:, :2]
         public = np.concatenate([positions, sim.velocities], axis=1)
-        blocks = self.hood.views(positions, public)
+        # each view holds whoever the agent's roll-forward could bring among its K nearest,
+        # for as far ahead as its recent answers have predicted, and a little more
+        if self.hood.horizon > 0:  # realtime: the agents roll forward lead x dt
+            reach = self.book.reach(self.max_lead)
+            self.book.sent_reach(tick, reach)
+            blocks = self.hood.views(positions, public, reach * sim.dt)
+        else:  # lockstep: every answer is for the view's own tick
+            reach = np.zeros(self.n, dtype=np.int64)
+            blocks = self.hood.views(positions, public)
         sent = self.wall_clock()
         arrived = sim.metrics.arrived
         cut = sim.time < faults.cut_until
+        reach = reach.tolist()
         for i in range(self.n):
             if cut[i]:
                 faults.cut_dropped += 1
                 continue
             ids_bytes, nbr_bytes = blocks[i]
             payload = pack_view(tick, i, sim.states[i], sim.velocities[i], sim.goals[i],
-                                bool(arrived[i]), ids_bytes, nbr_bytes, sent)
+                                bool(arrived[i]), ids_bytes, nbr_bytes, sent, reach[i])
             self.figures.view_bytes += len(payload)
             faults.link.send(views[i].put, payload)
 
@@ -429,6 +443,8 @@ class World:
                 "obstacles": [list(map(list, polygon)) for polygon in setup.scenario.obstacles],
                 "policy": None if policy.path is None else policy.path.read_bytes(),
                 "policy_sha256": policy.sha256, "diagnostics": setup.diagnostics,
+                "model_policies": {name: {"policy": c.path.read_bytes(), "policy_sha256": c.sha256}
+                                   for name, c in policy.by_model.items()},
                 # Who the world is: an agent believes a configuration only from the session
                 # it names, and a summary only once that session has gone (swarm.net.world_session).
                 "world_session": None if self.session is None else str(self.session.zid()),
