@@ -17,8 +17,9 @@
    :mod:`rlorca.dynamics`) (:func:`action_rows`), and the QP of :mod:`rlorca.safety` picks
    the nearest safe action: nearest in a distance that counts steering ``steer_weight``
    times acceleration (the paper's is plain; :class:`DecisionParams` says why and when)
-   (:func:`safe_action`); where none is safe, the least violation among the actions no
-   worse than braking hard for any neighbour (:func:`brake_action`).
+   (:func:`safe_action`); where none is safe, the least largest violation (RVO2's choice;
+   with ``no_worse_than_braking``, only among the actions no worse than braking hard for any
+   neighbour, :func:`brake_action`).
 
 ``rl`` stops after step 4 (the ablation without constraints). ``orca`` skips the policy: it
 takes the preferred velocity straight at the goal, solves ORCA's own velocity LP
@@ -154,6 +155,15 @@ class DecisionParams:
     stays symmetric under a rule every agent shares, and deadlocks as one (a ring of agents
     all braking together); 0: none. Chosen on the density sweep's tuning set (0.05, 0.1,
     0.3: docs/density.md)."""
+    no_worse_than_braking: bool = False
+    """Where the half-planes leave no room (status relaxed), choose the least largest
+    violation only among the actions that violate no half-plane more than braking hard does
+    (:func:`brake_action`, :mod:`rlorca.safety`): a stated guarantee against braking for every
+    neighbour and obstacle edge. False: RVO2's plain least largest violation. Off by default
+    on the held-out evidence (docs/density.md, "Safety"): on the density sweep's tuning set it
+    took the contacts from 82 to 3 (all of the flowers' at 2.5 diameters gone) but 87 agents
+    fewer home; on the held-out random crowds it brought contacts into runs that had none
+    and cost a tenth of the agents home at 2.5 diameters."""
 
     def __post_init__(self) -> None:
         for name in ("sensing_range", "time_horizon", "standing_time_horizon", "time_horizon_obst", "goal_gain",
@@ -280,6 +290,30 @@ def stack_lines(obstacle: list[Lines], agents: Lines, agent_mask: np.ndarray, ob
     return Lines(points, directions), mask, counts
 
 
+def stale_margins(position, velocity, nbr_positions, nbr_velocities, age: float) -> np.ndarray:
+    """[m] ``(M,)`` how much larger each neighbour's disc is taken when what the agent knows
+    of it is ``age`` [s] old: what that neighbour could take from the gap by stopping before
+    the agent learns of it, ``age * max(0, min(v . e, w . e))`` (``velocity (2,)``, the
+    agent's [m/s]; ``w`` the neighbour's, from ``nbr_velocities (M, 2)``; ``e`` the unit vector
+    from ``position (2,)`` to the neighbour at ``nbr_positions (M, 2)``; 0 for one on top of it).
+
+    Why: a neighbour ahead that drives on away from the agent at ``w . e`` may brake to a stop
+    (at any rate its limits allow) at the moment of the data; the agent learns of it ``age``
+    later and only then answers, so, following at ``v . e``, it ends up to ``age`` times the
+    smaller of the two speeds nearer than it would on fresh data (both braking alike from the
+    same speed: exactly that, a test steps it). A neighbour that stands, comes towards the
+    agent or moves off sideways takes nothing from the gap by stopping. Data of age 0
+    (lockstep) get 0: nothing changes there.
+    """
+    offset = np.asarray(nbr_positions, dtype=float).reshape(-1, 2) - np.asarray(position, dtype=float)[:2]
+    distance = np.sqrt(offset[:, 0] * offset[:, 0] + offset[:, 1] * offset[:, 1])
+    e = offset / np.maximum(distance, 1e-9)[:, None]
+    e[distance <= 1e-9] = 0.0
+    mine = e @ np.asarray(velocity, dtype=float).reshape(2)
+    theirs = np.einsum("mi,mi->m", e, np.asarray(nbr_velocities, dtype=float).reshape(-1, 2))
+    return float(age) * np.maximum(np.minimum(mine, theirs), 0.0)
+
+
 def policy_action(states, velocities, goals, nbr_pos, nbr_vel, nbr_mask, policy: Policy,
                   params: DecisionParams, nudges: np.ndarray | None = None) -> np.ndarray:
     """Step 4: the combined normalised action ``(N, 2)`` of the policy over each agent's
@@ -329,8 +363,9 @@ def safe_action(aim, start, rows, rhs, mask, lo, hi, weight, brake):
     """Step 5b: the normalised action nearest ``aim (N, 2)`` that meets ``rows u >= rhs``
     (real where ``mask (N, K)``) inside the box (paper eq. (mca), :mod:`rlorca.safety`);
     ``start`` (the aim clipped to the box) where it already does; where no action does, the
-    least violation among the actions no worse than ``brake (N, 2)`` for every row
-    (:func:`brake_action`). Returns ``(actions (N, 2), status (N,), violation (N,))``."""
+    least largest violation, among the actions no worse than ``brake (N, 2)`` for every row
+    if given (:func:`brake_action`; None: among all). Returns ``(actions (N, 2), status (N,),
+    violation (N,))``."""
     n = len(aim)
     actions, status, violation = start.copy(), np.full(n, Status.FREE, dtype=np.int8), np.zeros(n)
     slack = np.einsum("nkj,nj->nk", rows, start) - rhs
@@ -338,7 +373,7 @@ def safe_action(aim, start, rows, rhs, mask, lo, hi, weight, brake):
     if len(unsafe):
         actions[unsafe], status[unsafe], violation[unsafe] = filter_batch(
             aim[unsafe], rows[unsafe], rhs[unsafe], mask[unsafe], lo[unsafe], hi[unsafe], weight[unsafe],
-            brake[unsafe])
+            None if brake is None else brake[unsafe])
     return actions, status, violation
 
 
@@ -455,7 +490,7 @@ def decide_batch(
             rows, rhs = np.where(active[..., None], rows, 0.0), np.where(active, rhs, 0.0)
             weight = qp_steer_weights(states[:, POSITION], nbr_positions, standing_neighbours(nbr_velocities, params),
                                       nbr_mask, backing, params)
-            brake = brake_action(states, lo, hi, bike, dt)
+            brake = brake_action(states, lo, hi, bike, dt) if params.no_worse_than_braking else None
             actions, status, violation = safe_action(aim, start, rows, rhs, active, lo, hi, weight, brake)
         actions = actions * scale
 
