@@ -39,6 +39,7 @@
     X(standing_speed)                                                                                   \
     X(standing_responsibility) X(safety_margin) X(alpha) X(beta) X(goal_gain) X(park_decel)             \
     X(approach_decel) X(reverse_speed) X(steer_weight) X(steer_weight_range) X(nudge)                   \
+    X(no_worse_than_braking)                                                                            \
     X(l_f) X(l_r) X(max_speed) X(min_speed) X(max_steer) X(max_accel) X(max_yaw_rate)                   \
     X(goal_clip) X(dt) X(method) X(model)
 #define STATUSES(X) X(FREE) X(SOLVED) X(RELAXED) X(FALLBACK) X(ARRIVED) X(UNFILTERED) X(BRAKED)
@@ -434,14 +435,14 @@ static inline double policy_tanh(double x) {
  * same order as row by row, so the bits are the same); act[rows * 2] = the outputs. Each
  * layer runs over all rows at once, the outputs innermost, then the activation over the
  * whole block: loops the compiler vectorises. */
-/* One layer before its activation: out[r n_out + o] += sum over i in [from, n_in) of
- * x[r width + i] w[i n_out + o], in that order, then + bias[o] */
-static inline __attribute__((always_inline)) void dense_rows(double *out, const double *x, int width, int from,
-                                                            int n_in, int n_out, const double *w, const double *bias,
-                                                            int rows) {
+/* One layer before its activation: out[r n_out + o] = init[o] + the sum over i in [from, n_in)
+ * of x[r width + i] w[i n_out + o], in that order, + bias[o] */
+static inline __attribute__((always_inline)) void dense_rows(double *out, const double *init, const double *x,
+                                                            int width, int from, int n_in, int n_out,
+                                                            const double *w, const double *bias, int rows) {
     for (int r = 0; r < rows; ++r) {
         double acc[MAX_WIDTH];
-        memcpy(acc, out + r * n_out, n_out * sizeof(double));
+        for (int o = 0; o < n_out; ++o) acc[o] = init[o];
         const double *xr = x + r * width;
         for (int i = from; i < n_in; ++i) {
             double xi = xr[i];
@@ -462,19 +463,16 @@ VECTOR_CLONES static void policy_network(const Policy *pol, const double *in, in
         const double *bias = w + n_in * n_out;
         double *out = l % 2 == 0 ? a : b;
         int from = 0;
+        double init[MAX_WIDTH] = {0.0}; /* where each row's sums start */
         if (l == 0) { /* the own part, once for all rows */
-            double own[MAX_WIDTH] = {0.0};
             for (int i = 0; i < 4; ++i)
-                for (int o = 0; o < n_out; ++o) own[o] += x[i] * w[i * n_out + o];
-            for (int r = 0; r < rows; ++r) memcpy(out + r * n_out, own, n_out * sizeof(double));
+                for (int o = 0; o < n_out; ++o) init[o] += x[i] * w[i * n_out + o];
             from = 4;
-        } else {
-            memset(out, 0, (size_t)rows * n_out * sizeof(double));
         }
         if (n_out == 16) /* the paper's width, compiled for it: the sums stay in registers */
-            dense_rows(out, x, width, from, n_in, 16, w, bias, rows);
+            dense_rows(out, init, x, width, from, n_in, 16, w, bias, rows);
         else
-            dense_rows(out, x, width, from, n_in, n_out, w, bias, rows);
+            dense_rows(out, init, x, width, from, n_in, n_out, w, bias, rows);
         for (int q = 0; q < rows * n_out; ++q) out[q] = policy_tanh(out[q]);
         x = out;
         width = n_out;
@@ -608,11 +606,26 @@ static int least_violation(const double *g0, const double *g1, const double *hh,
     /* the least largest violation over the crossings inside keep, and the crossings that have it;
      * `bound` (a point of keep's largest violation, plus more than rounding) rules out a crossing
      * that violates more before the least so far does */
-    double least = INFINITY, x, y, cut = bound + 1e-9;
-    int any = 0, n_ties = 0;
+    double least = INFINITY, x, y, cut = bound + 1e-9, far[4];
+    int any = 0, n_ties = 0, n_x = 0;
+    /* keep's first lines in x alone (the box's), c x >= f: a crossing x = num / det with
+     * c num sgn(det) < (f - FEASIBILITY_TOL - margin) |det| fails meets() whatever the rounding of
+     * the division (the margin, 1e-12 (1 + |f|), is far more than it), so it is out before any
+     * division */
+    while (n_x < n_keep && n_x < 4 && lg1[n_x] == 0.0) {
+        far[n_x] = lf[n_x] - FEASIBILITY_TOL - 1e-12 * (1.0 + fabs(lf[n_x]));
+        ++n_x;
+    }
     for (int a = 0; a < n; ++a)
         for (int b = a + 1; b < n; ++b) {
-            if (!crossing(lg0, lg1, lf, a, b, &x, &y)) continue;
+            double det = lg0[a] * lg1[b] - lg1[a] * lg0[b];
+            if (!(fabs(det) > 1e-12)) continue;
+            double num = lf[a] * lg1[b] - lg1[a] * lf[b], size = fabs(det), signed_num = det > 0.0 ? num : -num;
+            int out = 0;
+            for (int q = 0; q < n_x && !out; ++q) out = lg0[q] * signed_num < far[q] * size;
+            if (out) continue;
+            x = num / det; /* crossing(), as it computes them */
+            y = (lg0[a] * lf[b] - lf[a] * lg0[b]) / det;
             if (!meets(lg0, lg1, lf, n_keep, x, y)) continue;
             double limit = any ? least : cut, worst = violation_above(g0, g1, hh, k, x, y, limit);
             if (worst > limit) continue; /* no minimiser */
@@ -680,8 +693,10 @@ static int least_violation(const double *g0, const double *g1, const double *hh,
 static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1, const double *hh, int k,
                          const double lo[2], const double hi[2], const double aim[2], const double start[2],
                          const double brake_in[2], double best[2], double *scratch) {
-    double b[2] = {clampd(isfinite(brake_in[0]) ? brake_in[0] : 0.0, lo[0], hi[0]),
-                   clampd(isfinite(brake_in[1]) ? brake_in[1] : -1.0, lo[1], hi[1])};
+    /* brake_in NULL: no floors, RVO2's plain least violation (rlorca.safety, brake=None) */
+    int floored = brake_in != NULL;
+    double b[2] = {clampd(floored && isfinite(brake_in[0]) ? brake_in[0] : 0.0, lo[0], hi[0]),
+                   clampd(floored && isfinite(brake_in[1]) ? brake_in[1] : -1.0, lo[1], hi[1])};
     size_t lines = 4 + 2 * (size_t)k + (size_t)k * (k - 1) / 2, kept = 4 + 2 * (size_t)k;
     double *lg0 = scratch, *lg1 = lg0 + lines, *lf = lg1 + lines;
     double *sg0 = lf + lines, *sg1 = sg0 + kept, *sh = sg1 + kept, *floors = sh + kept, *ties = floors + k;
@@ -693,7 +708,7 @@ static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1,
             lg1[n_keep] = box[e][1];
             lf[n_keep++] = box[e][2];
         }
-    for (int r = 0; r < k; ++r) { /* rlorca.safety.brake_floors: no worse than the brake action */
+    for (int r = 0; r < k && floored; ++r) { /* rlorca.safety.brake_floors: no worse than the brake action */
         double at_brake = g0[r] * b[0] + g1[r] * b[1];
         floors[r] = at_brake < hh[r] ? at_brake : hh[r];
         lg0[n_keep] = g0[r];
@@ -704,7 +719,7 @@ static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1,
     if (least_violation(g0, g1, hh, k, lg0, lg1, lf, n_keep, sg0, sg1, sh, ties, at_brake, aim, best)) {
         double u[2] = {clampd(best[0], lo[0], hi[0]), clampd(best[1], lo[1], hi[1])};
         double d0 = u[0] - b[0], d1 = u[1] - b[1], s = 1.0;
-        for (int r = 0; r < k; ++r) { /* rlorca.safety.toward_brake */
+        for (int r = 0; r < k && floored; ++r) { /* rlorca.safety.toward_brake */
             if (g0[r] * u[0] + g1[r] * u[1] >= floors[r] - FEASIBILITY_TOL) continue;
             double worse = g0[r] * d0 + g1[r] * d1, room = g0[r] * b[0] + g1[r] * b[1] - floors[r];
             room = 0.0 > room ? 0.0 : room;
@@ -717,7 +732,7 @@ static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1,
     }
     /* no corner: the start where it is no worse than braking for every row and violates less */
     int start_ok = 1;
-    for (int r = 0; r < k && start_ok; ++r) start_ok = g0[r] * start[0] + g1[r] * start[1] >= floors[r];
+    for (int r = 0; r < k && start_ok && floored; ++r) start_ok = g0[r] * start[0] + g1[r] * start[1] >= floors[r];
     int start_wins = start_ok && rows_violation(g0, g1, hh, k, start[0], start[1]) < rows_violation(g0, g1, hh, k, b[0], b[1]);
     best[0] = start_wins ? start[0] : b[0];
     best[1] = start_wins ? start[1] : b[1];
@@ -793,8 +808,9 @@ static int8_t qp_solve(const Statuses *st, const double *G, const double *h, int
     *violation = 0.0;
     if (!found) {
         double start[2] = {clampd(aim_d, lo_k[0], hi_k[0]), clampd(aim_a, lo_k[1], hi_k[1])};
-        double brake_k[2] = {brake[0] * kw, brake[1]};
-        status = qp_relaxed(st, g0, g1, hh, k, lo_k, hi_k, aim_k, start, brake_k, best, scratch + 3 * (k + 4));
+        double brake_k[2] = {brake ? brake[0] * kw : 0.0, brake ? brake[1] : 0.0};
+        status = qp_relaxed(st, g0, g1, hh, k, lo_k, hi_k, aim_k, start, brake ? brake_k : NULL, best,
+                            scratch + 3 * (k + 4));
         *violation = rows_violation(g0, g1, hh, k, best[0], best[1]);
     }
     best[0] = clampd(best[0], lo_k[0], hi_k[0]);
@@ -1237,7 +1253,9 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     m->park(p, state, p->max_accel, lo, hi, brake);
     brake[0] /= scale[0];
     brake[1] /= scale[1];
-    out->status[i] = qp_solve(st, G, h, total, lo, hi, u, weight, brake, best, &out->violation[i], scratch->qp);
+    /* DecisionParams.no_worse_than_braking: the relaxed QP's floors at the brake action, or none */
+    out->status[i] = qp_solve(st, G, h, total, lo, hi, u, weight, p->no_worse_than_braking != 0.0 ? brake : NULL, best,
+                              &out->violation[i], scratch->qp);
     action[0] = best[0] * scale[0];
     action[1] = best[1] * scale[1];
 }
