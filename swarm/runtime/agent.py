@@ -259,12 +259,12 @@ class Agent:
         self.stale_views = 0  # views too old to decide on: answered by braking
         self._lead_params: dict[int, Any] = {}  # lead -> the decision's parameters for it
         self._answers: dict[int, tuple[View, bytes]] = {}  # view tick -> (the view, the payload sent)
-        from rlorca.decision import decide
+        from rlorca.decision import decide, stale_margins
         from rlorca.nudge import nudge
         from rlorca.recovery import Recovery
         from rlorca.routes import RouteFollower
 
-        self._decide, self._Recovery, self._nudge = decide, Recovery, nudge
+        self._decide, self._Recovery, self._nudge, self._stale_margins = decide, Recovery, nudge, stale_margins
         # Its route round the static map for its own radius, planned on its first view (docs/obstacles.md).
         self.route = RouteFollower(config.obstacles, self.robot.radius) if config.obstacles else None
 
@@ -404,10 +404,17 @@ class Agent:
         if cfg.recovery.detour and not (view.arrived or backing):
             goal = self._detour(view, goal)  # round the neighbours standing in the way (rlorca.detour)
         nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
+        nbr_radii = None if cfg.fleet is None else self.radii[view.nbr_ids]
+        # Data `lead` ticks old: each neighbour's disc grown by what it could take from the gap
+        # by stopping meanwhile (rlorca.decision.stale_margins; none at lead 0: lockstep as ever).
+        margins = (self._stale_margins(state[:2], velocity, nbr_pos, nbr_vel, lead * cfg.dt) if lead
+                   else np.zeros(len(nbr_pos)))
+        if np.any(margins):
+            nbr_radii = self.radii[view.nbr_ids] + margins
         decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
-                                nudge=nudge, nbr_radii=None if cfg.fleet is None else self.radii[view.nbr_ids])
+                                nudge=nudge, nbr_radii=nbr_radii)
         compute_us = (self._timer() - started) * 1e6
         summary = None
         if cfg.diagnostics == "summary":  # the record rides on the action
@@ -417,7 +424,7 @@ class Agent:
                                  decision.action, self.robot.action_scale)
             summary = (summary.violation, summary.used, summary.binding)
         elif self._why_put is not None:  # before the action: the world has it when the action comes
-            self._report(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision, nudge)
+            self._report(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision, nudge, margins)
         self._computes.append(compute_us * 1e-6)
         action = tuple(decision.action.tolist())
         self._sent[view.tick + lead] = action
@@ -433,7 +440,7 @@ class Agent:
         return True
 
     def _report(self, view: View, lead: int, state, velocity, goal, nbr_pos, nbr_vel, params, decision,
-                nudge: float) -> None:
+                nudge: float, margins) -> None:
         """Put the decision's full record on the why key (swarm.diagnostics; docs/protocol.md)."""
         cfg = self.config
         used = decision.neighbours
@@ -445,7 +452,7 @@ class Agent:
                         rows=decision.rows if cfg.method == "rl-orca" else np.zeros((0, 2)),
                         rhs=decision.rhs if cfg.method == "rl-orca" else np.zeros(0),
                         action_scale=self.robot.action_scale, obstacle_lines=decision.obstacle_lines,
-                        nudge=nudge, nbr_radii=self.radii[view.nbr_ids[used]])
+                        nudge=nudge, nbr_radii=self.radii[view.nbr_ids[used]], nbr_margins=margins[used])
         try:
             self._why_put(pack_why(self.id, record))
         except Exception:  # noqa: BLE001 - diagnostics are best effort; the action matters
