@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import signal
+import threading
 import time
 
 import msgpack
@@ -108,7 +109,9 @@ def test_an_agent_killed_with_sigkill_is_noticed_and_the_run_goes_on(tmp_path):
     with launched("launch", "--scenario", "flower", "--agents", "8", "--max-time", "12", "--headless",
                   "--out", out, cwd=tmp_path) as (proc, lines):
         first = lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 20)
-        victims = processes_with(f"--run {first['run_id']} --id 2 ")
+        # This launch's own agent 2: a run id is only unique to the second, and another
+        # suite on the machine may be running the same scenario.
+        victims = processes_with(f"--run {first['run_id']} --id 2 ") & descendants(proc.pid)
         assert len(victims) == 1
         victim = victims.pop()
         killed_at = lines.wait_for(lambda m: m.get("type") == "metrics")["tick"]
@@ -281,8 +284,16 @@ def test_parts_started_before_their_router_wait_for_it(tmp_path):
         agents = [launched("agent", "--id", str(i), "--run", "late", "--connect", endpoint, cwd=tmp_path)
                   for i in range(2)]
         started = [a.__enter__() for a in agents]
+        said = []  # the world's stderr, read as it comes: the router must start only once the
+        # world has looked for it and found none (a fixed sleep was too short on a loaded host)
+        reader = threading.Thread(target=lambda: said.extend(world.stderr), daemon=True)
+        reader.start()
         try:
-            time.sleep(2.0)
+            deadline = time.monotonic() + 60
+            while not any("no router at" in line for line in said) and time.monotonic() < deadline:
+                assert world.poll() is None, "".join(said)
+                time.sleep(0.05)
+            assert any("no router at" in line for line in said), "".join(said)
             assert world.poll() is None and all(p.poll() is None for p, _ in started)
             with launched("router", "--listen", endpoint, cwd=tmp_path):
                 end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=90)
@@ -291,7 +302,6 @@ def test_parts_started_before_their_router_wait_for_it(tmp_path):
         finally:
             for a in agents:
                 a.__exit__(None, None, None)
-        assert "no router at" in world.stderr.read()
     assert end["arrived"] == 2 and end["collisions"] == 0
 
 
@@ -366,7 +376,8 @@ def test_with_restart_killed_agents_and_world_come_back_and_the_run_ends_well(tm
         run_id = first["run_id"]
         # Both found first, then killed back to back: a scan of /proc takes long on a busy
         # machine, and agent 2 could be restarted and back before agent 5 died.
-        victims = [processes_with(f"--run {run_id} --id {i} ") for i in (2, 5)]
+        mine = descendants(proc.pid)  # a run id is unique to the second only, not machine-wide
+        victims = [processes_with(f"--run {run_id} --id {i} ") & mine for i in (2, 5)]
         for (pid,) in victims:
             os.kill(pid, signal.SIGKILL)
         lines.wait_for(lambda m: m.get("type") == "metrics" and m["dead"] == 2, timeout=30)
