@@ -162,8 +162,9 @@ class DecisionParams:
     neighbour and obstacle edge. False: RVO2's plain least largest violation. Off by default
     on the held-out evidence (docs/density.md, "Safety"): on the density sweep's tuning set it
     took the contacts from 82 to 3 (all of the flowers' at 2.5 diameters gone) but 87 agents
-    fewer home; on the held-out random crowds it brought contacts into runs that had none
-    and cost a tenth of the agents home at 2.5 diameters."""
+    fewer home; on the held-out report set all 56 of the flowers' contacts went, but the
+    random crowds got 14 in 12 runs (1 in 1 before), and 144 agents fewer got home (48 clean
+    runs of 149 against 66)."""
 
     def __post_init__(self) -> None:
         for name in ("sensing_range", "time_horizon", "standing_time_horizon", "time_horizon_obst", "goal_gain",
