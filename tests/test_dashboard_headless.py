@@ -7,9 +7,10 @@ import io
 import json
 
 from swarm.dashboard import JsonLines
+from swarm.net.messages import SCHEMA_VERSION
 
 SNAPSHOT = {
-    "v": 1, "type": "metrics", "run_id": "r1", "scenario": "swap", "method": "orca",
+    "v": SCHEMA_VERSION, "type": "metrics", "run_id": "r1", "scenario": "swap", "method": "orca",
     "agents": 2, "tick": 10, "sim_time": 0.5, "collisions": 0, "min_clearance": None,
     "latency_ms": {"p50": 1.5, "p99": None}, "stop_reason": None,
     "agent_table": {"x": [0.0, 1.0], "status": ["driving", "driving"]},
@@ -59,7 +60,7 @@ def test_scalars_in_per_agent_arrays_out_unless_asked():
     stream = io.StringIO()
     JsonLines(stream, clock=FakeClock()).update(SNAPSHOT)
     (line,) = lines_of(stream)
-    assert line == {"type": "metrics", "v": 1, "run_id": "r1", "scenario": "swap",
+    assert line == {"type": "metrics", "v": SCHEMA_VERSION, "run_id": "r1", "scenario": "swap",
                     "method": "orca", "agents": 2, "tick": 10, "sim_time": 0.5, "collisions": 0,
                     "min_clearance": None, "latency_ms": {"p50": 1.5, "p99": None},
                     "stop_reason": None}

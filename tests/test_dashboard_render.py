@@ -23,6 +23,7 @@ from swarm.dashboard.events import describe
 from swarm.dashboard.figures import bar
 from swarm.dashboard.lines import StyledLines
 from swarm.dashboard.progress import cell, laggards
+from swarm.net.messages import SCHEMA_VERSION
 
 DATA = Path(__file__).resolve().parent / "data" / "dashboard"
 WIDTH = 100  # [characters]
@@ -32,7 +33,7 @@ NOW = 1000.4  # [s] the injected wall clock, 0.4 s after every snapshot's receiv
 def run_fields(**changes) -> dict:
     """The scalar part of a snapshot of a 4-agent swap, 6.5 s in."""
     fields = {
-        "v": 1, "type": "metrics", "run_id": "20261213-041500-swap-rlorca-s0",
+        "v": SCHEMA_VERSION, "type": "metrics", "run_id": "20261213-041500-swap-rlorca-s0",
         "scenario": "swap", "method": "rl-orca", "clock": "realtime", "agents": 4,
         "tick": 130, "sim_time": 6.5, "max_time": 40.0, "wall_time": 6.63,
         "real_time_factor": 0.98, "live": 4, "arrived": 1, "braking": 1, "dead": 0,

@@ -52,7 +52,7 @@ def test_a_record_counts_its_binding_constraints_and_travels_exactly():
 
 @pytest.mark.parametrize("change, match", [
     (dict(id=5), "key's agent"), (dict(used=11), "max_neighbours"), (dict(violation=-1.0), "violation"),
-    (dict(violation=float("nan")), "violation"), (dict(tick="7"), "counts"),
+    (dict(violation=float("nan")), "violation"), (dict(tick="7"), "counts"), (dict(v=1), "schema version"),
 ])
 def test_a_bad_record_is_refused(change, match):
     import msgpack

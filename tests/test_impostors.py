@@ -14,11 +14,12 @@ import pytest
 from cli_support import run_swarm
 from runtime_support import free_port, launched, processes_with, zenoh_client
 from swarm.net import world_session
+from swarm.net.messages import SCHEMA_VERSION
 from swarm.net.world_session import END_CHECK_PERIOD, END_GRACE, EndWatch, Impostor
 
 
 def _config(run_id: str, session: str | None) -> bytes:
-    return msgpack.packb({"v": 1, "run_id": run_id, "agents": 3, "world_session": session})
+    return msgpack.packb({"v": SCHEMA_VERSION, "run_id": run_id, "agents": 3, "world_session": session})
 
 
 def test_a_configuration_is_the_world_s_only_from_the_session_it_names():
@@ -69,8 +70,8 @@ def test_a_fake_summary_and_a_fake_world_token_change_nothing(tmp_path):
                   "--headless", "--out", out, cwd=tmp_path) as (proc, lines), zenoh_client(port) as session:
         run_id = lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 5)["run_id"]
         token = session.liveliness().declare_token(f"swarm/{run_id}/alive/world")
-        copy = {**ref, "v": 1, "run_id": run_id, "stop_reason": "arrived"}
-        for fake in ({"v": 1, "run_id": run_id, "final_states": "garbage"}, copy):
+        copy = {**ref, "v": SCHEMA_VERSION, "run_id": run_id, "stop_reason": "arrived"}
+        for fake in ({"v": SCHEMA_VERSION, "run_id": run_id, "final_states": "garbage"}, copy):
             session.put(f"swarm/{run_id}/world/summary", msgpack.packb(fake))
         lines.wait_for(lambda m: m.get("type") == "metrics" and m["tick"] >= 40)
         session.put(f"swarm/{run_id}/world/summary", msgpack.packb(copy))

@@ -52,7 +52,9 @@ def test_a_view_round_trips_bit_for_bit_and_drops_the_recipient_itself():
 
 
 @pytest.mark.parametrize("changes, reason", [
-    ({"v": 2}, "schema version"),
+    ({"v": 1}, "schema version"),  # the version before reach and the summary fields
+    ({"v": SCHEMA_VERSION + 1}, "schema version"),
+    ({"v": float(SCHEMA_VERSION)}, "schema version"),
     ({"tick": -1}, "tick"),
     ({"tick": 1.5}, "tick"),
     ({"tick": True}, "tick"),
@@ -124,6 +126,8 @@ def test_an_action_round_trips():
     ({"lead": True}, 2, "lead"),
     ({"dropped": 2**62 + 1}, 2, "dropped"),
     ({"v": True}, 2, "schema version"),
+    ({"v": 1}, 2, "schema version"),
+    ({"v": float(SCHEMA_VERSION)}, 2, "schema version"),
     ({"extra": 1}, 2, "unknown"),
     ({"compute_us": float("inf")}, 2, "finite"),
     ({"rejected": -1}, 2, "rejected"),
@@ -189,9 +193,9 @@ def test_the_schemas_write_the_bytes_msgpack_writes_for_the_same_map():
     assert list(msgpack.unpackb(view, raw=False)) == ["v", "tick", "id", "state", "vel", "goal", "arrived",
                                                       "nbr_ids", "nbr", "sent", "reach"]
     action = pack_action(2, 7, (0.1, -1.0), (0.2, -1.5), 1, False, 55.0, 3, 4, 5)
-    assert action == msgpack.packb({"v": 1, "id": 2, "tick": 7, "action": [0.1, -1.0], "combined": [0.2, -1.5],
-                                    "status": 1, "backing": False, "compute_us": 55.0, "rejected": 3,
-                                    "dropped": 4, "lead": 5}, use_bin_type=True)
+    assert action == msgpack.packb({"v": SCHEMA_VERSION, "id": 2, "tick": 7, "action": [0.1, -1.0],
+                                    "combined": [0.2, -1.5], "status": 1, "backing": False, "compute_us": 55.0,
+                                    "rejected": 3, "dropped": 4, "lead": 5}, use_bin_type=True)
 
 
 @pytest.mark.parametrize("changes", [

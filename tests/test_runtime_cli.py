@@ -21,6 +21,7 @@ from runtime_support import (
     wait_gone,
     zenoh_client,
 )
+from swarm.net.messages import SCHEMA_VERSION
 from swarm.rundir import VOLATILE_FIELDS
 from swarm.runlog import read_run_log
 
@@ -139,10 +140,11 @@ def test_malformed_messages_are_counted_and_change_nothing(tmp_path):
     assert ran.returncode == 0, ran.stderr
     port = free_port()
     out = tmp_path / "fuzz"
-    bad_actions = [b"", b"\xc1\xc1", msgpack.packb([1, 2]), msgpack.packb({"v": 1}),
-                   msgpack.packb({"v": 1, "id": 4, "tick": 0, "action": [0.0, 0.0], "combined": [0, 0],
-                                  "status": 0, "backing": False, "compute_us": 1.0, "rejected": 0, "dropped": 0, "lead": 0}),
-                   msgpack.packb({"v": 1, "id": 1, "tick": 0, "action": [float("nan"), 0.0],
+    bad_actions = [b"", b"\xc1\xc1", msgpack.packb([1, 2]), msgpack.packb({"v": SCHEMA_VERSION}),
+                   msgpack.packb({"v": SCHEMA_VERSION, "id": 4, "tick": 0, "action": [0.0, 0.0],
+                                  "combined": [0, 0], "status": 0, "backing": False,
+                                  "compute_us": 1.0, "rejected": 0, "dropped": 0, "lead": 0}),
+                   msgpack.packb({"v": SCHEMA_VERSION, "id": 1, "tick": 0, "action": [float("nan"), 0.0],
                                   "combined": [0, 0], "status": 0, "backing": False,
                                   "compute_us": 1.0, "rejected": 0, "dropped": 0, "lead": 0})]
     with launched("launch", *scenario, "--clock", "lockstep", "--port", str(port), "--headless",
@@ -414,7 +416,7 @@ def test_a_flood_of_hostile_messages_is_counted_and_changes_nothing(tmp_path):
     rng = np.random.default_rng(0)
 
     def action(**changes):
-        m = {"v": 1, "id": 1, "tick": 0, "action": [0.0, 0.0], "combined": [0.0, 0.0], "status": 0,
+        m = {"v": SCHEMA_VERSION, "id": 1, "tick": 0, "action": [0.0, 0.0], "combined": [0.0, 0.0], "status": 0,
              "backing": False, "compute_us": 1.0, "rejected": 0, "dropped": 0, "lead": 0}
         m.update(changes)
         return msgpack.packb(m)
@@ -425,7 +427,8 @@ def test_a_flood_of_hostile_messages_is_counted_and_changes_nothing(tmp_path):
         lambda: action(action=[9.0, 0.0]), lambda: action(tick=10**9), lambda: action(tick=-5),
         lambda: action(tick="7"), lambda: action(id=7), lambda: action(status=99),
         lambda: action(action=list(range(100000))),  # a huge array: too big to be kept
-        lambda: msgpack.packb({"v": 1, "x": b"\0" * 5000}), lambda: action(v=1.0), lambda: action(v=True),
+        lambda: msgpack.packb({"v": SCHEMA_VERSION, "x": b"\0" * 5000}), lambda: action(v=1),
+        lambda: action(v=float(SCHEMA_VERSION)), lambda: action(v=True),
     ]
     port = free_port()
     out = tmp_path / "flood"

@@ -26,7 +26,7 @@ import msgpack
 import msgspec
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # docs/protocol.md, "Versioning": 2 added the view's reach and the action's summary fields
 MAX_ACTION_BYTES = 1024  # [bytes] an action message is ~150
 MAX_VIEW_BYTES = 1 << 20  # [bytes] a view with thousands of neighbours still fits
 MAX_CONFIG_BYTES = 1 << 20
@@ -104,7 +104,7 @@ Count = Annotated[int, msgspec.Meta(ge=0, le=2**62)]
 
 
 class _ViewWire(msgspec.Struct, forbid_unknown_fields=True):
-    v: Literal[1]  # SCHEMA_VERSION
+    v: Literal[2]  # SCHEMA_VERSION
     tick: Annotated[int, msgspec.Meta(ge=0, le=2**31 - 1)]
     id: Annotated[int, msgspec.Meta(ge=0)]
     state: tuple[Finite, Finite, Finite, Finite]
@@ -118,7 +118,7 @@ class _ViewWire(msgspec.Struct, forbid_unknown_fields=True):
 
 
 class _ActionWire(msgspec.Struct, forbid_unknown_fields=True, omit_defaults=True):
-    v: Literal[1]  # SCHEMA_VERSION
+    v: Literal[2]  # SCHEMA_VERSION
     id: Annotated[int, msgspec.Meta(ge=0)]
     tick: Annotated[int, msgspec.Meta(ge=0)]
     action: tuple[Finite, Finite]
@@ -135,7 +135,7 @@ class _ActionWire(msgspec.Struct, forbid_unknown_fields=True, omit_defaults=True
     binding: Count | None = None
 
 
-assert SCHEMA_VERSION == 1, "the schemas' Literal[1] say which version they decode"
+assert SCHEMA_VERSION == 2, "the schemas' Literal[2] say which version they decode"
 _VIEW_DECODER = msgspec.msgpack.Decoder(_ViewWire)
 _ACTION_DECODER = msgspec.msgpack.Decoder(_ActionWire)
 _ENCODER = msgspec.msgpack.Encoder()
