@@ -26,3 +26,19 @@ def test_the_simulator_benchmark_runs_beside_rvo2_on_a_tiny_crowd():
 def test_the_simulator_benchmark_rejects_a_bad_size():
     ran = run_script("bench_simulator.py", "--agents", "0", "--no-write")
     assert ran.returncode == 2 and "--agents" in ran.stderr
+
+
+def test_the_fleet_latency_benchmark_alternates_the_fleets_and_writes_its_page(tmp_path):
+    out = tmp_path / "fleets.md"
+    ran = run_script("bench_fleets.py", "--agents", "3", "--reps", "1", "--seconds", "1", "--out", str(out))
+    assert ran.returncode == 0, ran.stderr
+    page = out.read_text()
+    runs = [line for line in page.splitlines() if line.startswith(("| 1 |", "| 2 |"))]
+    assert [line.split(" | ")[1] for line in runs] == ["bicycle", "mix"], page
+    assert "failed" not in page, page
+    assert "| mix | 1 |" in page and "p50 against bicycle" in page
+
+
+def test_the_fleet_latency_benchmark_rejects_a_bad_size(tmp_path):
+    ran = run_script("bench_fleets.py", "--reps", "0", "--out", str(tmp_path / "x.md"))
+    assert ran.returncode == 2 and "--reps" in ran.stderr

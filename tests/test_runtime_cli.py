@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import signal
 import time
+from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -198,6 +199,22 @@ def test_bad_arguments_start_nothing(tmp_path):
     assert not (tmp_path / "x").exists()
     ran = run_swarm("launch", "--scenario", "swap", "--lockstep-deadline", "0", cwd=tmp_path)
     assert ran.returncode == 2 and "lockstep-deadline" in ran.stderr
+
+
+@pytest.mark.parametrize("argv, text", [
+    (("--dynamics", "tank"), "--dynamics: unknown robot model 'tank'"),
+    (("--radius", "-0.2"), "--radius: radius '-0.2' must be a positive number"),
+    (("--radius", "0:0.3"), "must be a positive number"),
+    (("--dynamics", "bicycle", "--policy", "rlorca/policies/unicycle.npz"), "trained for unicycle robots"),
+    (("--dynamics", "mix", "--policy", "rlorca/policies/double-integrator.npz"), "trained for double-integrator"),
+])
+def test_launch_refuses_a_bad_robot_model_radius_or_policy_before_starting_anything(tmp_path, argv, text):
+    from rlorca.policy import default_policy_path
+
+    argv = tuple(str(default_policy_path().parent / Path(a).name) if a.endswith(".npz") else a for a in argv)
+    ran = run_swarm("launch", "--scenario", "swap", "--agents", "3", *argv, "--out", tmp_path / "x", cwd=tmp_path)
+    assert ran.returncode == 2 and text in ran.stderr, ran.stderr
+    assert "Traceback" not in ran.stderr and not (tmp_path / "x").exists()
 
 
 def test_the_parts_run_on_their_own(tmp_path):

@@ -76,7 +76,7 @@ def test_ctrl_c_saves_checkpoint_and_best_policy(tmp_path, capsys, monkeypatch):
 
 @pytest.mark.parametrize("argv", [
     ["--iterations", "0"], ["--population", "-3"], ["--sigma", "0"], ["--lr", "abc"], ["--seed", "-1"],
-    ["--episode-time", "nan"], ["--bogus"],
+    ["--episode-time", "nan"], ["--bogus"], ["--dynamics", "tank"],
 ])
 def test_bad_options_exit_2(argv, capsys):
     with pytest.raises(SystemExit) as exc:
