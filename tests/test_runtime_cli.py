@@ -7,6 +7,7 @@ import json
 import signal
 import threading
 import time
+from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -22,6 +23,7 @@ from runtime_support import (
     wait_gone,
     zenoh_client,
 )
+from swarm.net.messages import SCHEMA_VERSION
 from swarm.rundir import VOLATILE_FIELDS
 from swarm.runlog import read_run_log
 
@@ -142,10 +144,11 @@ def test_malformed_messages_are_counted_and_change_nothing(tmp_path):
     assert ran.returncode == 0, ran.stderr
     port = free_port()
     out = tmp_path / "fuzz"
-    bad_actions = [b"", b"\xc1\xc1", msgpack.packb([1, 2]), msgpack.packb({"v": 1}),
-                   msgpack.packb({"v": 1, "id": 4, "tick": 0, "action": [0.0, 0.0], "combined": [0, 0],
-                                  "status": 0, "backing": False, "compute_us": 1.0, "rejected": 0, "dropped": 0, "lead": 0}),
-                   msgpack.packb({"v": 1, "id": 1, "tick": 0, "action": [float("nan"), 0.0],
+    bad_actions = [b"", b"\xc1\xc1", msgpack.packb([1, 2]), msgpack.packb({"v": SCHEMA_VERSION}),
+                   msgpack.packb({"v": SCHEMA_VERSION, "id": 4, "tick": 0, "action": [0.0, 0.0],
+                                  "combined": [0, 0], "status": 0, "backing": False,
+                                  "compute_us": 1.0, "rejected": 0, "dropped": 0, "lead": 0}),
+                   msgpack.packb({"v": SCHEMA_VERSION, "id": 1, "tick": 0, "action": [float("nan"), 0.0],
                                   "combined": [0, 0], "status": 0, "backing": False,
                                   "compute_us": 1.0, "rejected": 0, "dropped": 0, "lead": 0})]
     with launched("launch", *scenario, "--clock", "lockstep", "--port", str(port), "--headless",
@@ -201,6 +204,22 @@ def test_bad_arguments_start_nothing(tmp_path):
     assert not (tmp_path / "x").exists()
     ran = run_swarm("launch", "--scenario", "swap", "--lockstep-deadline", "0", cwd=tmp_path)
     assert ran.returncode == 2 and "lockstep-deadline" in ran.stderr
+
+
+@pytest.mark.parametrize("argv, text", [
+    (("--dynamics", "tank"), "--dynamics: unknown robot model 'tank'"),
+    (("--radius", "-0.2"), "--radius: radius '-0.2' must be a positive number"),
+    (("--radius", "0:0.3"), "must be a positive number"),
+    (("--dynamics", "bicycle", "--policy", "rlorca/policies/unicycle.npz"), "trained for unicycle robots"),
+    (("--dynamics", "mix", "--policy", "rlorca/policies/double-integrator.npz"), "trained for double-integrator"),
+])
+def test_launch_refuses_a_bad_robot_model_radius_or_policy_before_starting_anything(tmp_path, argv, text):
+    from rlorca.policy import default_policy_path
+
+    argv = tuple(str(default_policy_path().parent / Path(a).name) if a.endswith(".npz") else a for a in argv)
+    ran = run_swarm("launch", "--scenario", "swap", "--agents", "3", *argv, "--out", tmp_path / "x", cwd=tmp_path)
+    assert ran.returncode == 2 and text in ran.stderr, ran.stderr
+    assert "Traceback" not in ran.stderr and not (tmp_path / "x").exists()
 
 
 def test_the_parts_run_on_their_own(tmp_path):
@@ -425,7 +444,7 @@ def test_a_flood_of_hostile_messages_is_counted_and_changes_nothing(tmp_path):
     rng = np.random.default_rng(0)
 
     def action(**changes):
-        m = {"v": 1, "id": 1, "tick": 0, "action": [0.0, 0.0], "combined": [0.0, 0.0], "status": 0,
+        m = {"v": SCHEMA_VERSION, "id": 1, "tick": 0, "action": [0.0, 0.0], "combined": [0.0, 0.0], "status": 0,
              "backing": False, "compute_us": 1.0, "rejected": 0, "dropped": 0, "lead": 0}
         m.update(changes)
         return msgpack.packb(m)
@@ -436,7 +455,8 @@ def test_a_flood_of_hostile_messages_is_counted_and_changes_nothing(tmp_path):
         lambda: action(action=[9.0, 0.0]), lambda: action(tick=10**9), lambda: action(tick=-5),
         lambda: action(tick="7"), lambda: action(id=7), lambda: action(status=99),
         lambda: action(action=list(range(100000))),  # a huge array: too big to be kept
-        lambda: msgpack.packb({"v": 1, "x": b"\0" * 5000}), lambda: action(v=1.0), lambda: action(v=True),
+        lambda: msgpack.packb({"v": SCHEMA_VERSION, "x": b"\0" * 5000}), lambda: action(v=1),
+        lambda: action(v=float(SCHEMA_VERSION)), lambda: action(v=True),
     ]
     port = free_port()
     out = tmp_path / "flood"
