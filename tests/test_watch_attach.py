@@ -38,18 +38,8 @@ class Tmux:
         return done.stdout
 
     def _servers(self) -> str:
-        """The tmux processes alive now and their command lines (what killed ours?)."""
-        found = []
-        for entry in os.listdir("/proc"):
-            if entry.isdigit():
-                try:
-                    with open(f"/proc/{entry}/cmdline", "rb") as f:
-                        cmdline = f.read().replace(b"\0", b" ").decode(errors="replace")
-                except OSError:
-                    continue
-                if cmdline.startswith("tmux"):
-                    found.append(f"{entry}: {cmdline[:80]}")
-        return "; ".join(found) or "none"
+        """The tmux processes alive now (what killed ours?)."""
+        return ", ".join(str(pid) for pid in sorted(processes_with("tmux -L"))) or "none"
 
     def window(self, argv: list[str]) -> str:
         """A new window running ``argv`` with this server's environment; its pane id. The
