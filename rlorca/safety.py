@@ -52,7 +52,6 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-import piqp
 
 FEASIBILITY_TOL = 1e-9  # [m/s] a row counts as satisfied when G u >= h - this
 
@@ -100,6 +99,8 @@ _HARD_P = np.asfortranarray(2.0 * np.eye(2))
 def _solve(P, c, G, h_l, x_l, x_u):
     """One piqp solve (``h_u`` = +inf); returns x as a list, or None. ``setup`` must succeed
     before ``solve`` (piqp crashes the process otherwise), so a failing setup returns None."""
+    import piqp  # only filter_action, the general solver the tests check the enumeration by, needs it
+
     solver = piqp.DenseSolver()
     try:
         solver.setup(P, c, None, None, G, h_l, None, x_l, x_u)
