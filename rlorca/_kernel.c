@@ -435,8 +435,46 @@ static inline double policy_tanh(double x) {
  * same order as row by row, so the bits are the same); act[rows * 2] = the outputs. Each
  * layer runs over all rows at once, the outputs innermost, then the activation over the
  * whole block: loops the compiler vectorises. */
+/* Four doubles as one value (GCC's and clang's vector extension): element by element the same
+ * operations as four scalars, so the same bits, in whatever registers the target has. */
+typedef double Vec4 __attribute__((vector_size(4 * sizeof(double))));
+typedef double Vec2 __attribute__((vector_size(2 * sizeof(double))));
+#define LOAD(type, p) ({ type _v; memcpy(&_v, (p), sizeof _v); _v; })
+#define STORE(p, v) do { __typeof__(v) _v = (v); memcpy((p), &_v, sizeof _v); } while (0)
+
 /* One layer before its activation: out[r n_out + o] = init[o] + the sum over i in [from, n_in)
- * of x[r width + i] w[i n_out + o], in that order, + bias[o] */
+ * of x[r width + i] w[i n_out + o], in that order, + bias[o]; n_out a multiple of 4, a row's
+ * sums in n_out / 4 vectors */
+static inline __attribute__((always_inline)) void dense_rows4(double *out, const double *init, const double *x,
+                                                             int width, int from, int n_in, int n_out,
+                                                             const double *w, const double *bias, int rows) {
+    for (int r = 0; r < rows; ++r) {
+        Vec4 acc[MAX_WIDTH / 4];
+        for (int o = 0; o < n_out / 4; ++o) acc[o] = LOAD(Vec4, init + 4 * o);
+        const double *xr = x + r * width;
+        for (int i = from; i < n_in; ++i) {
+            double xi = xr[i];
+            const double *wi = w + i * n_out;
+            for (int o = 0; o < n_out / 4; ++o) acc[o] += xi * LOAD(Vec4, wi + 4 * o);
+        }
+        for (int o = 0; o < n_out / 4; ++o) STORE(out + r * n_out + 4 * o, acc[o] + LOAD(Vec4, bias + 4 * o));
+    }
+}
+
+/* the same for two outputs, a row's two sums in one vector */
+static inline __attribute__((always_inline)) void dense_rows2(double *out, const double *init, const double *x,
+                                                             int width, int from, int n_in, const double *w,
+                                                             const double *bias, int rows) {
+    Vec2 start = LOAD(Vec2, init), b = LOAD(Vec2, bias);
+    for (int r = 0; r < rows; ++r) {
+        Vec2 acc = start;
+        const double *xr = x + r * width;
+        for (int i = from; i < n_in; ++i) acc += xr[i] * LOAD(Vec2, w + 2 * i);
+        STORE(out + 2 * r, acc + b);
+    }
+}
+
+/* any other width, one output at a time */
 static inline __attribute__((always_inline)) void dense_rows(double *out, const double *init, const double *x,
                                                             int width, int from, int n_in, int n_out,
                                                             const double *w, const double *bias, int rows) {
@@ -470,7 +508,11 @@ VECTOR_CLONES static void policy_network(const Policy *pol, const double *in, in
             from = 4;
         }
         if (n_out == 16) /* the paper's width, compiled for it: the sums stay in registers */
-            dense_rows(out, init, x, width, from, n_in, 16, w, bias, rows);
+            dense_rows4(out, init, x, width, from, n_in, 16, w, bias, rows);
+        else if (n_out == 2)
+            dense_rows2(out, init, x, width, from, n_in, w, bias, rows);
+        else if (n_out % 4 == 0)
+            dense_rows4(out, init, x, width, from, n_in, n_out, w, bias, rows);
         else
             dense_rows(out, init, x, width, from, n_in, n_out, w, bias, rows);
         for (int q = 0; q < rows * n_out; ++q) out[q] = policy_tanh(out[q]);
@@ -744,6 +786,21 @@ static size_t qp_scratch_size(size_t k) {
     return 3 * (k + 4) + 3 * (4 + 2 * k + k * (k - 1) / 2) + 3 * (4 + 2 * k) + k + 2 * TIES;
 }
 
+/* Whether (x, y) meets every one of n rows g u - h >= -FEASIBILITY_TOL. *blocker, the row that
+ * failed last, is tried first: a point near the last one rejected most often fails the same
+ * row, and whichever row is tried first the answer is the same. */
+static inline int rows_met(const double *g0, const double *g1, const double *hh, int n, double x, double y,
+                           int *blocker) {
+    int b = *blocker;
+    if (!(g0[b] * x + g1[b] * y - hh[b] >= -FEASIBILITY_TOL)) return 0;
+    for (int r = 0; r < n; ++r)
+        if (!(g0[r] * x + g1[r] * y - hh[r] >= -FEASIBILITY_TOL)) {
+            *blocker = r;
+            return 0;
+        }
+    return 1;
+}
+
 /* The QP of rlorca.safety.filter_batch: with two unknowns its solution is the aim, the aim's
  * projection onto one boundary, or a crossing of two (rows or box edges); the nearest
  * feasible candidate wins. When none is feasible the constraints are not: qp_relaxed takes
@@ -769,14 +826,12 @@ static int8_t qp_solve(const Statuses *st, const double *G, const double *h, int
         hh[n] = box[j][2];
     }
     double best_d = INFINITY;
-    int found = 0;
+    int found = 0, blocker = 0;
 #define TRY(cx, cy)                                                                                  \
     do {                                                                                             \
         double _x = (cx), _y = (cy), _dd = (_x - aim_d) * (_x - aim_d) + (_y - aim_a) * (_y - aim_a); \
         if (_dd < best_d) {                                                                          \
-            int _ok = 1;                                                                             \
-            for (int _r = 0; _r < n && _ok; ++_r) _ok = g0[_r] * _x + g1[_r] * _y - hh[_r] >= -FEASIBILITY_TOL; \
-            if (_ok) {                                                                               \
+            if (rows_met(g0, g1, hh, n, _x, _y, &blocker)) {                                         \
                 best_d = _dd;                                                                        \
                 best[0] = _x;                                                                        \
                 best[1] = _y;                                                                        \
@@ -929,12 +984,8 @@ typedef struct {
     int64_t i;
 } Near;
 
-static int near_cmp(const void *x, const void *y) {
-    const Near *a = x, *b = y;
-    if (a->d < b->d) return -1;
-    if (a->d > b->d) return 1;
-    return a->i < b->i ? -1 : (a->i > b->i);
-}
+/* (d, i) comes before near: nearer, or as near and a lower index (a total order) */
+#define BEFORE(dist, index, near) ((dist) < (near).d || ((dist) == (near).d && (index) < (near).i))
 
 typedef struct {
     int64_t key, index;
@@ -946,24 +997,29 @@ static int cell_cmp(const void *x, const void *y) {
     return a->index < b->index ? -1 : (a->index > b->index);
 }
 
-/* The others, and (when there are many) a grid of cells a little wider than the sensing
- * range over them, so the 3 x 3 block round an agent holds everyone in range. */
+/* The others, and (when there are many) a grid over them of cells a little wider than
+ * range / GRID_REACH, so the block of 2 GRID_REACH + 1 cells a side round an agent holds
+ * everyone in range. */
 typedef struct {
     const double *pos, *vel, *radius;
     Py_ssize_t m;
-    Cell *cells; /* sorted by key; NULL: search them all */
+    Cell *cells;        /* sorted by key; NULL: search them all */
+    double *cell_pos;   /* the positions in the order of cells (x, y): read in a row, not by index */
     Py_ssize_t *starts; /* where each key's run begins in cells (n_keys + 1); NULL: search for it */
     double cell, x0, y0;
-    int64_t width, n_keys;
+    int64_t width, n_keys, reach;
 } Others;
 
 #define GRID_FROM 32 /* others below which a brute-force search is as fast */
 
-static int grid_build(Others *o, double sensing_range) {
+/* The grid for a search within `range`, `reach` cells each side of an agent's own. */
+static int grid_build(Others *o, double range, int64_t reach) {
     o->cells = NULL;
+    o->cell_pos = NULL;
     o->starts = NULL;
     if (o->m < GRID_FROM) return 0;
-    o->cell = sensing_range * (1.0 + 1e-9); /* rounding in floor() never skips a cell */
+    o->reach = reach;
+    o->cell = range / (double)reach * (1.0 + 1e-9); /* rounding in floor() never skips a cell */
     double x0 = INFINITY, y0 = INFINITY, x1 = -INFINITY, y1 = -INFINITY;
     for (Py_ssize_t j = 0; j < o->m; ++j) {
         x0 = fmin(x0, o->pos[2 * j]);
@@ -972,14 +1028,19 @@ static int grid_build(Others *o, double sensing_range) {
         y1 = fmax(y1, o->pos[2 * j + 1]);
     }
     if (!(isfinite(x0) && isfinite(y0) && isfinite(x1) && isfinite(y1))) return 0; /* brute force copes */
-    double span_x = (x1 - x0) / o->cell + 3.0, span_y = (y1 - y0) / o->cell + 3.0;
+    double margin = (double)(2 * reach + 1);
+    double span_x = (x1 - x0) / o->cell + margin, span_y = (y1 - y0) / o->cell + margin;
     if (span_x * span_y > 4e18) return 0;
-    o->x0 = x0 - o->cell;
-    o->y0 = y0 - o->cell;
+    o->x0 = x0 - (double)reach * o->cell;
+    o->y0 = y0 - (double)reach * o->cell;
     o->width = (int64_t)span_y + 1;
     o->n_keys = ((int64_t)span_x + 1) * o->width;
     Cell *keyed = PyMem_Malloc(o->m * sizeof(Cell));
-    if (!keyed) return -1;
+    o->cell_pos = PyMem_Malloc(2 * o->m * sizeof(double));
+    if (!keyed || !o->cell_pos) {
+        PyMem_Free(keyed);
+        return -1;
+    }
     for (Py_ssize_t j = 0; j < o->m; ++j) {
         int64_t cx = (int64_t)floor((o->pos[2 * j] - o->x0) / o->cell);
         int64_t cy = (int64_t)floor((o->pos[2 * j + 1] - o->y0) / o->cell);
@@ -989,34 +1050,37 @@ static int grid_build(Others *o, double sensing_range) {
     if (o->n_keys > 8 * (int64_t)o->m + 64) { /* sparse: sort, and search each run */
         qsort(keyed, o->m, sizeof(Cell), cell_cmp);
         o->cells = keyed;
-        return 0;
-    }
-    /* dense enough: a counting sort (by key, then by index, as cell_cmp orders) and a table of
-     * where each key's run starts */
-    o->starts = PyMem_Calloc((size_t)o->n_keys + 1, sizeof(Py_ssize_t));
-    o->cells = PyMem_Malloc(o->m * sizeof(Cell));
-    if (!o->starts || !o->cells) {
+    } else {
+        /* dense enough: a counting sort (by key, then by index, as cell_cmp orders) and a
+         * table of where each key's run starts */
+        o->starts = PyMem_Calloc((size_t)o->n_keys + 1, sizeof(Py_ssize_t));
+        o->cells = PyMem_Malloc(o->m * sizeof(Cell));
+        Py_ssize_t *fill = PyMem_Malloc(((size_t)o->n_keys + 1) * sizeof(Py_ssize_t));
+        if (!o->starts || !o->cells || !fill) {
+            PyMem_Free(fill);
+            PyMem_Free(keyed);
+            return -1;
+        }
+        for (Py_ssize_t j = 0; j < o->m; ++j) ++o->starts[keyed[j].key + 1];
+        for (int64_t c = 0; c < o->n_keys; ++c) o->starts[c + 1] += o->starts[c];
+        memcpy(fill, o->starts, (size_t)o->n_keys * sizeof(Py_ssize_t));
+        for (Py_ssize_t j = 0; j < o->m; ++j) o->cells[fill[keyed[j].key]++] = keyed[j];
+        PyMem_Free(fill);
         PyMem_Free(keyed);
-        return -1;
     }
-    for (Py_ssize_t j = 0; j < o->m; ++j) ++o->starts[keyed[j].key + 1];
-    for (int64_t c = 0; c < o->n_keys; ++c) o->starts[c + 1] += o->starts[c];
-    Py_ssize_t *fill = PyMem_Malloc((size_t)o->n_keys * sizeof(Py_ssize_t));
-    if (!fill) {
-        PyMem_Free(keyed);
-        return -1;
+    for (Py_ssize_t e = 0; e < o->m; ++e) {
+        o->cell_pos[2 * e] = o->pos[2 * o->cells[e].index];
+        o->cell_pos[2 * e + 1] = o->pos[2 * o->cells[e].index + 1];
     }
-    memcpy(fill, o->starts, (size_t)o->n_keys * sizeof(Py_ssize_t));
-    for (Py_ssize_t j = 0; j < o->m; ++j) o->cells[fill[keyed[j].key]++] = keyed[j];
-    PyMem_Free(fill);
-    PyMem_Free(keyed);
     return 0;
 }
 
 static void grid_free(Others *o) {
     PyMem_Free(o->cells);
+    PyMem_Free(o->cell_pos);
     PyMem_Free(o->starts);
     o->cells = NULL;
+    o->cell_pos = NULL;
     o->starts = NULL;
 }
 
@@ -1043,47 +1107,59 @@ static void grid_run(const Others *o, int64_t first, int64_t last, Py_ssize_t *f
     *to = lo;
 }
 
-static void consider(const Others *o, Py_ssize_t j, int64_t skip, double x, double y, double limit, Near *near,
-                     Py_ssize_t *inside) {
-    if (j == skip) return;
-    double dx = o->pos[2 * j] - x, dy = o->pos[2 * j + 1] - y, d = dx * dx + dy * dy;
-    if (d < limit) {
-        near[*inside].d = d;
-        near[*inside].i = j;
-        ++*inside;
+/* The block of cells round (x, y): column c (0 .. 2 reach) is the run of entries
+ * [from[c], to[c]) of cells (each column's cells are one run of keys). Returns the columns. */
+static int grid_block(const Others *o, double x, double y, Py_ssize_t *from, Py_ssize_t *to) {
+    int64_t cx = (int64_t)floor((x - o->x0) / o->cell), cy = (int64_t)floor((y - o->y0) / o->cell);
+    int columns = 0;
+    for (int64_t ox = -o->reach; ox <= o->reach; ++ox, ++columns) {
+        int64_t first = (cx + ox) * o->width + cy - o->reach;
+        grid_run(o, first, first + 2 * o->reach, &from[columns], &to[columns]);
     }
+    return columns;
+}
+
+#define MAX_REACH 2 /* GRID_REACH and close_pairs' reach at most this */
+#define GRID_REACH 2 /* cells a side of the agent's own that the neighbour search looks in */
+
+/* Takes other j at squared distance d into the k nearest so far, near[0 .. *k) in order (at
+ * most k_max) */
+static inline void take_nearest(Near *near, int *k, int k_max, double d, int64_t j) {
+    int at = *k;
+    if (at == k_max) {
+        if (!BEFORE(d, j, near[k_max - 1])) return;
+        --at;
+    } else {
+        ++*k;
+    }
+    while (at > 0 && BEFORE(d, j, near[at - 1])) {
+        near[at] = near[at - 1];
+        --at;
+    }
+    near[at].d = d;
+    near[at].i = j;
 }
 
 /* rlorca.neighbours.nearest_within: the at most k_max others strictly within range, nearest
- * first, ties by index, `skip` (the agent itself among the others, or -1) left out. */
+ * first, ties by index, `skip` (the agent itself among the others, or -1) left out. The k
+ * nearest in a total order: the same whatever order the others are looked at in. */
 static int select_neighbours(const Params *p, const Others *o, double x, double y, int64_t skip, int k_max,
                              Near *near, int64_t *chosen) {
-    Py_ssize_t inside = 0;
     double limit = p->sensing_range * p->sensing_range;
+    int k = 0;
     if (o->cells == NULL || !isfinite(x) || !isfinite(y)) {
-        for (Py_ssize_t j = 0; j < o->m; ++j) consider(o, j, skip, x, y, limit, near, &inside);
+        for (Py_ssize_t j = 0; j < o->m; ++j) {
+            double dx = o->pos[2 * j] - x, dy = o->pos[2 * j + 1] - y, d = dx * dx + dy * dy;
+            if (d < limit && j != skip) take_nearest(near, &k, k_max, d, j);
+        }
     } else {
-        int64_t cx = (int64_t)floor((x - o->x0) / o->cell), cy = (int64_t)floor((y - o->y0) / o->cell);
-        for (int64_t ox = -1; ox <= 1; ++ox) { /* a column's 3 cells are one run of keys */
-            int64_t first = (cx + ox) * o->width + cy - 1;
-            Py_ssize_t from, to;
-            grid_run(o, first, first + 2, &from, &to);
-            for (Py_ssize_t e = from; e < to; ++e) consider(o, o->cells[e].index, skip, x, y, limit, near, &inside);
-        }
-    }
-    int k = inside < k_max ? (int)inside : k_max;
-    /* the k nearest, in order: insertion into the first k slots (a total order, so the
-     * same result as sorting all of them) */
-    for (Py_ssize_t b = 0; b < inside; ++b) {
-        Near item = near[b];
-        Py_ssize_t at = b < k ? b : k;
-        if (at == k && near_cmp(&item, &near[k - 1]) >= 0) continue;
-        if (at == k) at = k - 1;
-        while (at > 0 && near_cmp(&item, &near[at - 1]) < 0) {
-            near[at] = near[at - 1];
-            --at;
-        }
-        near[at] = item;
+        Py_ssize_t from[2 * MAX_REACH + 1], to[2 * MAX_REACH + 1];
+        int columns = grid_block(o, x, y, from, to);
+        for (int c = 0; c < columns; ++c)
+            for (Py_ssize_t e = from[c]; e < to[c]; ++e) {
+                double dx = o->cell_pos[2 * e] - x, dy = o->cell_pos[2 * e + 1] - y, d = dx * dx + dy * dy;
+                if (d < limit && o->cells[e].index != skip) take_nearest(near, &k, k_max, d, o->cells[e].index);
+            }
     }
     for (int j = 0; j < k; ++j) chosen[j] = near[j].i;
     return k;
@@ -1416,11 +1492,11 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
 #define TAKE(name, ctype, code, fixed, per_k, per_line) out.name = b_##name.buf;
     OUTPUTS(TAKE)
 #undef TAKE
-    near = PyMem_Malloc((others.m > 0 ? others.m : 1) * sizeof(Near));
+    near = PyMem_Malloc((size_t)k_max * sizeof(Near));
     scratch.edges = PyMem_Malloc((om.count > 0 ? om.count : 1) * sizeof(EdgeNear));
     scratch.projected = PyMem_Malloc(4 * (size_t)slots * sizeof(double));
     scratch.qp = PyMem_Malloc(qp_scratch_size((size_t)slots) * sizeof(double));
-    if (!near || !scratch.edges || !scratch.projected || !scratch.qp || grid_build(&others, p.sensing_range) < 0) {
+    if (!near || !scratch.edges || !scratch.projected || !scratch.qp || grid_build(&others, p.sensing_range, GRID_REACH) < 0) {
         PyErr_NoMemory();
         goto done;
     }
@@ -1475,7 +1551,7 @@ static PyObject *close_pairs(PyObject *self, PyObject *args, PyObject *kwargs) {
         PyErr_SetString(PyExc_ValueError, "close_pairs: output buffers differ in size, or cutoff is not positive");
         goto done;
     }
-    if (grid_build(&o, cutoff) < 0) {
+    if (grid_build(&o, cutoff, 1) < 0) {
         PyErr_NoMemory();
         goto done;
     }
@@ -1504,13 +1580,10 @@ static PyObject *close_pairs(PyObject *self, PyObject *args, PyObject *kwargs) {
             for (Py_ssize_t b = a + 1; b < o.m; ++b) PAIR(b);
             continue;
         }
-        int64_t cx = (int64_t)floor((x - o.x0) / o.cell), cy = (int64_t)floor((y - o.y0) / o.cell);
-        for (int64_t ox = -1; ox <= 1; ++ox) { /* a column's 3 cells are one run of keys */
-            int64_t first = (cx + ox) * o.width + cy - 1;
-            Py_ssize_t from, to;
-            grid_run(&o, first, first + 2, &from, &to);
-            for (Py_ssize_t e = from; e < to; ++e) PAIR(o.cells[e].index);
-        }
+        Py_ssize_t from[2 * MAX_REACH + 1], to[2 * MAX_REACH + 1];
+        int columns = grid_block(&o, x, y, from, to);
+        for (int c = 0; c < columns; ++c)
+            for (Py_ssize_t e = from[c]; e < to[c]; ++e) PAIR(o.cells[e].index);
 #undef PAIR
     }
     Py_END_ALLOW_THREADS

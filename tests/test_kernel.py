@@ -338,11 +338,13 @@ def test_the_single_agent_path_gives_every_field_of_a_batch_of_one(make_policy, 
 
 def test_the_kernel_chooses_the_neighbours_of_the_definition_on_dense_and_sparse_crowds():
     """The kernel's grid is a table of cells where the crowd is dense and a sorted list where
-    it is sparse (clusters far apart): either way the neighbours of rlorca.neighbours."""
+    it is sparse (clusters far apart): either way the neighbours of rlorca.neighbours, ties
+    (a lattice: many at the same distance) by index."""
     rng = np.random.default_rng(4)
     dense = rng.uniform(0.0, 20.0, (300, 2))
     sparse = np.vstack([c + rng.uniform(-3.0, 3.0, (40, 2)) for c in ([0.0, 0.0], [900.0, 50.0], [-400.0, 1200.0])])
-    for positions in (dense, sparse):
+    lattice = np.array([[x, y] for x in range(0, 30, 2) for y in range(0, 30, 2)], dtype=float)  # ties everywhere
+    for positions in (dense, sparse, lattice):
         states = np.column_stack([positions, rng.uniform(-np.pi, np.pi, len(positions)), np.zeros(len(positions))])
         batch = decide_crowd(states, np.zeros((len(states), 2)), positions + 1.0, policy=None, method=Method.ORCA)
         idx, mask = neighbour_table(positions, DecisionParams().max_neighbours, DecisionParams().sensing_range)
