@@ -685,12 +685,43 @@ static int least_violation(const double *g0, const double *g1, const double *hh,
     return best_d < INFINITY;
 }
 
+/* rlorca.safety.kept_whole: least_violation with the first `hard` of the k rows kept whole:
+ * their least largest violation t over keep first (the n_keep lines in lg0, lg1, lf), then
+ * the others' over keep and those rows at h - t. Scratch as least_violation's; returns 0
+ * when keep has no corner. */
+static int kept_whole(const double *g0, const double *g1, const double *hh, int k, int hard, double *lg0,
+                      double *lg1, double *lf, int n_keep, double *sg0, double *sg1, double *sh, double *ties,
+                      const double inside[2], const double aim[2], double best[2]) {
+    if (hard <= 0 || hard >= k)
+        return least_violation(g0, g1, hh, k, lg0, lg1, lf, n_keep, sg0, sg1, sh, ties,
+                               violation_above(g0, g1, hh, k, inside[0], inside[1], INFINITY), aim, best);
+    double first[2];
+    if (!least_violation(g0, g1, hh, hard, lg0, lg1, lf, n_keep, sg0, sg1, sh, ties,
+                         violation_above(g0, g1, hh, hard, inside[0], inside[1], INFINITY), aim, first))
+        return 0;
+    double t = rows_violation(g0, g1, hh, hard, first[0], first[1]);
+    for (int r = 0; r < hard; ++r) { /* the obstacles' rows, violated no more than t */
+        lg0[n_keep + r] = g0[r];
+        lg1[n_keep + r] = g1[r];
+        lf[n_keep + r] = hh[r] - t;
+    }
+    if (least_violation(g0 + hard, g1 + hard, hh + hard, k - hard, lg0, lg1, lf, n_keep + hard, sg0, sg1, sh, ties,
+                        violation_above(g0 + hard, g1 + hard, hh + hard, k - hard, first[0], first[1], INFINITY),
+                        aim, best))
+        return 1;
+    best[0] = first[0];
+    best[1] = first[1];
+    return 1;
+}
+
 /* rlorca.safety.relaxed_action, plain distance, for k rows that leave no room in the box: the
- * least largest violation among the actions that violate no row more than `brake` (clipped to
- * the box) does, then moved towards the brake action should rounding have left it worse
- * (rlorca.safety.toward_brake); with no corner, the brake action or the start. scratch holds
- * 3 (4 + 2 k + k (k - 1) / 2) + 3 (4 + 2 k) + k + 2 TIES doubles. Returns the status, the action in best. */
-static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1, const double *hh, int k,
+ * least largest violation of the rows after the first `hard` (the static obstacles'), those
+ * kept whole (rlorca.safety.kept_whole), among the actions that violate no row more than
+ * `brake` (clipped to the box) does, then moved towards the brake action should rounding have
+ * left it worse (rlorca.safety.toward_brake); with no corner, the brake action or the start.
+ * scratch holds 3 (4 + 2 k + k (k - 1) / 2) + 3 (4 + 2 k) + k + 2 TIES doubles. Returns the
+ * status, the action in best. */
+static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1, const double *hh, int k, int hard,
                          const double lo[2], const double hi[2], const double aim[2], const double start[2],
                          const double brake_in[2], double best[2], double *scratch) {
     /* brake_in NULL: no floors, RVO2's plain least violation (rlorca.safety, brake=None) */
@@ -715,8 +746,7 @@ static int8_t qp_relaxed(const Statuses *st, const double *g0, const double *g1,
         lg1[n_keep] = g1[r];
         lf[n_keep++] = floors[r];
     }
-    double at_brake = violation_above(g0, g1, hh, k, b[0], b[1], INFINITY); /* b is in keep */
-    if (least_violation(g0, g1, hh, k, lg0, lg1, lf, n_keep, sg0, sg1, sh, ties, at_brake, aim, best)) {
+    if (kept_whole(g0, g1, hh, k, hard, lg0, lg1, lf, n_keep, sg0, sg1, sh, ties, b, aim, best)) { /* b is in keep */
         double u[2] = {clampd(best[0], lo[0], hi[0]), clampd(best[1], lo[1], hi[1])};
         double d0 = u[0] - b[0], d1 = u[1] - b[1], s = 1.0;
         for (int r = 0; r < k && floored; ++r) { /* rlorca.safety.toward_brake */
@@ -751,7 +781,7 @@ static size_t qp_scratch_size(size_t k) {
  * The steering weight w is taken as rlorca.safety does: the plain problem in (sqrt(w)
  * u_steer, u_accel). Returns the status (SOLVED, RELAXED or FALLBACK) with the action in best
  * and the largest violation of the rows; scratch: qp_scratch_size(k) doubles. */
-static int8_t qp_solve(const Statuses *st, const double *G, const double *h, int k, const double lo[2],
+static int8_t qp_solve(const Statuses *st, const double *G, const double *h, int k, int hard, const double lo[2],
                        const double hi[2], const double aim_in[2], double weight, const double brake[2], double best[2],
                        double *violation, double *scratch) {
     double *g0 = scratch, *g1 = scratch + (k + 4), *hh = scratch + 2 * (k + 4); /* 3 (k + 4) doubles */
@@ -809,7 +839,7 @@ static int8_t qp_solve(const Statuses *st, const double *G, const double *h, int
     if (!found) {
         double start[2] = {clampd(aim_d, lo_k[0], hi_k[0]), clampd(aim_a, lo_k[1], hi_k[1])};
         double brake_k[2] = {brake ? brake[0] * kw : 0.0, brake ? brake[1] : 0.0};
-        status = qp_relaxed(st, g0, g1, hh, k, lo_k, hi_k, aim_k, start, brake ? brake_k : NULL, best,
+        status = qp_relaxed(st, g0, g1, hh, k, hard, lo_k, hi_k, aim_k, start, brake ? brake_k : NULL, best,
                             scratch + 3 * (k + 4));
         *violation = rows_violation(g0, g1, hh, k, best[0], best[1]);
     }
@@ -1254,7 +1284,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     brake[0] /= scale[0];
     brake[1] /= scale[1];
     /* DecisionParams.no_worse_than_braking: the relaxed QP's floors at the brake action, or none */
-    out->status[i] = qp_solve(st, G, h, total, lo, hi, u, weight, p->no_worse_than_braking != 0.0 ? brake : NULL, best,
+    out->status[i] = qp_solve(st, G, h, total, obst, lo, hi, u, weight, p->no_worse_than_braking != 0.0 ? brake : NULL, best,
                               &out->violation[i], scratch->qp);
     action[0] = best[0] * scale[0];
     action[1] = best[1] * scale[1];

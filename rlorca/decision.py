@@ -360,13 +360,14 @@ def qp_steer_weights(positions: np.ndarray, nbr_positions: np.ndarray, standing:
     return np.where(plain, 1.0, float(params.steer_weight))
 
 
-def safe_action(aim, start, rows, rhs, mask, lo, hi, weight, brake):
+def safe_action(aim, start, rows, rhs, mask, lo, hi, weight, brake, hard=None):
     """Step 5b: the normalised action nearest ``aim (N, 2)`` that meets ``rows u >= rhs``
     (real where ``mask (N, K)``) inside the box (paper eq. (mca), :mod:`rlorca.safety`);
     ``start`` (the aim clipped to the box) where it already does; where no action does, the
-    least largest violation, among the actions no worse than ``brake (N, 2)`` for every row
-    if given (:func:`brake_action`; None: among all). Returns ``(actions (N, 2), status (N,),
-    violation (N,))``."""
+    least largest violation of the neighbours' rows with each agent's first ``hard (N,)``
+    rows (the static obstacles') kept whole, among the actions no worse than ``brake (N, 2)``
+    for every row if given (:func:`brake_action`; None: among all). Returns ``(actions (N,
+    2), status (N,), violation (N,))``."""
     n = len(aim)
     actions, status, violation = start.copy(), np.full(n, Status.FREE, dtype=np.int8), np.zeros(n)
     slack = np.einsum("nkj,nj->nk", rows, start) - rhs
@@ -374,7 +375,7 @@ def safe_action(aim, start, rows, rhs, mask, lo, hi, weight, brake):
     if len(unsafe):
         actions[unsafe], status[unsafe], violation[unsafe] = filter_batch(
             aim[unsafe], rows[unsafe], rhs[unsafe], mask[unsafe], lo[unsafe], hi[unsafe], weight[unsafe],
-            None if brake is None else brake[unsafe])
+            None if brake is None else brake[unsafe], None if hard is None else np.asarray(hard)[unsafe])
     return actions, status, violation
 
 
@@ -492,7 +493,8 @@ def decide_batch(
             weight = qp_steer_weights(states[:, POSITION], nbr_positions, standing_neighbours(nbr_velocities, params),
                                       nbr_mask, backing, params)
             brake = brake_action(states, lo, hi, bike, dt) if params.no_worse_than_braking else None
-            actions, status, violation = safe_action(aim, start, rows, rhs, active, lo, hi, weight, brake)
+            actions, status, violation = safe_action(aim, start, rows, rhs, active, lo, hi, weight, brake,
+                                                     obstacle_count)
         actions = actions * scale
 
     if np.any(arrived):

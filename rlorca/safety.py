@@ -21,9 +21,12 @@ normal ``n``, so a row's violation ``h - G u`` is in velocity units [m/s].
 When ``u_comb`` already satisfies everything, no solver runs (:attr:`Status.FREE`); nor when
 a single half-plane is active, where the solution is the projection onto its boundary in
 closed form (a test holds it to piqp's answer). When the
-half-planes leave no room inside the box, the filter minimises the largest violation ``t``
-instead (the choice RVO2's ``linearProgram3`` makes in velocity space), among the actions
-that violate **no row more than braking does**, and nearest ``u_comb`` among the minimisers::
+half-planes leave no room inside the box, the filter keeps the first ``hard`` rows (the static
+obstacles') whole and minimises the largest violation ``t`` of the others instead (the choice
+RVO2's ``linearProgram3`` makes in velocity space), among the actions that violate **no row
+more than braking does**, and nearest ``u_comb`` among the minimisers (written here for
+``hard = 0``; :func:`kept_whole` says how the obstacles' rows are kept, and what happens when
+the box leaves them no room either)::
 
     minimise    t
     subject to  G u + t >= h,  lo <= u <= hi,
@@ -142,12 +145,13 @@ def toward_brake(u, brake, rows, floors) -> tuple[float, float]:
     return b0 + s * d0, b1 + s * d1
 
 
-def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0, brake=None) -> SafetyResult:
+def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0, brake=None, hard: int = 0) -> SafetyResult:
     """The action nearest ``target (2,)`` satisfying ``G (K, 2) u >= h (K,)`` and the box
     ``lo <= u <= hi``, nearest in the distance that counts steering ``steer_weight`` times
-    (module docstring); see there too for what happens when no action satisfies them, and
-    for ``brake (2,)``, the normalised action that stops the robot (clipped to the box here;
-    None: none, the plain least violation).
+    (module docstring); see there too for what happens when no action satisfies them, for
+    ``hard``, the number of leading rows (the static obstacles') the fallback keeps whole,
+    and for ``brake (2,)``, the normalised action that stops the robot (clipped to the box
+    here; None: none, the plain least violation).
 
     Written in plain floats around the solver calls: with two unknowns and tens of rows,
     numpy's per-call cost would exceed the solve itself.
@@ -159,11 +163,11 @@ def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0, brake=None) -
         rows, rhs = _as_rows(G, h)
         inner = filter_action((float(target[0]) * k, float(target[1])), [(g0 / k, g1) for g0, g1 in rows], rhs,
                               (float(lo[0]) * k, float(lo[1])), (float(hi[0]) * k, float(hi[1])),
-                              brake=None if brake is None else (float(brake[0]) * k, float(brake[1])))
+                              brake=None if brake is None else (float(brake[0]) * k, float(brake[1])), hard=hard)
         # Back to u; the clamp (a NaN bound is none) only undoes rounding at the box's edge.
         action = np.array([_clamp(float(inner.action[0]) / k, float(lo[0]), float(hi[0])), float(inner.action[1])])
         return SafetyResult(action, inner.status, inner.violation)
-    (lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1), rows, rhs = _plain_problem(target, G, h, lo, hi)
+    (lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1), rows, rhs, hard = _plain_problem(target, G, h, lo, hi, hard)
     miss = max((hh - g0 * s0 - g1 * s1 for (g0, g1), hh in zip(rows, rhs)), default=0.0)
     start = np.array([s0, s1])
     if miss <= FEASIBILITY_TOL:
@@ -194,14 +198,14 @@ def filter_action(target, G, h, lo, hi, steer_weight: float = 1.0, brake=None) -
         if violation <= 1e-6:
             return SafetyResult(u, Status.SOLVED, violation)
 
-    return _relaxed((lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1), rows, rhs, brake)
+    return _relaxed((lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1), rows, rhs, brake, hard)
 
 
-def _plain_problem(target, G, h, lo, hi):
+def _plain_problem(target, G, h, lo, hi, hard: int = 0):
     """The problem of :func:`filter_action` in plain floats: the box ``(lo0, lo1, hi0, hi1)``
     (a NaN bound is none), the start (the target clipped to it, a non-finite component
-    counting as 0), the aim (the target, its non-finite components the start's) and the finite
-    rows with their right-hand sides."""
+    counting as 0), the aim (the target, its non-finite components the start's), the finite
+    rows with their right-hand sides, and how many of those come from the first ``hard``."""
     lo0, lo1 = (v if v == v else -math.inf for v in (float(lo[0]), float(lo[1])))
     hi0, hi1 = (v if v == v else math.inf for v in (float(hi[0]), float(hi[1])))
     t0, t1 = (float(v) for v in target)
@@ -211,23 +215,25 @@ def _plain_problem(target, G, h, lo, hi):
     # the box the two give different nearest points (paper eq. (mca) uses a_comb as it is).
     aim0 = t0 if math.isfinite(t0) else s0
     aim1 = t1 if math.isfinite(t1) else s1
-    rows, rhs = [], []
-    for (g0, g1), hh in zip(*_as_rows(G, h)):
+    rows, rhs, kept_hard = [], [], 0
+    for r, ((g0, g1), hh) in enumerate(zip(*_as_rows(G, h))):
         if math.isfinite(g0) and math.isfinite(g1) and math.isfinite(hh):
             rows.append((g0, g1))
             rhs.append(hh)
-    return (lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1), rows, rhs
+            kept_hard += r < hard
+    return (lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1), rows, rhs, kept_hard
 
 
-def relaxed_action(target, G, h, lo, hi, brake=None) -> SafetyResult:
+def relaxed_action(target, G, h, lo, hi, brake=None, hard: int = 0) -> SafetyResult:
     """:func:`filter_action`'s answer, plain distance, for a problem already known to leave
-    no room (no action meets every row in the box): the least largest violation no worse than
-    ``brake`` for any row (module docstring), without trying the hard QP first."""
-    box, start, aim, rows, rhs = _plain_problem(target, G, h, lo, hi)
-    return _relaxed(box, start, aim, rows, rhs, brake)
+    no room (no action meets every row in the box): the least largest violation of the rows
+    after the first ``hard``, keeping those whole (or violated as little as the box allows),
+    no worse than ``brake`` for any row (module docstring), without trying the hard QP first."""
+    box, start, aim, rows, rhs, hard = _plain_problem(target, G, h, lo, hi, hard)
+    return _relaxed(box, start, aim, rows, rhs, brake, hard)
 
 
-def _relaxed(box, start, aim, rows, rhs, brake) -> SafetyResult:
+def _relaxed(box, start, aim, rows, rhs, brake, hard: int = 0) -> SafetyResult:
     """The infeasible case of :func:`filter_action`, on :func:`_plain_problem`'s parts."""
     (lo0, lo1, hi0, hi1), (s0, s1), (aim0, aim1) = box, start, aim
     start = np.array([s0, s1])
@@ -243,7 +249,7 @@ def _relaxed(box, start, aim, rows, rhs, brake) -> SafetyResult:
         keep += list(zip(rows, floors))
     else:
         b = (_clamp(0.0, lo0, hi0), _clamp(-1.0, lo1, hi1))
-    u = least_violation(rows, rhs, keep, (aim0, aim1))
+    u = kept_whole(rows, rhs, keep, (aim0, aim1), hard)
     if u is not None:
         u = (_clamp(u[0], lo0, hi0), _clamp(u[1], lo1, hi1))
         if brake is not None:
@@ -257,6 +263,24 @@ def _relaxed(box, start, aim, rows, rhs, brake) -> SafetyResult:
         candidates.pop()
     u = min(candidates, key=lambda cand: max_violation(rows, rhs, cand))
     return SafetyResult(u, Status.FALLBACK, max_violation(rows, rhs, u))
+
+
+def kept_whole(rows, rhs, keep, aim, hard: int):
+    """:func:`least_violation` with the first ``hard`` rows kept whole: the least largest
+    violation ``t_o`` of those alone over ``keep`` first (0 when some point of ``keep`` meets
+    them all), then the least largest violation of the others over ``keep`` and ``rows_o u >=
+    rhs_o - t_o``, nearest ``aim``; None when ``keep`` has no corner. RVO2's linearProgram3
+    keeps its obstacle lines so; here the box can leave the obstacles' rows no room too, and
+    then they are what is relaxed, least, first."""
+    if hard <= 0 or hard >= len(rows):
+        return least_violation(rows, rhs, keep, aim)
+    first = least_violation(rows[:hard], rhs[:hard], keep, aim)
+    if first is None:
+        return None
+    t = max_violation(rows[:hard], rhs[:hard], first)
+    whole = list(keep) + [(g, hh - t) for g, hh in zip(rows[:hard], rhs[:hard])]
+    u = least_violation(rows[hard:], rhs[hard:], whole, aim)
+    return first if u is None else u
 
 
 def _crossings(a, b):
@@ -309,17 +333,19 @@ def least_violation(rows, rhs, keep, aim):
     return tuple(near[int(np.argmin(off[:, 0] ** 2 + off[:, 1] ** 2))].tolist())
 
 
-def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None, brake=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None, brake=None,
+                 hard=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`filter_action` for B agents at once: ``targets (B, 2)``, rows ``G (B, K, 2)``,
     ``h (B, K)`` of which ``mask (B, K)`` are real, box ``lo, hi (B, 2)``, ``steer_weight
-    (B,)`` (None: 1 for all), brake actions ``brake (B, 2)`` (None: none). Returns
+    (B,)`` (None: 1 for all), brake actions ``brake (B, 2)`` (None: none), ``hard (B,)`` how
+    many leading rows of each the fallback keeps whole (None: none). Returns
     ``(actions (B, 2), status (B,), violation (B,))``.
 
     The QP has two unknowns, so its solution is the aim itself, its projection onto one
     constraint's boundary, or a vertex where two boundaries (rows or box edges) cross: all
     are enumerated at once, in numpy, and the nearest feasible one is the exact answer. An
     agent with no feasible candidate has infeasible constraints: :func:`relaxed_action` (the
-    least violation no worse than braking) decides for it, one by one. A test holds this to
+    least violation, obstacle rows kept whole, no worse than braking) decides for it, one by one. A test holds this to
     ``filter_action`` everywhere; rlorca/_kernel.c (``qp_solve``) computes the same.
     """
     if steer_weight is not None:
@@ -331,7 +357,8 @@ def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None, brake=None) -> 
             lo_k, hi_k = np.asarray(lo, dtype=float) * k, np.asarray(hi, dtype=float) * k
             actions, status, violation = filter_batch(np.asarray(targets, dtype=float) * k,
                                                       np.asarray(G, dtype=float) / k[:, None, :], h, mask, lo_k, hi_k,
-                                                      brake=None if brake is None else np.asarray(brake, float) * k)
+                                                      brake=None if brake is None else np.asarray(brake, float) * k,
+                                                      hard=hard)
             lo_u = np.where(np.isnan(lo), -np.inf, lo)  # the clip only undoes rounding at the box's edge
             hi_u = np.where(np.isnan(hi), np.inf, hi)
             return np.clip(actions / k, lo_u, hi_u), status, violation
@@ -382,6 +409,7 @@ def filter_batch(targets, G, h, mask, lo, hi, steer_weight=None, brake=None) -> 
     for i in np.flatnonzero(~solved & ~free):
         rows = ok_rows[i]
         result = relaxed_action(targets[i], G[i][rows], h[i][rows], lo[i], hi[i],
-                                brake=None if brake is None else brake[i])
+                                brake=None if brake is None else brake[i],
+                                hard=0 if hard is None else int(np.count_nonzero(rows[:int(hard[i])])))
         actions[i], status[i], violation[i] = result.action, result.status, result.violation
     return actions, status, violation

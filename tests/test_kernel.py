@@ -167,7 +167,7 @@ def assert_same(fast, ref, ref_nbrs, method, arrived):
 @pytest.mark.parametrize("model", list(CROWDS))
 def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy, model):
     seen = {method: set() for method in Method}
-    backed = obstacle_lines = contact_lines = 0
+    backed = obstacle_lines = contact_lines = walls_kept = 0
     for seed in range(CROWDS[model]):
         sim, rng = random_run(seed, make_policy(seed % 7) if seed % 3 else load_policy(), model)
         for _ in range(TICKS):
@@ -188,6 +188,9 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
             seen[sim.method] |= {Status(int(s)) for s in fast.status}
             backed += int(fast.backing.sum())
             obstacle_lines += int(fast.obstacle_lines.sum())
+            # relaxed QPs with obstacle rows and neighbours' rows: the walls kept whole, the rest relaxed
+            walls_kept += int(np.sum((fast.status == Status.RELAXED) & (fast.obstacle_lines > 0)
+                                     & (fast.line_mask.sum(axis=1) > fast.obstacle_lines)))
             if sim.obstacles:  # agents inside their margin of a wall: contact lines, pushed out
                 inside = sim.obstacles.signed_distances(sim.states[:, :2]) < sim.fleet.radii + sim.params.safety_margin
                 contact_lines += int(np.sum(inside & (fast.obstacle_lines > 0)))
@@ -195,6 +198,7 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
     assert all(COVERED[m] <= seen[m] for m in Method), seen  # every status of every method, incl. relaxed QPs
     assert backed > 0
     assert obstacle_lines > 100 and contact_lines > 0, (obstacle_lines, contact_lines)
+    assert walls_kept > 0
 
 
 @pytest.mark.parametrize("model", ["bicycle", "mix"])

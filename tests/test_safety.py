@@ -168,10 +168,12 @@ def test_the_batch_filter_equals_the_one_agent_filter_everywhere(weighted):
     lo = np.column_stack([-np.ones(b), rng.uniform(-1, 0, b)])
     hi = np.column_stack([np.ones(b), rng.uniform(0, 1, b)])
     weights = rng.choice([1.0, 8.0, 0.5], b) if weighted else np.ones(b)
-    actions, status, violation = filter_batch(targets, G, h, mask, lo, hi, weights if weighted else None)
+    hard = rng.integers(0, 4, b)  # leading rows kept whole when infeasible (the obstacles')
+    actions, status, violation = filter_batch(targets, G, h, mask, lo, hi, weights if weighted else None, hard=hard)
     seen = set()
     for i in range(b):
-        one = filter_action(targets[i], G[i][mask[i]], h[i][mask[i]], lo[i], hi[i], steer_weight=weights[i])
+        one = filter_action(targets[i], G[i][mask[i]], h[i][mask[i]], lo[i], hi[i], steer_weight=weights[i],
+                            hard=int(np.count_nonzero(mask[i][:hard[i]])))
         assert int(one.status) == int(status[i]), i
         np.testing.assert_allclose(actions[i], one.action, atol=1e-5, err_msg=str(i))
         assert violation[i] == pytest.approx(one.violation, abs=1e-9)
@@ -308,3 +310,79 @@ def test_without_a_corner_it_brakes():
     result = filter_action(np.array([0.5, 0.5]), G, h, BOX_HI, BOX_LO, brake=np.array([0.0, -1.0]))
     assert result.status is Status.FALLBACK
     assert np.all(np.isfinite(result.action))
+
+
+def _least_largest_violation(G, h, lo, hi, fixed=None):
+    """scipy's LP, independent of the enumeration: min t over the box subject to G u + t >= h
+    and, for each ``(row, floor)`` of ``fixed``, row . u >= floor."""
+    from scipy.optimize import linprog
+
+    a_ub = [[-g0, -g1, -1.0] for g0, g1 in G]
+    b_ub = [-v for v in h]
+    for (g0, g1), floor in fixed or ():
+        a_ub.append([-g0, -g1, 0.0])
+        b_ub.append(-floor)
+    out = linprog([0.0, 0.0, 1.0], A_ub=a_ub, b_ub=b_ub, bounds=[(lo[0], hi[0]), (lo[1], hi[1]), (None, None)],
+                  method="highs")
+    assert out.status == 0, out.message
+    return float(out.fun)
+
+
+def _walls_and_neighbours(rng, count):
+    """Random infeasible problems of 1-3 obstacle rows first, then 1-5 neighbours' rows."""
+    found = 0
+    while found < count:
+        hard, soft = int(rng.integers(1, 4)), int(rng.integers(1, 6))
+        angles = rng.uniform(-np.pi, np.pi, hard + soft)
+        G = np.column_stack([np.cos(angles), np.sin(angles)]) * rng.uniform(0.05, 2.0, (hard + soft, 1))
+        h = rng.uniform(-0.5, 1.5, hard + soft)
+        lo = np.array([-1.0, rng.uniform(-1.0, 0.0)])
+        hi = np.array([1.0, rng.uniform(lo[1], 1.0)])
+        weight = float(rng.choice([1.0, 8.0]))
+        result = filter_action(rng.uniform(-1.5, 1.5, 2), G, h, lo, hi, weight, hard=hard)
+        if result.status is Status.RELAXED:
+            found += 1
+            yield G, h, lo, hi, hard, result
+
+
+def test_an_infeasible_filter_keeps_the_obstacle_rows_whole():
+    # The fallback relaxes the neighbours' rows only, as RVO2's linearProgram3 does: where
+    # some action in the box meets every obstacle row, the one chosen meets them all, and
+    # the neighbours' largest violation is the least any such action has (scipy's LP says
+    # what that is); where none does, the obstacle rows are violated as little as the box
+    # allows, and the neighbours' rows least among those actions.
+    rng = np.random.default_rng(21)
+    walls_met = walls_relaxed = 0
+    for case, (G, h, lo, hi, hard, result) in enumerate(_walls_and_neighbours(rng, 300)):
+        u = result.action
+        assert np.all(u >= lo - 1e-12) and np.all(u <= hi + 1e-12), f"case {case}"
+        wall_least = max(0.0, _least_largest_violation(G[:hard], h[:hard], lo, hi))
+        wall_mine = max_violation(G[:hard], h[:hard], u)
+        assert wall_mine <= wall_least + 1e-7, f"case {case}: walls violated by {wall_mine}, least {wall_least}"
+        walls = list(zip(G[:hard].tolist(), (h[:hard] - wall_least - 1e-9).tolist()))
+        rest_least = _least_largest_violation(G[hard:], h[hard:], lo, hi, fixed=walls)
+        rest_mine = float(np.max(h[hard:] - G[hard:] @ u))
+        assert rest_mine <= rest_least + 1e-6, f"case {case}: neighbours violated by {rest_mine}, least {rest_least}"
+        walls_met += wall_least == 0.0
+        walls_relaxed += wall_least > 0.0
+    assert walls_met > 50 and walls_relaxed > 20, (walls_met, walls_relaxed)
+
+
+def test_a_wall_is_not_traded_for_a_neighbour():
+    # u[1] is the acceleration. A wall ahead: -u1 >= 0.4 (brake at least this hard); a
+    # neighbour behind: u1 >= -0.2 (do not brake harder than this). RVO2's plain least
+    # violation splits the difference (u1 = -0.3, 0.1 into the wall); kept whole, the wall
+    # is met (u1 = -0.4) and the neighbour's row takes the 0.2.
+    G, h = np.array([[0.0, -1.0], [0.0, 1.0]]), np.array([0.4, -0.2])
+    plain = filter_action(np.array([0.0, 0.5]), G, h, BOX_LO, BOX_HI)
+    np.testing.assert_allclose(plain.action, [0.0, -0.3], atol=1e-9)
+    kept = filter_action(np.array([0.0, 0.5]), G, h, BOX_LO, BOX_HI, hard=1)
+    assert kept.status is Status.RELAXED
+    np.testing.assert_allclose(kept.action, [0.0, -0.4], atol=1e-9)
+    assert kept.violation == pytest.approx(0.2)
+    # A wall the box cannot meet (brake harder than the box's -1) is violated least, 0.2, and
+    # the neighbour's row, which that leaves no room either, then as little as it can be.
+    G, h = np.array([[0.0, -1.0], [0.0, 1.0]]), np.array([1.2, -0.2])
+    kept = filter_action(np.array([0.0, 0.5]), G, h, BOX_LO, BOX_HI, hard=1)
+    np.testing.assert_allclose(kept.action, [0.0, -1.0], atol=1e-9)
+    assert kept.violation == pytest.approx(0.8)
