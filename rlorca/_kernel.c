@@ -1152,8 +1152,13 @@ static int grid_block(const Others *o, double x, double y, Py_ssize_t *from, Py_
 #define MAX_REACH 2 /* GRID_REACH and close_pairs' reach at most this */
 #define GRID_REACH 2 /* cells a side of the agent's own that the neighbour search looks in */
 
-/* Takes other j at squared distance d into the k nearest so far, near[0 .. *k) in order (at
- * most k_max) */
+/* The others within range of an agent: squared distance d[c] and index i[c] (room for all) */
+typedef struct {
+    double *d;
+    int64_t *i;
+} Candidates;
+
+/* Takes candidate (d, j) into the k nearest so far, near[0 .. *k) in order (at most k_max) */
 static inline void take_nearest(Near *near, int *k, int k_max, double d, int64_t j) {
     int at = *k;
     if (at == k_max) {
@@ -1171,26 +1176,37 @@ static inline void take_nearest(Near *near, int *k, int k_max, double d, int64_t
 }
 
 /* rlorca.neighbours.nearest_within: the at most k_max others strictly within range, nearest
- * first, ties by index, `skip` (the agent itself among the others, or -1) left out. The k
- * nearest in a total order: the same whatever order the others are looked at in. */
+ * first, ties by index, `skip` (the agent itself among the others, or -1) left out. Those in
+ * range are gathered first, without a branch (whether one is in range is a coin toss to the
+ * branch predictor), then inserted into the k nearest so far: the k first in the total order
+ * of (d, index), the same whatever order the others are looked at in. */
 static int select_neighbours(const Params *p, const Others *o, double x, double y, int64_t skip, int k_max,
-                             Near *near, int64_t *chosen) {
-    double limit = p->sensing_range * p->sensing_range;
-    int k = 0;
+                             const Candidates *cand, int64_t *chosen) {
+    double limit = p->sensing_range * p->sensing_range, *cd = cand->d;
+    int64_t *ci = cand->i;
+    Py_ssize_t c = 0;
     if (o->cells == NULL || !isfinite(x) || !isfinite(y)) {
         for (Py_ssize_t j = 0; j < o->m; ++j) {
             double dx = o->pos[2 * j] - x, dy = o->pos[2 * j + 1] - y, d = dx * dx + dy * dy;
-            if (d < limit && j != skip) take_nearest(near, &k, k_max, d, j);
+            cd[c] = d;
+            ci[c] = j;
+            c += (d < limit) & (j != skip);
         }
     } else {
         Py_ssize_t from[2 * MAX_REACH + 1], to[2 * MAX_REACH + 1];
         int columns = grid_block(o, x, y, from, to);
-        for (int c = 0; c < columns; ++c)
-            for (Py_ssize_t e = from[c]; e < to[c]; ++e) {
+        for (int col = 0; col < columns; ++col)
+            for (Py_ssize_t e = from[col]; e < to[col]; ++e) {
                 double dx = o->cell_pos[2 * e] - x, dy = o->cell_pos[2 * e + 1] - y, d = dx * dx + dy * dy;
-                if (d < limit && o->cells[e].index != skip) take_nearest(near, &k, k_max, d, o->cells[e].index);
+                int64_t j = o->cells[e].index;
+                cd[c] = d;
+                ci[c] = j;
+                c += (d < limit) & (j != skip);
             }
     }
+    int k = c < k_max ? (int)c : k_max, taken = 0;
+    Near near[MAX_K];
+    for (Py_ssize_t a = 0; a < c; ++a) take_nearest(near, &taken, k_max, cd[a], ci[a]);
     for (int j = 0; j < k; ++j) chosen[j] = near[j].i;
     return k;
 }
@@ -1206,7 +1222,7 @@ typedef struct {
 } Scratch;
 
 static void decide_agent(const Params *p, const Statuses *st, const Model *m, const Policy *pol, int method,
-                         const Inputs *in, Py_ssize_t i, const Others *others, int k_max, Near *near,
+                         const Inputs *in, Py_ssize_t i, const Others *others, int k_max, const Candidates *cand,
                          const ObstacleMap *om, int slots, const Scratch *scratch, const Outputs *out) {
     int64_t skip = in->skip[i];
     const double *state = in->states + m->state_size * i, *vel = in->velocities + 2 * i, *goal = in->goals + 2 * i;
@@ -1225,7 +1241,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     aim[0] = aim[1] = 0.0;
 
     /* 1. the K nearest neighbours in range */
-    int k = select_neighbours(p, others, state[0], state[1], skip, k_max, near, chosen);
+    int k = select_neighbours(p, others, state[0], state[1], skip, k_max, cand, chosen);
     out->count[i] = k;
     out->obstacle_count[i] = 0;
     for (int j = k; j < k_max; ++j) chosen[j] = -1;
@@ -1450,7 +1466,7 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
     PyObject *result = NULL;
     Py_buffer b_widths = {0}, b_theta = {0}, b_inv = {0};
     int have_policy = 0;
-    Near *near = NULL;
+    Candidates cand = {NULL, NULL};
     Others others = {0};
     Scratch scratch = {0};
     Params p;
@@ -1522,22 +1538,24 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
 #define TAKE(name, ctype, code, fixed, per_k, per_line) out.name = b_##name.buf;
     OUTPUTS(TAKE)
 #undef TAKE
-    near = PyMem_Malloc((size_t)k_max * sizeof(Near));
+    cand.d = PyMem_Malloc((others.m > 0 ? others.m : 1) * sizeof(double));
+    cand.i = PyMem_Malloc((others.m > 0 ? others.m : 1) * sizeof(int64_t));
     scratch.edges = PyMem_Malloc((om.count > 0 ? om.count : 1) * sizeof(EdgeNear));
     scratch.projected = PyMem_Malloc(4 * (size_t)slots * sizeof(double));
     scratch.qp = PyMem_Malloc(qp_scratch_size((size_t)slots) * sizeof(double));
-    if (!near || !scratch.edges || !scratch.projected || !scratch.qp || grid_build(&others, p.sensing_range, GRID_REACH) < 0) {
+    if (!cand.d || !cand.i || !scratch.edges || !scratch.projected || !scratch.qp || grid_build(&others, p.sensing_range, GRID_REACH) < 0) {
         PyErr_NoMemory();
         goto done;
     }
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n; ++i)
-        decide_agent(&p, &st, model, &pol, method, &in, i, &others, k_max, near, &om, slots, &scratch, &out);
+        decide_agent(&p, &st, model, &pol, method, &in, i, &others, k_max, &cand, &om, slots, &scratch, &out);
     Py_END_ALLOW_THREADS
     result = Py_None;
     Py_INCREF(result);
 done:
-    PyMem_Free(near);
+    PyMem_Free(cand.d);
+    PyMem_Free(cand.i);
     PyMem_Free(scratch.edges);
     PyMem_Free(scratch.projected);
     PyMem_Free(scratch.qp);
