@@ -1607,33 +1607,49 @@ static PyObject *close_pairs(PyObject *self, PyObject *args, PyObject *kwargs) {
     double *dout = b_d.buf, limit = cutoff * cutoff;
     const double *pos = o.pos;
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t a = 0; a < o.m; ++a) {
-        double x = pos[2 * a], y = pos[2 * a + 1];
-#define PAIR(b)                                                                        \
+    /* others a and b at (x, y) and (bx, by): a pair when strictly closer than the cutoff */
+#define PAIR(a, b, x, y, bx, by)                                                           \
     do {                                                                               \
-        Py_ssize_t _b = (b);                                                           \
-        if (_b > a) {                                                                  \
-            double dx = x - pos[2 * _b], dy = y - pos[2 * _b + 1], dd = dx * dx + dy * dy; \
-            if (dd <= limit * (1.0 + 1e-9) && sqrt(dd) < cutoff) {                     \
-                if (count < cap) {                                                     \
-                    io[count] = a;                                                     \
-                    jo[count] = _b;                                                    \
-                    dout[count] = sqrt(dd);                                            \
-                }                                                                      \
-                ++count;                                                               \
+        double dx = (x) - (bx), dy = (y) - (by), dd = dx * dx + dy * dy;               \
+        if (dd <= limit * (1.0 + 1e-9) && sqrt(dd) < cutoff) {                         \
+            if (count < cap) {                                                         \
+                io[count] = (a) < (b) ? (a) : (b);                                     \
+                jo[count] = (a) < (b) ? (b) : (a);                                     \
+                dout[count] = sqrt(dd);                                                \
             }                                                                          \
+            ++count;                                                                   \
         }                                                                              \
     } while (0)
-        if (o.cells == NULL || !isfinite(x) || !isfinite(y)) {
-            for (Py_ssize_t b = a + 1; b < o.m; ++b) PAIR(b);
-            continue;
+    if (o.starts) {
+        /* cell by cell, each pair once: with the later ones of the same cell, then with the
+         * cell above and the three of the next column (the forward half of the 3 x 3 block) */
+        for (int64_t key = 0; key < o.n_keys; ++key)
+            for (Py_ssize_t e = o.starts[key]; e < o.starts[key + 1]; ++e) {
+                int64_t a = o.cells[e].index;
+                double x = o.cell_pos[2 * e], y = o.cell_pos[2 * e + 1];
+                Py_ssize_t from[2], to[2];
+                grid_run(&o, key, key + 1, &from[0], &to[0]);
+                grid_run(&o, key + o.width - 1, key + o.width + 1, &from[1], &to[1]);
+                from[0] = e + 1;
+                for (int run = 0; run < 2; ++run)
+                    for (Py_ssize_t f = from[run]; f < to[run]; ++f)
+                        PAIR(a, o.cells[f].index, x, y, o.cell_pos[2 * f], o.cell_pos[2 * f + 1]);
+            }
+    } else {
+        for (Py_ssize_t a = 0; a < o.m; ++a) {
+            double x = pos[2 * a], y = pos[2 * a + 1];
+            if (o.cells == NULL || !isfinite(x) || !isfinite(y)) {
+                for (Py_ssize_t b = a + 1; b < o.m; ++b) PAIR(a, b, x, y, pos[2 * b], pos[2 * b + 1]);
+                continue;
+            }
+            Py_ssize_t from[2 * MAX_REACH + 1], to[2 * MAX_REACH + 1];
+            int columns = grid_block(&o, x, y, from, to);
+            for (int c = 0; c < columns; ++c)
+                for (Py_ssize_t e = from[c]; e < to[c]; ++e)
+                    if (o.cells[e].index > a) PAIR(a, o.cells[e].index, x, y, o.cell_pos[2 * e], o.cell_pos[2 * e + 1]);
         }
-        Py_ssize_t from[2 * MAX_REACH + 1], to[2 * MAX_REACH + 1];
-        int columns = grid_block(&o, x, y, from, to);
-        for (int c = 0; c < columns; ++c)
-            for (Py_ssize_t e = from[c]; e < to[c]; ++e) PAIR(o.cells[e].index);
-#undef PAIR
     }
+#undef PAIR
     Py_END_ALLOW_THREADS
     result = PyLong_FromSsize_t(count);
 done:
