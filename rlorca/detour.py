@@ -1,5 +1,5 @@
-"""Detours round standing agents: what an agent aims at when those that have stopped wall
-its goal off.
+"""Detours round parked agents: what an agent aims at when those that have arrived wall its
+goal off.
 
 An agent that has parked at its goal never moves again, and a bicycle does not step aside
 as RVO2's holonomic discs do, so in a dense crowd the agents that have arrived become
@@ -7,20 +7,27 @@ static obstacles: walls of discs between the agents still driving and their goal
 policy reacts to each neighbour alone and steers at the goal; ORCA keeps it off the wall,
 and nothing brings it round, so it stops nose-on to the wall and backs off and comes back
 to the same place (docs/density.md watched it happen). Round a static wall the answer is a
-route (:mod:`rlorca.routes`); here the walls are the neighbours that stand:
+route (:mod:`rlorca.routes`); here the walls are the neighbours that have parked:
 
-*An agent on the move whose straight way to its goal is walled off by the neighbours it
-sees standing aims the policy along the shortest path round them.*
+*An agent routes round the agents parked at their goals as it would round static
+obstacles: when those it sees wall off the straight way to its goal, it aims its policy
+along the shortest path round them.*
 
-On the move: its own speed is at least ``DecisionParams.standing_speed``. To an agent that
-stands, the neighbours standing too are most likely a jam it is part of, which clears when
-it and they move, not a wall; a crowd that starts at rest (the flowers) would otherwise set
-out round itself (flower 14 at 2.5 diameters: 2 of 14 home with detours for every agent, 11
-without any, 10 with this rule). An agent that stands still nose-on to a wall is backed off
-by the stall watch (:mod:`rlorca.recovery`), and reversing it is on the move again.
+Parked: arrived at its own goal (within the arrival radius, for good: it holds there). The
+decision is told it, not guessed: the simulator has every agent's arrival, and an agent
+process gets its neighbours' in each view (``nbr_arrived``, docs/protocol.md), so the two
+compute the same detour. Agents that have merely stopped are not walls: in a jam (the
+centre of a circle, where everyone brakes together) they are the crowd, which clears when
+they move, and routing round them is what jammed the results table's circle of 12 into a
+ring (docs/density.md). That earlier form, detours round every neighbour slower than
+``DecisionParams.standing_speed`` for agents on the move, is kept as
+``RecoveryParams.detour_round = "standing"`` for the ablation.
 
-Each standing neighbour j (slower than ``DecisionParams.standing_speed``) among the K an
-agent i sees is a disc it must keep its centre out of, of radius ``r_i + r_j + 2 m`` (both
+Every agent that has not arrived and is not backing off takes the detour, moving or not: a
+parked wall stays a wall whether the agent facing it stands or drives.
+
+Each parked neighbour j among the K an agent i sees (in the "standing" form: each one
+slower than ``DecisionParams.standing_speed``) is a disc it must keep its centre out of, of radius ``r_i + r_j + 2 m`` (both
 radii enlarged by the safety margin ``m``, as in the ORCA half-planes). If the segment from
 the agent to its goal clears every such disc, the policy sees the goal. Otherwise the
 shortest path is searched in the visibility graph of the discs, each replaced by the
@@ -108,20 +115,26 @@ def shortest_path(start: np.ndarray, goal: np.ndarray, centres: np.ndarray, radi
 
 def detour_goal(position: np.ndarray, velocity: np.ndarray, goal: np.ndarray, radius: float,
                 nbr_positions: np.ndarray, nbr_velocities: np.ndarray, nbr_radii: np.ndarray, standing_speed: float,
-                safety_margin: float) -> np.ndarray:
+                safety_margin: float, nbr_parked: np.ndarray | None = None) -> np.ndarray:
     """The goal ``(2,)`` the policy of an agent at ``position (2,)`` moving at ``velocity
     (2,)`` [m/s] with its ``goal (2,)`` and ``radius`` [m] is shown, given the neighbours it sees (``nbr_positions``,
-    ``nbr_velocities (M, 2)``, ``nbr_radii (M,)``, in id order): ``goal`` itself when the
-    standing ones leave the straight way free or the agent stands itself, else the goal moved onto the first leg of
-    the shortest path round them, as far as that path is long (the module's docstring)."""
+    ``nbr_velocities (M, 2)``, ``nbr_radii (M,)``, in id order) and which of them have
+    parked at their goals (``nbr_parked (M,)`` bool): ``goal`` itself when the parked ones
+    leave the straight way free, else the goal moved onto the first leg of the shortest path
+    round them, as far as that path is long (the module's docstring). ``nbr_parked`` None:
+    the "standing" form, round those slower than ``standing_speed``, and only for an agent
+    that moves at least that fast itself."""
     goal = np.asarray(goal, dtype=float)
     vx, vy = float(velocity[0]), float(velocity[1])
-    if len(nbr_positions) == 0 or vx * vx + vy * vy < standing_speed * standing_speed:
+    if len(nbr_positions) == 0 or (nbr_parked is None and vx * vx + vy * vy < standing_speed * standing_speed):
         return goal
     position = np.asarray(position, dtype=float)
     nbr_positions = np.asarray(nbr_positions, dtype=float).reshape(-1, 2)
     nbr_velocities = np.asarray(nbr_velocities, dtype=float).reshape(-1, 2)
-    standing = np.einsum("mi,mi->m", nbr_velocities, nbr_velocities) < standing_speed * standing_speed
+    if nbr_parked is None:
+        standing = np.einsum("mi,mi->m", nbr_velocities, nbr_velocities) < standing_speed * standing_speed
+    else:
+        standing = np.asarray(nbr_parked, dtype=bool).reshape(-1)
     centres = nbr_positions[standing]
     keep_out = float(radius) + np.asarray(nbr_radii, dtype=float).reshape(-1)[standing] + 2.0 * safety_margin
     outside = ((np.linalg.norm(centres - position, axis=1) > keep_out)
@@ -142,11 +155,12 @@ def detour_goal(position: np.ndarray, velocity: np.ndarray, goal: np.ndarray, ra
 
 def detour_goals(positions: np.ndarray, goals: np.ndarray, radii: np.ndarray, velocities: np.ndarray,
                  active: np.ndarray, max_neighbours: int, sensing_range: float, standing_speed: float,
-                 safety_margin: float) -> np.ndarray:
+                 safety_margin: float, parked: np.ndarray | None = None) -> np.ndarray:
     """:func:`detour_goal` for N agents that see each other (``positions``, ``goals``,
     ``velocities (N, 2)``, ``radii (N,)``), each its K = ``max_neighbours`` nearest others
-    within ``sensing_range``, as the decision sees them; ``active (N,)`` says which agents
-    to compute for (the others keep their goal). ``(N, 2)``."""
+    within ``sensing_range``, as the decision sees them, round those ``parked (N,)`` (None:
+    the "standing" form); ``active (N,)`` says which agents to compute for (the others keep
+    their goal). ``(N, 2)``."""
     from rlorca.neighbours import neighbour_table
 
     positions = np.asarray(positions, dtype=float)
@@ -154,16 +168,22 @@ def detour_goals(positions: np.ndarray, goals: np.ndarray, radii: np.ndarray, ve
     velocities = np.asarray(velocities, dtype=float)
     radii = np.asarray(radii, dtype=float)
     idx, mask = neighbour_table(positions, int(max_neighbours), sensing_range)
-    standing = mask & (np.einsum("nki,nki->nk", velocities[idx], velocities[idx]) < standing_speed * standing_speed)
-    # Only agents whose straight way a standing neighbour may block (to within 1e-6 m;
+    if parked is None:
+        standing = mask & (np.einsum("nki,nki->nk", velocities[idx], velocities[idx]) < standing_speed * standing_speed)
+    else:
+        parked = np.asarray(parked, dtype=bool)
+        standing = mask & parked[idx]
+    # Only agents whose straight way a parked (standing) neighbour may block (to within 1e-6 m;
     # detour_goal decides the others exactly) need the one-agent function.
     keep_out = radii[:, None] + radii[idx] + 2.0 * safety_margin
     clearance = _segment_clearances(positions, out, positions[idx], keep_out)  # (N, K)
     maybe = standing & (clearance < 1e-6)
     moving = velocities[:, 0] * velocities[:, 0] + velocities[:, 1] * velocities[:, 1] >= standing_speed * standing_speed
+    if parked is not None:  # round parked agents: whether it moves or not (the module's docstring)
+        moving = np.ones(len(positions), dtype=bool)
     candidates = np.flatnonzero(np.asarray(active, dtype=bool) & moving & np.any(maybe, axis=1))
     for i in candidates:
         seen = np.sort(idx[i][mask[i]])  # in id order, as an agent process is given them
         out[i] = detour_goal(positions[i], velocities[i], out[i], float(radii[i]), positions[seen], velocities[seen], radii[seen],
-                             standing_speed, safety_margin)
+                             standing_speed, safety_margin, None if parked is None else parked[seen])
     return out

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -75,12 +76,16 @@ class RecoveryParams:
     """[s] the longest an escape lasts."""
     escape: bool = True
     """False: no orbit watch (the policy always sees the goal)."""
-    detour: bool = False
-    """True: an agent on the move whose straight way to its goal is walled off by
-    neighbours standing in it aims its policy along the shortest path round them
-    (:mod:`rlorca.detour`). Off by default: on the density sweep's tuning set it brings
-    more agents home in dense random crowds but jams the 12-agent circle of the results
-    table (docs/density.md, "Detours")."""
+    detour: bool = True
+    """An agent whose straight way to its goal is walled off by neighbours parked at their
+    goals aims its policy along the shortest path round them, as round static obstacles
+    (:mod:`rlorca.detour`; docs/density.md, "Detours round parked agents"). False: the
+    policy always sees the goal (or the route's waypoint, or an orbit's escape waypoint)."""
+    detour_round: Literal["parked", "standing"] = "parked"
+    """What a detour goes round: "parked", the neighbours that have arrived at their goals
+    (an agent process is told them in its views); "standing", every neighbour slower than
+    ``DecisionParams.standing_speed``, for agents on the move (the earlier form, which jams
+    the results table's circle of 12: the ablation of docs/density.md)."""
 
     def __post_init__(self) -> None:
         for name in ("stall_time", "stall_distance", "back_off_time", "orbit_range", "orbit_time",
@@ -90,6 +95,8 @@ class RecoveryParams:
         if not self.escape_end < self.escape_distance:
             raise ValueError(f"RecoveryParams.escape_end ({self.escape_end}) must be below escape_distance "
                              f"({self.escape_distance}): the waypoint lies beyond where the escape ends")
+        if self.detour_round not in ("parked", "standing"):
+            raise ValueError(f"RecoveryParams.detour_round must be 'parked' or 'standing', got {self.detour_round!r}")
 
 
 class Recovery:

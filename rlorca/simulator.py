@@ -118,10 +118,11 @@ class Simulator:
         backing = self.recovery.update(self.time, positions, self.metrics.arrived, targets, self.states[:, 2],
                                        self.fleet.min_turn_radii)
         goals = self.recovery.policy_goals(targets)  # an orbit's escape waypoint, or the target
-        if self.recovery.params.detour:  # round the neighbours standing in the way (rlorca.detour)
+        if self.recovery.params.detour:  # round the neighbours parked in the way (rlorca.detour)
             p = self.params
             goals = detour_goals(positions, goals, self.fleet.radii, self.velocities, ~(self.metrics.arrived | backing),
-                                 p.max_neighbours, p.sensing_range, p.standing_speed, p.safety_margin)
+                                 p.max_neighbours, p.sensing_range, p.standing_speed, p.safety_margin,
+                                 self.metrics.arrived if self.recovery.params.detour_round == "parked" else None)
         self.policy_goals = goals
         # Each agent's symmetry breaker, as its agent process computes it (rlorca.nudge).
         perturbation = nudges(self.scenario.seed, self.ids, self.tick) if self.params.nudge else None

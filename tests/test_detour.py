@@ -1,5 +1,5 @@
-"""Detours round standing agents (rlorca.detour): cases checkable by hand, and the crowd
-version against the one-agent one."""
+"""Detours round parked agents (rlorca.detour), and the earlier form round standing ones:
+cases checkable by hand, and the crowd version against the one-agent one."""
 
 from __future__ import annotations
 
@@ -71,10 +71,23 @@ def test_a_neighbour_standing_on_the_goal_or_on_the_agent_is_left_out():
     assert np.array_equal(goal_for([0, 0], [4, 0], [[0.3, 0.0]]), [4, 0])
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_the_crowd_version_is_the_one_agent_version_for_each(seed):
+def test_round_parked_agents_only_the_parked_ones_are_walls():
+    """The "parked" form: a neighbour that has stopped without arriving is left to ORCA (in
+    a jam it is the crowd, not a wall); one parked at its goal is gone round, also by an
+    agent that stands itself."""
+    goal, wall = np.array([4.0, 0.0]), np.array([[2.0, 0.0]])
+    still, r = np.zeros((1, 2)), np.full(1, R)
+    for own in (np.array([0.5, 0.0]), np.zeros(2)):
+        assert np.array_equal(detour_goal(np.zeros(2), own, goal, R, wall, still, r, STANDING, M, np.array([False])), goal)
+        shown = detour_goal(np.zeros(2), own, goal, R, wall, still, r, STANDING, M, np.array([True]))
+        assert np.array_equal(shown, goal_for([0, 0], goal, wall))  # the same path as the standing form's
+
+
+@pytest.mark.parametrize("seed, form", [(s, f) for s in range(6) for f in ("standing", "parked")])
+def test_the_crowd_version_is_the_one_agent_version_for_each(seed, form):
     """detour_goals (the simulator's) gives each agent, bit for bit, what detour_goal gives
-    it from its own K nearest neighbours in range in id order (what an agent process does)."""
+    it from its own K nearest neighbours in range in id order (what an agent process does),
+    round the standing ones or round the parked ones."""
     rng = np.random.default_rng(seed)
     n, k, sensing = 40, 10, 5.0
     positions = rng.uniform(-4, 4, (n, 2))
@@ -82,13 +95,17 @@ def test_the_crowd_version_is_the_one_agent_version_for_each(seed):
     velocities = np.where(rng.random((n, 1)) < 0.6, 0.0, rng.normal(0, 0.5, (n, 2)))
     radii = rng.uniform(0.2, 0.3, n)
     active = rng.random(n) < 0.8
-    out = detour_goals(positions, goals, radii, velocities, active, k, sensing, STANDING, M)
+    parked = None
+    if form == "parked":  # those parked have arrived, so compute for the others
+        parked = rng.random(n) < 0.4
+        active &= ~parked
+    out = detour_goals(positions, goals, radii, velocities, active, k, sensing, STANDING, M, parked)
     moved = 0
     for i in range(n):
         others = np.delete(np.arange(n), i)
         seen = np.sort(others[nearest_within(positions[i], positions[others], k, sensing)])
         alone = detour_goal(positions[i], velocities[i], goals[i], radii[i], positions[seen], velocities[seen], radii[seen],
-                            STANDING, M) if active[i] else goals[i]
+                            STANDING, M, None if parked is None else parked[seen]) if active[i] else goals[i]
         assert np.array_equal(out[i], alone), i
         moved += not np.array_equal(out[i], goals[i])
     assert moved > 0  # the case is exercised
@@ -101,15 +118,18 @@ def test_an_agent_that_stands_itself_is_not_sent_round():
     assert np.array_equal(shown, [4.0, 0.0])
 
 
-def test_the_lockstep_case_of_test_runtime_cli_takes_detours():
-    """random 6 at 2.5 diameters, seed 3, with detours on: the run tests/test_runtime_cli.py
-    holds the networked agents to eval on must exercise them."""
+@pytest.mark.parametrize("form", ["parked", "standing"])
+def test_the_lockstep_case_of_test_runtime_cli_takes_detours(form):
+    """random 6 at 2.5 diameters, seed 3, with the shipped parameters (detours round parked
+    agents) and with the standing form: the runs tests/test_runtime_cli.py holds the
+    networked agents to eval on must exercise them."""
     from rlorca.policy import load_policy
     from rlorca.recovery import RecoveryParams
     from rlorca.scenarios import make_scenario
     from rlorca.simulator import Simulator
 
-    sim = Simulator(make_scenario("random", 6, 2.5, 3), policy=load_policy(), recovery=RecoveryParams(detour=True))
+    sim = Simulator(make_scenario("random", 6, 2.5, 3), policy=load_policy(), recovery=RecoveryParams(detour_round=form))
+    assert sim.recovery.params.detour  # on by default
     detoured = 0
     while not sim.finished:
         sim.step()

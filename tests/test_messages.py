@@ -28,7 +28,7 @@ def _view(**changes):
     message = msgpack.unpackb(pack_view(
         7, 1, np.array([1.0, 2.0, 0.5, 0.3]), np.array([0.2, 0.1]), np.array([5.0, 5.0]), False,
         np.array([0, 1, 3], dtype="<i4").tobytes(),
-        np.arange(12, dtype="<f8").tobytes(), 1234.5, 4), raw=False)
+        np.arange(12, dtype="<f8").tobytes(), b"\x00\x01\x00", 1234.5, 4), raw=False)
     message.update(changes)
     return msgpack.packb(message, use_bin_type=True)
 
@@ -43,16 +43,18 @@ def test_a_view_round_trips_bit_for_bit_and_drops_the_recipient_itself():
     state = np.array([1.0 / 3.0, -2.0 / 7.0, math.pi, 0.1 + 0.2])
     nbr = np.array([[1.0, 2.0, 3.0, 4.0], [np.nextafter(1.0, 2.0), -0.0, 1e-300, 5.0]])
     payload = pack_view(3, 1, state, np.array([0.1, 0.2]), np.array([9.0, 8.0]), True,
-                        np.array([1, 4], dtype="<i4").tobytes(), nbr.tobytes(), 10.0, 3)
+                        np.array([1, 4], dtype="<i4").tobytes(), nbr.tobytes(), b"\x00\x01", 10.0, 3)
     view = unpack_view(payload, agent=1, agents=5)
     assert view.tick == 3 and view.arrived is True and view.reach == 3
     assert np.array_equal(view.state, state)
     assert view.nbr_ids.tolist() == [4]
     assert np.array_equal(view.nbr, nbr[1:])
+    assert view.nbr_arrived.tolist() == [True]
 
 
 @pytest.mark.parametrize("changes, reason", [
     ({"v": 1}, "schema version"),  # the version before reach and the summary fields
+    ({"v": 2}, "schema version.*expected 3"),  # the version before nbr_arrived
     ({"v": SCHEMA_VERSION + 1}, "schema version"),
     ({"v": float(SCHEMA_VERSION)}, "schema version"),
     ({"tick": -1}, "tick"),
@@ -69,13 +71,18 @@ def test_a_view_round_trips_bit_for_bit_and_drops_the_recipient_itself():
     ({"arrived": 1}, "bool.*arrived"),
     ({"nbr_ids": b"\x00\x00\x00"}, "multiple of 4"),
     ({"nbr_ids": "abcd"}, "bytes.*nbr_ids"),
-    ({"nbr_ids": np.array([0, 9], dtype="<i4").tobytes(), "nbr": np.zeros(8).tobytes()}, "outside"),
-    ({"nbr_ids": np.array([3, 1], dtype="<i4").tobytes(), "nbr": np.zeros(8).tobytes()}, "ascending"),
+    ({"nbr_ids": np.array([0, 9], dtype="<i4").tobytes(), "nbr": np.zeros(8).tobytes(), "nbr_arrived": b"\0\0"},
+     "outside"),
+    ({"nbr_ids": np.array([3, 1], dtype="<i4").tobytes(), "nbr": np.zeros(8).tobytes(), "nbr_arrived": b"\0\0"},
+     "ascending"),
     ({"nbr": np.zeros(11).tobytes()}, "bytes"),
     ({"nbr": np.full(12, np.nan).tobytes()}, "NaN"),
     ({"nbr": [1.0] * 12}, "bytes.*nbr"),
     ({"nbr": msgpack.ExtType(1, b"x")}, "ext.*nbr"),
     ({"extra": 1}, "unknown"),
+    ({"nbr_arrived": b"\x00\x01"}, "nbr_arrived holds 2 bytes, expected 3"),
+    ({"nbr_arrived": b"\x00\x02\x00"}, "nbr_arrived holds a byte other than 0 or 1"),
+    ({"nbr_arrived": [0, 1, 0]}, "bytes.*nbr_arrived"),
     ({"reach": 65}, "reach"),
     ({"reach": -1}, "reach"),
     ({"reach": 2.0}, "reach"),
@@ -188,10 +195,11 @@ def test_the_schemas_write_the_bytes_msgpack_writes_for_the_same_map():
     docs/protocol.md, byte for byte what msgpack.packb gives the same fields in the same
     order (so any msgpack client reads them, and the decoders read what such a client writes)."""
     view = pack_view(300, 1, np.array([1.0, -2.5, 0.5, 0.3]), np.array([0.2, 0.1]), np.array([5.0, 5.0]), True,
-                     np.array([0, 3], dtype="<i4").tobytes(), np.arange(8, dtype="<f8").tobytes(), 1234.5, 10)
+                     np.array([0, 3], dtype="<i4").tobytes(), np.arange(8, dtype="<f8").tobytes(), b"\x01\x00",
+                     1234.5, 10)
     assert view == msgpack.packb(msgpack.unpackb(view, raw=False), use_bin_type=True)
     assert list(msgpack.unpackb(view, raw=False)) == ["v", "tick", "id", "state", "vel", "goal", "arrived",
-                                                      "nbr_ids", "nbr", "sent", "reach"]
+                                                      "nbr_ids", "nbr", "nbr_arrived", "sent", "reach"]
     action = pack_action(2, 7, (0.1, -1.0), (0.2, -1.5), 1, False, 55.0, 3, 4, 5)
     assert action == msgpack.packb({"v": SCHEMA_VERSION, "id": 2, "tick": 7, "action": [0.1, -1.0],
                                     "combined": [0.2, -1.5], "status": 1, "backing": False, "compute_us": 55.0,
@@ -213,6 +221,7 @@ def test_what_a_foreign_world_may_write_is_accepted(changes):
     assert view.state.tolist() == [float(x) for x in message["state"]] and view.sent == float(message["sent"])
     assert view.nbr_ids.tolist() == [0, 3]  # the recipient's own row dropped
     assert np.array_equal(view.nbr, np.frombuffer(message["nbr"]).reshape(3, 4)[[0, 2]])
+    assert view.nbr_arrived.tolist() == [False, False]  # agent 1's own flag dropped with its row
 
 
 def test_an_infinity_among_the_neighbours_is_found_wherever_it_is():

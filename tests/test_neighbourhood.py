@@ -115,10 +115,12 @@ def test_views_pack_ids_and_rows_little_endian():
     positions = np.array([[0.5, 0.5], [1.0, 1.0], [12.0, 0.0]])
     public = np.arange(12.0).reshape(3, 4)
     public[:, :2] = positions
-    views = Neighbourhoods(5.0, 10).views(positions, public)
+    views = Neighbourhoods(5.0, 10).views(positions, public, arrived=np.array([False, True, True]))
     assert np.frombuffer(views[0][0], dtype="<i4").tolist() == [1]
     assert np.array_equal(np.frombuffer(views[0][1], dtype="<f8").reshape(-1, 4), public[1:2])
-    assert views[2] == (b"", b"")
+    assert views[0][2] == b"\x01" and views[1][2] == b"\x00"  # agent 1 has arrived, agent 0 not
+    assert views[2] == (b"", b"", b"")
+    assert Neighbourhoods(5.0, 10).views(positions, public)[0][2] == b"\x00"  # no flags given: none arrived
 
 
 def test_cells_hold_the_range_and_the_reach_of_a_roll_forward():
@@ -171,7 +173,9 @@ def test_choosing_for_all_agents_at_once_equals_the_definition_one_cell_at_a_tim
         told = hood.told(positions, public, horizons)
         expected = _told_one_cell_at_a_time(hood, positions, public, horizons)
         assert [t.tolist() for t in told] == [e.tolist() for e in expected], trial
-        views = hood.views(positions, public, horizons)
-        for (ids, rows), e in zip(views, expected):
+        arrived = rng.uniform(size=n) < 0.3
+        views = hood.views(positions, public, horizons, arrived=arrived)
+        for (ids, rows, flags), e in zip(views, expected):
             assert np.frombuffer(ids, "<i4").tolist() == e.tolist()
             assert np.array_equal(np.frombuffer(rows, "<f8").reshape(-1, 4), public[e])
+            assert np.frombuffer(flags, np.bool_).tolist() == arrived[e].tolist()

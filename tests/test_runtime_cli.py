@@ -37,13 +37,17 @@ def _summary(run_dir):
     (("--scenario", "random", "--agents", "6", "--seed", "2"), True),
     (("--scenario", "flower", "--agents", "12", "--dynamics", "mix", "--radius", "0.2:0.4", "--seed", "3"), False),
     (("--scenario", "corridor", "--agents", "4", "--max-time", "12"), False),  # the map and the routes too
-    (("--scenario", "random", "--agents", "6", "--spacing", "2.5", "--seed", "3", "--params", "detour.json"),
-     False),  # detours round standing agents (rlorca.detour): tests/test_detour.py counts them
+    # detours round parked agents (rlorca.detour, on by default; each agent is told its
+    # neighbours' arrival in the view): tests/test_detour.py counts them in this run
+    (("--scenario", "random", "--agents", "6", "--spacing", "2.5", "--seed", "3"), False),
+    # and the earlier form, round standing agents (the ablation's)
+    (("--scenario", "random", "--agents", "6", "--spacing", "2.5", "--seed", "3", "--params", "standing.json"),
+     False),
 ])
 def test_lockstep_launch_is_exact_against_eval(tmp_path, scenario, from_setup):
     """And each reproduces the other from its setup.json: `swarm launch --setup` from the
     eval's (which steps in lockstep), `swarm eval --setup` from the launch's."""
-    (tmp_path / "detour.json").write_text('{"detour": true}')
+    (tmp_path / "standing.json").write_text('{"detour_round": "standing"}')
     eval_dir, launch_dir = tmp_path / "eval", tmp_path / "launch"
     ran = run_swarm("eval", *scenario, "--headless", "--out", eval_dir, cwd=tmp_path)
     assert ran.returncode == 0, ran.stderr

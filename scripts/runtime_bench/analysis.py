@@ -140,7 +140,7 @@ def view_overhead() -> int:
 
     from swarm.net.messages import pack_view
 
-    return len(pack_view(0, 0, np.zeros(4), np.zeros(2), np.zeros(2), False, b"", b"", 0.0, 10))
+    return len(pack_view(0, 0, np.zeros(4), np.zeros(2), np.zeros(2), False, b"", b"", b"", 0.0, 10))
 
 
 # -- the document ---------------------------------------------------------------------------

@@ -26,7 +26,7 @@ import msgpack
 import msgspec
 import numpy as np
 
-SCHEMA_VERSION = 2  # docs/protocol.md, "Versioning": 2 added the view's reach and the action's summary fields
+SCHEMA_VERSION = 3  # docs/protocol.md, "Versioning": 3 added the view's nbr_arrived and the recovery map's detour_round
 MAX_ACTION_BYTES = 1024  # [bytes] an action message is ~150
 MAX_VIEW_BYTES = 1 << 20  # [bytes] a view with thousands of neighbours still fits
 MAX_CONFIG_BYTES = 1 << 20
@@ -104,7 +104,7 @@ Count = Annotated[int, msgspec.Meta(ge=0, le=2**62)]
 
 
 class _ViewWire(msgspec.Struct, forbid_unknown_fields=True):
-    v: Literal[2]  # SCHEMA_VERSION
+    v: Literal[3]  # SCHEMA_VERSION
     tick: Annotated[int, msgspec.Meta(ge=0, le=2**31 - 1)]
     id: Annotated[int, msgspec.Meta(ge=0)]
     state: tuple[Finite, Finite, Finite, Finite]
@@ -113,12 +113,13 @@ class _ViewWire(msgspec.Struct, forbid_unknown_fields=True):
     arrived: bool
     nbr_ids: bytes
     nbr: bytes
+    nbr_arrived: bytes
     sent: Finite
     reach: Annotated[int, msgspec.Meta(ge=0, le=MAX_LEAD)]
 
 
 class _ActionWire(msgspec.Struct, forbid_unknown_fields=True, omit_defaults=True):
-    v: Literal[2]  # SCHEMA_VERSION
+    v: Literal[3]  # SCHEMA_VERSION
     id: Annotated[int, msgspec.Meta(ge=0)]
     tick: Annotated[int, msgspec.Meta(ge=0)]
     action: tuple[Finite, Finite]
@@ -135,7 +136,7 @@ class _ActionWire(msgspec.Struct, forbid_unknown_fields=True, omit_defaults=True
     binding: Count | None = None
 
 
-assert SCHEMA_VERSION == 2, "the schemas' Literal[2] say which version they decode"
+assert SCHEMA_VERSION == 3, "the schemas' Literal[3] say which version they decode"
 _VIEW_DECODER = msgspec.msgpack.Decoder(_ViewWire)
 _ACTION_DECODER = msgspec.msgpack.Decoder(_ActionWire)
 _ENCODER = msgspec.msgpack.Encoder()
@@ -175,6 +176,8 @@ class View:
     arrived: bool
     nbr_ids: np.ndarray  #: (M,) int32, ascending, without ``id``
     nbr: np.ndarray  #: (M, 4) [x m, y m, vx m/s, vy m/s]
+    #: (M,) bool: which of them have arrived at their goals (parked; rlorca.detour goes round them)
+    nbr_arrived: np.ndarray
     sent: float  #: [s] the world's wall clock (time.time()) when it published the view
     #: [ticks] the longest roll-forward the view holds everyone for: whoever the agent's
     #: decision could pick after rolling the snapshot forward this many ticks is among ``nbr``
@@ -189,12 +192,14 @@ def _floats(values) -> tuple[float, ...]:
 
 
 def pack_view(tick: int, agent: int, state: np.ndarray, velocity: np.ndarray, goal: np.ndarray,
-              arrived: bool, nbr_ids: bytes, nbr: bytes, sent: float, reach: int) -> bytes:
-    """``nbr_ids`` (int32 LE) and ``nbr`` (float64 LE, 4 per neighbour) already packed
+              arrived: bool, nbr_ids: bytes, nbr: bytes, nbr_arrived: bytes, sent: float, reach: int) -> bytes:
+    """``nbr_ids`` (int32 LE), ``nbr`` (float64 LE, 4 per neighbour) and ``nbr_arrived``
+    (one byte, 0 or 1, per neighbour) already packed
     (:meth:`swarm.runtime.neighbourhood.Neighbourhoods.views`) for a roll-forward of up to
     ``reach`` ticks."""
     return _ENCODER.encode(_ViewWire(SCHEMA_VERSION, int(tick), int(agent), _floats(state), _floats(velocity),
-                                     _floats(goal), bool(arrived), nbr_ids, nbr, float(sent), int(reach)))
+                                     _floats(goal), bool(arrived), nbr_ids, nbr, nbr_arrived, float(sent),
+                                     int(reach)))
 
 
 def unpack_view(payload: bytes, agent: int, agents: int) -> View:
@@ -203,13 +208,17 @@ def unpack_view(payload: bytes, agent: int, agents: int) -> View:
     m = _decode(_VIEW_DECODER, payload, MAX_VIEW_BYTES)
     if not 0 <= agent < agents or m.id != agent:
         raise InvalidMessage(f"id {m.id} on agent {agent}'s key")
-    raw_ids, raw_nbr = m.nbr_ids, m.nbr
+    raw_ids, raw_nbr, raw_arrived = m.nbr_ids, m.nbr, m.nbr_arrived
     if len(raw_ids) % 4:
         raise InvalidMessage(f"nbr_ids holds {len(raw_ids)} bytes, not raw int32 (a multiple of 4)")
     count = len(raw_ids) // 4
     if len(raw_nbr) != 32 * count:
         raise InvalidMessage(f"nbr holds {len(raw_nbr)} bytes, expected {32 * count} for shape "
                              f"({count}, 4) of float64")
+    if len(raw_arrived) != count:
+        raise InvalidMessage(f"nbr_arrived holds {len(raw_arrived)} bytes, expected {count} (one per neighbour)")
+    if raw_arrived.strip(b"\x00\x01"):
+        raise InvalidMessage("nbr_arrived holds a byte other than 0 or 1")
     if count:
         ids = memoryview(raw_ids).cast("i").tolist() if _NATIVE_LE else np.frombuffer(raw_ids, dtype=_I4).tolist()
         if count > 1 and ids != sorted(set(ids)):
@@ -226,12 +235,14 @@ def unpack_view(payload: bytes, agent: int, agents: int) -> View:
         if at < count and ids[at] == agent:  # the recipient itself is among them
             raw_ids = raw_ids[: 4 * at] + raw_ids[4 * at + 4:]
             raw_nbr = raw_nbr[: 32 * at] + raw_nbr[32 * at + 32:]
+            raw_arrived = raw_arrived[:at] + raw_arrived[at + 1:]
             count -= 1
     own = np.array(m.state + m.vel + m.goal)
     view = _new_view(View)  # what View(...) makes, without its frozen __init__'s nine setattrs
     view.__dict__.update(tick=m.tick, id=agent, state=own[:4], velocity=own[4:6], goal=own[6:],
                          arrived=m.arrived, nbr_ids=np.frombuffer(raw_ids, dtype=_I4),
-                         nbr=np.frombuffer(raw_nbr, dtype=_F8).reshape(count, 4), sent=m.sent, reach=m.reach)
+                         nbr=np.frombuffer(raw_nbr, dtype=_F8).reshape(count, 4),
+                         nbr_arrived=np.frombuffer(raw_arrived, dtype=np.bool_), sent=m.sent, reach=m.reach)
     return view
 
 

@@ -402,7 +402,7 @@ class Agent:
             return True
         goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
         if cfg.recovery.detour and not (view.arrived or backing):
-            goal = self._detour(view, goal)  # round the neighbours standing in the way (rlorca.detour)
+            goal = self._detour(view, goal)  # round the neighbours parked in the way (rlorca.detour)
         nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
         nbr_radii = None if cfg.fleet is None else self.radii[view.nbr_ids]
         # Data `lead` ticks old: each neighbour's disc grown by what it could take from the gap
@@ -482,8 +482,9 @@ class Agent:
         by_id = np.argsort(view.nbr_ids, kind="stable")
         chosen = by_id[nearest_within(view.state[:2], view.nbr[by_id, :2], p.max_neighbours, p.sensing_range)]
         seen = chosen[np.argsort(view.nbr_ids[chosen], kind="stable")]
+        parked = view.nbr_arrived[seen] if self.config.recovery.detour_round == "parked" else None
         return detour_goal(view.state[:2], view.velocity, target, float(self.robot.radius), view.nbr[seen, :2], view.nbr[seen, 2:],
-                           self.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin)
+                           self.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin, parked)
 
     def _predict(self, view: View):
         """What the view's snapshot will have become when this answer is applied.
@@ -638,4 +639,5 @@ def _same_content(a: View, b: View) -> bool:
     """Whether two views say the same (``sent``, when they were sent, aside)."""
     return (a.tick == b.tick and a.arrived == b.arrived and np.array_equal(a.state, b.state)
             and np.array_equal(a.velocity, b.velocity) and np.array_equal(a.goal, b.goal)
-            and np.array_equal(a.nbr_ids, b.nbr_ids) and np.array_equal(a.nbr, b.nbr))
+            and np.array_equal(a.nbr_ids, b.nbr_ids) and np.array_equal(a.nbr, b.nbr)
+            and np.array_equal(a.nbr_arrived, b.nbr_arrived))

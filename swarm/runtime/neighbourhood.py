@@ -66,15 +66,18 @@ class Neighbourhoods:
         ids, starts = self._choose(positions, public, horizons)
         return np.split(ids, starts[1:-1])
 
-    def views(self, positions: np.ndarray, public: np.ndarray,
-              horizons: np.ndarray | None = None) -> list[tuple[bytes, bytes]]:
+    def views(self, positions: np.ndarray, public: np.ndarray, horizons: np.ndarray | None = None, *,
+              arrived: np.ndarray | None = None) -> list[tuple[bytes, bytes, bytes]]:
         """For each agent, :meth:`told` packed for the view message: ``(ids as int32 LE,
-        their public rows (M, 4) as float64 LE)``."""
+        their public rows (M, 4) as float64 LE, their arrival flags (M,) as bytes 0 or 1)``,
+        the flags from ``arrived (N,)`` (None: nobody has arrived)."""
         ids, starts = self._choose(positions, public, horizons)
         id_bytes = ids.astype("<i4").tobytes()
         row_bytes = np.asarray(public, dtype="<f8")[ids].tobytes()
+        flags = np.zeros(len(positions), dtype=np.uint8) if arrived is None else np.asarray(arrived, dtype=np.uint8)
+        flag_bytes = flags[ids].tobytes()
         bounds = starts.tolist()
-        return [(id_bytes[4 * a:4 * b], row_bytes[32 * a:32 * b]) for a, b in zip(bounds, bounds[1:])]
+        return [(id_bytes[4 * a:4 * b], row_bytes[32 * a:32 * b], flag_bytes[a:b]) for a, b in zip(bounds, bounds[1:])]
 
     def _choose(self, positions: np.ndarray, public: np.ndarray,
                 horizons: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:

@@ -306,24 +306,24 @@ class World:
         public = np.concatenate([positions, sim.velocities], axis=1)
         # each view holds whoever the agent's roll-forward could bring among its K nearest,
         # for as far ahead as its recent answers have predicted, and a little more
+        arrived = sim.metrics.arrived  # each view says which of its neighbours are parked
         if self.hood.horizon > 0:  # realtime: the agents roll forward lead x dt
             reach = self.book.reach(self.max_lead)
             self.book.sent_reach(tick, reach)
-            blocks = self.hood.views(positions, public, reach * sim.dt)
+            blocks = self.hood.views(positions, public, reach * sim.dt, arrived=arrived)
         else:  # lockstep: every answer is for the view's own tick
             reach = np.zeros(self.n, dtype=np.int64)
-            blocks = self.hood.views(positions, public)
+            blocks = self.hood.views(positions, public, arrived=arrived)
         sent = self.wall_clock()
-        arrived = sim.metrics.arrived
         cut = sim.time < faults.cut_until
         reach = reach.tolist()
         for i in range(self.n):
             if cut[i]:
                 faults.cut_dropped += 1
                 continue
-            ids_bytes, nbr_bytes = blocks[i]
+            ids_bytes, nbr_bytes, arrived_bytes = blocks[i]
             payload = pack_view(tick, i, sim.states[i], sim.velocities[i], sim.goals[i],
-                                bool(arrived[i]), ids_bytes, nbr_bytes, sent, reach[i])
+                                bool(arrived[i]), ids_bytes, nbr_bytes, arrived_bytes, sent, reach[i])
             self.figures.view_bytes += len(payload)
             faults.link.send(views[i].put, payload)
 
