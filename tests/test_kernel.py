@@ -167,7 +167,7 @@ def assert_same(fast, ref, ref_nbrs, method, arrived):
 @pytest.mark.parametrize("model", list(CROWDS))
 def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy, model):
     seen = {method: set() for method in Method}
-    backed = obstacle_lines = contact_lines = 0
+    backed = obstacle_lines = contact_lines = walls_kept = 0
     for seed in range(CROWDS[model]):
         sim, rng = random_run(seed, make_policy(seed % 7) if seed % 3 else load_policy(), model)
         for _ in range(TICKS):
@@ -188,6 +188,9 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
             seen[sim.method] |= {Status(int(s)) for s in fast.status}
             backed += int(fast.backing.sum())
             obstacle_lines += int(fast.obstacle_lines.sum())
+            # relaxed QPs with obstacle rows and neighbours' rows: the walls kept whole, the rest relaxed
+            walls_kept += int(np.sum((fast.status == Status.RELAXED) & (fast.obstacle_lines > 0)
+                                     & (fast.line_mask.sum(axis=1) > fast.obstacle_lines)))
             if sim.obstacles:  # agents inside their margin of a wall: contact lines, pushed out
                 inside = sim.obstacles.signed_distances(sim.states[:, :2]) < sim.fleet.radii + sim.params.safety_margin
                 contact_lines += int(np.sum(inside & (fast.obstacle_lines > 0)))
@@ -195,6 +198,7 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
     assert all(COVERED[m] <= seen[m] for m in Method), seen  # every status of every method, incl. relaxed QPs
     assert backed > 0
     assert obstacle_lines > 100 and contact_lines > 0, (obstacle_lines, contact_lines)
+    assert walls_kept > 0
 
 
 @pytest.mark.parametrize("model", ["bicycle", "mix"])
@@ -338,11 +342,13 @@ def test_the_single_agent_path_gives_every_field_of_a_batch_of_one(make_policy, 
 
 def test_the_kernel_chooses_the_neighbours_of_the_definition_on_dense_and_sparse_crowds():
     """The kernel's grid is a table of cells where the crowd is dense and a sorted list where
-    it is sparse (clusters far apart): either way the neighbours of rlorca.neighbours."""
+    it is sparse (clusters far apart): either way the neighbours of rlorca.neighbours, ties
+    (a lattice: many at the same distance) by index."""
     rng = np.random.default_rng(4)
     dense = rng.uniform(0.0, 20.0, (300, 2))
     sparse = np.vstack([c + rng.uniform(-3.0, 3.0, (40, 2)) for c in ([0.0, 0.0], [900.0, 50.0], [-400.0, 1200.0])])
-    for positions in (dense, sparse):
+    lattice = np.array([[x, y] for x in range(0, 30, 2) for y in range(0, 30, 2)], dtype=float)  # ties everywhere
+    for positions in (dense, sparse, lattice):
         states = np.column_stack([positions, rng.uniform(-np.pi, np.pi, len(positions)), np.zeros(len(positions))])
         batch = decide_crowd(states, np.zeros((len(states), 2)), positions + 1.0, policy=None, method=Method.ORCA)
         idx, mask = neighbour_table(positions, DecisionParams().max_neighbours, DecisionParams().sensing_range)
