@@ -9,6 +9,7 @@ robot model, and for mixed fleets (the three models, each agent its own radius).
 from __future__ import annotations
 
 import dataclasses
+import typing
 
 import numpy as np
 import pytest
@@ -43,11 +44,15 @@ def test_the_built_kernel_matches_this_source():
 
 
 def _perturbed(cls, rng, overrides=None):
-    """``cls`` with every field moved from its default (bools flipped now and then)."""
+    """``cls`` with every field moved from its default (bools flipped now and then, a
+    choice among words drawn from its Literal's)."""
     values = {}
+    hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         default = f.default
-        if isinstance(default, bool):
+        if isinstance(default, str):
+            values[f.name] = str(rng.choice(typing.get_args(hints[f.name])))
+        elif isinstance(default, bool):
             values[f.name] = bool(rng.uniform() < 0.85) if default else bool(rng.uniform() < 0.15)
         elif isinstance(default, int):
             values[f.name] = int(rng.integers(1, 2 * default + 1))
