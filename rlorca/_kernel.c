@@ -1180,9 +1180,9 @@ static inline void take_nearest(Near *near, int *k, int k_max, double d, int64_t
  * range are gathered first, without a branch (whether one is in range is a coin toss to the
  * branch predictor), then inserted into the k nearest so far: the k first in the total order
  * of (d, index), the same whatever order the others are looked at in. */
-static int select_neighbours(const Params *p, const Others *o, double x, double y, int64_t skip, int k_max,
+static int select_neighbours(double sensing_range, const Others *o, double x, double y, int64_t skip, int k_max,
                              const Candidates *cand, int64_t *chosen) {
-    double limit = p->sensing_range * p->sensing_range, *cd = cand->d;
+    double limit = sensing_range * sensing_range, *cd = cand->d;
     int64_t *ci = cand->i;
     Py_ssize_t c = 0;
     if (o->cells == NULL || !isfinite(x) || !isfinite(y)) {
@@ -1241,7 +1241,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     aim[0] = aim[1] = 0.0;
 
     /* 1. the K nearest neighbours in range */
-    int k = select_neighbours(p, others, state[0], state[1], skip, k_max, cand, chosen);
+    int k = select_neighbours(p->sensing_range, others, state[0], state[1], skip, k_max, cand, chosen);
     out->count[i] = k;
     out->obstacle_count[i] = 0;
     for (int j = k; j < k_max; ++j) chosen[j] = -1;
@@ -1580,6 +1580,53 @@ done:
     return result;
 }
 
+/* rlorca.neighbours.neighbour_table: for each of the M positions[M * 2], the indices of its at
+ * most k nearest others strictly within sensing_range, nearest first, ties by index, written
+ * to table[M * k] with -1 in the slots left over: the neighbours decide() chooses. */
+static PyObject *neighbour_table(PyObject *self, PyObject *args, PyObject *kwargs) {
+    static char *kwlist[] = {"positions", "k", "sensing_range", "table", NULL};
+    Py_buffer b_pos, b_table;
+    int k;
+    double sensing_range;
+    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "y*idw*:neighbour_table", kwlist, &b_pos, &k, &sensing_range,
+                                     &b_table))
+        return NULL;
+    PyObject *result = NULL;
+    Others o = {0};
+    Candidates cand = {NULL, NULL};
+    o.pos = b_pos.buf;
+    o.m = b_pos.len / (Py_ssize_t)(2 * sizeof(double));
+    if (k < 1 || k > MAX_K || !(sensing_range > 0.0) || b_pos.len != o.m * (Py_ssize_t)(2 * sizeof(double)) ||
+        b_table.len != o.m * k * (Py_ssize_t)sizeof(int64_t)) {
+        PyErr_SetString(PyExc_ValueError, "neighbour_table: k out of [1, 256], sensing_range not positive, or "
+                                          "table not M x k int64 for M positions");
+        goto done;
+    }
+    cand.d = PyMem_Malloc((o.m > 0 ? o.m : 1) * sizeof(double));
+    cand.i = PyMem_Malloc((o.m > 0 ? o.m : 1) * sizeof(int64_t));
+    if (!cand.d || !cand.i || grid_build(&o, sensing_range, GRID_REACH) < 0) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    int64_t *table = b_table.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t a = 0; a < o.m; ++a) {
+        int64_t *row = table + (Py_ssize_t)k * a;
+        int found = select_neighbours(sensing_range, &o, o.pos[2 * a], o.pos[2 * a + 1], a, k, &cand, row);
+        for (int j = found; j < k; ++j) row[j] = -1;
+    }
+    Py_END_ALLOW_THREADS
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyMem_Free(cand.d);
+    PyMem_Free(cand.i);
+    grid_free(&o);
+    PyBuffer_Release(&b_pos);
+    PyBuffer_Release(&b_table);
+    return result;
+}
+
 /* rlorca.neighbours.close_pairs: every pair i < j of positions[M * 2] strictly closer than
  * cutoff, written to i_out, j_out, d_out (capacity c each, in no particular order); returns
  * how many there are (more than c: call again with room for them). */
@@ -1738,6 +1785,8 @@ static PyMethodDef methods[] = {
     {"decide", (PyCFunction)(void (*)(void))decide, METH_VARARGS | METH_KEYWORDS,
      "decide(params, policy, others_pos, others_vel, others_radius, <INPUTS>, <OUTPUTS>): the decisions of a "
      "batch of agents, written into the OUTPUTS buffers (see rlorca/_kernel.c)."},
+    {"neighbour_table", (PyCFunction)(void (*)(void))neighbour_table, METH_VARARGS | METH_KEYWORDS,
+     "neighbour_table(positions, k, sensing_range, table): each one's k nearest others in range, -1 past them."},
     {"close_pairs", (PyCFunction)(void (*)(void))close_pairs, METH_VARARGS | METH_KEYWORDS,
      "close_pairs(positions, cutoff, i_out, j_out, d_out) -> count: the pairs closer than cutoff."},
     {"segment_clearance", segment_clearance, METH_VARARGS,

@@ -167,21 +167,26 @@ def detour_goals(positions: np.ndarray, goals: np.ndarray, radii: np.ndarray, ve
     out = np.array(goals, dtype=float)
     velocities = np.asarray(velocities, dtype=float)
     radii = np.asarray(radii, dtype=float)
+    if parked is not None:
+        parked = np.asarray(parked, dtype=bool)
+        if not parked.any():  # nobody to route round
+            return out
     idx, mask = neighbour_table(positions, int(max_neighbours), sensing_range)
     if parked is None:
         standing = mask & (np.einsum("nki,nki->nk", velocities[idx], velocities[idx]) < standing_speed * standing_speed)
     else:
-        parked = np.asarray(parked, dtype=bool)
         standing = mask & parked[idx]
-    # Only agents whose straight way a parked (standing) neighbour may block (to within 1e-6 m;
-    # detour_goal decides the others exactly) need the one-agent function.
-    keep_out = radii[:, None] + radii[idx] + 2.0 * safety_margin
-    clearance = _segment_clearances(positions, out, positions[idx], keep_out)  # (N, K)
-    maybe = standing & (clearance < 1e-6)
     moving = velocities[:, 0] * velocities[:, 0] + velocities[:, 1] * velocities[:, 1] >= standing_speed * standing_speed
     if parked is not None:  # round parked agents: whether it moves or not (the module's docstring)
         moving = np.ones(len(positions), dtype=bool)
-    candidates = np.flatnonzero(np.asarray(active, dtype=bool) & moving & np.any(maybe, axis=1))
+    # Only agents whose straight way a parked (standing) neighbour may block (to within 1e-6 m;
+    # detour_goal decides the others exactly) need the one-agent function: of those with one
+    # among their neighbours, the ones whose segment to the goal comes that close to it.
+    rows = np.flatnonzero(np.asarray(active, dtype=bool) & moving & np.any(standing, axis=1))
+    keep_out = radii[rows, None] + radii[idx[rows]] + 2.0 * safety_margin
+    clearance = _segment_clearances(positions[rows], out[rows], positions[idx[rows]], keep_out)  # (R, K)
+    maybe = standing[rows] & (clearance < 1e-6)
+    candidates = rows[np.any(maybe, axis=1)]
     for i in candidates:
         seen = np.sort(idx[i][mask[i]])  # in id order, as an agent process is given them
         out[i] = detour_goal(positions[i], velocities[i], out[i], float(radii[i]), positions[seen], velocities[seen], radii[seen],

@@ -1,8 +1,9 @@
 """Which neighbours an agent considers: the K nearest within sensing range.
 
 :func:`nearest_within` is the definition (one agent, brute force, as an agent process does
-it); :func:`neighbour_table` computes the same for N agents at once with a uniform grid of
-cells one sensing range wide, so only the 3 x 3 cells around an agent are searched.
+it); :func:`neighbour_table` computes the same for N agents at once on a uniform grid of
+cells, so only the cells around an agent are searched (compiled where built, else
+:func:`neighbour_table_reference` in numpy).
 """
 
 from __future__ import annotations
@@ -29,8 +30,23 @@ def nearest_within(position: np.ndarray, others: np.ndarray, k: int, sensing_ran
 
 def neighbour_table(positions: np.ndarray, k: int, sensing_range: float) -> tuple[np.ndarray, np.ndarray]:
     """For each of N agents at ``positions (N, 2)``, the indices ``(N, k)`` of its at most
-    ``k`` nearest other agents strictly within ``sensing_range``, nearest first, and a mask
-    ``(N, k)`` of the slots that hold one (unused slots hold index 0)."""
+    ``k`` nearest other agents strictly within ``sensing_range``, nearest first (ties: lower
+    index first), and a mask ``(N, k)`` of the slots that hold one (unused slots hold index
+    0): compiled where built (the neighbours the compiled decision chooses; a test holds it to
+    the reference), else :func:`neighbour_table_reference`."""
+    positions = np.ascontiguousarray(positions, dtype=float).reshape(-1, 2)
+    k = int(k)
+    if _kernel is None or not hasattr(_kernel, "neighbour_table") or not (1 <= k <= 256 and sensing_range > 0):
+        return neighbour_table_reference(positions, k, sensing_range)
+    table = np.empty((len(positions), k), dtype=np.int64)
+    _kernel.neighbour_table(positions=positions, k=k, sensing_range=float(sensing_range), table=table)
+    mask = table >= 0
+    return np.where(mask, table, 0), mask
+
+
+def neighbour_table_reference(positions: np.ndarray, k: int, sensing_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`neighbour_table` in numpy, on a uniform grid of cells one sensing range wide
+    (the 3 x 3 cells around an agent searched)."""
     positions = np.asarray(positions, dtype=float)
     n = len(positions)
     idx = np.zeros((n, k), dtype=np.int64)

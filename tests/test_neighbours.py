@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rlorca.neighbours import close_pairs, nearest_within, neighbour_table
+from rlorca.neighbours import close_pairs, nearest_within, neighbour_table, neighbour_table_reference
 
 
 def brute_force_table(positions, k, sensing_range):
@@ -43,12 +43,37 @@ def point_sets():
 CASES = list(point_sets())
 
 
+@pytest.mark.parametrize("table", [neighbour_table, neighbour_table_reference], ids=["fast", "reference"])
 @pytest.mark.parametrize("name, positions, k, sensing_range", CASES, ids=[c[0] for c in CASES])
-def test_grid_table_equals_brute_force(name, positions, k, sensing_range):
-    idx, mask = neighbour_table(positions, k, sensing_range)
+def test_grid_table_equals_brute_force(name, positions, k, sensing_range, table):
+    idx, mask = table(positions, k, sensing_range)
     expected_idx, expected_mask = brute_force_table(positions, k, sensing_range)
     np.testing.assert_array_equal(mask, expected_mask)
-    np.testing.assert_array_equal(np.where(mask, idx, 0), expected_idx)
+    np.testing.assert_array_equal(idx, expected_idx)  # unused slots hold 0
+
+
+def test_the_compiled_table_equals_the_reference_on_random_crowds():
+    """The compiled neighbour table (rlorca/_kernel.c, the one the decision uses) against the
+    numpy reference: random sizes, spreads, ranges and K, with coincident agents and ties."""
+    from rlorca import neighbours
+
+    if neighbours._kernel is None:
+        pytest.skip("the compiled kernel is not built")
+    rng = np.random.default_rng(11)
+    for trial in range(80):
+        n = int(rng.integers(0, 500))
+        positions = rng.uniform(0, rng.uniform(0.5, 60), (n, 2))
+        if trial % 4 == 0 and n > 4:
+            positions[1] = positions[0]  # coincident
+            positions[3] = positions[2] + [1.0, 0.0]
+            positions[4] = positions[2] + [0.0, 1.0]  # two at the same distance from agent 2
+        if trial % 7 == 0:
+            positions = np.round(positions)  # a lattice of ties
+        k, sensing_range = int(rng.integers(1, 16)), float(rng.uniform(0.3, 8.0))
+        idx, mask = neighbour_table(positions, k, sensing_range)
+        ref_idx, ref_mask = neighbour_table_reference(positions, k, sensing_range)
+        np.testing.assert_array_equal(mask, ref_mask, err_msg=f"trial {trial}")
+        np.testing.assert_array_equal(idx, ref_idx, err_msg=f"trial {trial}")
 
 
 def test_nearest_within_by_hand():
