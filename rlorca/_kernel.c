@@ -628,6 +628,40 @@ static double violation_above(const double *g0, const double *g1, const double *
 
 #define TIES 64 /* minimisers remembered from the first pass; more: found again by a second */
 
+#define CROSSING_CHUNK 64 /* crossings sifted at a time */
+
+/* Up to four lines c x >= f or c y >= f of keep (cx or cy the c, far_x or far_y the f less
+ * FEASIBILITY_TOL and a margin; -infinity: no line) that rule crossings out before the division */
+typedef struct {
+    double cx[4], far_x[4], cy[4], far_y[4];
+} Sieve;
+
+/* The lines b in [from, to) whose crossing with line a least_violation goes on to compute,
+ * written to kept (returns how many): not parallel to a, and not outside a sieve line (a
+ * crossing outside one would fail meets()). Without a branch (whether one is kept is a coin
+ * toss to the branch predictor): a loop the compiler vectorises, then the kept ones gathered. */
+VECTOR_CLONES static int sift_crossings(const double *restrict lg0, const double *restrict lg1,
+                                        const double *restrict lf, int a, int from, int to, const Sieve *sieve,
+                                        int *restrict kept) {
+    unsigned char ok[CROSSING_CHUNK];
+    double g0a = lg0[a], g1a = lg1[a], fa = lf[a];
+    for (Py_ssize_t b = from; b < to; ++b) {
+        double det = g0a * lg1[b] - g1a * lg0[b], size = fabs(det);
+        double num_x = fa * lg1[b] - g1a * lf[b], num_y = g0a * lf[b] - fa * lg0[b];
+        double sx = det > 0.0 ? num_x : -num_x, sy = det > 0.0 ? num_y : -num_y;
+        int out = !(size > 1e-12);
+        for (int q = 0; q < 4; ++q)
+            out |= (sieve->cx[q] * sx < sieve->far_x[q] * size) | (sieve->cy[q] * sy < sieve->far_y[q] * size);
+        ok[b - from] = !out;
+    }
+    int n_kept = 0;
+    for (int b = from; b < to; ++b) {
+        kept[n_kept] = b;
+        n_kept += ok[b - from];
+    }
+    return n_kept;
+}
+
 /* rlorca.safety.least_violation, the same candidates in the same order: the u minimising the
  * largest violation of k rows over the set `keep` (n_keep lines g . u >= f, stored first in
  * lg0, lg1, lf), nearest `aim` among the minimisers. The lines where two violations are equal
@@ -648,39 +682,46 @@ static int least_violation(const double *g0, const double *g1, const double *hh,
     /* the least largest violation over the crossings inside keep, and the crossings that have it;
      * `bound` (a point of keep's largest violation, plus more than rounding) rules out a crossing
      * that violates more before the least so far does */
-    double least = INFINITY, x, y, cut = bound + 1e-9, far[4];
-    int any = 0, n_ties = 0, n_x = 0;
-    /* keep's first lines in x alone (the box's), c x >= f: a crossing x = num / det with
-     * c num sgn(det) < (f - FEASIBILITY_TOL - margin) |det| fails meets() whatever the rounding of
-     * the division (the margin, 1e-12 (1 + |f|), is far more than it), so it is out before any
-     * division */
-    while (n_x < n_keep && n_x < 4 && lg1[n_x] == 0.0) {
-        far[n_x] = lf[n_x] - FEASIBILITY_TOL - 1e-12 * (1.0 + fabs(lf[n_x]));
-        ++n_x;
+    double least = INFINITY, x, y, cut = bound + 1e-9;
+    int any = 0, n_ties = 0;
+    /* keep's first lines in x or y alone (the box's), c x >= f or c y >= f: a crossing
+     * x = num / det with c num sgn(det) < (f - FEASIBILITY_TOL - margin) |det| fails meets()
+     * whatever the rounding of the division (the margin, 1e-12 (1 + |f|), is far more than it),
+     * so it is out before any division; y the same (sift_crossings) */
+    Sieve sieve;
+    for (int q = 0, open = 1; q < 4; ++q) { /* the first lines, while they lie along x or y */
+        int along_x = open && q < n_keep && lg1[q] == 0.0, along_y = open && q < n_keep && !along_x && lg0[q] == 0.0;
+        open = along_x || along_y;
+        double margin = q < n_keep ? lf[q] - FEASIBILITY_TOL - 1e-12 * (1.0 + fabs(lf[q])) : 0.0;
+        sieve.cx[q] = along_x ? lg0[q] : 0.0;
+        sieve.far_x[q] = along_x ? margin : -INFINITY;
+        sieve.cy[q] = along_y ? lg1[q] : 0.0;
+        sieve.far_y[q] = along_y ? margin : -INFINITY;
     }
+    int kept[CROSSING_CHUNK];
     for (int a = 0; a < n; ++a)
-        for (int b = a + 1; b < n; ++b) {
-            double det = lg0[a] * lg1[b] - lg1[a] * lg0[b];
-            if (!(fabs(det) > 1e-12)) continue;
-            double num = lf[a] * lg1[b] - lg1[a] * lf[b], size = fabs(det), signed_num = det > 0.0 ? num : -num;
-            int out = 0;
-            for (int q = 0; q < n_x && !out; ++q) out = lg0[q] * signed_num < far[q] * size;
-            if (out) continue;
-            x = num / det; /* crossing(), as it computes them */
-            y = (lg0[a] * lf[b] - lf[a] * lg0[b]) / det;
-            if (!meets(lg0, lg1, lf, n_keep, x, y)) continue;
-            double limit = any ? least : cut, worst = violation_above(g0, g1, hh, k, x, y, limit);
-            if (worst > limit) continue; /* no minimiser */
-            if (!any || worst < least) {
-                least = worst;
-                n_ties = 0;
+        for (int from = a + 1; from < n; from += CROSSING_CHUNK) {
+            int to = from + CROSSING_CHUNK < n ? from + CROSSING_CHUNK : n;
+            int n_kept = sift_crossings(lg0, lg1, lf, a, from, to, &sieve, kept);
+            for (int s = 0; s < n_kept; ++s) {
+                int b = kept[s];
+                double det = lg0[a] * lg1[b] - lg1[a] * lg0[b];
+                x = (lf[a] * lg1[b] - lg1[a] * lf[b]) / det; /* crossing(), as it computes them */
+                y = (lg0[a] * lf[b] - lf[a] * lg0[b]) / det;
+                if (!meets(lg0, lg1, lf, n_keep, x, y)) continue;
+                double limit = any ? least : cut, worst = violation_above(g0, g1, hh, k, x, y, limit);
+                if (worst > limit) continue; /* no minimiser */
+                if (!any || worst < least) {
+                    least = worst;
+                    n_ties = 0;
+                }
+                any = 1;
+                if (n_ties < TIES) {
+                    ties[2 * n_ties] = x;
+                    ties[2 * n_ties + 1] = y;
+                }
+                ++n_ties;
             }
-            any = 1;
-            if (n_ties < TIES) {
-                ties[2 * n_ties] = x;
-                ties[2 * n_ties + 1] = y;
-            }
-            ++n_ties;
         }
     if (!any) return 0;
     /* the minimisers: keep, and every row violated by at most the least largest violation */
