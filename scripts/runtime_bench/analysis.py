@@ -135,12 +135,28 @@ def analyse(n, summary, parts, launch_part, machine, bench_cpu, start, end, t_la
 
 
 def view_overhead() -> int:
-    """Bytes of a view with no neighbour (each neighbour adds 4 + 32 bytes)."""
+    """Bytes of a view with no neighbour, in this code's view format."""
+    return _view_bytes(0)
+
+
+def view_bytes_per_neighbour() -> int:
+    """Bytes each neighbour adds to a view (4 for the id, 32 for the row, 1 for the
+    arrival flag), in this code's view format."""
+    return _view_bytes(1) - _view_bytes(0)
+
+
+V2_VIEW_LAYOUT = {"view_overhead": 150, "view_bytes_per_neighbour": 36}
+"""The view's sizes under protocol v 2 (no nbr_arrived), for results recorded before their
+facts said which they had."""
+
+
+def _view_bytes(neighbours: int) -> int:
     import numpy as np
 
     from swarm.net.messages import pack_view
 
-    return len(pack_view(0, 0, np.zeros(4), np.zeros(2), np.zeros(2), False, b"", b"", b"", 0.0, 10))
+    return len(pack_view(0, 0, np.zeros(4), np.zeros(2), np.zeros(2), False, b"\0" * 4 * neighbours,
+                         b"\0" * 32 * neighbours, b"\0" * neighbours, 0.0, 10))
 
 
 # -- the document ---------------------------------------------------------------------------

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from runtime_bench import PERIOD, ROOT
-from runtime_bench.analysis import analyse
+from runtime_bench.analysis import analyse, view_bytes_per_neighbour, view_overhead
 from runtime_bench.sampler import (
     LaunchOutput,
     Liveliness,
@@ -343,7 +343,7 @@ def code_state() -> dict[str, Any]:
     return {"commit": git("rev-parse", "--short", "HEAD").strip() or "?", "dirty": dirty, "fingerprint": h.hexdigest()[:12]}
 
 
-def machine_facts() -> dict[str, str]:
+def machine_facts() -> dict[str, Any]:
     model = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -370,4 +370,6 @@ def machine_facts() -> dict[str, str]:
     return {"cpu": model, "cores": str(os.cpu_count()), "memory": mem,
             "kernel": platform.release(), "python": platform.python_version(),
             "zenoh": ver("eclipse-zenoh"), "numpy": ver("numpy"), "msgpack": ver("msgpack"),
+            # the view's sizes in the format this run sent (the page derives neighbours from them)
+            "view_overhead": view_overhead(), "view_bytes_per_neighbour": view_bytes_per_neighbour(),
             }
