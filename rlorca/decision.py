@@ -736,6 +736,14 @@ class _OneAgent:
                          **_obstacle_buffers(obstacles), states=self.states, radius=np.array([self.radius]),
                          skip=np.array([-1]), velocities=self.velocities, goals=self.goals, arrived=self.arrived,
                          backing=self.backing, nudges=self.nudges, **self.out)
+        # Row 0 of each output, and the tables in their shapes, as views made once: a call
+        # reads them with the same few methods (item, tolist, slices, copy), not a dozen.
+        row = {name: buffer[0] for name, buffer in self.out.items()}
+        self._scalars = row["status"], row["violation"], row["obstacle_count"], row["backed"]
+        self._neighbours, self._action, self._combined, self._rhs = (row["neighbours"], row["actions"],
+                                                                     row["combined"], row["rhs"])
+        self._lines, self._rows = row["lines"].reshape(self.slots, 4), row["rows"].reshape(self.slots, 2)
+        self._own_radii: dict[int, np.ndarray] = {}  # M -> (M,) the agent's own radius: neighbours of its size
 
     def __call__(self, state, velocity, goal, nbr_positions, nbr_velocities, nbr_radii, arrived: bool,
                  backing: bool, nudge: float) -> Decision:
@@ -747,25 +755,35 @@ class _OneAgent:
         others_pos = np.ascontiguousarray(nbr_positions, dtype=float)
         args["others_pos"] = others_pos
         args["others_vel"] = np.ascontiguousarray(nbr_velocities, dtype=float)
-        args["others_radius"] = (np.full(len(others_pos), self.radius) if nbr_radii is None
+        args["others_radius"] = (self._own_radius(len(others_pos)) if nbr_radii is None
                                  else np.ascontiguousarray(nbr_radii, dtype=float))
         _kernel.decide(**args)
         # the kernel's outputs, as _decide_compiled turns them into a batch's, for row 0
-        status, violation, m, backed, *neighbours = (
-            out["status"][0, 0].item(), out["violation"][0, 0].item(), out["obstacle_count"][0, 0].item(),
-            bool(out["backed"][0, 0]), *out["neighbours"][0].tolist())
-        action, combined = out["actions"][0].copy(), out["combined"][0].copy()
+        status, violation, m, backed = self._scalars
+        status, violation, m, backed = status.item(0), violation.item(0), m.item(0), backed.item(0)
+        neighbours = self._neighbours.tolist()
+        k = len(neighbours) - neighbours.count(-1)  # the chosen first, nearest first, then -1s
+        action, combined = self._action.copy(), self._combined.copy()
         if self.method is Method.ORCA and status != Status.ARRIVED:  # the robot's controller tracks them
             action = self.bike.track(self.states, out["velocity"], self.dt)[0]
             combined = self.bike.track(self.states, out["preferred"], self.dt)[0]
-        rows = out["rows"][0].reshape(self.slots, 2)
-        chosen = np.array([j for j in neighbours if j >= 0], dtype=np.int64)
-        used = m + len(chosen) if self.method is not Method.RL else 0
-        table = out["lines"][0, : 4 * used].reshape(used, 4).copy()  # the buffers are this object's
-        return Decision(action, combined, Status(status), float(violation), Lines(table[:, :2], table[:, 2:]),
-                        chosen, backed, rows[:used].copy(), out["rhs"][0, :used].copy(), m)
+        used = m + k if self.method is not Method.RL else 0
+        table = self._lines[:used].copy()  # the buffers are this object's
+        return Decision(action, combined, _STATUSES[status], violation, Lines(table[:, :2], table[:, 2:]),
+                        self._neighbours[:k].copy(), backed, self._rows[:used].copy(), self._rhs[:used].copy(), m)
+
+    def _own_radius(self, m: int) -> np.ndarray:
+        """``(m,)`` the agent's own radius (the kernel only reads it), made once per ``m``."""
+        radii = self._own_radii.get(m)
+        if radii is None:
+            if len(self._own_radii) >= 64:
+                self._own_radii.clear()
+            radii = self._own_radii[m] = np.full(m, self.radius)
+        return radii
 
 
+_STATUSES = tuple(Status)  # by code: Status(code) without the enum's call
+assert all(int(status) == code for code, status in enumerate(_STATUSES))
 _ONE_AGENT: dict[tuple, tuple[tuple, _OneAgent]] = {}  # ids of the parameters -> (them, their _OneAgent)
 
 

@@ -164,14 +164,9 @@ def cpu_parts(args: argparse.Namespace) -> int:
         return 1
     for record in records:  # answer()'s own lines: its total less the parts it called
         parts = record["parts"]
-        if record["echo"]:  # the echo's answer packs and puts inside _echo
-            echo, nested = parts.pop("echo", []), sum(parts.get("pack the action", [])) + sum(parts.get("put the action", []))
-            if echo:
-                parts["echo: the brake"] = [(sum(echo) - nested) // len(echo)] * len(echo)
-            inside = ("decode the view", "echo: the brake", "pack the action", "put the action")
-        else:
-            inside = ("decode the view", "recovery", "roll-forward", "decide", "diagnostics record",
-                      "pack the action", "put the action")
+        inside = ("decode the view", "brake", "recovery", "policy goal", "detour", "roll-forward", "nudge",
+                  "stale margins", "decide", "summary record", "diagnostics record", "pack the action",
+                  "put the action")
         total = parts.get("answer()", [])
         called = sum(sum(parts.get(p, [])) for p in inside)
         if total:
@@ -183,10 +178,11 @@ def cpu_parts(args: argparse.Namespace) -> int:
     print("| part | calls per tick | CPU per call, median [us] | CPU per tick, mean over agents [us] |")
     print("| --- | ---: | ---: | ---: |")
     for name in names:
-        calls = [x for r in records for x in r["parts"].get(name, [])[SKIP:]]
+        skip = 0 if name.startswith("gc") else SKIP  # a few passes a run: every one counts
+        calls = [x for r in records for x in r["parts"].get(name, [])[skip:]]
         if not calls:
             continue
-        per_tick = statistics.fmean(sum(r["parts"].get(name, [])[SKIP:]) for r in records) / max(ticks - SKIP, 1)
+        per_tick = statistics.fmean(sum(r["parts"].get(name, [])[skip:]) for r in records) / max(ticks - skip, 1)
         count = statistics.fmean(len(r["parts"].get(name, [])) for r in records) / ticks
         print(f"| {name} | {count:.2f} | {statistics.median(calls) / 1e3:.1f} | {per_tick / 1e3:.1f} |")
     return 0

@@ -106,11 +106,14 @@ def binding_count(rows, rhs, action, action_scale) -> int:
     bind at the physical ``action`` (its slack within BINDING_TOL), ``u = action / action_scale``."""
     if not len(rows):
         return 0
-    u0, u1 = (float(a) / float(s) for a, s in zip(action, action_scale))
+    u0, u1 = float(action[0]) / float(action_scale[0]), float(action[1]) / float(action_scale[1])
     # in Python floats: a handful of rows, where numpy's calls would cost more than the sums
-    return sum(abs(r0 * u0 + r1 * u1 - b) <= BINDING_TOL
-               for (r0, r1), b in zip(np.asarray(rows, dtype=float).reshape(-1, 2).tolist(),
-                                      np.asarray(rhs, dtype=float).reshape(-1).tolist()))
+    # (a decision's own arrays, (m, 2) and (m,), are read as they are: an agent counts every tick)
+    if not (type(rows) is np.ndarray and rows.ndim == 2):
+        rows = np.asarray(rows, dtype=float).reshape(-1, 2)
+    if not (type(rhs) is np.ndarray and rhs.ndim == 1):
+        rhs = np.asarray(rhs, dtype=float).reshape(-1)
+    return sum(abs(r0 * u0 + r1 * u1 - b) <= BINDING_TOL for (r0, r1), b in zip(rows.tolist(), rhs.tolist()))
 
 
 def _floats(values) -> list[float]:

@@ -215,6 +215,29 @@ def test_an_echo_agent_answers_each_new_view_with_a_brake_and_decides_nothing():
     assert not agent.answer([b"\x93garbage"], out.append) and agent.invalid.count == 1
 
 
+@pytest.mark.parametrize("name", ["bicycle", "unicycle", "double-integrator"])
+def test_the_agents_brake_in_floats_is_its_robot_models_brake(name):
+    """The stale view's and the echo agent's brake, worked out in Python floats from the
+    view's speed, is the robot model's own ``brake`` to the last bit, at every speed (both
+    signs, within and beyond what one step's deceleration stops) and period."""
+    from types import SimpleNamespace
+
+    from rlorca.dynamics import MODELS, make_model
+    from rlorca.dynamics.fleet import Fleet
+
+    assert set(MODELS) == {"bicycle", "unicycle", "double-integrator"}  # a new model: add it above
+    rng = np.random.default_rng(7)
+    for dt in (0.05, 0.1, 0.02):
+        model = make_model(name, max_accel=float(rng.uniform(0.5, 4.0)))
+        config = RunConfig("r", 2, "rl-orca", dt, "realtime", BicycleParams(), DecisionParams(), RecoveryParams(),
+                           None, fleet=Fleet([model, model]))
+        agent = Agent(None, config, 1)
+        states = rng.normal(size=(200, 4)) * [5.0, 5.0, 3.0, 0.3]
+        states[:10, 3] = [0.0, -0.0, 1e-12, -1e-12, 5.0, -5.0, 0.1, -0.1, 1e-300, 2.0]
+        for state in states:
+            assert agent._brake(SimpleNamespace(state=state)) == tuple(model.brake(state, dt).tolist())
+
+
 def test_in_realtime_the_neighbours_discs_grow_by_the_stale_margin():
     """An answer 4 ticks ahead of its view decides on data 0.2 s old: each neighbour's disc
     is taken larger by what it could take from the gap by stopping in that time

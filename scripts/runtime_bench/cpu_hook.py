@@ -29,21 +29,33 @@ def _timed(function, part):
 
 def _install(agent_module) -> None:
     from rlorca.recovery import Recovery
-    from swarm.net.faults import FaultyLink
 
     Agent = agent_module.Agent
-    for owner, name, part in ((agent_module, "_take", "take the samples"), (Agent, "_run_ended", "run ended?"),
+    answer, timed_puts = Agent.answer, {}
+
+    def answer_timing_its_put(self, payloads, put):  # Zenoh's put (or the fault injection's send)
+        timed = timed_puts.get(put)
+        if timed is None:
+            timed = timed_puts[put] = _timed(put, "put the action")
+        return answer(self, payloads, timed)
+
+    Agent.answer = answer_timing_its_put
+    for owner, name, part in ((agent_module, "_take", "take the samples"), (Agent, "_stop_why", "the loop's checks"),
+                              (Agent, "_run_ended", "run ended?"),
                               (agent_module, "unpack_view", "decode the view"),
                               (Recovery, "update_one", "recovery"), (Agent, "_predict", "roll-forward"),
                               (Agent, "_report", "diagnostics record"), (agent_module, "pack_action", "pack the action"),
-                              (FaultyLink, "send", "put the action"), (Agent, "_echo", "echo"),
-                              (Agent, "answer", "answer()")):
+                              (Agent, "_brake", "brake"),
+                              (Agent, "answer", "answer()"), (agent_module, "binding_count", "summary record"),
+                              (Recovery, "policy_goal", "policy goal"), (Agent, "_detour", "detour")):
         setattr(owner, name, _timed(getattr(owner, name), part))
     init, run = Agent.__init__, Agent.run
 
     def __init__(self, *args, **kwargs):
         init(self, *args, **kwargs)
         self._decide = _timed(self._decide, "decide")
+        self._nudge = _timed(self._nudge, "nudge")
+        self._stale_margins = _timed(self._stale_margins, "stale margins")
         self.parent_gone = _timed(self.parent_gone, "launcher gone?")
 
     def run_and_write(self):
@@ -54,6 +66,17 @@ def _install(agent_module) -> None:
                 json.dump({"agent": self.id, "echo": self.echo, "parts": PARTS}, fh)
 
     Agent.__init__, Agent.run = __init__, run_and_write
+    import gc
+
+    started = []
+
+    def on_gc(phase, info):  # the cyclic collector's passes, by generation
+        if phase == "start":
+            started.append(_clock())
+        elif started:
+            PARTS.setdefault(f"gc, generation {info['generation']}", []).append(_clock() - started.pop())
+
+    gc.callbacks.append(on_gc)
 
 
 class _Finder(importlib.abc.MetaPathFinder):

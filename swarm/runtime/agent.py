@@ -25,6 +25,7 @@ This module imports neither torch nor rich: an agent process stays small and sta
 from __future__ import annotations
 
 import collections
+import functools
 import hashlib
 import io
 import math
@@ -36,7 +37,8 @@ from typing import Any, Callable, TextIO
 
 import numpy as np
 
-from swarm.diagnostics import pack_why, summary_of, why_of
+from rlorca.safety import Status
+from swarm.diagnostics import binding_count, pack_why, why_of
 from swarm.errors import RunError
 from swarm.net import keys
 from swarm.net.faults import FaultyLink, LinkFaults
@@ -226,6 +228,8 @@ class Agent:
         self.id = agent_id
         self.robot = config.robot(agent_id)  #: its own robot model: its step, its linearisation
         self._min_turn_radius = float(self.robot.min_turn_radius)  # [m] recovery's, every view
+        self._action_scale = tuple(float(x) for x in self.robot.action_scale)  # the summary's, every view
+        self._max_accel = float(self.robot.max_accel)  # [m/s^2] the brake's
         self._summary_key = keys.world(config.run_id, "summary")
         self.radii = config.radii()  #: (N,) [m] everyone's radius, looked up by the view's ids
         #: [m/s^2] the hardest any robot of the run accelerates: how far a neighbour may deviate
@@ -316,24 +320,36 @@ class Agent:
 
     def _loop(self, publisher: Any, views: Any, mark: bytes) -> str:
         put = publisher.put
-        send = self.link.send
+        link = self.link
+        if link.faults.active:  # through the fault injection (delayed, dropped, counted)
+            put = functools.partial(link.send, publisher.put)
+        checked = -math.inf
         while True:
             payloads, oversize = _take(views.recv(), views, mark)
-            if self._run_ended():
-                return "ended"
-            if self.stop is not None and self.stop.requested:
-                return "stopped"
-            if self.parent_gone():
-                return "parent gone"
             now = self.clock()
-            if self._world_alive:
-                self._world_seen = now
-            elif now - self._world_seen > self.world_timeout:
-                return "world gone"
+            if now - checked >= CHECK_PERIOD:  # not every view: they cost a tick's worth each time
+                checked = now
+                why = self._stop_why(now)
+                if why is not None:
+                    return why
             for _ in range(oversize):
                 self.invalid.reject(keys.view(self.config.run_id, self.id), "larger than a view may be")
             if payloads:
-                self.answer(payloads, lambda payload: send(put, payload))
+                self.answer(payloads, put)
+
+    def _stop_why(self, now: float) -> str | None:
+        """Why the loop stops now ("ended", "stopped", "parent gone", "world gone"), or None."""
+        if self._run_ended():
+            return "ended"
+        if self.stop is not None and self.stop.requested:
+            return "stopped"
+        if self.parent_gone():
+            return "parent gone"
+        if self._world_alive:
+            self._world_seen = now
+        elif now - self._world_seen > self.world_timeout:
+            return "world gone"
+        return None
 
     def _run_ended(self) -> bool:
         """Whether the run has ended: a summary of this run came and the world has gone
@@ -391,10 +407,8 @@ class Agent:
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
             # trusting. Brake (straight wheels, the deceleration that stops soonest).
-            from rlorca.safety import Status
-
-            action = self.robot.brake(view.state, cfg.dt)
-            payload = pack_action(self.id, view.tick, action, action, Status.BRAKED, False,
+            action = self._brake(view)
+            payload = pack_action(self.id, view.tick, action, action, _BRAKED, False,
                                   0.0, self.invalid.count, self.link.dropped, 0)
             self.stale_views += 1
             self.last_tick = view.tick
@@ -407,26 +421,25 @@ class Agent:
         nbr_radii = None if cfg.fleet is None else self.radii[view.nbr_ids]
         # Data `lead` ticks old: each neighbour's disc grown by what it could take from the gap
         # by stopping meanwhile (rlorca.decision.stale_margins; none at lead 0: lockstep as ever).
-        margins = (self._stale_margins(state[:2], velocity, nbr_pos, nbr_vel, lead * cfg.dt) if lead
-                   else np.zeros(len(nbr_pos)))
-        if np.any(margins):
-            nbr_radii = self.radii[view.nbr_ids] + margins
+        margins = None
+        if lead:
+            margins = self._stale_margins(state[:2], velocity, nbr_pos, nbr_vel, lead * cfg.dt)
+            if margins.any():
+                nbr_radii = self.radii[view.nbr_ids] + margins
         decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
                                 view.arrived, backing, policy=cfg.policy, method=cfg.method,
                                 bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
                                 nudge=nudge, nbr_radii=nbr_radii)
         compute_us = (self._timer() - started) * 1e6
+        action = tuple(decision.action.tolist())
         summary = None
-        if cfg.diagnostics == "summary":  # the record rides on the action
-            rows = cfg.method == "rl-orca"
-            summary = summary_of(view.tick, lead, decision.violation, len(decision.neighbours),
-                                 decision.rows if rows else _NO_ROWS, decision.rhs if rows else _NO_RHS,
-                                 decision.action, self.robot.action_scale)
-            summary = (summary.violation, summary.used, summary.binding)
+        if cfg.diagnostics == "summary":  # the record rides on the action (swarm.diagnostics.summary_of's figures)
+            binding = (binding_count(decision.rows, decision.rhs, action, self._action_scale)
+                       if cfg.method == "rl-orca" else 0)
+            summary = (float(decision.violation), len(decision.neighbours), binding)
         elif self._why_put is not None:  # before the action: the world has it when the action comes
             self._report(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision, nudge, margins)
         self._computes.append(compute_us * 1e-6)
-        action = tuple(decision.action.tolist())
         self._sent[view.tick + lead] = action
         if len(self._sent) > 2 * MAX_LEAD:
             self._sent = {t: a for t, a in self._sent.items() if t >= view.tick - MAX_LEAD}
@@ -452,7 +465,8 @@ class Agent:
                         rows=decision.rows if cfg.method == "rl-orca" else np.zeros((0, 2)),
                         rhs=decision.rhs if cfg.method == "rl-orca" else np.zeros(0),
                         action_scale=self.robot.action_scale, obstacle_lines=decision.obstacle_lines,
-                        nudge=nudge, nbr_radii=self.radii[view.nbr_ids[used]], nbr_margins=margins[used])
+                        nudge=nudge, nbr_radii=self.radii[view.nbr_ids[used]],
+                        nbr_margins=np.zeros(len(used)) if margins is None else margins[used])
         try:
             self._why_put(pack_why(self.id, record))
         except Exception:  # noqa: BLE001 - diagnostics are best effort; the action matters
@@ -463,14 +477,19 @@ class Agent:
         meant for the view's own tick, no decision made."""
         if view.tick <= self.last_tick:
             return False
-        from rlorca.safety import Status
-
-        action = self.robot.brake(view.state, self.config.dt)
-        put(pack_action(self.id, view.tick, action, action, Status.BRAKED, False, 0.0,
+        action = self._brake(view)
+        put(pack_action(self.id, view.tick, action, action, _BRAKED, False, 0.0,
                         self.invalid.count, self.link.dropped, 0))
         self.last_tick = view.tick
         self.answered += 1
         return True
+
+    def _brake(self, view: View) -> tuple[float, float]:
+        """``robot.brake`` of the view's own state, in floats: straight wheels and the
+        deceleration that stops it soonest without reversing, the same formula for every
+        robot model (a test holds it to each model's ``brake``), without numpy's calls."""
+        accel, limit = -view.state[3].item() / self.config.dt, self._max_accel
+        return 0.0, (-limit if accel < -limit else limit if accel > limit else accel)
 
     def _detour(self, view: View, target: np.ndarray) -> np.ndarray:
         """:func:`rlorca.detour.detour_goal` from the view as it came (not rolled forward):
@@ -556,7 +575,7 @@ class Agent:
         return params
 
 
-_NO_ROWS, _NO_RHS = np.zeros((0, 2)), np.zeros(0)  # the half-planes of a method without a safety layer
+_BRAKED = int(Status.BRAKED)
 
 
 def _slow(samples: collections.deque) -> float:
@@ -567,6 +586,7 @@ def _slow(samples: collections.deque) -> float:
 
 
 WAKE_PERIOD = 0.25  # [s] the main loop's periodic checks run at least this often
+CHECK_PERIOD = 0.2  # [s] and at most this often (run ended, asked to stop, launcher or world gone)
 
 
 class _Waker:
@@ -603,25 +623,31 @@ def _take(sample: Any, views: Any, mark: bytes) -> tuple[list[bytes], int]:
     (at most VIEW_QUEUE of at most VIEW_QUEUE_BYTES in all, the oldest pushed out) and how
     many were larger than a view may be (counted, not kept); at most VIEW_QUEUE + 1 samples
     per call. The waker's samples are dropped."""
-    payloads: collections.deque = collections.deque()
-    queued = oversize = 0
-    taken = 0
+    payloads: list[bytes] = []
+    queued = oversize = taken = 0
     while sample is not None:
-        attachment = sample.attachment
-        if attachment is None or attachment.to_bytes() != mark:
-            payload = sample.payload.to_bytes()
-            if len(payload) > MAX_VIEW_BYTES:
-                oversize += 1
-            else:
-                payloads.append(payload)
-                queued += len(payload)
-                while len(payloads) > VIEW_QUEUE or queued > VIEW_QUEUE_BYTES:
-                    queued -= len(payloads.popleft())
+        payload = sample.payload.to_bytes()
+        if not payload and _marked(sample, mark):  # the waker's (a view is never empty)
+            pass
+        elif len(payload) > MAX_VIEW_BYTES:
+            oversize += 1
+        else:
+            payloads.append(payload)
+            queued += len(payload)
+            while queued > VIEW_QUEUE_BYTES:  # the oldest pushed out
+                queued -= len(payloads.pop(0))
         taken += 1
         if taken > VIEW_QUEUE:  # a flood: what comes meanwhile waits for the next pass
             break
         sample = views.try_recv()
-    return list(payloads), oversize
+    if len(payloads) > VIEW_QUEUE:
+        del payloads[:-VIEW_QUEUE]
+    return payloads, oversize
+
+
+def _marked(sample: Any, mark: bytes) -> bool:
+    attachment = sample.attachment
+    return attachment is not None and attachment.to_bytes() == mark
 
 
 def _forget_before(by_tick: dict[int, Any], tick: int) -> None:
