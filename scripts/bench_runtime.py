@@ -43,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # swarm and rlorca
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # runtime_bench
 
 from runtime_bench import DOC  # noqa: E402
-from runtime_bench.analysis import fmt  # noqa: E402
+from runtime_bench.analysis import fmt, view_size  # noqa: E402
 from runtime_bench.report import render  # noqa: E402
 from runtime_bench.runner import code_state, machine_facts, run_one, run_views, view_sweep  # noqa: E402
 from runtime_bench.sampler import log  # noqa: E402
@@ -111,7 +111,8 @@ def main() -> int:
     if args.render_from is not None:
         saved = json.loads(args.render_from.read_text())
         text = render(saved["results"], saved["sweep"], argparse.Namespace(**saved["args"]),
-                      saved["facts"], saved["started"], tuple(saved["code"]), saved.get("run_views"))
+                      saved["facts"], saved["started"], tuple(saved["code"]), saved.get("run_views"),
+                      saved.get("view_size"))
         print(text)
         if not args.no_write:
             DOC.write_text(with_hand_written(text))
@@ -141,13 +142,13 @@ def main() -> int:
     finally:
         saved = {"started": started, "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
                  "facts": machine_facts(), "sweep": sweep, "run_views": views, "code": [code_before, code_state()],
-                 "results": results}
+                 "view_size": list(view_size()), "results": results}
         (base / "results.json").write_text(json.dumps(saved, indent=1, default=str))
         if args.keep is None:
             shutil.rmtree(base, ignore_errors=True)
         else:
             log(f"run directories and results.json kept in {base}")
-    text = render(results, sweep, args, saved["facts"], started, tuple(saved["code"]), views)
+    text = render(results, sweep, args, saved["facts"], started, tuple(saved["code"]), views, saved["view_size"])
     print(text)
     if not args.no_write:
         DOC.write_text(with_hand_written(text))

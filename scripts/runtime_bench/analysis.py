@@ -134,13 +134,23 @@ def analyse(n, summary, parts, launch_part, machine, bench_cpu, start, end, t_la
 # -- view sizes from geometry alone ---------------------------------------------------------
 
 
-def view_overhead() -> int:
-    """Bytes of a view with no neighbour (each neighbour adds 4 + 32 bytes)."""
+#: (bytes of a view without neighbours, bytes each neighbour adds) of the views a results.json
+#: that does not record them was measured with: the protocol's version 2
+V2_VIEW_SIZE = (150, 36)
+
+
+def view_size() -> tuple[int, int]:
+    """Bytes of a view with no neighbour, and what each neighbour adds (its id, its row of
+    four floats, its arrived flag), as this checkout packs them."""
     import numpy as np
 
     from swarm.net.messages import pack_view
 
-    return len(pack_view(0, 0, np.zeros(4), np.zeros(2), np.zeros(2), False, b"", b"", b"", 0.0, 10))
+    def size(m: int) -> int:
+        return len(pack_view(0, 0, np.zeros(4), np.zeros(2), np.zeros(2), False, bytes(4 * m), bytes(32 * m),
+                             bytes(m), 0.0, 10))
+
+    return size(0), size(1) - size(0)
 
 
 # -- the document ---------------------------------------------------------------------------

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from runtime_bench import PERIOD, ROOT
-from runtime_bench.analysis import attempts, fmt, verdicts, view_overhead
+from runtime_bench.analysis import V2_VIEW_SIZE, attempts, fmt, verdicts
 from runtime_bench.runner import OLD_VIEW
 
 TEMPLATE = Path(__file__).with_name("template.md")
@@ -43,7 +43,11 @@ def fill(section: str, values: dict[str, Any]) -> str:
 
 def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: argparse.Namespace,
            facts: dict[str, str], started: str, code: tuple[dict[str, Any], dict[str, Any]],
-           run_views: list[dict[str, Any]] | None = None) -> str:
+           run_views: list[dict[str, Any]] | None = None, view_size: tuple[int, int] | None = None) -> str:
+    """The page; ``view_size``: (bytes of a view without neighbours, bytes per neighbour) of
+    the run's protocol (runtime_bench.analysis.view_size; None: V2_VIEW_SIZE, what results
+    written before they recorded it had)."""
+    overhead, per_neighbour = view_size or V2_VIEW_SIZE
     floors = {r["n"]: r for r in results if r.get("echo")}  # the echo floor of each N
     results = [r for r in results if not r.get("echo")]
     ok = [r for r in results if not r["failed"]]
@@ -56,12 +60,12 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
         **{k: facts[k] for k in ("cpu", "cores", "memory", "kernel", "python", "zenoh", "numpy", "msgpack")},
         "code_line": code_line(*code), "scenario": args.scenario, "method": args.method,
         "ticks": round(args.seconds / PERIOD), "sample_interval": f"{args.sample_interval:g}",
-        "overhead": view_overhead(), "all_cores": 100 * cores,
+        "overhead": overhead, "per_neighbour": per_neighbour, "all_cores": 100 * cores,
         "load_wait": f"{args.load_wait:g}", "max_load": f"{args.max_load:g}",
         "busy_wait": f"{args.busy_wait:g}", "max_busy": f"{args.max_busy:g}",
         "max_others": f"{args.max_others:g}", "reruns": args.reruns,
         "old_view_ms": f"{OLD_VIEW * 1e3:.0f}",
-        "latency_table": latency_table(results), "cpu_table": cpu_table(ok, view_overhead()),
+        "latency_table": latency_table(results), "cpu_table": cpu_table(ok, overhead, per_neighbour),
         "machine_table": machine_table(ok), "startup_table": startup_table(results),
         "verdicts": "\n".join(verdicts(results, floors, sweep)),
     }
@@ -76,7 +80,7 @@ def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: arg
     if sweep:
         text.append(fill(parts["sweep"], {**values, "sweep_table": sweep_table(sweep)}))
     if run_views:
-        text.append(fill(parts["run_views"], {**values, "run_views_table": run_views_table(run_views, view_overhead())}))
+        text.append(fill(parts["run_views"], {**values, "run_views_table": run_views_table(run_views, overhead, per_neighbour)}))
     failed = [r for r in results if r["failed"]]
     if failed:
         text.append(fill(parts["failed"], {"failures": failures(failed)}))
@@ -140,11 +144,11 @@ def thread_table(paired: list[tuple[dict[str, Any], dict[str, Any]]]) -> str:
     return "\n".join(L)
 
 
-def cpu_table(ok: list[dict[str, Any]], overhead: int) -> str:
+def cpu_table(ok: list[dict[str, Any]], overhead: int, per_neighbour: int) -> str:
     L = ["| agents | CPU/agent mean (max) [% core] | CPU/agent/tick [ms] | idle agent CPU [% core] | RSS/agent median (max) [MB] | PSS/agent [MB] | view bytes/agent/s | neighbours/view | TCP received bytes/agent/s | TCP sent bytes/agent/s |",
          "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in ok:
-        nbrs = None if r["view_bytes"] is None else (r["view_bytes"] * PERIOD - overhead) / 36
+        nbrs = None if r["view_bytes"] is None else (r["view_bytes"] * PERIOD - overhead) / per_neighbour
         L.append(f"| {r['n']} | {fmt(r['cpu_mean'], '.2f')} ({fmt(r['cpu_max'], '.2f')}) | "
                  f"{fmt(r['cpu_ms_per_tick'], '.2f')} | {fmt(r['idle_cpu_pct'], '.2f')} ({r['idle_count']}) | "
                  f"{fmt(r['rss_median_mb'])} ({fmt(r['rss_max_mb'])}) | {fmt(r['pss_median_mb'])} | "
@@ -198,13 +202,13 @@ def sweep_table(sweep: list[dict[str, Any]]) -> str:
     return "\n".join(L)
 
 
-def run_views_table(rows: list[dict[str, Any]], overhead: int) -> str:
+def run_views_table(rows: list[dict[str, Any]], overhead: int, per_neighbour: int) -> str:
     L = ["| agents | ticks | on the move | arrived at the end | K nearest within range / view | told, reach 2 ticks | view bytes/agent/s | told, widest reach (10 ticks) | view bytes/agent/s |",
          "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         L.append(f"| {r['n']} | {r['ticks']} | {r['moving']:.0%} | {r['arrived']}/{r['n']} | {r['k_nearest']:.2f} | "
-                 f"{r['short']:.2f} | {(overhead + 36 * r['short']) / PERIOD:,.0f} | {r['widest']:.2f} | "
-                 f"{(overhead + 36 * r['widest']) / PERIOD:,.0f} |")
+                 f"{r['short']:.2f} | {(overhead + per_neighbour * r['short']) / PERIOD:,.0f} | {r['widest']:.2f} | "
+                 f"{(overhead + per_neighbour * r['widest']) / PERIOD:,.0f} |")
     return "\n".join(L)
 
 

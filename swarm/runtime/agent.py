@@ -494,6 +494,9 @@ class Agent:
     def _detour(self, view: View, target: np.ndarray) -> np.ndarray:
         """:func:`rlorca.detour.detour_goal` from the view as it came (not rolled forward):
         its K nearest neighbours in range, in id order, as the simulator gives them."""
+        parked_only = self.config.recovery.detour_round == "parked"
+        if parked_only and b"\x01" not in view.nbr_arrived.tobytes():
+            return target  # what detour_goal gives when none of them has parked, without its numpy calls
         from rlorca.detour import detour_goal
         from rlorca.neighbours import nearest_within
 
@@ -501,7 +504,7 @@ class Agent:
         by_id = np.argsort(view.nbr_ids, kind="stable")
         chosen = by_id[nearest_within(view.state[:2], view.nbr[by_id, :2], p.max_neighbours, p.sensing_range)]
         seen = chosen[np.argsort(view.nbr_ids[chosen], kind="stable")]
-        parked = view.nbr_arrived[seen] if self.config.recovery.detour_round == "parked" else None
+        parked = view.nbr_arrived[seen] if parked_only else None
         return detour_goal(view.state[:2], view.velocity, target, float(self.robot.radius), view.nbr[seen, :2], view.nbr[seen, 2:],
                            self.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin, parked)
 
