@@ -1152,8 +1152,13 @@ static int grid_block(const Others *o, double x, double y, Py_ssize_t *from, Py_
 #define MAX_REACH 2 /* GRID_REACH and close_pairs' reach at most this */
 #define GRID_REACH 2 /* cells a side of the agent's own that the neighbour search looks in */
 
-/* Takes other j at squared distance d into the k nearest so far, near[0 .. *k) in order (at
- * most k_max) */
+/* The others within range of an agent: squared distance d[c] and index i[c] (room for all) */
+typedef struct {
+    double *d;
+    int64_t *i;
+} Candidates;
+
+/* Takes candidate (d, j) into the k nearest so far, near[0 .. *k) in order (at most k_max) */
 static inline void take_nearest(Near *near, int *k, int k_max, double d, int64_t j) {
     int at = *k;
     if (at == k_max) {
@@ -1171,26 +1176,37 @@ static inline void take_nearest(Near *near, int *k, int k_max, double d, int64_t
 }
 
 /* rlorca.neighbours.nearest_within: the at most k_max others strictly within range, nearest
- * first, ties by index, `skip` (the agent itself among the others, or -1) left out. The k
- * nearest in a total order: the same whatever order the others are looked at in. */
-static int select_neighbours(const Params *p, const Others *o, double x, double y, int64_t skip, int k_max,
-                             Near *near, int64_t *chosen) {
-    double limit = p->sensing_range * p->sensing_range;
-    int k = 0;
+ * first, ties by index, `skip` (the agent itself among the others, or -1) left out. Those in
+ * range are gathered first, without a branch (whether one is in range is a coin toss to the
+ * branch predictor), then inserted into the k nearest so far: the k first in the total order
+ * of (d, index), the same whatever order the others are looked at in. */
+static int select_neighbours(double sensing_range, const Others *o, double x, double y, int64_t skip, int k_max,
+                             const Candidates *cand, int64_t *chosen) {
+    double limit = sensing_range * sensing_range, *cd = cand->d;
+    int64_t *ci = cand->i;
+    Py_ssize_t c = 0;
     if (o->cells == NULL || !isfinite(x) || !isfinite(y)) {
         for (Py_ssize_t j = 0; j < o->m; ++j) {
             double dx = o->pos[2 * j] - x, dy = o->pos[2 * j + 1] - y, d = dx * dx + dy * dy;
-            if (d < limit && j != skip) take_nearest(near, &k, k_max, d, j);
+            cd[c] = d;
+            ci[c] = j;
+            c += (d < limit) & (j != skip);
         }
     } else {
         Py_ssize_t from[2 * MAX_REACH + 1], to[2 * MAX_REACH + 1];
         int columns = grid_block(o, x, y, from, to);
-        for (int c = 0; c < columns; ++c)
-            for (Py_ssize_t e = from[c]; e < to[c]; ++e) {
+        for (int col = 0; col < columns; ++col)
+            for (Py_ssize_t e = from[col]; e < to[col]; ++e) {
                 double dx = o->cell_pos[2 * e] - x, dy = o->cell_pos[2 * e + 1] - y, d = dx * dx + dy * dy;
-                if (d < limit && o->cells[e].index != skip) take_nearest(near, &k, k_max, d, o->cells[e].index);
+                int64_t j = o->cells[e].index;
+                cd[c] = d;
+                ci[c] = j;
+                c += (d < limit) & (j != skip);
             }
     }
+    int k = c < k_max ? (int)c : k_max, taken = 0;
+    Near near[MAX_K];
+    for (Py_ssize_t a = 0; a < c; ++a) take_nearest(near, &taken, k_max, cd[a], ci[a]);
     for (int j = 0; j < k; ++j) chosen[j] = near[j].i;
     return k;
 }
@@ -1206,7 +1222,7 @@ typedef struct {
 } Scratch;
 
 static void decide_agent(const Params *p, const Statuses *st, const Model *m, const Policy *pol, int method,
-                         const Inputs *in, Py_ssize_t i, const Others *others, int k_max, Near *near,
+                         const Inputs *in, Py_ssize_t i, const Others *others, int k_max, const Candidates *cand,
                          const ObstacleMap *om, int slots, const Scratch *scratch, const Outputs *out) {
     int64_t skip = in->skip[i];
     const double *state = in->states + m->state_size * i, *vel = in->velocities + 2 * i, *goal = in->goals + 2 * i;
@@ -1225,7 +1241,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     aim[0] = aim[1] = 0.0;
 
     /* 1. the K nearest neighbours in range */
-    int k = select_neighbours(p, others, state[0], state[1], skip, k_max, near, chosen);
+    int k = select_neighbours(p->sensing_range, others, state[0], state[1], skip, k_max, cand, chosen);
     out->count[i] = k;
     out->obstacle_count[i] = 0;
     for (int j = k; j < k_max; ++j) chosen[j] = -1;
@@ -1450,7 +1466,7 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
     PyObject *result = NULL;
     Py_buffer b_widths = {0}, b_theta = {0}, b_inv = {0};
     int have_policy = 0;
-    Near *near = NULL;
+    Candidates cand = {NULL, NULL};
     Others others = {0};
     Scratch scratch = {0};
     Params p;
@@ -1522,22 +1538,24 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
 #define TAKE(name, ctype, code, fixed, per_k, per_line) out.name = b_##name.buf;
     OUTPUTS(TAKE)
 #undef TAKE
-    near = PyMem_Malloc((size_t)k_max * sizeof(Near));
+    cand.d = PyMem_Malloc((others.m > 0 ? others.m : 1) * sizeof(double));
+    cand.i = PyMem_Malloc((others.m > 0 ? others.m : 1) * sizeof(int64_t));
     scratch.edges = PyMem_Malloc((om.count > 0 ? om.count : 1) * sizeof(EdgeNear));
     scratch.projected = PyMem_Malloc(4 * (size_t)slots * sizeof(double));
     scratch.qp = PyMem_Malloc(qp_scratch_size((size_t)slots) * sizeof(double));
-    if (!near || !scratch.edges || !scratch.projected || !scratch.qp || grid_build(&others, p.sensing_range, GRID_REACH) < 0) {
+    if (!cand.d || !cand.i || !scratch.edges || !scratch.projected || !scratch.qp || grid_build(&others, p.sensing_range, GRID_REACH) < 0) {
         PyErr_NoMemory();
         goto done;
     }
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n; ++i)
-        decide_agent(&p, &st, model, &pol, method, &in, i, &others, k_max, near, &om, slots, &scratch, &out);
+        decide_agent(&p, &st, model, &pol, method, &in, i, &others, k_max, &cand, &om, slots, &scratch, &out);
     Py_END_ALLOW_THREADS
     result = Py_None;
     Py_INCREF(result);
 done:
-    PyMem_Free(near);
+    PyMem_Free(cand.d);
+    PyMem_Free(cand.i);
     PyMem_Free(scratch.edges);
     PyMem_Free(scratch.projected);
     PyMem_Free(scratch.qp);
@@ -1559,6 +1577,53 @@ done:
     INPUTS(RELEASE)
     OUTPUTS(RELEASE)
 #undef RELEASE
+    return result;
+}
+
+/* rlorca.neighbours.neighbour_table: for each of the M positions[M * 2], the indices of its at
+ * most k nearest others strictly within sensing_range, nearest first, ties by index, written
+ * to table[M * k] with -1 in the slots left over: the neighbours decide() chooses. */
+static PyObject *neighbour_table(PyObject *self, PyObject *args, PyObject *kwargs) {
+    static char *kwlist[] = {"positions", "k", "sensing_range", "table", NULL};
+    Py_buffer b_pos, b_table;
+    int k;
+    double sensing_range;
+    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "y*idw*:neighbour_table", kwlist, &b_pos, &k, &sensing_range,
+                                     &b_table))
+        return NULL;
+    PyObject *result = NULL;
+    Others o = {0};
+    Candidates cand = {NULL, NULL};
+    o.pos = b_pos.buf;
+    o.m = b_pos.len / (Py_ssize_t)(2 * sizeof(double));
+    if (k < 1 || k > MAX_K || !(sensing_range > 0.0) || b_pos.len != o.m * (Py_ssize_t)(2 * sizeof(double)) ||
+        b_table.len != o.m * k * (Py_ssize_t)sizeof(int64_t)) {
+        PyErr_SetString(PyExc_ValueError, "neighbour_table: k out of [1, 256], sensing_range not positive, or "
+                                          "table not M x k int64 for M positions");
+        goto done;
+    }
+    cand.d = PyMem_Malloc((o.m > 0 ? o.m : 1) * sizeof(double));
+    cand.i = PyMem_Malloc((o.m > 0 ? o.m : 1) * sizeof(int64_t));
+    if (!cand.d || !cand.i || grid_build(&o, sensing_range, GRID_REACH) < 0) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    int64_t *table = b_table.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t a = 0; a < o.m; ++a) {
+        int64_t *row = table + (Py_ssize_t)k * a;
+        int found = select_neighbours(sensing_range, &o, o.pos[2 * a], o.pos[2 * a + 1], a, k, &cand, row);
+        for (int j = found; j < k; ++j) row[j] = -1;
+    }
+    Py_END_ALLOW_THREADS
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyMem_Free(cand.d);
+    PyMem_Free(cand.i);
+    grid_free(&o);
+    PyBuffer_Release(&b_pos);
+    PyBuffer_Release(&b_table);
     return result;
 }
 
@@ -1589,33 +1654,49 @@ static PyObject *close_pairs(PyObject *self, PyObject *args, PyObject *kwargs) {
     double *dout = b_d.buf, limit = cutoff * cutoff;
     const double *pos = o.pos;
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t a = 0; a < o.m; ++a) {
-        double x = pos[2 * a], y = pos[2 * a + 1];
-#define PAIR(b)                                                                        \
+    /* others a and b at (x, y) and (bx, by): a pair when strictly closer than the cutoff */
+#define PAIR(a, b, x, y, bx, by)                                                           \
     do {                                                                               \
-        Py_ssize_t _b = (b);                                                           \
-        if (_b > a) {                                                                  \
-            double dx = x - pos[2 * _b], dy = y - pos[2 * _b + 1], dd = dx * dx + dy * dy; \
-            if (dd <= limit * (1.0 + 1e-9) && sqrt(dd) < cutoff) {                     \
-                if (count < cap) {                                                     \
-                    io[count] = a;                                                     \
-                    jo[count] = _b;                                                    \
-                    dout[count] = sqrt(dd);                                            \
-                }                                                                      \
-                ++count;                                                               \
+        double dx = (x) - (bx), dy = (y) - (by), dd = dx * dx + dy * dy;               \
+        if (dd <= limit * (1.0 + 1e-9) && sqrt(dd) < cutoff) {                         \
+            if (count < cap) {                                                         \
+                io[count] = (a) < (b) ? (a) : (b);                                     \
+                jo[count] = (a) < (b) ? (b) : (a);                                     \
+                dout[count] = sqrt(dd);                                                \
             }                                                                          \
+            ++count;                                                                   \
         }                                                                              \
     } while (0)
-        if (o.cells == NULL || !isfinite(x) || !isfinite(y)) {
-            for (Py_ssize_t b = a + 1; b < o.m; ++b) PAIR(b);
-            continue;
+    if (o.starts) {
+        /* cell by cell, each pair once: with the later ones of the same cell, then with the
+         * cell above and the three of the next column (the forward half of the 3 x 3 block) */
+        for (int64_t key = 0; key < o.n_keys; ++key)
+            for (Py_ssize_t e = o.starts[key]; e < o.starts[key + 1]; ++e) {
+                int64_t a = o.cells[e].index;
+                double x = o.cell_pos[2 * e], y = o.cell_pos[2 * e + 1];
+                Py_ssize_t from[2], to[2];
+                grid_run(&o, key, key + 1, &from[0], &to[0]);
+                grid_run(&o, key + o.width - 1, key + o.width + 1, &from[1], &to[1]);
+                from[0] = e + 1;
+                for (int run = 0; run < 2; ++run)
+                    for (Py_ssize_t f = from[run]; f < to[run]; ++f)
+                        PAIR(a, o.cells[f].index, x, y, o.cell_pos[2 * f], o.cell_pos[2 * f + 1]);
+            }
+    } else {
+        for (Py_ssize_t a = 0; a < o.m; ++a) {
+            double x = pos[2 * a], y = pos[2 * a + 1];
+            if (o.cells == NULL || !isfinite(x) || !isfinite(y)) {
+                for (Py_ssize_t b = a + 1; b < o.m; ++b) PAIR(a, b, x, y, pos[2 * b], pos[2 * b + 1]);
+                continue;
+            }
+            Py_ssize_t from[2 * MAX_REACH + 1], to[2 * MAX_REACH + 1];
+            int columns = grid_block(&o, x, y, from, to);
+            for (int c = 0; c < columns; ++c)
+                for (Py_ssize_t e = from[c]; e < to[c]; ++e)
+                    if (o.cells[e].index > a) PAIR(a, o.cells[e].index, x, y, o.cell_pos[2 * e], o.cell_pos[2 * e + 1]);
         }
-        Py_ssize_t from[2 * MAX_REACH + 1], to[2 * MAX_REACH + 1];
-        int columns = grid_block(&o, x, y, from, to);
-        for (int c = 0; c < columns; ++c)
-            for (Py_ssize_t e = from[c]; e < to[c]; ++e) PAIR(o.cells[e].index);
-#undef PAIR
     }
+#undef PAIR
     Py_END_ALLOW_THREADS
     result = PyLong_FromSsize_t(count);
 done:
@@ -1704,6 +1785,8 @@ static PyMethodDef methods[] = {
     {"decide", (PyCFunction)(void (*)(void))decide, METH_VARARGS | METH_KEYWORDS,
      "decide(params, policy, others_pos, others_vel, others_radius, <INPUTS>, <OUTPUTS>): the decisions of a "
      "batch of agents, written into the OUTPUTS buffers (see rlorca/_kernel.c)."},
+    {"neighbour_table", (PyCFunction)(void (*)(void))neighbour_table, METH_VARARGS | METH_KEYWORDS,
+     "neighbour_table(positions, k, sensing_range, table): each one's k nearest others in range, -1 past them."},
     {"close_pairs", (PyCFunction)(void (*)(void))close_pairs, METH_VARARGS | METH_KEYWORDS,
      "close_pairs(positions, cutoff, i_out, j_out, d_out) -> count: the pairs closer than cutoff."},
     {"segment_clearance", segment_clearance, METH_VARARGS,

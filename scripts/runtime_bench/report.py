@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from runtime_bench import PERIOD, ROOT
-from runtime_bench.analysis import V2_VIEW_LAYOUT, attempts, fmt, verdicts
+from runtime_bench.analysis import V2_VIEW_SIZE, attempts, fmt, verdicts
 from runtime_bench.runner import OLD_VIEW
 
 TEMPLATE = Path(__file__).with_name("template.md")
@@ -43,13 +43,15 @@ def fill(section: str, values: dict[str, Any]) -> str:
 
 def render(results: list[dict[str, Any]], sweep: list[dict[str, Any]], args: argparse.Namespace,
            facts: dict[str, str], started: str, code: tuple[dict[str, Any], dict[str, Any]],
-           run_views: list[dict[str, Any]] | None = None) -> str:
+           run_views: list[dict[str, Any]] | None = None, view_size: tuple[int, int] | None = None) -> str:
+    """The page; ``view_size``: (bytes of a view without neighbours, bytes per neighbour) of
+    the run's protocol (runtime_bench.analysis.view_size; None: V2_VIEW_SIZE, what results
+    written before they recorded it had)."""
+    overhead, per_neighbour = view_size or V2_VIEW_SIZE
     floors = {r["n"]: r for r in results if r.get("echo")}  # the echo floor of each N
     results = [r for r in results if not r.get("echo")]
     ok = [r for r in results if not r["failed"]]
     cores = int(facts["cores"])
-    overhead = int(facts.get("view_overhead", V2_VIEW_LAYOUT["view_overhead"]))  # the run's view format
-    per_neighbour = int(facts.get("view_bytes_per_neighbour", V2_VIEW_LAYOUT["view_bytes_per_neighbour"]))
     parts = sections(TEMPLATE.read_text())
     values = {
         "started": started, "agents": " ".join(str(r["n"]) for r in results),
