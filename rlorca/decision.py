@@ -596,6 +596,16 @@ def _obstacle_buffers(obstacles: ObstacleMap | None) -> dict:
     return buffers
 
 
+@functools.lru_cache(maxsize=16)
+def _first_true(n: int) -> np.ndarray:
+    """``(n + 1, n)`` bool, row c True in its first c columns: which of n line slots hold one
+    of c lines, looked up by row (cheaper than a broadcast comparison per call). Read-only:
+    it is shared."""
+    table = np.tri(n + 1, n, -1, dtype=bool)
+    table.setflags(write=False)
+    return table
+
+
 def _decide_compiled(states, velocities, goals, arrived, backing, nudges, radii, skip, others_pos, others_vel,
                      others_radius, *, policy: Policy | None, method: Method, bike: RobotModel,
                      params: DecisionParams, dt: float, obstacles: ObstacleMap | None = None) -> DecisionBatch:
@@ -624,7 +634,7 @@ def _decide_compiled(states, velocities, goals, arrived, backing, nudges, radii,
     rows, rhs = out["rows"].reshape(n, slots, 2), out["rhs"]
     count = out["count"][:, 0]
     table = out["lines"].reshape(n, slots, 4)
-    line_mask = (np.arange(slots) < count[:, None]) & (method is not Method.RL)
+    line_mask = np.zeros((n, slots), dtype=bool) if method is Method.RL else np.take(_first_true(slots), count, axis=0)
     return DecisionBatch(actions, out["combined"], status, violation, Lines(table[..., :2], table[..., 2:]),
                          line_mask, out["backed"][:, 0], rows, rhs, out["neighbours"],
                          obstacle_lines=out["obstacle_count"][:, 0])
