@@ -39,7 +39,7 @@
     X(standing_speed)                                                                                   \
     X(standing_responsibility) X(safety_margin) X(alpha) X(beta) X(goal_gain) X(park_decel)             \
     X(approach_decel) X(reverse_speed) X(steer_weight) X(steer_weight_range) X(nudge)                   \
-    X(no_worse_than_braking)                                                                            \
+    X(no_worse_than_braking) X(stopping_guard)                                                          \
     X(l_f) X(l_r) X(max_speed) X(min_speed) X(max_steer) X(max_accel) X(max_yaw_rate)                   \
     X(goal_clip) X(dt) X(method) X(model)
 #define STATUSES(X) X(FREE) X(SOLVED) X(RELAXED) X(FALLBACK) X(ARRIVED) X(UNFILTERED) X(BRAKED)
@@ -1221,6 +1221,45 @@ typedef struct {
     double *qp; /* qp_scratch_size(L) */
 } Scratch;
 
+/* rlorca.decision.stopping_path_blocked, for one agent at `state` (disc `radius`) under the
+ * physical `action`, among its k neighbours (positions nbr_p, discs nbr_r): whether its stopping
+ * path (the step at the action's mean velocity, then braking at max_accel from the most the
+ * speed can be at the step's end) covers more than half the free way to one of them */
+static int stopping_path_blocked(const Params *p, const Model *m, const double *state, const double action[2],
+                                 const double *nbr_p, const double *nbr_r, int k, double radius) {
+    double a[4], b[2];
+    m->velocity_jacobian(p, state, action, a, b);
+    double wx = a[0] * action[0] + a[1] * action[1] + b[0];
+    double wy = a[2] * action[0] + a[3] * action[1] + b[1];
+    double speed = sqrt(wx * wx + wy * wy);
+    if (!(speed > 1e-12)) return 0;
+    double ux = wx / speed, uy = wy / speed;
+    double decel = p->max_accel, top = speed + 0.5 * decel * p->dt;
+    double path = speed * p->dt + top * top / (2.0 * decel);
+    for (int j = 0; j < k; ++j) {
+        double dx = nbr_p[2 * j] - state[0], dy = nbr_p[2 * j + 1] - state[1];
+        double along = dx * ux + dy * uy;
+        double lateral_sq = dx * dx + dy * dy - along * along;
+        double reach = radius + nbr_r[j];
+        if (!(along > 0.0) || !(lateral_sq < reach * reach)) continue;
+        double free = along - sqrt(fmax(reach * reach - lateral_sq, 0.0));
+        if (2.0 * path > fmax(free, 0.0)) return 1;
+    }
+    return 0;
+}
+
+/* DecisionParams.stopping_guard: brake (the park brake at max_accel, through the normalised
+ * action as rlorca.decision.brake_action) where the stopping path is blocked */
+static void stopping_guard(const Params *p, const Model *m, const double *state, const double *nbr_p,
+                           const double *nbr_r, int k, double radius, const double lo[2], const double hi[2],
+                           const double scale[2], double action[2]) {
+    if (p->stopping_guard == 0.0 || !stopping_path_blocked(p, m, state, action, nbr_p, nbr_r, k, radius)) return;
+    double brake[2];
+    m->park(p, state, p->max_accel, lo, hi, brake);
+    action[0] = brake[0] / scale[0] * scale[0];
+    action[1] = brake[1] / scale[1] * scale[1];
+}
+
 static void decide_agent(const Params *p, const Statuses *st, const Model *m, const Policy *pol, int method,
                          const Inputs *in, Py_ssize_t i, const Others *others, int k_max, const Candidates *cand,
                          const ObstacleMap *om, int slots, const Scratch *scratch, const Outputs *out) {
@@ -1366,7 +1405,10 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
         if (G[2 * j] * start[0] + G[2 * j + 1] * start[1] - h[j] < -FEASIBILITY_TOL) unsafe = 1;
     }
     out->status[i] = st->FREE;
-    if (!unsafe) return;
+    if (!unsafe) {
+        stopping_guard(p, m, state, nbr_p, nbr_r, k, in->radius[i], lo, hi, scale, action);
+        return;
+    }
 
     /* 8. the nearest safe action (paper eq. (mca)), or the least unsafe one */
     double weight = qp_steer_weight(p, state, nbr_p, nbr_v, k, backing), best[2] = {0.0, 0.0};
@@ -1380,6 +1422,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
                               &out->violation[i], scratch->qp);
     action[0] = best[0] * scale[0];
     action[1] = best[1] * scale[1];
+    stopping_guard(p, m, state, nbr_p, nbr_r, k, in->radius[i], lo, hi, scale, action);
 }
 
 /* ---- the Python entry point ------------------------------------------------------------------ */

@@ -165,6 +165,14 @@ class DecisionParams:
     fewer home; on the held-out report set all 56 of the flowers' contacts went, but the
     random crowds got 14 in 12 runs (1 in 1 before), and 144 agents fewer got home (48 clean
     runs of 149 against 66)."""
+    stopping_guard: bool = False
+    """After the safety filter, an agent whose stopping path (the step's displacement at the
+    chosen action's mean velocity, then braking at ``max_accel``) would cover more than half
+    the free way to a neighbour along it brakes instead (:func:`stopping_path_blocked`): a
+    guarantee over the stopping distance, not one step. Two agents that both keep it never
+    touch head-on, whatever the half-planes allow. Off by default (docs/density.md,
+    "Safety"): on the density sweep's tuning set it took every contact away (25 to 0) but
+    66 agents fewer got home."""
 
     def __post_init__(self) -> None:
         for name in ("sensing_range", "time_horizon", "standing_time_horizon", "time_horizon_obst", "goal_gain",
@@ -379,6 +387,38 @@ def safe_action(aim, start, rows, rhs, mask, lo, hi, weight, brake, hard=None):
     return actions, status, violation
 
 
+def stopping_path_blocked(states, actions, nbr_positions, nbr_mask, radii, nbr_radii, bike: RobotModel,
+                          dt: float) -> np.ndarray:
+    """``(N,)`` bool: whose stopping path under the physical ``actions (N, 2)`` covers more
+    than half the free way to one of its neighbours (``nbr_positions (N, K, 2)``, real where
+    ``nbr_mask``, discs ``radii (N,)`` and ``nbr_radii (N, K)``), the rule of
+    ``DecisionParams.stopping_guard``.
+
+    The path runs along the step's mean velocity ``w`` (the model's, linearised at the action
+    itself, where it is exact) for ``|w| dt`` and then as far as braking at ``max_accel``
+    takes from ``|w| + max_accel dt / 2`` (the most the speed can be at the step's end). The
+    free way to neighbour j is how far the agent's disc goes along that line before it
+    touches j's (none: j is behind or beside it). Each of two agents facing each other takes
+    half of it, so two that both keep the rule never touch."""
+    jac, offset = bike.velocity_jacobian(states, actions, dt)
+    wx = jac[:, 0, 0] * actions[:, 0] + jac[:, 0, 1] * actions[:, 1] + offset[:, 0]
+    wy = jac[:, 1, 0] * actions[:, 0] + jac[:, 1, 1] * actions[:, 1] + offset[:, 1]
+    speed = np.sqrt(wx * wx + wy * wy)
+    moving = speed > 1e-12
+    ux, uy = wx / np.where(moving, speed, 1.0), wy / np.where(moving, speed, 1.0)
+    decel = float(bike.max_accel)
+    top = speed + 0.5 * decel * dt
+    path = speed * dt + top * top / (2.0 * decel)
+    dx = nbr_positions[..., 0] - states[:, None, 0]
+    dy = nbr_positions[..., 1] - states[:, None, 1]
+    along = dx * ux[:, None] + dy * uy[:, None]
+    lateral_sq = dx * dx + dy * dy - along * along
+    reach = radii[:, None] + nbr_radii
+    ahead = nbr_mask & (along > 0.0) & (lateral_sq < reach * reach)
+    free = along - np.sqrt(np.maximum(reach * reach - lateral_sq, 0.0))
+    return moving & np.any(ahead & (2.0 * path[:, None] > np.maximum(free, 0.0)), axis=1)
+
+
 def brake_action(states, lo, hi, bike: RobotModel, dt: float) -> np.ndarray:
     """The normalised action ``(N, 2)`` the safety filter holds admissible when the
     constraints are infeasible: braking towards standing still as hard as the robot can
@@ -495,6 +535,10 @@ def decide_batch(
             brake = brake_action(states, lo, hi, bike, dt) if params.no_worse_than_braking else None
             actions, status, violation = safe_action(aim, start, rows, rhs, active, lo, hi, weight, brake,
                                                      obstacle_count)
+            if params.stopping_guard:  # brake where the stopping path would take over half a gap
+                blocked = stopping_path_blocked(states, actions * scale, nbr_positions, nbr_mask, radii, nbr_radii,
+                                                bike, dt)
+                actions = np.where(blocked[:, None], brake_action(states, lo, hi, bike, dt), actions)
         actions = actions * scale
 
     if np.any(arrived):

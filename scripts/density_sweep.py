@@ -104,6 +104,7 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "defaults": ({}, {}),
     "no-nudge": ({"nudge": 0.0}, {}),
     "no-worse-than-braking": ({"no_worse_than_braking": True}, {}),
+    "stopping-guard": ({"stopping_guard": True}, {}),
     "no-detour": ({}, {"detour": False}),
     "detour-standing": ({}, {"detour_round": "standing"}),
     "no-orbit-watch": ({}, {"escape": False}),

@@ -291,3 +291,56 @@ def test_it_is_what_a_leader_braking_to_a_stop_takes_from_the_gap_before_the_fol
         v_lead, v_follow, t = v_lead_next, v_follow_next, t + dt
     margin = stale_margins([0.0, 0.0], [speed, 0.0], [[1.0, 0.0]], [[speed, 0.0]], age)[0]
     assert -gap == pytest.approx(margin, abs=1e-4)
+
+
+def test_the_stopping_guard_brakes_for_a_neighbour_within_twice_the_stopping_path_ahead():
+    """DecisionParams.stopping_guard's rule by hand: a bicycle at 1 m/s straight along +x
+    (action: hold speed, straight wheels) has the stopping path 0.05 + 1.05^2 / 4 = 0.326 m;
+    a neighbour 0.9 m ahead leaves 0.4 m of free way (radii 0.25 each), less than twice that:
+    blocked. The same neighbour 0.6 m to the side (no touch along the line), behind, or 1.2 m
+    ahead (0.7 m free): not blocked."""
+    from rlorca.decision import stopping_path_blocked
+    from rlorca.dynamics.bicycle import BicycleParams
+
+    bike = BicycleParams()
+    states = np.array([[0.0, 0.0, 0.0, 1.0]])
+    hold = np.array([[0.0, 0.0]])
+    radii, nbr_radii, mask = np.array([0.25]), np.array([[0.25]]), np.array([[True]])
+    for where, blocked in (([0.9, 0.0], True), ([0.9, 0.6], False), ([-0.9, 0.0], False), ([1.2, 0.0], False),
+                           ([0.8, 0.3], True)):  # 0.3 m to the side: touching 0.8 - 0.4 = 0.4 m on
+        got = stopping_path_blocked(states, hold, np.array([[where]]), mask, radii, nbr_radii, bike, 0.05)
+        assert bool(got[0]) is blocked, where
+    assert not stopping_path_blocked(np.array([[0.0, 0.0, 0.0, 0.0]]), hold, np.array([[[0.6, 0.0]]]), mask, radii,
+                                     nbr_radii, bike, 0.05)[0]  # standing still: no path
+
+
+def test_with_the_stopping_guard_two_agents_head_on_without_constraints_never_touch():
+    """The guarantee of DecisionParams.stopping_guard's rule: two agents that drive head-on at
+    each other at full throttle, nothing but the rule between them (no half-planes), stop
+    short of each other (without it they meet)."""
+    from dataclasses import replace as _replace
+
+    from rlorca import Simulator, load_policy, make_scenario
+
+    scenario = make_scenario("swap", 2)
+    params = _replace(DecisionParams(), stopping_guard=True)
+    sim = Simulator(scenario, policy=load_policy(), params=params)
+    closest = np.inf
+    for _ in range(200):
+        decision = sim.decide()
+        from rlorca.decision import brake_action, stopping_path_blocked
+
+        to_goal = sim.goals - sim.states[:, :2]
+        heading_error = np.arctan2(to_goal[:, 1], to_goal[:, 0]) - sim.states[:, 2]
+        actions = np.stack([np.clip(np.arctan2(np.sin(heading_error), np.cos(heading_error)), -0.5, 0.5),
+                            np.full(2, 2.0)], axis=1)
+        others = sim.states[::-1, None, :2]
+        blocked = stopping_path_blocked(sim.states, actions, others, np.ones((2, 1), dtype=bool), sim.fleet.radii,
+                                        sim.fleet.radii[::-1, None], sim.bike, sim.dt)
+        lo, hi = sim.bike.action_box(sim.states, sim.dt, np.zeros(2), np.full(2, sim.bike.max_speed))
+        brake = brake_action(sim.states, lo, hi, sim.bike, sim.dt) * sim.bike.action_scale
+        actions = np.where(blocked[:, None], brake, actions)
+        sim.advance(actions, actions, decision.status, decision.backing)
+        closest = min(closest, float(np.linalg.norm(sim.states[0, :2] - sim.states[1, :2])))
+    # they close in to a hair (each takes half of what is left, tick by tick) and never overlap
+    assert 2 * sim.bike.radius - 1e-9 < closest < 2 * sim.bike.radius + 0.01

@@ -172,7 +172,7 @@ def assert_same(fast, ref, ref_nbrs, method, arrived):
 @pytest.mark.parametrize("model", list(CROWDS))
 def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy, model):
     seen = {method: set() for method in Method}
-    backed = obstacle_lines = contact_lines = walls_kept = 0
+    backed = obstacle_lines = contact_lines = walls_kept = guarded = 0
     for seed in range(CROWDS[model]):
         sim, rng = random_run(seed, make_policy(seed % 7) if seed % 3 else load_policy(), model)
         for _ in range(TICKS):
@@ -192,6 +192,11 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
                 raise AssertionError(f"crowd {seed}, tick {sim.tick}: {exc}") from None
             seen[sim.method] |= {Status(int(s)) for s in fast.status}
             backed += int(fast.backing.sum())
+            if sim.params.stopping_guard and sim.method is Method.RL_ORCA:  # the agents it braked
+                free = decide_crowd(sim.states, sim.velocities, goals, arrived, backing, policy=sim.policy,
+                                    method=sim.method, bike=sim.bike, params=dataclasses.replace(sim.params, stopping_guard=False),
+                                    dt=sim.dt, obstacles=sim.obstacles or None, nudges=nudges)
+                guarded += int(np.sum(np.any(free.actions != fast.actions, axis=1)))
             obstacle_lines += int(fast.obstacle_lines.sum())
             # relaxed QPs with obstacle rows and neighbours' rows: the walls kept whole, the rest relaxed
             walls_kept += int(np.sum((fast.status == Status.RELAXED) & (fast.obstacle_lines > 0)
@@ -204,6 +209,7 @@ def test_the_compiled_decision_equals_the_reference_on_random_crowds(make_policy
     assert backed > 0
     assert obstacle_lines > 100 and contact_lines > 0, (obstacle_lines, contact_lines)
     assert walls_kept > 0
+    assert guarded > 0  # DecisionParams.stopping_guard braked some
 
 
 @pytest.mark.parametrize("model", ["bicycle", "mix"])
