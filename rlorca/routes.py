@@ -54,13 +54,13 @@ class RouteParams:
             raise ValueError(f"RouteParams.clearance must be finite and >= 0, got {self.clearance!r}")
 
 
-def corner_points(obstacles: ObstacleMap, distance: float) -> np.ndarray:
-    """``(C, 2)`` [m]: off each convex vertex, the point at ``distance`` from both edges
-    that meet there, outside (the mitred corner of the polygon grown by ``distance``);
-    only those at least ``distance`` from every obstacle."""
+def _mitred(obstacles: ObstacleMap, distance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Off each strictly convex vertex, the point at ``distance`` [m] from both edges that
+    meet there, outside: ``(C, 2)`` points and ``(C,)`` whether each is at least
+    ``distance`` from every obstacle, in vertex order."""
     pts, dirs, prv = obstacles.points, obstacles.directions, obstacles.prev
     if len(pts) == 0:
-        return np.empty((0, 2))
+        return np.empty((0, 2)), np.empty(0, dtype=bool)
     d_in, d_out = dirs[prv], dirs
     turn = d_in[:, 0] * d_out[:, 1] - d_in[:, 1] * d_out[:, 0]
     strictly_convex = turn > STRAIGHT_TOLERANCE
@@ -68,7 +68,20 @@ def corner_points(obstacles: ObstacleMap, distance: float) -> np.ndarray:
     n_out = np.column_stack([d_out[:, 1], -d_out[:, 0]])
     mitre = (n_in + n_out) / (1.0 + np.einsum("ki,ki->k", n_in, n_out))[:, None]
     corners = pts[strictly_convex] + distance * mitre[strictly_convex]
-    free = obstacles.signed_distances(corners) >= distance - _SLACK
+    return corners, obstacles.signed_distances(corners) >= distance - _SLACK
+
+
+def corner_points(obstacles: ObstacleMap, distance: float, wide: float = 0.0) -> np.ndarray:
+    """``(C, 2)`` [m]: off each convex vertex, the point at ``distance`` from both edges
+    that meet there, outside (the mitred corner of the polygon grown by ``distance``);
+    only those at least ``distance`` from every obstacle. With ``wide`` [m] greater than
+    ``distance``, the point at ``wide`` instead wherever that one is ``wide`` from every
+    obstacle (the route then turns round the vertex no tighter than an arc of radius
+    ``wide``: :class:`VisibilityGraph`)."""
+    corners, free = _mitred(obstacles, distance)
+    if wide > distance:
+        far, room = _mitred(obstacles, wide)
+        corners, free = np.where(room[:, None], far, corners), room | free
     return corners[free]
 
 
@@ -78,16 +91,18 @@ def _visible(obstacles: ObstacleMap, a: np.ndarray, b: np.ndarray, need: float) 
 
 @dataclass(frozen=True)
 class VisibilityGraph:
-    """The corners of the obstacles grown by ``distance`` [m] and which of them see each
-    other at that clearance, with the length of each such segment (``inf``: not joined)."""
+    """The corners of the obstacles grown by ``distance`` [m] (by ``turn`` [m] where that is
+    larger and there is room: :func:`corner_points`) and which of them see each other at
+    clearance ``distance``, with the length of each such segment (``inf``: not joined)."""
 
     obstacles: ObstacleMap
     distance: float
+    turn: float = 0.0
     corners: np.ndarray = field(init=False, repr=False)
     lengths: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        corners = corner_points(self.obstacles, self.distance)
+        corners = corner_points(self.obstacles, self.distance, self.turn)
         c = len(corners)
         lengths = np.full((c, c), np.inf)
         for i in range(c):
@@ -146,23 +161,26 @@ class RoutePlanner:
     def __init__(self, obstacles: ObstacleMap, params: RouteParams = RouteParams()) -> None:
         self.obstacles = obstacles
         self.params = params
-        self._graphs: dict[float, VisibilityGraph] = {}
+        self._graphs: dict[tuple[float, float], VisibilityGraph] = {}
 
-    def graph(self, distance: float) -> VisibilityGraph:
-        if distance not in self._graphs:
-            self._graphs[distance] = VisibilityGraph(self.obstacles, distance)
-        return self._graphs[distance]
+    def graph(self, distance: float, turn: float = 0.0) -> VisibilityGraph:
+        key = (distance, turn if turn > distance else 0.0)
+        if key not in self._graphs:
+            self._graphs[key] = VisibilityGraph(self.obstacles, *key)
+        return self._graphs[key]
 
-    def route(self, start: np.ndarray, goal: np.ndarray, radius: float) -> np.ndarray:
+    def route(self, start: np.ndarray, goal: np.ndarray, radius: float, turn_radius: float = 0.0) -> np.ndarray:
         """Waypoints ``(W, 2)`` [m] from ``start`` (excluded) to ``goal`` (the last) for a disc
-        of ``radius`` [m]; raises :class:`NoRoute` when there is none."""
+        of ``radius`` [m] that turns no tighter than ``turn_radius`` [m] (0: on the spot);
+        raises :class:`NoRoute` when there is none."""
         start, goal = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
         if not self.obstacles:
             return goal[None].copy()
         for distance in dict.fromkeys((radius + self.params.clearance, radius)):
-            path = self.graph(distance).shortest_path(start, goal)
-            if path is not None:
-                return path
+            for turn in dict.fromkeys((turn_radius, 0.0)):  # round corners it can turn, else as tight as needed
+                path = self.graph(distance, turn).shortest_path(start, goal)
+                if path is not None:
+                    return path
         raise NoRoute(f"no route from ({start[0]:g}, {start[1]:g}) to ({goal[0]:g}, {goal[1]:g}) "
                       f"keeps a disc of radius {radius:g} m off the obstacles")
 
@@ -239,9 +257,12 @@ class RouteFollower:
     changes by no more than the agent moves, so after a test that found ``c`` m the next is
     due only once the agent has moved ``c - radius`` from where it was tested."""
 
-    def __init__(self, obstacles: ObstacleMap, radii: np.ndarray | float, params: RouteParams = RouteParams()) -> None:
+    def __init__(self, obstacles: ObstacleMap, radii: np.ndarray | float, params: RouteParams = RouteParams(),
+                 turn_radii: np.ndarray | float = 0.0) -> None:
         self.obstacles = obstacles
         self.radii = np.asarray(radii, dtype=float).reshape(-1)  #: [m] one per agent, or one for all
+        #: [m] how tight each agent turns (0: on the spot), one per agent or one for all: the routes' corners
+        self.turn_radii = np.asarray(turn_radii, dtype=float).reshape(-1)
         self.params = params
         self.planner = RoutePlanner(obstacles, params)
         self.routes: list[np.ndarray] = []
@@ -312,8 +333,9 @@ class RouteFollower:
         return clearance >= need - _SLACK
 
     def _plan(self, i: int, here: np.ndarray, goal: np.ndarray, radius: float) -> None:
+        turn = float(self.turn_radii[i if len(self.turn_radii) > 1 else 0])
         try:
-            self.routes[i], self.routable[i] = self.planner.route(here, goal, radius), True
+            self.routes[i], self.routable[i] = self.planner.route(here, goal, radius, turn), True
         except NoRoute:  # pushed where no route leads: steer at the goal (and stop planning)
             self.routes[i], self.routable[i] = goal[None].copy(), False
         self._rest[i] = remaining_lengths(self.routes[i])

@@ -82,7 +82,7 @@ class Simulator:
         self.fleet = Fleet.of(bike, len(self.states))
         self.velocities = heading_velocity(self.states)  # before the first step
         self.obstacles = scenario.obstacle_map  #: the static map (empty for none)
-        self.routes = RouteFollower(self.obstacles, self.fleet.radii)
+        self.routes = RouteFollower(self.obstacles, self.fleet.radii, turn_radii=self.fleet.min_turn_radii)
         self.metrics = RunMetrics(
             self.states, self.goals, self.fleet.radii, self.fleet.max_speeds, dt, metric_params,
             obstacles=self.obstacles or None,

@@ -62,7 +62,7 @@ def collect(policy, samples: int, every: int = 5) -> tuple[list[tuple], object]:
     sim = Simulator(make_scenario("blocks"), policy=policy)
     params, radius = sim.params, float(sim.fleet.radii[0]) + sim.params.safety_margin
     reach = default_obstacle_range(params.time_horizon_obst, float(sim.fleet.max_speeds[0]), radius)
-    own = [RouteFollower(sim.obstacles, float(sim.fleet.radii[i])) for i in range(len(sim.states))]
+    own = [RouteFollower(sim.obstacles, float(sim.fleet.radii[i]), turn_radii=float(sim.fleet.min_turn_radii[i])) for i in range(len(sim.states))]
     cases: list[tuple] = []
     while len(cases) < samples and not sim.finished:
         pos = sim.states[:, :2]

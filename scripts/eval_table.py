@@ -143,7 +143,7 @@ def execute(spec: RunSpec, run_dir: str, policy_path: str | None,
         from rvo2_reference import run_rvo2
 
         run_rvo2(scenario, Path(run_dir), run_id=spec.name, method=spec.method, params=decision,
-                 radii=[m.radius for m in models])
+                 radii=[m.radius for m in models], turn_radii=[m.min_turn_radius for m in models])
     else:
         from swarm.evaluation import eval_run, run_eval
         from swarm.options import resolve_policy

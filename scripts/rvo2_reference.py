@@ -120,8 +120,11 @@ class Rvo2Run:
         dt: float = DT,
         perturbation: float = 0.0,
         radii=None,
+        turn_radii=None,
     ) -> None:
-        """``radii (N,)`` [m]: each agent's disc (None: ``bike.radius`` for all)."""
+        """``radii (N,)`` [m]: each agent's disc (None: ``bike.radius`` for all); ``turn_radii (N,)``
+        [m]: how tight the robots these discs stand for turn, for their routes' corners (None:
+        ``bike``'s), so that the discs follow the routes the robots would."""
         import pyrvo
 
         self.scenario = scenario
@@ -148,7 +151,8 @@ class Rvo2Run:
             if radii is not None:
                 self.sim.set_agent_radius(i, float(radius))
         self.map = scenario.obstacle_map
-        self.routes = RouteFollower(self.map, self.radii)  # planned on the first step, as the bicycles'
+        self.routes = RouteFollower(self.map, self.radii, turn_radii=bike.min_turn_radius if turn_radii is None
+                                     else turn_radii)  # planned on the first step, as the robots'
         self.metrics = RunMetrics(self.states, self.goals, self.radii, bike.max_speed, dt,
                                   metric_params, obstacles=self.map)
         self.tick = 0
@@ -218,7 +222,7 @@ class Rvo2Run:
 
 
 def run_rvo2(scenario: Scenario, run_dir: Path, *, run_id: str, method: str = "rvo2",
-             params: DecisionParams = DecisionParams(), radii=None) -> dict[str, Any]:
+             params: DecisionParams = DecisionParams(), radii=None, turn_radii=None) -> dict[str, Any]:
     """Run ``scenario`` with RVO2 (``method`` one of :data:`METHODS`) to its end, writing a
     swarm run directory (summary.json and trajectory.mcap, so ``swarm plot`` draws it);
     returns the summary."""
@@ -233,7 +237,7 @@ def run_rvo2(scenario: Scenario, run_dir: Path, *, run_id: str, method: str = "r
         raise ValueError(f"unknown RVO2 method {method!r}; choose one of {', '.join(METHODS)}")
     start = time.monotonic()
     perturbation = BLOCKS_PERTURBATION if method == "rvo2-perturbed" else 0.0
-    run = Rvo2Run(scenario, params=params, perturbation=perturbation, radii=radii)
+    run = Rvo2Run(scenario, params=params, perturbation=perturbation, radii=radii, turn_radii=turn_radii)
     described = {
         "run_id": run_id, "scenario": scenario.name, "method": method,
         "agents": scenario.agents, "seed": scenario.seed, "clock": EVAL_CLOCK,

@@ -129,3 +129,41 @@ def test_the_sight_test_is_skipped_only_while_the_agent_cannot_have_lost_sight()
         fresh._margin[:] = -1.0  # forget: test now
         assert np.array_equal(cached.targets(position, goal), fresh.targets(position, goal))
         assert cached.replans == fresh.replans
+
+
+def test_a_robot_that_cannot_turn_on_the_spot_goes_round_corners_at_its_turning_radius():
+    # A bicycle turning no tighter than 0.8 m goes round the square's corners 0.8 m out
+    # from both edges (the arc of radius 0.8 round the vertex is one it can drive), not at
+    # the 0.5 m of radius and clearance; a robot that turns on the spot keeps 0.5 m.
+    m = ObstacleMap.of([SQUARE])
+    np.testing.assert_allclose(corner_points(m, 0.5, wide=0.8), [[-1.8, -1.8], [1.8, -1.8], [1.8, 1.8], [-1.8, 1.8]],
+                               atol=1e-15)
+    planner = RoutePlanner(m, PARAMS)
+    np.testing.assert_allclose(planner.route([-3, 0.5], [3, 0.5], 0.25, turn_radius=0.8),
+                               [[-1.8, 1.8], [1.8, 1.8], [3, 0.5]], atol=1e-12)
+    np.testing.assert_allclose(planner.route([-3, 0.5], [3, 0.5], 0.25, turn_radius=0.0),
+                               [[-1.5, 1.5], [1.5, 1.5], [3, 0.5]], atol=1e-12)
+    # Each agent of a follower plans for its own turning radius.
+    follower = RouteFollower(m, 0.25, PARAMS, turn_radii=np.array([0.8, 0.0]))
+    follower.targets(np.array([[-3.0, 0.5], [-3.0, 0.5]]), np.array([[3.0, 0.5], [3.0, 0.5]]))
+    np.testing.assert_allclose(follower.routes[0][0], [-1.8, 1.8], atol=1e-12)
+    np.testing.assert_allclose(follower.routes[1][0], [-1.5, 1.5], atol=1e-12)
+
+
+def test_where_the_turning_radius_leaves_no_room_the_corner_is_as_tight_as_before():
+    # A wall 1.2 m above the square (y from 2.2 to 2.4): a top corner point 0.8 m out, at
+    # y = 1.8, would lie 0.4 m from it, so the top corners stay 0.5 m out; the bottom ones,
+    # with room, are taken 0.8 m out (the wall's own corners, far off, too).
+    m = ObstacleMap.of([SQUARE, box(-6.0, 2.2, 6.0, 2.4)])
+    corners = corner_points(m, 0.5, wide=0.8)
+    assert len(corners) == 8
+    assert np.all(m.signed_distances(corners) >= 0.5 - 1e-9)
+    square = corners[np.abs(corners[:, 0]) < 3.0]
+    np.testing.assert_allclose(square[np.argsort(square[:, 1] * 10 + square[:, 0])],
+                               [[-1.8, -1.8], [1.8, -1.8], [-1.5, 1.5], [1.5, 1.5]], atol=1e-12)
+    # And where only the tight corners lead through (a door narrower than twice the turning
+    # radius), the route still goes through it.
+    door = room_with_door(1.2)
+    route = RoutePlanner(door, PARAMS).route([0.0, -4.0], [0.0, 0.0], 0.25, turn_radius=0.8)
+    for a, b in zip(np.vstack([[0, -4], route[:-1]]), route):
+        assert door.segment_clearance(a, b) >= 0.5 - 1e-9

@@ -266,7 +266,8 @@ class Agent:
 
         self._decide, self._Recovery, self._nudge, self._stale_margins = decide, Recovery, nudge, stale_margins
         # Its route round the static map for its own radius, planned on its first view (docs/obstacles.md).
-        self.route = RouteFollower(config.obstacles, self.robot.radius) if config.obstacles else None
+        self.route = (RouteFollower(config.obstacles, self.robot.radius, turn_radii=self.robot.min_turn_radius)
+                      if config.obstacles else None)
 
     # Zenoh callbacks (rare messages): store, nothing else; the main loop looks every wake.
     def _on_summary(self, sample: Any) -> None:
