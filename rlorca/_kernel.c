@@ -435,8 +435,46 @@ static inline double policy_tanh(double x) {
  * same order as row by row, so the bits are the same); act[rows * 2] = the outputs. Each
  * layer runs over all rows at once, the outputs innermost, then the activation over the
  * whole block: loops the compiler vectorises. */
+/* Four doubles as one value (GCC's and clang's vector extension): element by element the same
+ * operations as four scalars, so the same bits, in whatever registers the target has. */
+typedef double Vec4 __attribute__((vector_size(4 * sizeof(double))));
+typedef double Vec2 __attribute__((vector_size(2 * sizeof(double))));
+#define LOAD(type, p) ({ type _v; memcpy(&_v, (p), sizeof _v); _v; })
+#define STORE(p, v) do { __typeof__(v) _v = (v); memcpy((p), &_v, sizeof _v); } while (0)
+
 /* One layer before its activation: out[r n_out + o] = init[o] + the sum over i in [from, n_in)
- * of x[r width + i] w[i n_out + o], in that order, + bias[o] */
+ * of x[r width + i] w[i n_out + o], in that order, + bias[o]; n_out a multiple of 4, a row's
+ * sums in n_out / 4 vectors */
+static inline __attribute__((always_inline)) void dense_rows4(double *out, const double *init, const double *x,
+                                                             int width, int from, int n_in, int n_out,
+                                                             const double *w, const double *bias, int rows) {
+    for (int r = 0; r < rows; ++r) {
+        Vec4 acc[MAX_WIDTH / 4];
+        for (int o = 0; o < n_out / 4; ++o) acc[o] = LOAD(Vec4, init + 4 * o);
+        const double *xr = x + r * width;
+        for (int i = from; i < n_in; ++i) {
+            double xi = xr[i];
+            const double *wi = w + i * n_out;
+            for (int o = 0; o < n_out / 4; ++o) acc[o] += xi * LOAD(Vec4, wi + 4 * o);
+        }
+        for (int o = 0; o < n_out / 4; ++o) STORE(out + r * n_out + 4 * o, acc[o] + LOAD(Vec4, bias + 4 * o));
+    }
+}
+
+/* the same for two outputs, a row's two sums in one vector */
+static inline __attribute__((always_inline)) void dense_rows2(double *out, const double *init, const double *x,
+                                                             int width, int from, int n_in, const double *w,
+                                                             const double *bias, int rows) {
+    Vec2 start = LOAD(Vec2, init), b = LOAD(Vec2, bias);
+    for (int r = 0; r < rows; ++r) {
+        Vec2 acc = start;
+        const double *xr = x + r * width;
+        for (int i = from; i < n_in; ++i) acc += xr[i] * LOAD(Vec2, w + 2 * i);
+        STORE(out + 2 * r, acc + b);
+    }
+}
+
+/* any other width, one output at a time */
 static inline __attribute__((always_inline)) void dense_rows(double *out, const double *init, const double *x,
                                                             int width, int from, int n_in, int n_out,
                                                             const double *w, const double *bias, int rows) {
@@ -470,7 +508,11 @@ VECTOR_CLONES static void policy_network(const Policy *pol, const double *in, in
             from = 4;
         }
         if (n_out == 16) /* the paper's width, compiled for it: the sums stay in registers */
-            dense_rows(out, init, x, width, from, n_in, 16, w, bias, rows);
+            dense_rows4(out, init, x, width, from, n_in, 16, w, bias, rows);
+        else if (n_out == 2)
+            dense_rows2(out, init, x, width, from, n_in, w, bias, rows);
+        else if (n_out % 4 == 0)
+            dense_rows4(out, init, x, width, from, n_in, n_out, w, bias, rows);
         else
             dense_rows(out, init, x, width, from, n_in, n_out, w, bias, rows);
         for (int q = 0; q < rows * n_out; ++q) out[q] = policy_tanh(out[q]);
@@ -586,6 +628,40 @@ static double violation_above(const double *g0, const double *g1, const double *
 
 #define TIES 64 /* minimisers remembered from the first pass; more: found again by a second */
 
+#define CROSSING_CHUNK 64 /* crossings sifted at a time */
+
+/* Up to four lines c x >= f or c y >= f of keep (cx or cy the c, far_x or far_y the f less
+ * FEASIBILITY_TOL and a margin; -infinity: no line) that rule crossings out before the division */
+typedef struct {
+    double cx[4], far_x[4], cy[4], far_y[4];
+} Sieve;
+
+/* The lines b in [from, to) whose crossing with line a least_violation goes on to compute,
+ * written to kept (returns how many): not parallel to a, and not outside a sieve line (a
+ * crossing outside one would fail meets()). Without a branch (whether one is kept is a coin
+ * toss to the branch predictor): a loop the compiler vectorises, then the kept ones gathered. */
+VECTOR_CLONES static int sift_crossings(const double *restrict lg0, const double *restrict lg1,
+                                        const double *restrict lf, int a, int from, int to, const Sieve *sieve,
+                                        int *restrict kept) {
+    unsigned char ok[CROSSING_CHUNK];
+    double g0a = lg0[a], g1a = lg1[a], fa = lf[a];
+    for (Py_ssize_t b = from; b < to; ++b) {
+        double det = g0a * lg1[b] - g1a * lg0[b], size = fabs(det);
+        double num_x = fa * lg1[b] - g1a * lf[b], num_y = g0a * lf[b] - fa * lg0[b];
+        double sx = det > 0.0 ? num_x : -num_x, sy = det > 0.0 ? num_y : -num_y;
+        int out = !(size > 1e-12);
+        for (int q = 0; q < 4; ++q)
+            out |= (sieve->cx[q] * sx < sieve->far_x[q] * size) | (sieve->cy[q] * sy < sieve->far_y[q] * size);
+        ok[b - from] = !out;
+    }
+    int n_kept = 0;
+    for (int b = from; b < to; ++b) {
+        kept[n_kept] = b;
+        n_kept += ok[b - from];
+    }
+    return n_kept;
+}
+
 /* rlorca.safety.least_violation, the same candidates in the same order: the u minimising the
  * largest violation of k rows over the set `keep` (n_keep lines g . u >= f, stored first in
  * lg0, lg1, lf), nearest `aim` among the minimisers. The lines where two violations are equal
@@ -606,39 +682,46 @@ static int least_violation(const double *g0, const double *g1, const double *hh,
     /* the least largest violation over the crossings inside keep, and the crossings that have it;
      * `bound` (a point of keep's largest violation, plus more than rounding) rules out a crossing
      * that violates more before the least so far does */
-    double least = INFINITY, x, y, cut = bound + 1e-9, far[4];
-    int any = 0, n_ties = 0, n_x = 0;
-    /* keep's first lines in x alone (the box's), c x >= f: a crossing x = num / det with
-     * c num sgn(det) < (f - FEASIBILITY_TOL - margin) |det| fails meets() whatever the rounding of
-     * the division (the margin, 1e-12 (1 + |f|), is far more than it), so it is out before any
-     * division */
-    while (n_x < n_keep && n_x < 4 && lg1[n_x] == 0.0) {
-        far[n_x] = lf[n_x] - FEASIBILITY_TOL - 1e-12 * (1.0 + fabs(lf[n_x]));
-        ++n_x;
+    double least = INFINITY, x, y, cut = bound + 1e-9;
+    int any = 0, n_ties = 0;
+    /* keep's first lines in x or y alone (the box's), c x >= f or c y >= f: a crossing
+     * x = num / det with c num sgn(det) < (f - FEASIBILITY_TOL - margin) |det| fails meets()
+     * whatever the rounding of the division (the margin, 1e-12 (1 + |f|), is far more than it),
+     * so it is out before any division; y the same (sift_crossings) */
+    Sieve sieve;
+    for (int q = 0, open = 1; q < 4; ++q) { /* the first lines, while they lie along x or y */
+        int along_x = open && q < n_keep && lg1[q] == 0.0, along_y = open && q < n_keep && !along_x && lg0[q] == 0.0;
+        open = along_x || along_y;
+        double margin = q < n_keep ? lf[q] - FEASIBILITY_TOL - 1e-12 * (1.0 + fabs(lf[q])) : 0.0;
+        sieve.cx[q] = along_x ? lg0[q] : 0.0;
+        sieve.far_x[q] = along_x ? margin : -INFINITY;
+        sieve.cy[q] = along_y ? lg1[q] : 0.0;
+        sieve.far_y[q] = along_y ? margin : -INFINITY;
     }
+    int kept[CROSSING_CHUNK];
     for (int a = 0; a < n; ++a)
-        for (int b = a + 1; b < n; ++b) {
-            double det = lg0[a] * lg1[b] - lg1[a] * lg0[b];
-            if (!(fabs(det) > 1e-12)) continue;
-            double num = lf[a] * lg1[b] - lg1[a] * lf[b], size = fabs(det), signed_num = det > 0.0 ? num : -num;
-            int out = 0;
-            for (int q = 0; q < n_x && !out; ++q) out = lg0[q] * signed_num < far[q] * size;
-            if (out) continue;
-            x = num / det; /* crossing(), as it computes them */
-            y = (lg0[a] * lf[b] - lf[a] * lg0[b]) / det;
-            if (!meets(lg0, lg1, lf, n_keep, x, y)) continue;
-            double limit = any ? least : cut, worst = violation_above(g0, g1, hh, k, x, y, limit);
-            if (worst > limit) continue; /* no minimiser */
-            if (!any || worst < least) {
-                least = worst;
-                n_ties = 0;
+        for (int from = a + 1; from < n; from += CROSSING_CHUNK) {
+            int to = from + CROSSING_CHUNK < n ? from + CROSSING_CHUNK : n;
+            int n_kept = sift_crossings(lg0, lg1, lf, a, from, to, &sieve, kept);
+            for (int s = 0; s < n_kept; ++s) {
+                int b = kept[s];
+                double det = lg0[a] * lg1[b] - lg1[a] * lg0[b];
+                x = (lf[a] * lg1[b] - lg1[a] * lf[b]) / det; /* crossing(), as it computes them */
+                y = (lg0[a] * lf[b] - lf[a] * lg0[b]) / det;
+                if (!meets(lg0, lg1, lf, n_keep, x, y)) continue;
+                double limit = any ? least : cut, worst = violation_above(g0, g1, hh, k, x, y, limit);
+                if (worst > limit) continue; /* no minimiser */
+                if (!any || worst < least) {
+                    least = worst;
+                    n_ties = 0;
+                }
+                any = 1;
+                if (n_ties < TIES) {
+                    ties[2 * n_ties] = x;
+                    ties[2 * n_ties + 1] = y;
+                }
+                ++n_ties;
             }
-            any = 1;
-            if (n_ties < TIES) {
-                ties[2 * n_ties] = x;
-                ties[2 * n_ties + 1] = y;
-            }
-            ++n_ties;
         }
     if (!any) return 0;
     /* the minimisers: keep, and every row violated by at most the least largest violation */
@@ -774,6 +857,21 @@ static size_t qp_scratch_size(size_t k) {
     return 3 * (k + 4) + 3 * (4 + 2 * k + k * (k - 1) / 2) + 3 * (4 + 2 * k) + k + 2 * TIES;
 }
 
+/* Whether (x, y) meets every one of n rows g u - h >= -FEASIBILITY_TOL. *blocker, the row that
+ * failed last, is tried first: a point near the last one rejected most often fails the same
+ * row, and whichever row is tried first the answer is the same. */
+static inline int rows_met(const double *g0, const double *g1, const double *hh, int n, double x, double y,
+                           int *blocker) {
+    int b = *blocker;
+    if (!(g0[b] * x + g1[b] * y - hh[b] >= -FEASIBILITY_TOL)) return 0;
+    for (int r = 0; r < n; ++r)
+        if (!(g0[r] * x + g1[r] * y - hh[r] >= -FEASIBILITY_TOL)) {
+            *blocker = r;
+            return 0;
+        }
+    return 1;
+}
+
 /* The QP of rlorca.safety.filter_batch: with two unknowns its solution is the aim, the aim's
  * projection onto one boundary, or a crossing of two (rows or box edges); the nearest
  * feasible candidate wins. When none is feasible the constraints are not: qp_relaxed takes
@@ -799,14 +897,12 @@ static int8_t qp_solve(const Statuses *st, const double *G, const double *h, int
         hh[n] = box[j][2];
     }
     double best_d = INFINITY;
-    int found = 0;
+    int found = 0, blocker = 0;
 #define TRY(cx, cy)                                                                                  \
     do {                                                                                             \
         double _x = (cx), _y = (cy), _dd = (_x - aim_d) * (_x - aim_d) + (_y - aim_a) * (_y - aim_a); \
         if (_dd < best_d) {                                                                          \
-            int _ok = 1;                                                                             \
-            for (int _r = 0; _r < n && _ok; ++_r) _ok = g0[_r] * _x + g1[_r] * _y - hh[_r] >= -FEASIBILITY_TOL; \
-            if (_ok) {                                                                               \
+            if (rows_met(g0, g1, hh, n, _x, _y, &blocker)) {                                         \
                 best_d = _dd;                                                                        \
                 best[0] = _x;                                                                        \
                 best[1] = _y;                                                                        \
@@ -959,12 +1055,8 @@ typedef struct {
     int64_t i;
 } Near;
 
-static int near_cmp(const void *x, const void *y) {
-    const Near *a = x, *b = y;
-    if (a->d < b->d) return -1;
-    if (a->d > b->d) return 1;
-    return a->i < b->i ? -1 : (a->i > b->i);
-}
+/* (d, i) comes before near: nearer, or as near and a lower index (a total order) */
+#define BEFORE(dist, index, near) ((dist) < (near).d || ((dist) == (near).d && (index) < (near).i))
 
 typedef struct {
     int64_t key, index;
@@ -976,24 +1068,29 @@ static int cell_cmp(const void *x, const void *y) {
     return a->index < b->index ? -1 : (a->index > b->index);
 }
 
-/* The others, and (when there are many) a grid of cells a little wider than the sensing
- * range over them, so the 3 x 3 block round an agent holds everyone in range. */
+/* The others, and (when there are many) a grid over them of cells a little wider than
+ * range / GRID_REACH, so the block of 2 GRID_REACH + 1 cells a side round an agent holds
+ * everyone in range. */
 typedef struct {
     const double *pos, *vel, *radius;
     Py_ssize_t m;
-    Cell *cells; /* sorted by key; NULL: search them all */
+    Cell *cells;        /* sorted by key; NULL: search them all */
+    double *cell_pos;   /* the positions in the order of cells (x, y): read in a row, not by index */
     Py_ssize_t *starts; /* where each key's run begins in cells (n_keys + 1); NULL: search for it */
     double cell, x0, y0;
-    int64_t width, n_keys;
+    int64_t width, n_keys, reach;
 } Others;
 
 #define GRID_FROM 32 /* others below which a brute-force search is as fast */
 
-static int grid_build(Others *o, double sensing_range) {
+/* The grid for a search within `range`, `reach` cells each side of an agent's own. */
+static int grid_build(Others *o, double range, int64_t reach) {
     o->cells = NULL;
+    o->cell_pos = NULL;
     o->starts = NULL;
     if (o->m < GRID_FROM) return 0;
-    o->cell = sensing_range * (1.0 + 1e-9); /* rounding in floor() never skips a cell */
+    o->reach = reach;
+    o->cell = range / (double)reach * (1.0 + 1e-9); /* rounding in floor() never skips a cell */
     double x0 = INFINITY, y0 = INFINITY, x1 = -INFINITY, y1 = -INFINITY;
     for (Py_ssize_t j = 0; j < o->m; ++j) {
         x0 = fmin(x0, o->pos[2 * j]);
@@ -1002,14 +1099,19 @@ static int grid_build(Others *o, double sensing_range) {
         y1 = fmax(y1, o->pos[2 * j + 1]);
     }
     if (!(isfinite(x0) && isfinite(y0) && isfinite(x1) && isfinite(y1))) return 0; /* brute force copes */
-    double span_x = (x1 - x0) / o->cell + 3.0, span_y = (y1 - y0) / o->cell + 3.0;
+    double margin = (double)(2 * reach + 1);
+    double span_x = (x1 - x0) / o->cell + margin, span_y = (y1 - y0) / o->cell + margin;
     if (span_x * span_y > 4e18) return 0;
-    o->x0 = x0 - o->cell;
-    o->y0 = y0 - o->cell;
+    o->x0 = x0 - (double)reach * o->cell;
+    o->y0 = y0 - (double)reach * o->cell;
     o->width = (int64_t)span_y + 1;
     o->n_keys = ((int64_t)span_x + 1) * o->width;
     Cell *keyed = PyMem_Malloc(o->m * sizeof(Cell));
-    if (!keyed) return -1;
+    o->cell_pos = PyMem_Malloc(2 * o->m * sizeof(double));
+    if (!keyed || !o->cell_pos) {
+        PyMem_Free(keyed);
+        return -1;
+    }
     for (Py_ssize_t j = 0; j < o->m; ++j) {
         int64_t cx = (int64_t)floor((o->pos[2 * j] - o->x0) / o->cell);
         int64_t cy = (int64_t)floor((o->pos[2 * j + 1] - o->y0) / o->cell);
@@ -1019,34 +1121,37 @@ static int grid_build(Others *o, double sensing_range) {
     if (o->n_keys > 8 * (int64_t)o->m + 64) { /* sparse: sort, and search each run */
         qsort(keyed, o->m, sizeof(Cell), cell_cmp);
         o->cells = keyed;
-        return 0;
-    }
-    /* dense enough: a counting sort (by key, then by index, as cell_cmp orders) and a table of
-     * where each key's run starts */
-    o->starts = PyMem_Calloc((size_t)o->n_keys + 1, sizeof(Py_ssize_t));
-    o->cells = PyMem_Malloc(o->m * sizeof(Cell));
-    if (!o->starts || !o->cells) {
+    } else {
+        /* dense enough: a counting sort (by key, then by index, as cell_cmp orders) and a
+         * table of where each key's run starts */
+        o->starts = PyMem_Calloc((size_t)o->n_keys + 1, sizeof(Py_ssize_t));
+        o->cells = PyMem_Malloc(o->m * sizeof(Cell));
+        Py_ssize_t *fill = PyMem_Malloc(((size_t)o->n_keys + 1) * sizeof(Py_ssize_t));
+        if (!o->starts || !o->cells || !fill) {
+            PyMem_Free(fill);
+            PyMem_Free(keyed);
+            return -1;
+        }
+        for (Py_ssize_t j = 0; j < o->m; ++j) ++o->starts[keyed[j].key + 1];
+        for (int64_t c = 0; c < o->n_keys; ++c) o->starts[c + 1] += o->starts[c];
+        memcpy(fill, o->starts, (size_t)o->n_keys * sizeof(Py_ssize_t));
+        for (Py_ssize_t j = 0; j < o->m; ++j) o->cells[fill[keyed[j].key]++] = keyed[j];
+        PyMem_Free(fill);
         PyMem_Free(keyed);
-        return -1;
     }
-    for (Py_ssize_t j = 0; j < o->m; ++j) ++o->starts[keyed[j].key + 1];
-    for (int64_t c = 0; c < o->n_keys; ++c) o->starts[c + 1] += o->starts[c];
-    Py_ssize_t *fill = PyMem_Malloc((size_t)o->n_keys * sizeof(Py_ssize_t));
-    if (!fill) {
-        PyMem_Free(keyed);
-        return -1;
+    for (Py_ssize_t e = 0; e < o->m; ++e) {
+        o->cell_pos[2 * e] = o->pos[2 * o->cells[e].index];
+        o->cell_pos[2 * e + 1] = o->pos[2 * o->cells[e].index + 1];
     }
-    memcpy(fill, o->starts, (size_t)o->n_keys * sizeof(Py_ssize_t));
-    for (Py_ssize_t j = 0; j < o->m; ++j) o->cells[fill[keyed[j].key]++] = keyed[j];
-    PyMem_Free(fill);
-    PyMem_Free(keyed);
     return 0;
 }
 
 static void grid_free(Others *o) {
     PyMem_Free(o->cells);
+    PyMem_Free(o->cell_pos);
     PyMem_Free(o->starts);
     o->cells = NULL;
+    o->cell_pos = NULL;
     o->starts = NULL;
 }
 
@@ -1073,48 +1178,76 @@ static void grid_run(const Others *o, int64_t first, int64_t last, Py_ssize_t *f
     *to = lo;
 }
 
-static void consider(const Others *o, Py_ssize_t j, int64_t skip, double x, double y, double limit, Near *near,
-                     Py_ssize_t *inside) {
-    if (j == skip) return;
-    double dx = o->pos[2 * j] - x, dy = o->pos[2 * j + 1] - y, d = dx * dx + dy * dy;
-    if (d < limit) {
-        near[*inside].d = d;
-        near[*inside].i = j;
-        ++*inside;
+/* The block of cells round (x, y): column c (0 .. 2 reach) is the run of entries
+ * [from[c], to[c]) of cells (each column's cells are one run of keys). Returns the columns. */
+static int grid_block(const Others *o, double x, double y, Py_ssize_t *from, Py_ssize_t *to) {
+    int64_t cx = (int64_t)floor((x - o->x0) / o->cell), cy = (int64_t)floor((y - o->y0) / o->cell);
+    int columns = 0;
+    for (int64_t ox = -o->reach; ox <= o->reach; ++ox, ++columns) {
+        int64_t first = (cx + ox) * o->width + cy - o->reach;
+        grid_run(o, first, first + 2 * o->reach, &from[columns], &to[columns]);
     }
+    return columns;
+}
+
+#define MAX_REACH 2 /* GRID_REACH and close_pairs' reach at most this */
+#define GRID_REACH 2 /* cells a side of the agent's own that the neighbour search looks in */
+
+/* The others within range of an agent: squared distance d[c] and index i[c] (room for all) */
+typedef struct {
+    double *d;
+    int64_t *i;
+} Candidates;
+
+/* Takes candidate (d, j) into the k nearest so far, near[0 .. *k) in order (at most k_max) */
+static inline void take_nearest(Near *near, int *k, int k_max, double d, int64_t j) {
+    int at = *k;
+    if (at == k_max) {
+        if (!BEFORE(d, j, near[k_max - 1])) return;
+        --at;
+    } else {
+        ++*k;
+    }
+    while (at > 0 && BEFORE(d, j, near[at - 1])) {
+        near[at] = near[at - 1];
+        --at;
+    }
+    near[at].d = d;
+    near[at].i = j;
 }
 
 /* rlorca.neighbours.nearest_within: the at most k_max others strictly within range, nearest
- * first, ties by index, `skip` (the agent itself among the others, or -1) left out. */
-static int select_neighbours(const Params *p, const Others *o, double x, double y, int64_t skip, int k_max,
-                             Near *near, int64_t *chosen) {
-    Py_ssize_t inside = 0;
-    double limit = p->sensing_range * p->sensing_range;
+ * first, ties by index, `skip` (the agent itself among the others, or -1) left out. Those in
+ * range are gathered first, without a branch (whether one is in range is a coin toss to the
+ * branch predictor), then inserted into the k nearest so far: the k first in the total order
+ * of (d, index), the same whatever order the others are looked at in. */
+static int select_neighbours(double sensing_range, const Others *o, double x, double y, int64_t skip, int k_max,
+                             const Candidates *cand, int64_t *chosen) {
+    double limit = sensing_range * sensing_range, *cd = cand->d;
+    int64_t *ci = cand->i;
+    Py_ssize_t c = 0;
     if (o->cells == NULL || !isfinite(x) || !isfinite(y)) {
-        for (Py_ssize_t j = 0; j < o->m; ++j) consider(o, j, skip, x, y, limit, near, &inside);
+        for (Py_ssize_t j = 0; j < o->m; ++j) {
+            double dx = o->pos[2 * j] - x, dy = o->pos[2 * j + 1] - y, d = dx * dx + dy * dy;
+            cd[c] = d;
+            ci[c] = j;
+            c += (d < limit) & (j != skip);
+        }
     } else {
-        int64_t cx = (int64_t)floor((x - o->x0) / o->cell), cy = (int64_t)floor((y - o->y0) / o->cell);
-        for (int64_t ox = -1; ox <= 1; ++ox) { /* a column's 3 cells are one run of keys */
-            int64_t first = (cx + ox) * o->width + cy - 1;
-            Py_ssize_t from, to;
-            grid_run(o, first, first + 2, &from, &to);
-            for (Py_ssize_t e = from; e < to; ++e) consider(o, o->cells[e].index, skip, x, y, limit, near, &inside);
-        }
+        Py_ssize_t from[2 * MAX_REACH + 1], to[2 * MAX_REACH + 1];
+        int columns = grid_block(o, x, y, from, to);
+        for (int col = 0; col < columns; ++col)
+            for (Py_ssize_t e = from[col]; e < to[col]; ++e) {
+                double dx = o->cell_pos[2 * e] - x, dy = o->cell_pos[2 * e + 1] - y, d = dx * dx + dy * dy;
+                int64_t j = o->cells[e].index;
+                cd[c] = d;
+                ci[c] = j;
+                c += (d < limit) & (j != skip);
+            }
     }
-    int k = inside < k_max ? (int)inside : k_max;
-    /* the k nearest, in order: insertion into the first k slots (a total order, so the
-     * same result as sorting all of them) */
-    for (Py_ssize_t b = 0; b < inside; ++b) {
-        Near item = near[b];
-        Py_ssize_t at = b < k ? b : k;
-        if (at == k && near_cmp(&item, &near[k - 1]) >= 0) continue;
-        if (at == k) at = k - 1;
-        while (at > 0 && near_cmp(&item, &near[at - 1]) < 0) {
-            near[at] = near[at - 1];
-            --at;
-        }
-        near[at] = item;
-    }
+    int k = c < k_max ? (int)c : k_max, taken = 0;
+    Near near[MAX_K];
+    for (Py_ssize_t a = 0; a < c; ++a) take_nearest(near, &taken, k_max, cd[a], ci[a]);
     for (int j = 0; j < k; ++j) chosen[j] = near[j].i;
     return k;
 }
@@ -1130,7 +1263,7 @@ typedef struct {
 } Scratch;
 
 static void decide_agent(const Params *p, const Statuses *st, const Model *m, const Policy *pol, int method,
-                         const Inputs *in, Py_ssize_t i, const Others *others, int k_max, Near *near,
+                         const Inputs *in, Py_ssize_t i, const Others *others, int k_max, const Candidates *cand,
                          const ObstacleMap *om, int slots, const Scratch *scratch, const Outputs *out) {
     int64_t skip = in->skip[i];
     const double *state = in->states + m->state_size * i, *vel = in->velocities + 2 * i, *goal = in->goals + 2 * i;
@@ -1149,7 +1282,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     aim[0] = aim[1] = 0.0;
 
     /* 1. the K nearest neighbours in range */
-    int k = select_neighbours(p, others, state[0], state[1], skip, k_max, near, chosen);
+    int k = select_neighbours(p->sensing_range, others, state[0], state[1], skip, k_max, cand, chosen);
     out->count[i] = k;
     out->obstacle_count[i] = 0;
     for (int j = k; j < k_max; ++j) chosen[j] = -1;
@@ -1374,7 +1507,7 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
     PyObject *result = NULL;
     Py_buffer b_widths = {0}, b_theta = {0}, b_inv = {0};
     int have_policy = 0;
-    Near *near = NULL;
+    Candidates cand = {NULL, NULL};
     Others others = {0};
     Scratch scratch = {0};
     Params p;
@@ -1446,22 +1579,24 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
 #define TAKE(name, ctype, code, fixed, per_k, per_line) out.name = b_##name.buf;
     OUTPUTS(TAKE)
 #undef TAKE
-    near = PyMem_Malloc((others.m > 0 ? others.m : 1) * sizeof(Near));
+    cand.d = PyMem_Malloc((others.m > 0 ? others.m : 1) * sizeof(double));
+    cand.i = PyMem_Malloc((others.m > 0 ? others.m : 1) * sizeof(int64_t));
     scratch.edges = PyMem_Malloc((om.count > 0 ? om.count : 1) * sizeof(EdgeNear));
     scratch.projected = PyMem_Malloc(4 * (size_t)slots * sizeof(double));
     scratch.qp = PyMem_Malloc(qp_scratch_size((size_t)slots) * sizeof(double));
-    if (!near || !scratch.edges || !scratch.projected || !scratch.qp || grid_build(&others, p.sensing_range) < 0) {
+    if (!cand.d || !cand.i || !scratch.edges || !scratch.projected || !scratch.qp || grid_build(&others, p.sensing_range, GRID_REACH) < 0) {
         PyErr_NoMemory();
         goto done;
     }
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n; ++i)
-        decide_agent(&p, &st, model, &pol, method, &in, i, &others, k_max, near, &om, slots, &scratch, &out);
+        decide_agent(&p, &st, model, &pol, method, &in, i, &others, k_max, &cand, &om, slots, &scratch, &out);
     Py_END_ALLOW_THREADS
     result = Py_None;
     Py_INCREF(result);
 done:
-    PyMem_Free(near);
+    PyMem_Free(cand.d);
+    PyMem_Free(cand.i);
     PyMem_Free(scratch.edges);
     PyMem_Free(scratch.projected);
     PyMem_Free(scratch.qp);
@@ -1486,6 +1621,53 @@ done:
     return result;
 }
 
+/* rlorca.neighbours.neighbour_table: for each of the M positions[M * 2], the indices of its at
+ * most k nearest others strictly within sensing_range, nearest first, ties by index, written
+ * to table[M * k] with -1 in the slots left over: the neighbours decide() chooses. */
+static PyObject *neighbour_table(PyObject *self, PyObject *args, PyObject *kwargs) {
+    static char *kwlist[] = {"positions", "k", "sensing_range", "table", NULL};
+    Py_buffer b_pos, b_table;
+    int k;
+    double sensing_range;
+    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "y*idw*:neighbour_table", kwlist, &b_pos, &k, &sensing_range,
+                                     &b_table))
+        return NULL;
+    PyObject *result = NULL;
+    Others o = {0};
+    Candidates cand = {NULL, NULL};
+    o.pos = b_pos.buf;
+    o.m = b_pos.len / (Py_ssize_t)(2 * sizeof(double));
+    if (k < 1 || k > MAX_K || !(sensing_range > 0.0) || b_pos.len != o.m * (Py_ssize_t)(2 * sizeof(double)) ||
+        b_table.len != o.m * k * (Py_ssize_t)sizeof(int64_t)) {
+        PyErr_SetString(PyExc_ValueError, "neighbour_table: k out of [1, 256], sensing_range not positive, or "
+                                          "table not M x k int64 for M positions");
+        goto done;
+    }
+    cand.d = PyMem_Malloc((o.m > 0 ? o.m : 1) * sizeof(double));
+    cand.i = PyMem_Malloc((o.m > 0 ? o.m : 1) * sizeof(int64_t));
+    if (!cand.d || !cand.i || grid_build(&o, sensing_range, GRID_REACH) < 0) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    int64_t *table = b_table.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t a = 0; a < o.m; ++a) {
+        int64_t *row = table + (Py_ssize_t)k * a;
+        int found = select_neighbours(sensing_range, &o, o.pos[2 * a], o.pos[2 * a + 1], a, k, &cand, row);
+        for (int j = found; j < k; ++j) row[j] = -1;
+    }
+    Py_END_ALLOW_THREADS
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyMem_Free(cand.d);
+    PyMem_Free(cand.i);
+    grid_free(&o);
+    PyBuffer_Release(&b_pos);
+    PyBuffer_Release(&b_table);
+    return result;
+}
+
 /* rlorca.neighbours.close_pairs: every pair i < j of positions[M * 2] strictly closer than
  * cutoff, written to i_out, j_out, d_out (capacity c each, in no particular order); returns
  * how many there are (more than c: call again with room for them). */
@@ -1505,7 +1687,7 @@ static PyObject *close_pairs(PyObject *self, PyObject *args, PyObject *kwargs) {
         PyErr_SetString(PyExc_ValueError, "close_pairs: output buffers differ in size, or cutoff is not positive");
         goto done;
     }
-    if (grid_build(&o, cutoff) < 0) {
+    if (grid_build(&o, cutoff, 1) < 0) {
         PyErr_NoMemory();
         goto done;
     }
@@ -1513,36 +1695,49 @@ static PyObject *close_pairs(PyObject *self, PyObject *args, PyObject *kwargs) {
     double *dout = b_d.buf, limit = cutoff * cutoff;
     const double *pos = o.pos;
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t a = 0; a < o.m; ++a) {
-        double x = pos[2 * a], y = pos[2 * a + 1];
-#define PAIR(b)                                                                        \
+    /* others a and b at (x, y) and (bx, by): a pair when strictly closer than the cutoff */
+#define PAIR(a, b, x, y, bx, by)                                                           \
     do {                                                                               \
-        Py_ssize_t _b = (b);                                                           \
-        if (_b > a) {                                                                  \
-            double dx = x - pos[2 * _b], dy = y - pos[2 * _b + 1], dd = dx * dx + dy * dy; \
-            if (dd <= limit * (1.0 + 1e-9) && sqrt(dd) < cutoff) {                     \
-                if (count < cap) {                                                     \
-                    io[count] = a;                                                     \
-                    jo[count] = _b;                                                    \
-                    dout[count] = sqrt(dd);                                            \
-                }                                                                      \
-                ++count;                                                               \
+        double dx = (x) - (bx), dy = (y) - (by), dd = dx * dx + dy * dy;               \
+        if (dd <= limit * (1.0 + 1e-9) && sqrt(dd) < cutoff) {                         \
+            if (count < cap) {                                                         \
+                io[count] = (a) < (b) ? (a) : (b);                                     \
+                jo[count] = (a) < (b) ? (b) : (a);                                     \
+                dout[count] = sqrt(dd);                                                \
             }                                                                          \
+            ++count;                                                                   \
         }                                                                              \
     } while (0)
-        if (o.cells == NULL || !isfinite(x) || !isfinite(y)) {
-            for (Py_ssize_t b = a + 1; b < o.m; ++b) PAIR(b);
-            continue;
+    if (o.starts) {
+        /* cell by cell, each pair once: with the later ones of the same cell, then with the
+         * cell above and the three of the next column (the forward half of the 3 x 3 block) */
+        for (int64_t key = 0; key < o.n_keys; ++key)
+            for (Py_ssize_t e = o.starts[key]; e < o.starts[key + 1]; ++e) {
+                int64_t a = o.cells[e].index;
+                double x = o.cell_pos[2 * e], y = o.cell_pos[2 * e + 1];
+                Py_ssize_t from[2], to[2];
+                grid_run(&o, key, key + 1, &from[0], &to[0]);
+                grid_run(&o, key + o.width - 1, key + o.width + 1, &from[1], &to[1]);
+                from[0] = e + 1;
+                for (int run = 0; run < 2; ++run)
+                    for (Py_ssize_t f = from[run]; f < to[run]; ++f)
+                        PAIR(a, o.cells[f].index, x, y, o.cell_pos[2 * f], o.cell_pos[2 * f + 1]);
+            }
+    } else {
+        for (Py_ssize_t a = 0; a < o.m; ++a) {
+            double x = pos[2 * a], y = pos[2 * a + 1];
+            if (o.cells == NULL || !isfinite(x) || !isfinite(y)) {
+                for (Py_ssize_t b = a + 1; b < o.m; ++b) PAIR(a, b, x, y, pos[2 * b], pos[2 * b + 1]);
+                continue;
+            }
+            Py_ssize_t from[2 * MAX_REACH + 1], to[2 * MAX_REACH + 1];
+            int columns = grid_block(&o, x, y, from, to);
+            for (int c = 0; c < columns; ++c)
+                for (Py_ssize_t e = from[c]; e < to[c]; ++e)
+                    if (o.cells[e].index > a) PAIR(a, o.cells[e].index, x, y, o.cell_pos[2 * e], o.cell_pos[2 * e + 1]);
         }
-        int64_t cx = (int64_t)floor((x - o.x0) / o.cell), cy = (int64_t)floor((y - o.y0) / o.cell);
-        for (int64_t ox = -1; ox <= 1; ++ox) { /* a column's 3 cells are one run of keys */
-            int64_t first = (cx + ox) * o.width + cy - 1;
-            Py_ssize_t from, to;
-            grid_run(&o, first, first + 2, &from, &to);
-            for (Py_ssize_t e = from; e < to; ++e) PAIR(o.cells[e].index);
-        }
-#undef PAIR
     }
+#undef PAIR
     Py_END_ALLOW_THREADS
     result = PyLong_FromSsize_t(count);
 done:
@@ -1631,6 +1826,8 @@ static PyMethodDef methods[] = {
     {"decide", (PyCFunction)(void (*)(void))decide, METH_VARARGS | METH_KEYWORDS,
      "decide(params, policy, others_pos, others_vel, others_radius, <INPUTS>, <OUTPUTS>): the decisions of a "
      "batch of agents, written into the OUTPUTS buffers (see rlorca/_kernel.c)."},
+    {"neighbour_table", (PyCFunction)(void (*)(void))neighbour_table, METH_VARARGS | METH_KEYWORDS,
+     "neighbour_table(positions, k, sensing_range, table): each one's k nearest others in range, -1 past them."},
     {"close_pairs", (PyCFunction)(void (*)(void))close_pairs, METH_VARARGS | METH_KEYWORDS,
      "close_pairs(positions, cutoff, i_out, j_out, d_out) -> count: the pairs closer than cutoff."},
     {"segment_clearance", segment_clearance, METH_VARARGS,
