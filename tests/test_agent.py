@@ -238,6 +238,69 @@ def test_the_agents_brake_in_floats_is_its_robot_models_brake(name):
             assert agent._brake(SimpleNamespace(state=state)) == tuple(model.brake(state, dt).tolist())
 
 
+def test_the_agents_nearest_neighbours_in_floats_are_nearest_within():
+    """The detour's K nearest in range, picked in Python floats, are
+    rlorca.neighbours.nearest_within's, in its order: random crowds, with ties of distance
+    (mirror images, repeated points) and points on the range itself."""
+    from rlorca.neighbours import nearest_within
+    from swarm.runtime.agent import _nearest_within
+
+    rng = np.random.default_rng(11)
+    for case in range(500):
+        m = int(rng.integers(0, 40))
+        position = rng.normal(size=2) * 3.0
+        others = position + rng.normal(size=(m, 2)) * rng.uniform(0.5, 6.0)
+        if m > 4:
+            others[1] = 2 * position - others[0]  # the same distance, mirrored
+            others[3] = others[2]  # the same point twice
+            others[4] = position + [3.0, 4.0]  # on a range of 5 exactly
+        rows = np.concatenate([others, rng.normal(size=(m, 2))], axis=1).tolist()
+        k, sensing = int(rng.integers(1, 12)), float(rng.choice([5.0, rng.uniform(0.5, 8.0)]))
+        assert _nearest_within(position.tolist(), rows, k, sensing) == nearest_within(position, others, k, sensing).tolist()
+
+
+def test_the_agents_detour_is_detour_goal_on_its_k_nearest():
+    """What the agent shows its policy (its quick looks in floats first: nobody parked,
+    nobody parked among the K nearest, every parked one surely out of the way) is, bit for
+    bit, rlorca.detour.detour_goal on its K nearest neighbours in range in id order: random
+    views with parked neighbours strewn round the straight way, many of them in it, and
+    some at the edge of their keep-out distance or of the way's clearance."""
+    from rlorca.detour import _SLACK, detour_goal
+    from rlorca.neighbours import nearest_within
+    from swarm.net.messages import unpack_view
+    from swarm.runtime import agent as agent_module
+
+    assert agent_module.DETOUR_SLACK == _SLACK
+    config = RunConfig("r", 40, "rl-orca", 0.05, "lockstep", BicycleParams(), DecisionParams(), RecoveryParams(),
+                       None)
+    agent, p = Agent(None, config, 0), config.decision
+    assert config.recovery.detour and config.recovery.detour_round == "parked"
+    rng = np.random.default_rng(5)
+    detours = edges = 0
+    for case in range(400):
+        m = int(rng.integers(1, 39))
+        target = np.array([rng.uniform(2.0, 7.0), rng.normal()])
+        nbr = np.zeros((m, 4))
+        nbr[:, 0], nbr[:, 1] = rng.uniform(-2.0, 8.0, m), rng.normal(size=m) * rng.uniform(0.3, 3.0)
+        keep_out = 2 * config.bike.radius + 2 * p.safety_margin
+        edge = rng.integers(0, m)  # one at the edge of its keep-out distance from the way, or from here
+        nbr[edge, :2] = [target[0] / 2, target[1] / 2 + keep_out * rng.choice([1.0, 1 + 1e-7, 1 - 1e-7])] \
+            if case % 2 else [keep_out * rng.choice([1.0, 1 + 1e-7]), 0.0]
+        parked = rng.uniform(size=m) < rng.uniform(0.0, 0.6)
+        ids = np.sort(rng.choice(np.arange(1, 40), m, replace=False)).astype("<i4")
+        view = unpack_view(pack_view(case, 0, np.array([0.0, 0.0, 0.0, 0.5]), np.array([0.5, 0.0]), target, False,
+                                     ids.tobytes(), nbr.tobytes(), parked.astype(np.uint8).tobytes(), 0.0, 2), 0, 40)
+        seen = np.sort(nearest_within(view.state[:2], view.nbr[:, :2], p.max_neighbours, p.sensing_range))
+        expected = detour_goal(view.state[:2], view.velocity, target, config.bike.radius, view.nbr[seen, :2],
+                               view.nbr[seen, 2:], agent.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin,
+                               view.nbr_arrived[seen])
+        got = agent._detour(view, target)
+        assert np.array_equal(got, expected) and got.shape == (2,), (case, got, expected)
+        detours += not np.array_equal(expected, target)
+        edges += bool(parked[edge])
+    assert detours > 50 and edges > 50, (detours, edges)
+
+
 def test_in_realtime_the_neighbours_discs_grow_by_the_stale_margin():
     """An answer 4 ticks ahead of its view decides on data 0.2 s old: each neighbour's disc
     is taken larger by what it could take from the gap by stopping in that time

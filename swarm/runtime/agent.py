@@ -232,6 +232,7 @@ class Agent:
         self._max_accel = float(self.robot.max_accel)  # [m/s^2] the brake's
         self._summary_key = keys.world(config.run_id, "summary")
         self.radii = config.radii()  #: (N,) [m] everyone's radius, looked up by the view's ids
+        self._radius, self._radii = float(self.robot.radius), self.radii.tolist()  # [m] the detour's, in floats
         #: [m/s^2] the hardest any robot of the run accelerates: how far a neighbour may deviate
         self.nbr_max_accel = max(float(m.max_accel) for m in (config.fleet.models if config.fleet else [config.bike]))
         self.stop = stop
@@ -493,20 +494,50 @@ class Agent:
 
     def _detour(self, view: View, target: np.ndarray) -> np.ndarray:
         """:func:`rlorca.detour.detour_goal` from the view as it came (not rolled forward):
-        its K nearest neighbours in range, in id order, as the simulator gives them."""
-        parked_only = self.config.recovery.detour_round == "parked"
-        if parked_only and b"\x01" not in view.nbr_arrived.tobytes():
-            return target  # what detour_goal gives when none of them has parked, without its numpy calls
-        from rlorca.detour import detour_goal
-        from rlorca.neighbours import nearest_within
-
+        its K nearest neighbours in range, in id order, as the simulator gives them. Round
+        parked neighbours only (the default), none of them parked among those: the target
+        itself, found in floats (what detour_goal gives then, without its numpy calls)."""
         p = self.config.decision
-        by_id = np.argsort(view.nbr_ids, kind="stable")
-        chosen = by_id[nearest_within(view.state[:2], view.nbr[by_id, :2], p.max_neighbours, p.sensing_range)]
-        seen = chosen[np.argsort(view.nbr_ids[chosen], kind="stable")]
+        parked_only = self.config.recovery.detour_round == "parked"
+        flags = view.nbr_arrived.tobytes()
+        if parked_only and b"\x01" not in flags:
+            return target
+        seen = _nearest_within(view.state.tolist(), view.nbr.tolist(), p.max_neighbours, p.sensing_range)
+        seen.sort()  # in index order, which is id order (a view's ids ascend)
+        if parked_only and not any(flags[j] for j in seen):
+            return target
+        if parked_only and self._way_surely_clear(view, [j for j in seen if flags[j]], target):
+            return target
+        from rlorca.detour import detour_goal
+
+        seen = np.array(seen, dtype=np.int64)
         parked = view.nbr_arrived[seen] if parked_only else None
         return detour_goal(view.state[:2], view.velocity, target, float(self.robot.radius), view.nbr[seen, :2], view.nbr[seen, 2:],
                            self.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin, parked)
+
+    def _way_surely_clear(self, view: View, parked: list[int], target: np.ndarray) -> bool:
+        """Whether detour_goal surely leaves the way to ``target`` as it is for these parked
+        neighbours (indices into the view), by its own tests worked out in floats with
+        SURE to spare: each is either inside its keep-out distance from here or from the
+        target (detour_goal leaves it out) or clear of the straight way by more than its
+        slack. When unsure (a detour, or close to the edge of one), False: detour_goal decides."""
+        p = self.config.decision
+        x, y = view.state[0].item(), view.state[1].item()
+        gx, gy = target.tolist()
+        ax, ay = gx - x, gy - y
+        length_sq = ax * ax + ay * ay
+        ids, rows, radii = view.nbr_ids.tolist(), view.nbr.tolist(), self._radii
+        for j in parked:
+            cx, cy = rows[j][0], rows[j][1]
+            keep_out = self._radius + radii[ids[j]] + 2.0 * p.safety_margin
+            if math.hypot(cx - x, cy - y) <= keep_out - SURE or math.hypot(cx - gx, cy - gy) <= keep_out - SURE:
+                continue  # left out: the agent or its target is inside that disc
+            t = ((cx - x) * ax + (cy - y) * ay) / (length_sq if length_sq > 0.0 else 1.0)
+            t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+            dx, dy = x + t * ax - cx, y + t * ay - cy
+            if math.sqrt(dx * dx + dy * dy) - keep_out < SURE - DETOUR_SLACK:
+                return False
+        return True
 
     def _predict(self, view: View):
         """What the view's snapshot will have become when this answer is applied.
@@ -652,6 +683,25 @@ def _take(sample: Any, views: Any, mark: bytes) -> tuple[list[bytes], int]:
 def _marked(sample: Any, mark: bytes) -> bool:
     attachment = sample.attachment
     return attachment is not None and attachment.to_bytes() == mark
+
+
+SURE = 1e-6  # [m] what a test in floats keeps to spare before it answers for a numpy one
+DETOUR_SLACK = 1e-9  # [m] rlorca.detour's rounding allowed in a clearance test (a test holds them equal)
+
+
+def _nearest_within(position: list[float], others: list[list[float]], k: int, sensing_range: float) -> list[int]:
+    """:func:`rlorca.neighbours.nearest_within` in Python floats (the same sums, so the same
+    indices, nearest first, ties by index: a test): ``others`` the rows ``[x, y, ...]``."""
+    x, y = position[0], position[1]
+    limit = sensing_range * sensing_range
+    inside = []
+    for j, row in enumerate(others):
+        dx, dy = row[0] - x, row[1] - y
+        dist_sq = dx * dx + dy * dy
+        if dist_sq < limit:
+            inside.append((dist_sq, j))
+    inside.sort()
+    return [j for _, j in inside[:k]]
 
 
 def _forget_before(by_tick: dict[int, Any], tick: int) -> None:
