@@ -828,7 +828,7 @@ def decide(
     (the K nearest within sensing range are chosen, ties by the order given), the static
     map ``obstacles`` and its symmetry-breaking number ``nudge`` (:func:`rlorca.nudge.nudge`):
     what an agent process runs every tick."""
-    method = Method.parse(method)
+    method = method if type(method) is Method else Method.parse(method)  # the enum's call costs a live agent
     policy = policy_for(policy, bike)
     if _use_kernel(bike):
         one = _one_agent(len(state), policy, method, bike, params, float(dt), obstacles)

@@ -270,6 +270,10 @@ class Agent:
         from rlorca.routes import RouteFollower
 
         self._decide, self._Recovery, self._nudge, self._stale_margins = decide, Recovery, nudge, stale_margins
+        from rlorca.decision import Method, policy_for
+
+        # what decide() would make of the run's method and policy every tick, made once
+        self._method, self._policy = Method.parse(config.method), policy_for(config.policy, self.robot)
         # Its route round the static map for its own radius, planned on its first view (docs/obstacles.md).
         self.route = RouteFollower(config.obstacles, self.robot.radius) if config.obstacles else None
 
@@ -428,7 +432,7 @@ class Agent:
             if margins.any():
                 nbr_radii = self.radii[view.nbr_ids] + margins
         decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
-                                view.arrived, backing, policy=cfg.policy, method=cfg.method,
+                                view.arrived, backing, policy=self._policy, method=self._method,
                                 bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
                                 nudge=nudge, nbr_radii=nbr_radii)
         compute_us = (self._timer() - started) * 1e6
