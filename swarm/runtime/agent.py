@@ -275,7 +275,8 @@ class Agent:
         # what decide() would make of the run's method and policy every tick, made once
         self._method, self._policy = Method.parse(config.method), policy_for(config.policy, self.robot)
         # Its route round the static map for its own radius, planned on its first view (docs/obstacles.md).
-        self.route = RouteFollower(config.obstacles, self.robot.radius) if config.obstacles else None
+        self.route = (RouteFollower(config.obstacles, self.robot.radius, turn_radii=self.robot.min_turn_radius)
+                      if config.obstacles else None)
 
     # Zenoh callbacks (rare messages): store, nothing else; the main loop looks every wake.
     def _on_summary(self, sample: Any) -> None:
