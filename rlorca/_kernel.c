@@ -2,8 +2,8 @@
  *
  * The same steps, in the same order, as the numpy reference rlorca.decision.decide_batch,
  * for each agent on its own (so one agent decided alone and the same agent decided among
- * ten thousand give the same bits): neighbour selection (a grid of cells one sensing range
- * wide), the action box, the ORCA half-planes, the park brake of an arrived agent, the
+ * ten thousand give the same bits): neighbour selection (a grid of cells half a sensing
+ * range wide), the action box, the ORCA half-planes, the park brake of an arrived agent, the
  * policy over each neighbour (its activation rlorca.policy.tanh) and the combination, the
  * back-off target, the constraint rows in action space and the QP, hard or soft (exact
  * enumeration, as rlorca.safety.filter_batch); `orca` solves RVO2's velocity LP and tracks
