@@ -1865,6 +1865,8 @@ static PyObject *signed_distance(PyObject *self, PyObject *args) {
     return PyFloat_FromDouble(best);
 }
 
+#include "_detour.h" /* rlorca.detour's search, and its entry point detour_paths */
+
 static PyMethodDef methods[] = {
     {"decide", (PyCFunction)(void (*)(void))decide, METH_VARARGS | METH_KEYWORDS,
      "decide(params, policy, others_pos, others_vel, others_radius, <INPUTS>, <OUTPUTS>): the decisions of a "
@@ -1877,6 +1879,9 @@ static PyMethodDef methods[] = {
      "segment_clearance(edges, px, py, qx, qy) -> the distance from the segment p-q to the obstacle edges."},
     {"signed_distance", signed_distance, METH_VARARGS,
      "signed_distance(edges, owner, x, y) -> the signed distance from (x, y) to the polygons."},
+    {"detour_paths", (PyCFunction)(void (*)(void))detour_paths, METH_VARARGS | METH_KEYWORDS,
+     "detour_paths(rows, positions, goals, radii, table, walls, safety_margin, ring, cos_side, grow, slack, first, "
+     "length, found): the paths round parked agents of rlorca.detour, for a batch of agents."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -41,6 +41,12 @@ exists the goal stays where it is.
 It is a pure function of the snapshot the decision sees (own position, velocity and goal, the
 neighbours' positions, velocities and radii), with the neighbours taken in id order, so
 an agent process computes what the in-process simulator computes for it, to the bit.
+
+:func:`detour_goal_reference` and :func:`shortest_path` are the definition, in numpy. The
+search is compiled where the kernel is built (``rlorca/_detour.h``, the same arithmetic in
+the same order): :func:`detour_goal` (an agent process's) and :func:`detour_goals` (the
+simulator's, all the agents of a tick in one call) use it, and tests/test_detour.py holds
+it to the reference bit for bit; where it is not built, they run the reference.
 """
 
 from __future__ import annotations
@@ -50,10 +56,31 @@ import math
 
 import numpy as np
 
+try:  # the compiled search (rlorca/_detour.h in rlorca/_kernel.c), built on install
+    from rlorca import _kernel
+except ImportError:
+    _kernel = None
+
 _SLACK = 1e-9  # [m] rounding allowed in a clearance test
 
 
 SIDES = 8  #: corners of the polygon that stands for each standing neighbour's disc in the search
+_GROW = 1.0 + 1e-6  # a polygon's corners lie this much beyond its circumscribed radius
+_RINGS: dict[int, np.ndarray] = {}
+
+
+def _ring(sides: int) -> np.ndarray:
+    """``(sides, 2)``: the unit directions from a disc's centre to its polygon's corners."""
+    ring = _RINGS.get(sides)
+    if ring is None:
+        angles = 2.0 * math.pi * np.arange(sides) / sides
+        ring = _RINGS[sides] = np.ascontiguousarray(np.stack([np.cos(angles), np.sin(angles)], axis=1))
+    return ring
+
+
+def _fast() -> bool:
+    """Whether the compiled search is there (rlorca/_detour.h)."""
+    return _kernel is not None and hasattr(_kernel, "detour_paths")
 
 
 def _segment_clearances(a: np.ndarray, b: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -78,9 +105,8 @@ def shortest_path(start: np.ndarray, goal: np.ndarray, centres: np.ndarray, radi
     centres = np.asarray(centres, dtype=float).reshape(-1, 2)
     radii = np.asarray(radii, dtype=float).reshape(-1)
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
-    angles = 2.0 * math.pi * np.arange(sides) / sides
-    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (S, 2)
-    grown = radii / math.cos(math.pi / sides) * (1.0 + 1e-6)  # the polygon's corners lie this far out
+    ring = _ring(sides)  # (S, 2)
+    grown = radii / math.cos(math.pi / sides) * _GROW  # the polygon's corners lie this far out
     corners = (centres[:, None, :] + grown[:, None, None] * ring).reshape(-1, 2)
     free = np.all(np.linalg.norm(corners[:, None, :] - centres, axis=2) >= radii - _SLACK, axis=1)
     nodes = np.concatenate([start[None], goal[None], corners[free]])  # 0: start, 1: goal
@@ -113,9 +139,70 @@ def shortest_path(start: np.ndarray, goal: np.ndarray, centres: np.ndarray, radi
     return nodes[node].copy(), float(dist[1])
 
 
+def _along_path(position: np.ndarray, goal: np.ndarray, first: np.ndarray, length: float) -> np.ndarray:
+    """The goal shown for a path round the walls whose first leg leads from ``position`` to
+    ``first`` and whose length is ``length`` [m]: that far in the first leg's direction
+    (``goal`` itself for a first leg too short to have one)."""
+    leg = first - position
+    norm = math.hypot(float(leg[0]), float(leg[1]))
+    if norm < 1e-12:
+        return goal
+    return position + leg * (length / norm)
+
+
 def detour_goal(position: np.ndarray, velocity: np.ndarray, goal: np.ndarray, radius: float,
                 nbr_positions: np.ndarray, nbr_velocities: np.ndarray, nbr_radii: np.ndarray, standing_speed: float,
                 safety_margin: float, nbr_parked: np.ndarray | None = None) -> np.ndarray:
+    """:func:`detour_goal_reference`, the search compiled where built (bit for bit the same)."""
+    if not _fast():
+        return detour_goal_reference(position, velocity, goal, radius, nbr_positions, nbr_velocities, nbr_radii,
+                                     standing_speed, safety_margin, nbr_parked)
+    goal = np.asarray(goal, dtype=float)
+    vx, vy = float(velocity[0]), float(velocity[1])
+    if len(nbr_positions) == 0 or (nbr_parked is None and vx * vx + vy * vy < standing_speed * standing_speed):
+        return goal
+    position = np.asarray(position, dtype=float)
+    nbr_positions = np.asarray(nbr_positions, dtype=float).reshape(-1, 2)
+    m = len(nbr_positions)
+    walls = np.empty(m + 1, dtype=bool)  # the agent itself (row 0) first, then its neighbours
+    walls[0] = False
+    if nbr_parked is None:
+        nbr_velocities = np.asarray(nbr_velocities, dtype=float).reshape(-1, 2)
+        walls[1:] = np.einsum("mi,mi->m", nbr_velocities, nbr_velocities) < standing_speed * standing_speed
+    else:
+        walls[1:] = np.asarray(nbr_parked, dtype=bool).reshape(-1)
+    if not walls.any():
+        return goal
+    positions = np.empty((m + 1, 2))
+    positions[0], positions[1:] = position, nbr_positions
+    radii = np.empty(m + 1)
+    radii[0], radii[1:] = float(radius), np.asarray(nbr_radii, dtype=float).reshape(-1)
+    first, length, found = _paths(np.zeros(1, dtype=np.int64), positions, goal[None], radii,
+                                  np.arange(1, m + 1, dtype=np.int64)[None], walls, safety_margin)
+    return _along_path(position, goal, first[0], float(length[0])) if found[0] else goal
+
+
+def _paths(rows: np.ndarray, positions: np.ndarray, goals: np.ndarray, radii: np.ndarray, table: np.ndarray,
+           walls: np.ndarray, safety_margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The compiled search (rlorca/_detour.h) for the agents ``rows (R,)`` among ``positions
+    (N, 2)``, ``radii (N,)``, aiming at ``goals (R, 2)``, round the ``walls (N,)`` among their
+    neighbours ``table (R, K)`` (indices into the N; -1: an empty slot): the first legs' ends ``(R, 2)``, the
+    paths' lengths ``(R,)`` and ``(R,)`` whether a detour was found."""
+    r = len(rows)
+    first, length, found = np.empty((r, 2)), np.empty(r), np.empty(r, dtype=bool)
+    _kernel.detour_paths(rows=np.ascontiguousarray(rows, dtype=np.int64),
+                         positions=np.ascontiguousarray(positions, dtype=float),
+                         goals=np.ascontiguousarray(goals, dtype=float), radii=np.ascontiguousarray(radii, dtype=float),
+                         table=np.ascontiguousarray(table, dtype=np.int64), walls=np.ascontiguousarray(walls, dtype=bool),
+                         safety_margin=float(safety_margin), ring=_ring(SIDES), cos_side=math.cos(math.pi / SIDES),
+                         grow=_GROW, slack=_SLACK, first=first, length=length, found=found)
+    return first, length, found
+
+
+def detour_goal_reference(position: np.ndarray, velocity: np.ndarray, goal: np.ndarray, radius: float,
+                          nbr_positions: np.ndarray, nbr_velocities: np.ndarray, nbr_radii: np.ndarray,
+                          standing_speed: float, safety_margin: float,
+                          nbr_parked: np.ndarray | None = None) -> np.ndarray:
     """The goal ``(2,)`` the policy of an agent at ``position (2,)`` moving at ``velocity
     (2,)`` [m/s] with its ``goal (2,)`` and ``radius`` [m] is shown, given the neighbours it sees (``nbr_positions``,
     ``nbr_velocities (M, 2)``, ``nbr_radii (M,)``, in id order) and which of them have
@@ -145,12 +232,7 @@ def detour_goal(position: np.ndarray, velocity: np.ndarray, goal: np.ndarray, ra
     path = shortest_path(position, goal, centres, keep_out)
     if path is None:
         return goal
-    first, length = path
-    leg = first - position
-    norm = math.hypot(float(leg[0]), float(leg[1]))
-    if norm < 1e-12:
-        return goal
-    return position + leg * (length / norm)
+    return _along_path(position, goal, *path)
 
 
 def detour_goals(positions: np.ndarray, goals: np.ndarray, radii: np.ndarray, velocities: np.ndarray,
@@ -187,8 +269,22 @@ def detour_goals(positions: np.ndarray, goals: np.ndarray, radii: np.ndarray, ve
     clearance = _segment_clearances(positions[rows], out[rows], positions[idx[rows]], keep_out)  # (R, K)
     maybe = standing[rows] & (clearance < 1e-6)
     candidates = rows[np.any(maybe, axis=1)]
+    if len(candidates) == 0:
+        return out
+    if _fast():  # all of them in one call, each round its neighbours in id order
+        if parked is None:
+            walls = np.einsum("ni,ni->n", velocities, velocities) < standing_speed * standing_speed
+        else:
+            walls = parked
+        table = np.where(mask[candidates], idx[candidates], -1)
+        first, length, found = _paths(candidates, positions, out[candidates], radii, table, walls, safety_margin)
+        for row in np.flatnonzero(found):
+            i = candidates[row]
+            out[i] = _along_path(positions[i], out[i], first[row], float(length[row]))
+        return out
     for i in candidates:
         seen = np.sort(idx[i][mask[i]])  # in id order, as an agent process is given them
-        out[i] = detour_goal(positions[i], velocities[i], out[i], float(radii[i]), positions[seen], velocities[seen], radii[seen],
-                             standing_speed, safety_margin, None if parked is None else parked[seen])
+        out[i] = detour_goal_reference(positions[i], velocities[i], out[i], float(radii[i]), positions[seen],
+                                       velocities[seen], radii[seen], standing_speed, safety_margin,
+                                       None if parked is None else parked[seen])
     return out

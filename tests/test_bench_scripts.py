@@ -19,8 +19,20 @@ def test_the_simulator_benchmark_runs_beside_rvo2_on_a_tiny_crowd():
     ran = run_script("bench_simulator.py", "--agents", "5", "--ticks", "3", "--warmup", "1", "--no-write")
     assert ran.returncode == 0, ran.stderr
     row = next(line for line in ran.stdout.splitlines() if line.startswith("| 5 |"))
-    assert len(row.split("|")) == 15  # agents, our times, RVO2's, the ratios, the QP shares, real time
+    assert len(row.split("|")) == 17  # agents, parked, our times, RVO2's, the ratios, the QP shares, real time
     assert "Targets:" in ran.stdout
+    assert "(ticks 1 to 4)" in ran.stdout
+
+
+def test_the_simulator_benchmark_times_a_late_window_with_agents_parked():
+    """A later window (here ticks 200 to 202 of 3 agents, all of them home by then): the
+    parked column counts them."""
+    ran = run_script("bench_simulator.py", "--agents", "3", "--ticks", "2", "--warmup", "200", "--no-rvo2",
+                     "--no-write")
+    assert ran.returncode == 0, ran.stderr
+    row = next(line for line in ran.stdout.splitlines() if line.startswith("| 3 |"))
+    assert row.split("|")[2].strip() == "3", row
+    assert "(ticks 200 to 202)" in ran.stdout
 
 
 def test_the_simulator_benchmark_rejects_a_bad_size():

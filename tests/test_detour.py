@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from rlorca.detour import SIDES, detour_goal, detour_goals, shortest_path
+from rlorca import detour
+from rlorca.detour import SIDES, detour_goal, detour_goal_reference, detour_goals, shortest_path
 from rlorca.neighbours import nearest_within
 
 R = 0.25  # [m] every disc's radius here
@@ -136,3 +137,77 @@ def test_the_lockstep_case_of_test_runtime_cli_takes_detours(form):
         shown = sim.policy_goals[~sim.recovery.escaping]
         detoured += bool(np.any(shown != sim.goals[~sim.recovery.escaping]))
     assert detoured >= 10
+
+
+def _random_case(rng):
+    """One agent among up to 10 others, drawn to hit the search's edge cases: walls strung
+    along the way (collinear, some a hair off it), on a half-metre lattice (equal path
+    lengths, so ties in A*'s queue), two walls on one spot, the goal or the agent inside a
+    keep-out, goal on the agent, goals walled in (no path)."""
+    m = int(rng.integers(1, 11))
+    position, goal = rng.uniform(-3, 3, 2), rng.uniform(-4, 4, 2)
+    nbr = rng.uniform(-3, 3, (m, 2))
+    kind = rng.integers(6)
+    if kind == 0:  # collinear on the way, some a hair or a little off it
+        along = np.sort(rng.uniform(0.1, 0.9, m))
+        nbr = position + along[:, None] * (goal - position)
+        nbr[:, 1] += rng.choice([0.0, 1e-9, -1e-9, 0.3], m)
+    elif kind == 1:  # a lattice: ties
+        position, goal, nbr = (np.round(a * 2) / 2 for a in (position, goal, nbr))
+    elif kind == 2:  # a ring round the goal: no way in
+        angles = np.linspace(0, 2 * math.pi, m + 1)[:-1]
+        nbr = goal + 0.9 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    elif kind == 3:  # the goal or the agent inside a keep-out, two on one spot
+        nbr[0] = goal + rng.uniform(-0.3, 0.3, 2)
+        if m > 2:
+            nbr[1] = position + rng.uniform(-0.3, 0.3, 2)
+            nbr[2] = nbr[m - 1]
+    elif kind == 4:  # the goal on the agent
+        goal = position.copy()
+    velocities = np.where(rng.random((m, 1)) < 0.6, 0.0, rng.normal(0, 0.3, (m, 2)))
+    radii = rng.choice([0.2, 0.25, 0.3], m) if rng.random() < 0.5 else np.full(m, R)
+    parked = (rng.random(m) < 0.7) if rng.random() < 0.8 else None
+    return (position, rng.normal(0, 0.5, 2), goal, float(rng.choice([0.2, R])), nbr, velocities, radii,
+            float(rng.uniform(0.02, 0.1)), float(rng.uniform(0.0, 0.06)), parked)
+
+
+@pytest.mark.skipif(not detour._fast(), reason="the compiled kernel is not built (pip install -e .)")
+def test_the_compiled_search_is_the_reference_bit_for_bit():
+    """detour_goal (the compiled search, rlorca/_detour.h) against detour_goal_reference (numpy)
+    on 3000 random cases with their edge cases (_random_case), round parked and round standing
+    agents, random radii, margins and standing speeds: the same bits, detour or not."""
+    rng = np.random.default_rng(19)
+    moved = walled_in = 0
+    for case in range(3000):
+        args = _random_case(rng)
+        expected = detour_goal_reference(*args)
+        assert np.array_equal(detour_goal(*args), expected), case
+        moved += not np.array_equal(expected, args[2])
+        walled_in += shortest_path(args[0], args[2], args[4], np.full(len(args[4]), 2 * R + 0.06)) is None
+    assert moved > 500 and walled_in > 100, (moved, walled_in)
+
+
+@pytest.mark.skipif(not detour._fast(), reason="the compiled kernel is not built (pip install -e .)")
+@pytest.mark.parametrize("seed, form", [(s, f) for s in range(4) for f in ("standing", "parked")])
+def test_the_crowd_version_compiled_is_the_crowd_version_in_numpy(seed, form, monkeypatch):
+    """detour_goals with the compiled search (all agents in one call) against the same
+    without the kernel (the reference, agent by agent), bit for bit, on crowds dense enough
+    that many are walled off, on a lattice now and then (ties)."""
+    rng = np.random.default_rng(100 + seed)
+    n, k, sensing = 300, 10, 3.0
+    positions = rng.uniform(-10, 10, (n, 2))
+    if seed % 2:
+        positions = np.round(positions)
+    goals = positions + rng.uniform(-6, 6, (n, 2))
+    velocities = np.where(rng.random((n, 1)) < 0.5, 0.0, rng.normal(0, 0.5, (n, 2)))
+    radii = rng.uniform(0.2, 0.3, n)
+    parked = None if form == "standing" else rng.random(n) < 0.3
+    active = rng.random(n) < 0.9
+    if parked is not None:
+        active &= ~parked
+    fast = detour_goals(positions, goals, radii, velocities, active, k, sensing, STANDING, M, parked)
+    monkeypatch.setattr(detour, "_kernel", None)
+    assert not detour._fast()
+    reference = detour_goals(positions, goals, radii, velocities, active, k, sensing, STANDING, M, parked)
+    assert np.array_equal(fast, reference)
+    assert np.count_nonzero(np.any(fast != goals, axis=1)) > 20
