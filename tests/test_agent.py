@@ -163,6 +163,18 @@ def test_the_loop_keeps_at_most_the_queue_bytes_and_leaves_a_flood_for_the_next_
     assert len(payloads) == VIEW_QUEUE and payloads[-1] == b"z" and len(channel.samples) == 10
 
 
+def test_the_waker_wakes_the_loop_only_when_it_has_not_woken_for_a_period():
+    """While views come every tick the loop runs its checks anyway: the waker leaves its
+    sample out (a pass of the loop and a put saved every WAKE_PERIOD)."""
+    from swarm.runtime.agent import WAKE_PERIOD, _Waker
+
+    now, woke = [100.0], [100.0]
+    waker = _Waker(None, lambda: woke[0], lambda: now[0])
+    for passed, due in ((0.0, False), (0.05, False), (WAKE_PERIOD - 1e-6, False), (WAKE_PERIOD, True), (5.0, True)):
+        now[0] = woke[0] + passed
+        assert waker.due() is due, passed
+
+
 def test_old_ticks_are_forgotten_from_the_front():
     from swarm.runtime.agent import _forget_before
 

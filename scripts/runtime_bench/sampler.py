@@ -250,10 +250,13 @@ def wait_for_quiet(max_load: float, load_wait: float, max_busy: float, busy_wait
 
 # -- where an agent process's CPU goes, thread by thread -----------------------------------
 def thread_cpu(pid: int) -> dict[str, float]:
-    """CPU seconds (utime+stime) of each thread of ``pid`` so far, summed by what the thread
-    is: "main" (the Python main thread: the loop, decoding, the decision), and the others by
-    their name (``/proc/PID/task/TID/comm``, trailing digits dropped: Zenoh's runtime
-    threads, the agent's waker)."""
+    """CPU seconds of each thread of ``pid`` so far, summed by what the thread is: "main"
+    (the Python main thread: the loop, decoding, the decision), and the others by their
+    name (``/proc/PID/task/TID/comm``, trailing digits dropped: Zenoh's runtime threads,
+    the agent's waker). The scheduler's own count of the thread's time on a CPU
+    (``/proc/PID/task/TID/schedstat``, ns), where the kernel has it; else ``stat``'s
+    utime+stime, in clock ticks (10 ms) per thread, which read the short bursts of Zenoh's
+    threads 15 to 25 % low (20 agents on this machine, 2026-12-18)."""
     out: dict[str, float] = {}
     try:
         tids = os.listdir(f"/proc/{pid}/task")
@@ -261,17 +264,28 @@ def thread_cpu(pid: int) -> dict[str, float]:
         return out
     for tid in tids:
         try:
-            with open(f"/proc/{pid}/task/{tid}/stat", "rb") as f:
-                raw = f.read().decode(errors="replace")
             with open(f"/proc/{pid}/task/{tid}/comm") as f:
                 name = f.read().strip()
-        except OSError:
+            cpu = _schedstat_s(pid, tid)
+            if cpu is None:
+                with open(f"/proc/{pid}/task/{tid}/stat", "rb") as f:
+                    raw = f.read().decode(errors="replace")
+                rest = raw[raw.rfind(")") + 2:].split()
+                cpu = (int(rest[11]) + int(rest[12])) / CLK_TCK
+        except (OSError, ValueError, IndexError):
             continue
-        rest = raw[raw.rfind(")") + 2:].split()
-        cpu = (int(rest[11]) + int(rest[12])) / CLK_TCK
         kind = "main" if tid == str(pid) else name.rstrip("0123456789-_") or name
         out[kind] = out.get(kind, 0.0) + cpu
     return out
+
+
+def _schedstat_s(pid: int, tid: str) -> float | None:
+    """[s] the thread's time on a CPU (schedstat's first field, ns), or None without it."""
+    try:
+        with open(f"/proc/{pid}/task/{tid}/schedstat") as f:
+            return int(f.read().split()[0]) * 1e-9
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def thread_split(readings: list[tuple[float, dict[int, dict[str, float]]]],

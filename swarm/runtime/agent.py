@@ -9,7 +9,8 @@ knows nothing of the agents the world did not tell it about.
 What arrives on the view key waits in Zenoh's own ring channel (at most :data:`VIEW_QUEUE`
 samples, the oldest pushed out), so no Python runs on Zenoh's threads for a view: the main
 loop blocks on the channel (a waker thread puts a marked, session-local sample there every
-:data:`WAKE_PERIOD` so that the loop's periodic checks run when no view comes), takes what
+:data:`WAKE_PERIOD` the loop has not woken in, so that its periodic checks run when no view
+comes), takes what
 waits (at most :data:`VIEW_QUEUE_BYTES` of it, the oldest pushed out; anything larger than
 a view may be is counted, not kept) and decodes, validates, decides and replies there, for
 the newest valid view of the batch, so a burst of garbage on the key does not hide the
@@ -247,7 +248,7 @@ class Agent:
 
         self._end = EndWatch(session, config.run_id, clock)  # a summary, till the world has gone
         self._world_alive = True
-        self._world_seen = clock()
+        self._world_seen = self._woke = clock()  # [s] the world last seen alive; the loop's last pass
         self.last_tick = -1
         self.answered = 0
         self.recovery = None
@@ -307,8 +308,8 @@ class Agent:
         # thread puts a marked, session-local sample on the same key every WAKE_PERIOD so
         # that the periodic checks run even when no view comes.
         views = s.declare_subscriber(keys.view(run, self.id), RingChannel(VIEW_QUEUE))
-        waker = _Waker(s.declare_publisher(keys.view(run, self.id),
-                                           allowed_destination=Locality.SESSION_LOCAL))
+        waker = _Waker(s.declare_publisher(keys.view(run, self.id), allowed_destination=Locality.SESSION_LOCAL),
+                       lambda: self._woke, self.clock)
         declared = [
             s.declare_subscriber(keys.world(run, "summary"), self._on_summary),
             s.liveliness().declare_subscriber(keys.alive_world(run), self._on_world, history=True),
@@ -332,7 +333,7 @@ class Agent:
         checked = -math.inf
         while True:
             payloads, oversize = _take(views.recv(), views, mark)
-            now = self.clock()
+            now = self._woke = self.clock()
             if now - checked >= CHECK_PERIOD:  # not every view: they cost a tick's worth each time
                 checked = now
                 why = self._stop_why(now)
@@ -507,11 +508,13 @@ class Agent:
         flags = view.nbr_arrived.tobytes()
         if parked_only and b"\x01" not in flags:
             return target
-        seen = _nearest_within(view.state.tolist(), view.nbr.tolist(), p.max_neighbours, p.sensing_range)
+        own, rows = view.state.tolist(), view.nbr.tolist()
+        seen = _nearest_within(own, rows, p.max_neighbours, p.sensing_range)
         seen.sort()  # in index order, which is id order (a view's ids ascend)
         if parked_only and not any(flags[j] for j in seen):
             return target
-        if parked_only and self._way_surely_clear(view, [j for j in seen if flags[j]], target):
+        if parked_only and self._way_surely_clear(own, rows, view.nbr_ids.tolist(), [j for j in seen if flags[j]],
+                                                  target):
             return target
         from rlorca.detour import detour_goal
 
@@ -520,18 +523,19 @@ class Agent:
         return detour_goal(view.state[:2], view.velocity, target, float(self.robot.radius), view.nbr[seen, :2], view.nbr[seen, 2:],
                            self.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin, parked)
 
-    def _way_surely_clear(self, view: View, parked: list[int], target: np.ndarray) -> bool:
-        """Whether detour_goal surely leaves the way to ``target`` as it is for these parked
-        neighbours (indices into the view), by its own tests worked out in floats with
-        SURE to spare: each is either inside its keep-out distance from here or from the
-        target (detour_goal leaves it out) or clear of the straight way by more than its
-        slack. When unsure (a detour, or close to the edge of one), False: detour_goal decides."""
-        p = self.config.decision
-        x, y = view.state[0].item(), view.state[1].item()
+    def _way_surely_clear(self, own: list[float], rows: list[list[float]], ids: list[int], parked: list[int],
+                          target: np.ndarray) -> bool:
+        """Whether detour_goal surely leaves the way to ``target`` as it is for the parked
+        neighbours ``parked`` (indices into the view's ``rows`` and ``ids``; ``own`` its
+        state), by its own tests worked out in floats with SURE to spare: each is either
+        inside its keep-out distance from here or from the target (detour_goal leaves it out)
+        or clear of the straight way by more than its slack. When unsure (a detour, or close
+        to the edge of one), False: detour_goal decides."""
+        p, radii = self.config.decision, self._radii
+        x, y = own[0], own[1]
         gx, gy = target.tolist()
         ax, ay = gx - x, gy - y
         length_sq = ax * ax + ay * ay
-        ids, rows, radii = view.nbr_ids.tolist(), view.nbr.tolist(), self._radii
         for j in parked:
             cx, cy = rows[j][0], rows[j][1]
             keep_out = self._radius + radii[ids[j]] + 2.0 * p.safety_margin
@@ -632,12 +636,17 @@ CHECK_PERIOD = 0.2  # [s] and at most this often (run ended, asked to stop, laun
 class _Waker:
     """A daemon thread that puts an empty sample carrying a random ``mark`` (as its
     attachment) on the view key every WAKE_PERIOD, through a session-local ``publisher``:
-    it wakes the main loop, which blocks on the view channel, and never leaves the process."""
+    it wakes the main loop, which blocks on the view channel, and never leaves the process.
+    It leaves out a wake when the loop has woken within the period (``woke()``, the loop's
+    last pass by ``clock``): while views come every tick, the loop runs its checks anyway,
+    and a wake of its own would cost it a pass more."""
 
-    def __init__(self, publisher: Any) -> None:
+    def __init__(self, publisher: Any, woke: Callable[[], float] = lambda: -math.inf,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         import secrets
 
         self.publisher = publisher
+        self.woke, self.clock = woke, clock
         self.mark = secrets.token_bytes(16)
         self._stopped = threading.Event()
         self._thread = threading.Thread(target=self._run, name="agent-waker", daemon=True)
@@ -645,8 +654,14 @@ class _Waker:
     def start(self) -> None:
         self._thread.start()
 
+    def due(self) -> bool:
+        """Whether the loop has not woken for a WAKE_PERIOD: then wake it."""
+        return self.clock() - self.woke() >= WAKE_PERIOD
+
     def _run(self) -> None:
         while not self._stopped.wait(WAKE_PERIOD):
+            if not self.due():
+                continue
             try:
                 self.publisher.put(b"", attachment=self.mark)
             except Exception:  # the session is closing
