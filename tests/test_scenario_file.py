@@ -54,6 +54,19 @@ def test_the_shipped_files_are_the_built_in_scenarios(name):
     assert [p.to_list() for p in read.obstacles] == [p.to_list() for p in built.obstacles]
 
 
+@pytest.mark.parametrize("name, agents, polygons", [("pillars", 12, 12), ("l-corridor", 6, 2)])
+def test_the_hand_written_example_maps_read_and_every_agent_has_a_route(name, agents, polygons):
+    # scenarios/pillars.toml and scenarios/l-corridor.toml (docs/obstacles.md's held-out
+    # maps): they pass every layout check (routes included) and take the default time limit.
+    from rlorca.routes import plan_routes, route_length
+
+    read = read_scenario_file(ROOT / "scenarios" / f"{name}.toml").scenario
+    assert read.name == name and read.agents == agents and len(read.obstacles) == polygons
+    routes = plan_routes(read.obstacle_map, read.starts, read.goals, 0.25)
+    longest = max(route_length(s, r) for s, r in zip(read.starts, routes))
+    assert read.max_time == np.ceil(2.0 * longest + 20.0)
+
+
 def test_the_contract_example_reads_with_defaults_and_overrides(tmp_path):
     read = read_scenario_file(write(tmp_path, GOOD))
     assert read.dynamics == ("unicycle", "bicycle") and read.radii == (0.3, 0.25)
