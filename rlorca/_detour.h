@@ -226,4 +226,146 @@ done:
     return result;
 }
 
+/* detour_crowd(positions, goals, radii, active, walls, k, sensing_range, safety_margin, ring,
+ * cos_side, grow, slack, first, length, found): rlorca.detour.detour_goals for all N agents at
+ * positions[N * 2] (radii[N]) aiming at goals[N * 2], for those active[N] (bool), round the
+ * walls[N] (bool) among their k nearest others strictly within sensing_range (the neighbours
+ * neighbour_table and decide() choose), taken in index order: found[N], first[N * 2] and
+ * length[N] as detour_paths gives them. Only an agent with a wall in range that comes within
+ * 1e-6 m of its straight way (a grid of the walls alone finds them) has its neighbours chosen
+ * and its way searched: for the others the reference finds the way clear too. */
+static PyObject *detour_crowd(PyObject *self, PyObject *args, PyObject *kwargs) {
+    static char *kwlist[] = {"positions", "goals", "radii", "active", "walls", "k", "sensing_range", "safety_margin",
+                             "ring", "cos_side", "grow", "slack", "first", "length", "found", NULL};
+    Py_buffer b_pos, b_goals, b_radii, b_active, b_walls, b_ring, b_first, b_length, b_found;
+    int k;
+    double sensing_range, margin, cos_side, grow, slack;
+    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "y*y*y*y*y*iddy*dddw*w*w*:detour_crowd", kwlist, &b_pos, &b_goals,
+                                     &b_radii, &b_active, &b_walls, &k, &sensing_range, &margin, &b_ring, &cos_side,
+                                     &grow, &slack, &b_first, &b_length, &b_found))
+        return NULL;
+    PyObject *result = NULL;
+    Py_ssize_t n = b_radii.len / (Py_ssize_t)sizeof(double);
+    int sides = (int)(b_ring.len / (Py_ssize_t)(2 * sizeof(double)));
+    DetourShape sh = {b_ring.buf, sides, cos_side, grow, slack};
+    Others all = {0}, wo = {0};
+    Candidates cand = {NULL, NULL};
+    double *wpos = NULL, *heap_d = NULL;
+    int64_t *windex = NULL, *chosen = NULL;
+    int *heap_i = NULL;
+    uint8_t *heap_u = NULL;
+    int grid_ready = 0;
+    if (b_pos.len != n * (Py_ssize_t)(2 * sizeof(double)) || b_goals.len != b_pos.len || b_active.len != n ||
+        b_walls.len != n || b_first.len != b_pos.len || b_length.len != b_radii.len || b_found.len != n ||
+        sides < 1 || b_ring.len != sides * (Py_ssize_t)(2 * sizeof(double)) || k < 1 || k > MAX_K ||
+        !(sensing_range > 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "detour_crowd: buffers of inconsistent sizes (positions, goals, first N x 2; "
+                                          "radii, length N; active, walls, found N; ring S x 2), k out of [1, 256] or "
+                                          "sensing_range not positive");
+        goto done;
+    }
+    const double *pos = b_pos.buf, *goals = b_goals.buf, *radii = b_radii.buf;
+    const uint8_t *active = b_active.buf, *walls = b_walls.buf;
+    double *first = b_first.buf, *length = b_length.buf;
+    uint8_t *found = b_found.buf;
+    memset(found, 0, (size_t)n);
+    Py_ssize_t nw = 0;
+    for (Py_ssize_t j = 0; j < n; ++j) nw += walls[j] != 0;
+    Py_ssize_t nodes = 2 + (Py_ssize_t)sides * k, room = n > 0 ? n : 1;
+    wpos = PyMem_Malloc(sizeof(double) * 2 * (size_t)(nw > 0 ? nw : 1));
+    windex = PyMem_Malloc(sizeof(int64_t) * (size_t)(nw > 0 ? nw : 1));
+    cand.d = PyMem_Malloc(sizeof(double) * (size_t)room);
+    cand.i = PyMem_Malloc(sizeof(int64_t) * (size_t)room);
+    chosen = PyMem_Malloc(sizeof(int64_t) * (size_t)k);
+    heap_d = PyMem_Malloc(sizeof(double) * (size_t)(5 * nodes + 6 * k));
+    heap_i = PyMem_Malloc(sizeof(int) * (size_t)(nodes + k));
+    heap_u = PyMem_Malloc((size_t)nodes);
+    if (!wpos || !windex || !cand.d || !cand.i || !chosen || !heap_d || !heap_i || !heap_u) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    nw = 0;
+    for (Py_ssize_t j = 0; j < n; ++j)
+        if (walls[j]) wpos[2 * nw] = pos[2 * j], wpos[2 * nw + 1] = pos[2 * j + 1], windex[nw++] = j;
+    wo.pos = wpos;
+    wo.m = nw;
+    all.pos = pos;
+    all.m = n;
+    if (grid_build(&wo, sensing_range, GRID_REACH) < 0) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    DetourScratch w = {heap_d, heap_d + 2 * nodes, heap_d + 3 * nodes, heap_d + 4 * nodes, heap_i, heap_u};
+    double *c = heap_d + 5 * nodes, *rr = c + 2 * k, *kc = rr + k, *kr = kc + 2 * k;
+    int *seen = heap_i + nodes;
+    double limit = sensing_range * sensing_range;
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        if (!active[i] || nw == 0) continue;
+        double x = pos[2 * i], y = pos[2 * i + 1], gx = goals[2 * i], gy = goals[2 * i + 1];
+        int near_way = 0;
+        /* a wall in range near the straight way (the agent's K nearest are a subset of those in range) */
+#define NEAR_WAY(jx, jy, j)                                                                                     \
+        do {                                                                                                    \
+            double dx = (jx) - x, dy = (jy) - y;                                                                \
+            if ((j) != i && dx * dx + dy * dy < limit &&                                                        \
+                detour_clearance(x, y, gx, gy, (jx), (jy), radii[i] + radii[j] + 2.0 * margin) < 1e-6)         \
+                near_way = 1;                                                                                   \
+        } while (0)
+        if (wo.cells == NULL || !isfinite(x) || !isfinite(y)) {
+            for (Py_ssize_t e = 0; e < nw && !near_way; ++e) NEAR_WAY(wpos[2 * e], wpos[2 * e + 1], windex[e]);
+        } else {
+            Py_ssize_t from[2 * MAX_REACH + 1], to[2 * MAX_REACH + 1];
+            int columns = grid_block(&wo, x, y, from, to);
+            for (int col = 0; col < columns && !near_way; ++col)
+                for (Py_ssize_t e = from[col]; e < to[col] && !near_way; ++e)
+                    NEAR_WAY(wo.cell_pos[2 * e], wo.cell_pos[2 * e + 1], windex[wo.cells[e].index]);
+        }
+#undef NEAR_WAY
+        if (!near_way) continue;
+        if (!grid_ready) {
+            if (grid_build(&all, sensing_range, GRID_REACH) < 0) {
+                PyErr_NoMemory();
+                goto done;
+            }
+            grid_ready = 1;
+        }
+        int m = select_neighbours(sensing_range, &all, x, y, i, k, &cand, chosen), walls_seen = 0;
+        for (int s = 0; s < m; ++s) { /* in index order (insertion) */
+            int at = s;
+            while (at > 0 && seen[at - 1] > chosen[s]) seen[at] = seen[at - 1], --at;
+            seen[at] = (int)chosen[s];
+        }
+        for (int s = 0; s < m; ++s)
+            if (walls[seen[s]]) {
+                c[2 * walls_seen] = pos[2 * seen[s]], c[2 * walls_seen + 1] = pos[2 * seen[s] + 1];
+                rr[walls_seen++] = radii[seen[s]];
+            }
+        found[i] = (uint8_t)detour_agent(&sh, x, y, gx, gy, radii[i], c, rr, walls_seen, margin, kc, kr, &w,
+                                         first + 2 * i, length + i);
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    grid_free(&wo);
+    grid_free(&all);
+    PyMem_Free(wpos);
+    PyMem_Free(windex);
+    PyMem_Free(cand.d);
+    PyMem_Free(cand.i);
+    PyMem_Free(chosen);
+    PyMem_Free(heap_d);
+    PyMem_Free(heap_i);
+    PyMem_Free(heap_u);
+    PyBuffer_Release(&b_pos);
+    PyBuffer_Release(&b_goals);
+    PyBuffer_Release(&b_radii);
+    PyBuffer_Release(&b_active);
+    PyBuffer_Release(&b_walls);
+    PyBuffer_Release(&b_ring);
+    PyBuffer_Release(&b_first);
+    PyBuffer_Release(&b_length);
+    PyBuffer_Release(&b_found);
+    return result;
+}
+
 #endif

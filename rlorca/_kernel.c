@@ -1882,6 +1882,9 @@ static PyMethodDef methods[] = {
     {"detour_paths", (PyCFunction)(void (*)(void))detour_paths, METH_VARARGS | METH_KEYWORDS,
      "detour_paths(rows, positions, goals, radii, table, walls, safety_margin, ring, cos_side, grow, slack, first, "
      "length, found): the paths round parked agents of rlorca.detour, for a batch of agents."},
+    {"detour_crowd", (PyCFunction)(void (*)(void))detour_crowd, METH_VARARGS | METH_KEYWORDS,
+     "detour_crowd(positions, goals, radii, active, walls, k, sensing_range, safety_margin, ring, cos_side, grow, "
+     "slack, first, length, found): rlorca.detour.detour_goals' paths for a crowd, neighbours chosen here."},
     {NULL, NULL, 0, NULL},
 };
 

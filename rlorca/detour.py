@@ -253,6 +253,9 @@ def detour_goals(positions: np.ndarray, goals: np.ndarray, radii: np.ndarray, ve
         parked = np.asarray(parked, dtype=bool)
         if not parked.any():  # nobody to route round
             return out
+    if _fast() and 1 <= int(max_neighbours) <= 256 and sensing_range > 0:
+        return _detour_goals_compiled(positions, out, radii, velocities, active, int(max_neighbours), sensing_range,
+                                      standing_speed, safety_margin, parked)
     idx, mask = neighbour_table(positions, int(max_neighbours), sensing_range)
     if parked is None:
         standing = mask & (np.einsum("nki,nki->nk", velocities[idx], velocities[idx]) < standing_speed * standing_speed)
@@ -269,22 +272,37 @@ def detour_goals(positions: np.ndarray, goals: np.ndarray, radii: np.ndarray, ve
     clearance = _segment_clearances(positions[rows], out[rows], positions[idx[rows]], keep_out)  # (R, K)
     maybe = standing[rows] & (clearance < 1e-6)
     candidates = rows[np.any(maybe, axis=1)]
-    if len(candidates) == 0:
-        return out
-    if _fast():  # all of them in one call, each round its neighbours in id order
-        if parked is None:
-            walls = np.einsum("ni,ni->n", velocities, velocities) < standing_speed * standing_speed
-        else:
-            walls = parked
-        table = np.where(mask[candidates], idx[candidates], -1)
-        first, length, found = _paths(candidates, positions, out[candidates], radii, table, walls, safety_margin)
-        for row in np.flatnonzero(found):
-            i = candidates[row]
-            out[i] = _along_path(positions[i], out[i], first[row], float(length[row]))
-        return out
     for i in candidates:
         seen = np.sort(idx[i][mask[i]])  # in id order, as an agent process is given them
         out[i] = detour_goal_reference(positions[i], velocities[i], out[i], float(radii[i]), positions[seen],
                                        velocities[seen], radii[seen], standing_speed, safety_margin,
                                        None if parked is None else parked[seen])
+    return out
+
+
+def _detour_goals_compiled(positions: np.ndarray, out: np.ndarray, radii: np.ndarray, velocities: np.ndarray,
+                           active: np.ndarray, k: int, sensing_range: float, standing_speed: float, safety_margin: float,
+                           parked: np.ndarray | None) -> np.ndarray:
+    """:func:`detour_goals` in one call of the kernel (rlorca/_detour.h's detour_crowd: each
+    agent's K nearest chosen as the decision chooses them, but only for those with a wall in
+    range near their straight way), onto ``out``, the goals as they came."""
+    moving = np.einsum("ni,ni->n", velocities, velocities) >= standing_speed * standing_speed
+    if parked is None:  # round standing neighbours, for agents on the move
+        walls, act = ~moving, np.asarray(active, dtype=bool) & moving
+    else:  # round parked ones, whether it moves or not
+        walls, act = parked, np.asarray(active, dtype=bool)
+    n = len(positions)
+    first, length, found = np.empty((n, 2)), np.empty(n), np.empty(n, dtype=bool)
+    _kernel.detour_crowd(positions=np.ascontiguousarray(positions), goals=np.ascontiguousarray(out),
+                         radii=np.ascontiguousarray(radii), active=np.ascontiguousarray(act),
+                         walls=np.ascontiguousarray(walls), k=k, sensing_range=float(sensing_range),
+                         safety_margin=float(safety_margin), ring=_ring(SIDES), cos_side=math.cos(math.pi / SIDES),
+                         grow=_GROW, slack=_SLACK, first=first, length=length, found=found)
+    rows = np.flatnonzero(found)
+    if len(rows):  # _along_path for each of them, at once
+        leg = first[rows] - positions[rows]
+        norm = np.array([math.hypot(x, y) for x, y in leg.tolist()])
+        shown = norm >= 1e-12
+        rows, leg, norm = rows[shown], leg[shown], norm[shown]
+        out[rows] = positions[rows] + leg * (length[rows] / norm)[:, None]
     return out
