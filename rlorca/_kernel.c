@@ -19,6 +19,9 @@
  * MODELS, the names of rlorca.dynamics.MODELS): the kinematic bicycle, the unicycle and the
  * double integrator of rlorca.dynamics. Each agent has its own radius (the `radius` input; the
  * others' in `others_radius`). docs/algorithm.md says how to add a model.
+ *
+ * Beside it: rlorca.neighbours' searches, rlorca.obstacles' distances, and the detours round
+ * parked agents of rlorca.detour (rlorca/_detour.h: detour_paths, detour_crowd).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>

@@ -80,7 +80,7 @@ def _ring(sides: int) -> np.ndarray:
 
 def _fast() -> bool:
     """Whether the compiled search is there (rlorca/_detour.h)."""
-    return _kernel is not None and hasattr(_kernel, "detour_paths")
+    return _kernel is not None and hasattr(_kernel, "detour_paths") and hasattr(_kernel, "detour_crowd")
 
 
 def _segment_clearances(a: np.ndarray, b: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:

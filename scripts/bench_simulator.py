@@ -15,9 +15,10 @@ writes docs/benchmarks.md (section "simulator"). Real time is 50 ms per tick.
 
 The default window (ticks 20 to 80) comes before anyone arrives. Later, agents park at their
 goals and those still driving route round them (:mod:`rlorca.detour`), which the early window
-does not show: ``--warmup 600`` times ticks 600 to 660, where about 7 % of a 1000-agent crowd has
-parked (the table's "parked" column counts them and "detours CPU" times the detours alone), and
-writes its own section ("simulator-<method>-from-600") beside the first.
+does not show: ``--warmup 600`` times ticks 600 to 660, where 7 to 11 % of a 1000-agent crowd
+has parked (the table's "parked" column counts them and "detours CPU" times the detours alone),
+and writes its own section ("simulator-<method>-from-600") beside the first. A crowd of 10,000
+is about 3 times as wide and has nobody home by tick 600: ``--warmup 1900`` parks as many.
 
     python scripts/bench_simulator.py [--agents 100 1000 10000] [--ticks 60] [--warmup 20]
 """

@@ -139,6 +139,15 @@ def test_the_lockstep_case_of_test_runtime_cli_takes_detours(form):
     assert detoured >= 10
 
 
+def test_a_built_kernel_has_the_compiled_search():
+    """A kernel built before rlorca/_detour.h is out of date: an error here, not a silent
+    fall back to the numpy search (rebuild it: pip install -e . or python setup.py build_ext)."""
+    if detour._kernel is None:
+        pytest.skip("the compiled kernel is not built (pip install -e .)")
+    assert detour._fast(), "rlorca/_kernel lacks detour_paths / detour_crowd: rebuild it"
+    assert hasattr(detour._kernel, "detour_crowd")
+
+
 def _random_case(rng):
     """One agent among up to 10 others, drawn to hit the search's edge cases: walls strung
     along the way (collinear, some a hair off it), on a half-metre lattice (equal path
