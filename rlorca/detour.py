@@ -26,6 +26,15 @@ ring (docs/density.md). That earlier form, detours round every neighbour slower 
 Every agent that has not arrived and is not backing off takes the detour, moving or not: a
 parked wall stays a wall whether the agent facing it stands or drives.
 
+The third form, ``RecoveryParams.detour_round = "priority"`` (off; docs/density.md), is for
+the knots among agents still driving: *an agent also goes round a standing neighbour that
+has priority over it*, where an agent's priority is a hash of the run's seed and its id
+(:func:`priorities`, SplitMix64's mix as in :mod:`rlorca.nudge`; a bijection of the id, so
+no two agents tie). Of two agents stopped nose to nose one goes round and the other waits,
+and a ring of stopped agents has one, the highest, that goes round nobody in it, so
+it cannot close the way the "standing" form closed the circle of 12. :func:`wall_mask` is
+the rule; the walls it selects go to the same path search as parked ones.
+
 Each parked neighbour j among the K an agent i sees (in the "standing" form: each one
 slower than ``DecisionParams.standing_speed``) is a disc it must keep its centre out of, of radius ``r_i + r_j + 2 m`` (both
 radii enlarged by the safety margin ``m``, as in the ORCA half-planes). If the segment from
@@ -51,6 +60,30 @@ import math
 import numpy as np
 
 _SLACK = 1e-9  # [m] rounding allowed in a clearance test
+
+
+def priorities(seed: int, ids: np.ndarray) -> np.ndarray:
+    """``(N,)`` uint64: the priorities of the agents ``ids (N,)`` in a run of ``seed`` for the
+    "priority" form (the higher goes first): SplitMix64's mix of the mixed seed xor the id,
+    computed alike wherever it is computed, distinct for distinct ids."""
+    from rlorca.nudge import _MASK, _mix, _mix_array
+
+    ids = np.asarray(ids, dtype=np.int64).astype(np.uint64)
+    return _mix_array(np.uint64(_mix(int(seed) & _MASK)) ^ ids)
+
+
+def wall_mask(nbr_velocities: np.ndarray, nbr_parked: np.ndarray, standing_speed: float,
+              own_priority: np.uint64 | None = None, nbr_priorities: np.ndarray | None = None) -> np.ndarray:
+    """``(M,)`` bool: which of an agent's M neighbours its detour goes round, given their
+    velocities ``(M, 2)`` [m/s] and which have parked ``(M,)``: the parked ones, and, with
+    priorities given (the "priority" form), also those slower than ``standing_speed`` whose
+    priority is above the agent's own (the module's docstring)."""
+    walls = np.asarray(nbr_parked, dtype=bool).reshape(-1)
+    if nbr_priorities is None:
+        return walls
+    v = np.asarray(nbr_velocities, dtype=float).reshape(-1, 2)
+    standing = v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] < standing_speed * standing_speed
+    return walls | (standing & (np.asarray(nbr_priorities, dtype=np.uint64).reshape(-1) > np.uint64(own_priority)))
 
 
 SIDES = 8  #: corners of the polygon that stands for each standing neighbour's disc in the search
@@ -155,12 +188,14 @@ def detour_goal(position: np.ndarray, velocity: np.ndarray, goal: np.ndarray, ra
 
 def detour_goals(positions: np.ndarray, goals: np.ndarray, radii: np.ndarray, velocities: np.ndarray,
                  active: np.ndarray, max_neighbours: int, sensing_range: float, standing_speed: float,
-                 safety_margin: float, parked: np.ndarray | None = None) -> np.ndarray:
+                 safety_margin: float, parked: np.ndarray | None = None,
+                 priority: np.ndarray | None = None) -> np.ndarray:
     """:func:`detour_goal` for N agents that see each other (``positions``, ``goals``,
     ``velocities (N, 2)``, ``radii (N,)``), each its K = ``max_neighbours`` nearest others
     within ``sensing_range``, as the decision sees them, round those ``parked (N,)`` (None:
-    the "standing" form); ``active (N,)`` says which agents to compute for (the others keep
-    their goal). ``(N, 2)``."""
+    the "standing" form) and, given their ``priority (N,)`` (:func:`priorities`; the
+    "priority" form), round the standing ones above each agent (:func:`wall_mask`);
+    ``active (N,)`` says which agents to compute for (the others keep their goal). ``(N, 2)``."""
     from rlorca.neighbours import neighbour_table
 
     positions = np.asarray(positions, dtype=float)
@@ -169,13 +204,18 @@ def detour_goals(positions: np.ndarray, goals: np.ndarray, radii: np.ndarray, ve
     radii = np.asarray(radii, dtype=float)
     if parked is not None:
         parked = np.asarray(parked, dtype=bool)
-        if not parked.any():  # nobody to route round
+        if priority is None and not parked.any():  # nobody to route round
             return out
     idx, mask = neighbour_table(positions, int(max_neighbours), sensing_range)
     if parked is None:
         standing = mask & (np.einsum("nki,nki->nk", velocities[idx], velocities[idx]) < standing_speed * standing_speed)
-    else:
+    elif priority is None:
         standing = mask & parked[idx]
+    else:  # wall_mask, for every agent's neighbours at once (its arithmetic)
+        priority = np.asarray(priority, dtype=np.uint64)
+        v = velocities[idx]
+        slow = v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] < standing_speed * standing_speed
+        standing = mask & (parked[idx] | (slow & (priority[idx] > priority[:, None])))
     moving = velocities[:, 0] * velocities[:, 0] + velocities[:, 1] * velocities[:, 1] >= standing_speed * standing_speed
     if parked is not None:  # round parked agents: whether it moves or not (the module's docstring)
         moving = np.ones(len(positions), dtype=bool)
@@ -189,6 +229,9 @@ def detour_goals(positions: np.ndarray, goals: np.ndarray, radii: np.ndarray, ve
     candidates = rows[np.any(maybe, axis=1)]
     for i in candidates:
         seen = np.sort(idx[i][mask[i]])  # in id order, as an agent process is given them
+        walls = None if parked is None else wall_mask(velocities[seen], parked[seen], standing_speed,
+                                                       None if priority is None else priority[i],
+                                                       None if priority is None else priority[seen])
         out[i] = detour_goal(positions[i], velocities[i], out[i], float(radii[i]), positions[seen], velocities[seen], radii[seen],
-                             standing_speed, safety_margin, None if parked is None else parked[seen])
+                             standing_speed, safety_margin, walls)
     return out

@@ -81,11 +81,14 @@ class RecoveryParams:
     goals aims its policy along the shortest path round them, as round static obstacles
     (:mod:`rlorca.detour`; docs/density.md, "Detours round parked agents"). False: the
     policy always sees the goal (or the route's waypoint, or an orbit's escape waypoint)."""
-    detour_round: Literal["parked", "standing"] = "parked"
+    detour_round: Literal["parked", "standing", "priority"] = "parked"
     """What a detour goes round: "parked", the neighbours that have arrived at their goals
     (an agent process is told them in its views); "standing", every neighbour slower than
     ``DecisionParams.standing_speed``, for agents on the move (the earlier form, which jams
-    the results table's circle of 12: the ablation of docs/density.md)."""
+    the results table's circle of 12: the ablation of docs/density.md); "priority", the parked
+    ones and the standing neighbours whose priority (a hash of the run's seed and the id) is
+    above the agent's own, so that of two agents stopped nose to nose one goes round
+    (:func:`rlorca.detour.wall_mask`; an ablation of docs/density.md)."""
 
     def __post_init__(self) -> None:
         for name in ("stall_time", "stall_distance", "back_off_time", "orbit_range", "orbit_time",
@@ -95,8 +98,9 @@ class RecoveryParams:
         if not self.escape_end < self.escape_distance:
             raise ValueError(f"RecoveryParams.escape_end ({self.escape_end}) must be below escape_distance "
                              f"({self.escape_distance}): the waypoint lies beyond where the escape ends")
-        if self.detour_round not in ("parked", "standing"):
-            raise ValueError(f"RecoveryParams.detour_round must be 'parked' or 'standing', got {self.detour_round!r}")
+        if self.detour_round not in ("parked", "standing", "priority"):
+            raise ValueError("RecoveryParams.detour_round must be 'parked', 'standing' or 'priority', "
+                             f"got {self.detour_round!r}")
 
 
 class Recovery:

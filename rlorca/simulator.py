@@ -25,7 +25,7 @@ import numpy as np
 from rlorca.dynamics import RobotModel, heading_velocity
 from rlorca.dynamics.bicycle import DT, BicycleParams
 from rlorca.dynamics.fleet import Fleet
-from rlorca.detour import detour_goals
+from rlorca.detour import detour_goals, priorities
 from rlorca.decision import DecisionBatch, DecisionParams, Method, decide_crowd
 from rlorca.metrics import Event, MetricParams, RunMetrics
 from rlorca.nudge import nudges
@@ -119,10 +119,11 @@ class Simulator:
                                        self.fleet.min_turn_radii)
         goals = self.recovery.policy_goals(targets)  # an orbit's escape waypoint, or the target
         if self.recovery.params.detour:  # round the neighbours parked in the way (rlorca.detour)
-            p = self.params
+            p, form = self.params, self.recovery.params.detour_round
             goals = detour_goals(positions, goals, self.fleet.radii, self.velocities, ~(self.metrics.arrived | backing),
                                  p.max_neighbours, p.sensing_range, p.standing_speed, p.safety_margin,
-                                 self.metrics.arrived if self.recovery.params.detour_round == "parked" else None)
+                                 None if form == "standing" else self.metrics.arrived,
+                                 priorities(self.scenario.seed, self.ids) if form == "priority" else None)
         self.policy_goals = goals
         # Each agent's symmetry breaker, as its agent process computes it (rlorca.nudge).
         perturbation = nudges(self.scenario.seed, self.ids, self.tick) if self.params.nudge else None

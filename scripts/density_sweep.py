@@ -107,6 +107,7 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "stopping-guard": ({"stopping_guard": True}, {}),
     "no-detour": ({}, {"detour": False}),
     "detour-standing": ({}, {"detour_round": "standing"}),
+    "detour-priority": ({}, {"detour_round": "priority"}),
     "no-orbit-watch": ({}, {"escape": False}),
     "no-back-off": ({}, {"enabled": False}),
     "steer-weight-everywhere": ({"steer_weight_range": 0.0}, {}),

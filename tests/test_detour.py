@@ -1,5 +1,6 @@
-"""Detours round parked agents (rlorca.detour), and the earlier form round standing ones:
-cases checkable by hand, and the crowd version against the one-agent one."""
+"""Detours round parked agents (rlorca.detour), the earlier form round standing ones and the
+form round standing ones of higher priority: cases checkable by hand, an exactly symmetric
+start, and the crowd version against the one-agent one."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from rlorca.detour import SIDES, detour_goal, detour_goals, shortest_path
+from rlorca.detour import SIDES, detour_goal, detour_goals, priorities, shortest_path, wall_mask
 from rlorca.neighbours import nearest_within
 
 R = 0.25  # [m] every disc's radius here
@@ -83,7 +84,7 @@ def test_round_parked_agents_only_the_parked_ones_are_walls():
         assert np.array_equal(shown, goal_for([0, 0], goal, wall))  # the same path as the standing form's
 
 
-@pytest.mark.parametrize("seed, form", [(s, f) for s in range(6) for f in ("standing", "parked")])
+@pytest.mark.parametrize("seed, form", [(s, f) for s in range(6) for f in ("standing", "parked", "priority")])
 def test_the_crowd_version_is_the_one_agent_version_for_each(seed, form):
     """detour_goals (the simulator's) gives each agent, bit for bit, what detour_goal gives
     it from its own K nearest neighbours in range in id order (what an agent process does),
@@ -95,17 +96,22 @@ def test_the_crowd_version_is_the_one_agent_version_for_each(seed, form):
     velocities = np.where(rng.random((n, 1)) < 0.6, 0.0, rng.normal(0, 0.5, (n, 2)))
     radii = rng.uniform(0.2, 0.3, n)
     active = rng.random(n) < 0.8
-    parked = None
-    if form == "parked":  # those parked have arrived, so compute for the others
-        parked = rng.random(n) < 0.4
+    parked = prio = None
+    if form != "standing":  # those parked have arrived, so compute for the others
+        parked = rng.random(n) < (0.4 if form == "parked" else 0.1)
         active &= ~parked
-    out = detour_goals(positions, goals, radii, velocities, active, k, sensing, STANDING, M, parked)
+    if form == "priority":
+        prio = priorities(seed, np.arange(n))
+    out = detour_goals(positions, goals, radii, velocities, active, k, sensing, STANDING, M, parked, prio)
     moved = 0
     for i in range(n):
         others = np.delete(np.arange(n), i)
         seen = np.sort(others[nearest_within(positions[i], positions[others], k, sensing)])
+        walls = None if parked is None else parked[seen]
+        if prio is not None:
+            walls = wall_mask(velocities[seen], parked[seen], STANDING, prio[i], prio[seen])
         alone = detour_goal(positions[i], velocities[i], goals[i], radii[i], positions[seen], velocities[seen], radii[seen],
-                            STANDING, M, None if parked is None else parked[seen]) if active[i] else goals[i]
+                            STANDING, M, walls) if active[i] else goals[i]
         assert np.array_equal(out[i], alone), i
         moved += not np.array_equal(out[i], goals[i])
     assert moved > 0  # the case is exercised
@@ -118,21 +124,81 @@ def test_an_agent_that_stands_itself_is_not_sent_round():
     assert np.array_equal(shown, [4.0, 0.0])
 
 
-@pytest.mark.parametrize("form", ["parked", "standing"])
+def test_priorities_are_a_pure_function_of_seed_and_id_and_never_tie():
+    ids = np.arange(1000)
+    a = priorities(7, ids)
+    assert a.dtype == np.uint64 and len(np.unique(a)) == 1000
+    assert np.array_equal(a, priorities(7, ids)) and np.array_equal(a[[5, 3]], priorities(7, [5, 3]))
+    assert not np.array_equal(a, priorities(8, ids))
+
+
+def test_of_two_agents_stopped_nose_to_nose_the_lower_priority_one_goes_round():
+    """By hand: agents 0 and 1 stand 0.7 m apart, each with its goal 3 m beyond the other.
+    Round standing neighbours of higher priority, exactly one of them is sent round (the
+    one below), along the shortest path round the other's octagon; the one above keeps its goal and
+    waits (ORCA keeps it off); the other way round with priorities swapped. Parked
+    neighbours are walls whatever their priority."""
+    positions = np.array([[-0.35, 0.0], [0.35, 0.0]])
+    goals = np.array([[3.35, 0.0], [-3.35, 0.0]])
+    still, radii, both = np.zeros((2, 2)), np.full(2, R), np.ones(2, dtype=bool)
+    for prio in (np.array([1, 2], dtype=np.uint64), np.array([2, 1], dtype=np.uint64)):
+        low, high = int(np.argmin(prio)), int(np.argmax(prio))
+        out = detour_goals(positions, goals, radii, still, both, 10, 5.0, STANDING, M, np.zeros(2, dtype=bool), prio)
+        assert np.array_equal(out[high], goals[high])
+        first, length = shortest_path(positions[low], goals[low], positions[[high]], np.array([KEEP_OUT]))
+        assert np.linalg.norm(out[low] - positions[low]) == pytest.approx(length, rel=1e-12)
+        assert length > 3.7 and abs(out[low][1]) > 0.1  # off the straight line: round the other
+    assert list(wall_mask(still, [False, True], STANDING, np.uint64(5), np.array([1, 2], dtype=np.uint64))) == [False, True]
+    moving = np.array([[0.3, 0.0], [0.0, 0.0]])  # a neighbour on the move is ORCA's, not a wall
+    assert list(wall_mask(moving, [False, False], STANDING, np.uint64(0), np.array([1, 2], dtype=np.uint64))) == [False, True]
+
+
+@pytest.mark.parametrize("n", [4, 6, 12])
+def test_an_exactly_symmetric_knot_has_one_agent_that_yields_to_nobody(n):
+    """n agents stopped on a ring 0.8 m across round the origin (each 0.6 m or more from the
+    next, out of each other's keep-out distance), goals antipodal 4 m out: exactly symmetric,
+    so the "standing" form would send all alike round their neighbours in the same sense.
+    Round standing neighbours of higher priority, of any two that see each other at most
+    one is a wall for the other, the highest of the knot goes round nobody and keeps its
+    goal, and the lowest has every neighbour standing in its way as a wall."""
+    angles = 2 * math.pi * np.arange(n) / n
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    spread = max(0.4, 0.62 / (2 * math.sin(math.pi / n)))  # [m] the ring's radius
+    positions, goals = spread * ring, -4.0 * ring
+    still, parked = np.zeros((n, 2)), np.zeros(n, dtype=bool)
+    for seed in range(5):
+        prio = priorities(seed, np.arange(n))
+        walls = np.array([wall_mask(still, parked, STANDING, prio[i], prio) for i in range(n)])
+        np.fill_diagonal(walls, False)
+        assert not np.any(walls & walls.T)  # never both ways
+        top, bottom = int(np.argmax(prio)), int(np.argmin(prio))
+        assert not walls[top].any() and walls[bottom].sum() == n - 1
+        out = detour_goals(positions, goals, np.full(n, R), still, np.ones(n, dtype=bool), n, 5.0, STANDING, M,
+                           parked, prio)
+        assert np.array_equal(out[top], goals[top])
+        assert not np.array_equal(out[bottom], goals[bottom])  # its way runs through the knot
+
+
+@pytest.mark.parametrize("form", ["parked", "standing", "priority"])
 def test_the_lockstep_case_of_test_runtime_cli_takes_detours(form):
     """random 6 at 2.5 diameters, seed 3, with the shipped parameters (detours round parked
-    agents) and with the standing form: the runs tests/test_runtime_cli.py holds the
-    networked agents to eval on must exercise them."""
+    agents) and with the standing form, and circle 8 at 2 diameters, seed 5, round standing
+    agents of higher priority: the runs tests/test_runtime_cli.py holds the networked agents
+    to eval on must exercise them (the last, round agents that have not parked)."""
     from rlorca.policy import load_policy
     from rlorca.recovery import RecoveryParams
     from rlorca.scenarios import make_scenario
     from rlorca.simulator import Simulator
 
-    sim = Simulator(make_scenario("random", 6, 2.5, 3), policy=load_policy(), recovery=RecoveryParams(detour_round=form))
+    scenario = make_scenario("circle", 8, 2.0, 5) if form == "priority" else make_scenario("random", 6, 2.5, 3)
+    sim = Simulator(scenario, policy=load_policy(), recovery=RecoveryParams(detour_round=form))
     assert sim.recovery.params.detour  # on by default
-    detoured = 0
+    detoured = unparked = 0
     while not sim.finished:
         sim.step()
         shown = sim.policy_goals[~sim.recovery.escaping]
         detoured += bool(np.any(shown != sim.goals[~sim.recovery.escaping]))
+        unparked += bool(np.any(shown != sim.goals[~sim.recovery.escaping]) and not sim.metrics.arrived.any())
     assert detoured >= 10
+    if form == "priority":
+        assert unparked >= 10  # detours before anyone has parked: round standing agents above

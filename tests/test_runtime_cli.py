@@ -43,11 +43,15 @@ def _summary(run_dir):
     # and the earlier form, round standing agents (the ablation's)
     (("--scenario", "random", "--agents", "6", "--spacing", "2.5", "--seed", "3", "--params", "standing.json"),
      False),
+    # and round the standing ones of higher priority too (the "priority" form, an ablation)
+    (("--scenario", "circle", "--agents", "8", "--spacing", "2", "--seed", "5", "--params", "priority.json"),
+     False),
 ])
 def test_lockstep_launch_is_exact_against_eval(tmp_path, scenario, from_setup):
     """And each reproduces the other from its setup.json: `swarm launch --setup` from the
     eval's (which steps in lockstep), `swarm eval --setup` from the launch's."""
     (tmp_path / "standing.json").write_text('{"detour_round": "standing"}')
+    (tmp_path / "priority.json").write_text('{"detour_round": "priority"}')
     eval_dir, launch_dir = tmp_path / "eval", tmp_path / "launch"
     ran = run_swarm("eval", *scenario, "--headless", "--out", eval_dir, cwd=tmp_path)
     assert ran.returncode == 0, ran.stderr

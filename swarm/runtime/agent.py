@@ -501,14 +501,27 @@ class Agent:
         """:func:`rlorca.detour.detour_goal` from the view as it came (not rolled forward):
         its K nearest neighbours in range, in id order, as the simulator gives them. Round
         parked neighbours only (the default), none of them parked among those: the target
-        itself, found in floats (what detour_goal gives then, without its numpy calls)."""
+        itself, found in floats (what detour_goal gives then, without its numpy calls). In
+        the "priority" form the walls are rlorca.detour.wall_mask's, then as parked ones."""
         p = self.config.decision
-        parked_only = self.config.recovery.detour_round == "parked"
+        form = self.config.recovery.detour_round
+        parked_only = form == "parked"
         flags = view.nbr_arrived.tobytes()
         if parked_only and b"\x01" not in flags:
             return target
         seen = _nearest_within(view.state.tolist(), view.nbr.tolist(), p.max_neighbours, p.sensing_range)
         seen.sort()  # in index order, which is id order (a view's ids ascend)
+        walls = None
+        if form == "priority":  # the parked ones and the standing ones above it (rlorca.detour.wall_mask)
+            from rlorca.detour import priorities, wall_mask
+
+            rows = np.array(seen, dtype=np.int64)
+            walls = wall_mask(view.nbr[rows, 2:], view.nbr_arrived[rows], p.standing_speed,
+                              priorities(self.config.seed, [self.id])[0], priorities(self.config.seed, view.nbr_ids[rows]))
+            flags = bytearray(len(flags))
+            for j, wall in zip(seen, walls.tolist()):
+                flags[j] = wall
+            parked_only = True  # from here on the walls stand for the parked ones
         if parked_only and not any(flags[j] for j in seen):
             return target
         if parked_only and self._way_surely_clear(view, [j for j in seen if flags[j]], target):
@@ -516,9 +529,10 @@ class Agent:
         from rlorca.detour import detour_goal
 
         seen = np.array(seen, dtype=np.int64)
-        parked = view.nbr_arrived[seen] if parked_only else None
+        if walls is None:
+            walls = view.nbr_arrived[seen] if parked_only else None
         return detour_goal(view.state[:2], view.velocity, target, float(self.robot.radius), view.nbr[seen, :2], view.nbr[seen, 2:],
-                           self.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin, parked)
+                           self.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin, walls)
 
     def _way_surely_clear(self, view: View, parked: list[int], target: np.ndarray) -> bool:
         """Whether detour_goal surely leaves the way to ``target`` as it is for these parked
