@@ -2,9 +2,11 @@
 the project): in every agent process it wraps the parts of the main loop's work with
 ``time.thread_time_ns`` (the main thread's own CPU time, so time spent waiting for a core
 does not count, unlike a wall-clock sampler on a loaded machine) and writes, when the
-agent's run ends, each part's CPU time per call as JSON to ``$AGENT_CPU_PARTS/<pid>.json``.
+agent's run ends, each part's CPU time per call as JSON to ``$AGENT_CPU_PARTS/<pid>.json``,
+with the cyclic garbage collector's passes (``gc.callbacks``) among them.
 Each wrapper costs one ``thread_time_ns`` pair (1 to 2 us): the parts include it."""
 
+import gc
 import importlib.abc
 import importlib.util
 import json
@@ -66,8 +68,6 @@ def _install(agent_module) -> None:
                 json.dump({"agent": self.id, "echo": self.echo, "parts": PARTS}, fh)
 
     Agent.__init__, Agent.run = __init__, run_and_write
-    import gc
-
     started = []
 
     def on_gc(phase, info):  # the cyclic collector's passes, by generation
