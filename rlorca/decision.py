@@ -17,9 +17,10 @@
    :mod:`rlorca.dynamics`) (:func:`action_rows`), and the QP of :mod:`rlorca.safety` picks
    the nearest safe action: nearest in a distance that counts steering ``steer_weight``
    times acceleration (the paper's is plain; :class:`DecisionParams` says why and when)
-   (:func:`safe_action`); where none is safe, the least largest violation (RVO2's choice;
-   with ``no_worse_than_braking``, only among the actions no worse than braking hard for any
-   neighbour, :func:`brake_action`).
+   (:func:`safe_action`); where none is safe, the least largest violation of the
+   neighbours' half-planes with the static obstacles' kept whole (RVO2's choice,
+   :func:`rlorca.safety.kept_whole`; with ``no_worse_than_braking``, only among the actions
+   no worse than braking hard for any neighbour, :func:`brake_action`).
 
 ``rl`` stops after step 4 (the ablation without constraints). ``orca`` skips the policy: it
 takes the preferred velocity straight at the goal, solves ORCA's own velocity LP
