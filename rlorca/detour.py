@@ -183,6 +183,13 @@ def _along_path(position: np.ndarray, goal: np.ndarray, first: np.ndarray, lengt
     return position + leg * (length / norm)
 
 
+def _nothing_to_go_round(velocity, nbr_positions, nbr_parked, standing_speed: float) -> bool:
+    """No neighbour at all, or the "standing" form for an agent that stands itself: the goal
+    is shown as it is (the one early exit of the reference and the compiled path)."""
+    vx, vy = float(velocity[0]), float(velocity[1])
+    return len(nbr_positions) == 0 or (nbr_parked is None and vx * vx + vy * vy < standing_speed * standing_speed)
+
+
 def detour_goal(position: np.ndarray, velocity: np.ndarray, goal: np.ndarray, radius: float,
                 nbr_positions: np.ndarray, nbr_velocities: np.ndarray, nbr_radii: np.ndarray, standing_speed: float,
                 safety_margin: float, nbr_parked: np.ndarray | None = None) -> np.ndarray:
@@ -191,8 +198,7 @@ def detour_goal(position: np.ndarray, velocity: np.ndarray, goal: np.ndarray, ra
         return detour_goal_reference(position, velocity, goal, radius, nbr_positions, nbr_velocities, nbr_radii,
                                      standing_speed, safety_margin, nbr_parked)
     goal = np.asarray(goal, dtype=float)
-    vx, vy = float(velocity[0]), float(velocity[1])
-    if len(nbr_positions) == 0 or (nbr_parked is None and vx * vx + vy * vy < standing_speed * standing_speed):
+    if _nothing_to_go_round(velocity, nbr_positions, nbr_parked, standing_speed):
         return goal
     position = np.asarray(position, dtype=float)
     nbr_positions = np.asarray(nbr_positions, dtype=float).reshape(-1, 2)
@@ -245,8 +251,7 @@ def detour_goal_reference(position: np.ndarray, velocity: np.ndarray, goal: np.n
     the "standing" form, round those slower than ``standing_speed``, and only for an agent
     that moves at least that fast itself."""
     goal = np.asarray(goal, dtype=float)
-    vx, vy = float(velocity[0]), float(velocity[1])
-    if len(nbr_positions) == 0 or (nbr_parked is None and vx * vx + vy * vy < standing_speed * standing_speed):
+    if _nothing_to_go_round(velocity, nbr_positions, nbr_parked, standing_speed):
         return goal
     position = np.asarray(position, dtype=float)
     nbr_positions = np.asarray(nbr_positions, dtype=float).reshape(-1, 2)
