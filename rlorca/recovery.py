@@ -24,6 +24,21 @@ from the goal through the agent's position, until the agent is ``escape_end`` fr
 afar, which the policy does at any angle. Only the goal the policy sees changes; the
 half-planes and the QP stay in charge, and arrival is measured against the real goal.
 
+**Knots.** In a dense crowd agents that have not arrived stop nose to nose with each other,
+0.56 m apart (the half-planes' keep-out distance), in clusters of a few to twenty: each
+pushes towards its goal through the others, backs off, and comes back to the same place.
+Detours go round parked agents only (:mod:`rlorca.detour`: agents that have merely stopped
+are the crowd, which clears when it moves), so nothing brings these round. *An agent that
+stalls with another agent still driving just ahead of it treats the knot as a wall for a
+while:* when the stall watch fires and a neighbour it sees that has not arrived lies in
+front of it within ``knot_range``, the agent is *knotted* until ``knot_time`` after its
+back-off ends (or it arrives), and its detour goes round every neighbour it sees, parked or
+not, instead of the parked ones only. Only agents that have stalled take it, so a jam that
+is still moving (the circle's centre, which clears by itself) is left alone, and agents
+nose to nose in a knot, which all stall, route round each other. :attr:`Recovery.knotted`
+is the state; the simulator and an agent process apply it to the detour alike. Not in a map
+with static obstacles (the search round the knot does not see them; docs/density.md).
+
 The state is per agent (where and when it last moved, how close it has come to its goal),
 so the watch is the one stateful part of a decision; the simulator keeps one
 :class:`Recovery` for all agents, an agent process one for itself. The clock is the
@@ -34,7 +49,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Callable, Literal
 
 import numpy as np
 
@@ -81,6 +96,18 @@ class RecoveryParams:
     goals aims its policy along the shortest path round them, as round static obstacles
     (:mod:`rlorca.detour`; docs/density.md, "Detours round parked agents"). False: the
     policy always sees the goal (or the route's waypoint, or an orbit's escape waypoint)."""
+    knot_detour: bool = True
+    """An agent that stalls with a neighbour that has not arrived in front of it within
+    ``knot_range`` detours round every neighbour it sees, not only the parked ones, from
+    then until ``knot_time`` after its back-off ends (the module's docstring, "Knots"; in
+    open space only, and through the detour, so only with ``detour``). False: detours round
+    parked agents only."""
+    knot_range: float = 0.75
+    """[m] a neighbour that has not arrived, in front of a stalled agent and closer than
+    this centre to centre, knots it (the half-planes keep two agents of 0.25 m radius
+    0.56 m apart)."""
+    knot_time: float = 6.0
+    """[s] how long a knotted agent goes round everyone after its back-off ends."""
     detour_round: Literal["parked", "standing", "priority"] = "parked"
     """What a detour goes round: "parked", the neighbours that have arrived at their goals
     (an agent process is told them in its views); "standing", every neighbour slower than
@@ -92,7 +119,8 @@ class RecoveryParams:
 
     def __post_init__(self) -> None:
         for name in ("stall_time", "stall_distance", "back_off_time", "orbit_range", "orbit_time",
-                     "orbit_progress", "orbit_travel", "escape_distance", "escape_end", "escape_time"):
+                     "orbit_progress", "orbit_travel", "escape_distance", "escape_end", "escape_time", "knot_range",
+                     "knot_time"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"RecoveryParams.{name} must be positive, got {getattr(self, name)!r}")
         if not self.escape_end < self.escape_distance:
@@ -128,13 +156,17 @@ class Recovery:
         self.waypoint = np.zeros((n, 2))  #: (N, 2) [m] the current escape waypoints
         self.last_position = positions.copy()  #: (N, 2) [m] at the last update
         self.travelled = np.zeros(n)  #: (N,) [m] driven since the orbit watch last reset
+        self.knotted = np.zeros(n, dtype=bool)  #: (N,) the detour goes round every neighbour seen
+        self.knot_until = np.full(n, -np.inf)  #: (N,) [s] when that ends
 
     def update(self, time: float, positions: np.ndarray, arrived: np.ndarray | None = None,
                goals: np.ndarray | None = None, headings: np.ndarray | None = None,
-               turn_radius: "float | np.ndarray" = _TURN_RADIUS) -> np.ndarray:
+               turn_radius: "float | np.ndarray" = _TURN_RADIUS,
+               sensing: tuple[int, float] | None = None) -> np.ndarray:
         """Take the agents' ``positions (N, 2)`` at ``time`` [s] (and, for the orbit watch,
         their ``goals (N, 2)``, ``headings (N,)`` [rad] and the vehicles' ``turn_radius`` [m],
-        one for all or ``(N,)``);
+        one for all or ``(N,)``; for the knots, the headings and ``sensing``, the decision's
+        ``(max_neighbours, sensing_range)``: which neighbours an agent sees);
         return which of them back off in the decision about to be
         taken, ``(N,)`` bool. :meth:`policy_goals` then gives the goals their policy sees."""
         p = self.params
@@ -151,10 +183,30 @@ class Recovery:
             # The stall watch restarts when the back-off ends.
             self.anchor_time = np.where(stalled, time + p.back_off_time, self.anchor_time)
             backing = backing | stalled
+            if p.knot_detour and headings is not None and sensing is not None and stalled.any():
+                self._watch_knots(time, positions, arrived, np.asarray(headings, dtype=float).reshape(-1), stalled,
+                                  sensing)
+        self.knotted = self.knotted & ~arrived & (time < self.knot_until)
         if goals is not None and headings is not None and p.escape:
             self._watch_orbits(time, positions, np.asarray(goals, dtype=float).reshape(-1, 2),
                                np.asarray(headings, dtype=float).reshape(-1), turn_radius, arrived, backing)
         return backing & ~arrived
+
+    def _watch_knots(self, time: float, positions: np.ndarray, arrived: np.ndarray, headings: np.ndarray,
+                     stalled: np.ndarray, sensing: tuple[int, float]) -> None:
+        """Knot the ``stalled`` agents that have a neighbour still driving just in front,
+        each among the neighbours it sees, as an agent process sees them."""
+        from rlorca.neighbours import nearest_within
+
+        k, sensing_range = sensing
+        for i in np.flatnonzero(stalled & ~arrived).tolist():
+            others = np.delete(positions, i, axis=0)
+            seen = nearest_within(positions[i], others, int(k), float(sensing_range))
+            flags = np.delete(arrived, i)[seen]
+            x, y = positions[i].tolist()
+            if knotted_by(x, y, float(headings[i]), others[seen].tolist(), flags.tolist(), self.params.knot_range):
+                self.knotted[i] = True
+                self.knot_until[i] = time + self.params.back_off_time + self.params.knot_time
 
     def _watch_orbits(self, time: float, positions: np.ndarray, goals: np.ndarray, headings: np.ndarray,
                       turn_radius: "float | np.ndarray", arrived: np.ndarray, backing: np.ndarray) -> None:
@@ -194,10 +246,12 @@ class Recovery:
 
     def update_one(self, time: float, x: float, y: float, arrived: bool = False,
                    goal: tuple[float, float] | None = None, heading: float = 0.0,
-                   turn_radius: float = _TURN_RADIUS) -> bool:
+                   turn_radius: float = _TURN_RADIUS, seen: Callable[[], tuple[list, list]] | None = None) -> bool:
         """:meth:`update` for a watch of one agent (an agent process watching itself), in
         plain floats: numpy's per-call cost would be most of it. The same arithmetic, so
-        the same answers to the last bit (a test holds the two together).
+        the same answers to the last bit (a test holds the two together). ``seen``, for the
+        knots: called when the agent stalls, the neighbours it sees (``[[x, y, ...], ...]``
+        [m], as :meth:`update` chooses them with ``sensing``) and which of them have arrived.
         :meth:`policy_goal` then gives the goal its policy sees."""
         if len(self.anchor) != 1:
             raise ValueError("update_one is for a Recovery of one agent")
@@ -212,6 +266,12 @@ class Recovery:
             self.until[0] = time + p.back_off_time
             self.anchor_time[0] = time + p.back_off_time  # the watch restarts when it ends
             backing = True
+            if p.knot_detour and seen is not None and not arrived:
+                rows, flags = seen()
+                if knotted_by(x, y, float(heading), rows, flags, p.knot_range):
+                    self.knotted[0] = True
+                    self.knot_until[0] = time + p.back_off_time + p.knot_time
+        self.knotted[0] = bool(self.knotted[0]) and not arrived and time < float(self.knot_until[0])
         if goal is not None and p.escape:
             self._watch_orbit_one(time, x, y, float(goal[0]), float(goal[1]), float(heading), turn_radius,
                                   bool(arrived), backing)
@@ -247,6 +307,20 @@ class Recovery:
     def policy_goal(self, goal) -> np.ndarray:
         """:meth:`policy_goals` for a watch of one agent: ``(2,)``."""
         return self.waypoint[0].copy() if self.escaping[0] else np.asarray(goal, dtype=float)
+
+
+def knotted_by(x: float, y: float, heading: float, others: list, others_arrived: list, reach: float) -> bool:
+    """Whether an agent at ``(x, y)`` heading ``heading`` [rad] has, among the neighbours
+    ``others`` it sees (``[[x, y, ...], ...]`` [m]) of which ``others_arrived`` have arrived,
+    one that has not arrived in front of it (ahead of the line across its heading) closer
+    than ``reach`` [m]."""
+    c, s = math.cos(heading), math.sin(heading)
+    limit = reach * reach
+    for row, parked in zip(others, others_arrived):
+        dx, dy = row[0] - x, row[1] - y
+        if not parked and c * dx + s * dy > 0.0 and dx * dx + dy * dy < limit:
+            return True
+    return False
 
 
 def inside_turning_circle(x: float, y: float, psi: float, gx: float, gy: float, radius: float) -> bool:

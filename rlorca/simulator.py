@@ -116,14 +116,22 @@ class Simulator:
         positions = self.states[:, :2]
         targets = self.routes.targets(positions, self.goals)  # the route's waypoint, or the goal
         backing = self.recovery.update(self.time, positions, self.metrics.arrived, targets, self.states[:, 2],
-                                       self.fleet.min_turn_radii)
+                                       self.fleet.min_turn_radii, (self.params.max_neighbours, self.params.sensing_range))
         goals = self.recovery.policy_goals(targets)  # an orbit's escape waypoint, or the target
         if self.recovery.params.detour:  # round the neighbours parked in the way (rlorca.detour)
             p, form = self.params, self.recovery.params.detour_round
-            goals = detour_goals(positions, goals, self.fleet.radii, self.velocities, ~(self.metrics.arrived | backing),
+            # Knotted agents (rlorca.recovery, "Knots") go round every neighbour they see, in open space.
+            knotted = self.recovery.knotted & ~(self.metrics.arrived | backing)
+            if self.obstacles:
+                knotted = np.zeros_like(knotted)
+            goals = detour_goals(positions, goals, self.fleet.radii, self.velocities,
+                                 ~(self.metrics.arrived | backing | knotted),
                                  p.max_neighbours, p.sensing_range, p.standing_speed, p.safety_margin,
                                  None if form == "standing" else self.metrics.arrived,
                                  priorities(self.scenario.seed, self.ids) if form == "priority" else None)
+            if knotted.any():
+                goals = detour_goals(positions, goals, self.fleet.radii, self.velocities, knotted, p.max_neighbours,
+                                     p.sensing_range, p.standing_speed, p.safety_margin, np.ones(len(positions), bool))
         self.policy_goals = goals
         # Each agent's symmetry breaker, as its agent process computes it (rlorca.nudge).
         perturbation = nudges(self.scenario.seed, self.ids, self.tick) if self.params.nudge else None

@@ -40,6 +40,9 @@ def _summary(run_dir):
     # detours round parked agents (rlorca.detour, on by default; each agent is told its
     # neighbours' arrival in the view): tests/test_detour.py counts them in this run
     (("--scenario", "random", "--agents", "6", "--spacing", "2.5", "--seed", "3"), False),
+    # knotted agents (stalled nose to nose with one still driving) detour round every
+    # neighbour they see (rlorca.recovery, "Knots"): 149 knotted agent-ticks in this run
+    (("--scenario", "random", "--agents", "6", "--spacing", "2.5", "--seed", "0"), False),
     # and the earlier form, round standing agents (the ablation's)
     (("--scenario", "random", "--agents", "6", "--spacing", "2.5", "--seed", "3", "--params", "standing.json"),
      False),

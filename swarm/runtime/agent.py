@@ -409,7 +409,8 @@ class Agent:
             self.recovery = self._Recovery(view.state[None, :2], cfg.recovery, time=now, ids=np.array([self.id]))
         target = view.goal if self.route is None else self.route.targets(view.state[None, :2], view.goal[None])[0]
         x, y, heading = view.state.tolist()[:3]
-        backing = self.recovery.update_one(now, x, y, view.arrived, target, heading, self._min_turn_radius)
+        backing = self.recovery.update_one(now, x, y, view.arrived, target, heading, self._min_turn_radius,
+                                           lambda: self._seen(view))
         state, velocity, nbr_pos, nbr_vel, params, lead = self._predict(view)
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
@@ -423,7 +424,9 @@ class Agent:
             return True
         goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
         if cfg.recovery.detour and not (view.arrived or backing):
-            goal = self._detour(view, goal)  # round the neighbours parked in the way (rlorca.detour)
+            # round the neighbours parked in the way (rlorca.detour), or, knotted (rlorca.recovery,
+            # "Knots"; in open space only), round every neighbour it sees
+            goal = self._detour(view, goal, bool(self.recovery.knotted[0]) and not cfg.obstacles)
         nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
         nbr_radii = None if cfg.fleet is None else self.radii[view.nbr_ids]
         # Data `lead` ticks old: each neighbour's disc grown by what it could take from the gap
@@ -498,16 +501,26 @@ class Agent:
         accel, limit = -view.state[3].item() / self.config.dt, self._max_accel
         return 0.0, (-limit if accel < -limit else limit if accel > limit else accel)
 
-    def _detour(self, view: View, target: np.ndarray) -> np.ndarray:
+    def _seen(self, view: View) -> tuple[list, list]:
+        """The neighbours the decision sees in ``view`` (its K nearest in range, in id order) as
+        rows ``[x, y, vx, vy]``, and which of them have arrived: for the knot watch."""
+        p = self.config.decision
+        rows = view.nbr.tolist()
+        seen = sorted(_nearest_within(view.state.tolist(), rows, p.max_neighbours, p.sensing_range))
+        flags = view.nbr_arrived.tolist()
+        return [rows[j] for j in seen], [flags[j] for j in seen]
+
+    def _detour(self, view: View, target: np.ndarray, knotted: bool = False) -> np.ndarray:
         """:func:`rlorca.detour.detour_goal` from the view as it came (not rolled forward):
         its K nearest neighbours in range, in id order, as the simulator gives them. Round
         parked neighbours only (the default), none of them parked among those: the target
         itself, found in floats (what detour_goal gives then, without its numpy calls). In
-        the "priority" form the walls are rlorca.detour.wall_mask's, then as parked ones."""
+        the "priority" form the walls are rlorca.detour.wall_mask's, then as parked ones;
+        ``knotted``, every neighbour seen is a wall."""
         p = self.config.decision
-        form = self.config.recovery.detour_round
-        parked_only = form == "parked"
-        flags = view.nbr_arrived.tobytes()
+        form = "knot" if knotted else self.config.recovery.detour_round
+        parked_only = form in ("parked", "knot")
+        flags = view.nbr_arrived.tobytes() if not knotted else b"\x01" * len(view.nbr_arrived)
         if parked_only and b"\x01" not in flags:
             return target
         own, rows = view.state.tolist(), view.nbr.tolist()
@@ -532,7 +545,9 @@ class Agent:
         from rlorca.detour import detour_goal
 
         seen = np.array(seen, dtype=np.int64)
-        if walls is None:
+        if walls is None and knotted:
+            walls = np.ones(len(seen), dtype=bool)
+        elif walls is None:
             walls = view.nbr_arrived[seen] if parked_only else None
         return detour_goal(view.state[:2], view.velocity, target, float(self.robot.radius), view.nbr[seen, :2], view.nbr[seen, 2:],
                            self.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin, walls)
