@@ -1521,6 +1521,48 @@ static int check_buffer(const Py_buffer *b, const char *name, Py_ssize_t itemsiz
     return 0;
 }
 
+/* The static map of the obst_* buffers (V vertices), checked: -1 with a ValueError if they do
+ * not describe one map. */
+static int map_of(const Py_buffer *points, const Py_buffer *dirs, const Py_buffer *next, const Py_buffer *prev,
+                  const Py_buffer *convex, ObstacleMap *om) {
+    *om = (ObstacleMap){points->buf, dirs->buf, next->buf, prev->buf, convex->buf,
+                        points->len / (Py_ssize_t)(2 * sizeof(double))};
+    if (dirs->len != points->len || next->len != om->count * (Py_ssize_t)sizeof(int64_t) || prev->len != next->len ||
+        convex->len != om->count) {
+        PyErr_SetString(PyExc_ValueError, "decide: the obst_* buffers do not describe one map of V vertices");
+        return -1;
+    }
+    for (Py_ssize_t v = 0; v < om->count; ++v)
+        if (om->next[v] < 0 || om->next[v] >= om->count || om->prev[v] < 0 || om->prev[v] >= om->count) {
+            PyErr_SetString(PyExc_ValueError, "decide: obst_next or obst_prev points outside the map");
+            return -1;
+        }
+    return 0;
+}
+
+/* The policy of the buffers (widths, theta, inv_scale) of rlorca.policy.Policy, checked: -1 with
+ * a ValueError if they do not describe an 8-...-2 MLP. */
+static int policy_of(const Py_buffer *widths, const Py_buffer *theta, const Py_buffer *inv, Policy *pol) {
+    pol->widths = widths->buf;
+    pol->layers = widths->len / (Py_ssize_t)sizeof(int64_t) - 1;
+    pol->theta = theta->buf;
+    pol->inv_scale = inv->buf;
+    Py_ssize_t n_theta = 0;
+    for (Py_ssize_t l = 0; l < pol->layers; ++l) {
+        if (pol->widths[l] < 1 || pol->widths[l] > MAX_WIDTH || pol->widths[l + 1] < 1 || pol->widths[l + 1] > MAX_WIDTH) {
+            PyErr_SetString(PyExc_ValueError, "decide: policy layer width out of range");
+            return -1;
+        }
+        n_theta += (pol->widths[l] + 1) * pol->widths[l + 1];
+    }
+    if (pol->layers < 1 || pol->widths[0] != 8 || pol->widths[pol->layers] != 2 ||
+        theta->len != n_theta * (Py_ssize_t)sizeof(double) || inv->len != 8 * (Py_ssize_t)sizeof(double)) {
+        PyErr_SetString(PyExc_ValueError, "decide: the policy's buffers do not describe an 8-...-2 MLP");
+        return -1;
+    }
+    return 0;
+}
+
 static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
     static char *kwlist[] = {"params", "policy", "others_pos", "others_vel", "others_radius", "obst_points",
                              "obst_dirs", "obst_next", "obst_prev", "obst_convex",
@@ -1571,18 +1613,8 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
         PyErr_SetString(PyExc_ValueError, "decide: others_pos, others_vel and others_radius differ in length");
         goto done;
     }
-    ObstacleMap om = {b_opts.buf, b_odirs.buf, b_onext.buf, b_oprev.buf, b_oconvex.buf,
-                      b_opts.len / (Py_ssize_t)(2 * sizeof(double))};
-    if (b_odirs.len != b_opts.len || b_onext.len != om.count * (Py_ssize_t)sizeof(int64_t) ||
-        b_oprev.len != b_onext.len || b_oconvex.len != om.count) {
-        PyErr_SetString(PyExc_ValueError, "decide: the obst_* buffers do not describe one map of V vertices");
-        goto done;
-    }
-    for (Py_ssize_t v = 0; v < om.count; ++v)
-        if (om.next[v] < 0 || om.next[v] >= om.count || om.prev[v] < 0 || om.prev[v] >= om.count) {
-            PyErr_SetString(PyExc_ValueError, "decide: obst_next or obst_prev points outside the map");
-            goto done;
-        }
+    ObstacleMap om;
+    if (map_of(&b_opts, &b_odirs, &b_onext, &b_oprev, &b_oconvex, &om) < 0) goto done;
     int slots = k_max + (int)om.count;
 #define CHECK(name, ctype, code, fixed, per_k, per_line) \
     if (check_buffer(&b_##name, #name, sizeof(ctype), n, (fixed) + (per_k) * k_max + (per_line) * slots) < 0) goto done;
@@ -1593,23 +1625,7 @@ static PyObject *decide(PyObject *self, PyObject *args, PyObject *kwargs) {
     if (method != METHOD_ORCA) {
         if (!PyArg_ParseTuple(policy_obj, "y*y*y*", &b_widths, &b_theta, &b_inv)) goto done;
         have_policy = 1;
-        pol.widths = b_widths.buf;
-        pol.layers = b_widths.len / (Py_ssize_t)sizeof(int64_t) - 1;
-        pol.theta = b_theta.buf;
-        pol.inv_scale = b_inv.buf;
-        Py_ssize_t n_theta = 0;
-        for (Py_ssize_t l = 0; l < pol.layers; ++l) {
-            if (pol.widths[l] < 1 || pol.widths[l] > MAX_WIDTH || pol.widths[l + 1] < 1 || pol.widths[l + 1] > MAX_WIDTH) {
-                PyErr_SetString(PyExc_ValueError, "decide: policy layer width out of range");
-                goto done;
-            }
-            n_theta += (pol.widths[l] + 1) * pol.widths[l + 1];
-        }
-        if (pol.layers < 1 || pol.widths[0] != 8 || pol.widths[pol.layers] != 2 ||
-            b_theta.len != n_theta * (Py_ssize_t)sizeof(double) || b_inv.len != 8 * (Py_ssize_t)sizeof(double)) {
-            PyErr_SetString(PyExc_ValueError, "decide: the policy's buffers do not describe an 8-...-2 MLP");
-            goto done;
-        }
+        if (policy_of(&b_widths, &b_theta, &b_inv, &pol) < 0) goto done;
     }
     Inputs in;
     Outputs out;
@@ -1869,6 +1885,7 @@ static PyObject *signed_distance(PyObject *self, PyObject *args) {
 }
 
 #include "_detour.h" /* rlorca.detour's search, and its entry point detour_paths */
+#include "_one_agent.h" /* one agent's decision with its parameters kept: OneAgent, roll_forward, stale_margins */
 
 static PyMethodDef methods[] = {
     {"decide", (PyCFunction)(void (*)(void))decide, METH_VARARGS | METH_KEYWORDS,
@@ -1888,14 +1905,21 @@ static PyMethodDef methods[] = {
     {"detour_crowd", (PyCFunction)(void (*)(void))detour_crowd, METH_VARARGS | METH_KEYWORDS,
      "detour_crowd(positions, goals, radii, active, walls, k, sensing_range, safety_margin, ring, cos_side, grow, "
      "slack, first, length, found): rlorca.detour.detour_goals' paths for a crowd, neighbours chosen here."},
+    {"roll_forward", roll_forward_entry, METH_VARARGS,
+     "roll_forward(params, state, velocity, pending) -> (state, velocity): the robot stepped over the pending actions."},
+    {"stale_margins", stale_margins_entry, METH_VARARGS,
+     "stale_margins(position, velocity, others_pos, others_vel, age) -> list: rlorca.decision.stale_margins."},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "rlorca._kernel", NULL, -1, methods};
 
 PyMODINIT_FUNC PyInit__kernel(void) {
+    if (PyType_Ready(&OneAgentType) < 0) return NULL;
     PyObject *mod = PyModule_Create(&module);
     if (!mod) return NULL;
+    Py_INCREF(&OneAgentType);
+    PyModule_AddObject(mod, "OneAgent", (PyObject *)&OneAgentType);
 #define AS_STR(name) #name,
     const char *params[] = {PARAMS(AS_STR)};
     const char *statuses[] = {STATUSES(AS_STR)};

@@ -319,7 +319,8 @@ def stale_margins(position, velocity, nbr_positions, nbr_velocities, age: float)
     distance = np.sqrt(offset[:, 0] * offset[:, 0] + offset[:, 1] * offset[:, 1])
     e = offset / np.maximum(distance, 1e-9)[:, None]
     e[distance <= 1e-9] = 0.0
-    mine = e @ np.asarray(velocity, dtype=float).reshape(2)
+    vx, vy = (float(v) for v in np.asarray(velocity, dtype=float).reshape(2))
+    mine = e[:, 0] * vx + e[:, 1] * vy  # each dot product in this order (a matrix product's BLAS may fuse)
     theirs = np.einsum("mi,mi->m", e, np.asarray(nbr_velocities, dtype=float).reshape(-1, 2))
     return float(age) * np.maximum(np.minimum(mine, theirs), 0.0)
 
@@ -770,11 +771,13 @@ def decide_crowd(
 
 
 class _OneAgent:
-    """The compiled decision of one agent at a time, with its buffers kept from call to
-    call: the kernel call of :func:`_decide_compiled` for a batch of one, and what it does
-    after it, with the few numpy calls an agent process can afford every tick (each costs
-    microseconds in a process that wakes with cold caches). :func:`decide` makes one per
-    set of parameters in use (:func:`_one_agent`); tests hold it to the batch's bits."""
+    """The compiled decision of one agent at a time: a ``rlorca._kernel.OneAgent`` (the
+    parameters, the policy's weights, the static map and the output buffers taken once, each
+    call only the tick's own data; rlorca/_one_agent.h), and what :func:`_decide_compiled`
+    does after the kernel for a batch of one, with the few numpy calls an agent process can
+    afford every tick (each costs microseconds in a process that wakes with cold caches).
+    :func:`decide` makes one per set of parameters in use (:func:`_one_agent`); tests hold
+    it to the batch's bits."""
 
     def __init__(self, state_size: int, policy: Policy | None, method: Method, bike: RobotModel,
                  params: DecisionParams, dt: float, obstacles: ObstacleMap | None) -> None:
@@ -782,63 +785,54 @@ class _OneAgent:
         self.slots = k + (obstacles.edge_count if obstacles else 0)  # line slots: the obstacles' first
         self.out = {name: np.empty((1, fixed + per_k * k + per_line * self.slots), dtype=np.dtype(code))
                     for name, code, fixed, per_k, per_line in _kernel.OUTPUTS}
-        self.states, self.velocities, self.goals = np.empty((1, state_size)), np.empty((1, 2)), np.empty((1, 2))
-        self.arrived, self.backing = np.zeros(1, dtype=bool), np.zeros(1, dtype=bool)
-        self.nudges = np.zeros(1)
         self.radius = float(bike.radius)
         self.method, self.bike, self.dt = method, bike, dt
         goal_clip = policy.goal_clip if policy is not None else 1.0
         net = None if method is Method.ORCA else (policy._widths, policy._theta, policy.inv_scale)
-        self.args = dict(params=_kernel_params(params, bike, float(goal_clip), float(dt), method), policy=net,
-                         **_obstacle_buffers(obstacles), states=self.states, radius=np.array([self.radius]),
-                         skip=np.array([-1]), velocities=self.velocities, goals=self.goals, arrived=self.arrived,
-                         backing=self.backing, nudges=self.nudges, **self.out)
+        self.kernel = _kernel.OneAgent(params=_kernel_params(params, bike, float(goal_clip), float(dt), method),
+                                       policy=net, radius=self.radius, **_obstacle_buffers(obstacles), **self.out)
         # Row 0 of each output, and the tables in their shapes, as views made once: a call
         # reads them with the same few methods (item, tolist, slices, copy), not a dozen.
         row = {name: buffer[0] for name, buffer in self.out.items()}
-        self._scalars = row["status"], row["violation"], row["obstacle_count"], row["backed"]
+        self._violation, self._backed = row["violation"], row["backed"]
         self._neighbours, self._action, self._combined, self._rhs = (row["neighbours"], row["actions"],
                                                                      row["combined"], row["rhs"])
         self._lines, self._rows = row["lines"].reshape(self.slots, 4), row["rows"].reshape(self.slots, 2)
-        self._own_radii: dict[int, np.ndarray] = {}  # M -> (M,) the agent's own radius: neighbours of its size
 
     def __call__(self, state, velocity, goal, nbr_positions, nbr_velocities, nbr_radii, arrived: bool,
-                 backing: bool, nudge: float) -> Decision:
-        args, out = self.args, self.out
-        self.states[0] = state
-        self.velocities[0] = velocity
-        self.goals[0] = goal
-        self.arrived[0], self.backing[0], self.nudges[0] = arrived, backing, nudge
-        others_pos = np.ascontiguousarray(nbr_positions, dtype=float)
-        args["others_pos"] = others_pos
-        args["others_vel"] = np.ascontiguousarray(nbr_velocities, dtype=float)
-        args["others_radius"] = (self._own_radius(len(others_pos)) if nbr_radii is None
-                                 else np.ascontiguousarray(nbr_radii, dtype=float))
-        _kernel.decide(**args)
+                 backing: bool, nudge: float, pending=None, age: float = 0.0) -> Decision:
+        status, k, m = self.kernel.decide(state, velocity, goal, nbr_positions, nbr_velocities, nbr_radii, arrived,
+                                          backing, nudge, pending, age)
         # the kernel's outputs, as _decide_compiled turns them into a batch's, for row 0
-        status, violation, m, backed = self._scalars
-        status, violation, m, backed = status.item(0), violation.item(0), m.item(0), backed.item(0)
-        neighbours = self._neighbours.tolist()
-        k = len(neighbours) - neighbours.count(-1)  # the chosen first, nearest first, then -1s
         action, combined = self._action.copy(), self._combined.copy()
         if self.method is Method.ORCA and status != Status.ARRIVED:  # the robot's controller tracks them
-            action = self.bike.track(self.states, out["velocity"], self.dt)[0]
-            combined = self.bike.track(self.states, out["preferred"], self.dt)[0]
+            states = np.array([self.kernel.ahead()[0]])  # the state it decided from
+            action = self.bike.track(states, self.out["velocity"], self.dt)[0]
+            combined = self.bike.track(states, self.out["preferred"], self.dt)[0]
         used = m + k if self.method is not Method.RL else 0
         table = self._lines[:used].copy()  # the buffers are this object's
-        return Decision(action, combined, _STATUSES[status], violation, Lines(table[:, :2], table[:, 2:]),
-                        self._neighbours[:k].copy(), backed, self._rows[:used].copy(), self._rhs[:used].copy(), m)
-
-    def _own_radius(self, m: int) -> np.ndarray:
-        """``(m,)`` the agent's own radius (the kernel only reads it), made once per ``m``."""
-        radii = self._own_radii.get(m)
-        if radii is None:
-            if len(self._own_radii) >= 64:
-                self._own_radii.clear()
-            radii = self._own_radii[m] = np.full(m, self.radius)
-        return radii
+        return Decision(action, combined, _STATUSES[status], self._violation.item(0), Lines(table[:, :2], table[:, 2:]),
+                        self._neighbours[:k].copy(), self._backed.item(0), self._rows[:used].copy(),
+                        self._rhs[:used].copy(), m)
 
 
+def _floats64(values):
+    """``values`` as the compiled entry reads them: a tuple or list of numbers, or float64."""
+    if type(values) is tuple or type(values) is list or (type(values) is np.ndarray and values.dtype == _F8):
+        return values
+    return np.asarray(values, dtype=float)
+
+
+def _rows64(values, cols: int):
+    """``values`` as float64 rows ``(M, cols)`` (``(M,)`` for one column), as they are if they
+    already are (a view of a view's rows included: the kernel reads strides)."""
+    if type(values) is np.ndarray and values.dtype == _F8 and values.ndim == (1 if cols == 1 else 2):
+        return values
+    values = np.asarray(values, dtype=float)
+    return values.reshape(-1) if cols == 1 else values.reshape(-1, cols)
+
+
+_F8 = np.dtype(float)
 _STATUSES = tuple(Status)  # by code: Status(code) without the enum's call
 assert all(int(status) == code for code, status in enumerate(_STATUSES))
 _ONE_AGENT: dict[tuple, tuple[tuple, _OneAgent]] = {}  # ids of the parameters -> (them, their _OneAgent)
@@ -876,27 +870,49 @@ def decide(
     nbr_radii: np.ndarray | None = None,
     obstacles: ObstacleMap | None = None,
     nudge: float = 0.0,
+    pending=(),
+    age: float = 0.0,
 ) -> Decision:
     """One agent's decision from its own ``state (4,)``, ``velocity (2,)``, ``goal (2,)`` and
-    every neighbour it observed, ``nbr_positions, nbr_velocities (M, 2)`` and ``nbr_radii
-    (M,)`` [m] (default: the agent's own radius, ``bike.radius``) in any order and range
-    (the K nearest within sensing range are chosen, ties by the order given), the static
-    map ``obstacles`` and its symmetry-breaking number ``nudge`` (:func:`rlorca.nudge.nudge`):
-    what an agent process runs every tick."""
+    every neighbour it observed, ``nbr_positions, nbr_velocities (M, 2)`` (or
+    ``nbr_positions (M, 4)``, rows ``[x, y, vx, vy]`` as a view holds them, with
+    ``nbr_velocities`` None) and ``nbr_radii (M,)`` [m] (default: the agent's own radius,
+    ``bike.radius``) in any order and range (the K nearest within sensing range are chosen,
+    ties by the order given), the static map ``obstacles`` and its symmetry-breaking number
+    ``nudge`` (:func:`rlorca.nudge.nudge`): what an agent process runs every tick.
+
+    On old data (an agent process in realtime, whose answer lands ``len(pending)`` ticks
+    after its view): its own state and velocity are first rolled forward over ``pending``,
+    the physical actions it has sent for those ticks (:func:`rlorca.dynamics.roll_forward`),
+    and the neighbours, whose data are ``age`` [s] old, moved on at their velocity for
+    ``age`` with their discs grown by :func:`stale_margins` (0: as they are)."""
     method = method if type(method) is Method else Method.parse(method)  # the enum's call costs a live agent
     policy = policy_for(policy, bike)
     if _use_kernel(bike):
         one = _one_agent(len(state), policy, method, bike, params, float(dt), obstacles)
-        return one(state, velocity, goal, nbr_positions, nbr_velocities, nbr_radii, bool(arrived), bool(backing),
-                   float(nudge))
-    states = np.asarray(state, dtype=float).reshape(1, -1)
-    velocities = np.asarray(velocity, dtype=float).reshape(1, 2)
+        rows = nbr_velocities is None
+        return one(_floats64(state), _floats64(velocity), _floats64(goal), _rows64(nbr_positions, 4 if rows else 2),
+                   None if rows else _rows64(nbr_velocities, 2), None if nbr_radii is None else _rows64(nbr_radii, 1),
+                   bool(arrived), bool(backing), float(nudge), pending or None, float(age))
+    if nbr_velocities is None:  # a view's rows
+        nbr_positions = np.asarray(nbr_positions, dtype=float).reshape(-1, 4)
+        nbr_positions, nbr_velocities = nbr_positions[:, :2], nbr_positions[:, 2:]
+    state, velocity = np.asarray(state, dtype=float), np.asarray(velocity, dtype=float)
+    if pending:
+        from rlorca.dynamics import roll_forward
+
+        state, velocity = (np.array(x) for x in roll_forward(bike, state.tolist(), velocity.tolist(), pending, dt))
+    states = state.reshape(1, -1)
+    velocities = velocity.reshape(1, 2)
     goals = np.asarray(goal, dtype=float).reshape(1, 2)
     nbr_positions = np.asarray(nbr_positions, dtype=float).reshape(-1, 2)
     nbr_velocities = np.asarray(nbr_velocities, dtype=float).reshape(-1, 2)
     radius = float(bike.radius)
     nbr_radii = (np.full(len(nbr_positions), radius) if nbr_radii is None
                  else np.asarray(nbr_radii, dtype=float).reshape(len(nbr_positions)))
+    if age:
+        nbr_positions = nbr_positions + nbr_velocities * float(age)
+        nbr_radii = nbr_radii + stale_margins(states[0, :2], velocity, nbr_positions, nbr_velocities, float(age))
     flags = np.array([bool(arrived)]), np.array([bool(backing)])
     nudges = np.array([float(nudge)])
     chosen = nearest_within(states[0, :2], nbr_positions, params.max_neighbours, params.sensing_range)

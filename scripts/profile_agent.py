@@ -7,7 +7,7 @@ or (``--cpu``) the CPU time of each part of every agent's work.
 
 ``--cpu`` runs the launch with ``scripts/runtime_bench/cpu_hook.py`` installed as
 ``sitecustomize`` in the agent processes: each part of the main loop's work (taking the
-samples, decoding the view, recovery, the roll-forward, the decision, the diagnostics
+samples, decoding the view, recovery, planning the lead, the decision (with the roll-forward), the diagnostics
 record, packing and putting the action, ...) is timed with the thread's own CPU clock, so
 a part never counts time its thread spent waiting for a core, and a table gives each
 part's CPU per call (median over every agent's calls after its first 10) and per tick.
@@ -16,7 +16,7 @@ Starts ``swarm launch --scenario random --agents N --clock realtime --headless``
 ``--echo-agents`` for the echo floor), waits for the world to step, samples agent
 ``--agent``'s threads with ``py-spy record --native`` for ``--seconds`` and sorts the main
 thread's samples into the parts of an agent's work (waiting in Zenoh's channel, taking the
-samples, decoding the view, the roll-forward, the decision, ...). py-spy samples the wall
+samples, decoding the view, planning the lead, the decision, ...). py-spy samples the wall
 clock: on a loaded machine a part also counts the time its thread waited for a core while
 in it. Needs py-spy (``pip install py-spy``, the ``profile`` extra) and permission to
 ptrace the agent (same user). Prints a Markdown table; ``--raw FILE`` keeps the samples.
@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # (part, what identifies it in a main-thread stack), the first that matches wins
 PARTS = (
     ("decoding and checking the view", ("unpack_view",)),
-    ("the roll-forward (realtime prediction)", ("Agent._predict",)),
+    ("planning the lead (realtime prediction)", ("Agent._predict",)),
     ("the decision (rlorca.decision.decide)", ("decide (rlorca",)),
     ("recovery and route", ("update_one", "Recovery", "RouteFollower", "policy_goal")),
     ("the view's digest (for a resumed world)", ("_digest",)),
@@ -164,8 +164,8 @@ def cpu_parts(args: argparse.Namespace) -> int:
         return 1
     for record in records:  # answer()'s own lines: its total less the parts it called
         parts = record["parts"]
-        inside = ("decode the view", "brake", "recovery", "policy goal", "detour", "roll-forward", "nudge",
-                  "stale margins", "decide", "summary record", "diagnostics record", "pack the action",
+        inside = ("decode the view", "brake", "recovery", "policy goal", "detour", "planning the lead", "nudge",
+                  "decide", "summary record", "diagnostics record", "pack the action",
                   "put the action")
         total = parts.get("answer()", [])
         called = sum(sum(parts.get(p, [])) for p in inside)

@@ -199,15 +199,15 @@ def test_the_roll_forward_applies_the_sent_actions_at_the_ticks_they_are_meant_f
     newer = _sent(out)["action"]
     assert newer != msgpack.unpackb(out[0], raw=False)["action"]
     seen = []
-    real_step = bicycle.step_one  # what BicycleParams.step_one calls: the roll-forward's step
+    decide = agent._decide  # the decision rolls the agent forward over what it is given as pending
 
-    def spy(state, action, bike, dt):
-        seen.append(list(np.asarray(action)))
-        return real_step(state, action, bike, dt)
+    def spy(*args, **kwargs):
+        seen.append([list(np.asarray(action)) for action in kwargs["pending"]])
+        return decide(*args, **kwargs)
 
-    monkeypatch.setattr(bicycle, "step_one", spy)
+    monkeypatch.setattr(agent, "_decide", spy)
     assert agent.answer([_view(7, age=0.07)[0]], out.append)
-    assert seen == [pytest.approx(newer, abs=0)] * 2
+    assert seen == [[pytest.approx(newer, abs=0)] * 2]
 
 
 def test_an_echo_agent_answers_each_new_view_with_a_brake_and_decides_nothing():
@@ -314,10 +314,13 @@ def test_the_agents_detour_is_detour_goal_on_its_k_nearest():
 
 
 def test_in_realtime_the_neighbours_discs_grow_by_the_stale_margin():
-    """An answer 4 ticks ahead of its view decides on data 0.2 s old: each neighbour's disc
-    is taken larger by what it could take from the gap by stopping in that time
-    (stale_margins), on top of the deviation margin."""
-    from rlorca.decision import stale_margins
+    """An answer 4 ticks ahead of its view decides on data 0.2 s old: the agent rolled
+    forward over the 4 actions meant for those ticks, each neighbour moved on and its disc
+    taken larger by what it could take from the gap by stopping in that time (stale_margins),
+    on top of the deviation margin: the decision is, to the bit, the one on the view so
+    prepared by the references."""
+    from rlorca.decision import decide, stale_margins
+    from rlorca.dynamics import roll_forward
 
     agent, out = _agent("realtime")
     payload, v = _view(5, age=0.1)
@@ -325,14 +328,27 @@ def test_in_realtime_the_neighbours_discs_grow_by_the_stale_margin():
     real = agent._decide
 
     def spy(*args, **kwargs):
-        seen.update(kwargs, args=args)
-        return real(*args, **kwargs)
+        seen.update(kwargs, args=args, decision=real(*args, **kwargs))
+        return seen["decision"]
 
     agent._decide = spy
     assert agent.answer([payload], out.append)
     lead = _sent(out)["lead"]
     assert lead == 4
-    state, velocity, _, nbr_pos, nbr_vel = seen["args"][:5]
-    margins = stale_margins(state[:2], velocity, nbr_pos, nbr_vel, lead * 0.05)
+    state, velocity, goal, nbr, nbr_vel = seen["args"][:5]
+    assert nbr_vel is None and nbr.shape == (7, 4)  # the view's rows, as they came
+    age = lead * 0.05
+    assert seen["age"] == age and list(seen["pending"]) == [(0.0, 0.0)] * lead  # nothing sent before
+    own, own_velocity = roll_forward(agent.robot, state.tolist(), velocity.tolist(), seen["pending"], 0.05)
+    nbr_pos, nbr_vel = nbr[:, :2] + nbr[:, 2:] * age, nbr[:, 2:]
+    margins = stale_margins(own[:2], own_velocity, nbr_pos, nbr_vel, age)
     assert margins.max() > 0.0  # everyone moving at 0.8 m/s: some ahead, driving away
-    np.testing.assert_array_equal(seen["nbr_radii"], agent.radii[np.arange(8) != 2] + margins)
+    assert seen["params"].safety_margin > agent.config.decision.safety_margin  # the deviation margin
+    expected = decide(np.array(own), np.array(own_velocity), goal, nbr_pos, nbr_vel, *seen["args"][5:7],
+                      **{**{k: x for k, x in seen.items() if k not in ("args", "decision", "pending", "age")},
+                         "nbr_radii": agent.radii[np.arange(8) != 2] + margins})
+    got = seen["decision"]
+    for name in ("action", "combined", "status", "violation", "neighbours", "backing", "rows", "rhs", "obstacle_lines"):
+        assert np.array_equal(getattr(got, name), getattr(expected, name)), name
+    assert np.array_equal(got.lines.points, expected.lines.points)
+    assert np.array_equal(got.lines.directions, expected.lines.directions)

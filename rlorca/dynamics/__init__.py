@@ -61,6 +61,10 @@ class RobotModel(Protocol):
     def step(self, states: np.ndarray, actions: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Next states and the mean velocities over the step."""
 
+    def step_one(self, state, action, dt: float) -> tuple[tuple[float, ...], tuple[float, float]]:
+        """:meth:`step` of one robot in Python floats (``state``, ``action`` sequences of
+        floats): the next state and the mean velocity, as tuples."""
+
     def park(self, states: np.ndarray, decel: float, lo: np.ndarray, hi: np.ndarray, dt: float) -> np.ndarray:
         """Physical actions that brake to a standstill at ``decel``, inside the box."""
 
@@ -106,5 +110,17 @@ def heading_velocity(states: np.ndarray) -> np.ndarray:
     return np.stack([v * np.cos(psi), v * np.sin(psi)], axis=-1)
 
 
+def roll_forward(robot: RobotModel, state, velocity, pending, dt: float):
+    """``(state, velocity)`` of one robot after the physical actions ``pending`` (a sequence
+    of pairs, one per step of ``dt`` [s]), each step the model's ``step_one`` (Python floats);
+    as given if there are none. An agent process's prediction of its own state when its
+    answer lands ``len(pending)`` ticks after its view (swarm.runtime.agent); the compiled
+    decision does the same sums (rlorca/_one_agent.h, a test holds them equal bit for bit)."""
+    for action in pending:
+        state, velocity = robot.step_one(state, action, dt)
+    return state, velocity
+
+
 __all__ = ["BicycleParams", "DoubleIntegratorParams", "HEADING", "MODELS", "POSITION", "RobotModel", "SPEED",
-           "UnicycleParams", "heading_velocity", "make_model", "model_name", "model_names"]
+           "UnicycleParams", "heading_velocity", "make_model", "model_name", "model_names",
+           "roll_forward"]

@@ -224,19 +224,23 @@ def step_one(state: tuple[float, float, float, float], action: tuple[float, floa
     speed = v_min if v < v_min else v_max if v > v_max else float(v)
     l_r = params.l_r
     beta = math.atan(l_r / (params.l_f + l_r) * math.tan(steer))
-    ramp_end = speed + accel * dt
-    if ramp_end > v_max or ramp_end < v_min:  # reaches a bound at t*, then holds it
-        end_speed = bound = v_max if ramp_end > v_max else v_min
-        t_star = (bound - speed) / accel
-        dist = 0.5 * (speed + bound) * t_star + bound * (dt - t_star)
-    else:
-        end_speed = ramp_end
-        dist = speed * dt + 0.5 * accel * dt * dt
+    dist, end_speed = _distance_one(speed, accel, v_min, v_max, dt)
     half_turn = 0.5 * dist * math.sin(beta) / l_r
     chord = dist * (math.sin(half_turn) / half_turn if half_turn != 0.0 else 1.0)
     theta = psi + beta + half_turn
     dx, dy = chord * math.cos(theta), chord * math.sin(theta)
     return (x + dx, y + dy, psi + 2.0 * half_turn, end_speed), (dx / dt, dy / dt)
+
+
+def _distance_one(speed: float, accel: float, v_min: float, v_max: float, dt: float) -> tuple[float, float]:
+    """:func:`_distance_travelled` of one vehicle in Python floats: the arc length [m] and the
+    end speed [m/s] (the roll-forward's, in :func:`step_one` and the other models')."""
+    ramp_end = speed + accel * dt
+    if ramp_end > v_max or ramp_end < v_min:  # reaches a bound at t*, then holds it
+        bound = v_max if ramp_end > v_max else v_min
+        t_star = (bound - speed) / accel
+        return 0.5 * (speed + bound) * t_star + bound * (dt - t_star), bound
+    return speed * dt + 0.5 * accel * dt * dt, ramp_end
 
 
 def brake(states: np.ndarray, params: BicycleParams, dt: float = DT) -> np.ndarray:

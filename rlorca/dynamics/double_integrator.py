@@ -26,6 +26,7 @@ limit it keeps that slope: :meth:`DoubleIntegratorParams.velocity_jacobian` says
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -146,6 +147,31 @@ class DoubleIntegratorParams:
         nxt = np.stack([states[..., X] + dt * mean[..., 0], states[..., Y] + dt * mean[..., 1], psi, end_speed],
                        axis=-1)
         return nxt, mean
+
+    def step_one(self, state, action, dt: float = DT):
+        """:meth:`step` of one robot in Python floats: ``(next state, mean velocity)``, tuples
+        (an agent's roll-forward, :func:`rlorca.dynamics.roll_forward`). The same formulas,
+        each norm ``sqrt(x * x + y * y)`` (numpy's ``hypot`` rounds otherwise): equal to
+        :meth:`step` to rounding (a test)."""
+        x, y, psi, v = state
+        a_lat, a_lon = float(action[LAT]), float(action[LON])
+        norm = math.sqrt(a_lat * a_lat + a_lon * a_lon)
+        if norm > self.max_accel:  # onto the disc |a| <= max_accel
+            k = self.max_accel / norm
+            a_lat, a_lon = a_lat * k, a_lon * k
+        speed = 0.0 if v < 0.0 else self.max_speed if v > self.max_speed else float(v)
+        ux, uy, nx, ny = math.cos(psi), math.sin(psi), -math.sin(psi), math.cos(psi)
+        wx, wy = speed * ux, speed * uy
+        ex, ey = wx + dt * (a_lon * ux + a_lat * nx), wy + dt * (a_lon * uy + a_lat * ny)
+        raw = math.sqrt(ex * ex + ey * ey)
+        if raw > self.max_speed:  # the speed limit, at the end of the step
+            k = self.max_speed / raw
+            ex, ey = ex * k, ey * k
+        mx, my = 0.5 * (wx + ex), 0.5 * (wy + ey)
+        end_speed = math.sqrt(ex * ex + ey * ey)
+        along, across = ex * ux + ey * uy, ux * ey - uy * ex
+        turn = math.atan2(across, along) if end_speed > _TINY else 0.0
+        return (x + dt * mx, y + dt * my, psi + turn, end_speed), (mx, my)
 
     def velocity_jacobian(self, states, actions, dt: float = DT):
         """``A_v (..., 2, 2)`` [m/s per m/s^2], ``b_v (..., 2)`` [m/s]: the next mean velocity

@@ -24,12 +24,13 @@ p_k) / dt``; :meth:`UnicycleParams.velocity_jacobian` linearises it in the actio
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
-from rlorca.dynamics.bicycle import DT, _distance_travelled, _sinc, _sinc_derivative, accel_bounds
+from rlorca.dynamics.bicycle import DT, _distance_one, _distance_travelled, _sinc, _sinc_derivative, accel_bounds
 
 X, Y, PSI, V = range(4)  # state layout
 YAW, ACCEL = range(2)  # action layout
@@ -105,6 +106,23 @@ class UnicycleParams:
         dx, dy = chord * np.cos(theta), chord * np.sin(theta)
         nxt = np.stack([states[..., X] + dx, states[..., Y] + dy, states[..., PSI] + 2.0 * half, end_speed], axis=-1)
         return nxt, np.stack([dx, dy], axis=-1) / dt
+
+    def step_one(self, state, action, dt: float = DT):
+        """:meth:`step` of one robot in Python floats: ``(next state, mean velocity)``, tuples
+        (an agent's roll-forward, :func:`rlorca.dynamics.roll_forward`). The same formulas;
+        equal to :meth:`step` to rounding (``sin(h) / h`` for numpy's ``sinc``; a test)."""
+        x, y, psi, v = state
+        omega = -self.max_yaw_rate if action[YAW] < -self.max_yaw_rate else \
+            self.max_yaw_rate if action[YAW] > self.max_yaw_rate else float(action[YAW])
+        accel = -self.max_accel if action[ACCEL] < -self.max_accel else \
+            self.max_accel if action[ACCEL] > self.max_accel else float(action[ACCEL])
+        speed = self.min_speed if v < self.min_speed else self.max_speed if v > self.max_speed else float(v)
+        dist, end_speed = _distance_one(speed, accel, self.min_speed, self.max_speed, dt)
+        half = 0.5 * omega * dt  # half the heading change [rad]
+        chord = dist * (math.sin(half) / half if half != 0.0 else 1.0)
+        theta = psi + half
+        dx, dy = chord * math.cos(theta), chord * math.sin(theta)
+        return (x + dx, y + dy, psi + 2.0 * half, end_speed), (dx / dt, dy / dt)
 
     def velocity_jacobian(self, states, actions, dt: float = DT):
         """``A_v (..., 2, 2)`` [m/s per rad/s, m/s per m/s^2], ``b_v (..., 2)`` [m/s]: the next

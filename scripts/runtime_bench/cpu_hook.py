@@ -45,7 +45,7 @@ def _install(agent_module) -> None:
     for owner, name, part in ((agent_module, "_take", "take the samples"), (Agent, "_stop_why", "the loop's checks"),
                               (Agent, "_run_ended", "run ended?"),
                               (agent_module, "unpack_view", "decode the view"),
-                              (Recovery, "update_one", "recovery"), (Agent, "_predict", "roll-forward"),
+                              (Recovery, "update_one", "recovery"), (Agent, "_predict", "planning the lead"),
                               (Agent, "_report", "diagnostics record"), (agent_module, "pack_action", "pack the action"),
                               (Agent, "_brake", "brake"),
                               (Agent, "answer", "answer()"), (agent_module, "binding_count", "summary record"),
@@ -57,7 +57,6 @@ def _install(agent_module) -> None:
         init(self, *args, **kwargs)
         self._decide = _timed(self._decide, "decide")
         self._nudge = _timed(self._nudge, "nudge")
-        self._stale_margins = _timed(self._stale_margins, "stale margins")
         self.parent_gone = _timed(self.parent_gone, "launcher gone?")
 
     def run_and_write(self):

@@ -410,7 +410,7 @@ class Agent:
         target = view.goal if self.route is None else self.route.targets(view.state[None, :2], view.goal[None])[0]
         x, y, heading = view.state.tolist()[:3]
         backing = self.recovery.update_one(now, x, y, view.arrived, target, heading, self._min_turn_radius)
-        state, velocity, nbr_pos, nbr_vel, params, lead = self._predict(view)
+        params, lead, pending = self._predict(view)
         if lead > MAX_LEAD:
             # Its own state is older than STALE_LIMIT: no prediction that far is worth
             # trusting. Brake (straight wheels, the deceleration that stops soonest).
@@ -426,17 +426,14 @@ class Agent:
             goal = self._detour(view, goal)  # round the neighbours parked in the way (rlorca.detour)
         nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
         nbr_radii = None if cfg.fleet is None else self.radii[view.nbr_ids]
-        # Data `lead` ticks old: each neighbour's disc grown by what it could take from the gap
-        # by stopping meanwhile (rlorca.decision.stale_margins; none at lead 0: lockstep as ever).
-        margins = None
-        if lead:
-            margins = self._stale_margins(state[:2], velocity, nbr_pos, nbr_vel, lead * cfg.dt)
-            if margins.any():
-                nbr_radii = self.radii[view.nbr_ids] + margins
-        decision = self._decide(state, velocity, goal, nbr_pos, nbr_vel,
+        # Data `lead` ticks old: its own state rolled forward over the actions it has sent for
+        # those ticks, the neighbours moved on at their velocity, each one's disc grown by what
+        # it could take from the gap by stopping meanwhile (rlorca.decision.stale_margins;
+        # none at lead 0: lockstep as ever), all in the compiled decision (decide's pending, age).
+        decision = self._decide(view.state, view.velocity, goal, view.nbr, None,
                                 view.arrived, backing, policy=self._policy, method=self._method,
                                 bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
-                                nudge=nudge, nbr_radii=nbr_radii)
+                                nudge=nudge, nbr_radii=nbr_radii, pending=pending, age=lead * cfg.dt)
         compute_us = (self._timer() - started) * 1e6
         action = tuple(decision.action.tolist())
         summary = None
@@ -445,7 +442,7 @@ class Agent:
                        if cfg.method == "rl-orca" else 0)
             summary = (float(decision.violation), len(decision.neighbours), binding)
         elif self._why_put is not None:  # before the action: the world has it when the action comes
-            self._report(view, lead, state, velocity, goal, nbr_pos, nbr_vel, params, decision, nudge, margins)
+            self._report(view, lead, pending, goal, params, decision, nudge)
         self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = action
         if len(self._sent) > 2 * MAX_LEAD:
@@ -459,10 +456,20 @@ class Agent:
         self.answered += 1
         return True
 
-    def _report(self, view: View, lead: int, state, velocity, goal, nbr_pos, nbr_vel, params, decision,
-                nudge: float, margins) -> None:
-        """Put the decision's full record on the why key (swarm.diagnostics; docs/protocol.md)."""
+    def _report(self, view: View, lead: int, pending: list, goal, params, decision, nudge: float) -> None:
+        """Put the decision's full record on the why key (swarm.diagnostics; docs/protocol.md):
+        what the decision saw, from the view as ``decide`` rolled it forward (``pending``, ``lead``
+        ticks), worked out again by the references (rlorca.dynamics.roll_forward,
+        rlorca.decision.stale_margins: the compiled decision's bits, a test)."""
+        from rlorca.dynamics import roll_forward
+
         cfg = self.config
+        age = lead * cfg.dt  # [s]
+        state, velocity = roll_forward(self.robot, view.state.tolist(), view.velocity.tolist(), pending, cfg.dt)
+        state, velocity = np.array(state), np.array(velocity)
+        nbr_vel = view.nbr[:, 2:]
+        nbr_pos = view.nbr[:, :2] + nbr_vel * age if lead else view.nbr[:, :2]
+        margins = self._stale_margins(state[:2], velocity, nbr_pos, nbr_vel, age) if lead else None
         used = decision.neighbours
         record = why_of(cfg.diagnostics, view.tick, lead, state=state, velocity=velocity, goal=goal,
                         arrived=view.arrived, backing=decision.backing, safety_margin=params.safety_margin,
@@ -563,10 +570,12 @@ class Agent:
         return True
 
     def _predict(self, view: View):
-        """What the view's snapshot will have become when this answer is applied.
+        """How far ahead the answer to ``view`` is for: ``(params, lead, pending)``, the
+        decision's parameters for it, ``lead`` [ticks] and the actions already sent for the
+        ticks in between, which the decision rolls the agent's own state forward over.
 
         In lockstep the world waits for the answer, so the snapshot is used as it is (and
-        the run stays exact against ``swarm eval``). In realtime the world steps one period
+        the run stays exact against ``swarm eval``): lead 0. In realtime the world steps one period
         after it published the view of tick ``t``; an answer whose round trip (planned as the view's
         age by the world's wall clock in ``sent``, plus a slow recent age for the way back,
         plus a slow recent decision time; docs/protocol.md, "Why views carry the world's
@@ -576,14 +585,16 @@ class Agent:
         tick the one meant for it, or for the latest tick before; its own robot model), for
         its neighbours moved on at
         their velocity (``p + v * age``), and with the safety margin grown by the distance
-        a neighbour could deviate from that in the meantime, ``max_accel * age^2 / 2``.
+        a neighbour could deviate from that in the meantime, ``max_accel * age^2 / 2``
+        (:func:`rlorca.decision.decide`'s ``pending`` and ``age``).
         The view holds everyone the decision could pick after a roll-forward of up to its
         ``reach`` ticks; a lead beyond it (a view much later than the recent ones) is used
         as it is, on the agents the view holds (the world counts those, ``beyond_reach``).
+        A lead over MAX_LEAD: too old to predict (answer() brakes).
         """
         cfg = self.config
         if cfg.clock != "realtime" or not self.predict:
-            return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, 0
+            return cfg.decision, 0, ()
         age = max(0.0, self._wall_clock() - view.sent)  # [s] this view's way here
         self._ages.append(age)
         # The answer's way back is planned on a slow one of the recent ways here (the two
@@ -596,28 +607,15 @@ class Agent:
         # the view, then every period.
         late = age + _slow(self._ages) + _slow(self._computes) + LEAD_SLACK - cfg.dt
         lead = 0 if late <= 0 else math.ceil(late / cfg.dt)
-        if lead > MAX_LEAD:  # too stale to predict: answer() brakes instead
-            return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, lead
-        if lead == 0:
-            return view.state, view.velocity, view.nbr[:, :2], view.nbr[:, 2:], cfg.decision, 0
-        robot = self.robot
+        if lead == 0 or lead > MAX_LEAD:
+            return cfg.decision, lead, ()
         before = [t for t in self._sent if t <= view.tick]
         applied = self._sent[max(before)] if before else (0.0, 0.0)
-        step_one = getattr(robot, "step_one", None)  # the model's step in floats, if it has one
-        if step_one is not None:
-            state, velocity = view.state.tolist(), view.velocity.tolist()
-            for tick in range(view.tick, view.tick + lead):
-                applied = self._sent.get(tick, applied)
-                state, velocity = step_one(state, applied, cfg.dt)  # tuples: decide() takes them as they are
-        else:
-            state, velocity = view.state[None], view.velocity[None]
-            for tick in range(view.tick, view.tick + lead):
-                applied = self._sent.get(tick, applied)
-                state, velocity = robot.step(state, np.array(applied)[None], cfg.dt)
-            state, velocity = state[0], velocity[0]
-        horizon = lead * cfg.dt  # [s]
-        nbr_vel = view.nbr[:, 2:]
-        return state, velocity, view.nbr[:, :2] + nbr_vel * horizon, nbr_vel, self._params_for(lead), lead
+        pending = []
+        for tick in range(view.tick, view.tick + lead):
+            applied = self._sent.get(tick, applied)
+            pending.append(applied)
+        return self._params_for(lead), lead, pending
 
     def _params_for(self, lead: int):
         """The decision's parameters for an answer ``lead`` ticks ahead: the safety margin
