@@ -32,6 +32,26 @@ def test_ties_at_the_kth_distance_are_all_told():
     assert Neighbourhoods(5.0, 2).told(positions, public)[0].tolist() == [1, 2, 3, 4]
 
 
+def _own_position(rng, position, speed, h, top, accel):
+    """Where a roll-forward of ``h`` [s] may take an agent at ``speed`` now: anywhere up to
+    its bound ``min(top h, speed h + accel h^2 / 2)`` away, often on the bound itself."""
+    bound = min(top * h, abs(speed) * h + 0.5 * accel * h * h)
+    angle = rng.uniform(0, 2 * np.pi)
+    return position + np.array([np.cos(angle), np.sin(angle)]) * bound * (1.0 if rng.uniform() < 0.5 else rng.uniform())
+
+
+def _brute_force_rolls(rng, positions, public, told, i, k, sensing, h, own_speed, top, accel):
+    """The K nearest within range of agent i rolled forward by ``h``, from the view and from
+    everyone, for a few places its own roll-forward may end."""
+    for _ in range(3):
+        own = _own_position(rng, positions[i], own_speed, h, top, accel)
+        rolled = positions + public[:, 2:] * h
+        others = np.delete(np.arange(len(positions)), i)
+        everyone = others[nearest_within(own, rolled[others], k, sensing)]
+        view = told[i]
+        yield view[nearest_within(own, rolled[view], k, sensing)].tolist(), everyone.tolist()
+
+
 def test_the_decision_picks_the_same_neighbours_from_the_view_as_from_everyone():
     """Random crowds, ranges, K and horizons: for each agent, rolled forward as an agent
     does (itself anywhere within max_speed x h, every neighbour along its velocity for h,
@@ -85,6 +105,38 @@ def test_each_agent_is_told_of_whoever_its_own_roll_forward_could_bring_among_it
                 assert view[nearest_within(own, rolled[view], k, sensing)].tolist() == everyone.tolist(), (trial, i)
 
 
+def test_an_agent_told_its_own_speed_is_told_of_whoever_its_roll_forward_could_bring_in():
+    """The agents' own speeds now and the robots' top acceleration bound how far each
+    agent's roll-forward can take it: rolled forward by anything up to its horizon, from its
+    speed, at most ``accel`` faster or slower (in many directions, on the bound and inside
+    it), each agent's decision picks the same neighbours from its view as from everyone;
+    the view holds no one the view without the speeds lacks, and slow agents are told of
+    fewer."""
+    rng = np.random.default_rng(29)
+    smaller = 0
+    for trial in range(60):
+        n = int(rng.integers(2, 120))
+        positions, public = _crowd(rng, n, rng.uniform(2, 40))
+        sensing, k = rng.uniform(1, 8), int(rng.integers(1, 12))
+        horizon, top, accel = rng.uniform(0.1, 0.6), rng.uniform(0.2, 2), rng.uniform(0.5, 8)
+        speeds = np.hypot(public[:, 2], public[:, 3])
+        public[:, 2:] *= np.minimum(1.0, top / np.maximum(speeds, 1e-12))[:, None]
+        own_speeds = rng.uniform(-top, top, n) * (rng.uniform(size=n) < 0.8)
+        hood = Neighbourhoods(sensing, k, horizon, top, accel)
+        horizons = rng.uniform(0, horizon, n) if trial % 2 else None
+        told = hood.told(positions, public, horizons, own_speeds)
+        anyone = hood.told(positions, public, horizons)
+        for i in range(n):
+            assert set(told[i].tolist()) <= set(anyone[i].tolist())
+            smaller += len(told[i]) < len(anyone[i])
+            most = horizon if horizons is None else horizons[i]
+            for h in (most, rng.uniform(0, most)):
+                for from_view, everyone in _brute_force_rolls(rng, positions, public, told, i, k, sensing, h,
+                                                              own_speeds[i], top, accel):
+                    assert from_view == everyone, (trial, i)
+    assert smaller > 100  # the speeds do tell fewer
+
+
 def test_a_view_holds_about_k_agents_however_large_the_swarm():
     """At one agent per 4 m^2, a 5 m range and K = 10, agents at rest: the views of a swarm
     of 2000 hold no more agents than those of a swarm of 200 (the block of cells held ~50)."""
@@ -128,13 +180,16 @@ def test_cells_hold_the_range_and_the_reach_of_a_roll_forward():
     assert hood.cells(np.array([[-0.1, 0.1], [5.9, -3.1]])).tolist() == [[-1, 0], [1, -2]]
 
 
-def _told_one_cell_at_a_time(hood, positions, public, horizons=None):
+def _told_one_cell_at_a_time(hood, positions, public, horizons=None, speeds=None):
     """The definition of swarm.runtime.neighbourhood, written out one occupied cell at a
     time (what the world ran before it chose for all agents at once), each agent for its
-    own horizon."""
-    x, y = positions[:, 0], positions[:, 1]
+    own horizon and its own speed: a neighbour's way over the horizon sampled finely (the
+    segment's nearest point found by a fine search, then to rounding by a projection)."""
     horizons = np.full(len(positions), hood.horizon) if horizons is None else horizons
-    top = hood.max_speed + np.hypot(public[:, 2], public[:, 3])
+    if speeds is None:
+        own = hood.max_speed * horizons
+    else:
+        own = np.minimum(hood.max_speed * horizons, np.abs(speeds) * horizons + 0.5 * hood.max_accel * horizons**2)
     by_cell: dict = {}
     for i, cell in enumerate(map(tuple, hood.cells(positions).tolist())):
         by_cell.setdefault(cell, []).append(i)
@@ -142,11 +197,21 @@ def _told_one_cell_at_a_time(hood, positions, public, horizons=None):
     for (cx, cy), members in by_cell.items():
         mine = np.array(members)
         block = np.array(sorted(j for dx in (-1, 0, 1) for dy in (-1, 0, 1) for j in by_cell.get((cx + dx, cy + dy), ())))
-        dist = np.hypot(x[block][None, :] - x[mine][:, None], y[block][None, :] - y[mine][:, None])
+        start = positions[block][None, :, :] - positions[mine][:, None, :]  # (M, B, 2)
+        way = public[block, 2:][None, :, :] * horizons[mine][:, None, None]
+        end = start + way
+        # nearest point of each way, by the projection written out in scalars
+        run = np.einsum("mbi,mbi->mb", way, way)
+        t = np.where(run > 0, np.clip(-np.einsum("mbi,mbi->mb", start, way) / np.where(run > 0, run, 1.0), 0, 1), 0.0)
+        closest = np.linalg.norm(start + t[..., None] * way, axis=-1)
+        samples = np.linspace(0, 1, 101)
+        sampled = np.linalg.norm(start[..., None, :] + samples[:, None] * way[..., None, :], axis=-1).min(axis=-1)
+        assert np.all(closest <= sampled + 1e-9)  # the projection is the way's nearest point
+        farthest_end = np.maximum(np.linalg.norm(start, axis=-1), np.linalg.norm(end, axis=-1))
         valid = block[None, :] != mine[:, None]
-        reach = top[block][None, :] * horizons[mine][:, None]
-        nearest = np.where(valid, dist - reach, np.inf)
-        farthest = np.where(valid, dist + reach, np.inf)
+        margin = own[mine][:, None]
+        nearest = np.where(valid, closest - margin, np.inf)
+        farthest = np.where(valid, farthest_end + margin, np.inf)
         bound = (np.partition(farthest, hood.k - 1, axis=1)[:, hood.k - 1:hood.k] if len(block) > hood.k
                  else np.full((len(mine), 1), np.inf))
         keep = (nearest < hood.sensing_range + 1e-6) & (nearest <= bound + 1e-6)
@@ -170,11 +235,14 @@ def test_choosing_for_all_agents_at_once_equals_the_definition_one_cell_at_a_tim
         horizon, top = (0.0, 0.0) if trial % 3 == 0 else (rng.uniform(0, 0.6), rng.uniform(0.2, 2.0))
         hood = Neighbourhoods(rng.uniform(0.5, 8), int(rng.integers(1, 14)), horizon, top)
         horizons = None if trial % 2 else rng.uniform(0, horizon, n) * (rng.uniform(size=n) < 0.7)
-        told = hood.told(positions, public, horizons)
-        expected = _told_one_cell_at_a_time(hood, positions, public, horizons)
+        speeds = None if trial % 4 < 2 else rng.uniform(-top, top, n)
+        if speeds is not None:
+            hood = Neighbourhoods(hood.sensing_range, hood.k, horizon, top, rng.uniform(0.5, 8))
+        told = hood.told(positions, public, horizons, speeds)
+        expected = _told_one_cell_at_a_time(hood, positions, public, horizons, speeds)
         assert [t.tolist() for t in told] == [e.tolist() for e in expected], trial
         arrived = rng.uniform(size=n) < 0.3
-        views = hood.views(positions, public, horizons, arrived=arrived)
+        views = hood.views(positions, public, horizons, speeds, arrived=arrived)
         for (ids, rows, flags), e in zip(views, expected):
             assert np.frombuffer(ids, "<i4").tolist() == e.tolist()
             assert np.array_equal(np.frombuffer(rows, "<f8").reshape(-1, 4), public[e])

@@ -240,16 +240,17 @@ def view_sweep(sizes: list[int], seed: int) -> list[dict[str, Any]]:
         sc = make_scenario("random", agents=n, seed=seed)
         pos = sc.starts[:, :2]
         public = np.concatenate([pos, np.zeros((n, 2))], axis=1)
-        blocks = hood.views(pos, public)  # before any answer: the widest reach
+        speeds = sc.starts[:, 3]  # the agents' own speeds, as the world passes them
+        blocks = hood.views(pos, public, None, speeds)  # before any answer: the widest reach
         sizes_b = [len(pack_view(0, i, sc.starts[i], np.zeros(2), sc.goals[i], False, *blocks[i], 0.0, MAX_LEAD))
                    for i in range(n)]
-        quick = hood.views(pos, public, np.full(n, REACH_SLACK * PERIOD))  # answers on time: lead 0
+        quick = hood.views(pos, public, np.full(n, REACH_SLACK * PERIOD), speeds)  # answers on time: lead 0
         quick_b = [len(pack_view(0, i, sc.starts[i], np.zeros(2), sc.goals[i], False, *quick[i], 0.0, REACH_SLACK))
                    for i in range(n)]
         costs = []  # [ms] the world's packing of one tick's views (World._publish_views less the puts)
         for _ in range(max(5, 2000 // n)):
             t0 = time.perf_counter()
-            bl = hood.views(pos, public)
+            bl = hood.views(pos, public, None, speeds)
             for i in range(n):
                 pack_view(0, i, sc.starts[i], public[i, 2:], sc.goals[i], False, *bl[i], 0.0, MAX_LEAD)
             costs.append((time.perf_counter() - t0) * 1e3)
@@ -313,8 +314,9 @@ def run_views(sizes: list[int], seed: int, seconds: float, every: int = 5) -> li
             if sim.tick % every == 0:
                 pos = sim.states[:, :2]
                 public = np.concatenate([pos, sim.velocities], axis=1)
-                widest.append(np.mean([len(t) for t in hood.told(pos, public)]))
-                short.append(np.mean([len(t) for t in hood.told(pos, public, np.full(n, REACH_SLACK * PERIOD))]))
+                speeds = sim.states[:, 3]  # the agents' own speeds, as the world passes them
+                widest.append(np.mean([len(t) for t in hood.told(pos, public, None, speeds)]))
+                short.append(np.mean([len(t) for t in hood.told(pos, public, np.full(n, REACH_SLACK * PERIOD), speeds)]))
                 k_nearest.append(np.mean([len(t) for t in nearest.told(pos, public)]))
                 moving.append(float(np.mean(np.hypot(sim.velocities[:, 0], sim.velocities[:, 1]) > 0.05)))
             sim.step()

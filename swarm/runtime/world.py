@@ -37,6 +37,7 @@ drive time by hand.
 from __future__ import annotations
 
 import collections
+import math
 import sys
 import time
 from dataclasses import asdict
@@ -44,6 +45,7 @@ from typing import TYPE_CHECKING, Any, Callable, TextIO
 
 import numpy as np
 
+from rlorca.dynamics import SPEED
 from swarm.conditions import simulator_flags
 from swarm.errors import RunError
 from swarm.net import keys
@@ -71,12 +73,14 @@ __all__ = ["ActionInbox", "Presence", "World"]
 def _neighbourhoods(decision: Any, robots: Any, clock: str, dt: float) -> Neighbourhoods:
     """Who each agent is told about (:mod:`swarm.runtime.neighbourhood`): the ``decision``'s
     K nearest within sensing range, and in realtime whoever could be among them after an
-    agent's roll-forward (at most MAX_LEAD ticks, at the top speed of any of ``robots``)."""
+    agent's roll-forward (at most MAX_LEAD ticks, at the top speed and acceleration of any of
+    ``robots``)."""
     from swarm.runtime.agent import MAX_LEAD
 
     horizon = MAX_LEAD * dt if clock == "realtime" else 0.0  # [s] the agent rolls lead x dt
     top = max(max(float(m.max_speed), -float(getattr(m, "min_speed", 0.0))) for m in robots)  # [m/s]
-    return Neighbourhoods(decision.sensing_range, decision.max_neighbours, horizon, top)
+    accel = max(float(getattr(m, "max_accel", math.inf)) for m in robots)  # [m/s^2]
+    return Neighbourhoods(decision.sensing_range, decision.max_neighbours, horizon, top, accel)
 
 
 class World:
@@ -310,7 +314,7 @@ class World:
         if self.hood.horizon > 0:  # realtime: the agents roll forward lead x dt
             reach = self.book.reach(self.max_lead)
             self.book.sent_reach(tick, reach)
-            blocks = self.hood.views(positions, public, reach * sim.dt, arrived=arrived)
+            blocks = self.hood.views(positions, public, reach * sim.dt, sim.states[:, SPEED], arrived=arrived)
         else:  # lockstep: every answer is for the view's own tick
             reach = np.zeros(self.n, dtype=np.int64)
             blocks = self.hood.views(positions, public, arrived=arrived)
