@@ -26,6 +26,10 @@ ring (docs/density.md). That earlier form, detours round every neighbour slower 
 Every agent that has not arrived and is not backing off takes the detour, moving or not: a
 parked wall stays a wall whether the agent facing it stands or drives.
 
+An agent knotted among others still driving (:mod:`rlorca.recovery`, "Knots": it stalled
+nose to nose with one) takes the same detour with every neighbour it sees as a wall, for a
+while; the simulator and an agent process pass it its walls alike.
+
 The third form, ``RecoveryParams.detour_round = "priority"`` (off; docs/density.md), is for
 the knots among agents still driving: *an agent also goes round a standing neighbour that
 has priority over it*, where an agent's priority is a hash of the run's seed and its id

@@ -17,6 +17,9 @@ The sets are fixed up front, so that what is tuned on is not what is reported:
 * ``report``: the sizes and seeds above (random seeds 0-9), held out from tuning.
 * ``ablation``: the tuning set without its largest crowds (flowers of 40, random crowds of
   60), a third of its cost: what the ablation of docs/density.md runs, one variant at a time.
+* ``fresh``: a second held-out set, sizes and seeds in neither of the two above (circles of
+  14, 28 and 48, flowers of 18, 28 and 48 on seed 11, random crowds of 50 and 100 on seeds
+  200-204), for a mechanism chosen after the report set was first run.
 * ``quick``: a few runs of the tuning set (seconds), to try a change.
 
 Finished runs are kept in ``--cache`` (one JSON file a run) and reused only when the same
@@ -93,6 +96,11 @@ SETS: dict[str, tuple[Family, ...]] = {
         Family("flower", (14, 22), CROWD_SPACINGS),
         Family("random", (30,), CROWD_SPACINGS, tuple(range(100, 105))),
     ),
+    "fresh": (  # a second held-out set, for the knots' detour (docs/density.md): sizes and seeds in neither
+        Family("circle", (14, 28, 48), CIRCLE_SPACINGS, (11,)),
+        Family("flower", (18, 28, 48), CROWD_SPACINGS, (11,)),
+        Family("random", (50, 100), CROWD_SPACINGS, tuple(range(200, 205))),
+    ),
     "quick": (
         Family("circle", (10,), (2.0, 3.0)),
         Family("flower", (22,), (3.0,)),
@@ -110,7 +118,7 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "detour-priority": ({}, {"detour_round": "priority"}),
     "no-orbit-watch": ({}, {"escape": False}),
     "no-back-off": ({}, {"enabled": False}),
-    "no-side-step": ({}, {"side_step": False}),
+    "no-knot-detour": ({}, {"knot_detour": False}),
     "steer-weight-everywhere": ({"steer_weight_range": 0.0}, {}),
     "fast-arrival": ({"approach_decel": 0.0, "park_decel": 2.0}, {}),
     "nudge-0.05": ({"nudge": 0.05}, {}),
@@ -396,7 +404,7 @@ def git_describe() -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", choices=tuple(SETS), default="quick", dest="set_name",
-                        help="which runs: tuning, report (held out) or quick (default)")
+                        help="which runs: tuning, report (held out), fresh (held out too) or quick (default)")
     parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
     parser.add_argument("--variant", choices=tuple(VARIANTS), default="defaults",
                         help="rl-orca with these parameter changes (default: the shipped parameters)")

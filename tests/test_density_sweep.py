@@ -39,6 +39,13 @@ def test_tuning_shares_no_size_or_seed_with_the_report():
     assert members("quick") <= tuning and members("ablation") <= tuning  # never the report
 
 
+def test_the_fresh_set_shares_no_size_or_seed_with_the_tuning_or_the_report_set():
+    fresh = {(f.scenario, n) for f in ds.SETS["fresh"] for n in f.sizes}
+    for other in ("tuning", "report"):
+        assert not fresh & {(f.scenario, n) for f in ds.SETS[other] for n in f.sizes}
+        assert not {s for f in ds.SETS["fresh"] for s in f.seeds} & {s for f in ds.SETS[other] for s in f.seeds}
+
+
 def test_finished_runs_are_reused_only_when_the_same_code_made_them(tmp_path, monkeypatch):
     run = ds.Run("rl-orca", "swap", 2, 4.0, 0)
     calls = []

@@ -286,3 +286,97 @@ def test_bad_orbit_parameters_are_rejected():
         RecoveryParams(orbit_time=0.0)
     with pytest.raises(ValueError, match="escape_end"):
         RecoveryParams(escape_end=3.0, escape_distance=2.5)
+
+
+# -- knots -----------------------------------------------------------------------------------
+
+
+def test_the_knot_test_sees_only_a_neighbour_still_driving_just_in_front():
+    from rlorca.recovery import knotted_by
+
+    reach = RecoveryParams().knot_range
+    # heading +x at the origin: one neighbour 0.56 m ahead, not arrived
+    assert knotted_by(0.0, 0.0, 0.0, [[0.56, 0.0, 0.0, 0.0]], [False], reach)
+    assert knotted_by(0.0, 0.0, 0.0, [[0.4, 0.5, 0.0, 0.0]], [False], reach)  # ahead and to the side
+    assert not knotted_by(0.0, 0.0, 0.0, [[0.56, 0.0, 0.0, 0.0]], [True], reach)  # parked: the detour's
+    assert not knotted_by(0.0, 0.0, 0.0, [[-0.56, 0.0, 0.0, 0.0]], [False], reach)  # behind
+    assert not knotted_by(0.0, 0.0, 0.0, [[0.0, 0.56, 0.0, 0.0]], [False], reach)  # abreast
+    assert not knotted_by(0.0, 0.0, 0.0, [[reach, 0.0, 0.0, 0.0]], [False], reach)  # not closer than reach
+    assert not knotted_by(0.0, 0.0, 0.0, [], [], reach)
+    # heading +y: the same neighbour (a little behind) is abreast, one at +y ahead
+    assert not knotted_by(0.0, 0.0, np.pi / 2, [[0.56, -0.01, 0.0, 0.0]], [False], reach)
+    assert knotted_by(0.0, 0.0, np.pi / 2, [[0.3, 0.56, 0.0, 0.0], [0.56, 0.0, 0.0, 0.0]], [False, False], reach)
+
+
+def test_an_agent_stalled_nose_to_nose_with_one_still_driving_is_knotted_until_knot_time_after_its_back_off():
+    # Agent 0 heads +x at the origin, agent 1 stands 0.56 m ahead (not arrived), agent 2
+    # stands 3 m away with nobody near it: only 0 is knotted when the watch fires.
+    params = RecoveryParams(stall_time=1.0, patience_spread=0.0, back_off_time=1.0, knot_time=2.0)
+    positions = np.array([[0.0, 0.0], [0.56, 0.0], [3.0, 3.0]])
+    headings = np.array([0.0, np.pi / 2, 0.0])  # agent 1 faces +y: nobody in front of it
+    goals = positions + 5.0
+    rec = Recovery(positions, params)
+    knotted = []
+    for k in range(int(round(5.0 / DT))):
+        if k == int(round(1.5 / DT)):  # agent 1 drives off: when 0 stalls again (at 3 s), nobody knots it
+            positions = positions + np.array([[0.0, 0.0], [0.0, 2.0], [0.0, 0.0]])
+        rec.update(k * DT, positions, np.zeros(3, dtype=bool), goals, headings, sensing=(10, 5.0))
+        knotted.append(rec.knotted.copy())
+    knotted = np.array(knotted)
+    assert not knotted[:, 1:].any()
+    first = int(np.argmax(knotted[:, 0]))
+    assert first == int(round(1.0 / DT))  # the stall watch fires at 1 s
+    assert knotted[first : first + int(round(3.0 / DT)), 0].all()  # back-off 1 s, then 2 s more
+    assert not knotted[first + int(round(3.0 / DT)), 0]
+    # an arrived agent is never knotted
+    rec = Recovery(positions, params)
+    for k in range(30):
+        rec.update(k * DT, positions, np.array([True, False, False]), goals, headings, sensing=(10, 5.0))
+        assert not rec.knotted[0]
+
+
+def test_the_knot_watch_of_one_agent_matches_its_row_of_everyone():
+    """An agent process watches itself from its view (update_one with the neighbours it
+    sees); it must be knotted exactly when the simulator's watch of all agents knots it."""
+    rng = np.random.default_rng(5)
+    n, params = 8, RecoveryParams(stall_time=0.3, back_off_time=0.2, knot_time=0.5, knot_range=1.2)
+    k_nearest, sensing_range = 3, 2.0
+    positions = rng.uniform(0.0, 2.5, (n, 2))
+    everyone = Recovery(positions, params)
+    alone = [Recovery(positions[i : i + 1], params, ids=np.array([i])) for i in range(n)]
+    knots = 0
+    for k in range(300):
+        positions = positions + rng.normal(0, 0.02, (n, 2)) * (k % 40 < 10)
+        headings = rng.uniform(-np.pi, np.pi, n)
+        arrived = rng.random(n) < 0.2
+        goals = positions + 3.0
+        everyone.update(k * 0.05, positions, arrived, goals, headings, sensing=(k_nearest, sensing_range))
+        for i in range(n):
+            def seen(i=i):
+                others = [j for j in range(n) if j != i]
+                d = [float(np.sum((positions[j] - positions[i]) ** 2)) for j in others]
+                near = sorted(sorted(range(len(others)), key=lambda m: (d[m], m))[:k_nearest])
+                near = [m for m in near if d[m] < sensing_range ** 2]
+                return ([positions[others[m]].tolist() for m in near], [bool(arrived[others[m]]) for m in near])
+            alone[i].update_one(k * 0.05, *positions[i].tolist(), bool(arrived[i]), tuple(goals[i]),
+                                float(headings[i]), seen=seen)
+            assert bool(alone[i].knotted[0]) == bool(everyone.knotted[i]), (k, i)
+        knots += int(everyone.knotted.sum())
+    assert knots > 0
+
+
+def test_knotted_agents_head_on_go_round_each_other_in_the_simulator(goal_seeker):
+    # Two agents nose to nose 0.6 m apart at rest, each with its goal beyond the other:
+    # both stall, back off, are knotted, and their policy is shown a way round the other.
+    starts = np.array([[0.0, 0.0, 0.0, 0.0], [0.6, 0.0, np.pi, 0.0]])
+    goals = np.array([[4.0, 0.0], [-3.4, 0.0]])
+    scenario = Scenario("head-on", starts, goals, 8.0, 1.0, 0)
+    moved = {True: 0, False: 0}
+    for knot in (False, True):
+        sim = Simulator(scenario, policy=goal_seeker, recovery=RecoveryParams(knot_detour=knot))
+        while not sim.finished:
+            sim.step()
+            moved[knot] += int(np.any(np.abs(sim.policy_goals - sim.goals) > 1e-9))
+            assert knot or not sim.recovery.knotted.any()
+        assert sim.summary()["collisions"] == 0
+    assert moved[False] == 0 and moved[True] > 0
