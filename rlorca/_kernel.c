@@ -1266,11 +1266,15 @@ typedef struct {
 } Scratch;
 
 /* rlorca.decision.stopping_path_blocked, for one agent at `state` (disc `radius`) under the
- * physical `action`, among its k neighbours (positions nbr_p, discs nbr_r): whether its stopping
- * path (the step at the action's mean velocity, then braking at max_accel from the most the
- * speed can be at the step's end) covers more than half the free way to one of them */
+ * physical `action`, among its k neighbours (positions nbr_p, velocities nbr_v, discs nbr_r):
+ * whether, for one of them ahead on its line of travel, its stopping path (the step at the
+ * action's mean velocity, then braking at max_accel from the most the speed can be at the
+ * step's end) and the farthest the neighbour could come along that line (a step at max_accel
+ * towards the agent from its present speed along it, then braking) do not both fit in the
+ * free way between the discs grown by the safety margin */
 static int stopping_path_blocked(const Params *p, const Model *m, const double *state, const double action[2],
-                                 const double *nbr_p, const double *nbr_r, int k, double radius) {
+                                 const double *nbr_p, const double *nbr_v, const double *nbr_r, int k,
+                                 double radius) {
     double a[4], b[2];
     m->velocity_jacobian(p, state, action, a, b);
     double wx = a[0] * action[0] + a[1] * action[1] + b[0];
@@ -1278,16 +1282,18 @@ static int stopping_path_blocked(const Params *p, const Model *m, const double *
     double speed = sqrt(wx * wx + wy * wy);
     if (!(speed > 1e-12)) return 0;
     double ux = wx / speed, uy = wy / speed;
-    double decel = p->max_accel, top = speed + 0.5 * decel * p->dt;
-    double path = speed * p->dt + top * top / (2.0 * decel);
+    double decel = p->max_accel, dt = p->dt, top = speed + 0.5 * decel * dt;
+    double path = speed * dt + top * top / (2.0 * decel);
     for (int j = 0; j < k; ++j) {
         double dx = nbr_p[2 * j] - state[0], dy = nbr_p[2 * j + 1] - state[1];
         double along = dx * ux + dy * uy;
         double lateral_sq = dx * dx + dy * dy - along * along;
-        double reach = radius + nbr_r[j];
+        double reach = radius + nbr_r[j] + p->safety_margin;
         if (!(along > 0.0) || !(lateral_sq < reach * reach)) continue;
-        double free = along - sqrt(fmax(reach * reach - lateral_sq, 0.0));
-        if (2.0 * path > fmax(free, 0.0)) return 1;
+        double free = fmax(along - sqrt(fmax(reach * reach - lateral_sq, 0.0)), 0.0);
+        double c = -(nbr_v[2 * j] * ux + nbr_v[2 * j + 1] * uy), c1 = c + decel * dt; /* towards the agent */
+        double theirs = c * dt + 0.5 * decel * dt * dt + c1 * fabs(c1) / (2.0 * decel);
+        if (path + theirs > free) return 1;
     }
     return 0;
 }
@@ -1295,9 +1301,10 @@ static int stopping_path_blocked(const Params *p, const Model *m, const double *
 /* DecisionParams.stopping_guard: brake (the park brake at max_accel, through the normalised
  * action as rlorca.decision.brake_action) where the stopping path is blocked */
 static void stopping_guard(const Params *p, const Model *m, const double *state, const double *nbr_p,
-                           const double *nbr_r, int k, double radius, const double lo[2], const double hi[2],
-                           const double scale[2], double action[2]) {
-    if (p->stopping_guard == 0.0 || !stopping_path_blocked(p, m, state, action, nbr_p, nbr_r, k, radius)) return;
+                           const double *nbr_v, const double *nbr_r, int k, double radius, const double lo[2],
+                           const double hi[2], const double scale[2], double action[2]) {
+    if (p->stopping_guard == 0.0 || !stopping_path_blocked(p, m, state, action, nbr_p, nbr_v, nbr_r, k, radius))
+        return;
     double brake[2];
     m->park(p, state, p->max_accel, lo, hi, brake);
     action[0] = brake[0] / scale[0] * scale[0];
@@ -1450,7 +1457,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     }
     out->status[i] = st->FREE;
     if (!unsafe) {
-        stopping_guard(p, m, state, nbr_p, nbr_r, k, in->radius[i], lo, hi, scale, action);
+        stopping_guard(p, m, state, nbr_p, nbr_v, nbr_r, k, in->radius[i], lo, hi, scale, action);
         return;
     }
 
@@ -1466,7 +1473,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
                               &out->violation[i], scratch->qp);
     action[0] = best[0] * scale[0];
     action[1] = best[1] * scale[1];
-    stopping_guard(p, m, state, nbr_p, nbr_r, k, in->radius[i], lo, hi, scale, action);
+    stopping_guard(p, m, state, nbr_p, nbr_v, nbr_r, k, in->radius[i], lo, hi, scale, action);
 }
 
 /* ---- the Python entry point ------------------------------------------------------------------ */

@@ -166,14 +166,16 @@ class DecisionParams:
     fewer home; on the held-out report set all 56 of the flowers' contacts went, but the
     random crowds got 14 in 12 runs (1 in 1 before), and 144 agents fewer got home (48 clean
     runs of 149 against 66)."""
-    stopping_guard: bool = False
-    """After the safety filter, an agent whose stopping path (the step's displacement at the
-    chosen action's mean velocity, then braking at ``max_accel``) would cover more than half
-    the free way to a neighbour along it brakes instead (:func:`stopping_path_blocked`): a
-    guarantee over the stopping distance, not one step. Two agents that both keep it never
-    touch head-on, whatever the half-planes allow. Off by default (docs/density.md,
-    "Safety"): on the density sweep's tuning set it took every contact away (25 to 0) but
-    66 agents fewer got home."""
+    stopping_guard: bool = True
+    """After the safety filter, an agent brakes instead (:func:`brake_action`) where its
+    stopping path (the step at the chosen action's mean velocity, then braking at
+    ``max_accel``) and the farthest a neighbour ahead on that line could come towards it (a
+    step at ``max_accel`` from its present speed, then braking) would not both fit in the free
+    way between their discs grown by ``safety_margin`` (:func:`stopping_path_blocked`): a
+    guarantee over the stopping distance, not one step, that does not rest on the half-planes
+    being feasible. On the density sweep (docs/density.md, "Safety"): no contact on the tuning
+    set (25 before) for 45 agents fewer home, and none on the held-out set (33 before) for 97
+    fewer; the results table stays clean."""
 
     def __post_init__(self) -> None:
         for name in ("sensing_range", "time_horizon", "standing_time_horizon", "time_horizon_obst", "goal_gain",
@@ -388,19 +390,24 @@ def safe_action(aim, start, rows, rhs, mask, lo, hi, weight, brake, hard=None):
     return actions, status, violation
 
 
-def stopping_path_blocked(states, actions, nbr_positions, nbr_mask, radii, nbr_radii, bike: RobotModel,
-                          dt: float) -> np.ndarray:
-    """``(N,)`` bool: whose stopping path under the physical ``actions (N, 2)`` covers more
-    than half the free way to one of its neighbours (``nbr_positions (N, K, 2)``, real where
-    ``nbr_mask``, discs ``radii (N,)`` and ``nbr_radii (N, K)``), the rule of
-    ``DecisionParams.stopping_guard``.
+def stopping_path_blocked(states, actions, nbr_positions, nbr_velocities, nbr_mask, radii, nbr_radii,
+                          bike: RobotModel, dt: float, margin: float = 0.0) -> np.ndarray:
+    """``(N,)`` bool: whose stopping path under the physical ``actions (N, 2)`` and the farthest
+    one of its neighbours ahead could come do not both fit in the free way between them (the
+    rule of ``DecisionParams.stopping_guard``). Neighbours at ``nbr_positions (N, K, 2)`` with
+    velocities ``nbr_velocities (N, K, 2)``, real where ``nbr_mask``; discs ``radii (N,)`` and
+    ``nbr_radii (N, K)``, their sum grown by ``margin`` [m].
 
-    The path runs along the step's mean velocity ``w`` (the model's, linearised at the action
-    itself, where it is exact) for ``|w| dt`` and then as far as braking at ``max_accel``
-    takes from ``|w| + max_accel dt / 2`` (the most the speed can be at the step's end). The
-    free way to neighbour j is how far the agent's disc goes along that line before it
-    touches j's (none: j is behind or beside it). Each of two agents facing each other takes
-    half of it, so two that both keep the rule never touch."""
+    The agent's path runs along the step's mean velocity ``w`` (the model's, linearised at the
+    action itself, where it is exact) for ``|w| dt`` and then as far as braking at
+    ``max_accel`` takes from ``|w| + max_accel dt / 2`` (the most the speed can be at the
+    step's end). The free way to neighbour j is how far the agent's disc goes along that line
+    before it touches j's (none: j is behind or beside it). The farthest j could come along the
+    line towards the agent, from its speed ``c`` that way now (negative: going away), is one
+    step at ``max_accel`` towards it and then braking at ``max_accel``: ``c dt + max_accel dt^2
+    / 2 + c' |c'| / (2 max_accel)`` with ``c' = c + max_accel dt`` (the agent's own
+    ``max_accel`` stands for the neighbour's). So if both brake from the next step on, whatever
+    j does in this one, the two stop apart."""
     jac, offset = bike.velocity_jacobian(states, actions, dt)
     wx = jac[:, 0, 0] * actions[:, 0] + jac[:, 0, 1] * actions[:, 1] + offset[:, 0]
     wy = jac[:, 1, 0] * actions[:, 0] + jac[:, 1, 1] * actions[:, 1] + offset[:, 1]
@@ -414,10 +421,13 @@ def stopping_path_blocked(states, actions, nbr_positions, nbr_mask, radii, nbr_r
     dy = nbr_positions[..., 1] - states[:, None, 1]
     along = dx * ux[:, None] + dy * uy[:, None]
     lateral_sq = dx * dx + dy * dy - along * along
-    reach = radii[:, None] + nbr_radii
+    reach = radii[:, None] + nbr_radii + margin
     ahead = nbr_mask & (along > 0.0) & (lateral_sq < reach * reach)
-    free = along - np.sqrt(np.maximum(reach * reach - lateral_sq, 0.0))
-    return moving & np.any(ahead & (2.0 * path[:, None] > np.maximum(free, 0.0)), axis=1)
+    free = np.maximum(along - np.sqrt(np.maximum(reach * reach - lateral_sq, 0.0)), 0.0)
+    c = -(nbr_velocities[..., 0] * ux[:, None] + nbr_velocities[..., 1] * uy[:, None])  # towards the agent
+    c1 = c + decel * dt
+    theirs = c * dt + 0.5 * decel * dt * dt + c1 * np.abs(c1) / (2.0 * decel)
+    return moving & np.any(ahead & (path[:, None] + theirs > free), axis=1)
 
 
 def brake_action(states, lo, hi, bike: RobotModel, dt: float) -> np.ndarray:
@@ -536,9 +546,9 @@ def decide_batch(
             brake = brake_action(states, lo, hi, bike, dt) if params.no_worse_than_braking else None
             actions, status, violation = safe_action(aim, start, rows, rhs, active, lo, hi, weight, brake,
                                                      obstacle_count)
-            if params.stopping_guard:  # brake where the stopping path would take over half a gap
-                blocked = stopping_path_blocked(states, actions * scale, nbr_positions, nbr_mask, radii, nbr_radii,
-                                                bike, dt)
+            if params.stopping_guard:  # brake where the two stopping paths would not fit in the gap
+                blocked = stopping_path_blocked(states, actions * scale, nbr_positions, nbr_velocities, nbr_mask,
+                                                radii, nbr_radii, bike, dt, params.safety_margin)
                 actions = np.where(blocked[:, None], brake_action(states, lo, hi, bike, dt), actions)
         actions = actions * scale
 

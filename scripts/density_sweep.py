@@ -93,6 +93,11 @@ SETS: dict[str, tuple[Family, ...]] = {
         Family("flower", (14, 22), CROWD_SPACINGS),
         Family("random", (30,), CROWD_SPACINGS, tuple(range(100, 105))),
     ),
+    "fresh": (
+        Family("circle", (14, 28, 48), CIRCLE_SPACINGS),
+        Family("flower", (18, 28), CROWD_SPACINGS),
+        Family("random", (30, 50), CROWD_SPACINGS, tuple(range(200, 205))),
+    ),
     "quick": (
         Family("circle", (10,), (2.0, 3.0)),
         Family("flower", (22,), (3.0,)),
@@ -104,7 +109,7 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "defaults": ({}, {}),
     "no-nudge": ({"nudge": 0.0}, {}),
     "no-worse-than-braking": ({"no_worse_than_braking": True}, {}),
-    "stopping-guard": ({"stopping_guard": True}, {}),
+    "no-stopping-guard": ({"stopping_guard": False}, {}),
     "no-detour": ({}, {"detour": False}),
     "detour-standing": ({}, {"detour_round": "standing"}),
     "detour-priority": ({}, {"detour_round": "priority"}),
@@ -395,7 +400,8 @@ def git_describe() -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", choices=tuple(SETS), default="quick", dest="set_name",
-                        help="which runs: tuning, report (held out) or quick (default)")
+                        help="which runs: tuning, report (held out), fresh (held out too: sizes and seeds "
+                             "neither of those names), ablation or quick (default)")
     parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
     parser.add_argument("--variant", choices=tuple(VARIANTS), default="defaults",
                         help="rl-orca with these parameter changes (default: the shipped parameters)")

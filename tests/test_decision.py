@@ -253,6 +253,40 @@ def test_with_no_room_no_agent_does_worse_than_braking_for_any_neighbour(make_po
     assert relaxed >= 10, relaxed
 
 
+@pytest.mark.parametrize("compiled", [False, True], ids=["reference", "compiled"])
+def test_in_packed_crowds_every_agent_keeps_the_stopping_rule_or_brakes(make_policy, compiled):
+    # DecisionParams.stopping_guard on packed crowds (0.25 m between centres and more, half of
+    # them backing off), where many QPs leave no room (status relaxed): every agent that
+    # decides with the QP, relaxed or not, takes an action that keeps the rule for all its
+    # neighbours (stopping_path_blocked), or brakes as hard as it can (brake_action).
+    from contextlib import nullcontext
+
+    from rlorca.decision import brake_action, decide_crowd, reference_decision, stopping_path_blocked
+
+    relaxed = braked = 0
+    params = DecisionParams(**dict(PARAMS.__dict__, stopping_guard=True))
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        n = 12
+        states = np.column_stack([rng.uniform(0, 1.2, (n, 2)), rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 1, n)])
+        velocities = bicycle.heading_velocity(states)
+        goals = rng.uniform(-4, 4, (n, 2))
+        backing = rng.uniform(size=n) < 0.5
+        with nullcontext() if compiled else reference_decision():
+            batch = decide_crowd(states, velocities, goals, None, backing, policy=make_policy(seed), params=params)
+        lo, hi = decision_box(states, goals, backing)
+        brake = brake_action(states, lo, hi, BIKE, DT) * BIKE.action_scale
+        nbrs, real = np.maximum(batch.neighbours, 0), batch.neighbours >= 0
+        keeps = ~stopping_path_blocked(states, batch.actions, states[nbrs, :2], velocities[nbrs], real,
+                                       np.full(n, BIKE.radius), np.full(real.shape, BIKE.radius), BIKE, DT,
+                                       params.safety_margin)
+        brakes = np.all(np.abs(batch.actions - brake) <= 1e-12, axis=1)
+        assert np.all(keeps | brakes), f"crowd {seed}: {np.flatnonzero(~(keeps | brakes))}"
+        relaxed += int(np.sum(batch.status == Status.RELAXED))
+        braked += int(np.sum(brakes & ~keeps))
+    assert relaxed >= 10 and braked >= 10, (relaxed, braked)
+
+
 def decision_box(states, goals, backing):
     from rlorca.decision import action_box
 
@@ -293,12 +327,16 @@ def test_it_is_what_a_leader_braking_to_a_stop_takes_from_the_gap_before_the_fol
     assert -gap == pytest.approx(margin, abs=1e-4)
 
 
-def test_the_stopping_guard_brakes_for_a_neighbour_within_twice_the_stopping_path_ahead():
-    """DecisionParams.stopping_guard's rule by hand: a bicycle at 1 m/s straight along +x
-    (action: hold speed, straight wheels) has the stopping path 0.05 + 1.05^2 / 4 = 0.326 m;
-    a neighbour 0.9 m ahead leaves 0.4 m of free way (radii 0.25 each), less than twice that:
-    blocked. The same neighbour 0.6 m to the side (no touch along the line), behind, or 1.2 m
-    ahead (0.7 m free): not blocked."""
+def test_the_stopping_guard_brakes_where_both_stopping_paths_do_not_fit_in_the_way():
+    """DecisionParams.stopping_guard's rule by hand, dt 0.05 s, max_accel 2 m/s^2, radii 0.25
+    m, margin 0.03 m: a bicycle at 1 m/s straight along +x (action: hold speed, straight
+    wheels) has the stopping path 0.05 + 1.05^2 / 4 = 0.325625 m. A neighbour standing ahead
+    could come 0.05^2 + 0.1 |0.1| / 4 = 0.005 m: blocked at 0.85 m (free way 0.32 m), not at
+    0.9 m (0.37 m). One that drives off at 1 m/s (c = -1, c' = -0.9) could come no nearer than
+    -0.05 + 0.0025 - 0.2025 = -0.25 m: blocked at 0.6 m (free 0.07 m), not at 0.9 m. One that
+    drives at the agent at 1 m/s: 0.05 + 0.0025 + 0.3025 = 0.355 m, blocked at 1.2 m (free
+    0.67 m), not at 1.3 m. 0.3 m to the side, standing: the discs touch 0.424 m on, blocked at
+    0.75 m, not at 0.8 m. Beside the line, behind it, or with the agent at rest: never."""
     from rlorca.decision import stopping_path_blocked
     from rlorca.dynamics.bicycle import BicycleParams
 
@@ -306,18 +344,59 @@ def test_the_stopping_guard_brakes_for_a_neighbour_within_twice_the_stopping_pat
     states = np.array([[0.0, 0.0, 0.0, 1.0]])
     hold = np.array([[0.0, 0.0]])
     radii, nbr_radii, mask = np.array([0.25]), np.array([[0.25]]), np.array([[True]])
-    for where, blocked in (([0.9, 0.0], True), ([0.9, 0.6], False), ([-0.9, 0.0], False), ([1.2, 0.0], False),
-                           ([0.8, 0.3], True)):  # 0.3 m to the side: touching 0.8 - 0.4 = 0.4 m on
-        got = stopping_path_blocked(states, hold, np.array([[where]]), mask, radii, nbr_radii, bike, 0.05)
-        assert bool(got[0]) is blocked, where
-    assert not stopping_path_blocked(np.array([[0.0, 0.0, 0.0, 0.0]]), hold, np.array([[[0.6, 0.0]]]), mask, radii,
-                                     nbr_radii, bike, 0.05)[0]  # standing still: no path
+    cases = [([0.85, 0.0], [0.0, 0.0], True), ([0.9, 0.0], [0.0, 0.0], False),
+             ([0.6, 0.0], [1.0, 0.0], True), ([0.9, 0.0], [1.0, 0.0], False),
+             ([1.2, 0.0], [-1.0, 0.0], True), ([1.3, 0.0], [-1.0, 0.0], False),
+             ([0.75, 0.3], [0.0, 0.0], True), ([0.8, 0.3], [0.0, 0.0], False),
+             ([0.9, 0.6], [0.0, 0.0], False), ([-0.9, 0.0], [-1.0, 0.0], False)]
+    for where, velocity, blocked in cases:
+        got = stopping_path_blocked(states, hold, np.array([[where]]), np.array([[velocity]]), mask, radii,
+                                    nbr_radii, bike, 0.05, margin=0.03)
+        assert bool(got[0]) is blocked, (where, velocity)
+    assert not stopping_path_blocked(np.array([[0.0, 0.0, 0.0, 0.0]]), hold, np.array([[[0.6, 0.0]]]),
+                                     np.zeros((1, 1, 2)), mask, radii, nbr_radii, bike, 0.05, margin=0.03)[0]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_whatever_the_neighbour_does_in_the_step_both_braking_after_it_stop_apart(seed):
+    """The guarantee behind the rule, stepped: an agent and a neighbour on one line at random
+    speeds and gaps; whenever the agent's action passes the rule, the neighbour takes any
+    action for that step (full throttle at the agent, braking, anything between), then both
+    brake as hard as they can: they never touch (discs grown by the margin kept apart to
+    rounding of the model's steps)."""
+    from rlorca.decision import stopping_path_blocked
+
+    rng = np.random.default_rng(seed)
+    margin, dt, checked = 0.03, DT, 0
+    for _ in range(400):
+        v_i, v_j = rng.uniform(0.0, BIKE.max_speed), rng.uniform(0.0, BIKE.max_speed)
+        gap = rng.uniform(0.0, 1.5)
+        coming = rng.uniform() < 0.5  # the neighbour faces the agent, or drives away in front of it
+        x_j = 2 * BIKE.radius + margin + gap
+        me = np.array([[0.0, 0.0, 0.0, v_i]])
+        them = np.array([[x_j, 0.0, np.pi if coming else 0.0, v_j]])
+        action = np.array([[0.0, rng.uniform(-1.0, 1.0) * BIKE.max_accel]])
+        w_j = bicycle.heading_velocity(them)
+        if stopping_path_blocked(me, action, them[None, :, :2], w_j[None], np.ones((1, 1), bool),
+                                 np.array([BIKE.radius]), np.array([[BIKE.radius]]), BIKE, dt, margin)[0]:
+            continue
+        checked += 1
+        theirs = np.array([[0.0, rng.uniform(-1.0, 1.0) * BIKE.max_accel]])
+        both = np.concatenate([me, them])
+        closest = np.inf
+        for tick in range(200):
+            acts = np.concatenate([action, theirs]) if tick == 0 else np.stack(
+                [np.zeros(2), -np.sign(both[:, 3]) * np.minimum(np.abs(both[:, 3]) / dt, BIKE.max_accel)], axis=1)
+            both, _ = bicycle.step(both, acts, BIKE, dt)
+            closest = min(closest, float(abs(both[1, 0] - both[0, 0])))
+        assert closest >= 2 * BIKE.radius + margin - 1e-9, (v_i, v_j, gap, coming, action, theirs)
+    assert checked > 100, checked
 
 
 def test_with_the_stopping_guard_two_agents_head_on_without_constraints_never_touch():
     """The guarantee of DecisionParams.stopping_guard's rule: two agents that drive head-on at
     each other at full throttle, nothing but the rule between them (no half-planes), stop
-    short of each other (without it they meet)."""
+    short of each other, their discs grown by the margin apart (without it they meet)."""
     from dataclasses import replace as _replace
 
     from rlorca import Simulator, load_policy, make_scenario
@@ -335,12 +414,14 @@ def test_with_the_stopping_guard_two_agents_head_on_without_constraints_never_to
         actions = np.stack([np.clip(np.arctan2(np.sin(heading_error), np.cos(heading_error)), -0.5, 0.5),
                             np.full(2, 2.0)], axis=1)
         others = sim.states[::-1, None, :2]
-        blocked = stopping_path_blocked(sim.states, actions, others, np.ones((2, 1), dtype=bool), sim.fleet.radii,
-                                        sim.fleet.radii[::-1, None], sim.bike, sim.dt)
+        blocked = stopping_path_blocked(sim.states, actions, others, sim.velocities[::-1, None],
+                                        np.ones((2, 1), dtype=bool), sim.fleet.radii, sim.fleet.radii[::-1, None],
+                                        sim.bike, sim.dt, params.safety_margin)
         lo, hi = sim.bike.action_box(sim.states, sim.dt, np.zeros(2), np.full(2, sim.bike.max_speed))
         brake = brake_action(sim.states, lo, hi, sim.bike, sim.dt) * sim.bike.action_scale
         actions = np.where(blocked[:, None], brake, actions)
         sim.advance(actions, actions, decision.status, decision.backing)
         closest = min(closest, float(np.linalg.norm(sim.states[0, :2] - sim.states[1, :2])))
-    # they close in to a hair (each takes half of what is left, tick by tick) and never overlap
-    assert 2 * sim.bike.radius - 1e-9 < closest < 2 * sim.bike.radius + 0.01
+    # they close in to a hair of the margin (tick by tick, what is left shrinks) and never overlap
+    keep = 2 * sim.bike.radius + params.safety_margin
+    assert keep - 1e-9 < closest < keep + 0.01
