@@ -364,7 +364,9 @@ static Py_ssize_t read_pending(OneAgentObject *self, PyObject *obj) {
  * None; others_radius (M,) or None (the agent's own radius). pending: the physical actions,
  * one a tick, the agent's state is first rolled forward over (None or empty: none); age [s]:
  * how old the others' data are (they are moved on by velocity * age and their discs grown by
- * stale_margins; 0: as they are). Returns (status, neighbours chosen, obstacle lines). */
+ * stale_margins; 0: as they are). Returns (status, neighbours chosen, obstacle lines, action[0],
+ * action[1], combined[0], combined[1], violation, backing): what an agent process sends of it
+ * (the `orca` method's action and combined are its robot's tracking, in Python: 0 here). */
 static PyObject *one_agent_decide(OneAgentObject *self, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 9 && nargs != 11) {
         PyErr_SetString(PyExc_TypeError, "OneAgent.decide takes 9 or 11 arguments");
@@ -422,13 +424,29 @@ static PyObject *one_agent_decide(OneAgentObject *self, PyObject *const *args, P
     Others others = {self->pos, self->vel, self->rad, m, NULL, NULL, NULL, 0.0, 0.0, 0.0, 0, 0, 0};
     decide_agent(&self->p, &self->st, self->model, &self->pol, self->method, &self->in, 0, &others, self->k_max,
                  &self->cand, &self->om, self->slots, &self->scratch, &self->out);
-    result = Py_BuildValue("(iLL)", (int)self->out.status[0], (long long)(self->out.count[0] - self->out.obstacle_count[0]),
-                           (long long)self->out.obstacle_count[0]);
+    const double *action = self->out.actions, *combined = self->out.combined;
+    result = Py_BuildValue("(iLLddddNN)", (int)self->out.status[0],
+                           (long long)(self->out.count[0] - self->out.obstacle_count[0]),
+                           (long long)self->out.obstacle_count[0], action[0], action[1], combined[0], combined[1],
+                           PyFloat_FromDouble(self->out.violation[0]), PyBool_FromLong(self->out.backed[0]));
 done:
     PyBuffer_Release(&b_pos);
     if (b_vel.obj) PyBuffer_Release(&b_vel);
     if (b_rad.obj) PyBuffer_Release(&b_rad);
     return result;
+}
+
+/* binding(tol) -> how many of the last decision's lines in action space bind at its action,
+ * |rows u - rhs| <= tol with u = action / action_scale: swarm.diagnostics.binding_count */
+static PyObject *one_agent_binding(OneAgentObject *self, PyObject *arg) {
+    double tol = PyFloat_AsDouble(arg), scale[2];
+    if (tol == -1.0 && PyErr_Occurred()) return NULL;
+    self->model->action_scale(&self->p, scale);
+    double u0 = self->out.actions[0] / scale[0], u1 = self->out.actions[1] / scale[1];
+    long count = 0;
+    for (int64_t j = 0; j < self->out.count[0]; ++j)
+        count += fabs(self->out.rows[2 * j] * u0 + self->out.rows[2 * j + 1] * u1 - self->out.rhs[j]) <= tol;
+    return PyLong_FromLong(count);
 }
 
 /* The state and velocity decide() last decided from (rolled forward over its pending actions) */
@@ -441,6 +459,8 @@ static PyMethodDef one_agent_methods[] = {
     {"decide", (PyCFunction)(void (*)(void))one_agent_decide, METH_FASTCALL,
      "decide(state, velocity, goal, others, others_vel, others_radius, arrived, backing, nudge[, pending, age]) -> "
      "(status, neighbours, obstacle lines): this agent's decision, into its OUTPUTS (see rlorca/_one_agent.h)."},
+    {"binding", (PyCFunction)one_agent_binding, METH_O,
+     "binding(tol) -> how many of the last decision's lines bind at its action (swarm.diagnostics.binding_count)."},
     {"ahead", (PyCFunction)one_agent_ahead, METH_NOARGS,
      "ahead() -> (state, velocity): what the last decide() decided from, rolled forward over its pending actions."},
     {NULL, NULL, 0, NULL},

@@ -779,7 +779,7 @@ class _OneAgent:
     :func:`decide` makes one per set of parameters in use (:func:`_one_agent`); tests hold
     it to the batch's bits."""
 
-    def __init__(self, state_size: int, policy: Policy | None, method: Method, bike: RobotModel,
+    def __init__(self, policy: Policy | None, method: Method, bike: RobotModel,
                  params: DecisionParams, dt: float, obstacles: ObstacleMap | None) -> None:
         k = int(params.max_neighbours)
         self.slots = k + (obstacles.edge_count if obstacles else 0)  # line slots: the obstacles' first
@@ -802,7 +802,7 @@ class _OneAgent:
     def __call__(self, state, velocity, goal, nbr_positions, nbr_velocities, nbr_radii, arrived: bool,
                  backing: bool, nudge: float, pending=None, age: float = 0.0) -> Decision:
         status, k, m = self.kernel.decide(state, velocity, goal, nbr_positions, nbr_velocities, nbr_radii, arrived,
-                                          backing, nudge, pending, age)
+                                          backing, nudge, pending, age)[:3]
         # the kernel's outputs, as _decide_compiled turns them into a batch's, for row 0
         action, combined = self._action.copy(), self._combined.copy()
         if self.method is Method.ORCA and status != Status.ARRIVED:  # the robot's controller tracks them
@@ -838,19 +838,37 @@ assert all(int(status) == code for code, status in enumerate(_STATUSES))
 _ONE_AGENT: dict[tuple, tuple[tuple, _OneAgent]] = {}  # ids of the parameters -> (them, their _OneAgent)
 
 
-def _one_agent(state_size: int, policy, method: Method, bike, params, dt: float, obstacles) -> _OneAgent:
+def _one_agent(policy, method: Method, bike, params, dt: float, obstacles) -> _OneAgent:
     """The :class:`_OneAgent` of these parameters, made on first use (looked up by identity:
     an agent process passes the same objects every tick; the entry keeps them alive)."""
-    key = (state_size, id(policy), method, id(bike), id(params), dt, id(obstacles))
+    key = (id(policy), method, id(bike), id(params), dt, id(obstacles))
     entry = _ONE_AGENT.get(key)
     if entry is not None and entry[0][0] is policy and entry[0][1] is bike and entry[0][2] is params \
             and entry[0][3] is obstacles:
         return entry[1]
     if len(_ONE_AGENT) >= 64:
         _ONE_AGENT.clear()
-    one = _OneAgent(state_size, policy, method, bike, params, dt, obstacles)
+    one = _OneAgent(policy, method, bike, params, dt, obstacles)
     _ONE_AGENT[key] = ((policy, bike, params, obstacles), one)
     return one
+
+
+def one_agent(policy, method: Method | str, bike: RobotModel, params: DecisionParams, dt: float,
+              obstacles: ObstacleMap | None = None):
+    """The compiled decision :func:`decide` makes for these parameters, for a caller that
+    decides every tick and sends only a few numbers of it (an agent process): its
+    ``decide(state, velocity, goal, others, others_vel, others_radius, arrived, backing, nudge,
+    pending, age)`` takes decide()'s arguments in that order (others the neighbours' positions,
+    or a view's (M, 4) rows with others_vel None; nudge a float, pending None or a sequence of
+    action pairs) and returns ``(status, neighbours, obstacle lines, action[0], action[1],
+    combined[0], combined[1], violation, backing)`` in Python numbers, the same bits as
+    decide()'s Decision; ``binding(tol)`` counts the lines binding at that action. None where
+    decide() does more than the kernel: the reference decides (no kernel, or a robot model it
+    does not know), or ``orca``, whose robot controller tracks the kernel's velocities in numpy."""
+    method = Method.parse(method)
+    if method is Method.ORCA or not _use_kernel(bike):
+        return None
+    return _one_agent(policy_for(policy, bike), method, bike, params, float(dt), obstacles).kernel
 
 
 def decide(
@@ -889,7 +907,7 @@ def decide(
     method = method if type(method) is Method else Method.parse(method)  # the enum's call costs a live agent
     policy = policy_for(policy, bike)
     if _use_kernel(bike):
-        one = _one_agent(len(state), policy, method, bike, params, float(dt), obstacles)
+        one = _one_agent(policy, method, bike, params, float(dt), obstacles)
         rows = nbr_velocities is None
         return one(_floats64(state), _floats64(velocity), _floats64(goal), _rows64(nbr_positions, 4 if rows else 2),
                    None if rows else _rows64(nbr_velocities, 2), None if nbr_radii is None else _rows64(nbr_radii, 1),

@@ -199,13 +199,14 @@ def test_the_roll_forward_applies_the_sent_actions_at_the_ticks_they_are_meant_f
     newer = _sent(out)["action"]
     assert newer != msgpack.unpackb(out[0], raw=False)["action"]
     seen = []
-    decide = agent._decide  # the decision rolls the agent forward over what it is given as pending
+    predict = agent._predict  # the decision rolls the agent forward over the pending actions it plans
 
-    def spy(*args, **kwargs):
-        seen.append([list(np.asarray(action)) for action in kwargs["pending"]])
-        return decide(*args, **kwargs)
+    def spy(view):
+        params, lead, pending = predict(view)
+        seen.append([list(np.asarray(action)) for action in pending])
+        return params, lead, pending
 
-    monkeypatch.setattr(agent, "_decide", spy)
+    monkeypatch.setattr(agent, "_predict", spy)
     assert agent.answer([_view(7, age=0.07)[0]], out.append)
     assert seen == [[pytest.approx(newer, abs=0)] * 2]
 
@@ -317,38 +318,89 @@ def test_in_realtime_the_neighbours_discs_grow_by_the_stale_margin():
     """An answer 4 ticks ahead of its view decides on data 0.2 s old: the agent rolled
     forward over the 4 actions meant for those ticks, each neighbour moved on and its disc
     taken larger by what it could take from the gap by stopping in that time (stale_margins),
-    on top of the deviation margin: the decision is, to the bit, the one on the view so
-    prepared by the references."""
-    from rlorca.decision import decide, stale_margins
+    on top of the deviation margin: the action sent is, to the bit, the decision on the view
+    so prepared by the references."""
+    from rlorca.decision import stale_margins
     from rlorca.dynamics import roll_forward
+    from swarm.net.messages import unpack_view
 
     agent, out = _agent("realtime")
     payload, v = _view(5, age=0.1)
     seen = {}
-    real = agent._decide
+    predict = agent._predict
 
-    def spy(*args, **kwargs):
-        seen.update(kwargs, args=args, decision=real(*args, **kwargs))
-        return seen["decision"]
+    def spy(view):
+        seen["params"], seen["lead"], seen["pending"] = planned = predict(view)
+        return planned
 
-    agent._decide = spy
+    agent._predict = spy
     assert agent.answer([payload], out.append)
-    lead = _sent(out)["lead"]
-    assert lead == 4
-    state, velocity, goal, nbr, nbr_vel = seen["args"][:5]
-    assert nbr_vel is None and nbr.shape == (7, 4)  # the view's rows, as they came
+    sent = _sent(out)
+    lead = sent["lead"]
+    assert lead == 4 == seen["lead"]
+    view = unpack_view(payload, 2, 8)
     age = lead * 0.05
-    assert seen["age"] == age and list(seen["pending"]) == [(0.0, 0.0)] * lead  # nothing sent before
-    own, own_velocity = roll_forward(agent.robot, state.tolist(), velocity.tolist(), seen["pending"], 0.05)
-    nbr_pos, nbr_vel = nbr[:, :2] + nbr[:, 2:] * age, nbr[:, 2:]
+    assert list(seen["pending"]) == [(0.0, 0.0)] * lead  # nothing sent before
+    own, own_velocity = roll_forward(agent.robot, view.state.tolist(), view.velocity.tolist(), seen["pending"], 0.05)
+    nbr_pos, nbr_vel = view.nbr[:, :2] + view.nbr[:, 2:] * age, view.nbr[:, 2:]
     margins = stale_margins(own[:2], own_velocity, nbr_pos, nbr_vel, age)
     assert margins.max() > 0.0  # everyone moving at 0.8 m/s: some ahead, driving away
     assert seen["params"].safety_margin > agent.config.decision.safety_margin  # the deviation margin
-    expected = decide(np.array(own), np.array(own_velocity), goal, nbr_pos, nbr_vel, *seen["args"][5:7],
-                      **{**{k: x for k, x in seen.items() if k not in ("args", "decision", "pending", "age")},
-                         "nbr_radii": agent.radii[np.arange(8) != 2] + margins})
-    got = seen["decision"]
-    for name in ("action", "combined", "status", "violation", "neighbours", "backing", "rows", "rhs", "obstacle_lines"):
-        assert np.array_equal(getattr(got, name), getattr(expected, name)), name
-    assert np.array_equal(got.lines.points, expected.lines.points)
-    assert np.array_equal(got.lines.directions, expected.lines.directions)
+    goal = agent.recovery.policy_goal(view.goal)
+    want = decide(np.array(own), np.array(own_velocity), goal, nbr_pos, nbr_vel, view.arrived, False,
+                  policy=agent._policy, bike=agent.robot, params=seen["params"], dt=0.05,
+                  nbr_radii=agent.radii[np.arange(8) != 2] + margins, nudge=agent._nudge(agent.config.seed, 2, 5 + lead))
+    assert sent["action"] == want.action.tolist() and sent["combined"] == want.combined.tolist()
+    assert sent["status"] == int(want.status)
+
+
+@pytest.mark.parametrize("method", ["rl-orca", "rl", "orca"])
+@pytest.mark.parametrize("model", ["bicycle", "unicycle", "double-integrator", "mix"])
+def test_the_compiled_answer_sends_what_decide_would(method, model):
+    """An agent answers through rlorca.decision.one_agent (the kernel's numbers, no Decision
+    made); an agent made to use decide() instead sends the same actions, byte for byte but
+    the decision's own time: fresh and stale views (leads 0 to 10), parked neighbours, a
+    mixed fleet's radii, the static map, the summary record."""
+    from rlorca.dynamics import make_model
+    from rlorca.dynamics.fleet import Fleet
+    from rlorca.obstacles import ObstacleMap
+    from rlorca.scenarios import make_scenario as scenario
+
+    rng = np.random.default_rng(["rl-orca", "rl", "orca"].index(method))
+    n = 12
+    kinds = ["bicycle", "unicycle", "double-integrator"] if model == "mix" else [model]
+    fleet = Fleet([make_model(kinds[i % len(kinds)], radius=float(rng.uniform(0.2, 0.3))) for i in range(n)])
+    obstacles = ObstacleMap.of([[[3.0, -1.0], [4.0, -1.0], [4.0, 1.0], [3.0, 1.0]]])
+    config = RunConfig("r", n, method, 0.05, "realtime", BicycleParams(), DecisionParams(), RecoveryParams(),
+                       None if method == "orca" else load_policy(), obstacles=obstacles, fleet=fleet,
+                       diagnostics="summary")
+    ticks = itertools.count()
+    agents = [Agent(None, config, 3, wall_clock=lambda: NOW, timer=lambda: next(ticks) * 1e-4) for _ in range(2)]
+    agents[1]._one_agent = lambda *args: None  # decide() itself
+    sc = scenario("random", agents=n, seed=4)
+    states = sc.starts.copy()
+    hood = Neighbourhoods(5.0, 10)
+    sent = [[], []]
+    for tick in range(40):
+        states[:, :2] += rng.normal(size=(n, 2)) * 0.05
+        states[:, 2] += rng.normal(size=n) * 0.1
+        states[:, 3] = rng.uniform(0.0, 1.0, n) * (rng.uniform(size=n) > 0.2)  # some stand
+        vel = bicycle.heading_velocity(states)
+        pos = states[:, :2]
+        parked = rng.uniform(size=n) < 0.3
+        block = hood.views(pos, np.concatenate([pos, vel], 1), arrived=parked)[3]
+        age = float(rng.choice([0.0, 0.01, 0.04, 0.08, 0.15, 0.3]))
+        payload = pack_view(tick, 3, states[3], vel[3], sc.goals[3], bool(parked[3] and tick > 30), *block, NOW - age,
+                            10)
+        for agent, out in zip(agents, sent):
+            assert agent.answer([payload], out.append)
+    assert agents[0]._fast and all((one is None) == (method == "orca") for one in agents[0]._fast.values())
+    leads, bound = set(), 0
+    for fast, slow in zip(*sent):
+        a, b = msgpack.unpackb(fast, raw=False), msgpack.unpackb(slow, raw=False)
+        assert a.pop("compute_us") >= 0 and b.pop("compute_us") >= 0
+        assert a == b
+        leads.add(a["lead"])
+        bound += (a.get("binding") or 0) > 0
+    assert len(leads) > 3 and max(leads) > 2, leads
+    assert bound > 0 or method != "rl-orca"  # the kernel's count of the binding lines, swarm.diagnostics' own

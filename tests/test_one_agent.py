@@ -181,10 +181,10 @@ def test_a_decision_on_old_data_is_the_one_on_the_data_the_references_prepare(ma
 def test_one_agent_refuses_what_it_cannot_read(make_policy):
     """The tick's arguments are checked: shapes and types named in the message."""
     policy = make_policy(0)
-    one = decision._one_agent(4, policy, Method.RL_ORCA, MODELS["bicycle"](), decision.DecisionParams(), 0.05, None)
+    one = decision._one_agent(policy, Method.RL_ORCA, MODELS["bicycle"](), decision.DecisionParams(), 0.05, None)
     kernel = one.kernel
     state, nothing = np.zeros(4), np.zeros((0, 2))
-    assert kernel.decide(state, np.zeros(2), np.ones(2), nothing, nothing, None, False, False, 0.0) == \
+    assert kernel.decide(state, np.zeros(2), np.ones(2), nothing, nothing, None, False, False, 0.0)[:3] == \
         (int(Status.FREE), 0, 0)
     with pytest.raises(ValueError, match="state"):
         kernel.decide(np.zeros(3), np.zeros(2), np.ones(2), nothing, nothing, None, False, False, 0.0)

@@ -56,6 +56,13 @@ def _install(agent_module) -> None:
     def __init__(self, *args, **kwargs):
         init(self, *args, **kwargs)
         self._decide = _timed(self._decide, "decide")
+        one_agent = self._one_agent  # the compiled decision the agent calls itself: its calls timed alike
+
+        def timed_one_agent(*args):
+            one = one_agent(*args)
+            return None if one is None else _TimedOneAgent(one)
+
+        self._one_agent = timed_one_agent
         self._nudge = _timed(self._nudge, "nudge")
         self.parent_gone = _timed(self.parent_gone, "launcher gone?")
 
@@ -76,6 +83,15 @@ def _install(agent_module) -> None:
             PARTS.setdefault(f"gc, generation {info['generation']}", []).append(_clock() - started.pop())
 
     gc.callbacks.append(on_gc)
+
+
+class _TimedOneAgent:
+    """rlorca.decision.one_agent's object with its two methods timed: decide, and the summary
+    record's binding count."""
+
+    def __init__(self, one) -> None:
+        self.decide = _timed(one.decide, "decide")
+        self.binding = _timed(one.binding, "summary record")
 
 
 class _Finder(importlib.abc.MetaPathFinder):

@@ -39,7 +39,7 @@ from typing import Any, Callable, TextIO
 import numpy as np
 
 from rlorca.safety import Status
-from swarm.diagnostics import binding_count, pack_why, why_of
+from swarm.diagnostics import BINDING_TOL, binding_count, pack_why, why_of
 from swarm.errors import RunError
 from swarm.net import keys
 from swarm.net.faults import FaultyLink, LinkFaults
@@ -265,12 +265,14 @@ class Agent:
         self.stale_views = 0  # views too old to decide on: answered by braking
         self._lead_params: dict[int, Any] = {}  # lead -> the decision's parameters for it
         self._answers: dict[int, tuple[View, bytes]] = {}  # view tick -> (the view, the payload sent)
-        from rlorca.decision import decide, stale_margins
+        from rlorca.decision import decide, one_agent, stale_margins
         from rlorca.nudge import nudge
         from rlorca.recovery import Recovery
         from rlorca.routes import RouteFollower
 
         self._decide, self._Recovery, self._nudge, self._stale_margins = decide, Recovery, nudge, stale_margins
+        self._one_agent = one_agent
+        self._fast: dict[int, Any] = {}  # lead -> rlorca.decision.one_agent of its parameters, None: decide()
         from rlorca.decision import Method, policy_for
 
         # what decide() would make of the run's method and policy every tick, made once
@@ -430,25 +432,42 @@ class Agent:
         # those ticks, the neighbours moved on at their velocity, each one's disc grown by what
         # it could take from the gap by stopping meanwhile (rlorca.decision.stale_margins;
         # none at lead 0: lockstep as ever), all in the compiled decision (decide's pending, age).
-        decision = self._decide(view.state, view.velocity, goal, view.nbr, None,
-                                view.arrived, backing, policy=self._policy, method=self._method,
-                                bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
-                                nudge=nudge, nbr_radii=nbr_radii, pending=pending, age=lead * cfg.dt)
+        age = lead * cfg.dt  # [s]
+        fast = None  # the compiled one-agent decision of these parameters (None: decide()'s)
+        if self._why_put is None:
+            fast = self._fast.get(lead, False)
+            if fast is False:
+                fast = self._fast[lead] = self._one_agent(self._policy, self._method, self.robot, params, cfg.dt,
+                                                          cfg.obstacles or None)
+        summary = binding = None
+        if fast is not None:  # decide()'s bits, in the few Python numbers the action carries
+            status, used, _, a0, a1, c0, c1, violation, backed = fast.decide(
+                view.state, view.velocity, goal, view.nbr, None, nbr_radii, view.arrived, backing, nudge,
+                pending or None, age)
+            action, combined = (a0, a1), (c0, c1)
+            if cfg.diagnostics == "summary" and cfg.method == "rl-orca":
+                binding = fast.binding(BINDING_TOL)
+        else:  # decide() itself: orca (its robot's tracking), the reference, or the full record
+            decision = self._decide(view.state, view.velocity, goal, view.nbr, None,
+                                    view.arrived, backing, policy=self._policy, method=self._method,
+                                    bike=self.robot, params=params, dt=cfg.dt, obstacles=cfg.obstacles or None,
+                                    nudge=nudge, nbr_radii=nbr_radii, pending=pending, age=age)
+            action, combined = tuple(decision.action.tolist()), decision.combined.tolist()
+            status, violation, backed, used = int(decision.status), decision.violation, decision.backing, \
+                len(decision.neighbours)
+            if cfg.diagnostics == "summary" and cfg.method == "rl-orca":
+                binding = binding_count(decision.rows, decision.rhs, action, self._action_scale)
         compute_us = (self._timer() - started) * 1e6
-        action = tuple(decision.action.tolist())
-        summary = None
         if cfg.diagnostics == "summary":  # the record rides on the action (swarm.diagnostics.summary_of's figures)
-            binding = (binding_count(decision.rows, decision.rhs, action, self._action_scale)
-                       if cfg.method == "rl-orca" else 0)
-            summary = (float(decision.violation), len(decision.neighbours), binding)
+            summary = (float(violation), used, binding or 0)
         elif self._why_put is not None:  # before the action: the world has it when the action comes
             self._report(view, lead, pending, goal, params, decision, nudge)
         self._computes.append(compute_us * 1e-6)
         self._sent[view.tick + lead] = action
         if len(self._sent) > 2 * MAX_LEAD:
             self._sent = {t: a for t, a in self._sent.items() if t >= view.tick - MAX_LEAD}
-        payload = pack_action(self.id, view.tick, action, decision.combined.tolist(), int(decision.status),
-                              decision.backing, compute_us, self.invalid.count, self.link.dropped, lead, summary)
+        payload = pack_action(self.id, view.tick, action, combined, status,
+                              backed, compute_us, self.invalid.count, self.link.dropped, lead, summary)
         self._answers[view.tick] = (view, payload)
         _forget_before(self._answers, view.tick - ANSWER_MEMORY)
         put(payload)
