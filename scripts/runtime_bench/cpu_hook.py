@@ -45,7 +45,7 @@ def _install(agent_module) -> None:
     for owner, name, part in ((agent_module, "_take", "take the samples"), (Agent, "_stop_why", "the loop's checks"),
                               (Agent, "_run_ended", "run ended?"),
                               (agent_module, "unpack_view", "decode the view"),
-                              (Recovery, "update_one", "recovery"), (Agent, "_predict", "roll-forward"),
+                              (Recovery, "update_one", "recovery"), (Agent, "_predict", "planning the lead"),
                               (Agent, "_report", "diagnostics record"), (agent_module, "pack_action", "pack the action"),
                               (Agent, "_brake", "brake"),
                               (Agent, "answer", "answer()"), (agent_module, "binding_count", "summary record"),
@@ -56,8 +56,14 @@ def _install(agent_module) -> None:
     def __init__(self, *args, **kwargs):
         init(self, *args, **kwargs)
         self._decide = _timed(self._decide, "decide")
+        one_agent = self._one_agent  # the compiled decision the agent calls itself: its calls timed alike
+
+        def timed_one_agent(*args):
+            one = one_agent(*args)
+            return None if one is None else _TimedOneAgent(one)
+
+        self._one_agent = timed_one_agent
         self._nudge = _timed(self._nudge, "nudge")
-        self._stale_margins = _timed(self._stale_margins, "stale margins")
         self.parent_gone = _timed(self.parent_gone, "launcher gone?")
 
     def run_and_write(self):
@@ -77,6 +83,15 @@ def _install(agent_module) -> None:
             PARTS.setdefault(f"gc, generation {info['generation']}", []).append(_clock() - started.pop())
 
     gc.callbacks.append(on_gc)
+
+
+class _TimedOneAgent:
+    """rlorca.decision.one_agent's object with its two methods timed: decide, and the summary
+    record's binding count."""
+
+    def __init__(self, one) -> None:
+        self.decide = _timed(one.decide, "decide")
+        self.binding = _timed(one.binding, "summary record")
 
 
 class _Finder(importlib.abc.MetaPathFinder):
