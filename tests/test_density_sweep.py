@@ -40,14 +40,16 @@ def test_tuning_shares_no_size_or_seed_with_the_report():
 
 
 def test_the_fresh_set_shares_no_size_or_seed_with_the_other_two():
-    """A third set, for checking a choice once more on members neither of the others names."""
+    """A third set, for checking a choice once more on members neither of the others names:
+    circles and flowers (one start each) of other sizes, random crowds on other seeds."""
     fresh = members("fresh")
     assert not fresh & members("tuning") and not fresh & members("report")
     for family in ds.SETS["fresh"]:
         others = [f for name in ("tuning", "report") for f in ds.SETS[name] if f.scenario == family.scenario]
-        assert not any(set(family.sizes) & set(f.sizes) for f in others)
         if family.scenario == "random":
             assert not any(set(family.seeds) & set(f.seeds) for f in others)
+        else:
+            assert not any(set(family.sizes) & set(f.sizes) for f in others)
 
 
 def test_finished_runs_are_reused_only_when_the_same_code_made_them(tmp_path, monkeypatch):
