@@ -16,6 +16,9 @@ reproduced by its seed.
 
 from __future__ import annotations
 
+import functools
+from typing import Callable
+
 import numpy as np
 
 _MASK = (1 << 64) - 1
@@ -34,7 +37,21 @@ def _mix(z: int) -> int:
 def nudge(seed: int, agent_id: int, tick: int) -> float:
     """The perturbation of agent ``agent_id`` at ``tick`` in a run of ``seed``: a number in
     [-1, 1), uniform over the 2^53 doubles there, the same wherever it is computed."""
-    z = _mix(_mix(_mix(int(seed) & _MASK) ^ (int(agent_id) & _MASK)) ^ (int(tick) & _MASK))
+    return _at(_agent_part(seed, agent_id), tick)
+
+
+def nudger(seed: int, agent_id: int) -> Callable[[int], float]:
+    """:func:`nudge` of agent ``agent_id`` in a run of ``seed`` as a function of the tick
+    alone, the part of the seed and the id mixed once (an agent process, every tick)."""
+    return functools.partial(_at, _agent_part(seed, agent_id))
+
+
+def _agent_part(seed: int, agent_id: int) -> int:
+    return _mix(_mix(int(seed) & _MASK) ^ (int(agent_id) & _MASK))
+
+
+def _at(agent_part: int, tick: int) -> float:
+    z = _mix(agent_part ^ (int(tick) & _MASK))
     return (z >> 11) * (2.0 / (1 << 53)) - 1.0
 
 

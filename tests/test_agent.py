@@ -349,7 +349,7 @@ def test_in_realtime_the_neighbours_discs_grow_by_the_stale_margin():
     goal = agent.recovery.policy_goal(view.goal)
     want = decide(np.array(own), np.array(own_velocity), goal, nbr_pos, nbr_vel, view.arrived, False,
                   policy=agent._policy, bike=agent.robot, params=seen["params"], dt=0.05,
-                  nbr_radii=agent.radii[np.arange(8) != 2] + margins, nudge=agent._nudge(agent.config.seed, 2, 5 + lead))
+                  nbr_radii=agent.radii[np.arange(8) != 2] + margins, nudge=nudge(agent.config.seed, 2, 5 + lead))
     assert sent["action"] == want.action.tolist() and sent["combined"] == want.combined.tolist()
     assert sent["status"] == int(want.status)
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from rlorca.decision import DecisionParams
-from rlorca.nudge import _mix, nudge, nudges
+from rlorca.nudge import _mix, nudge, nudger, nudges
 from rlorca.policy import load_policy
 from rlorca.scenarios import make_scenario
 from rlorca.simulator import Simulator
@@ -27,6 +27,7 @@ def test_the_vectorised_numbers_are_the_scalar_ones_to_the_bit():
         seed, tick = int(rng.integers(0, 2**62)), int(rng.integers(0, 10**7))
         ids = rng.integers(0, 10**6, size=40)
         assert np.array_equal(nudges(seed, ids, tick), [nudge(seed, int(i), tick) for i in ids])
+        assert [nudger(seed, int(i))(tick) for i in ids] == [nudge(seed, int(i), tick) for i in ids]  # an agent's
 
 
 def test_numbers_are_in_range_and_differ_by_seed_id_and_tick():

@@ -266,11 +266,12 @@ class Agent:
         self._lead_params: dict[int, Any] = {}  # lead -> the decision's parameters for it
         self._answers: dict[int, tuple[View, bytes]] = {}  # view tick -> (the view, the payload sent)
         from rlorca.decision import decide, one_agent, stale_margins
-        from rlorca.nudge import nudge
+        from rlorca.nudge import nudger
         from rlorca.recovery import Recovery
         from rlorca.routes import RouteFollower
 
-        self._decide, self._Recovery, self._nudge, self._stale_margins = decide, Recovery, nudge, stale_margins
+        self._decide, self._Recovery, self._stale_margins = decide, Recovery, stale_margins
+        self._nudge = nudger(config.seed, agent_id)  # rlorca.nudge.nudge(seed, id, tick), of the tick
         self._one_agent = one_agent
         self._fast: dict[int, Any] = {}  # lead -> rlorca.decision.one_agent of its parameters, None: decide()
         from rlorca.decision import Method, policy_for
@@ -426,7 +427,7 @@ class Agent:
         goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
         if cfg.recovery.detour and not (view.arrived or backing):
             goal = self._detour(view, goal)  # round the neighbours parked in the way (rlorca.detour)
-        nudge = self._nudge(cfg.seed, self.id, view.tick + lead) if params.nudge else 0.0  # the tick it is for
+        nudge = self._nudge(view.tick + lead) if params.nudge else 0.0  # the tick it is for
         nbr_radii = None if cfg.fleet is None else self.radii[view.nbr_ids]
         # Data `lead` ticks old: its own state rolled forward over the actions it has sent for
         # those ticks, the neighbours moved on at their velocity, each one's disc grown by what
