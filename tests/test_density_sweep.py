@@ -39,11 +39,17 @@ def test_tuning_shares_no_size_or_seed_with_the_report():
     assert members("quick") <= tuning and members("ablation") <= tuning  # never the report
 
 
-def test_the_fresh_set_shares_no_size_or_seed_with_the_tuning_or_the_report_set():
-    fresh = {(f.scenario, n) for f in ds.SETS["fresh"] for n in f.sizes}
-    for other in ("tuning", "report"):
-        assert not fresh & {(f.scenario, n) for f in ds.SETS[other] for n in f.sizes}
-        assert not {s for f in ds.SETS["fresh"] for s in f.seeds} & {s for f in ds.SETS[other] for s in f.seeds}
+def test_the_fresh_set_shares_no_size_or_seed_with_the_other_two():
+    """A third set, for checking a choice once more on members neither of the others names:
+    circles and flowers (one start each) of other sizes, random crowds on other seeds."""
+    fresh = members("fresh")
+    assert not fresh & members("tuning") and not fresh & members("report")
+    for family in ds.SETS["fresh"]:
+        others = [f for name in ("tuning", "report") for f in ds.SETS[name] if f.scenario == family.scenario]
+        if family.scenario == "random":
+            assert not any(set(family.seeds) & set(f.seeds) for f in others)
+        else:
+            assert not any(set(family.sizes) & set(f.sizes) for f in others)
 
 
 def test_finished_runs_are_reused_only_when_the_same_code_made_them(tmp_path, monkeypatch):
