@@ -32,12 +32,15 @@ are the crowd, which clears when it moves), so nothing brings these round. *An a
 stalls with another agent still driving just ahead of it treats the knot as a wall for a
 while:* when the stall watch fires and a neighbour it sees that has not arrived lies in
 front of it within ``knot_range``, the agent is *knotted* until ``knot_time`` after its
-back-off ends (or it arrives), and its detour goes round every neighbour it sees, parked or
-not, instead of the parked ones only. Only agents that have stalled take it, so a jam that
-is still moving (the circle's centre, which clears by itself) is left alone, and agents
-nose to nose in a knot, which all stall, route round each other. :attr:`Recovery.knotted`
-is the state; the simulator and an agent process apply it to the detour alike. Not in a map
-with static obstacles (the search round the knot does not see them; docs/density.md).
+back-off ends (or it arrives), and its detour goes round the knot, the neighbours still
+driving that it saw when it stalled (wherever they are now), as well as round the parked
+ones. Only agents that have stalled take it, so a jam that is still moving (the circle's
+centre, which clears by itself) is left alone, and agents nose to nose in a knot, which all
+stall, route round each other; the knot is fixed when it forms, so the agent does not go
+round every agent it meets on its way out. :attr:`Recovery.knotted` and
+:attr:`Recovery.knot_members` are the state; the simulator and an agent process apply it to
+the detour alike. Not in a map with static obstacles (the search round the knot does not
+see them; docs/density.md).
 
 The state is per agent (where and when it last moved, how close it has come to its goal),
 so the watch is the one stateful part of a decision; the simulator keeps one
@@ -96,10 +99,11 @@ class RecoveryParams:
     goals aims its policy along the shortest path round them, as round static obstacles
     (:mod:`rlorca.detour`; docs/density.md, "Detours round parked agents"). False: the
     policy always sees the goal (or the route's waypoint, or an orbit's escape waypoint)."""
-    knot_detour: bool = True
-    """An agent that stalls with a neighbour that has not arrived in front of it within
-    ``knot_range`` detours round every neighbour it sees, not only the parked ones, from
-    then until ``knot_time`` after its back-off ends (the module's docstring, "Knots"; in
+    knot_detour: bool = False
+    """Off by default (one contact on the tuning set; docs/density.md, "Knots among agents
+    still driving"). On: an agent that stalls with a neighbour that has not arrived in front of it within
+    ``knot_range`` detours round the neighbours still driving that it sees then (the knot),
+    not only round the parked ones, until ``knot_time`` after its back-off ends (the module's docstring, "Knots"; in
     open space only, and through the detour, so only with ``detour``). False: detours round
     parked agents only."""
     knot_range: float = 0.75
@@ -107,7 +111,7 @@ class RecoveryParams:
     this centre to centre, knots it (the half-planes keep two agents of 0.25 m radius
     0.56 m apart)."""
     knot_time: float = 6.0
-    """[s] how long a knotted agent goes round everyone after its back-off ends."""
+    """[s] how long a knotted agent goes round the knot after its back-off ends."""
     detour_round: Literal["parked", "standing", "priority"] = "parked"
     """What a detour goes round: "parked", the neighbours that have arrived at their goals
     (an agent process is told them in its views); "standing", every neighbour slower than
@@ -156,8 +160,11 @@ class Recovery:
         self.waypoint = np.zeros((n, 2))  #: (N, 2) [m] the current escape waypoints
         self.last_position = positions.copy()  #: (N, 2) [m] at the last update
         self.travelled = np.zeros(n)  #: (N,) [m] driven since the orbit watch last reset
-        self.knotted = np.zeros(n, dtype=bool)  #: (N,) the detour goes round every neighbour seen
+        self.ids = ids  #: (N,) the agents' ids
+        self.knotted = np.zeros(n, dtype=bool)  #: (N,) the detour goes round the knot too
         self.knot_until = np.full(n, -np.inf)  #: (N,) [s] when that ends
+        #: per agent, the ids of its knot: the neighbours still driving it saw when it last knotted
+        self.knot_members: list[frozenset[int]] = [frozenset()] * n
 
     def update(self, time: float, positions: np.ndarray, arrived: np.ndarray | None = None,
                goals: np.ndarray | None = None, headings: np.ndarray | None = None,
@@ -207,6 +214,7 @@ class Recovery:
             if knotted_by(x, y, float(headings[i]), others[seen].tolist(), flags.tolist(), self.params.knot_range):
                 self.knotted[i] = True
                 self.knot_until[i] = time + self.params.back_off_time + self.params.knot_time
+                self.knot_members[i] = frozenset(np.delete(self.ids, i)[seen][~flags].tolist())
 
     def _watch_orbits(self, time: float, positions: np.ndarray, goals: np.ndarray, headings: np.ndarray,
                       turn_radius: "float | np.ndarray", arrived: np.ndarray, backing: np.ndarray) -> None:
@@ -246,12 +254,13 @@ class Recovery:
 
     def update_one(self, time: float, x: float, y: float, arrived: bool = False,
                    goal: tuple[float, float] | None = None, heading: float = 0.0,
-                   turn_radius: float = _TURN_RADIUS, seen: Callable[[], tuple[list, list]] | None = None) -> bool:
+                   turn_radius: float = _TURN_RADIUS, seen: Callable[[], tuple[list, list, list]] | None = None) -> bool:
         """:meth:`update` for a watch of one agent (an agent process watching itself), in
         plain floats: numpy's per-call cost would be most of it. The same arithmetic, so
         the same answers to the last bit (a test holds the two together). ``seen``, for the
         knots: called when the agent stalls, the neighbours it sees (``[[x, y, ...], ...]``
-        [m], as :meth:`update` chooses them with ``sensing``) and which of them have arrived.
+        [m], as :meth:`update` chooses them with ``sensing``), which of them have arrived, and
+        their ids.
         :meth:`policy_goal` then gives the goal its policy sees."""
         if len(self.anchor) != 1:
             raise ValueError("update_one is for a Recovery of one agent")
@@ -267,10 +276,11 @@ class Recovery:
             self.anchor_time[0] = time + p.back_off_time  # the watch restarts when it ends
             backing = True
             if p.knot_detour and seen is not None and not arrived:
-                rows, flags = seen()
+                rows, flags, ids = seen()
                 if knotted_by(x, y, float(heading), rows, flags, p.knot_range):
                     self.knotted[0] = True
                     self.knot_until[0] = time + p.back_off_time + p.knot_time
+                    self.knot_members[0] = frozenset(j for j, parked in zip(ids, flags) if not parked)
         self.knotted[0] = bool(self.knotted[0]) and not arrived and time < float(self.knot_until[0])
         if goal is not None and p.escape:
             self._watch_orbit_one(time, x, y, float(goal[0]), float(goal[1]), float(heading), turn_radius,

@@ -120,7 +120,7 @@ class Simulator:
         goals = self.recovery.policy_goals(targets)  # an orbit's escape waypoint, or the target
         if self.recovery.params.detour:  # round the neighbours parked in the way (rlorca.detour)
             p, form = self.params, self.recovery.params.detour_round
-            # Knotted agents (rlorca.recovery, "Knots") go round every neighbour they see, in open space.
+            # Knotted agents (rlorca.recovery, "Knots") go round their knot too, in open space.
             knotted = self.recovery.knotted & ~(self.metrics.arrived | backing)
             if self.obstacles:
                 knotted = np.zeros_like(knotted)
@@ -129,9 +129,11 @@ class Simulator:
                                  p.max_neighbours, p.sensing_range, p.standing_speed, p.safety_margin,
                                  None if form == "standing" else self.metrics.arrived,
                                  priorities(self.scenario.seed, self.ids) if form == "priority" else None)
-            if knotted.any():
-                goals = detour_goals(positions, goals, self.fleet.radii, self.velocities, knotted, p.max_neighbours,
-                                     p.sensing_range, p.standing_speed, p.safety_margin, np.ones(len(positions), bool))
+            for i in np.flatnonzero(knotted).tolist():  # round its knot and the parked ones, each its own walls
+                walls = self.metrics.arrived.copy()
+                walls[sorted(self.recovery.knot_members[i])] = True
+                goals = detour_goals(positions, goals, self.fleet.radii, self.velocities, np.arange(len(positions)) == i,
+                                     p.max_neighbours, p.sensing_range, p.standing_speed, p.safety_margin, walls)
         self.policy_goals = goals
         # Each agent's symmetry breaker, as its agent process computes it (rlorca.nudge).
         perturbation = nudges(self.scenario.seed, self.ids, self.tick) if self.params.nudge else None

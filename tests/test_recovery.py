@@ -311,7 +311,7 @@ def test_the_knot_test_sees_only_a_neighbour_still_driving_just_in_front():
 def test_an_agent_stalled_nose_to_nose_with_one_still_driving_is_knotted_until_knot_time_after_its_back_off():
     # Agent 0 heads +x at the origin, agent 1 stands 0.56 m ahead (not arrived), agent 2
     # stands 3 m away with nobody near it: only 0 is knotted when the watch fires.
-    params = RecoveryParams(stall_time=1.0, patience_spread=0.0, back_off_time=1.0, knot_time=2.0)
+    params = RecoveryParams(stall_time=1.0, patience_spread=0.0, back_off_time=1.0, knot_time=2.0, knot_detour=True)
     positions = np.array([[0.0, 0.0], [0.56, 0.0], [3.0, 3.0]])
     headings = np.array([0.0, np.pi / 2, 0.0])  # agent 1 faces +y: nobody in front of it
     goals = positions + 5.0
@@ -339,7 +339,7 @@ def test_the_knot_watch_of_one_agent_matches_its_row_of_everyone():
     """An agent process watches itself from its view (update_one with the neighbours it
     sees); it must be knotted exactly when the simulator's watch of all agents knots it."""
     rng = np.random.default_rng(5)
-    n, params = 8, RecoveryParams(stall_time=0.3, back_off_time=0.2, knot_time=0.5, knot_range=1.2)
+    n, params = 8, RecoveryParams(stall_time=0.3, back_off_time=0.2, knot_time=0.5, knot_range=1.2, knot_detour=True)
     k_nearest, sensing_range = 3, 2.0
     positions = rng.uniform(0.0, 2.5, (n, 2))
     everyone = Recovery(positions, params)
@@ -357,17 +357,21 @@ def test_the_knot_watch_of_one_agent_matches_its_row_of_everyone():
                 d = [float(np.sum((positions[j] - positions[i]) ** 2)) for j in others]
                 near = sorted(sorted(range(len(others)), key=lambda m: (d[m], m))[:k_nearest])
                 near = [m for m in near if d[m] < sensing_range ** 2]
-                return ([positions[others[m]].tolist() for m in near], [bool(arrived[others[m]]) for m in near])
+                return ([positions[others[m]].tolist() for m in near], [bool(arrived[others[m]]) for m in near],
+                        [others[m] for m in near])
             alone[i].update_one(k * 0.05, *positions[i].tolist(), bool(arrived[i]), tuple(goals[i]),
                                 float(headings[i]), seen=seen)
             assert bool(alone[i].knotted[0]) == bool(everyone.knotted[i]), (k, i)
+            if everyone.knotted[i]:  # and its knot: the same neighbours still driving
+                assert alone[i].knot_members[0] == everyone.knot_members[i], (k, i)
         knots += int(everyone.knotted.sum())
     assert knots > 0
 
 
 def test_knotted_agents_head_on_go_round_each_other_in_the_simulator(goal_seeker):
     # Two agents nose to nose 0.6 m apart at rest, each with its goal beyond the other:
-    # both stall, back off, are knotted, and their policy is shown a way round the other.
+    # both stall, back off, are knotted, and their policy is shown a way round the other
+    # (each the other's knot: it has not arrived).
     starts = np.array([[0.0, 0.0, 0.0, 0.0], [0.6, 0.0, np.pi, 0.0]])
     goals = np.array([[4.0, 0.0], [-3.4, 0.0]])
     scenario = Scenario("head-on", starts, goals, 8.0, 1.0, 0)

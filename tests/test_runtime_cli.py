@@ -40,9 +40,9 @@ def _summary(run_dir):
     # detours round parked agents (rlorca.detour, on by default; each agent is told its
     # neighbours' arrival in the view): tests/test_detour.py counts them in this run
     (("--scenario", "random", "--agents", "6", "--spacing", "2.5", "--seed", "3"), False),
-    # knotted agents (stalled nose to nose with one still driving) detour round every
-    # neighbour they see (rlorca.recovery, "Knots"): 149 knotted agent-ticks in this run
-    (("--scenario", "random", "--agents", "6", "--spacing", "2.5", "--seed", "0"), False),
+    # knotted agents (stalled nose to nose with one still driving) detour round their knot
+    # (rlorca.recovery, "Knots", a switch): knotted agent-ticks with the goal moved in this run
+    (("--scenario", "random", "--agents", "6", "--spacing", "2.5", "--seed", "0", "--params", "knots.json"), False),
     # and the earlier form, round standing agents (the ablation's)
     (("--scenario", "random", "--agents", "6", "--spacing", "2.5", "--seed", "3", "--params", "standing.json"),
      False),
@@ -55,6 +55,7 @@ def test_lockstep_launch_is_exact_against_eval(tmp_path, scenario, from_setup):
     eval's (which steps in lockstep), `swarm eval --setup` from the launch's."""
     (tmp_path / "standing.json").write_text('{"detour_round": "standing"}')
     (tmp_path / "priority.json").write_text('{"detour_round": "priority"}')
+    (tmp_path / "knots.json").write_text('{"knot_detour": true}')
     eval_dir, launch_dir = tmp_path / "eval", tmp_path / "launch"
     ran = run_swarm("eval", *scenario, "--headless", "--out", eval_dir, cwd=tmp_path)
     assert ran.returncode == 0, ran.stderr

@@ -428,8 +428,9 @@ class Agent:
         goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
         if cfg.recovery.detour and not (view.arrived or backing):
             # round the neighbours parked in the way (rlorca.detour), or, knotted (rlorca.recovery,
-            # "Knots"; in open space only), round every neighbour it sees
-            goal = self._detour(view, goal, bool(self.recovery.knotted[0]) and not cfg.obstacles)
+            # "Knots"; in open space only), round its knot too
+            knot = self.recovery.knot_members[0] if self.recovery.knotted[0] and not cfg.obstacles else None
+            goal = self._detour(view, goal, knot)
         nudge = self._nudge(view.tick + lead) if params.nudge else 0.0  # the tick it is for
         nbr_radii = None if cfg.fleet is None else self.radii[view.nbr_ids]
         # Data `lead` ticks old: its own state rolled forward over the actions it has sent for
@@ -528,26 +529,29 @@ class Agent:
         accel, limit = -view.state[3].item() / self.config.dt, self._max_accel
         return 0.0, (-limit if accel < -limit else limit if accel > limit else accel)
 
-    def _seen(self, view: View) -> tuple[list, list]:
+    def _seen(self, view: View) -> tuple[list, list, list]:
         """The neighbours the decision sees in ``view`` (its K nearest in range, in id order) as
-        rows ``[x, y, vx, vy]``, and which of them have arrived: for the knot watch."""
+        rows ``[x, y, vx, vy]``, which of them have arrived, and their ids: for the knot watch."""
         p = self.config.decision
         rows = view.nbr.tolist()
         seen = sorted(_nearest_within(view.state.tolist(), rows, p.max_neighbours, p.sensing_range))
-        flags = view.nbr_arrived.tolist()
-        return [rows[j] for j in seen], [flags[j] for j in seen]
+        flags, ids = view.nbr_arrived.tolist(), view.nbr_ids.tolist()
+        return [rows[j] for j in seen], [flags[j] for j in seen], [ids[j] for j in seen]
 
-    def _detour(self, view: View, target: np.ndarray, knotted: bool = False) -> np.ndarray:
+    def _detour(self, view: View, target: np.ndarray, knot: frozenset | None = None) -> np.ndarray:
         """:func:`rlorca.detour.detour_goal` from the view as it came (not rolled forward):
         its K nearest neighbours in range, in id order, as the simulator gives them. Round
         parked neighbours only (the default), none of them parked among those: the target
         itself, found in floats (what detour_goal gives then, without its numpy calls). In
         the "priority" form the walls are rlorca.detour.wall_mask's, then as parked ones;
-        ``knotted``, every neighbour seen is a wall."""
+        ``knot`` (the ids of its knot, rlorca.recovery), those are walls as the parked ones are."""
         p = self.config.decision
-        form = "knot" if knotted else self.config.recovery.detour_round
+        form = "knot" if knot is not None else self.config.recovery.detour_round
         parked_only = form in ("parked", "knot")
-        flags = view.nbr_arrived.tobytes() if not knotted else b"\x01" * len(view.nbr_arrived)
+        flags = view.nbr_arrived.tobytes()
+        if knot is not None:
+            flags = bytes(1 if parked or j in knot else 0
+                          for parked, j in zip(view.nbr_arrived.tolist(), view.nbr_ids.tolist()))
         if parked_only and b"\x01" not in flags:
             return target
         own, rows = view.state.tolist(), view.nbr.tolist()
@@ -572,8 +576,8 @@ class Agent:
         from rlorca.detour import detour_goal
 
         seen = np.array(seen, dtype=np.int64)
-        if walls is None and knotted:
-            walls = np.ones(len(seen), dtype=bool)
+        if walls is None and knot is not None:
+            walls = np.frombuffer(flags, dtype=np.uint8)[seen].astype(bool)
         elif walls is None:
             walls = view.nbr_arrived[seen] if parked_only else None
         return detour_goal(view.state[:2], view.velocity, target, float(self.robot.radius), view.nbr[seen, :2], view.nbr[seen, 2:],
