@@ -77,8 +77,10 @@ def measure(n: int, args: argparse.Namespace, base: Path, echo: bool) -> dict[st
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--agents", type=int, nargs="+", default=[20, 50, 100, 150, 200],
-                        help="N of the runs (default 20 50 100 150 200: every target)")
+    parser.add_argument("--agents", type=int, nargs="*", default=[20, 50, 100, 150, 200],
+                        help="N of the runs (default 20 50 100 150 200: every target; none: only the tables "
+                             "from geometry and in process, e.g. --agents --sweep 20 100 --run-views for "
+                             "answer() to fresh and old views, with --no-write)")
     parser.add_argument("--seconds", type=float, default=15.0, help="simulated seconds per run (--max-time)")
     parser.add_argument("--scenario", default="random")
     parser.add_argument("--method", default="rl-orca")
