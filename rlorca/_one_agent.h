@@ -197,7 +197,7 @@ typedef struct {
     PyObject_HEAD
     Params p;
     Statuses st;
-    int method, k_max, slots, have_policy, have_map;
+    int method, k_max, slots, have_policy, have_map, ready; /* ready: made, every check passed */
     const Model *model;
     Policy pol;
     ObstacleMap om;
@@ -308,6 +308,7 @@ static int one_agent_init(OneAgentObject *self, PyObject *args, PyObject *kwargs
         PyErr_NoMemory();
         return -1;
     }
+    self->ready = 1;
     return 0;
 }
 
@@ -368,6 +369,10 @@ static Py_ssize_t read_pending(OneAgentObject *self, PyObject *obj) {
  * action[1], combined[0], combined[1], violation, backing): what an agent process sends of it
  * (the `orca` method's action and combined are its robot's tracking, in Python: 0 here). */
 static PyObject *one_agent_decide(OneAgentObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (!self->ready) {
+        PyErr_SetString(PyExc_TypeError, "OneAgent.decide: the OneAgent was not made (OneAgent(...) failed)");
+        return NULL;
+    }
     if (nargs != 9 && nargs != 11) {
         PyErr_SetString(PyExc_TypeError, "OneAgent.decide takes 9 or 11 arguments");
         return NULL;
@@ -439,6 +444,10 @@ done:
 /* binding(tol) -> how many of the last decision's lines in action space bind at its action,
  * |rows u - rhs| <= tol with u = action / action_scale: swarm.diagnostics.binding_count */
 static PyObject *one_agent_binding(OneAgentObject *self, PyObject *arg) {
+    if (!self->ready) {
+        PyErr_SetString(PyExc_TypeError, "OneAgent.binding: the OneAgent was not made (OneAgent(...) failed)");
+        return NULL;
+    }
     double tol = PyFloat_AsDouble(arg), scale[2];
     if (tol == -1.0 && PyErr_Occurred()) return NULL;
     self->model->action_scale(&self->p, scale);

@@ -573,9 +573,9 @@ def _kernel_problem() -> str | None:
     names = getattr(_kernel, "PARAMS", ())
     if set(names) != set(_KERNEL_PARAMS) or tuple(getattr(_kernel, "STATUSES", ())) != tuple(s.name for s in Status) \
             or tuple(getattr(_kernel, "METHODS", ())) != tuple(m.value for m in Method) \
-            or tuple(getattr(_kernel, "MODELS", ())) != tuple(MODELS):
-        return ("the built rlorca/_kernel is out of date with rlorca.decision (parameters, statuses, methods or "
-                "robot models differ; rebuild it with pip install -e .)")
+            or tuple(getattr(_kernel, "MODELS", ())) != tuple(MODELS) or not hasattr(_kernel, "OneAgent"):
+        return ("the built rlorca/_kernel is out of date with rlorca.decision (parameters, statuses, methods, "
+                "robot models or its one-agent entry differ; rebuild it with pip install -e .)")
     return None
 
 

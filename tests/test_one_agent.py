@@ -203,6 +203,9 @@ def test_one_agent_refuses_what_it_cannot_read(make_policy):
     one_int = decide(np.zeros(4, dtype=np.int64), [0, 0], (1, 1), [[3, 0]], [[0, 0]], policy=policy)
     one_float = decide(np.zeros(4), np.zeros(2), np.ones(2), np.array([[3.0, 0.0]]), np.zeros((1, 2)), policy=policy)
     assert np.array_equal(one_int.action, one_float.action)
+    with pytest.raises(TypeError, match="not made"):  # never made, or its making failed: refused, not a crash
+        _kernel.OneAgent.__new__(_kernel.OneAgent).decide(state, np.zeros(2), np.ones(2), nothing, nothing, None,
+                                                          False, False, 0.0)
     with pytest.raises(ValueError, match="do not describe one map"):
         _kernel.OneAgent(params=decision._kernel_params(decision.DecisionParams(), MODELS["bicycle"](), 1.0, 0.05,
                                                         Method.ORCA), policy=None, radius=0.25,
