@@ -26,7 +26,7 @@ half-planes and the QP stay in charge, and arrival is measured against the real 
 
 The state is per agent (where and when it last moved, how close it has come to its goal),
 so the watch is the one stateful part of a decision; the simulator keeps one
-:class:`Recovery` for all agents, an agent process one for itself. The clock is the
+:class:`Recovery` for all agents, an agent process a :class:`OneRecovery` for itself. The clock is the
 simulated time passed in.
 """
 
@@ -192,61 +192,82 @@ class Recovery:
         escaping an orbit, ``goals (N, 2)`` for the others."""
         return np.where(self.escaping[:, None], self.waypoint, np.asarray(goals, dtype=float))
 
+
+class OneRecovery:
+    """The watch of one agent (``agent_id``, starting at ``(x, y)``), kept in Python floats:
+    an agent process watching itself, every tick, where numpy's cost per call on arrays of
+    one would be most of it. :meth:`update_one` and :meth:`policy_goal` are
+    :meth:`Recovery.update` and :meth:`Recovery.policy_goals` of its row, the same
+    arithmetic, so the same answers to the last bit (tests/test_recovery.py holds them
+    together); its attributes are the row's (``anchor`` a pair, the others numbers)."""
+
+    def __init__(self, x: float, y: float, params: RecoveryParams = RecoveryParams(), time: float = 0.0,
+                 agent_id: int = 0) -> None:
+        self.params = params
+        self.anchor = (float(x), float(y))
+        self.anchor_time = float(time)
+        self.until = -math.inf
+        spread = (int(agent_id) * 0.6180339887498949) % 1.0
+        self.patience = params.stall_time * (1.0 + params.patience_spread * spread)
+        self.closest = math.inf
+        self.closest_time = float(time)
+        self.escaping = False
+        self.escape_until = -math.inf
+        self.waypoint = (0.0, 0.0)
+        self.last_position = (float(x), float(y))
+        self.travelled = 0.0
+
     def update_one(self, time: float, x: float, y: float, arrived: bool = False,
                    goal: tuple[float, float] | None = None, heading: float = 0.0,
                    turn_radius: float = _TURN_RADIUS) -> bool:
-        """:meth:`update` for a watch of one agent (an agent process watching itself), in
-        plain floats: numpy's per-call cost would be most of it. The same arithmetic, so
-        the same answers to the last bit (a test holds the two together).
-        :meth:`policy_goal` then gives the goal its policy sees."""
-        if len(self.anchor) != 1:
-            raise ValueError("update_one is for a Recovery of one agent")
+        """:meth:`Recovery.update` of this agent at ``(x, y)``: whether it backs off in the
+        decision about to be taken. :meth:`policy_goal` then gives the goal its policy sees."""
         p = self.params
-        dx, dy = x - float(self.anchor[0, 0]), y - float(self.anchor[0, 1])
-        backing = time < float(self.until[0])
+        dx, dy = x - self.anchor[0], y - self.anchor[1]
+        backing = time < self.until
         reset = math.sqrt(dx * dx + dy * dy) >= p.stall_distance or backing or bool(arrived)
         if reset:
-            self.anchor[0, 0], self.anchor[0, 1] = x, y
-            self.anchor_time[0] = time
-        if p.enabled and not reset and time - float(self.anchor_time[0]) >= float(self.patience[0]) - 1e-9:
-            self.until[0] = time + p.back_off_time
-            self.anchor_time[0] = time + p.back_off_time  # the watch restarts when it ends
+            self.anchor = (x, y)
+            self.anchor_time = time
+        if p.enabled and not reset and time - self.anchor_time >= self.patience - 1e-9:
+            self.until = time + p.back_off_time
+            self.anchor_time = time + p.back_off_time  # the watch restarts when it ends
             backing = True
         if goal is not None and p.escape:
-            self._watch_orbit_one(time, x, y, float(goal[0]), float(goal[1]), float(heading), turn_radius,
-                                  bool(arrived), backing)
+            self._watch_orbit(time, x, y, float(goal[0]), float(goal[1]), float(heading), turn_radius,
+                              bool(arrived), backing)
         return backing and not arrived
 
-    def _watch_orbit_one(self, time: float, x: float, y: float, gx: float, gy: float, heading: float,
-                         turn_radius: float, arrived: bool, backing: bool) -> None:
+    def _watch_orbit(self, time: float, x: float, y: float, gx: float, gy: float, heading: float,
+                     turn_radius: float, arrived: bool, backing: bool) -> None:
         p = self.params
         dx, dy = x - gx, y - gy
         dist = math.sqrt(dx * dx + dy * dy)
-        mx, my = x - float(self.last_position[0, 0]), y - float(self.last_position[0, 1])
-        self.last_position[0, 0], self.last_position[0, 1] = x, y
-        travelled = float(self.travelled[0]) + math.sqrt(mx * mx + my * my)
-        escaping = bool(self.escaping[0])
-        ending = escaping and (dist >= p.escape_end or time >= float(self.escape_until[0]) or arrived)
+        mx, my = x - self.last_position[0], y - self.last_position[1]
+        self.last_position = (x, y)
+        travelled = self.travelled + math.sqrt(mx * mx + my * my)
+        escaping = self.escaping
+        ending = escaping and (dist >= p.escape_end or time >= self.escape_until or arrived)
         escaping = escaping and not ending
-        reset = (dist > p.escape_end or dist < float(self.closest[0]) - p.orbit_progress or escaping or ending
+        reset = (dist > p.escape_end or dist < self.closest - p.orbit_progress or escaping or ending
                  or backing or arrived)
-        start = (not reset and float(self.closest[0]) <= p.orbit_range
-                 and time - float(self.closest_time[0]) >= p.orbit_time - 1e-9 and travelled >= p.orbit_travel
+        start = (not reset and self.closest <= p.orbit_range
+                 and time - self.closest_time >= p.orbit_time - 1e-9 and travelled >= p.orbit_travel
                  and inside_turning_circle(x, y, heading, gx, gy, turn_radius))
         if reset or start:
-            self.closest[0], self.closest_time[0] = dist, time
+            self.closest, self.closest_time = dist, time
             travelled = 0.0
-        self.travelled[0] = travelled
+        self.travelled = travelled
         if start:
             ux, uy = (dx / dist, dy / dist) if dist > 1e-9 else (1.0, 0.0)
-            self.waypoint[0, 0], self.waypoint[0, 1] = gx + p.escape_distance * ux, gy + p.escape_distance * uy
-            self.escape_until[0] = time + p.escape_time
+            self.waypoint = (gx + p.escape_distance * ux, gy + p.escape_distance * uy)
+            self.escape_until = time + p.escape_time
             escaping = True
-        self.escaping[0] = escaping
+        self.escaping = escaping
 
     def policy_goal(self, goal) -> np.ndarray:
-        """:meth:`policy_goals` for a watch of one agent: ``(2,)``."""
-        return self.waypoint[0].copy() if self.escaping[0] else np.asarray(goal, dtype=float)
+        """:meth:`Recovery.policy_goals` for this agent: ``(2,)``."""
+        return np.array(self.waypoint) if self.escaping else np.asarray(goal, dtype=float)
 
 
 def inside_turning_circle(x: float, y: float, psi: float, gx: float, gy: float, radius: float) -> bool:

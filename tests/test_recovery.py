@@ -11,7 +11,7 @@ from rlorca.dynamics.bicycle import DT, BicycleParams
 from rlorca.decision import DecisionParams, decide, decide_batch
 from rlorca.neighbours import neighbour_table
 from rlorca.orca import orca_lines
-from rlorca.recovery import Recovery, RecoveryParams, back_off_target
+from rlorca.recovery import OneRecovery, Recovery, RecoveryParams, back_off_target
 
 SOLVER_TOL = 1e-9  # [rad, m/s^2] one agent (compiled) against a batch (the reference): both solve the QP exactly
 from rlorca.scenarios import Scenario
@@ -182,7 +182,7 @@ def test_an_agent_watching_itself_behaves_as_its_row_of_everyone():
     n, params = 5, RecoveryParams(stall_time=0.3, back_off_time=0.2)
     everyone = Recovery(np.zeros((n, 2)), params)
     alone = [Recovery(np.zeros((1, 2)), params, ids=np.array([i])) for i in range(n)]
-    scalar = [Recovery(np.zeros((1, 2)), params, ids=np.array([i])) for i in range(n)]
+    scalar = [OneRecovery(0.0, 0.0, params, agent_id=i) for i in range(n)]
     positions = np.zeros((n, 2))
     backed = 0
     for k in range(200):
@@ -192,8 +192,16 @@ def test_an_agent_watching_itself_behaves_as_its_row_of_everyone():
         for i in range(n):
             assert alone[i].update(k * 0.05, positions[i : i + 1], arrived[i : i + 1])[0] == together[i]
             assert scalar[i].update_one(k * 0.05, *positions[i], bool(arrived[i])) == together[i]
+            _assert_the_row(scalar[i], everyone, i)
         backed += int(together.sum())
     assert backed > 0  # the walk stalls often enough for agents to back off
+
+
+def _assert_the_row(one: OneRecovery, everyone: Recovery, i: int) -> None:
+    """Every part of the watch of one agent, in floats, is row ``i`` of the watch of all, to the bit."""
+    for name in ("anchor", "anchor_time", "until", "patience", "closest", "closest_time", "escaping",
+                 "escape_until", "waypoint", "last_position", "travelled"):
+        assert np.array_equal(getattr(one, name), getattr(everyone, name)[i]), name
 
 
 # -- the orbit watch -------------------------------------------------------------------------
@@ -261,7 +269,7 @@ def test_the_orbit_watch_of_one_agent_matches_its_row_of_everyone():
     positions = rng.uniform(-0.3, 0.3, (n, 2))
     goals = rng.uniform(-0.5, 0.5, (n, 2))
     everyone = Recovery(positions, params)
-    scalar = [Recovery(positions[i : i + 1], params, ids=np.array([i])) for i in range(n)]
+    scalar = [OneRecovery(*positions[i].tolist(), params, agent_id=i) for i in range(n)]
     headings = rng.uniform(-np.pi, np.pi, n)
     escapes = 0
     for k in range(400):
@@ -275,7 +283,8 @@ def test_the_orbit_watch_of_one_agent_matches_its_row_of_everyone():
         for i in range(n):
             one = scalar[i].update_one(k * DT, *positions[i], False, goals[i], headings[i], BIKE.min_turn_radius)
             assert one == together[i]
-            assert scalar[i].escaping[0] == everyone.escaping[i]
+            assert scalar[i].escaping == everyone.escaping[i]
+            _assert_the_row(scalar[i], everyone, i)
             np.testing.assert_array_equal(scalar[i].policy_goal(goals[i]), seen[i])
         escapes += int(everyone.escaping.sum())
     assert escapes > 0

@@ -30,7 +30,7 @@ def _timed(function, part):
 
 
 def _install(agent_module) -> None:
-    from rlorca.recovery import Recovery
+    from rlorca.recovery import OneRecovery
 
     Agent = agent_module.Agent
     answer, timed_puts = Agent.answer, {}
@@ -45,11 +45,11 @@ def _install(agent_module) -> None:
     for owner, name, part in ((agent_module, "_take", "take the samples"), (Agent, "_stop_why", "the loop's checks"),
                               (Agent, "_run_ended", "run ended?"),
                               (agent_module, "unpack_view", "decode the view"),
-                              (Recovery, "update_one", "recovery"), (Agent, "_predict", "planning the lead"),
+                              (OneRecovery, "update_one", "recovery"), (Agent, "_predict", "planning the lead"),
                               (Agent, "_report", "diagnostics record"), (agent_module, "pack_action", "pack the action"),
                               (Agent, "_brake", "brake"),
                               (Agent, "answer", "answer()"), (agent_module, "binding_count", "summary record"),
-                              (Recovery, "policy_goal", "policy goal"), (Agent, "_detour", "detour")):
+                              (OneRecovery, "policy_goal", "policy goal"), (Agent, "_detour", "detour")):
         setattr(owner, name, _timed(getattr(owner, name), part))
     init, run = Agent.__init__, Agent.run
 

@@ -3,7 +3,7 @@
 It asks the world for the run's configuration (``swarm/<run>/config``: method, parameters,
 the policy's bytes), declares its liveliness token, listens to its own view key alone and
 answers every view with an action: :func:`rlorca.decision.decide` on what the view holds,
-with its own :class:`rlorca.recovery.Recovery` (the one stateful part of a decision). It
+with its own :class:`rlorca.recovery.OneRecovery` (the one stateful part of a decision). It
 knows nothing of the agents the world did not tell it about.
 
 What arrives on the view key waits in Zenoh's own ring channel (at most :data:`VIEW_QUEUE`
@@ -267,10 +267,10 @@ class Agent:
         self._answers: dict[int, tuple[View, bytes]] = {}  # view tick -> (the view, the payload sent)
         from rlorca.decision import decide, one_agent, stale_margins
         from rlorca.nudge import nudger
-        from rlorca.recovery import Recovery
+        from rlorca.recovery import OneRecovery
         from rlorca.routes import RouteFollower
 
-        self._decide, self._Recovery, self._stale_margins = decide, Recovery, stale_margins
+        self._decide, self._Recovery, self._stale_margins = decide, OneRecovery, stale_margins
         self._nudge = nudger(config.seed, agent_id)  # rlorca.nudge.nudge(seed, id, tick), of the tick
         self._one_agent = one_agent
         self._fast: dict[int, Any] = {}  # lead -> rlorca.decision.one_agent of its parameters, None: decide()
@@ -409,7 +409,7 @@ class Agent:
         started = self._timer()
         now = view.tick * cfg.dt  # [s] simulated
         if self.recovery is None:
-            self.recovery = self._Recovery(view.state[None, :2], cfg.recovery, time=now, ids=np.array([self.id]))
+            self.recovery = self._Recovery(*view.state.tolist()[:2], cfg.recovery, time=now, agent_id=self.id)
         target = view.goal if self.route is None else self.route.targets(view.state[None, :2], view.goal[None])[0]
         x, y, heading = view.state.tolist()[:3]
         backing = self.recovery.update_one(now, x, y, view.arrived, target, heading, self._min_turn_radius)
