@@ -107,8 +107,8 @@ class Recovery:
     """Stall watch and back-off timers for N agents that start at ``positions (N, 2)``.
 
     ``ids (N,)`` are the agents' ids, which set their patience (default ``0 .. N-1``); an
-    agent process watches itself alone, ``Recovery(position[None], ids=[agent_id])``, and
-    behaves exactly as row ``agent_id`` of the simulator's watch of everyone."""
+    agent process watches itself alone with a :class:`OneRecovery`, which behaves exactly as
+    row ``agent_id`` of the simulator's watch of everyone."""
 
     def __init__(self, positions: np.ndarray, params: RecoveryParams = RecoveryParams(), time: float = 0.0,
                  ids: np.ndarray | None = None):
