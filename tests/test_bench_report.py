@@ -33,6 +33,21 @@ def test_template_paragraphs_become_one_line_and_tables_stay_as_they_are():
     assert fill(parts["a"], {"x": 2}) == "One paragraph 2.\n\n| t |\n| --- |\n\n- item\n- 2"
 
 
+def test_the_cpu_target_says_not_measured_when_the_samples_saw_no_cpu():
+    """A run too short for /proc's 10 ms clock ticks reads 0 ms of CPU a tick: the target's
+    line says it was not measured rather than dropping out of the page; with figures it
+    gives the ratio."""
+    from runtime_bench.analysis import verdicts
+
+    real = {"n": 2, "failed": False, "cpu_ms_per_tick": 0.0, "view_bytes": 100.0}
+    echo = {"n": 2, "failed": False, "cpu_ms_per_tick": 0.0}
+    lines = [line for line in verdicts([real], {2: echo}) if "the echo agent's" in line]
+    assert len(lines) == 1 and "not measured" in lines[0]
+    lines = [line for line in verdicts([dict(real, cpu_ms_per_tick=0.65)], {2: dict(echo, cpu_ms_per_tick=0.5)})
+             if "the echo agent's" in line]
+    assert lines == ["- An agent's CPU per tick at most 1.3 x the echo agent's: **met**: x1.30 at 2."]
+
+
 def test_the_runtime_benchmark_runs_echo_and_real_agents_on_a_tiny_size():
     """Two agents for 1 s, echo floor then real agents (nothing timed: the machine's load
     and the figures may be anything, the document must come out whole)."""

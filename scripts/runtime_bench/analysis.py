@@ -204,11 +204,14 @@ def verdicts(results: list[dict[str, Any]], floors: dict[int, dict[str, Any]] | 
     ratios = [(n, r["cpu_ms_per_tick"] / floors[n]["cpu_ms_per_tick"]) for n, r in by_n.items()
               if not r["failed"] and n in floors and not floors[n]["failed"]
               and r["cpu_ms_per_tick"] and floors[n]["cpu_ms_per_tick"]]
+    label = f"- An agent's CPU per tick at most {CPU_RATIO:g} x the echo agent's"
     if ratios:
         met = all(x <= CPU_RATIO for _, x in ratios)
-        out.append(f"- An agent's CPU per tick at most {CPU_RATIO:g} x the echo agent's: "
-                   f"{'**met**' if met else '**not met**'}: "
+        out.append(f"{label}: {'**met**' if met else '**not met**'}: "
                    + ", ".join(f"x{x:.2f} at {n}" for n, x in ratios) + ".")
+    elif results:  # a run too short for the /proc samples to see CPU (clock ticks of 10 ms), or failed
+        out.append(f"{label}: not measured (no real run with an echo floor beside it whose agents' CPU "
+                   "the samples saw).")
     if sweep:
         worst = max(sweep, key=lambda s: s["answer_old_us"] / s["answer_us"])
         x = worst["answer_old_us"] / worst["answer_us"]
