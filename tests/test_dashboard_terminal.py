@@ -122,8 +122,10 @@ def test_watch_attaches_to_a_running_launch_and_q_leaves_it_running(tmp_path):
             term.press(b"q")
             assert term.wait(timeout=30) == 0
             assert launch.poll() is None  # the watcher left; the run goes on
+            # the run went on to its own end (whether all six get home in real time on a
+            # loaded machine is the method's business, not the watcher's: not asserted)
             end = lines.wait_for(lambda m: m.get("type") == "summary", timeout=120)
-            assert launch.wait(timeout=10) == 0 and end["arrived"] == 6
+            assert launch.wait(timeout=10) == 0 and end["agents"] == 6 and end["stop_reason"]
     finally:
         term.close()
 

@@ -51,7 +51,7 @@ class Tmux:
                         if k in ("PYTHONPATH", "PYTHONUNBUFFERED", "SWARM_RUNTIME_DIR", "PATH"))
         self._count = getattr(self, "_count", 0) + 1
         status = self.directory / f"status-{self._count}"
-        pane = self("new-window", "-d", "-P", "-F", "#{pane_id}", "-t", "t",
+        pane = self("new-window", "-d", "-P", "-F", "#{pane_id}", "-t", "t:",  # "t:": the session, its next free index
                     f"env {line} {shlex.join(argv)}; echo $? > {shlex.quote(str(status))}").strip()
         self._status[pane] = status
         return pane
