@@ -48,6 +48,16 @@ def test_the_cpu_target_says_not_measured_when_the_samples_saw_no_cpu():
     assert lines == ["- An agent's CPU per tick at most 1.3 x the echo agent's: **met**: x1.30 at 2."]
 
 
+def test_the_real_time_factor_is_of_the_stepping_not_of_the_wait_after_it():
+    """The benchmark divides by the world's stepping_wall_time; a summary written before
+    that figure existed falls back on its wall_time."""
+    from runtime_bench.analysis import stepping_wall_time
+
+    assert stepping_wall_time({"wall_time": 17.0, "runtime": {"stepping_wall_time": 15.1}}) == 15.1
+    assert stepping_wall_time({"wall_time": 17.0, "runtime": {}}) == 17.0
+    assert stepping_wall_time({"wall_time": 17.0, "runtime": {"stepping_wall_time": None}}) == 17.0
+
+
 def test_the_runtime_benchmark_runs_echo_and_real_agents_on_a_tiny_size():
     """Two agents for 1 s, echo floor then real agents (nothing timed: the machine's load
     and the figures may be anything, the document must come out whole)."""

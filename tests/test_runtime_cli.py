@@ -100,6 +100,9 @@ def test_a_realtime_run_goes_to_its_end(tmp_path):
     assert s["arrived"] == 3 and s["collisions"] == 0
     # 20 Hz: the run took about as long in wall time as in simulated time.
     assert s["wall_time"] >= 0.9 * s["sim_time"]
+    # the stepping alone: from the first tick, within the run's wall time (which adds the
+    # wait for the last decision records and the log's close)
+    assert 0.9 * s["sim_time"] <= s["runtime"]["stepping_wall_time"] <= s["wall_time"]
     assert s["runtime"]["tick_latency_ms"]["p50"] is not None
 
 

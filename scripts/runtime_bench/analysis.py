@@ -29,6 +29,14 @@ def _pct(values: list[float], q: float) -> float:
     return s[lo] + (s[hi] - s[lo]) * (k - lo)
 
 
+def stepping_wall_time(summary: dict[str, Any]) -> float:
+    """[s] the run's stepping from its summary: ``runtime.stepping_wall_time`` (the world's
+    first tick to its loop's end), or for a summary written before that figure existed its
+    ``wall_time`` (which adds the wait for the last decision records, up to 2 s)."""
+    stepping = (summary.get("runtime") or {}).get("stepping_wall_time")
+    return float(stepping) if stepping is not None else float(summary["wall_time"])
+
+
 def analyse(n, summary, parts, launch_part, machine, bench_cpu, start, end, t_launch, live, tcp) -> dict[str, Any]:
     rt = summary["runtime"]
     agents = [p for p in parts.values() if p.role == "agent"]
@@ -92,7 +100,7 @@ def analyse(n, summary, parts, launch_part, machine, bench_cpu, start, end, t_la
     ticks = int(summary["ticks"])
     lat = rt["tick_latency_ms"]
     return {
-        "ticks": ticks, "wall_time": summary["wall_time"], "stop_reason": summary.get("stop_reason"),
+        "ticks": ticks, "wall_time": stepping_wall_time(summary), "stop_reason": summary.get("stop_reason"),
         "p50": lat["p50"], "p99": lat["p99"], "max": lat["max"],
         "decision_us": rt.get("decision_us"),
         "deadline_misses": summary["deadline_misses"],

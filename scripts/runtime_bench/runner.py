@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from runtime_bench import PERIOD, ROOT
-from runtime_bench.analysis import analyse
+from runtime_bench.analysis import analyse, stepping_wall_time
 from runtime_bench.sampler import (
     LaunchOutput,
     Liveliness,
@@ -201,10 +201,10 @@ def run_one(n: int, args: argparse.Namespace, base: Path, attempt: int = 1,
         return result
     result["failed"] = False
     start = reader.stepping_start
-    end = start + float(summary["wall_time"])
+    end = start + stepping_wall_time(summary)
     tcp, threads = _stepping(tcp, end), _stepping(threads, end)
     result.update(analyse(n, summary, parts, launch_part, machine, bench_cpu, start, end, t_launch, live, tcp))
-    result["threads_ms_per_tick"] = thread_split(threads, result["ticks"] / float(summary["wall_time"]))
+    result["threads_ms_per_tick"] = thread_split(threads, result["ticks"] / stepping_wall_time(summary))
     return result
 
 

@@ -159,6 +159,7 @@ class World:
         log = None
         start = self.clock()
         cpu_start: float | None = None  # [s] the world process's CPU time when stepping began
+        stepping: float | None = None  # [s] wall time from the first tick to the loop's end
         tick_start = 0
         with bus:
             self.bus = bus
@@ -175,7 +176,10 @@ class World:
                 if self._wait_for_agents():
                     start = self.started = self.clock()
                     cpu_start, tick_start = time.process_time(), self.sim.tick
-                    stop_reason = self._loop(log)
+                    try:
+                        stop_reason = self._loop(log)
+                    finally:
+                        stepping = self.clock() - start
                 else:
                     stop_reason = "interrupted"
             except KeyboardInterrupt:
@@ -200,6 +204,9 @@ class World:
                 stepped = self.sim.tick - tick_start if cpu_start is not None else 0
                 metrics["runtime"]["world_cpu_ms_per_tick"] = (
                     round((time.process_time() - cpu_start) / stepped * 1e3, 3) if stepped > 0 else None)
+                # the stepping alone, without the wait for the last decision records and the
+                # log's close that wall_time adds (up to 2 s more): what a real-time factor is of
+                metrics["runtime"]["stepping_wall_time"] = round(stepping, 3) if stepping is not None else None
                 summary = build_summary(described, metrics, wall_time=self.clock() - start,
                                         invalid_messages=self.invalid_messages,
                                         deadline_misses=self.book.deadline_misses)
