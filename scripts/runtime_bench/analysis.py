@@ -217,7 +217,7 @@ def verdicts(results: list[dict[str, Any]], floors: dict[int, dict[str, Any]] | 
         met = all(x <= CPU_RATIO for _, x in ratios)
         out.append(f"{label}: {'**met**' if met else '**not met**'}: "
                    + ", ".join(f"x{x:.2f} at {n}" for n, x in ratios) + ".")
-    elif results:  # a run too short for the /proc samples to see CPU (clock ticks of 10 ms), or failed
+    elif results and floors:  # echo floors ran, but too short for the /proc samples to see CPU (10 ms ticks), or failed
         out.append(f"{label}: not measured (no real run with an echo floor beside it whose agents' CPU "
                    "the samples saw).")
     if sweep:
