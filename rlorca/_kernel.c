@@ -42,7 +42,7 @@
     X(standing_speed)                                                                                   \
     X(standing_responsibility) X(safety_margin) X(alpha) X(beta) X(goal_gain) X(park_decel)             \
     X(approach_decel) X(reverse_speed) X(steer_weight) X(steer_weight_range) X(nudge)                   \
-    X(no_worse_than_braking) X(stopping_guard)                                                          \
+    X(no_worse_than_braking) X(stopping_guard) X(stopping_blend)                                      \
     X(l_f) X(l_r) X(max_speed) X(min_speed) X(max_steer) X(max_accel) X(max_yaw_rate)                   \
     X(goal_clip) X(dt) X(method) X(model)
 #define STATUSES(X) X(FREE) X(SOLVED) X(RELAXED) X(FALLBACK) X(ARRIVED) X(UNFILTERED) X(BRAKED)
@@ -1298,17 +1298,42 @@ static int stopping_path_blocked(const Params *p, const Model *m, const double *
     return 0;
 }
 
-/* DecisionParams.stopping_guard: brake (the park brake at max_accel, through the normalised
- * action as rlorca.decision.brake_action) where the stopping path is blocked */
+/* DecisionParams.stopping_guard, as rlorca.decision.stopping_guard_actions: where the physical
+ * `action` (the filter's normalised `u` times `scale`) is blocked, the brake (the park brake at
+ * max_accel, normalised as rlorca.decision.brake_action), or with DecisionParams.stopping_blend
+ * the action the largest fraction t of the way to u from the brake's acceleration under u's own
+ * turning command (from the brake itself where that is blocked too, or with
+ * no_worse_than_braking) that passes the rule, t from STOPPING_BLEND_STEPS halvings of [0, 1] */
+#define STOPPING_BLEND_STEPS 8
 static void stopping_guard(const Params *p, const Model *m, const double *state, const double *nbr_p,
                            const double *nbr_v, const double *nbr_r, int k, double radius, const double lo[2],
-                           const double hi[2], const double scale[2], double action[2]) {
+                           const double hi[2], const double scale[2], const double u[2], double action[2]) {
     if (p->stopping_guard == 0.0 || !stopping_path_blocked(p, m, state, action, nbr_p, nbr_v, nbr_r, k, radius))
         return;
-    double brake[2];
-    m->park(p, state, p->max_accel, lo, hi, brake);
-    action[0] = brake[0] / scale[0] * scale[0];
-    action[1] = brake[1] / scale[1] * scale[1];
+    double base[2];
+    m->park(p, state, p->max_accel, lo, hi, base);
+    base[0] /= scale[0];
+    base[1] /= scale[1];
+    double t_lo = 0.0, t_hi = 1.0;
+    if (p->stopping_blend != 0.0) {
+        double turning[2] = {u[0] * scale[0], base[1] * scale[1]};
+        if (p->no_worse_than_braking == 0.0 && !stopping_path_blocked(p, m, state, turning, nbr_p, nbr_v, nbr_r, k, radius))
+            base[0] = u[0];
+        double step[2] = {u[0] - base[0], u[1] - base[1]};
+        for (int it = 0; it < STOPPING_BLEND_STEPS; ++it) {
+            double mid = 0.5 * (t_lo + t_hi);
+            double trial[2] = {(base[0] + mid * step[0]) * scale[0], (base[1] + mid * step[1]) * scale[1]};
+            if (stopping_path_blocked(p, m, state, trial, nbr_p, nbr_v, nbr_r, k, radius))
+                t_hi = mid;
+            else
+                t_lo = mid;
+        }
+        action[0] = (base[0] + t_lo * step[0]) * scale[0];
+        action[1] = (base[1] + t_lo * step[1]) * scale[1];
+        return;
+    }
+    action[0] = base[0] * scale[0];
+    action[1] = base[1] * scale[1];
 }
 
 static void decide_agent(const Params *p, const Statuses *st, const Model *m, const Policy *pol, int method,
@@ -1457,7 +1482,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     }
     out->status[i] = st->FREE;
     if (!unsafe) {
-        stopping_guard(p, m, state, nbr_p, nbr_v, nbr_r, k, in->radius[i], lo, hi, scale, action);
+        stopping_guard(p, m, state, nbr_p, nbr_v, nbr_r, k, in->radius[i], lo, hi, scale, start, action);
         return;
     }
 
@@ -1473,7 +1498,7 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
                               &out->violation[i], scratch->qp);
     action[0] = best[0] * scale[0];
     action[1] = best[1] * scale[1];
-    stopping_guard(p, m, state, nbr_p, nbr_v, nbr_r, k, in->radius[i], lo, hi, scale, action);
+    stopping_guard(p, m, state, nbr_p, nbr_v, nbr_r, k, in->radius[i], lo, hi, scale, best, action);
 }
 
 /* ---- the Python entry point ------------------------------------------------------------------ */

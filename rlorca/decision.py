@@ -176,6 +176,11 @@ class DecisionParams:
     being feasible. On the density sweep (docs/density.md, "Safety"): no contact on the tuning
     set (25 before) for 45 agents fewer home, and none on the held-out set (33 before) for 97
     fewer; the results table stays clean."""
+    stopping_blend: bool = True
+    """Where ``stopping_guard`` finds the filter's action blocked, take the action the largest
+    fraction of the way from braking to it whose stopping path still fits
+    (:func:`stopping_guard_actions`) rather than braking outright: the same guarantee, and no
+    more braking than it needs."""
 
     def __post_init__(self) -> None:
         for name in ("sensing_range", "time_horizon", "standing_time_horizon", "time_horizon_obst", "goal_gain",
@@ -431,6 +436,46 @@ def stopping_path_blocked(states, actions, nbr_positions, nbr_velocities, nbr_ma
     return moving & np.any(ahead & (path[:, None] + theirs > free), axis=1)
 
 
+STOPPING_BLEND_STEPS = 8
+"""Bisection steps of ``DecisionParams.stopping_blend``: the fraction kept is exact to 1/256."""
+
+
+def stopping_guard_actions(states, actions, blocked, brake, nbr_positions, nbr_velocities, nbr_mask, radii, nbr_radii,
+                           bike: RobotModel, params: DecisionParams, dt: float) -> np.ndarray:
+    """The normalised actions ``(N, 2)`` after ``DecisionParams.stopping_guard``: where
+    ``blocked (N,)`` (:func:`stopping_path_blocked` of the filter's ``actions``), ``brake (N,
+    2)`` (:func:`brake_action`), or with ``stopping_blend`` the least braking that passes
+    the rule: from the brake's acceleration under the filter's own turning command (from the
+    brake itself where that does not pass either, and with ``no_worse_than_braking``, whose
+    guarantee holds on the segment from the brake to the filter's action, both ends no worse
+    than braking for any half-plane), the action the largest fraction ``t`` of
+    the way to the filter's that passes, ``t`` from :data:`STOPPING_BLEND_STEPS` halvings of
+    [0, 1] (0 where no fraction passes). Every action this returns passes the rule or is the
+    brake, and one bisection step further towards the filter's does not pass it."""
+    if not params.stopping_blend:
+        return np.where(blocked[:, None], brake, actions)
+    idx = np.flatnonzero(blocked)
+    states, aims = states[idx], actions[idx]
+    nbrs = (nbr_positions[idx], nbr_velocities[idx], nbr_mask[idx], radii[idx], nbr_radii[idx])
+
+    def passes(trial):
+        return ~stopping_path_blocked(states, trial * bike.action_scale, *nbrs, bike, dt, params.safety_margin)
+
+    base = brake[idx].copy()
+    if not params.no_worse_than_braking:  # there the segment from the brake keeps that guarantee too
+        turning = np.stack([aims[:, 0], base[:, 1]], axis=1)
+        base[:, 0] = np.where(passes(turning), aims[:, 0], base[:, 0])
+    step = aims - base
+    t_lo, t_hi = np.zeros(len(idx)), np.ones(len(idx))
+    for _ in range(STOPPING_BLEND_STEPS):
+        mid = 0.5 * (t_lo + t_hi)
+        ok = passes(base + mid[:, None] * step)
+        t_hi, t_lo = np.where(ok, t_hi, mid), np.where(ok, mid, t_lo)
+    out = actions.copy()
+    out[idx] = base + t_lo[:, None] * step
+    return out
+
+
 def brake_action(states, lo, hi, bike: RobotModel, dt: float) -> np.ndarray:
     """The normalised action ``(N, 2)`` the safety filter holds admissible when the
     constraints are infeasible: braking towards standing still as hard as the robot can
@@ -550,7 +595,10 @@ def decide_batch(
             if params.stopping_guard:  # brake where the two stopping paths would not fit in the gap
                 blocked = stopping_path_blocked(states, actions * scale, nbr_positions, nbr_velocities, nbr_mask,
                                                 radii, nbr_radii, bike, dt, params.safety_margin)
-                actions = np.where(blocked[:, None], brake_action(states, lo, hi, bike, dt), actions)
+                if np.any(blocked):
+                    actions = stopping_guard_actions(states, actions, blocked, brake_action(states, lo, hi, bike, dt),
+                                                     nbr_positions, nbr_velocities, nbr_mask, radii, nbr_radii, bike,
+                                                     params, dt)
         actions = actions * scale
 
     if np.any(arrived):

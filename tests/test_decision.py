@@ -357,6 +357,87 @@ def test_the_stopping_guard_brakes_where_both_stopping_paths_do_not_fit_in_the_w
                                      np.zeros((1, 1, 2)), mask, radii, nbr_radii, bike, 0.05, margin=0.03)[0]
 
 
+def test_the_blended_guard_brakes_only_as_far_as_the_rule_needs():
+    """DecisionParams.stopping_blend by hand (dt 0.05 s, max_accel 2 m/s^2, radii 0.25 m,
+    margin 0.03 m): a bicycle at 1 m/s straight along +x holding its speed, a neighbour
+    standing 0.85 m ahead (free way 0.32 m, the neighbour's reach 0.005 m: blocked, above).
+    At the mean speed w over the step the stopping path is 0.05 w + (w + 0.05)^2 / 4; it
+    fits in 0.315 m up to w = (-0.3 + sqrt(0.09 + 5.03)) / 2 = 0.98137 m/s, an acceleration
+    of (w - 1) / (0.05 / 2) = -0.745 m/s^2, a fraction 0.6274 of the way from the brake
+    (-2 m/s^2) to holding (0): the bisection keeps 160/256 of it, -0.75 m/s^2, straight wheels.
+    Braking outright (stopping_blend off) is -2 m/s^2."""
+    from rlorca.decision import brake_action, stopping_guard_actions
+
+    bike = BicycleParams()
+    states, hold = np.array([[0.0, 0.0, 0.0, 1.0]]), np.array([[0.0, 0.0]])
+    where, still = np.array([[[0.85, 0.0]]]), np.zeros((1, 1, 2))
+    radii, nbr_radii, mask = np.array([0.25]), np.array([[0.25]]), np.array([[True]])
+    lo, hi = bike.action_box(states, 0.05, np.zeros(1), np.full(1, bike.max_speed))
+    brake = brake_action(states, lo, hi, bike, 0.05)
+    for blend, accel in ((True, -0.75), (False, -2.0)):
+        params = DecisionParams(safety_margin=0.03, stopping_blend=blend)
+        got = stopping_guard_actions(states, hold, np.array([True]), brake, where, still, mask, radii, nbr_radii,
+                                     bike, params, 0.05) * bike.action_scale
+        np.testing.assert_allclose(got, [[0.0, accel]], rtol=0, atol=1e-12)
+    assert (-0.745 - 2.0 / 256) < -0.75 < -0.745  # within one bisection step of the exact fraction
+
+
+@pytest.mark.parametrize("compiled", [False, True], ids=["reference", "compiled"])
+def test_in_crowds_the_blended_guard_keeps_the_rule_and_brakes_no_further_than_a_step(make_policy, compiled):
+    # Where DecisionParams.stopping_blend moved an agent's action (crowds as in the test
+    # above, packed and less so), it lies a fraction t of the way to the filter's own action
+    # (the decision with the guard off) from the brake's acceleration under the filter's
+    # turning command where that passes the rule, from the brake itself where not; it passes
+    # the rule (or t = 0: that start), and one bisection step further, t + 1/256, does not.
+    from contextlib import nullcontext
+
+    from rlorca.decision import STOPPING_BLEND_STEPS, brake_action, decide_crowd, reference_decision, stopping_path_blocked
+
+    step = 0.5 ** STOPPING_BLEND_STEPS
+    params = DecisionParams(**dict(PARAMS.__dict__, stopping_guard=True))
+    unguarded = DecisionParams(**dict(PARAMS.__dict__, stopping_guard=False))
+    turned = straightened = braked = 0
+    for seed in range(24):
+        rng = np.random.default_rng(seed)
+        n = 12
+        states = np.column_stack([rng.uniform(0, 1.2 + seed % 4, (n, 2)), rng.uniform(-np.pi, np.pi, n),
+                                  rng.uniform(0, 1, n)])
+        velocities = bicycle.heading_velocity(states)
+        goals = rng.uniform(-4, 4, (n, 2))
+        backing = rng.uniform(size=n) < 0.5
+        with nullcontext() if compiled else reference_decision():
+            batch = decide_crowd(states, velocities, goals, None, backing, policy=make_policy(seed), params=params)
+            free = decide_crowd(states, velocities, goals, None, backing, policy=make_policy(seed), params=unguarded)
+        lo, hi = decision_box(states, goals, backing)
+        scale = BIKE.action_scale
+        nbrs, real = np.maximum(batch.neighbours, 0), batch.neighbours >= 0
+
+        def blocked(actions):
+            return stopping_path_blocked(states, actions * scale, states[nbrs, :2], velocities[nbrs], real,
+                                         np.full(n, BIKE.radius), np.full(real.shape, BIKE.radius), BIKE, DT,
+                                         params.safety_margin)
+
+        own, brake = free.actions / scale, brake_action(states, lo, hi, BIKE, DT)
+        turning = np.stack([own[:, 0], brake[:, 1]], axis=1)
+        keep = ~blocked(turning)
+        base = np.where(keep[:, None], turning, brake)
+        moved = np.any(batch.actions != free.actions, axis=1)
+        assert np.all(blocked(own)[moved])
+        span = own - base
+        c = np.argmax(np.abs(span), axis=1)[:, None]  # the coordinate that moves most along the segment
+        along = np.take_along_axis(span, c, 1)[:, 0]
+        moved_by = np.take_along_axis(batch.actions / scale - base, c, 1)[:, 0]
+        t = np.round(moved_by / np.where(along != 0.0, along, 1.0) / step) * step
+        np.testing.assert_allclose(((base + t[:, None] * (own - base)) * scale)[moved], batch.actions[moved], rtol=0,
+                                   atol=1e-9)
+        assert np.all((~blocked(batch.actions / scale) | (t == 0.0))[moved]), f"crowd {seed}"
+        assert np.all(blocked(base + (t + step)[:, None] * (own - base))[moved]), f"crowd {seed}"
+        turned += int(np.sum(moved & keep & (t > 0.0)))
+        straightened += int(np.sum(moved & ~keep & (t > 0.0)))
+        braked += int(np.sum(moved & ~keep & (t == 0.0)))
+    assert turned >= 1 and straightened >= 1 and braked >= 10, (turned, straightened, braked)
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_whatever_the_neighbour_does_in_the_step_both_braking_after_it_stop_apart(seed):
     """The guarantee behind the rule, stepped: an agent and a neighbour on one line at random
@@ -425,3 +506,36 @@ def test_with_the_stopping_guard_two_agents_head_on_without_constraints_never_to
     # they close in to a hair of the margin (tick by tick, what is left shrinks) and never overlap
     keep = 2 * sim.bike.radius + params.safety_margin
     assert keep - 1e-9 < closest < keep + 0.01
+
+
+@pytest.mark.parametrize("blend", [True, False], ids=["blended", "braking-outright"])
+def test_with_the_blended_guard_two_agents_head_on_at_full_throttle_never_touch(blend):
+    """The same guarantee with DecisionParams.stopping_blend's least braking and without it:
+    two agents at each other at full throttle, only the guard between them
+    (stopping_guard_actions on their full-throttle actions), close in to a hair of the
+    margin and never overlap."""
+    from dataclasses import replace as _replace
+
+    from rlorca import Simulator, load_policy, make_scenario
+    from rlorca.decision import brake_action, stopping_guard_actions, stopping_path_blocked
+
+    params = _replace(DecisionParams(), stopping_guard=True, stopping_blend=blend)
+    sim = Simulator(make_scenario("swap", 2), policy=load_policy(), params=params)
+    closest, gaps = np.inf, []
+    scale = sim.bike.action_scale
+    for _ in range(200):
+        to_goal = sim.goals - sim.states[:, :2]
+        heading_error = np.arctan2(to_goal[:, 1], to_goal[:, 0]) - sim.states[:, 2]
+        actions = np.stack([np.clip(np.arctan2(np.sin(heading_error), np.cos(heading_error)), -0.5, 0.5),
+                            np.full(2, 2.0)], axis=1)
+        others = sim.states[::-1, None, :2], sim.velocities[::-1, None], np.ones((2, 1), dtype=bool)
+        radii = sim.fleet.radii, sim.fleet.radii[::-1, None]
+        blocked = stopping_path_blocked(sim.states, actions, *others, *radii, sim.bike, sim.dt, params.safety_margin)
+        lo, hi = sim.bike.action_box(sim.states, sim.dt, np.zeros(2), np.full(2, sim.bike.max_speed))
+        brake = brake_action(sim.states, lo, hi, sim.bike, sim.dt)
+        actions = stopping_guard_actions(sim.states, actions / scale, blocked, brake, *others, *radii, sim.bike,
+                                         params, sim.dt) * scale
+        sim.advance(actions)
+        gaps.append(float(np.linalg.norm(sim.states[0, :2] - sim.states[1, :2])))
+    keep = 2 * sim.bike.radius + params.safety_margin
+    assert keep - 1e-9 < min(gaps) < keep + 0.01
