@@ -42,7 +42,7 @@
     X(standing_speed)                                                                                   \
     X(standing_responsibility) X(safety_margin) X(alpha) X(beta) X(goal_gain) X(park_decel)             \
     X(approach_decel) X(reverse_speed) X(steer_weight) X(steer_weight_range) X(nudge)                   \
-    X(no_worse_than_braking) X(stopping_guard) X(stopping_blend)                                      \
+    X(no_worse_than_braking) X(stopping_guard) X(stopping_blend) X(stopping_keep_turning)                                      \
     X(l_f) X(l_r) X(max_speed) X(min_speed) X(max_steer) X(max_accel) X(max_yaw_rate)                   \
     X(goal_clip) X(dt) X(method) X(model)
 #define STATUSES(X) X(FREE) X(SOLVED) X(RELAXED) X(FALLBACK) X(ARRIVED) X(UNFILTERED) X(BRAKED)
@@ -1301,9 +1301,10 @@ static int stopping_path_blocked(const Params *p, const Model *m, const double *
 /* DecisionParams.stopping_guard, as rlorca.decision.stopping_guard_actions: where the physical
  * `action` (the filter's normalised `u` times `scale`) is blocked, the brake (the park brake at
  * max_accel, normalised as rlorca.decision.brake_action), or with DecisionParams.stopping_blend
- * the action the largest fraction t of the way to u from the brake's acceleration under u's own
- * turning command (from the brake itself where that is blocked too, or with
- * no_worse_than_braking) that passes the rule, t from STOPPING_BLEND_STEPS halvings of [0, 1] */
+ * the action the largest fraction t of the way to u that passes the rule from the brake's
+ * acceleration under u's own turning command (DecisionParams.stopping_keep_turning, but not with
+ * no_worse_than_braking), or from the brake itself where that is blocked too, t from
+ * STOPPING_BLEND_STEPS halvings of [0, 1] */
 #define STOPPING_BLEND_STEPS 8
 static void stopping_guard(const Params *p, const Model *m, const double *state, const double *nbr_p,
                            const double *nbr_v, const double *nbr_r, int k, double radius, const double lo[2],
@@ -1317,7 +1318,8 @@ static void stopping_guard(const Params *p, const Model *m, const double *state,
     double t_lo = 0.0, t_hi = 1.0;
     if (p->stopping_blend != 0.0) {
         double turning[2] = {u[0] * scale[0], base[1] * scale[1]};
-        if (p->no_worse_than_braking == 0.0 && !stopping_path_blocked(p, m, state, turning, nbr_p, nbr_v, nbr_r, k, radius))
+        if (p->stopping_keep_turning != 0.0 && p->no_worse_than_braking == 0.0
+            && !stopping_path_blocked(p, m, state, turning, nbr_p, nbr_v, nbr_r, k, radius))
             base[0] = u[0];
         double step[2] = {u[0] - base[0], u[1] - base[1]};
         for (int it = 0; it < STOPPING_BLEND_STEPS; ++it) {

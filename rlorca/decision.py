@@ -181,6 +181,10 @@ class DecisionParams:
     fraction of the way from braking to it whose stopping path still fits
     (:func:`stopping_guard_actions`) rather than braking outright: the same guarantee, and no
     more braking than it needs."""
+    stopping_keep_turning: bool = True
+    """With ``stopping_blend``, brake in the acceleration alone, keeping the filter's turning
+    command, wherever braking fully under it passes the rule (elsewhere, and without this,
+    the fraction is taken on the way from the brake itself, straight wheels)."""
 
     def __post_init__(self) -> None:
         for name in ("sensing_range", "time_horizon", "standing_time_horizon", "time_horizon_obst", "goal_gain",
@@ -445,10 +449,11 @@ def stopping_guard_actions(states, actions, blocked, brake, nbr_positions, nbr_v
     """The normalised actions ``(N, 2)`` after ``DecisionParams.stopping_guard``: where
     ``blocked (N,)`` (:func:`stopping_path_blocked` of the filter's ``actions``), ``brake (N,
     2)`` (:func:`brake_action`), or with ``stopping_blend`` the least braking that passes
-    the rule: from the brake's acceleration under the filter's own turning command (from the
-    brake itself where that does not pass either, and with ``no_worse_than_braking``, whose
-    guarantee holds on the segment from the brake to the filter's action, both ends no worse
-    than braking for any half-plane), the action the largest fraction ``t`` of
+    the rule: from the brake's acceleration under the filter's own turning command
+    (``stopping_keep_turning``; from the brake itself where that does not pass either, without
+    that switch, and with ``no_worse_than_braking``, whose guarantee holds on the segment from
+    the brake to the filter's action, both ends being no worse than braking for any
+    half-plane), the action the largest fraction ``t`` of
     the way to the filter's that passes, ``t`` from :data:`STOPPING_BLEND_STEPS` halvings of
     [0, 1] (0 where no fraction passes). Every action this returns passes the rule or is the
     brake, and one bisection step further towards the filter's does not pass it."""
@@ -462,7 +467,7 @@ def stopping_guard_actions(states, actions, blocked, brake, nbr_positions, nbr_v
         return ~stopping_path_blocked(states, trial * bike.action_scale, *nbrs, bike, dt, params.safety_margin)
 
     base = brake[idx].copy()
-    if not params.no_worse_than_braking:  # there the segment from the brake keeps that guarantee too
+    if params.stopping_keep_turning and not params.no_worse_than_braking:  # see the docstring
         turning = np.stack([aims[:, 0], base[:, 1]], axis=1)
         base[:, 0] = np.where(passes(turning), aims[:, 0], base[:, 0])
     step = aims - base

@@ -111,6 +111,7 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "no-worse-than-braking": ({"no_worse_than_braking": True}, {}),
     "no-stopping-guard": ({"stopping_guard": False}, {}),
     "stopping-guard-brake": ({"stopping_blend": False}, {}),
+    "stopping-guard-straight": ({"stopping_keep_turning": False}, {}),
     "no-detour": ({}, {"detour": False}),
     "detour-standing": ({}, {"detour_round": "standing"}),
     "detour-priority": ({}, {"detour_round": "priority"}),
