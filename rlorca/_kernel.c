@@ -1892,7 +1892,8 @@ static PyObject *signed_distance(PyObject *self, PyObject *args) {
 }
 
 #include "_detour.h" /* rlorca.detour's search, and its entry point detour_paths */
-#include "_one_agent.h" /* one agent's decision with its parameters kept: OneAgent, roll_forward, stale_margins */
+#include "_one_agent.h" /* one agent's decision with its parameters kept: OneAgent, roll_forward, stale_margins;
+                           * its detour (OneDetour) and its nudge (nudge_at) */
 
 static PyMethodDef methods[] = {
     {"decide", (PyCFunction)(void (*)(void))decide, METH_VARARGS | METH_KEYWORDS,
@@ -1914,6 +1915,8 @@ static PyMethodDef methods[] = {
      "slack, first, length, found): rlorca.detour.detour_goals' paths for a crowd, neighbours chosen here."},
     {"roll_forward", roll_forward_entry, METH_VARARGS,
      "roll_forward(params, state, velocity, pending) -> (state, velocity): the robot stepped over the pending actions."},
+    {"nudge_at", (PyCFunction)(void (*)(void))nudge_at_entry, METH_FASTCALL,
+     "nudge_at(agent_part, tick) -> float: rlorca.nudge's perturbation of an agent at a tick."},
     {"stale_margins", stale_margins_entry, METH_VARARGS,
      "stale_margins(position, velocity, others_pos, others_vel, age) -> list: rlorca.decision.stale_margins."},
     {NULL, NULL, 0, NULL},
@@ -1922,11 +1925,13 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "rlorca._kernel", NULL, -1, methods};
 
 PyMODINIT_FUNC PyInit__kernel(void) {
-    if (PyType_Ready(&OneAgentType) < 0) return NULL;
+    if (PyType_Ready(&OneAgentType) < 0 || PyType_Ready(&OneDetourType) < 0) return NULL;
     PyObject *mod = PyModule_Create(&module);
     if (!mod) return NULL;
     Py_INCREF(&OneAgentType);
     PyModule_AddObject(mod, "OneAgent", (PyObject *)&OneAgentType);
+    Py_INCREF(&OneDetourType);
+    PyModule_AddObject(mod, "OneDetour", (PyObject *)&OneDetourType);
 #define AS_STR(name) #name,
     const char *params[] = {PARAMS(AS_STR)};
     const char *statuses[] = {STATUSES(AS_STR)};

@@ -11,6 +11,12 @@
  * floats of rlorca.dynamics' step_one), its neighbours moved on at their velocity and their
  * discs grown by rlorca.decision.stale_margins; the same sums in the same order as those
  * references (no fused multiply-add: the build turns contraction off), bit for bit (a test).
+ *
+ * Two more pieces of an agent process's tick live here: OneDetour, rlorca.detour.OneDetour's
+ * compiled path (its K nearest in a view chosen as the decision chooses them, then the detour
+ * search of _detour.h round the walls among them, in one call), and nudge_at, rlorca.nudge's
+ * SplitMix64 mixing of a tick (tests/test_agent.py, test_detour.py and test_nudge.py hold each
+ * to its Python definition bit for bit).
  */
 
 #ifndef RLORCA_ONE_AGENT_H
@@ -486,6 +492,216 @@ static PyTypeObject OneAgentType = {
     .tp_dealloc = (destructor)one_agent_dealloc,
     .tp_methods = one_agent_methods,
 };
+
+/* ---- one agent's detour, from its view as it came (rlorca.detour.OneDetour) --------------- */
+
+/* OneDetour(radius, max_neighbours, sensing_range, safety_margin, ring, cos_side, grow, slack):
+ * rlorca.detour.detour_goal for one agent that picks the neighbours it goes round from a view's
+ * rows itself, its K nearest strictly within range (select_neighbours: the decision's choice,
+ * rlorca.neighbours.nearest_within's) taken in index order, the walls among them round which
+ * detour_agent searches; its scratch kept between calls. */
+typedef struct {
+    PyObject_HEAD
+    DetourShape sh;
+    Py_buffer b_ring;
+    int have_ring, k;
+    double radius, sensing_range, margin;
+    Py_ssize_t capacity; /* rows the candidates and positions have room for */
+    double *pos;
+    Candidates cand;
+    double *heap_d; /* DetourScratch's doubles, then c, rr, kc, kr */
+    int *heap_i;    /* previous, then seen */
+    uint8_t *heap_u;
+    int64_t *chosen;
+} OneDetourObject;
+
+static void one_detour_dealloc(OneDetourObject *self) {
+    if (self->have_ring) PyBuffer_Release(&self->b_ring);
+    PyMem_Free(self->pos);
+    PyMem_Free(self->cand.d);
+    PyMem_Free(self->cand.i);
+    PyMem_Free(self->heap_d);
+    PyMem_Free(self->heap_i);
+    PyMem_Free(self->heap_u);
+    PyMem_Free(self->chosen);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int one_detour_init(OneDetourObject *self, PyObject *args, PyObject *kwargs) {
+    static char *kwlist[] = {"radius", "max_neighbours", "sensing_range", "safety_margin", "ring", "cos_side", "grow",
+                             "slack", NULL};
+    if (self->have_ring) {
+        PyErr_SetString(PyExc_TypeError, "OneDetour: already made");
+        return -1;
+    }
+    if (!PyArg_ParseTupleAndKeywords(args, kwargs, "diddy*ddd:OneDetour", kwlist, &self->radius, &self->k,
+                                     &self->sensing_range, &self->margin, &self->b_ring, &self->sh.cos_side,
+                                     &self->sh.grow, &self->sh.slack))
+        return -1;
+    self->have_ring = 1;
+    self->sh.ring = self->b_ring.buf;
+    self->sh.sides = (int)(self->b_ring.len / (Py_ssize_t)(2 * sizeof(double)));
+    if (self->k < 1 || self->k > MAX_K || self->sh.sides < 1 ||
+        self->b_ring.len != self->sh.sides * (Py_ssize_t)(2 * sizeof(double))) {
+        PyErr_SetString(PyExc_ValueError, "OneDetour: max_neighbours out of [1, 256] or ring not S x 2 float64");
+        return -1;
+    }
+    Py_ssize_t k = self->k, nodes = 2 + (Py_ssize_t)self->sh.sides * k;
+    self->heap_d = PyMem_Malloc(sizeof(double) * (size_t)(5 * nodes + 6 * k));
+    self->heap_i = PyMem_Malloc(sizeof(int) * (size_t)(nodes + k));
+    self->heap_u = PyMem_Malloc((size_t)nodes);
+    self->chosen = PyMem_Malloc(sizeof(int64_t) * (size_t)k);
+    if (!self->heap_d || !self->heap_i || !self->heap_u || !self->chosen) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    return 0;
+}
+
+/* goal(position, goal, others, others_radius, walls) -> None, or (first_x, first_y, length):
+ * position a float64 buffer of at least 2 numbers (a view's state will do), goal 2 numbers,
+ * others (M, C) float64 rows x, y, ... (C >= 2; a view's neighbours), others_radius (M,) or
+ * None (the agent's own radius), walls M bytes (which of the others may be gone round: nonzero).
+ * None: the goal stays as it is (nobody to go round among the K nearest, the straight way
+ * clear, or no way round); else the point the path's first leg leads to and its length. */
+static PyObject *one_detour_goal(OneDetourObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (!self->chosen) {
+        PyErr_SetString(PyExc_TypeError, "OneDetour.goal: the OneDetour was not made (OneDetour(...) failed)");
+        return NULL;
+    }
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "OneDetour.goal takes 5 arguments");
+        return NULL;
+    }
+    double goal[2];
+    if (read_doubles(args[1], "goal", goal, 2) < 0) return NULL;
+    Py_buffer b_own, b_rows, b_rad = {0}, b_walls;
+    if (PyObject_GetBuffer(args[0], &b_own, PyBUF_STRIDED_RO | PyBUF_FORMAT) < 0) return NULL;
+    double x, y;
+    int own_ok = b_own.itemsize == sizeof(double) && b_own.format && strcmp(b_own.format, "d") == 0 &&
+                 b_own.ndim == 1 && b_own.shape[0] >= 2;
+    if (own_ok) {
+        memcpy(&x, b_own.buf, sizeof x);
+        memcpy(&y, (const char *)b_own.buf + b_own.strides[0], sizeof y);
+    }
+    PyBuffer_Release(&b_own);
+    if (!own_ok) {
+        PyErr_SetString(PyExc_ValueError, "OneDetour.goal: position is not a float64 vector of at least 2");
+        return NULL;
+    }
+    if (PyObject_GetBuffer(args[2], &b_rows, PyBUF_STRIDED_RO | PyBUF_FORMAT) < 0) return NULL;
+    PyObject *result = NULL;
+    int have_walls = 0;
+    if (b_rows.itemsize != sizeof(double) || !b_rows.format || strcmp(b_rows.format, "d") != 0 || b_rows.ndim != 2 ||
+        b_rows.shape[1] < 2) {
+        PyErr_SetString(PyExc_ValueError, "OneDetour.goal: others is not float64 of shape (M, C), C >= 2");
+        goto done;
+    }
+    Py_ssize_t m = b_rows.shape[0];
+    if (args[3] != Py_None && get_rows(args[3], "others_radius", 1, &b_rad) != m) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "OneDetour.goal: others_radius is not (M,)");
+        goto done;
+    }
+    if (PyObject_GetBuffer(args[4], &b_walls, PyBUF_SIMPLE) < 0) goto done;
+    have_walls = 1;
+    if (b_walls.len != m) {
+        PyErr_SetString(PyExc_ValueError, "OneDetour.goal: walls is not M bytes");
+        goto done;
+    }
+    if (m > self->capacity) {
+        Py_ssize_t room = m > 2 * self->capacity ? m : 2 * self->capacity;
+        double *pos = PyMem_Realloc(self->pos, 2 * room * sizeof(double));
+        if (pos) self->pos = pos;
+        double *d = PyMem_Realloc(self->cand.d, room * sizeof(double));
+        if (d) self->cand.d = d;
+        int64_t *i = PyMem_Realloc(self->cand.i, room * sizeof(int64_t));
+        if (i) self->cand.i = i;
+        if (!pos || !d || !i) {
+            PyErr_NoMemory();
+            goto done;
+        }
+        self->capacity = room;
+    }
+    copy_column(&b_rows, 0, self->pos, 2, 0);
+    copy_column(&b_rows, 1, self->pos, 2, 1);
+    const uint8_t *walls = b_walls.buf;
+    Others o = {self->pos, NULL, NULL, m, NULL, NULL, NULL, 0.0, 0.0, 0.0, 0, 0, 0};
+    int k = select_neighbours(self->sensing_range, &o, x, y, -1, self->k, &self->cand, self->chosen);
+    Py_ssize_t nodes = 2 + (Py_ssize_t)self->sh.sides * self->k;
+    double *c = self->heap_d + 5 * nodes, *rr = c + 2 * self->k, *kc = rr + self->k, *kr = kc + 2 * self->k;
+    int *seen = self->heap_i + nodes, walls_seen = 0;
+    for (int s = 0; s < k; ++s) { /* in index order (insertion) */
+        int at = s;
+        while (at > 0 && seen[at - 1] > self->chosen[s]) seen[at] = seen[at - 1], --at;
+        seen[at] = (int)self->chosen[s];
+    }
+    Py_ssize_t rad_step = b_rad.obj ? b_rad.strides[0] : 0;
+    for (int s = 0; s < k; ++s)
+        if (walls[seen[s]]) {
+            c[2 * walls_seen] = self->pos[2 * seen[s]], c[2 * walls_seen + 1] = self->pos[2 * seen[s] + 1];
+            if (b_rad.obj) memcpy(rr + walls_seen, (const char *)b_rad.buf + seen[s] * rad_step, sizeof(double));
+            else rr[walls_seen] = self->radius;
+            ++walls_seen;
+        }
+    DetourScratch w = {self->heap_d, self->heap_d + 2 * nodes, self->heap_d + 3 * nodes, self->heap_d + 4 * nodes,
+                       self->heap_i, self->heap_u};
+    double first[2], length;
+    if (walls_seen > 0 &&
+        detour_agent(&self->sh, x, y, goal[0], goal[1], self->radius, c, rr, walls_seen, self->margin, kc, kr, &w,
+                     first, &length))
+        result = Py_BuildValue("(ddd)", first[0], first[1], length);
+    else
+        result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&b_rows);
+    if (b_rad.obj) PyBuffer_Release(&b_rad);
+    if (have_walls) PyBuffer_Release(&b_walls);
+    return result;
+}
+
+static PyMethodDef one_detour_methods[] = {
+    {"goal", (PyCFunction)(void (*)(void))one_detour_goal, METH_FASTCALL,
+     "goal(position, goal, others, others_radius, walls) -> None or (first_x, first_y, length): the detour's path "
+     "round the walls among the K nearest others in range (see rlorca/_one_agent.h)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject OneDetourType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "rlorca._kernel.OneDetour",
+    .tp_basicsize = sizeof(OneDetourObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "OneDetour(radius, max_neighbours, sensing_range, safety_margin, ring, cos_side, grow, slack): one "
+              "agent's detour round the walls among its K nearest, its scratch kept between calls of goal().",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)one_detour_init,
+    .tp_dealloc = (destructor)one_detour_dealloc,
+    .tp_methods = one_detour_methods,
+};
+
+/* ---- the nudge (rlorca.nudge) ------------------------------------------------------------ */
+
+/* SplitMix64's step (rlorca.nudge._mix) */
+static inline uint64_t splitmix64(uint64_t z) {
+    z = z + 0x9E3779B97F4A7C15ULL;
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    return z ^ (z >> 31);
+}
+
+/* nudge_at(agent_part, tick) -> float: rlorca.nudge._at, agent_part an integer in [0, 2^64),
+ * tick any integer of 64 bits (taken modulo 2^64, as _at's mask does) */
+static PyObject *nudge_at_entry(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "nudge_at takes 2 arguments (agent_part, tick)");
+        return NULL;
+    }
+    uint64_t part = PyLong_AsUnsignedLongLong(args[0]);
+    if (part == (uint64_t)-1 && PyErr_Occurred()) return NULL;
+    long long tick = PyLong_AsLongLong(args[1]);
+    if (tick == -1 && PyErr_Occurred()) return NULL;
+    uint64_t z = splitmix64(part ^ (uint64_t)tick);
+    return PyFloat_FromDouble((double)(z >> 11) * (2.0 / 9007199254740992.0) - 1.0);
+}
 
 /* ---- the references' twins, for the tests ------------------------------------------------ */
 

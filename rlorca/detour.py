@@ -225,6 +225,61 @@ def detour_goal(position: np.ndarray, velocity: np.ndarray, goal: np.ndarray, ra
     return _along_path(position, goal, first[0], float(length[0])) if found[0] else goal
 
 
+class OneDetour:
+    """:func:`detour_goal` for one agent that picks the neighbours it goes round itself (an
+    agent process, from each view as it came): its ``max_neighbours`` nearest strictly within
+    ``sensing_range`` [m] (:func:`rlorca.neighbours.nearest_within`, the decision's choice),
+    in id order, round the walls among them, for its ``radius`` [m] and ``safety_margin``
+    [m]. Compiled where the kernel is built (``rlorca/_one_agent.h``'s OneDetour: the choice
+    and the search in one call, its scratch kept between calls), else
+    :meth:`goal_reference`, the definition; tests/test_agent.py holds them equal, bit for bit."""
+
+    def __init__(self, radius: float, max_neighbours: int, sensing_range: float, safety_margin: float) -> None:
+        self.radius, self.max_neighbours = float(radius), int(max_neighbours)
+        self.sensing_range, self.safety_margin = float(sensing_range), float(safety_margin)
+        self._one = None
+        if _fast() and hasattr(_kernel, "OneDetour") and 1 <= self.max_neighbours <= 256:
+            self._one = _kernel.OneDetour(self.radius, self.max_neighbours, self.sensing_range, self.safety_margin,
+                                          _ring(SIDES), math.cos(math.pi / SIDES), _GROW, _SLACK)
+
+    def goal(self, position: np.ndarray, goal: np.ndarray, nbr: np.ndarray, nbr_radii: np.ndarray | None,
+             walls: np.ndarray) -> np.ndarray:
+        """The goal ``(2,)`` shown to the policy of the agent at ``position`` (a float64
+        vector, its first two entries) aiming at ``goal (2,)``, among the neighbours ``nbr (M,
+        C)`` (rows ``[x, y, ...]``, a view's, in id order) of radii ``nbr_radii (M,)`` (None:
+        its own radius) of which ``walls (M,)`` (bool, or M bytes) may be gone round: ``goal``
+        itself (the object passed) when its way stays, else a new array."""
+        if self._one is None:
+            return self.goal_reference(position, goal, nbr, nbr_radii, walls)
+        path = self._one.goal(position, goal, nbr, nbr_radii, walls)
+        if path is None:
+            return goal
+        # _along_path, in floats (the same operations on the same numbers)
+        x, y = float(position[0]), float(position[1])
+        lx, ly = path[0] - x, path[1] - y
+        norm = math.hypot(lx, ly)
+        if norm < 1e-12:
+            return goal
+        scale = path[2] / norm
+        return np.array([x + lx * scale, y + ly * scale])
+
+    def goal_reference(self, position: np.ndarray, goal: np.ndarray, nbr: np.ndarray, nbr_radii: np.ndarray | None,
+                       walls: np.ndarray) -> np.ndarray:
+        """:meth:`goal`'s definition: :func:`detour_goal_reference` on the K nearest in id order."""
+        from rlorca.neighbours import nearest_within
+
+        position = np.asarray(position, dtype=float)[:2]
+        nbr = np.asarray(nbr, dtype=float)
+        walls = np.frombuffer(walls, dtype=np.uint8).astype(bool) if isinstance(walls, (bytes, bytearray)) \
+            else np.asarray(walls, dtype=bool).reshape(-1)
+        radii = np.full(len(nbr), self.radius) if nbr_radii is None else np.asarray(nbr_radii, dtype=float)
+        seen = np.sort(nearest_within(position, nbr[:, :2], self.max_neighbours, self.sensing_range))
+        if not walls[seen].any():
+            return goal
+        return detour_goal_reference(position, np.zeros(2), goal, self.radius, nbr[seen, :2],
+                                     np.zeros((len(seen), 2)), radii[seen], 0.0, self.safety_margin, walls[seen])
+
+
 def _paths(rows: np.ndarray, positions: np.ndarray, goals: np.ndarray, radii: np.ndarray, table: np.ndarray,
            walls: np.ndarray, safety_margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The compiled search (rlorca/_detour.h) for the agents ``rows (R,)`` among ``positions

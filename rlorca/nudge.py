@@ -11,7 +11,10 @@ The number is a pure function of the run's seed, the agent's id and the tick (Sp
 mixing of the three), never of a random generator's state or of anything else in the
 process: an agent process computes exactly what the in-process simulator computes for it,
 so ``swarm launch --clock lockstep`` still ends where ``swarm eval`` ends, and a run is
-reproduced by its seed.
+reproduced by its seed. :func:`nudge` is the definition; an agent process's :func:`nudger`
+runs the same mixing compiled where the kernel is built (``rlorca/_one_agent.h``'s
+``nudge_at``: a tick's nudge in one call instead of Python's arithmetic on 64-bit
+integers), which tests/test_nudge.py holds to it bit for bit.
 """
 
 from __future__ import annotations
@@ -20,6 +23,11 @@ import functools
 from typing import Callable
 
 import numpy as np
+
+try:  # the compiled mixing (rlorca/_one_agent.h in rlorca/_kernel.c), built on install
+    from rlorca import _kernel
+except ImportError:
+    _kernel = None
 
 _MASK = (1 << 64) - 1
 _GOLDEN = 0x9E3779B97F4A7C15
@@ -42,8 +50,14 @@ def nudge(seed: int, agent_id: int, tick: int) -> float:
 
 def nudger(seed: int, agent_id: int) -> Callable[[int], float]:
     """:func:`nudge` of agent ``agent_id`` in a run of ``seed`` as a function of the tick
-    alone, the part of the seed and the id mixed once (an agent process, every tick)."""
-    return functools.partial(_at, _agent_part(seed, agent_id))
+    alone, the part of the seed and the id mixed once (an agent process, every tick); the
+    tick's own mixing compiled where the kernel is built (the same bits)."""
+    return functools.partial(_at_compiled() or _at, _agent_part(seed, agent_id))
+
+
+def _at_compiled():
+    """The kernel's twin of :func:`_at` (``nudge_at``), or None where it is not built."""
+    return getattr(_kernel, "nudge_at", None)
 
 
 def _agent_part(seed: int, agent_id: int) -> int:

@@ -272,46 +272,72 @@ def test_the_agents_nearest_neighbours_in_floats_are_nearest_within():
         assert _nearest_within(position.tolist(), rows, k, sensing) == nearest_within(position, others, k, sensing).tolist()
 
 
-def test_the_agents_detour_is_detour_goal_on_its_k_nearest():
-    """What the agent shows its policy (its quick looks in floats first: nobody parked,
-    nobody parked among the K nearest, every parked one surely out of the way) is, bit for
-    bit, rlorca.detour.detour_goal on its K nearest neighbours in range in id order: random
-    views with parked neighbours strewn round the straight way, many of them in it, and
-    some at the edge of their keep-out distance or of the way's clearance."""
-    from rlorca.detour import _SLACK, detour_goal
+def _reference_detour(view, target, radius, radii, p, walls):
+    """The agent's detour by its definition: rlorca.detour.detour_goal_reference on its K
+    nearest neighbours in range (rlorca.neighbours.nearest_within) in id order, round
+    ``walls (M,)`` among them."""
+    from rlorca.detour import detour_goal_reference
     from rlorca.neighbours import nearest_within
-    from swarm.net.messages import unpack_view
-    from swarm.runtime import agent as agent_module
 
-    assert agent_module.DETOUR_SLACK == _SLACK
-    config = RunConfig("r", 40, "rl-orca", 0.05, "lockstep", BicycleParams(), DecisionParams(), RecoveryParams(),
-                       None)
-    agent, p = Agent(None, config, 0), config.decision
-    assert config.recovery.detour and config.recovery.detour_round == "parked"
-    rng = np.random.default_rng(5)
+    seen = np.sort(nearest_within(view.state[:2], view.nbr[:, :2], p.max_neighbours, p.sensing_range))
+    return detour_goal_reference(view.state[:2], view.velocity, target, radius, view.nbr[seen, :2], view.nbr[seen, 2:],
+                                 radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin, walls[seen])
+
+
+@pytest.mark.parametrize("form", ["parked", "knot", "priority"])
+def test_the_agents_detour_is_detour_goal_on_its_k_nearest(form):
+    """What the agent shows its policy (the compiled rlorca.detour.OneDetour, its quick look
+    at the view first) is, bit for bit, rlorca.detour.detour_goal_reference on its K nearest
+    neighbours in range in id order, round the walls of each form (the parked ones; with its
+    knot's members too; the "priority" form's wall_mask): random views with walls strewn
+    round the straight way, many of them in it, some at the edge of their keep-out distance or
+    of the way's clearance, under random sensing ranges, K, safety margins and radii (a mixed
+    fleet's, or one for all)."""
+    from rlorca.detour import priorities, wall_mask
+    from rlorca.dynamics.fleet import Fleet
+    from swarm.net.messages import unpack_view
+
+    rng = np.random.default_rng({"parked": 5, "knot": 6, "priority": 7}[form])
     detours = edges = 0
-    for case in range(400):
+    for case in range(300):
+        p = DecisionParams(max_neighbours=int(rng.integers(1, 16)), sensing_range=float(rng.uniform(1.0, 8.0)),
+                           safety_margin=float(rng.uniform(0.0, 0.1)))
+        fleet = None
+        if case % 3 == 0:  # a fleet of radii of its own
+            fleet = Fleet([BicycleParams(radius=float(r)) for r in rng.uniform(0.15, 0.4, 40)])
+        config = RunConfig("r", 40, "rl-orca", 0.05, "lockstep", BicycleParams(radius=float(rng.uniform(0.15, 0.4))),
+                           p, RecoveryParams(detour_round="priority" if form == "priority" else "parked"), None,
+                           seed=int(rng.integers(0, 2**62)), fleet=fleet)
+        agent = Agent(None, config, 0)
+        radius = float(agent.robot.radius)
         m = int(rng.integers(1, 39))
         target = np.array([rng.uniform(2.0, 7.0), rng.normal()])
         nbr = np.zeros((m, 4))
         nbr[:, 0], nbr[:, 1] = rng.uniform(-2.0, 8.0, m), rng.normal(size=m) * rng.uniform(0.3, 3.0)
-        keep_out = 2 * config.bike.radius + 2 * p.safety_margin
+        nbr[:, 2:] = np.where(rng.random((m, 1)) < 0.5, 0.0, rng.normal(0, 0.3, (m, 2)))
+        ids = np.sort(rng.choice(np.arange(1, 40), m, replace=False)).astype("<i4")
+        keep_out = radius + agent.radii[ids].mean() + 2 * p.safety_margin
         edge = rng.integers(0, m)  # one at the edge of its keep-out distance from the way, or from here
         nbr[edge, :2] = [target[0] / 2, target[1] / 2 + keep_out * rng.choice([1.0, 1 + 1e-7, 1 - 1e-7])] \
             if case % 2 else [keep_out * rng.choice([1.0, 1 + 1e-7]), 0.0]
         parked = rng.uniform(size=m) < rng.uniform(0.0, 0.6)
-        ids = np.sort(rng.choice(np.arange(1, 40), m, replace=False)).astype("<i4")
         view = unpack_view(pack_view(case, 0, np.array([0.0, 0.0, 0.0, 0.5]), np.array([0.5, 0.0]), target, False,
                                      ids.tobytes(), nbr.tobytes(), parked.astype(np.uint8).tobytes(), 0.0, 2), 0, 40)
-        seen = np.sort(nearest_within(view.state[:2], view.nbr[:, :2], p.max_neighbours, p.sensing_range))
-        expected = detour_goal(view.state[:2], view.velocity, target, config.bike.radius, view.nbr[seen, :2],
-                               view.nbr[seen, 2:], agent.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin,
-                               view.nbr_arrived[seen])
-        got = agent._detour(view, target)
+        knot = None
+        walls = view.nbr_arrived.astype(bool)
+        if form == "knot":
+            knot = frozenset(rng.choice(np.arange(1, 40), int(rng.integers(0, 6)), replace=False).tolist())
+            walls = walls | np.isin(view.nbr_ids, list(knot))
+        elif form == "priority":
+            walls = wall_mask(view.nbr[:, 2:], view.nbr_arrived, p.standing_speed,
+                              priorities(config.seed, [0])[0], priorities(config.seed, view.nbr_ids))
+        expected = _reference_detour(view, target, radius, agent.radii, p, walls)
+        nbr_radii = None if fleet is None else agent.radii[view.nbr_ids]
+        got = agent._detour(view, target, nbr_radii, knot)
         assert np.array_equal(got, expected) and got.shape == (2,), (case, got, expected)
         detours += not np.array_equal(expected, target)
-        edges += bool(parked[edge])
-    assert detours > 50 and edges > 50, (detours, edges)
+        edges += bool(walls[edge])
+    assert detours > 30 and edges > 30, (detours, edges)
 
 
 def test_in_realtime_the_neighbours_discs_grow_by_the_stale_margin():

@@ -213,6 +213,8 @@ def test_a_built_kernel_has_the_compiled_search():
         pytest.skip("the compiled kernel is not built (pip install -e .)")
     assert detour._fast(), "rlorca/_kernel lacks detour_paths / detour_crowd: rebuild it"
     assert hasattr(detour._kernel, "detour_crowd")
+    assert hasattr(detour._kernel, "OneDetour"), "rlorca/_kernel lacks OneDetour (rlorca/_one_agent.h): rebuild it"
+    assert detour.OneDetour(R, 10, 5.0, M)._one is not None
 
 
 def _random_case(rng):
@@ -288,3 +290,37 @@ def test_the_crowd_version_compiled_is_the_crowd_version_in_numpy(seed, form, mo
     reference = detour_goals(positions, goals, radii, velocities, active, k, sensing, STANDING, M, parked, prio)
     assert np.array_equal(fast, reference)
     assert np.count_nonzero(np.any(fast != goals, axis=1)) > 20
+
+
+@pytest.mark.skipif(not hasattr(detour._kernel, "OneDetour"), reason="the compiled kernel is not built (pip install -e .)")
+def test_one_agents_compiled_detour_is_its_reference_bit_for_bit():
+    """rlorca.detour.OneDetour.goal (its K nearest chosen and the search run in one compiled
+    call) against OneDetour.goal_reference (nearest_within, then detour_goal_reference), on
+    _random_case's edge cases with up to 40 others, random K, sensing ranges, margins and
+    radii, rows of 2 or 4 columns, walls as a bool array or as bytes, a neighbour with no
+    position (NaN) now and then, and no neighbours at all: the same bits, detour or not."""
+    rng = np.random.default_rng(23)
+    moved = 0
+    for case in range(3000):
+        position, _, goal, radius, nbr, velocities, radii, _, margin, parked = _random_case(rng)
+        extra = int(rng.integers(0, 30))  # more than K, some out of range
+        nbr = np.concatenate([nbr, position + rng.normal(size=(extra, 2)) * rng.uniform(0.5, 5.0)])
+        radii = np.concatenate([radii, rng.choice([0.2, 0.25, 0.3], extra)])
+        walls = np.concatenate([rng.random(len(radii) - extra) < 0.7 if parked is None else parked,
+                                rng.random(extra) < 0.5])
+        if case % 50 == 0:
+            nbr, radii, walls = nbr[:0], radii[:0], walls[:0]
+        elif case % 17 == 0:
+            nbr[int(rng.integers(len(nbr)))] = np.nan
+        one = detour.OneDetour(radius, int(rng.integers(1, 16)), float(rng.uniform(0.5, 6.0)), margin)
+        rows = np.concatenate([nbr, rng.normal(size=nbr.shape)], axis=1) if case % 2 else nbr
+        own = np.array([*position, 0.3, 0.5]) if case % 3 else position
+        shown_radii = None if case % 4 == 0 else radii
+        if shown_radii is None:
+            radii = np.full(len(radii), radius)
+        shown_walls = walls.astype(np.uint8).tobytes() if case % 5 == 0 else walls
+        expected = one.goal_reference(own, goal, rows, radii, walls)
+        got = one.goal(own, goal, rows, shown_radii, shown_walls)
+        assert np.array_equal(got, expected) and got.shape == (2,), (case, got, expected)
+        moved += not np.array_equal(expected, goal)
+    assert moved > 500, moved

@@ -30,6 +30,24 @@ def test_the_vectorised_numbers_are_the_scalar_ones_to_the_bit():
         assert [nudger(seed, int(i))(tick) for i in ids] == [nudge(seed, int(i), tick) for i in ids]  # an agent's
 
 
+def test_the_compiled_mixing_is_the_reference_to_the_bit():
+    """An agent process's nudger runs the kernel's nudge_at (rlorca/_one_agent.h) where it is
+    built: the same numbers as rlorca.nudge._at for agent parts over all 64 bits and ticks
+    over all 64-bit integers, negative ones and the extremes too (taken modulo 2^64 alike)."""
+    from rlorca import nudge as module
+
+    compiled = module._at_compiled()
+    if compiled is None:
+        pytest.skip("the compiled kernel is not built (pip install -e .)")
+    rng = np.random.default_rng(3)
+    parts = [0, 1, 2**64 - 1, *(int(x) for x in rng.integers(0, 2**63, 300, dtype=np.uint64) * 2 + 1)]
+    ticks = [0, 1, -1, 2**63 - 1, -(2**63), *(int(x) for x in rng.integers(-(2**63), 2**63 - 1, 300))]
+    for part in parts:
+        for tick in ticks[:: 1 if part < 3 else 37]:
+            assert compiled(part, tick) == module._at(part, tick), (part, tick)
+    assert module.nudger(7, 5).func is compiled
+
+
 def test_numbers_are_in_range_and_differ_by_seed_id_and_tick():
     values = np.array([nudge(3, i, t) for i in range(40) for t in range(250)])
     assert values.min() >= -1.0 and values.max() < 1.0

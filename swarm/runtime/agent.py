@@ -233,7 +233,7 @@ class Agent:
         self._max_accel = float(self.robot.max_accel)  # [m/s^2] the brake's
         self._summary_key = keys.world(config.run_id, "summary")
         self.radii = config.radii()  #: (N,) [m] everyone's radius, looked up by the view's ids
-        self._radius, self._radii = float(self.robot.radius), self.radii.tolist()  # [m] the detour's, in floats
+        self._radius = float(self.robot.radius)  # [m] the detour's
         #: [m/s^2] the hardest any robot of the run accelerates: how far a neighbour may deviate
         self.nbr_max_accel = max(float(m.max_accel) for m in (config.fleet.models if config.fleet else [config.bike]))
         self.stop = stop
@@ -273,6 +273,10 @@ class Agent:
         self._decide, self._Recovery, self._stale_margins = decide, OneRecovery, stale_margins
         self._nudge = nudger(config.seed, agent_id)  # rlorca.nudge.nudge(seed, id, tick), of the tick
         self._one_agent = one_agent
+        from rlorca.detour import OneDetour
+
+        p = config.decision  # the detour's own choice of neighbours, from the view as it came
+        self._detour_one = OneDetour(self._radius, p.max_neighbours, p.sensing_range, p.safety_margin)
         self._fast: dict[int, Any] = {}  # lead -> rlorca.decision.one_agent of its parameters, None: decide()
         from rlorca.decision import Method, policy_for
 
@@ -426,13 +430,13 @@ class Agent:
             put(payload)
             return True
         goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
+        nbr_radii = None if cfg.fleet is None else self.radii[view.nbr_ids]
         if cfg.recovery.detour and not (view.arrived or backing):
             # round the neighbours parked in the way (rlorca.detour), or, knotted (rlorca.recovery,
             # "Knots"; in open space only), round its knot too
             knot = self.recovery.knot_members if self.recovery.knotted and not cfg.obstacles else None
-            goal = self._detour(view, goal, knot)
+            goal = self._detour(view, goal, nbr_radii, knot)
         nudge = self._nudge(view.tick + lead) if params.nudge else 0.0  # the tick it is for
-        nbr_radii = None if cfg.fleet is None else self.radii[view.nbr_ids]
         # Data `lead` ticks old: its own state rolled forward over the actions it has sent for
         # those ticks, the neighbours moved on at their velocity, each one's disc grown by what
         # it could take from the gap by stopping meanwhile (rlorca.decision.stale_margins;
@@ -538,75 +542,37 @@ class Agent:
         flags, ids = view.nbr_arrived.tolist(), view.nbr_ids.tolist()
         return [rows[j] for j in seen], [flags[j] for j in seen], [ids[j] for j in seen]
 
-    def _detour(self, view: View, target: np.ndarray, knot: frozenset | None = None) -> np.ndarray:
-        """:func:`rlorca.detour.detour_goal` from the view as it came (not rolled forward):
-        its K nearest neighbours in range, in id order, as the simulator gives them. Round
-        parked neighbours only (the default), none of them parked among those: the target
-        itself, found in floats (what detour_goal gives then, without its numpy calls). In
-        the "priority" form the walls are rlorca.detour.wall_mask's, then as parked ones;
-        ``knot`` (the ids of its knot, rlorca.recovery), those are walls as the parked ones are."""
+    def _detour(self, view: View, target: np.ndarray, nbr_radii: np.ndarray | None,
+                knot: frozenset | None = None) -> np.ndarray:
+        """The goal its policy is shown round the walls among its K nearest neighbours in
+        range, in id order, from the view as it came (not rolled forward), as the simulator
+        gives them (``nbr_radii`` the view's neighbours' radii, None: its own): the parked
+        ones (the default), in the "priority" form rlorca.detour.wall_mask's, and, ``knot``
+        given (the ids of its knot, rlorca.recovery), those of its knot as well.
+        rlorca.detour.OneDetour picks them and searches in one compiled call; with nobody to
+        go round in the view, the target at once. The "standing" form (an ablation) goes to
+        rlorca.detour.detour_goal itself."""
         p = self.config.decision
         form = "knot" if knot is not None else self.config.recovery.detour_round
-        parked_only = form in ("parked", "knot")
-        flags = view.nbr_arrived.tobytes()
-        if knot is not None:
-            flags = bytes(1 if parked or j in knot else 0
-                          for parked, j in zip(view.nbr_arrived.tolist(), view.nbr_ids.tolist()))
-        if parked_only and b"\x01" not in flags:
-            return target
-        own, rows = view.state.tolist(), view.nbr.tolist()
-        seen = _nearest_within(own, rows, p.max_neighbours, p.sensing_range)
-        seen.sort()  # in index order, which is id order (a view's ids ascend)
-        walls = None
-        if form == "priority":  # the parked ones and the standing ones above it (rlorca.detour.wall_mask)
+        if form == "standing":  # round the slow ones, for an agent on the move
+            from rlorca.detour import detour_goal
+
+            seen = np.array(sorted(_nearest_within(view.state.tolist(), view.nbr.tolist(), p.max_neighbours,
+                                                   p.sensing_range)), dtype=np.int64)
+            return detour_goal(view.state[:2], view.velocity, target, self._radius, view.nbr[seen, :2],
+                               view.nbr[seen, 2:], self.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin)
+        walls = view.nbr_arrived
+        if form == "knot":
+            walls = bytes(1 if parked or j in knot else 0
+                          for parked, j in zip(walls.tolist(), view.nbr_ids.tolist()))
+        elif form == "priority":  # the parked ones and the standing ones above it
             from rlorca.detour import priorities, wall_mask
 
-            near = np.array(seen, dtype=np.int64)
-            walls = wall_mask(view.nbr[near, 2:], view.nbr_arrived[near], p.standing_speed,
-                              priorities(self.config.seed, [self.id])[0], priorities(self.config.seed, view.nbr_ids[near]))
-            flags = bytearray(len(flags))
-            for j, wall in zip(seen, walls.tolist()):
-                flags[j] = wall
-            parked_only = True  # from here on the walls stand for the parked ones
-        if parked_only and not any(flags[j] for j in seen):
+            walls = wall_mask(view.nbr[:, 2:], walls, p.standing_speed, priorities(self.config.seed, [self.id])[0],
+                              priorities(self.config.seed, view.nbr_ids))
+        if b"\x01" not in (walls if form == "knot" else walls.tobytes()):
             return target
-        if parked_only and self._way_surely_clear(own, rows, view.nbr_ids.tolist(), [j for j in seen if flags[j]],
-                                                  target):
-            return target
-        from rlorca.detour import detour_goal
-
-        seen = np.array(seen, dtype=np.int64)
-        if walls is None and knot is not None:
-            walls = np.frombuffer(flags, dtype=np.uint8)[seen].astype(bool)
-        elif walls is None:
-            walls = view.nbr_arrived[seen] if parked_only else None
-        return detour_goal(view.state[:2], view.velocity, target, float(self.robot.radius), view.nbr[seen, :2], view.nbr[seen, 2:],
-                           self.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin, walls)
-
-    def _way_surely_clear(self, own: list[float], rows: list[list[float]], ids: list[int], parked: list[int],
-                          target: np.ndarray) -> bool:
-        """Whether detour_goal surely leaves the way to ``target`` as it is for the parked
-        neighbours ``parked`` (indices into the view's ``rows`` and ``ids``; ``own`` its
-        state), by its own tests worked out in floats with SURE to spare: each is either
-        inside its keep-out distance from here or from the target (detour_goal leaves it out)
-        or clear of the straight way by more than its slack. When unsure (a detour, or close
-        to the edge of one), False: detour_goal decides."""
-        p, radii = self.config.decision, self._radii
-        x, y = own[0], own[1]
-        gx, gy = target.tolist()
-        ax, ay = gx - x, gy - y
-        length_sq = ax * ax + ay * ay
-        for j in parked:
-            cx, cy = rows[j][0], rows[j][1]
-            keep_out = self._radius + radii[ids[j]] + 2.0 * p.safety_margin
-            if math.hypot(cx - x, cy - y) <= keep_out - SURE or math.hypot(cx - gx, cy - gy) <= keep_out - SURE:
-                continue  # left out: the agent or its target is inside that disc
-            t = ((cx - x) * ax + (cy - y) * ay) / (length_sq if length_sq > 0.0 else 1.0)
-            t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
-            dx, dy = x + t * ax - cx, y + t * ay - cy
-            if math.sqrt(dx * dx + dy * dy) - keep_out < SURE - DETOUR_SLACK:
-                return False
-        return True
+        return self._detour_one.goal(view.state, target, view.nbr, nbr_radii, walls)
 
     def _predict(self, view: View):
         """How far ahead the answer to ``view`` is for: ``(params, lead, pending)``, the
@@ -754,10 +720,6 @@ def _take(sample: Any, views: Any, mark: bytes) -> tuple[list[bytes], int]:
 def _marked(sample: Any, mark: bytes) -> bool:
     attachment = sample.attachment
     return attachment is not None and attachment.to_bytes() == mark
-
-
-SURE = 1e-6  # [m] what a test in floats keeps to spare before it answers for a numpy one
-DETOUR_SLACK = 1e-9  # [m] rlorca.detour's rounding allowed in a clearance test (a test holds them equal)
 
 
 def _nearest_within(position: list[float], others: list[list[float]], k: int, sensing_range: float) -> list[int]:
