@@ -34,14 +34,15 @@ def _agent(clock: str) -> tuple[Agent, list]:
     return Agent(None, config, 2, wall_clock=lambda: NOW, timer=lambda: next(ticks) * 1e-4), []
 
 
-def _view(tick: int, age: float) -> tuple[bytes, dict]:
+def _view(tick: int, age: float, due: float | None = None) -> tuple[bytes, dict]:
     sc = make_scenario("flower", 8)
     states = sc.starts.copy()
     states[:, 3] = 0.8  # moving
     vel = bicycle.heading_velocity(states)
     pos = states[:, :2]
     block = Neighbourhoods(5.0, 10).views(pos, np.concatenate([pos, vel], 1))[2]  # all 7 others
-    payload = pack_view(tick, 2, states[2], vel[2], sc.goals[2], False, *block, NOW - age, 10)
+    payload = pack_view(tick, 2, states[2], vel[2], sc.goals[2], False, *block, NOW - age, 10,
+                        None if due is None else NOW - age + due)
     return payload, {"state": states[2], "vel": vel[2], "goal": sc.goals[2], "pos": np.delete(pos, 2, 0),
                      "nvel": np.delete(vel, 2, 0)}
 
@@ -67,6 +68,19 @@ def test_in_realtime_the_lead_covers_the_round_trip(age, lead):
     / 50 ms) steps: 50 ms each way misses the step at 100 ms and lands two ticks late."""
     agent, out = _agent("realtime")
     payload, _ = _view(5, age)
+    assert agent.answer([payload], out.append)
+    assert _sent(out)["lead"] == lead
+
+
+@pytest.mark.parametrize("due, lead", [(0.05, 0), (0.045, 0), (0.04, 1), (0.03, 1), (0.0, 1), (-0.01, 2)])
+def test_in_realtime_the_lead_is_planned_on_the_deadline_the_view_carries(due, lead):
+    """A view 20 ms old whose world stops taking actions for its tick ``due`` after it
+    published it (its own work on the tick, the stepping, the log and the neighbourhoods, ate
+    the rest of the period; negative: the world ran late): the round trip, 2 x 20 + 2 ms, makes
+    the tick's deadline only while it is at least 42 ms after the publication, and each period
+    later it makes the next tick's."""
+    agent, out = _agent("realtime")
+    payload, _ = _view(5, 0.02, due)
     assert agent.answer([payload], out.append)
     assert _sent(out)["lead"] == lead
 

@@ -50,6 +50,11 @@ def test_a_view_round_trips_bit_for_bit_and_drops_the_recipient_itself():
     assert view.nbr_ids.tolist() == [4]
     assert np.array_equal(view.nbr, nbr[1:])
     assert view.nbr_arrived.tolist() == [True]
+    assert view.sent == 10.0 and view.due is None  # lockstep: no deadline on the wire
+    timed = unpack_view(pack_view(3, 1, state, np.array([0.1, 0.2]), np.array([9.0, 8.0]), True,
+                                  np.array([1, 4], dtype="<i4").tobytes(), nbr.tobytes(), b"\x00\x01", 10.0, 3,
+                                  10.043), agent=1, agents=5)
+    assert timed.due == 10.043 and "due" not in msgpack.unpackb(payload, raw=False)
 
 
 @pytest.mark.parametrize("changes, reason", [

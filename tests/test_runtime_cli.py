@@ -104,6 +104,8 @@ def test_a_realtime_run_goes_to_its_end(tmp_path):
     # wait for the last decision records and the log's close)
     assert 0.9 * s["sim_time"] <= s["runtime"]["stepping_wall_time"] <= s["wall_time"]
     assert s["runtime"]["tick_latency_ms"]["p50"] is not None
+    lag = s["runtime"]["publish_lag_ms"]  # the tick's start to its views: the world's own work
+    assert 0.0 <= lag["p50"] <= lag["p99"] <= lag["max"]
 
 
 def test_ctrl_c_stops_every_process_within_five_seconds(tmp_path):

@@ -104,7 +104,7 @@ Finite = Annotated[float, msgspec.Meta(ge=-_MAX_FLOAT, le=_MAX_FLOAT)]  # NaN an
 Count = Annotated[int, msgspec.Meta(ge=0, le=2**62)]
 
 
-class _ViewWire(msgspec.Struct, forbid_unknown_fields=True):
+class _ViewWire(msgspec.Struct, forbid_unknown_fields=True, omit_defaults=True):
     v: Literal[3]  # SCHEMA_VERSION
     tick: Annotated[int, msgspec.Meta(ge=0, le=2**31 - 1)]
     id: Annotated[int, msgspec.Meta(ge=0)]
@@ -117,6 +117,7 @@ class _ViewWire(msgspec.Struct, forbid_unknown_fields=True):
     nbr_arrived: bytes
     sent: Finite
     reach: Annotated[int, msgspec.Meta(ge=0, le=MAX_LEAD)]
+    due: Finite | None = None  # realtime only
 
 
 class _ActionWire(msgspec.Struct, forbid_unknown_fields=True, omit_defaults=True):
@@ -183,6 +184,9 @@ class View:
     #: [ticks] the longest roll-forward the view holds everyone for: whoever the agent's
     #: decision could pick after rolling the snapshot forward this many ticks is among ``nbr``
     reach: int
+    #: [s] realtime: the world's wall clock when it stops taking actions for ``tick`` and
+    #: steps (None in lockstep, or from a world older than it: ``sent`` + one period)
+    due: float | None = None
 
 
 def _floats(values) -> tuple[float, ...]:
@@ -193,14 +197,15 @@ def _floats(values) -> tuple[float, ...]:
 
 
 def pack_view(tick: int, agent: int, state: np.ndarray, velocity: np.ndarray, goal: np.ndarray,
-              arrived: bool, nbr_ids: bytes, nbr: bytes, nbr_arrived: bytes, sent: float, reach: int) -> bytes:
+              arrived: bool, nbr_ids: bytes, nbr: bytes, nbr_arrived: bytes, sent: float, reach: int,
+              due: float | None = None) -> bytes:
     """``nbr_ids`` (int32 LE), ``nbr`` (float64 LE, 4 per neighbour) and ``nbr_arrived``
     (one byte, 0 or 1, per neighbour) already packed
     (:meth:`swarm.runtime.neighbourhood.Neighbourhoods.views`) for a roll-forward of up to
     ``reach`` ticks."""
     return _ENCODER.encode(_ViewWire(SCHEMA_VERSION, int(tick), int(agent), _floats(state), _floats(velocity),
                                      _floats(goal), bool(arrived), nbr_ids, nbr, nbr_arrived, float(sent),
-                                     int(reach)))
+                                     int(reach), None if due is None else float(due)))
 
 
 def unpack_view(payload: bytes, agent: int, agents: int) -> View:
@@ -243,7 +248,7 @@ def unpack_view(payload: bytes, agent: int, agents: int) -> View:
     view.__dict__.update(tick=m.tick, id=agent, state=own[:4], velocity=own[4:6], goal=own[6:],
                          arrived=m.arrived, nbr_ids=np.frombuffer(raw_ids, dtype=_I4),
                          nbr=np.frombuffer(raw_nbr, dtype=_F8).reshape(count, 4),
-                         nbr_arrived=np.frombuffer(raw_arrived, dtype=np.bool_), sent=m.sent, reach=m.reach)
+                         nbr_arrived=np.frombuffer(raw_arrived, dtype=np.bool_), sent=m.sent, reach=m.reach, due=m.due)
     return view
 
 

@@ -614,8 +614,9 @@ class Agent:
         ticks in between, which the decision rolls the agent's own state forward over.
 
         In lockstep the world waits for the answer, so the snapshot is used as it is (and
-        the run stays exact against ``swarm eval``): lead 0. In realtime the world steps one period
-        after it published the view of tick ``t``; an answer whose round trip (planned as the view's
+        the run stays exact against ``swarm eval``): lead 0. In realtime the world steps tick
+        ``t`` at its view's ``due`` (one period after the tick's start on its schedule); an
+        answer whose round trip (planned as the view's
         age by the world's wall clock in ``sent``, plus a slow recent age for the way back,
         plus a slow recent decision time; docs/protocol.md, "Why views carry the world's
         wall clock") ends ``lead`` periods after that is applied at tick ``t + lead``:
@@ -642,9 +643,10 @@ class Agent:
         # LEAD_WINDOW, so that one hiccup does not set the plan for a second. Planning a
         # tick too late costs a tick of reaction; planning too early gets the answer
         # applied a tick later than the agent rolled itself forward for, the very error
-        # the prediction is there to remove. The world steps one period after it published
-        # the view, then every period.
-        late = age + _slow(self._ages) + _slow(self._computes) + LEAD_SLACK - cfg.dt
+        # the prediction is there to remove. The world steps at the view's `due` (one period
+        # after the tick's start on its schedule, less after the publication), then every period.
+        budget = cfg.dt if view.due is None else view.due - view.sent  # [s] publication to the tick's deadline
+        late = age + _slow(self._ages) + _slow(self._computes) + LEAD_SLACK - budget
         lead = 0 if late <= 0 else math.ceil(late / cfg.dt)
         if lead == 0 or lead > MAX_LEAD:
             return cfg.decision, lead, ()

@@ -273,11 +273,9 @@ class World:
             tick = sim.tick
             self.faults.apply(sim.time, self.roster.add_event)
             published = self.clock()
-            self._publish_views(tick)
-            if timing.clock == "realtime":
-                deadline = next_tick + timing.period
-            else:
-                deadline = published + timing.lockstep_deadline
+            realtime = timing.clock == "realtime"
+            self._publish_views(tick, next_tick + timing.period if realtime else None)
+            deadline = next_tick + timing.period if realtime else published + timing.lockstep_deadline
             answered, last_arrival = self._collect(tick, deadline)
             actions, combined, status, backing = self.book.actions_for(
                 tick, answered, self.roster.alive, sim.metrics.arrived, sim.states, sim.dt, self._park)
@@ -311,7 +309,9 @@ class World:
         return sim.stop_reason
 
     # -- step 1: views ------------------------------------------------------------------
-    def _publish_views(self, tick: int) -> None:
+    def _publish_views(self, tick: int, deadline: float | None) -> None:
+        """Publish every live agent's view of ``tick``; in realtime, with the tick's ``deadline``
+        (the world's monotonic clock) as ``due`` on its wall clock."""
         sim, faults, views = self.sim, self.faults, self.bus.views
         positions = sim.states[:, :2]
         public = np.concatenate([positions, sim.velocities], axis=1)
@@ -325,7 +325,11 @@ class World:
         else:  # lockstep: every answer is for the view's own tick
             reach = np.zeros(self.n, dtype=np.int64)
             blocks = self.hood.views(positions, public, arrived=arrived)
-        sent = self.wall_clock()
+        sent, now = self.wall_clock(), self.clock()
+        due = None
+        if deadline is not None:  # the agents plan their answers' lead on it (docs/protocol.md)
+            due = sent + (deadline - now)
+            self.figures.publish_lags.append(now - (deadline - self.timing.period))
         cut = sim.time < faults.cut_until
         reach = reach.tolist()
         for i in range(self.n):
@@ -334,7 +338,7 @@ class World:
                 continue
             ids_bytes, nbr_bytes, arrived_bytes = blocks[i]
             payload = pack_view(tick, i, sim.states[i], sim.velocities[i], sim.goals[i],
-                                bool(arrived[i]), ids_bytes, nbr_bytes, arrived_bytes, sent, reach[i])
+                                bool(arrived[i]), ids_bytes, nbr_bytes, arrived_bytes, sent, reach[i], due)
             self.figures.view_bytes += len(payload)
             faults.link.send(views[i].put, payload)
 

@@ -29,6 +29,9 @@ class WorldFigures:
         self.fleet = fleet  #: what the fleet is made of (swarm.fleet_label), "" for default bicycles
         self.tick_latency = LatencyWindow(LATENCY_WINDOW)  #: [s] publication -> last action, recent
         self.all_latencies: list[float] = []  #: [s] the same, every tick of the run
+        #: [s] realtime, every tick: the tick's start on the world's schedule to its views' `sent`
+        #: (the world's own work between: stepping, the log, the neighbourhoods)
+        self.publish_lags: list[float] = []
         self.view_bytes = 0  #: view payload bytes sent
         self.world_overruns = 0  #: realtime ticks the world itself fell a period behind
         self.events: collections.deque = collections.deque(maxlen=RECENT_EVENTS)
@@ -93,6 +96,7 @@ class WorldFigures:
             "beyond_reach": book.beyond_reach,
             "inbox_overflow": inbox_overflow,
             "world_overruns": self.world_overruns,
+            "publish_lag_ms": _lag_figures(self.publish_lags),
             # per simulated second: the same as per wall second in realtime
             "view_bytes_per_agent_per_s": (round(self.view_bytes / self.n / sim.time, 1)
                                            if sim.time > 0 else None),
@@ -101,6 +105,14 @@ class WorldFigures:
             "resumed_at_tick": resumed_at,
             "faults": faults,
         }
+
+
+def _lag_figures(lags: list[float]) -> dict[str, float | None] | None:
+    """p50, p99 and max [ms] of the realtime publication lags (None in lockstep)."""
+    if not lags:
+        return None
+    p50, p99 = percentiles(np.array(lags), (50, 99))
+    return {"p50": _ms(p50), "p99": _ms(p99), "max": _ms(max(lags))}
 
 
 def _ms(seconds: float | None) -> float | None:
