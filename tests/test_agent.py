@@ -100,6 +100,23 @@ def test_the_way_back_is_planned_on_a_slow_recent_way_here():
     assert _leads(agent, out, [0.035, 0.015] * 4)[-1] == 1
 
 
+def test_the_lead_windows_slow_sample_is_the_second_largest_of_the_last_ones():
+    """The window the lead is planned on (kept sorted as samples come and go) gives the second
+    largest of its last LEAD_WINDOW samples, the largest while it holds fewer than 5, 0 when
+    empty: random sequences with many ties, against a sort of the last ones."""
+    from swarm.runtime.agent import LEAD_WINDOW, _Window
+
+    rng = np.random.default_rng(2)
+    for case in range(200):
+        window, samples = _Window(LEAD_WINDOW), []
+        assert window.slow() == 0.0
+        for sample in rng.choice([0.0, 0.01, 0.02, 0.03], 60) if case % 2 else rng.exponential(0.02, 60):
+            window.append(float(sample))
+            samples.append(float(sample))
+            last = sorted(samples[-LEAD_WINDOW:])
+            assert window.slow() == (last[-1] if len(last) < 5 else last[-2]) and len(window) == len(last)
+
+
 def test_one_slow_view_does_not_set_the_plan():
     """The second slowest of the last 20 ways here is planned on, not the slowest: the 200 ms
     view itself lands after ceil((200 + 15 + 2 - 50) / 50) = 4 steps, the next ones in time."""

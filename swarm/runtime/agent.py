@@ -25,6 +25,7 @@ This module imports neither torch nor rich: an agent process stays small and sta
 
 from __future__ import annotations
 
+import bisect
 import collections
 import functools
 import hashlib
@@ -260,8 +261,8 @@ class Agent:
         self._wall_clock = wall_clock
         self._timer = timer  # [s] measures the decision's own time (compute_us), which plans the lead
         self._sent: dict[int, tuple[float, float]] = {}  # tick it is meant for -> the action sent
-        self._ages: collections.deque = collections.deque(maxlen=LEAD_WINDOW)  # [s] one way
-        self._computes: collections.deque = collections.deque(maxlen=LEAD_WINDOW)  # [s]
+        self._ages = _Window(LEAD_WINDOW)  # [s] one way
+        self._computes = _Window(LEAD_WINDOW)  # [s]
         self.stale_views = 0  # views too old to decide on: answered by braking
         self._lead_params: dict[int, Any] = {}  # lead -> the decision's parameters for it
         self._answers: dict[int, tuple[View, bytes]] = {}  # view tick -> (the view, the payload sent)
@@ -612,7 +613,7 @@ class Agent:
         # the prediction is there to remove. The world steps at the view's `due` (one period
         # after the tick's start on its schedule, less after the publication), then every period.
         budget = cfg.dt if view.due is None else view.due - view.sent  # [s] publication to the tick's deadline
-        late = age + _slow(self._ages) + _slow(self._computes) + LEAD_SLACK - budget
+        late = age + self._ages.slow() + self._computes.slow() + LEAD_SLACK - budget
         lead = 0 if late <= 0 else math.ceil(late / cfg.dt)
         if lead == 0 or lead > MAX_LEAD:
             return cfg.decision, lead, ()
@@ -641,11 +642,29 @@ class Agent:
 _BRAKED = int(Status.BRAKED)
 
 
-def _slow(samples: collections.deque) -> float:
-    """The second largest of ``samples`` (the largest while there are fewer than 5; 0 if none)."""
-    if len(samples) < 5:
-        return max(samples, default=0.0)
-    return sorted(samples)[-2]
+class _Window:
+    """The last ``size`` samples, kept in arrival order and in sorted order, so that the slow
+    one the lead is planned on is a look-up, not a sort of them every view."""
+
+    def __init__(self, size: int) -> None:
+        self._arrived: collections.deque = collections.deque(maxlen=size)
+        self._sorted: list[float] = []
+
+    def append(self, sample: float) -> None:
+        if len(self._arrived) == self._arrived.maxlen:  # the oldest leaves
+            del self._sorted[bisect.bisect_left(self._sorted, self._arrived[0])]
+        self._arrived.append(sample)
+        bisect.insort(self._sorted, sample)
+
+    def __len__(self) -> int:
+        return len(self._sorted)
+
+    def slow(self) -> float:
+        """The second largest of the samples (the largest while there are fewer than 5; 0 if none)."""
+        ordered = self._sorted
+        if len(ordered) < 5:
+            return ordered[-1] if ordered else 0.0
+        return ordered[-2]
 
 
 WAKE_PERIOD = 0.25  # [s] the main loop's periodic checks run at least this often
