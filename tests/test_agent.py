@@ -109,12 +109,12 @@ def test_the_lead_windows_slow_sample_is_the_second_largest_of_the_last_ones():
     rng = np.random.default_rng(2)
     for case in range(200):
         window, samples = _Window(LEAD_WINDOW), []
-        assert window.slow() == 0.0
+        assert window.slow == 0.0
         for sample in rng.choice([0.0, 0.01, 0.02, 0.03], 60) if case % 2 else rng.exponential(0.02, 60):
             window.append(float(sample))
             samples.append(float(sample))
             last = sorted(samples[-LEAD_WINDOW:])
-            assert window.slow() == (last[-1] if len(last) < 5 else last[-2]) and len(window) == len(last)
+            assert window.slow == (last[-1] if len(last) < 5 else last[-2]) and len(window) == len(last)
 
 
 def test_one_slow_view_does_not_set_the_plan():
@@ -131,6 +131,25 @@ def test_a_view_too_old_to_predict_gets_a_brake():
     m = _sent(out)
     assert m["action"][0] == 0.0 and m["action"][1] == pytest.approx(-min(0.8 / 0.05, 2.0))
     assert m["status"] == Status.BRAKED and agent.stale_views == 1
+
+
+def test_a_replayed_view_is_answered_again_for_the_last_answer_memory_ticks_only():
+    """The answers of the last ANSWER_MEMORY ticks are kept for a resumed world's replay
+    (forgotten lazily, a few dozen at a time): one older than that gets no answer, whether
+    or not it is still in memory."""
+    from swarm.runtime.agent import ANSWER_MEMORY
+
+    agent, out = _agent("lockstep")
+    views = [_view(tick, 0.0)[0] for tick in range(3 * ANSWER_MEMORY + 5)]
+    for view in views:
+        assert agent.answer([view], out.append)
+    sent = list(out)
+    last = len(views) - 1
+    for back in (0, 1, ANSWER_MEMORY - 1, ANSWER_MEMORY):
+        assert agent.answer([views[last - back]], out.append) and out[-1] == sent[last - back], back
+    for back in (ANSWER_MEMORY + 1, ANSWER_MEMORY + 2, 2 * ANSWER_MEMORY, last):
+        assert not agent.answer([views[last - back]], out.append), back
+    assert len(out) == len(sent) + 4
 
 
 def test_a_replayed_view_gets_the_same_answer_and_an_older_one_none():

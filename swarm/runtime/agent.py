@@ -406,7 +406,8 @@ class Agent:
             # A view answered before: a resumed world replays the ticks its dead
             # predecessor published but did not log. The same view gets the same answer
             # (the decision's state, the back-off watch, has moved on since).
-            cached = self._answers.get(view.tick)
+            # (the answers of ticks before last_tick - ANSWER_MEMORY are forgotten, some lazily)
+            cached = self._answers.get(view.tick) if view.tick >= self.last_tick - ANSWER_MEMORY else None
             if cached is not None and _same_content(cached[0], view):
                 put(cached[1])
                 return True
@@ -430,7 +431,8 @@ class Agent:
             self.last_tick = view.tick
             put(payload)
             return True
-        goal = self.recovery.policy_goal(target)  # an orbit's escape waypoint, or the route's target
+        # an orbit's escape waypoint, or the route's target (policy_goal's own answer when not escaping)
+        goal = self.recovery.policy_goal(target) if self.recovery.escaping else target
         nbr_radii = None if cfg.fleet is None else self.radii[view.nbr_ids]
         if cfg.recovery.detour and not (view.arrived or backing):
             # round the neighbours parked in the way (rlorca.detour), or, knotted (rlorca.recovery,
@@ -479,7 +481,8 @@ class Agent:
         payload = pack_action(self.id, view.tick, action, combined, status,
                               backed, compute_us, self.invalid.count, self.link.dropped, lead, summary)
         self._answers[view.tick] = (view, payload)
-        _forget_before(self._answers, view.tick - ANSWER_MEMORY)
+        if len(self._answers) > 2 * ANSWER_MEMORY:  # now and then, not every view
+            _forget_before(self._answers, view.tick - ANSWER_MEMORY)
         put(payload)
         self.last_tick = view.tick
         self.answered += 1
@@ -613,7 +616,7 @@ class Agent:
         # the prediction is there to remove. The world steps at the view's `due` (one period
         # after the tick's start on its schedule, less after the publication), then every period.
         budget = cfg.dt if view.due is None else view.due - view.sent  # [s] publication to the tick's deadline
-        late = age + self._ages.slow() + self._computes.slow() + LEAD_SLACK - budget
+        late = age + self._ages.slow + self._computes.slow + LEAD_SLACK - budget
         lead = 0 if late <= 0 else math.ceil(late / cfg.dt)
         if lead == 0 or lead > MAX_LEAD:
             return cfg.decision, lead, ()
@@ -643,28 +646,25 @@ _BRAKED = int(Status.BRAKED)
 
 
 class _Window:
-    """The last ``size`` samples, kept in arrival order and in sorted order, so that the slow
-    one the lead is planned on is a look-up, not a sort of them every view."""
+    """The last ``size`` samples, kept in arrival order and in sorted order, and :attr:`slow`,
+    the one the lead is planned on, updated as each comes (not a sort of them every view)."""
 
     def __init__(self, size: int) -> None:
         self._arrived: collections.deque = collections.deque(maxlen=size)
         self._sorted: list[float] = []
+        #: the second largest of the samples (the largest while there are fewer than 5; 0 if none)
+        self.slow = 0.0
 
     def append(self, sample: float) -> None:
+        ordered = self._sorted
         if len(self._arrived) == self._arrived.maxlen:  # the oldest leaves
-            del self._sorted[bisect.bisect_left(self._sorted, self._arrived[0])]
+            del ordered[bisect.bisect_left(ordered, self._arrived[0])]
         self._arrived.append(sample)
-        bisect.insort(self._sorted, sample)
+        bisect.insort(ordered, sample)
+        self.slow = ordered[-1] if len(ordered) < 5 else ordered[-2]
 
     def __len__(self) -> int:
         return len(self._sorted)
-
-    def slow(self) -> float:
-        """The second largest of the samples (the largest while there are fewer than 5; 0 if none)."""
-        ordered = self._sorted
-        if len(ordered) < 5:
-            return ordered[-1] if ordered else 0.0
-        return ordered[-2]
 
 
 WAKE_PERIOD = 0.25  # [s] the main loop's periodic checks run at least this often
