@@ -16,8 +16,9 @@ One tick of the world (``k`` is :attr:`rlorca.simulator.Simulator.tick`):
 3. an agent whose action did not arrive counts a deadline miss; its last action is held for
    ``hold_ticks`` ticks, after which its vehicle brakes (as a dead agent's does);
 4. step every vehicle (:meth:`rlorca.simulator.Simulator.advance`, the same code as
-   ``swarm eval``), observe contacts and arrivals, append the tick to the log and publish
-   the states, the events and (a few times a second) the metrics.
+   ``swarm eval``), observe contacts and arrivals; publish the next tick's views (step 1)
+   before the rest, so the agents decide while the world appends the tick to the log and
+   publishes the states, the events and (a few times a second) the metrics.
 
 :class:`World` runs that loop and composes the parts, each with one job and tested without
 Zenoh: :class:`~swarm.runtime.world_bus.WorldBus` (every Zenoh declaration),
@@ -266,47 +267,61 @@ class World:
 
     def _loop(self, log: Any) -> str:
         sim, timing = self.sim, self.timing
+        realtime = timing.clock == "realtime"
+        if self._stopping():
+            return "interrupted"
         next_tick = self.clock()
-        while sim.stop_reason is None:
-            if self._stopping():
-                return "interrupted"
+        published = self._open_tick(next_tick + timing.period if realtime else None)
+        while True:
             tick = sim.tick
-            self.faults.apply(sim.time, self.roster.add_event)
-            published = self.clock()
-            realtime = timing.clock == "realtime"
-            self._publish_views(tick, next_tick + timing.period if realtime else None)
             deadline = next_tick + timing.period if realtime else published + timing.lockstep_deadline
             answered, last_arrival = self._collect(tick, deadline)
             actions, combined, status, backing = self.book.actions_for(
                 tick, answered, self.roster.alive, sim.metrics.arrived, sim.states, sim.dt, self._park)
             if answered.any():
                 self.figures.tick_answered(last_arrival - published)
-            if timing.clock == "realtime":  # in lockstep each action was decided on the vehicle's own state
+            if realtime:  # in lockstep each action was decided on the vehicle's own state
                 actions = sim.fleet.forward_only(sim.states, actions, sim.dt, backing)
             record = sim.advance(actions, combined, status, backing)
             if self.decisions is not None:
                 self._decisions_due.append((record.tick, record.time, tick, actions.copy()))
-                self._write_decisions(log, keep=DECISIONS_DELAY)
             self._update_presence()
             runtime_events = self.roster.take_events(record.tick, record.tick * sim.dt, self.book.newly_braking)
             self.book.newly_braking = np.zeros(0, dtype=np.int64)
             flags = self._flags(record.backing)
-            log.write_tick(record.tick, record.time, record.states, record.velocities,
-                           record.actions, record.combined, record.status,
-                           list(record.events) + runtime_events, record.backing, flags)
-            self._publish_tick(record, runtime_events, flags)
-            self._publish_metrics(stop_reason=None)
-            if timing.clock == "lockstep" and timing.max_rate is not None:
+            if not realtime and timing.max_rate is not None:
                 pause = published + 1.0 / timing.max_rate - self.clock()
                 if pause > 0:
                     time.sleep(pause)  # early actions stay queued for the next tick
-            if timing.clock == "realtime":
+            if realtime:
                 next_tick += timing.period
                 now = self.clock()
                 if now > next_tick + timing.period:  # the world itself fell a tick behind
                     self.figures.world_overruns += 1
                     next_tick = now
-        return sim.stop_reason
+            # The next tick's views go out first, so the agents decide while the world writes
+            # its log and publishes the tick (docs/protocol.md, "view": its `due`).
+            going_on = sim.stop_reason is None and not self._stopping()
+            if going_on:
+                published = self._open_tick(next_tick + timing.period if realtime else None)
+            if self.decisions is not None:
+                self._write_decisions(log, keep=DECISIONS_DELAY)
+            log.write_tick(record.tick, record.time, record.states, record.velocities,
+                           record.actions, record.combined, record.status,
+                           list(record.events) + runtime_events, record.backing, flags)
+            self._publish_tick(record, runtime_events, flags)
+            self._publish_metrics(stop_reason=None)
+            if not going_on:
+                return sim.stop_reason if sim.stop_reason is not None else "interrupted"
+
+    def _open_tick(self, deadline: float | None) -> float:
+        """Start the tick the simulation is at: the faults due by its time, then its views
+        (in realtime with its ``deadline`` on the world's monotonic clock). Returns when it
+        began (the world's monotonic clock), which the tick's latency is measured from."""
+        self.faults.apply(self.sim.time, self.roster.add_event)
+        published = self.clock()
+        self._publish_views(self.sim.tick, deadline)
+        return published
 
     # -- step 1: views ------------------------------------------------------------------
     def _publish_views(self, tick: int, deadline: float | None) -> None:
