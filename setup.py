@@ -6,5 +6,5 @@ optional: where it does not compile, rlorca decides with the numpy reference ins
 
 from setuptools import Extension, setup
 
-setup(ext_modules=[Extension("rlorca._kernel", ["rlorca/_kernel.c"], depends=["rlorca/_obstacles.h", "rlorca/_detour.h", "rlorca/_one_agent.h"],
+setup(ext_modules=[Extension("rlorca._kernel", ["rlorca/_kernel.c"], depends=["rlorca/_obstacles.h", "rlorca/_detour.h", "rlorca/_one_agent.h", "rlorca/_routes.h"],
                             extra_compile_args=["-O3", "-ffp-contract=off", "-fno-trapping-math"], optional=True)])

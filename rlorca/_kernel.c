@@ -1830,14 +1830,9 @@ static double seg_point_dist(double px, double py, double ax, double ay, double 
     return sqrt(gx * gx + gy * gy);
 }
 
-/* segment_clearance(edges, px, py, qx, qy) -> the smallest distance [m] between the segment
- * p-q and any edge; 0 when it crosses one. */
-static PyObject *segment_clearance(PyObject *self, PyObject *args) {
-    Py_buffer b_e;
-    double px, py, qx, qy;
-    if (!PyArg_ParseTuple(args, "y*dddd:segment_clearance", &b_e, &px, &py, &qx, &qy)) return NULL;
-    const double *e = b_e.buf;
-    Py_ssize_t n = b_e.len / (Py_ssize_t)(4 * sizeof(double));
+/* The smallest distance [m] between the segment p-q and any of the n edges e; 0 when it
+ * crosses one (ObstacleMap.segment_clearance_reference). */
+static double edges_segment_clearance(const double *e, Py_ssize_t n, double px, double py, double qx, double qy) {
     double dx = qx - px, dy = qy - py, best = INFINITY;
     int crosses = 0, moves = dx != 0.0 || dy != 0.0;
     for (Py_ssize_t k = 0; k < n && !crosses; ++k) {
@@ -1858,20 +1853,13 @@ static PyObject *segment_clearance(PyObject *self, PyObject *args) {
             if (d < best) best = d;
         }
     }
-    PyBuffer_Release(&b_e);
-    return PyFloat_FromDouble(crosses ? 0.0 : best);
+    return crosses ? 0.0 : best;
 }
 
-/* signed_distance(edges, owner, x, y) -> the distance [m] from (x, y) to the nearest polygon,
- * negative inside one (minus the depth): per polygon, the distance to its boundary with the
- * sign of the crossing-number test; the smallest of them. */
-static PyObject *signed_distance(PyObject *self, PyObject *args) {
-    Py_buffer b_e, b_o;
-    double x, y;
-    if (!PyArg_ParseTuple(args, "y*y*dd:signed_distance", &b_e, &b_o, &x, &y)) return NULL;
-    const double *e = b_e.buf;
-    const int64_t *owner = b_o.buf;
-    Py_ssize_t n = b_e.len / (Py_ssize_t)(4 * sizeof(double));
+/* The distance [m] from (x, y) to the nearest polygon of the n edges e (owner: each edge's
+ * polygon), negative inside one (minus the depth): per polygon, the distance to its boundary
+ * with the sign of the crossing-number test; the smallest of them. */
+static double edges_signed_distance(const double *e, const int64_t *owner, Py_ssize_t n, double x, double y) {
     double best = INFINITY;
     for (Py_ssize_t k = 0; k < n;) {
         int64_t poly = owner[k];
@@ -1886,11 +1874,33 @@ static PyObject *signed_distance(PyObject *self, PyObject *args) {
         double signed_d = inside ? -dist : dist;
         if (signed_d < best) best = signed_d;
     }
+    return best;
+}
+
+/* segment_clearance(edges, px, py, qx, qy) -> the smallest distance [m] between the segment
+ * p-q and any edge; 0 when it crosses one. */
+static PyObject *segment_clearance(PyObject *self, PyObject *args) {
+    Py_buffer b_e;
+    double px, py, qx, qy;
+    if (!PyArg_ParseTuple(args, "y*dddd:segment_clearance", &b_e, &px, &py, &qx, &qy)) return NULL;
+    double best = edges_segment_clearance(b_e.buf, b_e.len / (Py_ssize_t)(4 * sizeof(double)), px, py, qx, qy);
+    PyBuffer_Release(&b_e);
+    return PyFloat_FromDouble(best);
+}
+
+/* signed_distance(edges, owner, x, y) -> the distance [m] from (x, y) to the nearest polygon,
+ * negative inside one (edges_signed_distance). */
+static PyObject *signed_distance(PyObject *self, PyObject *args) {
+    Py_buffer b_e, b_o;
+    double x, y;
+    if (!PyArg_ParseTuple(args, "y*y*dd:signed_distance", &b_e, &b_o, &x, &y)) return NULL;
+    double best = edges_signed_distance(b_e.buf, b_o.buf, b_e.len / (Py_ssize_t)(4 * sizeof(double)), x, y);
     PyBuffer_Release(&b_e);
     PyBuffer_Release(&b_o);
     return PyFloat_FromDouble(best);
 }
 
+#include "_routes.h" /* one agent's route step (rlorca.routes.RouteFollower): route_step */
 #include "_detour.h" /* rlorca.detour's search, and its entry point detour_paths */
 #include "_one_agent.h" /* one agent's decision with its parameters kept: OneAgent, roll_forward, stale_margins */
 
@@ -1902,6 +1912,9 @@ static PyMethodDef methods[] = {
      "neighbour_table(positions, k, sensing_range, table): each one's k nearest others in range, -1 past them."},
     {"close_pairs", (PyCFunction)(void (*)(void))close_pairs, METH_VARARGS | METH_KEYWORDS,
      "close_pairs(positions, cutoff, i_out, j_out, d_out) -> count: the pairs closer than cutoff."},
+    {"route_step", route_step, METH_VARARGS,
+     "route_step(edges, owner, route, state, out, i, x, y, radius, clearance, check) -> lost: "
+     "agent i's route step (rlorca.routes.RouteFollower), True when it lost sight of its waypoint."},
     {"segment_clearance", segment_clearance, METH_VARARGS,
      "segment_clearance(edges, px, py, qx, qy) -> the distance from the segment p-q to the obstacle edges."},
     {"signed_distance", signed_distance, METH_VARARGS,

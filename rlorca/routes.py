@@ -31,6 +31,12 @@ import numpy as np
 
 from rlorca.obstacles import STRAIGHT_TOLERANCE, ObstacleMap
 
+try:  # the compiled route step (rlorca/_routes.h in rlorca/_kernel.c), built on install
+    from rlorca import _kernel
+except ImportError:  # pragma: no cover - the kernel is optional
+    _kernel = None
+_FAST = _kernel is not None and hasattr(_kernel, "route_step")
+
 _SLACK = 1e-9  # [m] rounding allowed in a clearance test
 
 
@@ -266,24 +272,73 @@ class RouteFollower:
         self.params = params
         self.planner = RoutePlanner(obstacles, params)
         self.routes: list[np.ndarray] = []
-        self.index = np.zeros(0, dtype=np.int64)
+        # Per agent: the waypoint aimed at, where it was last seen from and how far the agent
+        # may move from there and still see it [m] (index, tested x, y, margin; the compiled
+        # step's layout).
+        self._state = np.zeros((0, 4))
         self.goals = np.zeros((0, 2))
         self.routable = np.ones(0, dtype=bool)  #: the last plan found a route (if not: steer at the goal)
         self.replans = 0  #: routes planned again from where an agent had been pushed
-        self._tested = np.zeros((0, 2))  # where the waypoint was last seen from
-        self._margin = np.zeros(0)  # [m] how far the agent may move from there and still see it
         self._rest: list[np.ndarray] = []  # per agent, the route's length left from each waypoint
+        self._packed: list[np.ndarray] = []  # per agent, (W, 3): each waypoint and its length left
+        self._radius_list = [float(r) for r in self.radii]
+        self._goal_list: list[tuple[float, float]] = []  # self.goals as floats (NaN: none yet)
+        self.fast = True  #: use the compiled step where built (False: targets_reference)
 
     def _resize(self, goals: np.ndarray) -> None:
         n = len(goals)
         self.routes = [goals[i, None].copy() for i in range(n)]
-        self.index, self.goals = np.zeros(n, dtype=np.int64), np.full_like(goals, np.nan)
-        self.routable, self._tested, self._margin = np.ones(n, dtype=bool), np.zeros((n, 2)), np.full(n, -1.0)
+        self.goals, self.routable = np.full_like(goals, np.nan), np.ones(n, dtype=bool)
+        self._state = np.zeros((n, 4))
+        self._state[:, 3] = -1.0
         self._rest = [np.zeros(1) for _ in range(n)]
+        self._packed = [np.column_stack([self.routes[i], self._rest[i]]) for i in range(n)]
+        self._goal_list = [(math.nan, math.nan)] * n
+
+    @property
+    def index(self) -> np.ndarray:
+        """``(N,)`` the waypoint each agent aims at (a view: whole numbers as floats)."""
+        return self._state[:, 0]
+
+    @property
+    def _tested(self) -> np.ndarray:
+        return self._state[:, 1:3]
+
+    @property
+    def _margin(self) -> np.ndarray:
+        return self._state[:, 3]
 
     def targets(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """``(N, 2)`` [m] the waypoint each agent at ``positions (N, 2)`` bound for ``goals
-        (N, 2)`` aims at."""
+        (N, 2)`` aims at. Compiled where built (``rlorca/_routes.h``: :meth:`targets_reference`'s
+        step for each agent, the same arithmetic; a test holds them equal)."""
+        if not (_FAST and self.fast):
+            return self.targets_reference(positions, goals)
+        goals = np.asarray(goals, dtype=float)
+        if not self.obstacles:
+            return goals
+        positions = np.asarray(positions, dtype=float)
+        if len(self.routes) != len(goals):
+            self._resize(goals)
+        out = np.empty_like(goals)
+        edges, owner, clearance = self.obstacles.edges, self.obstacles.polygon_of, self.params.clearance
+        radii = self._radius_list
+        one_radius = len(radii) == 1
+        for i, (here, (gx, gy)) in enumerate(zip(positions.tolist(), goals.tolist())):
+            radius = radii[0 if one_radius else i]
+            if gx != self._goal_list[i][0] or gy != self._goal_list[i][1]:  # new (or first) goal
+                self._plan(i, positions[i, :2], goals[i], radius)
+                self.goals[i], self._goal_list[i] = goals[i], (gx, gy)
+            if _kernel.route_step(edges, owner, self._packed[i], self._state, out, i, here[0], here[1], radius, clearance,
+                                  bool(self.routable[i])):
+                self.replans += 1
+                self._plan(i, positions[i, :2], goals[i], radius)
+                out[i] = self._aim(i, positions[i, :2])
+        return out
+
+    def targets_reference(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """:meth:`targets` in Python: :func:`advance`, the sight test and the aim, agent by
+        agent."""
         goals = np.asarray(goals, dtype=float)
         if not self.obstacles:
             return goals
@@ -297,6 +352,7 @@ class RouteFollower:
             if goals[i, 0] != self.goals[i, 0] or goals[i, 1] != self.goals[i, 1]:  # new (or first) goal
                 self._plan(i, here, goals[i], radius)
                 self.goals[i] = goals[i]
+                self._goal_list[i] = (float(goals[i, 0]), float(goals[i, 1]))
             before = int(self.index[i])
             self.index[i] = advance(self.obstacles, self.routes[i], before, here, radius, self.params)
             if self.index[i] != before:
@@ -327,7 +383,7 @@ class RouteFollower:
         tx, ty = float(here[0]) - self._tested[i, 0], float(here[1]) - self._tested[i, 1]
         if math.sqrt(tx * tx + ty * ty) < self._margin[i]:
             return True  # still seen: it has not moved far enough to lose sight of it
-        clearance = self.obstacles.segment_clearance(here, self.routes[i][self.index[i]])
+        clearance = self.obstacles.segment_clearance(here, self.routes[i][int(self.index[i])])
         need = min(radius, self.obstacles.signed_distance(here)) if clearance < radius else radius
         self._tested[i], self._margin[i] = here, clearance - radius
         return clearance >= need - _SLACK
@@ -339,4 +395,5 @@ class RouteFollower:
         except NoRoute:  # pushed where no route leads: steer at the goal (and stop planning)
             self.routes[i], self.routable[i] = goal[None].copy(), False
         self._rest[i] = remaining_lengths(self.routes[i])
+        self._packed[i] = np.column_stack([self.routes[i], self._rest[i]])
         self.index[i], self._margin[i] = 0, -1.0

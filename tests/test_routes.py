@@ -167,3 +167,71 @@ def test_where_the_turning_radius_leaves_no_room_the_corner_is_as_tight_as_befor
     route = RoutePlanner(door, PARAMS).route([0.0, -4.0], [0.0, 0.0], 0.25, turn_radius=0.8)
     for a, b in zip(np.vstack([[0, -4], route[:-1]]), route):
         assert door.segment_clearance(a, b) >= 0.5 - 1e-9
+
+
+def random_map(rng):
+    """1-4 separate star-shaped polygons (convex or not) in a 10 m square."""
+    polygons, centres = [], []
+    for _ in range(int(rng.integers(1, 5))):
+        for _ in range(100):
+            c = rng.uniform(-4, 4, 2)
+            if all(np.linalg.norm(c - o) > 2.8 for o in centres):
+                break
+        else:
+            break
+        centres.append(c)
+        n, size = int(rng.integers(3, 8)), rng.uniform(0.5, 1.2)
+        angles = np.sort(rng.uniform(0, 2 * np.pi, n))
+        while np.diff(np.r_[angles, angles[0] + 2 * np.pi]).min() < 0.3 or \
+                np.diff(np.r_[angles, angles[0] + 2 * np.pi]).max() >= np.pi:
+            angles = np.sort(rng.uniform(0, 2 * np.pi, n))
+        radii = size * (rng.uniform(0.4, 1.0, n) if rng.random() < 0.6 else np.ones(n))
+        polygons.append(c + radii[:, None] * np.column_stack([np.cos(angles), np.sin(angles)]))
+    return ObstacleMap.of(polygons)
+
+
+def free_points(rng, m, count, radius):
+    points = rng.uniform(-6, 6, (20 * count, 2))
+    return points[m.signed_distances(points) > radius][:count]
+
+
+@pytest.mark.skipif(not __import__("rlorca.routes").routes._FAST, reason="the compiled kernel is not built")
+def test_the_compiled_route_step_equals_the_reference():
+    # rlorca/_routes.h against RouteFollower.targets_reference on random maps: agents of
+    # random radii and turning radii walk at random, are pushed (jumps into places their
+    # waypoint is hidden from), get new goals; every target, plan and state the same, to the bit.
+    rng = np.random.default_rng(18)
+    replans = 0
+    for case in range(60):
+        m = random_map(rng)
+        n = int(rng.integers(1, 6))
+        radii = rng.uniform(0.1, 0.4, n) if rng.random() < 0.7 else float(rng.uniform(0.1, 0.4))
+        turns = np.where(rng.random(n) < 0.5, 0.0, rng.uniform(0.3, 0.8, n))
+        params = RouteParams(clearance=float(rng.choice([0.0, 0.1, 0.3])))
+        fast, ref = (RouteFollower(m, radii, params, turn_radii=turns) for _ in range(2))
+        ref.fast = False
+        big = float(np.max(radii))
+        positions = free_points(rng, m, n, big + 0.05)
+        goals = free_points(rng, m, n, big + 0.05)
+        if len(positions) < n or len(goals) < n:
+            continue
+        for _ in range(80):
+            a, b = fast.targets(positions, goals), ref.targets(positions, goals)
+            assert np.array_equal(a, b), case
+            assert fast.replans == ref.replans
+            assert np.array_equal(fast._state, ref._state)
+            assert all(np.array_equal(p, q) for p, q in zip(fast.routes, ref.routes))
+            # A step towards the target, with noise; now and then a push or a new goal.
+            step = a - positions
+            step *= rng.uniform(0.05, 0.3) / np.maximum(np.linalg.norm(step, axis=1, keepdims=True), 1e-9)
+            moved = positions + step + rng.normal(0, 0.05, positions.shape)
+            if rng.random() < 0.1:
+                moved[int(rng.integers(n))] = rng.uniform(-6, 6, 2)
+            ok = m.signed_distances(moved) > big
+            positions = np.where(ok[:, None], moved, positions)
+            if rng.random() < 0.05:
+                fresh = free_points(rng, m, n, big + 0.05)
+                if len(fresh) == n:
+                    goals = fresh
+        replans += fast.replans
+    assert replans > 20  # the pushes made them plan again, through the compiled path's return
