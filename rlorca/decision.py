@@ -167,7 +167,7 @@ class DecisionParams:
     random crowds got 14 in 12 runs (1 in 1 before), and 144 agents fewer got home (48 clean
     runs of 149 against 66)."""
     stopping_guard: bool = True
-    """After the safety filter, an agent brakes instead (:func:`brake_action`) where its
+    """After the safety filter, an agent brakes (:func:`stopping_guard_actions`) where its
     stopping path (the step at the chosen action's mean velocity, then braking at
     ``max_accel``) and the farthest a neighbour ahead on that line could come towards it (a
     step at ``max_accel`` from its present speed, then braking) would not both fit in the free
@@ -175,12 +175,15 @@ class DecisionParams:
     guarantee over the stopping distance, not one step, that does not rest on the half-planes
     being feasible. On the density sweep (docs/density.md, "Safety"): no contact on the tuning
     set (25 before) for 45 agents fewer home, and none on the held-out set (33 before) for 97
-    fewer; the results table stays clean."""
+    fewer, braking outright; the results table stays clean."""
     stopping_blend: bool = True
     """Where ``stopping_guard`` finds the filter's action blocked, take the action the largest
     fraction of the way from braking to it whose stopping path still fits
     (:func:`stopping_guard_actions`) rather than braking outright: the same guarantee, and no
-    more braking than it needs."""
+    more braking than it needs. On the density sweep (docs/density.md, "The least braking"):
+    still no contact, 6, 21 and 7 agents more home (tuning, report, fresh); the results
+    table's flower of 24 home at 9.4 s (25.1 braking outright) and rl-orca's mean extra time
+    under orca's again."""
     stopping_keep_turning: bool = True
     """With ``stopping_blend``, brake in the acceleration alone, keeping the filter's turning
     command, wherever braking fully under it passes the rule (elsewhere, and without this,

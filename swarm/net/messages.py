@@ -27,7 +27,7 @@ import msgspec
 import numpy as np
 
 SCHEMA_VERSION = 3  # docs/protocol.md, "Versioning": 3 added the view's nbr_arrived, the recovery map's detour_round
-# and the decision map's stopping_guard
+# and the decision map's stopping_guard (then stopping_blend and stopping_keep_turning, the same day, unreleased)
 MAX_ACTION_BYTES = 1024  # [bytes] an action message is ~150
 MAX_VIEW_BYTES = 1 << 20  # [bytes] a view with thousands of neighbours still fits
 MAX_CONFIG_BYTES = 1 << 20
