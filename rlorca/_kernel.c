@@ -1376,11 +1376,14 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     }
     int total = obst + k; /* the lines: obstacles' then neighbours' */
 
-    /* 4. an arrived agent parks */
+    /* 4. an arrived agent parks; rl-orca's park brake is guarded like any action (at max_accel
+     * where the soft stop at park_decel would not fit in the free way ahead) */
     if (arrived) {
         m->park(p, state, p->park_decel, lo, hi, action);
         combined[0] = action[0];
         combined[1] = action[1];
+        if (method == METHOD_RL_ORCA)
+            stopping_guard(p, m, state, nbr_p, nbr_v, nbr_r, k, in->radius[i], lo, hi, scale, action);
         out->status[i] = st->ARRIVED;
         return;
     }

@@ -27,7 +27,10 @@ takes the preferred velocity straight at the goal, solves ORCA's own velocity LP
 (:mod:`rlorca.linear_program`) and tracks the result (:func:`orca_action`).
 
 An agent that has arrived brakes to a standstill with straight wheels and stays where it
-stops (:func:`park`); it still counts as a neighbour for the others. An ``rl-orca`` agent
+stops (:func:`park`); it still counts as a neighbour for the others. Its brake keeps the
+promise a driving agent's guard made: an ``rl-orca`` agent's park brake goes through the
+stopping guard like any action, so it brakes at ``max_accel`` instead of ``park_decel`` where
+its soft stop would not fit in the free way to a neighbour ahead. An ``rl-orca`` agent
 that is backing off (:mod:`rlorca.recovery`) hands the QP full reverse as its target instead
 of step 4's action; agents otherwise drive forward only.
 
@@ -127,7 +130,9 @@ class DecisionParams:
     """[m/s^2] how hard an agent that has arrived brakes to a stop (capped by max_accel).
     ORCA assumes a neighbour keeps its velocity; one that stops dead in front of a close
     follower breaks that promise faster than the follower can answer, while one that coasts
-    on runs into those already parked."""
+    on runs into those already parked. With ``stopping_guard`` (``rl-orca``), an arrived agent
+    whose stop at this rate would not fit in the free way to a neighbour ahead brakes at
+    ``max_accel`` instead: the guard that let it drive there assumed it could."""
     approach_decel: float = 1.0
     """[m/s^2] near its goal an agent drives no faster than it could stop from there at this
     deceleration, sqrt(2 approach_decel d) at distance d (the action box enforces it), so it
@@ -462,7 +467,9 @@ def orca_action(states, goals, lines: Lines, line_mask, bike: RobotModel, params
 
 
 def park(states, lo, hi, bike: RobotModel, params: DecisionParams, dt: float) -> np.ndarray:
-    """An arrived agent's physical action: brake towards standing at ``park_decel``."""
+    """An arrived agent's physical action: brake towards standing at ``park_decel`` (``rl-orca``
+    with ``stopping_guard``: at ``max_accel`` instead where that soft stop is blocked, as for a
+    driving agent; :func:`decide_batch`)."""
     return bike.park(states, params.park_decel, lo, hi, dt)
 
 
@@ -555,8 +562,12 @@ def decide_batch(
 
     if np.any(arrived):
         brake = park(states, lo, hi, bike, params, dt)
-        actions = np.where(arrived[:, None], brake, actions)
         combined = np.where(arrived[:, None], brake, combined)
+        if method is Method.RL_ORCA and params.stopping_guard:  # the park brake is guarded like any action
+            blocked = stopping_path_blocked(states, brake, nbr_positions, nbr_velocities, nbr_mask, radii, nbr_radii,
+                                            bike, dt, params.safety_margin)
+            brake = np.where(blocked[:, None], brake_action(states, lo, hi, bike, dt) * scale, brake)
+        actions = np.where(arrived[:, None], brake, actions)
         status = np.where(arrived, np.int8(Status.ARRIVED), status).astype(np.int8)
         violation = np.where(arrived, 0.0, violation)
     return DecisionBatch(actions, combined, status, violation, lines, line_mask, backing, rows, rhs,

@@ -425,3 +425,61 @@ def test_with_the_stopping_guard_two_agents_head_on_without_constraints_never_to
     # they close in to a hair of the margin (tick by tick, what is left shrinks) and never overlap
     keep = 2 * sim.bike.radius + params.safety_margin
     assert keep - 1e-9 < closest < keep + 0.01
+
+
+@pytest.mark.parametrize("compiled", [False, True], ids=["reference", "compiled"])
+def test_an_arrived_agent_brakes_hard_where_its_soft_park_would_not_fit_in_the_way(make_policy, compiled):
+    """The park brake goes through the stopping guard, by hand (dt 0.05 s, max_accel 2 m/s^2,
+    radii 0.25 m, margin 0.03 m): an arrived bicycle at 0.42 m/s along +x parking at
+    park_decel 1 m/s^2 has the step's mean speed 0.395 m/s and the stopping path 0.395 * 0.05
+    + 0.445^2 / 4 = 0.06925625 m; a neighbour standing ahead could come 0.005 m. So the soft
+    stop is blocked with the neighbour 0.6 m ahead (free way 0.07 m < 0.07425625 m) and the
+    agent brakes at max_accel (-2 m/s^2); at 0.61 m (free 0.08 m) it parks at -1 m/s^2. With
+    the guard off, or for ``orca`` (no guard there), it parks at -1 m/s^2 either way."""
+    from contextlib import nullcontext
+    from dataclasses import replace as _replace
+
+    from rlorca.decision import reference_decision
+
+    params = _replace(DecisionParams(), safety_margin=0.03, stopping_guard=True)
+    state, velocity, goal = np.array([0.0, 0.0, 0.0, 0.42]), np.array([0.42, 0.0]), np.array([-0.1, 0.1])
+    cases = [(0.60, params, "rl-orca", -2.0), (0.61, params, "rl-orca", -1.0),
+             (0.60, _replace(params, stopping_guard=False), "rl-orca", -1.0), (0.60, params, "orca", -1.0)]
+    for ahead, p, method, accel in cases:
+        with nullcontext() if compiled else reference_decision():
+            d = decide(state, velocity, goal, np.array([[ahead, 0.0]]), np.zeros((1, 2)), True,
+                       policy=make_policy(0), method=method, params=p)
+        assert d.status == Status.ARRIVED
+        np.testing.assert_allclose(d.action, [0.0, accel], rtol=0, atol=1e-12, err_msg=f"{ahead} {method}")
+        np.testing.assert_allclose(d.combined, [0.0, -1.0], rtol=0, atol=1e-12)  # the park brake, before the guard
+
+
+@pytest.mark.parametrize("compiled", [False, True], ids=["reference", "compiled"])
+def test_an_agent_arriving_fast_beside_a_standing_one_stops_short_of_it(make_policy, compiled):
+    """The tuning set's contact (random 60 at 3 diameters, seed 103, with the knots' detour:
+    an agent that had just arrived parked at park_decel from 0.42 m/s into one standing
+    beside its goal, 9 mm), in small: an arrived agent at 0.42 m/s, a neighbour standing
+    0.58 m ahead (centres), stepped until it stands. Parking at 1 m/s^2 it travels 0.0885 m
+    (eight steps at -1, one at -0.4), past the 0.08 m to contact: 8.5 mm into the other.
+    Guarded, it brakes at max_accel (four steps at -2, one at -0.4), travels 0.0445 m and
+    stands 0.0355 m clear, outside the 0.03 m margin."""
+    from contextlib import nullcontext
+    from dataclasses import replace as _replace
+
+    from rlorca.decision import reference_decision
+
+    params = _replace(DecisionParams(), safety_margin=0.03, stopping_guard=True)
+    for guarded in (True, False):
+        p = params if guarded else _replace(params, stopping_guard=False)
+        state, neighbour, goal = np.array([0.0, 0.0, 0.0, 0.42]), np.array([0.58, 0.0]), np.array([-0.1, 0.1])
+        velocity = np.array([0.42, 0.0])
+        for _ in range(40):
+            with nullcontext() if compiled else reference_decision():
+                d = decide(state, velocity, goal, neighbour[None], np.zeros((1, 2)), True,
+                           policy=make_policy(0), params=p)
+            before = state[:2].copy()
+            state = bicycle.step(state[None], d.action[None], BIKE, DT)[0][0]
+            velocity = (state[:2] - before) / DT
+        gap = float(np.linalg.norm(neighbour - state[:2])) - 2 * BIKE.radius
+        assert state[3] == 0.0
+        assert gap == pytest.approx(0.0355 if guarded else -0.0085, abs=1e-9)  # unguarded, the soft park touches
