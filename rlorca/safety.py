@@ -66,7 +66,7 @@ class Status(enum.IntEnum):
     SOLVED = 1  #: the QP moved it to the nearest safe action
     RELAXED = 2  #: the constraints were infeasible; the largest violation was minimised (no row worse than braking, if asked)
     FALLBACK = 3  #: the infeasible problem had no corner (an empty box): braking, or u_comb if no worse
-    ARRIVED = 4  #: the agent is at its goal and brakes; no filter ran
+    ARRIVED = 4  #: the agent is at its goal and brakes; no filter ran (``rl-orca``: its brake goes through the stopping guard)
     UNFILTERED = 5  #: the method has no safety layer (``rl``)
     BRAKED = 6  #: not the agent's decision: the runtime braked for it (no action in time, or a view too old)
 
