@@ -34,14 +34,15 @@ def _agent(clock: str) -> tuple[Agent, list]:
     return Agent(None, config, 2, wall_clock=lambda: NOW, timer=lambda: next(ticks) * 1e-4), []
 
 
-def _view(tick: int, age: float) -> tuple[bytes, dict]:
+def _view(tick: int, age: float, due: float | None = None) -> tuple[bytes, dict]:
     sc = make_scenario("flower", 8)
     states = sc.starts.copy()
     states[:, 3] = 0.8  # moving
     vel = bicycle.heading_velocity(states)
     pos = states[:, :2]
     block = Neighbourhoods(5.0, 10).views(pos, np.concatenate([pos, vel], 1))[2]  # all 7 others
-    payload = pack_view(tick, 2, states[2], vel[2], sc.goals[2], False, *block, NOW - age, 10)
+    payload = pack_view(tick, 2, states[2], vel[2], sc.goals[2], False, *block, NOW - age, 10,
+                        None if due is None else NOW - age + due)
     return payload, {"state": states[2], "vel": vel[2], "goal": sc.goals[2], "pos": np.delete(pos, 2, 0),
                      "nvel": np.delete(vel, 2, 0)}
 
@@ -71,6 +72,19 @@ def test_in_realtime_the_lead_covers_the_round_trip(age, lead):
     assert _sent(out)["lead"] == lead
 
 
+@pytest.mark.parametrize("due, lead", [(0.05, 0), (0.045, 0), (0.04, 1), (0.03, 1), (0.0, 1), (-0.01, 2)])
+def test_in_realtime_the_lead_is_planned_on_the_deadline_the_view_carries(due, lead):
+    """A view 20 ms old whose world stops taking actions for its tick ``due`` after it
+    published it (its own work on the tick, the stepping, the log and the neighbourhoods, ate
+    the rest of the period; negative: the world ran late): the round trip, 2 x 20 + 2 ms, makes
+    the tick's deadline only while it is at least 42 ms after the publication, and each period
+    later it makes the next tick's."""
+    agent, out = _agent("realtime")
+    payload, _ = _view(5, 0.02, due)
+    assert agent.answer([payload], out.append)
+    assert _sent(out)["lead"] == lead
+
+
 def _leads(agent, out, ages):
     leads = []
     for tick, age in enumerate(ages):
@@ -84,6 +98,23 @@ def test_the_way_back_is_planned_on_a_slow_recent_way_here():
     one tick ahead (twice its own age would say it makes the next step)."""
     agent, out = _agent("realtime")
     assert _leads(agent, out, [0.035, 0.015] * 4)[-1] == 1
+
+
+def test_the_lead_windows_slow_sample_is_the_second_largest_of_the_last_ones():
+    """The window the lead is planned on (kept sorted as samples come and go) gives the second
+    largest of its last LEAD_WINDOW samples, the largest while it holds fewer than 5, 0 when
+    empty: random sequences with many ties, against a sort of the last ones."""
+    from swarm.runtime.agent import LEAD_WINDOW, _Window
+
+    rng = np.random.default_rng(2)
+    for case in range(200):
+        window, samples = _Window(LEAD_WINDOW), []
+        assert window.slow == 0.0
+        for sample in rng.choice([0.0, 0.01, 0.02, 0.03], 60) if case % 2 else rng.exponential(0.02, 60):
+            window.append(float(sample))
+            samples.append(float(sample))
+            last = sorted(samples[-LEAD_WINDOW:])
+            assert window.slow == (last[-1] if len(last) < 5 else last[-2]) and len(window) == len(last)
 
 
 def test_one_slow_view_does_not_set_the_plan():
@@ -100,6 +131,25 @@ def test_a_view_too_old_to_predict_gets_a_brake():
     m = _sent(out)
     assert m["action"][0] == 0.0 and m["action"][1] == pytest.approx(-min(0.8 / 0.05, 2.0))
     assert m["status"] == Status.BRAKED and agent.stale_views == 1
+
+
+def test_a_replayed_view_is_answered_again_for_the_last_answer_memory_ticks_only():
+    """The answers of the last ANSWER_MEMORY ticks are kept for a resumed world's replay
+    (forgotten lazily, a few dozen at a time): one older than that gets no answer, whether
+    or not it is still in memory."""
+    from swarm.runtime.agent import ANSWER_MEMORY
+
+    agent, out = _agent("lockstep")
+    views = [_view(tick, 0.0)[0] for tick in range(3 * ANSWER_MEMORY + 5)]
+    for view in views:
+        assert agent.answer([view], out.append)
+    sent = list(out)
+    last = len(views) - 1
+    for back in (0, 1, ANSWER_MEMORY - 1, ANSWER_MEMORY):
+        assert agent.answer([views[last - back]], out.append) and out[-1] == sent[last - back], back
+    for back in (ANSWER_MEMORY + 1, ANSWER_MEMORY + 2, 2 * ANSWER_MEMORY, last):
+        assert not agent.answer([views[last - back]], out.append), back
+    assert len(out) == len(sent) + 4
 
 
 def test_a_replayed_view_gets_the_same_answer_and_an_older_one_none():
@@ -272,46 +322,72 @@ def test_the_agents_nearest_neighbours_in_floats_are_nearest_within():
         assert _nearest_within(position.tolist(), rows, k, sensing) == nearest_within(position, others, k, sensing).tolist()
 
 
-def test_the_agents_detour_is_detour_goal_on_its_k_nearest():
-    """What the agent shows its policy (its quick looks in floats first: nobody parked,
-    nobody parked among the K nearest, every parked one surely out of the way) is, bit for
-    bit, rlorca.detour.detour_goal on its K nearest neighbours in range in id order: random
-    views with parked neighbours strewn round the straight way, many of them in it, and
-    some at the edge of their keep-out distance or of the way's clearance."""
-    from rlorca.detour import _SLACK, detour_goal
+def _reference_detour(view, target, radius, radii, p, walls):
+    """The agent's detour by its definition: rlorca.detour.detour_goal_reference on its K
+    nearest neighbours in range (rlorca.neighbours.nearest_within) in id order, round
+    ``walls (M,)`` among them."""
+    from rlorca.detour import detour_goal_reference
     from rlorca.neighbours import nearest_within
-    from swarm.net.messages import unpack_view
-    from swarm.runtime import agent as agent_module
 
-    assert agent_module.DETOUR_SLACK == _SLACK
-    config = RunConfig("r", 40, "rl-orca", 0.05, "lockstep", BicycleParams(), DecisionParams(), RecoveryParams(),
-                       None)
-    agent, p = Agent(None, config, 0), config.decision
-    assert config.recovery.detour and config.recovery.detour_round == "parked"
-    rng = np.random.default_rng(5)
+    seen = np.sort(nearest_within(view.state[:2], view.nbr[:, :2], p.max_neighbours, p.sensing_range))
+    return detour_goal_reference(view.state[:2], view.velocity, target, radius, view.nbr[seen, :2], view.nbr[seen, 2:],
+                                 radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin, walls[seen])
+
+
+@pytest.mark.parametrize("form", ["parked", "knot", "priority"])
+def test_the_agents_detour_is_detour_goal_on_its_k_nearest(form):
+    """What the agent shows its policy (the compiled rlorca.detour.OneDetour, its quick look
+    at the view first) is, bit for bit, rlorca.detour.detour_goal_reference on its K nearest
+    neighbours in range in id order, round the walls of each form (the parked ones; with its
+    knot's members too; the "priority" form's wall_mask): random views with walls strewn
+    round the straight way, many of them in it, some at the edge of their keep-out distance or
+    of the way's clearance, under random sensing ranges, K, safety margins and radii (a mixed
+    fleet's, or one for all)."""
+    from rlorca.detour import priorities, wall_mask
+    from rlorca.dynamics.fleet import Fleet
+    from swarm.net.messages import unpack_view
+
+    rng = np.random.default_rng({"parked": 5, "knot": 6, "priority": 7}[form])
     detours = edges = 0
-    for case in range(400):
+    for case in range(300):
+        p = DecisionParams(max_neighbours=int(rng.integers(1, 16)), sensing_range=float(rng.uniform(1.0, 8.0)),
+                           safety_margin=float(rng.uniform(0.0, 0.1)))
+        fleet = None
+        if case % 3 == 0:  # a fleet of radii of its own
+            fleet = Fleet([BicycleParams(radius=float(r)) for r in rng.uniform(0.15, 0.4, 40)])
+        config = RunConfig("r", 40, "rl-orca", 0.05, "lockstep", BicycleParams(radius=float(rng.uniform(0.15, 0.4))),
+                           p, RecoveryParams(detour_round="priority" if form == "priority" else "parked"), None,
+                           seed=int(rng.integers(0, 2**62)), fleet=fleet)
+        agent = Agent(None, config, 0)
+        radius = float(agent.robot.radius)
         m = int(rng.integers(1, 39))
         target = np.array([rng.uniform(2.0, 7.0), rng.normal()])
         nbr = np.zeros((m, 4))
         nbr[:, 0], nbr[:, 1] = rng.uniform(-2.0, 8.0, m), rng.normal(size=m) * rng.uniform(0.3, 3.0)
-        keep_out = 2 * config.bike.radius + 2 * p.safety_margin
+        nbr[:, 2:] = np.where(rng.random((m, 1)) < 0.5, 0.0, rng.normal(0, 0.3, (m, 2)))
+        ids = np.sort(rng.choice(np.arange(1, 40), m, replace=False)).astype("<i4")
+        keep_out = radius + agent.radii[ids].mean() + 2 * p.safety_margin
         edge = rng.integers(0, m)  # one at the edge of its keep-out distance from the way, or from here
         nbr[edge, :2] = [target[0] / 2, target[1] / 2 + keep_out * rng.choice([1.0, 1 + 1e-7, 1 - 1e-7])] \
             if case % 2 else [keep_out * rng.choice([1.0, 1 + 1e-7]), 0.0]
         parked = rng.uniform(size=m) < rng.uniform(0.0, 0.6)
-        ids = np.sort(rng.choice(np.arange(1, 40), m, replace=False)).astype("<i4")
         view = unpack_view(pack_view(case, 0, np.array([0.0, 0.0, 0.0, 0.5]), np.array([0.5, 0.0]), target, False,
                                      ids.tobytes(), nbr.tobytes(), parked.astype(np.uint8).tobytes(), 0.0, 2), 0, 40)
-        seen = np.sort(nearest_within(view.state[:2], view.nbr[:, :2], p.max_neighbours, p.sensing_range))
-        expected = detour_goal(view.state[:2], view.velocity, target, config.bike.radius, view.nbr[seen, :2],
-                               view.nbr[seen, 2:], agent.radii[view.nbr_ids[seen]], p.standing_speed, p.safety_margin,
-                               view.nbr_arrived[seen])
-        got = agent._detour(view, target)
+        knot = None
+        walls = view.nbr_arrived.astype(bool)
+        if form == "knot":
+            knot = frozenset(rng.choice(np.arange(1, 40), int(rng.integers(0, 6)), replace=False).tolist())
+            walls = walls | np.isin(view.nbr_ids, list(knot))
+        elif form == "priority":
+            walls = wall_mask(view.nbr[:, 2:], view.nbr_arrived, p.standing_speed,
+                              priorities(config.seed, [0])[0], priorities(config.seed, view.nbr_ids))
+        expected = _reference_detour(view, target, radius, agent.radii, p, walls)
+        nbr_radii = None if fleet is None else agent.radii[view.nbr_ids]
+        got = agent._detour(view, target, nbr_radii, knot)
         assert np.array_equal(got, expected) and got.shape == (2,), (case, got, expected)
         detours += not np.array_equal(expected, target)
-        edges += bool(parked[edge])
-    assert detours > 50 and edges > 50, (detours, edges)
+        edges += bool(walls[edge])
+    assert detours > 30 and edges > 30, (detours, edges)
 
 
 def test_in_realtime_the_neighbours_discs_grow_by_the_stale_margin():
