@@ -1304,7 +1304,7 @@ static int stopping_path_blocked(const Params *p, const Model *m, const double *
  * the action the largest fraction t of the way to u that passes the rule from the brake's
  * acceleration under u's own turning command (DecisionParams.stopping_keep_turning, but not with
  * no_worse_than_braking), or from the brake itself where that is blocked too, t from
- * STOPPING_BLEND_STEPS halvings of [0, 1] */
+ * STOPPING_BLEND_STEPS halvings of [0, 1]; `u` NULL (an arrived agent's park brake): the brake */
 #define STOPPING_BLEND_STEPS 8
 static void stopping_guard(const Params *p, const Model *m, const double *state, const double *nbr_p,
                            const double *nbr_v, const double *nbr_r, int k, double radius, const double lo[2],
@@ -1316,7 +1316,7 @@ static void stopping_guard(const Params *p, const Model *m, const double *state,
     base[0] /= scale[0];
     base[1] /= scale[1];
     double t_lo = 0.0, t_hi = 1.0;
-    if (p->stopping_blend != 0.0) {
+    if (p->stopping_blend != 0.0 && u != NULL) {
         double turning[2] = {u[0] * scale[0], base[1] * scale[1]};
         if (p->stopping_keep_turning != 0.0 && p->no_worse_than_braking == 0.0
             && !stopping_path_blocked(p, m, state, turning, nbr_p, nbr_v, nbr_r, k, radius))
@@ -1403,11 +1403,14 @@ static void decide_agent(const Params *p, const Statuses *st, const Model *m, co
     }
     int total = obst + k; /* the lines: obstacles' then neighbours' */
 
-    /* 4. an arrived agent parks */
+    /* 4. an arrived agent parks; rl-orca's park brake is guarded like any action (at max_accel
+     * where the soft stop at park_decel would not fit in the free way ahead) */
     if (arrived) {
         m->park(p, state, p->park_decel, lo, hi, action);
         combined[0] = action[0];
         combined[1] = action[1];
+        if (method == METHOD_RL_ORCA)
+            stopping_guard(p, m, state, nbr_p, nbr_v, nbr_r, k, in->radius[i], lo, hi, scale, NULL, action);
         out->status[i] = st->ARRIVED;
         return;
     }
