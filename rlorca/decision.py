@@ -186,7 +186,7 @@ class DecisionParams:
     fraction of the way from braking to it whose stopping path still fits
     (:func:`stopping_guard_actions`) rather than braking outright: the same guarantee, and no
     more braking than it needs. On the density sweep (docs/density.md, "The least braking"):
-    still no contact, 6, 21 and 7 agents more home (tuning, report, fresh); the results
+    still no contact, 5, 27 and 11 agents more home (tuning, report, fresh); the results
     table's flower of 24 home at 9.4 s (25.1 braking outright) and rl-orca's mean extra time
     under orca's again."""
     stopping_keep_turning: bool = True
