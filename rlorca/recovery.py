@@ -99,13 +99,13 @@ class RecoveryParams:
     goals aims its policy along the shortest path round them, as round static obstacles
     (:mod:`rlorca.detour`; docs/density.md, "Detours round parked agents"). False: the
     policy always sees the goal (or the route's waypoint, or an orbit's escape waypoint)."""
-    knot_detour: bool = False
-    """Off by default (one contact on the tuning set; docs/density.md, "Knots among agents
-    still driving"). On: an agent that stalls with a neighbour that has not arrived in front of it within
+    knot_detour: bool = True
+    """An agent that stalls with a neighbour that has not arrived in front of it within
     ``knot_range`` detours round the neighbours still driving that it sees then (the knot),
     not only round the parked ones, until ``knot_time`` after its back-off ends (the
     module's docstring, "Knots"; in open space only, and through the detour, so only with
-    ``detour``). False: detours round parked agents only."""
+    ``detour``; docs/density.md, "Knots among agents still driving"). False: detours round
+    parked agents only."""
     knot_range: float = 0.75
     """[m] a neighbour that has not arrived, in front of a stalled agent and closer than
     this centre to centre, knots it (the half-planes keep two agents of 0.25 m radius

@@ -115,7 +115,7 @@ VARIANTS: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
     "detour-priority": ({}, {"detour_round": "priority"}),
     "no-orbit-watch": ({}, {"escape": False}),
     "no-back-off": ({}, {"enabled": False}),
-    "knot-detour": ({}, {"knot_detour": True}),
+    "no-knot-detour": ({}, {"knot_detour": False}),
     "steer-weight-everywhere": ({"steer_weight_range": 0.0}, {}),
     "fast-arrival": ({"approach_decel": 0.0, "park_decel": 2.0}, {}),
     "nudge-0.05": ({"nudge": 0.05}, {}),
