@@ -120,9 +120,10 @@ class Simulator:
         goals = self.recovery.policy_goals(targets)  # an orbit's escape waypoint, or the target
         if self.recovery.params.detour:  # round the neighbours parked in the way (rlorca.detour)
             p, form = self.params, self.recovery.params.detour_round
-            # Knotted agents (rlorca.recovery, "Knots") go round their knot too, in open space.
+            # Knotted agents (rlorca.recovery, "Knots") go round their knot too, in open space;
+            # rl-orca only: a knot is a back-off's sequel, and only rl-orca backs off.
             knotted = self.recovery.knotted & ~(self.metrics.arrived | backing)
-            if self.obstacles:
+            if self.obstacles or self.method is not Method.RL_ORCA:
                 knotted = np.zeros_like(knotted)
             goals = detour_goals(positions, goals, self.fleet.radii, self.velocities,
                                  ~(self.metrics.arrived | backing | knotted),

@@ -436,8 +436,9 @@ class Agent:
         nbr_radii = None if cfg.fleet is None else self.radii[view.nbr_ids]
         if cfg.recovery.detour and not (view.arrived or backing):
             # round the neighbours parked in the way (rlorca.detour), or, knotted (rlorca.recovery,
-            # "Knots"; in open space only), round its knot too
-            knot = self.recovery.knot_members if self.recovery.knotted and not cfg.obstacles else None
+            # "Knots"; in open space and for rl-orca only, which alone backs off), round its knot too
+            knotted = self.recovery.knotted and not cfg.obstacles and cfg.method == "rl-orca"
+            knot = self.recovery.knot_members if knotted else None
             goal = self._detour(view, goal, nbr_radii, knot)
         nudge = self._nudge(view.tick + lead) if params.nudge else 0.0  # the tick it is for
         # Data `lead` ticks old: its own state rolled forward over the actions it has sent for
