@@ -1900,7 +1900,7 @@ static PyObject *signed_distance(PyObject *self, PyObject *args) {
     return PyFloat_FromDouble(best);
 }
 
-#include "_routes.h" /* one agent's route step (rlorca.routes.RouteFollower): route_step */
+#include "_routes.h" /* the agents' route step (rlorca.routes.RouteFollower.targets): route_targets */
 #include "_detour.h" /* rlorca.detour's search, and its entry point detour_paths */
 #include "_one_agent.h" /* one agent's decision with its parameters kept: OneAgent, roll_forward, stale_margins;
                            * its detour (OneDetour) and its nudge (nudge_at) */
@@ -1913,9 +1913,9 @@ static PyMethodDef methods[] = {
      "neighbour_table(positions, k, sensing_range, table): each one's k nearest others in range, -1 past them."},
     {"close_pairs", (PyCFunction)(void (*)(void))close_pairs, METH_VARARGS | METH_KEYWORDS,
      "close_pairs(positions, cutoff, i_out, j_out, d_out) -> count: the pairs closer than cutoff."},
-    {"route_step", route_step, METH_VARARGS,
-     "route_step(edges, owner, route, state, out, i, x, y, radius, clearance, check) -> lost: "
-     "agent i's route step (rlorca.routes.RouteFollower), True when it lost sight of its waypoint."},
+    {"route_targets", route_targets, METH_VARARGS,
+     "route_targets(edges, owner, routes, state, positions, goals, out, flags, clearance, lo, hi) -> flagged: "
+     "the route step of agents lo .. hi - 1 (rlorca.routes.RouteFollower.targets; see rlorca/_routes.h)."},
     {"segment_clearance", segment_clearance, METH_VARARGS,
      "segment_clearance(edges, px, py, qx, qy) -> the distance from the segment p-q to the obstacle edges."},
     {"signed_distance", signed_distance, METH_VARARGS,

@@ -35,9 +35,11 @@ try:  # the compiled route step (rlorca/_routes.h in rlorca/_kernel.c), built on
     from rlorca import _kernel
 except ImportError:  # pragma: no cover - the kernel is optional
     _kernel = None
-_FAST = _kernel is not None and hasattr(_kernel, "route_step")
+_FAST = _kernel is not None and hasattr(_kernel, "route_targets")
 
 _SLACK = 1e-9  # [m] rounding allowed in a clearance test
+# The columns of RouteFollower._state (rlorca/_routes.h, RS_*).
+_INDEX, _TESTED, _MARGIN, _ROUTABLE, _GOAL, _START, _COUNT, _RADIUS, _COLUMNS = 0, 1, 3, 4, 5, 7, 8, 9, 10
 
 
 class NoRoute(ValueError):
@@ -272,68 +274,97 @@ class RouteFollower:
         self.params = params
         self.planner = RoutePlanner(obstacles, params)
         self.routes: list[np.ndarray] = []
-        # Per agent: the waypoint aimed at, where it was last seen from and how far the agent
-        # may move from there and still see it [m] (index, tested x, y, margin; the compiled
-        # step's layout).
-        self._state = np.zeros((0, 4))
-        self.goals = np.zeros((0, 2))
-        self.routable = np.ones(0, dtype=bool)  #: the last plan found a route (if not: steer at the goal)
         self.replans = 0  #: routes planned again from where an agent had been pushed
+        self.fast = True  #: use the compiled step where built (False: :meth:`targets_reference`)
+        # Per agent, one row (the compiled step's layout, rlorca/_routes.h): the waypoint aimed
+        # at, where it was last seen from and how far the agent may move from there and still
+        # see it [m], whether the last plan found a route, the goal planned for, where its route
+        # lies in the packed routes, its radius.
+        self._state = np.zeros((0, _COLUMNS))
         self._rest: list[np.ndarray] = []  # per agent, the route's length left from each waypoint
-        self._packed: list[np.ndarray] = []  # per agent, (W, 3): each waypoint and its length left
-        self._radius_list = [float(r) for r in self.radii]
-        self._goal_list: list[tuple[float, float]] = []  # self.goals as floats (NaN: none yet)
-        self.fast = True  #: use the compiled step where built (False: targets_reference)
+        self._packed = np.zeros((0, 3))  # every route's waypoints and lengths left, one after another
+        self._stale = True  # a route changed since they were packed
+        self._flags = np.zeros(0, dtype=np.uint8)
+        self._has_map = bool(obstacles)
 
     def _resize(self, goals: np.ndarray) -> None:
         n = len(goals)
         self.routes = [goals[i, None].copy() for i in range(n)]
-        self.goals, self.routable = np.full_like(goals, np.nan), np.ones(n, dtype=bool)
-        self._state = np.zeros((n, 4))
-        self._state[:, 3] = -1.0
+        self._state = np.zeros((n, _COLUMNS))
+        self._state[:, _MARGIN] = -1.0
+        self._state[:, _ROUTABLE] = 1.0
+        self._state[:, _GOAL:_GOAL + 2] = np.nan
+        self._state[:, _RADIUS] = np.broadcast_to(self.radii, n)
         self._rest = [np.zeros(1) for _ in range(n)]
-        self._packed = [np.column_stack([self.routes[i], self._rest[i]]) for i in range(n)]
-        self._goal_list = [(math.nan, math.nan)] * n
+        self._flags = np.zeros(n, dtype=np.uint8)
+        self._stale = True
 
     @property
     def index(self) -> np.ndarray:
         """``(N,)`` the waypoint each agent aims at (a view: whole numbers as floats)."""
-        return self._state[:, 0]
+        return self._state[:, _INDEX]
+
+    @property
+    def goals(self) -> np.ndarray:
+        """``(N, 2)`` [m] the goal each agent's route leads to (NaN: none planned yet; a view)."""
+        return self._state[:, _GOAL:_GOAL + 2]
+
+    @property
+    def routable(self) -> np.ndarray:
+        """``(N,)`` whether the last plan found a route (if not: the agent steers at its goal)."""
+        return self._state[:, _ROUTABLE] != 0.0
 
     @property
     def _tested(self) -> np.ndarray:
-        return self._state[:, 1:3]
+        return self._state[:, _TESTED:_TESTED + 2]
 
     @property
     def _margin(self) -> np.ndarray:
-        return self._state[:, 3]
+        return self._state[:, _MARGIN]
+
+    def _pack(self) -> None:
+        """Every route, with its lengths left, into one array for the compiled step."""
+        counts = np.array([len(r) for r in self.routes], dtype=float)
+        self._state[:, _COUNT] = counts
+        self._state[:, _START] = np.cumsum(counts) - counts
+        self._packed = np.ascontiguousarray(np.vstack([np.column_stack([r, rest])
+                                                       for r, rest in zip(self.routes, self._rest)]))
+        self._stale = False
 
     def targets(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """``(N, 2)`` [m] the waypoint each agent at ``positions (N, 2)`` bound for ``goals
-        (N, 2)`` aims at. Compiled where built (``rlorca/_routes.h``: :meth:`targets_reference`'s
-        step for each agent, the same arithmetic; a test holds them equal)."""
+        (N, 2)`` aims at. Compiled where built (``rlorca/_routes.h``, one call for every agent:
+        :meth:`targets_reference`'s step, the same arithmetic; a test holds them equal), with
+        the planning, where a new goal or a lost waypoint needs it, in Python."""
         if not (_FAST and self.fast):
             return self.targets_reference(positions, goals)
-        goals = np.asarray(goals, dtype=float)
-        if not self.obstacles:
+        goals = np.ascontiguousarray(goals, dtype=float)
+        if not self._has_map:
             return goals
-        positions = np.asarray(positions, dtype=float)
-        if len(self.routes) != len(goals):
+        n = len(goals)
+        if len(self.routes) != n:
             self._resize(goals)
-        out = np.empty_like(goals)
-        edges, owner, clearance = self.obstacles.edges, self.obstacles.polygon_of, self.params.clearance
-        radii = self._radius_list
-        one_radius = len(radii) == 1
-        for i, (here, (gx, gy)) in enumerate(zip(positions.tolist(), goals.tolist())):
-            radius = radii[0 if one_radius else i]
-            if gx != self._goal_list[i][0] or gy != self._goal_list[i][1]:  # new (or first) goal
-                self._plan(i, positions[i, :2], goals[i], radius)
-                self.goals[i], self._goal_list[i] = goals[i], (gx, gy)
-            if _kernel.route_step(edges, owner, self._packed[i], self._state, out, i, here[0], here[1], radius, clearance,
-                                  bool(self.routable[i])):
-                self.replans += 1
-                self._plan(i, positions[i, :2], goals[i], radius)
-                out[i] = self._aim(i, positions[i, :2])
+        if self._stale:
+            self._pack()
+        here = np.ascontiguousarray(np.asarray(positions, dtype=float)[:, :2])
+        out = np.empty((n, 2))
+        m, flags = self.obstacles, self._flags
+        if not _kernel.route_targets(m.edges, m.polygon_of, self._packed, self._state, here, goals, out, flags,
+                                     self.params.clearance, 0, n):
+            return out
+        new = np.flatnonzero(flags == 1)
+        for i in new.tolist():  # a new (or first) goal: plan, then step
+            self._plan(i, here[i], goals[i], float(self._state[i, _RADIUS]))
+            self._state[i, _GOAL:_GOAL + 2] = goals[i]
+        if len(new):
+            self._pack()
+            for i in new.tolist():
+                _kernel.route_targets(m.edges, m.polygon_of, self._packed, self._state, here, goals, out, flags,
+                                      self.params.clearance, i, i + 1)
+        for i in np.flatnonzero(flags == 2).tolist():  # lost sight of its waypoint: plan again from here
+            self.replans += 1
+            self._plan(i, here[i], goals[i], float(self._state[i, _RADIUS]))
+            out[i] = self._aim(i, here[i])
         return out
 
     def targets_reference(self, positions: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -352,7 +383,6 @@ class RouteFollower:
             if goals[i, 0] != self.goals[i, 0] or goals[i, 1] != self.goals[i, 1]:  # new (or first) goal
                 self._plan(i, here, goals[i], radius)
                 self.goals[i] = goals[i]
-                self._goal_list[i] = (float(goals[i, 0]), float(goals[i, 1]))
             before = int(self.index[i])
             self.index[i] = advance(self.obstacles, self.routes[i], before, here, radius, self.params)
             if self.index[i] != before:
@@ -391,9 +421,8 @@ class RouteFollower:
     def _plan(self, i: int, here: np.ndarray, goal: np.ndarray, radius: float) -> None:
         turn = float(self.turn_radii[i if len(self.turn_radii) > 1 else 0])
         try:
-            self.routes[i], self.routable[i] = self.planner.route(here, goal, radius, turn), True
+            self.routes[i], self._state[i, _ROUTABLE] = self.planner.route(here, goal, radius, turn), 1.0
         except NoRoute:  # pushed where no route leads: steer at the goal (and stop planning)
-            self.routes[i], self.routable[i] = goal[None].copy(), False
+            self.routes[i], self._state[i, _ROUTABLE] = np.array(goal, dtype=float)[None, :2], 0.0
         self._rest[i] = remaining_lengths(self.routes[i])
-        self._packed[i] = np.column_stack([self.routes[i], self._rest[i]])
-        self.index[i], self._margin[i] = 0, -1.0
+        self._state[i, _INDEX], self._state[i, _MARGIN], self._stale = 0.0, -1.0, True

@@ -219,7 +219,8 @@ def test_the_compiled_route_step_equals_the_reference():
             a, b = fast.targets(positions, goals), ref.targets(positions, goals)
             assert np.array_equal(a, b), case
             assert fast.replans == ref.replans
-            assert np.array_equal(fast._state, ref._state)
+            for name in ("index", "goals", "routable", "_tested", "_margin"):
+                assert np.array_equal(getattr(fast, name), getattr(ref, name), equal_nan=name == "goals")
             assert all(np.array_equal(p, q) for p, q in zip(fast.routes, ref.routes))
             # A step towards the target, with noise; now and then a push or a new goal.
             step = a - positions
