@@ -247,3 +247,35 @@ def test_choosing_for_all_agents_at_once_equals_the_definition_one_cell_at_a_tim
             assert np.frombuffer(ids, "<i4").tolist() == e.tolist()
             assert np.array_equal(np.frombuffer(rows, "<f8").reshape(-1, 4), public[e])
             assert np.frombuffer(flags, np.bool_).tolist() == arrived[e].tolist()
+
+
+def test_the_prefilter_by_distance_changes_no_view():
+    """The candidates dropped by their distance now (Neighbourhoods._choose's prefilter) are
+    never told, and leaving them out of the K-th bound changes no view: the same ids in the
+    same places with the prefilter as without, on random crowds (sparse and dense, on a
+    lattice now and then for ties, standing or fast, some agents on one spot, candidates at
+    the prefilter's own edge), random K, ranges, horizons, own speeds and accelerations."""
+    rng = np.random.default_rng(31)
+    for trial in range(300):
+        n = int(rng.integers(1, 160))
+        positions, public = _crowd(rng, n, rng.uniform(2, 60))
+        if trial % 5 == 0:
+            positions = np.round(positions)
+            public[:, :2] = positions
+        if trial % 7 == 0:
+            public[:, 2:] = 0.0
+        if trial % 3 == 0 and n > 3:  # two on one spot, one at the prefilter's edge of another
+            positions[1], public[1, :2] = positions[0], positions[0]
+        sensing, k = float(rng.uniform(0.5, 8)), int(rng.integers(1, 12))
+        horizon, top = (0.0, 0.0) if trial % 4 == 0 else (float(rng.uniform(0, 0.6)), float(rng.uniform(0.2, 2.0)))
+        hood = Neighbourhoods(sensing, k, horizon, top, float(rng.choice([np.inf, rng.uniform(0.5, 8)])))
+        horizons = None if trial % 2 else rng.uniform(0, horizon, n) * (rng.uniform(size=n) < 0.8)
+        speeds = None if trial % 3 == 1 else rng.uniform(-top, top, n)
+        if trial % 3 == 0 and n > 3:
+            h = hood.horizon if horizons is None else horizons[2]
+            fastest = float(np.sqrt(np.max(np.sum(public[:, 2:] ** 2, axis=1))))
+            edge = sensing + hood.own_reach(np.array([h]), None if speeds is None else speeds[2:3])[0] + fastest * h
+            positions[3] = public[3, :2] = positions[2] + [edge + rng.choice([-2e-3, 0.0, 2e-3]), 0.0]
+        fast = hood._choose(positions, public, horizons, speeds)
+        slow = hood._choose(positions, public, horizons, speeds, prefilter=False)
+        assert np.array_equal(fast[0], slow[0]) and np.array_equal(fast[1], slow[1]), trial

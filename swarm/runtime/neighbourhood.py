@@ -38,6 +38,7 @@ import math
 import numpy as np
 
 SLACK = 1e-6  # [m] added to every bound: who is on it by rounding is sent
+PREFILTER_SLACK = 1e-3  # [m] beyond SLACK, what the prefilter keeps to spare for the roundings of the exact tests
 
 
 class Neighbourhoods:
@@ -98,14 +99,21 @@ class Neighbourhoods:
         return np.minimum(top, np.abs(speeds) * horizons + 0.5 * self.max_accel * horizons**2)
 
     def _choose(self, positions: np.ndarray, public: np.ndarray, horizons: np.ndarray | None,
-                speeds: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                speeds: np.ndarray | None = None, prefilter: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Who each agent is told about, all agents at once: the ids ``(P,)`` of agent 0's,
         then agent 1's, ..., each ascending, and where each agent's start, ``(N + 1,)``.
 
         Every agent's candidates are the others in the 3 x 3 block of cells around it,
         laid out in one ``(N, C)`` table (C the most any agent has, the rest padded); the
         K-th smallest farthest possible distance of each row comes from one partition of
-        the table."""
+        the table. With ``prefilter`` (the default; False: the same answer the long way, for
+        the test that holds them equal) the candidates surely out of range are dropped first,
+        by their distance now: those farther from agent i than ``R + b(H_i) + v H_i`` (``v``
+        the fastest anyone moves, and a rounding margin besides) have a nearest possible
+        distance ``n_j`` of at least R, so they are never told, and a farthest one ``f_j``
+        of at least R, so leaving them out of the partition changes no bound that counts:
+        a bound it raises was at least R before, and no one at R or beyond is told anyway.
+        In the 3 x 3 block of cells that is about two thirds of the candidates."""
         positions = np.asarray(positions, dtype=float)
         n = len(positions)
         if n == 0:
@@ -141,6 +149,12 @@ class Neighbourhoods:
         cell_start = np.cumsum(per_cell) - per_cell  # where each (i, cell) begins among the pairs
         pair_j = order[np.repeat(first.ravel() - cell_start, per_cell) + np.arange(total)]
         others = pair_j != pair_i
+        if prefilter and total:  # those surely out of range, by their distance now (the docstring)
+            fastest = float(np.sqrt(np.max(velocities[:, 0] * velocities[:, 0] + velocities[:, 1] * velocities[:, 1])))
+            reach = self.sensing_range + SLACK + own + fastest * horizons + PREFILTER_SLACK  # (N,) [m]
+            dx = positions[pair_j, 0] - positions[pair_i, 0]
+            dy = positions[pair_j, 1] - positions[pair_i, 1]
+            others &= ~(dx * dx + dy * dy > (reach * reach)[pair_i])  # a NaN keeps its pair, as before
         pair_i, pair_j = pair_i[others], pair_j[others]  # still agent by agent
         where = positions[:, 0] + 1j * positions[:, 1]
         rel = where[pair_j] - where[pair_i]  # j from i now [m]
