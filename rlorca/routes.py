@@ -18,7 +18,9 @@ for polygons grown with mitred corners.
 Cost: the graph over the V convex vertices is built once per clearance (V^2 / 2 segment tests
 against all E edges); each agent's route adds its start and goal (2 V tests) and a Dijkstra
 search; following it costs a few float operations a tick, and a segment test once the
-agent is past its waypoint (:func:`advance`).
+agent is past its waypoint (:func:`advance`), compiled for every agent in one call where the
+kernel is built (``rlorca/_routes.h``; :meth:`RouteFollower.targets_reference` is the same in
+Python).
 """
 
 from __future__ import annotations
