@@ -11,6 +11,7 @@ import pytest
 from rlorca.decision import DecisionParams
 from rlorca.nudge import _mix, nudge, nudger, nudges
 from rlorca.policy import load_policy
+from rlorca.recovery import RecoveryParams
 from rlorca.scenarios import make_scenario
 from rlorca.simulator import Simulator
 
@@ -60,12 +61,14 @@ def test_a_symmetric_ring_deadlocks_without_and_is_broken_up_with_it():
     """Six agents on a ring two diameters apart, goals antipodal: exactly symmetric, so without
     the nudge all of them brake together and none gets home; with it the agents no longer
     act as one, and some get through. (How many is a matter of the whole decision, which
-    the density sweep reports, not of the nudge.)"""
+    the density sweep reports, not of the nudge.) The knots' detour is off here: it breaks
+    this ring up by itself (all six home without the nudge), and the test is of the nudge
+    alone."""
     policy = load_policy()
     outcomes = {}
     for amplitude in (0.0, DecisionParams().nudge):
         sim = Simulator(make_scenario("circle", 6, spacing=2.0), policy=policy,
-                        params=replace(DecisionParams(), nudge=amplitude))
+                        params=replace(DecisionParams(), nudge=amplitude), recovery=RecoveryParams(knot_detour=False))
         while not sim.finished:
             sim.step()
         outcomes[amplitude] = sim.summary()
