@@ -187,8 +187,7 @@ class DecisionParams:
     (:func:`stopping_guard_actions`) rather than braking outright: the same guarantee, and no
     more braking than it needs. On the density sweep (docs/density.md, "The least braking"):
     still no contact, 5, 27 and 11 agents more home (tuning, report, fresh); the results
-    table's flower of 24 home at 9.4 s (25.1 braking outright) and rl-orca's mean extra time
-    under orca's again."""
+    table's flower of 24 home at 9.4 s (25.1 braking outright)."""
     stopping_keep_turning: bool = True
     """With ``stopping_blend``, brake in the acceleration alone, keeping the filter's turning
     command, wherever braking fully under it passes the rule (elsewhere, and without this,
