@@ -40,7 +40,8 @@ stall, route round each other; the knot is fixed when it forms, so the agent doe
 round every agent it meets on its way out. :attr:`Recovery.knotted` and
 :attr:`Recovery.knot_members` are the state; the simulator and an agent process apply it to
 the detour alike. Not in a map with static obstacles (the search round the knot does not
-see them; docs/density.md).
+see them; docs/density.md), and for ``rl-orca`` only: a knot is a back-off's sequel, and only
+``rl-orca`` backs off (``orca`` stays ORCA).
 
 The state is per agent (where and when it last moved, how close it has come to its goal),
 so the watch is the one stateful part of a decision; the simulator keeps one
