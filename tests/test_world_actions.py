@@ -175,3 +175,25 @@ def test_the_metrics_message_says_who_drives_brakes_waits_or_is_dead():
     runtime = figures.runtime(sim, roster, book, inbox_overflow=0, resumed_at=None, faults={})
     assert runtime["tick_latency_ms"]["max"] == 30.0 and runtime["agents_died"] == 1
     assert runtime["agents_gone_at_end"] == 2 and runtime["view_bytes_per_agent_per_s"] is None
+
+
+def test_a_held_action_the_stopping_guard_refuses_on_the_worlds_state_brakes():
+    """Two bicycles head on at 1 m/s, 1.2 m apart, and one far off: agent 0's held action,
+    full throttle, leaves no room for both stopping paths (its own about 0.36 m, the other's
+    reach about 0.36 m, in 1.2 m less both radii and the margin), so the world brakes it;
+    a brake, and the same action with no one ahead, pass."""
+    from rlorca.decision import DecisionParams
+    from rlorca.dynamics.fleet import Fleet
+    from swarm.runtime.actions import refused_holds
+
+    fleet = Fleet.of(BicycleParams(), 3)
+    states = np.array([[0.0, 0.0, 0.0, 1.0], [1.2, 0.0, np.pi, 1.0], [0.0, 30.0, 0.0, 1.0]])
+    velocities = np.array([[1.0, 0.0], [-1.0, 0.0], [1.0, 0.0]])
+    throttle = np.array([[0.0, 2.0], [0.0, 2.0], [0.0, 2.0]])
+    held = np.array([True, False, True])
+    assert refused_holds(held, throttle, states, velocities, fleet, DecisionParams(), 0.05).tolist() == [0]
+    brake = fleet.brake(states, 0.05)
+    assert refused_holds(held, brake, states, velocities, fleet, DecisionParams(), 0.05).tolist() == []
+    far = states.copy()
+    far[1, :2] = (6.0, 0.0)  # out of the free way's reach, still within sensing range
+    assert refused_holds(held, throttle, far, velocities, fleet, DecisionParams(), 0.05).tolist() == []

@@ -42,6 +42,8 @@ class ActionBook:
         self.deadline_misses = 0  #: per live agent and tick: stepped without its action
         self.late_actions = 0  #: valid actions that arrived after their tick was stepped
         self.lead_counts = np.zeros(MAX_LEAD + 1, dtype=np.int64)  #: valid actions by their lead
+        self.held = np.zeros(n, dtype=bool)  #: at the last tick: applied an action meant for an earlier one
+        self.held_braked = 0  #: held actions the stopping guard's rule refused (braked instead)
         self.agent_rejected = np.zeros(n, dtype=np.int64)  #: views the agents say they rejected
         self.agent_dropped = np.zeros(n, dtype=np.int64)  #: actions the agents' own faults dropped
         self.compute_us: list[float] = []  #: [us] the agents' decision times
@@ -137,6 +139,7 @@ class ActionBook:
         self.deadline_misses += int(live_missing.sum())
         apply = alive & (answered | (tick - target <= self.hold_ticks))
         parking = alive & ~answered & arrived
+        self.held = apply & ~answered & ~parking  #: who gets an older action at this tick
         for i in np.flatnonzero(parking):
             d = park(int(i))
             actions[i], combined[i], status[i], backing[i] = d.action, d.action, int(d.status), False
@@ -159,3 +162,34 @@ class ActionBook:
         cumulative = np.cumsum(counts)
         return {"p50": int(np.searchsorted(cumulative, (total + 1) / 2)),
                 "max": int(np.flatnonzero(counts)[-1])}
+
+
+def refused_holds(held: np.ndarray, actions: np.ndarray, states: np.ndarray, velocities: np.ndarray, fleet: Any,
+                  params: Any, dt: float) -> np.ndarray:
+    """The agents among ``held (N,)`` whose held physical action ``actions[i]`` the stopping
+    guard's rule (:func:`rlorca.decision.stopping_path_blocked`, ``params`` a
+    :class:`rlorca.decision.DecisionParams`) refuses on the world's own ``states`` and
+    ``velocities``, against every other vehicle within ``sensing_range``: their ids, ascending.
+
+    An agent's guard passed each action for its own tick only, on the promise that the agent
+    can brake from the next one on; repeating the action at a tick the agent did not answer
+    breaks that promise (an action at the rule's limit, or accelerating, taken twice). So a
+    held action is applied only where the rule still passes it for this tick; elsewhere the
+    vehicle brakes, as the rule's fallback is."""
+    from rlorca.decision import stopping_path_blocked
+
+    refused = []
+    positions = states[:, :2]
+    for i in np.flatnonzero(held):
+        d = positions - positions[i]
+        near = np.flatnonzero(np.einsum("nj,nj->n", d, d) <= params.sensing_range ** 2)
+        near = near[near != i]
+        if not len(near):
+            continue
+        blocked = stopping_path_blocked(states[i:i + 1], actions[i:i + 1], positions[near][None],
+                                        velocities[near][None], np.ones((1, len(near)), dtype=bool),
+                                        fleet.radii[i:i + 1], fleet.radii[near][None], fleet.models[i], dt,
+                                        params.safety_margin)
+        if blocked[0]:
+            refused.append(int(i))
+    return np.array(refused, dtype=np.int64)

@@ -46,14 +46,16 @@ from typing import TYPE_CHECKING, Any, Callable, TextIO
 
 import numpy as np
 
+from rlorca.decision import Method
 from rlorca.dynamics import SPEED
+from rlorca.safety import Status
 from swarm.conditions import simulator_flags
 from swarm.errors import RunError
 from swarm.net import keys
 from swarm.net.messages import SCHEMA_VERSION, InvalidLog, pack, pack_view
 from swarm.runsetup import Timing
 from swarm.diagnostics import decisions_message
-from swarm.runtime.actions import ActionBook
+from swarm.runtime.actions import ActionBook, refused_holds
 from swarm.runtime.decision_book import DecisionBook
 
 DECISIONS_DELAY = 2  # [ticks] the decisions of a tick are logged this many ticks after it
@@ -127,6 +129,8 @@ class World:
         self.presence = Presence()
         self.invalid = InvalidLog("swarm world", self.log_stream, clock=clock)
         self.book = ActionBook(self.n, self.timing.hold_ticks, self.sim.fleet, self.invalid)
+        # where the agents' decisions have the stopping guard, a held action must pass it too
+        self._guard_holds = self.sim.method is Method.RL_ORCA and bool(self.sim.params.stopping_guard)
         self.roster = Roster(self.n, self.timing.hold_ticks)
         from swarm.fleet_label import fleet_label
 
@@ -278,6 +282,13 @@ class World:
             answered, last_arrival = self._collect(tick, deadline)
             actions, combined, status, backing = self.book.actions_for(
                 tick, answered, self.roster.alive, sim.metrics.arrived, sim.states, sim.dt, self._park)
+            if self._guard_holds and self.book.held.any():  # a held action must still pass the guard
+                refused = refused_holds(self.book.held, actions, sim.states, sim.velocities, sim.fleet, sim.params,
+                                        sim.dt)
+                if len(refused):
+                    actions[refused] = combined[refused] = sim.fleet.brake(sim.states, sim.dt)[refused]
+                    status[refused], backing[refused] = int(Status.BRAKED), False
+                    self.book.held_braked += len(refused)
             if answered.any():
                 self.figures.tick_answered(last_arrival - published)
             if realtime:  # in lockstep each action was decided on the vehicle's own state

@@ -92,6 +92,7 @@ class WorldFigures:
             "decision_us": {"p50": None if c50 is None else round(c50, 1),
                             "p99": None if c99 is None else round(c99, 1)},
             "late_actions": book.late_actions,
+            "held_braked": book.held_braked,
             "lead_ticks": book.lead_figures(),
             "beyond_reach": book.beyond_reach,
             "inbox_overflow": inbox_overflow,
