@@ -197,3 +197,35 @@ def test_a_held_action_the_stopping_guard_refuses_on_the_worlds_state_brakes():
     far = states.copy()
     far[1, :2] = (6.0, 0.0)  # out of the free way's reach, still within sensing range
     assert refused_holds(held, throttle, far, velocities, fleet, DecisionParams(), 0.05).tolist() == []
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_held_actions_are_refused_as_each_agents_own_check_would(seed):
+    """refused_holds checks every held agent in one call per robot model; each agent's
+    verdict is that of stopping_path_blocked on it alone, against everyone in range (a mixed
+    fleet, random states, actions and held sets)."""
+    from rlorca.decision import DecisionParams, stopping_path_blocked
+    from rlorca.dynamics.fleet import Fleet
+    from swarm.runtime.actions import refused_holds
+
+    rng = np.random.default_rng(seed)
+    n = 40
+    from rlorca.dynamics.fleet import fleet_models
+
+    fleet = Fleet(fleet_models(n, "mix", (0.2, 0.4), seed=seed))
+    states = np.c_[rng.uniform(-4, 4, (n, 2)), rng.uniform(-np.pi, np.pi, n), rng.uniform(0, 1, n)]
+    velocities = rng.uniform(-1, 1, (n, 2))
+    actions = np.c_[rng.uniform(-0.3, 0.3, n), rng.uniform(-2, 2, n)]
+    held = rng.random(n) < 0.4
+    params = DecisionParams()
+    expected = []
+    for i in np.flatnonzero(held):
+        others = np.array([j for j in range(n) if j != i
+                           and np.hypot(*(states[j, :2] - states[i, :2])) <= params.sensing_range])
+        if len(others) and stopping_path_blocked(
+                states[i:i + 1], actions[i:i + 1], states[others, :2][None], velocities[others][None],
+                np.ones((1, len(others)), dtype=bool), fleet.radii[i:i + 1], fleet.radii[others][None],
+                fleet.models[i], 0.05, params.safety_margin)[0]:
+            expected.append(int(i))
+    got = refused_holds(held, actions, states, velocities, fleet, params, 0.05).tolist()
+    assert got == expected and len(expected) > 0

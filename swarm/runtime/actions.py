@@ -178,18 +178,22 @@ def refused_holds(held: np.ndarray, actions: np.ndarray, states: np.ndarray, vel
     vehicle brakes, as the rule's fallback is."""
     from rlorca.decision import stopping_path_blocked
 
-    refused = []
-    positions = states[:, :2]
-    for i in np.flatnonzero(held):
-        d = positions - positions[i]
-        near = np.flatnonzero(np.einsum("nj,nj->n", d, d) <= params.sensing_range ** 2)
-        near = near[near != i]
-        if not len(near):
-            continue
-        blocked = stopping_path_blocked(states[i:i + 1], actions[i:i + 1], positions[near][None],
-                                        velocities[near][None], np.ones((1, len(near)), dtype=bool),
-                                        fleet.radii[i:i + 1], fleet.radii[near][None], fleet.models[i], dt,
-                                        params.safety_margin)
-        if blocked[0]:
-            refused.append(int(i))
-    return np.array(refused, dtype=np.int64)
+    ids = np.flatnonzero(held)
+    refused = np.zeros(len(ids), dtype=bool)
+    if not len(ids):
+        return ids.astype(np.int64)
+    positions, radii = states[:, :2], fleet.radii
+    d = positions[None, :, :] - positions[ids, None, :]  # (H, N, 2): every vehicle from each held one
+    near = np.einsum("hnj,hnj->hn", d, d) <= params.sensing_range ** 2
+    near[np.arange(len(ids)), ids] = False
+    by_model: dict[int, list[int]] = {}
+    for row, i in enumerate(ids.tolist()):  # one call per robot model among them
+        by_model.setdefault(id(fleet.models[i]), []).append(row)
+    for rows in by_model.values():
+        rows = np.array(rows)
+        h = ids[rows]
+        refused[rows] = stopping_path_blocked(
+            states[h], actions[h], np.broadcast_to(positions, (len(h), *positions.shape)),
+            np.broadcast_to(velocities, (len(h), *velocities.shape)), near[rows], radii[h],
+            np.broadcast_to(radii, (len(h), len(radii))), fleet.models[int(h[0])], dt, params.safety_margin)
+    return ids[refused].astype(np.int64)
