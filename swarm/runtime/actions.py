@@ -186,14 +186,13 @@ def refused_holds(held: np.ndarray, actions: np.ndarray, states: np.ndarray, vel
     d = positions[None, :, :] - positions[ids, None, :]  # (H, N, 2): every vehicle from each held one
     near = np.einsum("hnj,hnj->hn", d, d) <= params.sensing_range ** 2
     near[np.arange(len(ids)), ids] = False
-    by_model: dict[int, list[int]] = {}
-    for row, i in enumerate(ids.tolist()):  # one call per robot model among them
-        by_model.setdefault(id(fleet.models[i]), []).append(row)
-    for rows in by_model.values():
-        rows = np.array(rows)
+    for model, members in fleet.groups:  # one call per robot model (up to the radius) among them
+        rows = np.flatnonzero(np.isin(ids, members))
+        if not len(rows):
+            continue
         h = ids[rows]
         refused[rows] = stopping_path_blocked(
             states[h], actions[h], np.broadcast_to(positions, (len(h), *positions.shape)),
             np.broadcast_to(velocities, (len(h), *velocities.shape)), near[rows], radii[h],
-            np.broadcast_to(radii, (len(h), len(radii))), fleet.models[int(h[0])], dt, params.safety_margin)
+            np.broadcast_to(radii, (len(h), len(radii))), model, dt, params.safety_margin)
     return ids[refused].astype(np.int64)
